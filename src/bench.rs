@@ -1,0 +1,190 @@
+//! `hoi bench`: the seed's ECC architecture on `synth homecare` data, measured the
+//! way the PyTorch Geometric reference (`shared/bench/pyg_ecc.py`) measures it, so
+//! that the two print comparable JSON lines. With `--compare FILE` (the reference's
+//! JSON line) it also prints the ratios, which travel between machines better than
+//! the absolute numbers.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use burn::module::Module;
+use burn::tensor::Device;
+use serde_json::json;
+
+use crate::config::{Backend, EccConfig};
+use crate::data::{self, LabelPolicy};
+use crate::graph::{self, Batch, EncodedGraph, Encoder, Vocabulary};
+use crate::model::{Architecture, EccNet};
+use crate::optim::Adam;
+use crate::train::cross_entropy;
+use crate::{device, eval, synth};
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct BenchOptions {
+    /// Canonical CSV to measure on [default: `synth homecare` with seed 0, 6000 graphs].
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Training graphs (the rest are the test / inference set).
+    #[arg(long, default_value_t = 4000)]
+    pub train: usize,
+    #[arg(long, default_value_t = 3)]
+    pub epochs: usize,
+    #[arg(long, default_value_t = 1000)]
+    pub batch: usize,
+    /// Single-graph inference calls to time.
+    #[arg(long, default_value_t = 500)]
+    pub calls: usize,
+    #[arg(long, value_enum, default_value = "flex")]
+    pub device: Backend,
+    /// A JSON line printed by `pyg_ecc.py`, to print hoi/PyG ratios.
+    #[arg(long)]
+    pub compare: Option<PathBuf>,
+}
+
+pub fn run(opts: &BenchOptions) -> Result<()> {
+    let graphs = match &opts.data {
+        Some(p) => data::load(p, LabelPolicy::Required)?.graphs,
+        None => synth::homecare(1000, 0),
+    };
+    let objects = Vocabulary::from_names(
+        graphs
+            .iter()
+            .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
+    );
+    let labels = Vocabulary::from_names(graphs.iter().filter_map(|g| g.label.as_deref()));
+    let encoder = Encoder {
+        objects: &objects,
+        labels: &labels,
+        min_nodes: 1,
+        max_nodes: 1024,
+        unknown_object: None,
+    };
+    let file = opts
+        .data
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("<synth>"));
+    let encoded: Vec<EncodedGraph> = graphs
+        .iter()
+        .map(|g| encoder.encode(g, &file))
+        .collect::<Result<_, _>>()?;
+    let n_train = opts.train.min(encoded.len().saturating_sub(1)).max(1);
+    let (train, test) = encoded.split_at(n_train);
+    let arch = Architecture {
+        vocabulary_size: objects.len(),
+        classes: labels.len(),
+        edge_dim: graph::edge_dim(false),
+        ecc: EccConfig::default(),
+    };
+    let device = device::select(opts.device)?;
+    let base_rss = peak_rss_mb();
+
+    // Training: seconds per epoch, the median of `epochs`.
+    let ad = device.clone().autodiff();
+    let mut net = EccNet::init(&arch, 0, &ad);
+    let mut adam = Adam::new(1e-3, 0.0);
+    let mut epoch_s = Vec::new();
+    for _ in 0..opts.epochs {
+        let t = Instant::now();
+        for chunk in train.chunks(opts.batch) {
+            let refs: Vec<&EncodedGraph> = chunk.iter().collect();
+            let batch = Batch::new(&refs, false, &ad);
+            let loss = cross_entropy(
+                net.forward(&batch),
+                batch.targets.clone().context("labelled")?,
+            );
+            let grads = loss.backward();
+            net = adam.step(net, &grads);
+        }
+        sync(&ad);
+        epoch_s.push(t.elapsed().as_secs_f64());
+    }
+    epoch_s.sort_by(f64::total_cmp);
+    let train_epoch_s = epoch_s[epoch_s.len() / 2];
+    let net = net.valid();
+    let probs = eval::predict(&net, test, false, &device);
+    let test_acc = probs
+        .iter()
+        .zip(test)
+        .filter(|(p, g)| Some(eval::argmax(p)) == g.label)
+        .count() as f64
+        / test.len().max(1) as f64;
+
+    // Single-graph latency: one graph a call, as a robot calls it.
+    let mut lat = Vec::new();
+    for g in test.iter().cycle().take(opts.calls) {
+        let t = Instant::now();
+        let _ = eval::predict(&net, std::slice::from_ref(g), false, &device);
+        lat.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    lat.sort_by(f64::total_cmp);
+    let pct = |q: f64| lat[((lat.len() as f64 - 1.0) * q).round() as usize];
+
+    // Batched throughput: the whole test set in one call, 5 times.
+    let t = Instant::now();
+    for _ in 0..5 {
+        let _ = eval::predict_batched(&net, test, false, &device, test.len());
+    }
+    let gps = 5.0 * test.len() as f64 / t.elapsed().as_secs_f64();
+
+    let line = json!({
+        "impl": "hoi",
+        "device": format!("{:?}", opts.device).to_lowercase(),
+        "case": "ecc-seed",
+        "train_graphs": train.len(),
+        "test_graphs": test.len(),
+        "epochs_timed": opts.epochs,
+        "batch": opts.batch,
+        "train_epoch_s": round(train_epoch_s, 4),
+        "train_100_epochs_s_est": round(train_epoch_s * 100.0, 1),
+        "test_acc_after_timed_epochs": round(test_acc, 4),
+        "infer_us_p50": round(pct(0.5), 1),
+        "infer_us_p99": round(pct(0.99), 1),
+        "batched_graphs_per_s": gps.round(),
+        "peak_rss_mb": peak_rss_mb().map(|v| round(v, 1)),
+        "rss_before_mb": base_rss.map(|v| round(v, 1)),
+    });
+    println!("{line}");
+    if let Some(path) = &opts.compare {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let pyg: serde_json::Value = serde_json::from_str(text.lines().last().unwrap_or(""))
+            .with_context(|| {
+                format!(
+                    "{}: expected the JSON line pyg_ecc.py prints",
+                    path.display()
+                )
+            })?;
+        let f = |v: &serde_json::Value, k: &str| v.get(k).and_then(serde_json::Value::as_f64);
+        let pyg_epoch = f(&pyg, "train_s")
+            .zip(f(&pyg, "epochs"))
+            .map(|(s, e)| s / e);
+        println!(
+            "{}",
+            json!({
+                "impl": "ratio hoi vs pyg (>1 = hoi faster)",
+                "train_epoch_speedup": pyg_epoch.map(|p| round(p / train_epoch_s, 2)),
+                "infer_p50_speedup": f(&pyg, "infer_us_p50").map(|p| round(p / pct(0.5), 2)),
+                "batched_throughput_ratio": f(&pyg, "batched_graphs_per_s").map(|p| round(gps / p, 2)),
+            })
+        );
+    }
+    Ok(())
+}
+
+fn round(v: f64, digits: i32) -> f64 {
+    let m = 10f64.powi(digits);
+    (v * m).round() / m
+}
+
+fn sync(device: &Device) {
+    let _ = device.sync();
+}
+
+/// Peak resident set size of this process (Linux `VmHWM`), in MB.
+pub fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}

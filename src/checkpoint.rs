@@ -1,0 +1,172 @@
+//! Checkpoints: one safetensors file holding the weights (`model.*`), the Adam
+//! state (`adam.*`) and, as metadata, a JSON card with everything needed to use
+//! the model without its training data: config, architecture, vocabulary, labels,
+//! training history, a format version and a checksum of the tensors.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+use crate::graph::Vocabulary;
+use crate::model::{Architecture, EccNet};
+use crate::optim::Adam;
+use crate::weights::{self, NamedTensor};
+
+/// Bumped when a change would make older readers misread a file.
+pub const FORMAT_VERSION: u32 = 1;
+const FORMAT: &str = "hoi-checkpoint";
+const CARD_KEY: &str = "hoi";
+
+/// One row of `metrics.csv`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochMetrics {
+    pub epoch: usize,
+    pub train_loss: f64,
+    pub train_acc: f64,
+    /// `None` when the run has no validation split.
+    pub val_loss: Option<f64>,
+    pub val_acc: Option<f64>,
+    pub seconds: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Card {
+    pub format: String,
+    pub format_version: u32,
+    pub hoi_version: String,
+    pub config: Config,
+    pub architecture: Architecture,
+    pub objects: Vocabulary,
+    pub labels: Vocabulary,
+    /// Epochs completed.
+    pub epoch: usize,
+    pub adam_step: u64,
+    pub history: Vec<EpochMetrics>,
+    /// Epoch whose weights `best` holds.
+    pub best_epoch: Option<usize>,
+    /// SHA-256 of all tensors (see `weights::digest`).
+    pub tensors_sha256: String,
+}
+
+/// A loaded checkpoint.
+pub struct Checkpoint {
+    pub card: Card,
+    pub model: Vec<NamedTensor>,
+    pub adam: Vec<NamedTensor>,
+}
+
+pub fn path(run: &Path, which: &str) -> PathBuf {
+    run.join("checkpoints").join(format!("{which}.safetensors"))
+}
+
+/// The card's fields that describe the model, filled in by the trainer.
+pub struct CardBase<'a> {
+    pub config: &'a Config,
+    pub architecture: &'a Architecture,
+    pub objects: &'a Vocabulary,
+    pub labels: &'a Vocabulary,
+}
+
+pub fn save(
+    file: &Path,
+    base: &CardBase,
+    model: &EccNet,
+    adam: &Adam,
+    history: &[EpochMetrics],
+    best_epoch: Option<usize>,
+) -> Result<()> {
+    let mut tensors: Vec<NamedTensor> = weights::collect(model)
+        .into_iter()
+        .map(|t| NamedTensor {
+            name: format!("model.{}", t.name),
+            ..t
+        })
+        .collect();
+    tensors.extend(adam.state().into_iter().map(|t| NamedTensor {
+        name: format!("adam.{}", t.name),
+        ..t
+    }));
+    let card = Card {
+        format: FORMAT.into(),
+        format_version: FORMAT_VERSION,
+        hoi_version: env!("CARGO_PKG_VERSION").into(),
+        config: base.config.clone(),
+        architecture: base.architecture.clone(),
+        objects: base.objects.clone(),
+        labels: base.labels.clone(),
+        epoch: history.len(),
+        adam_step: adam.step,
+        history: history.to_vec(),
+        best_epoch,
+        tensors_sha256: weights::digest(&tensors),
+    };
+    let meta = BTreeMap::from([(CARD_KEY.to_string(), serde_json::to_string(&card)?)]);
+    crate::fsutil::write_atomic(file, &weights::to_safetensors(&tensors, meta)?)
+}
+
+/// Reads and verifies a checkpoint: format, version and checksum.
+pub fn load(file: &Path) -> Result<Checkpoint> {
+    let bytes = std::fs::read(file)
+        .with_context(|| format!("cannot read checkpoint {}", file.display()))?;
+    let (tensors, meta) = weights::from_safetensors(&bytes, file)?;
+    let Some(card) = meta.get(CARD_KEY) else {
+        bail!(
+            "{}: a safetensors file, but not a hoi checkpoint (no `{CARD_KEY}` card)",
+            file.display()
+        );
+    };
+    let card: Card = serde_json::from_str(card)
+        .with_context(|| format!("{}: the checkpoint card is unreadable", file.display()))?;
+    if card.format != FORMAT {
+        bail!(
+            "{}: format {:?}, expected {FORMAT:?}",
+            file.display(),
+            card.format
+        );
+    }
+    if card.format_version > FORMAT_VERSION {
+        bail!(
+            "{}: checkpoint format version {} was written by a newer hoi ({}); this hoi reads up to version {FORMAT_VERSION}",
+            file.display(),
+            card.format_version,
+            card.hoi_version
+        );
+    }
+    let digest = weights::digest(&tensors);
+    if digest != card.tensors_sha256 {
+        bail!(
+            "{}: checksum mismatch (tensors hash to {digest}, the card says {}): the file was altered or damaged",
+            file.display(),
+            card.tensors_sha256
+        );
+    }
+    let (mut model, mut adam) = (Vec::new(), Vec::new());
+    for t in tensors {
+        if let Some(n) = t.name.strip_prefix("model.") {
+            model.push(NamedTensor {
+                name: n.to_string(),
+                ..t
+            });
+        } else if let Some(n) = t.name.strip_prefix("adam.") {
+            adam.push(NamedTensor {
+                name: n.to_string(),
+                ..t
+            });
+        } else {
+            bail!("{}: unexpected tensor {:?}", file.display(), t.name);
+        }
+    }
+    Ok(Checkpoint { card, model, adam })
+}
+
+impl Checkpoint {
+    /// The network with this checkpoint's weights, on `device`.
+    pub fn network(&self, device: &Device) -> Result<EccNet> {
+        let net = EccNet::init(&self.card.architecture, 0, device);
+        weights::assign(net, &self.model)
+    }
+}

@@ -1,0 +1,250 @@
+//! The command line: argument parsing and dispatch, nothing else.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+use crate::config::Backend;
+use crate::data::{self, LabelPolicy};
+use crate::eval::{self, Report};
+use crate::infer::{self, Format, InferOptions, Predictor};
+use crate::train::{self, TrainOptions};
+use crate::{bench, device, export, synth};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "hoi",
+    version,
+    about = "Recognise what a person is doing from where things are: positional scene graphs and graph neural networks"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Train a model; writes a run directory.
+    Train {
+        /// Config file (TOML); see the README's config reference.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Training data: a canonical CSV file or a seed wide-format folder.
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// Separate test data (otherwise data.test_fraction of --data).
+        #[arg(long)]
+        test_data: Option<PathBuf>,
+        /// Run directory [default: runs/<config name>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long)]
+        epochs: Option<usize>,
+        #[arg(long, value_enum)]
+        device: Option<Backend>,
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Continue the run in DIR from its `last` checkpoint.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "data", "test_data", "out", "seed"])]
+        resume: Option<PathBuf>,
+        /// Replace an existing run directory.
+        #[arg(long)]
+        force: bool,
+        /// Print only errors.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Evaluate a run's model on labelled data: accuracy, per-class scores, confusion matrix.
+    Eval {
+        #[arg(long)]
+        run: PathBuf,
+        #[arg(long)]
+        data: PathBuf,
+        /// Print one JSON object on standard output instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Where to write confusion.csv / report.json / confusion.svg [default: RUN/eval/<data name>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long, default_value = "best")]
+        checkpoint: String,
+        #[arg(long, value_enum, default_value = "flex")]
+        device: Backend,
+    },
+    /// Predict the activity of each graph in a file, or of rows streamed on stdin (`-`).
+    Infer {
+        #[arg(long)]
+        run: PathBuf,
+        /// A canonical CSV file, a seed wide-format folder, or `-` for standard input.
+        #[arg(long)]
+        input: PathBuf,
+        #[arg(long, value_enum, default_value = "csv")]
+        format: Format,
+        #[arg(long, default_value = "best")]
+        checkpoint: String,
+        #[arg(long, value_enum, default_value = "flex")]
+        device: Backend,
+    },
+    /// Export a run's weights under PyTorch names, with a JSON model card.
+    Export {
+        #[arg(long)]
+        run: PathBuf,
+        #[arg(long, default_value = "safetensors")]
+        format: ExportFormat,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value = "best")]
+        checkpoint: String,
+    },
+    /// Generate a dataset.
+    Synth {
+        #[command(subcommand)]
+        kind: SynthKind,
+    },
+    /// Measure training and inference speed; prints one JSON line per case.
+    Bench(bench::BenchOptions),
+    #[command(name = device::PROBE_COMMAND, hide = true)]
+    ProbeWgpu,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum ExportFormat {
+    Safetensors,
+}
+
+#[derive(Subcommand, Debug)]
+enum SynthKind {
+    /// Homecare scenes after the seed's Table 1 (eating / reading / working).
+    Homecare {
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 1000)]
+        per_scenario: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+}
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Train {
+            config,
+            data,
+            test_data,
+            out,
+            epochs,
+            device,
+            seed,
+            resume,
+            force,
+            quiet,
+        } => {
+            train::run(&TrainOptions {
+                config,
+                data,
+                test_data,
+                out,
+                epochs,
+                device,
+                seed,
+                resume,
+                force,
+                quiet,
+            })?;
+        }
+        Command::Eval {
+            run,
+            data,
+            json,
+            out,
+            checkpoint,
+            device,
+        } => {
+            let predictor = Predictor::load(&run, &checkpoint, device::select(device)?)?;
+            let dataset = data::load(&data, LabelPolicy::Required)?;
+            let encoder = predictor.encoder();
+            let graphs = dataset
+                .graphs
+                .iter()
+                .map(|g| encoder.encode(g, &data))
+                .collect::<Result<Vec<_>, _>>()?;
+            let probs = predictor.predict(&graphs);
+            let truth: Vec<usize> = graphs
+                .iter()
+                .map(|g| g.label.expect("labels required"))
+                .collect();
+            let predicted: Vec<usize> = probs.iter().map(|p| eval::argmax(p)).collect();
+            let report = Report::new(&predictor.checkpoint.card.labels, &truth, &predicted);
+            let stem = data
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or("data")
+                .to_string();
+            let dir = out.unwrap_or_else(|| run.join("eval").join(&stem));
+            report.write(&dir, &format!("{stem} ({} graphs)", report.graphs))?;
+            if json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                print!("{}", report.table());
+                eprintln!(
+                    "\nwrote {}/confusion.csv, report.json, confusion.svg",
+                    dir.display()
+                );
+            }
+        }
+        Command::Infer {
+            run,
+            input,
+            format,
+            checkpoint,
+            device,
+        } => {
+            let opts = InferOptions {
+                run,
+                input,
+                format,
+                checkpoint,
+            };
+            infer::run(
+                &opts,
+                device::select(device)?,
+                &mut std::io::stdout().lock(),
+            )?;
+        }
+        Command::Export {
+            run,
+            format: ExportFormat::Safetensors,
+            out,
+            checkpoint,
+        } => {
+            export::run(&run, &checkpoint, &out)?;
+            eprintln!(
+                "wrote {}/model.safetensors and model_card.json",
+                out.display()
+            );
+        }
+        Command::Synth {
+            kind:
+                SynthKind::Homecare {
+                    out,
+                    per_scenario,
+                    seed,
+                },
+        } => {
+            let graphs = synth::homecare(per_scenario, seed);
+            let mut bytes = Vec::new();
+            data::write_canonical(&mut bytes, &graphs)?;
+            crate::fsutil::write_atomic(&out, &bytes)?;
+            eprintln!(
+                "wrote {} graphs ({} per scenario × 6) to {}",
+                graphs.len(),
+                per_scenario,
+                out.display()
+            );
+        }
+        Command::Bench(opts) => bench::run(&opts)?,
+        Command::ProbeWgpu => device::probe_wgpu()?,
+    }
+    Ok(())
+}

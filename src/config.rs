@@ -1,0 +1,325 @@
+//! The run configuration: one TOML file, every key documented in the README.
+//!
+//! Unknown keys are rejected (serde's `deny_unknown_fields` names the key and the
+//! valid ones), and [`Config::validate`] rejects out-of-range values before any
+//! work starts, naming the key.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+
+/// Which network a run trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelKind {
+    /// Edge-conditioned convolution over fully connected scene graphs (homecare seed).
+    Ecc,
+}
+
+/// How a node combines its neighbours' messages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Aggregation {
+    Mean,
+    Sum,
+    Max,
+}
+
+/// How node embeddings become one graph embedding.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Readout {
+    Max,
+    Mean,
+}
+
+/// The compute backend (see `device.rs`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// burn-flex: pure-Rust CPU backend (the default, chosen by measurement).
+    Flex,
+    /// burn-ndarray: the older CPU backend, deprecated upstream.
+    Ndarray,
+    /// burn-wgpu: GPU through Vulkan / Metal / DX12.
+    Wgpu,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// The network to train.
+    #[serde(default = "default_model")]
+    pub model: ModelKind,
+    /// Seeds the split, the initial weights, shuffling and dropout.
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default)]
+    pub data: DataConfig,
+    #[serde(default)]
+    pub graph: GraphConfig,
+    #[serde(default)]
+    pub ecc: EccConfig,
+    #[serde(default)]
+    pub train: TrainConfig,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DataConfig {
+    /// Training data: a canonical CSV file or a folder in the seed's wide format.
+    pub path: Option<PathBuf>,
+    /// Separate test data; when set, `test_fraction` is ignored.
+    pub test_path: Option<PathBuf>,
+    /// Fraction of the samples held out for the final test report.
+    pub test_fraction: f64,
+    /// Fraction of the remaining (non-test) samples used for validation.
+    pub val_fraction: f64,
+    /// Graphs with fewer nodes are a data error.
+    pub min_nodes: usize,
+    /// Graphs with more nodes are a limit error (protects memory: padding is N²).
+    pub max_nodes: usize,
+    /// At eval / infer time, an object class not seen in training is an error unless
+    /// this names a training class to map it to.
+    pub unknown_object: Option<String>,
+}
+
+impl Default for DataConfig {
+    fn default() -> Self {
+        Self {
+            path: None,
+            test_path: None,
+            test_fraction: 0.2,
+            val_fraction: 0.1,
+            min_nodes: 2,
+            max_nodes: 64,
+            unknown_object: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GraphConfig {
+    /// Append the Euclidean distance to each edge's relative position vector.
+    pub edge_distance: bool,
+}
+
+impl Default for GraphConfig {
+    fn default() -> Self {
+        Self {
+            edge_distance: false,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EccConfig {
+    /// Size of the learned class embedding that is each node's input.
+    pub embedding_dim: usize,
+    /// Output width of each ECC layer.
+    pub widths: Vec<usize>,
+    /// Hidden sizes of the edge network; empty = one Linear layer (the seed's code).
+    pub edge_hidden: Vec<usize>,
+    pub aggregation: Aggregation,
+    pub readout: Readout,
+    /// Hidden sizes of the fully connected head.
+    pub fc: Vec<usize>,
+    /// Dropout probability before each FC layer, during training only.
+    pub dropout: f64,
+}
+
+impl Default for EccConfig {
+    fn default() -> Self {
+        Self {
+            embedding_dim: 300,
+            widths: vec![32, 48, 64, 128],
+            edge_hidden: vec![],
+            aggregation: Aggregation::Mean,
+            readout: Readout::Max,
+            fc: vec![64],
+            dropout: 0.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    pub epochs: usize,
+    pub batch_size: usize,
+    pub learning_rate: f64,
+    pub weight_decay: f64,
+    /// Reshuffle the training graphs every epoch.
+    pub shuffle: bool,
+    pub device: Backend,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 100,
+            batch_size: 1000,
+            learning_rate: 1e-3,
+            weight_decay: 0.0,
+            shuffle: true,
+            device: Backend::Flex,
+        }
+    }
+}
+
+fn default_model() -> ModelKind {
+    ModelKind::Ecc
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            model: ModelKind::Ecc,
+            seed: 0,
+            data: DataConfig::default(),
+            graph: GraphConfig::default(),
+            ecc: EccConfig::default(),
+            train: TrainConfig::default(),
+        }
+    }
+}
+
+impl Config {
+    /// Reads and validates a config file. Relative data paths are resolved against
+    /// the current directory, as a user typing them would expect.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read config {}", path.display()))?;
+        Self::parse(&text).with_context(|| format!("invalid config {}", path.display()))
+    }
+
+    pub fn parse(text: &str) -> Result<Self> {
+        let config: Config = toml::from_str(text).map_err(|e| anyhow::anyhow!("{e}"))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("a Config always serialises")
+    }
+
+    /// Rejects values no run could use, naming the key.
+    pub fn validate(&self) -> Result<()> {
+        let d = &self.data;
+        if !(0.0..1.0).contains(&d.test_fraction) {
+            bail!(
+                "data.test_fraction = {} is out of range: expected 0 <= value < 1",
+                d.test_fraction
+            );
+        }
+        if !(0.0..1.0).contains(&d.val_fraction) {
+            bail!(
+                "data.val_fraction = {} is out of range: expected 0 <= value < 1",
+                d.val_fraction
+            );
+        }
+        if d.min_nodes < 1 {
+            bail!("data.min_nodes = 0 is out of range: expected at least 1");
+        }
+        if d.max_nodes < d.min_nodes {
+            bail!(
+                "data.max_nodes = {} is below data.min_nodes = {}",
+                d.max_nodes,
+                d.min_nodes
+            );
+        }
+        let e = &self.ecc;
+        if e.embedding_dim == 0 {
+            bail!("ecc.embedding_dim = 0 is out of range: expected at least 1");
+        }
+        if e.widths.is_empty() || e.widths.contains(&0) {
+            bail!(
+                "ecc.widths = {:?}: expected at least one layer, each wider than 0",
+                e.widths
+            );
+        }
+        if e.edge_hidden.contains(&0) {
+            bail!(
+                "ecc.edge_hidden = {:?}: sizes must be above 0",
+                e.edge_hidden
+            );
+        }
+        if e.fc.contains(&0) {
+            bail!("ecc.fc = {:?}: sizes must be above 0", e.fc);
+        }
+        if !(0.0..1.0).contains(&e.dropout) {
+            bail!(
+                "ecc.dropout = {} is out of range: expected 0 <= value < 1",
+                e.dropout
+            );
+        }
+        let t = &self.train;
+        if t.epochs == 0 {
+            bail!("train.epochs = 0 is out of range: expected at least 1");
+        }
+        if t.batch_size == 0 {
+            bail!("train.batch_size = 0 is out of range: expected at least 1");
+        }
+        if !(t.learning_rate.is_finite() && t.learning_rate > 0.0) {
+            bail!(
+                "train.learning_rate = {} is out of range: expected a positive number",
+                t.learning_rate
+            );
+        }
+        if !(t.weight_decay.is_finite() && t.weight_decay >= 0.0) {
+            bail!(
+                "train.weight_decay = {} is out of range: expected 0 or more",
+                t.weight_decay
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_seed_architecture() {
+        let c = Config::parse("").unwrap();
+        assert_eq!(c.ecc.widths, vec![32, 48, 64, 128]);
+        assert_eq!(c.ecc.embedding_dim, 300);
+        assert_eq!(c.ecc.aggregation, Aggregation::Mean);
+        assert_eq!(c.ecc.readout, Readout::Max);
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let err = Config::parse("[train]\nepoch = 3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("epoch"), "{err}");
+        assert!(err.contains("epochs"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_values_name_the_key() {
+        for (text, key) in [
+            ("[train]\nlearning_rate = -1.0\n", "train.learning_rate"),
+            ("[train]\nbatch_size = 0\n", "train.batch_size"),
+            ("[ecc]\nwidths = []\n", "ecc.widths"),
+            ("[data]\ntest_fraction = 1.5\n", "data.test_fraction"),
+        ] {
+            let err = format!("{:#}", Config::parse(text).unwrap_err());
+            assert!(err.contains(key), "{text}: {err}");
+        }
+    }
+
+    #[test]
+    fn round_trips_through_toml() {
+        let mut c = Config::default();
+        c.seed = 7;
+        c.ecc.edge_hidden = vec![16];
+        let back = Config::parse(&c.to_toml()).unwrap();
+        assert_eq!(back, c);
+    }
+}

@@ -1,0 +1,687 @@
+//! Positional data: the canonical long CSV (one row per detected node) and the
+//! homecare seed's "wide" folder format. See `docs/data-format.md`.
+//!
+//! Everything here is backend-free: rows become [`Graph`]s of named objects at
+//! 3-D positions. Turning names into indices is `graph.rs`'s job.
+
+use std::collections::HashMap;
+use std::fmt;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+
+/// One detected object.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Node {
+    pub object: String,
+    pub pos: [f32; 3],
+    /// 1-based line of the row that gave this node (for error messages).
+    pub line: u64,
+}
+
+/// The rows that share (`sample`, `frame`, `robot`): one scene graph.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Graph {
+    pub sample: String,
+    pub frame: u64,
+    pub robot: String,
+    /// `None` when the input has no label (inference).
+    pub label: Option<String>,
+    pub nodes: Vec<Node>,
+}
+
+impl Graph {
+    /// The line of the graph's first row.
+    pub fn line(&self) -> u64 {
+        self.nodes.first().map_or(0, |n| n.line)
+    }
+}
+
+/// A data error that points at a place in a file, as an editor shows it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DataError {
+    pub file: PathBuf,
+    /// 1-based line; 0 when the error concerns the file as a whole.
+    pub line: u64,
+    /// 1-based column (field index); 0 when not about one field.
+    pub column: usize,
+    pub message: String,
+}
+
+impl fmt::Display for DataError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file.display())?;
+        if self.line > 0 {
+            write!(f, ":{}", self.line)?;
+            if self.column > 0 {
+                write!(f, ":{}", self.column)?;
+            }
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl std::error::Error for DataError {}
+
+fn err(file: &Path, line: u64, column: usize, message: impl Into<String>) -> DataError {
+    DataError {
+        file: file.to_path_buf(),
+        line,
+        column,
+        message: message.into(),
+    }
+}
+
+/// A loaded dataset: graphs in order of first appearance, and what was skipped.
+#[derive(Debug, Clone, Default)]
+pub struct Dataset {
+    pub graphs: Vec<Graph>,
+    /// Rows the seed's wide format says to skip (empty fields, fewer than two nodes).
+    pub skipped_rows: usize,
+    /// Whether the input had `frame` / `robot` columns (inference echoes them).
+    pub has_frame: bool,
+    pub has_robot: bool,
+}
+
+/// What the reader demands of each row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LabelPolicy {
+    /// Training and evaluation: every row needs a non-empty label.
+    Required,
+    /// Inference: labels may be absent or empty.
+    Optional,
+}
+
+/// Loads a canonical CSV file or a seed wide-format folder, told apart by what the
+/// path is.
+pub fn load(path: &Path, labels: LabelPolicy) -> Result<Dataset> {
+    if path.is_dir() {
+        return load_wide_folder(path);
+    }
+    let file =
+        std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
+    let mut graphs = Vec::new();
+    let mut reader = CanonicalReader::new(file, path, labels)?;
+    // Rows of one graph need not be adjacent in a file: group by key.
+    let mut index: HashMap<(String, u64, String), usize> = HashMap::new();
+    let mut sample_labels: HashMap<String, (Option<String>, u64)> = HashMap::new();
+    while let Some(row) = reader.next_row()? {
+        match sample_labels.get(&row.sample) {
+            Some((label, first_line)) if *label != row.label => {
+                return Err(err(
+                    path,
+                    row.node.line,
+                    reader.label_column(),
+                    format!(
+                        "label {:?} of sample {:?} differs from {:?} on line {first_line}: all rows of a sample share one label",
+                        row.label.as_deref().unwrap_or(""),
+                        row.sample,
+                        label.as_deref().unwrap_or("")
+                    ),
+                )
+                .into());
+            }
+            Some(_) => {}
+            None => {
+                sample_labels.insert(row.sample.clone(), (row.label.clone(), row.node.line));
+            }
+        }
+        let key = (row.sample.clone(), row.frame, row.robot.clone());
+        let slot = *index.entry(key).or_insert_with(|| {
+            graphs.push(Graph {
+                sample: row.sample.clone(),
+                frame: row.frame,
+                robot: row.robot.clone(),
+                label: row.label.clone(),
+                nodes: Vec::new(),
+            });
+            graphs.len() - 1
+        });
+        graphs[slot].nodes.push(row.node);
+    }
+    if graphs.is_empty() {
+        return Err(err(path, 0, 0, "no data rows after the header").into());
+    }
+    Ok(Dataset {
+        graphs,
+        skipped_rows: 0,
+        has_frame: reader.has_frame(),
+        has_robot: reader.has_robot(),
+    })
+}
+
+/// One parsed canonical row.
+#[derive(Debug, Clone)]
+pub struct Row {
+    pub sample: String,
+    pub frame: u64,
+    pub robot: String,
+    pub label: Option<String>,
+    pub node: Node,
+}
+
+/// Column positions of the canonical format, found by name in the header.
+#[derive(Debug, Clone)]
+struct Columns {
+    sample: usize,
+    label: Option<usize>,
+    object: usize,
+    xyz: [usize; 3],
+    frame: Option<usize>,
+    robot: Option<usize>,
+}
+
+/// A streaming reader of canonical rows: memory stays bounded whatever the file size.
+pub struct CanonicalReader<R: Read> {
+    csv: csv::Reader<R>,
+    file: PathBuf,
+    columns: Columns,
+    record: csv::StringRecord,
+    labels_required: bool,
+}
+
+impl<R: Read> CanonicalReader<R> {
+    pub fn new(input: R, file: &Path, labels: LabelPolicy) -> Result<Self, DataError> {
+        let mut csv = csv::ReaderBuilder::new()
+            .has_headers(true)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_reader(input);
+        let header = match csv.headers() {
+            Ok(h) => h.clone(),
+            Err(e) => return Err(csv_error(file, e)),
+        };
+        if header.is_empty() || (header.len() == 1 && header[0].is_empty()) {
+            return Err(err(
+                file,
+                0,
+                0,
+                "the file is empty: expected a header row naming sample,label,object,x,y,z",
+            ));
+        }
+        let find = |name: &str| header.iter().position(|h| h == name);
+        let require = |name: &str| {
+            find(name).ok_or_else(|| {
+                err(
+                    file,
+                    1,
+                    0,
+                    format!(
+                        "missing column `{name}` in the header (found: {}); required: sample, object, x, y, z{}",
+                        header.iter().collect::<Vec<_>>().join(","),
+                        if labels == LabelPolicy::Required { ", label" } else { "" }
+                    ),
+                )
+            })
+        };
+        let columns = Columns {
+            sample: require("sample")?,
+            label: if labels == LabelPolicy::Required {
+                Some(require("label")?)
+            } else {
+                find("label")
+            },
+            object: require("object")?,
+            xyz: [require("x")?, require("y")?, require("z")?],
+            frame: find("frame"),
+            robot: find("robot"),
+        };
+        Ok(Self {
+            csv,
+            file: file.to_path_buf(),
+            columns,
+            record: csv::StringRecord::new(),
+            labels_required: labels == LabelPolicy::Required,
+        })
+    }
+
+    pub fn has_frame(&self) -> bool {
+        self.columns.frame.is_some()
+    }
+
+    pub fn has_robot(&self) -> bool {
+        self.columns.robot.is_some()
+    }
+
+    fn label_column(&self) -> usize {
+        self.columns.label.map_or(0, |c| c + 1)
+    }
+
+    /// The next row, or `None` at the end of the input.
+    pub fn next_row(&mut self) -> Result<Option<Row>, DataError> {
+        match self.csv.read_record(&mut self.record) {
+            Ok(false) => return Ok(None),
+            Ok(true) => {}
+            Err(e) => return Err(csv_error(&self.file, e)),
+        }
+        let line = self.record.position().map_or(0, |p| p.line());
+        let c = &self.columns;
+        let field = |i: usize| self.record.get(i).unwrap_or("");
+        let text = |i: usize, name: &str| -> Result<String, DataError> {
+            let v = field(i);
+            if v.is_empty() {
+                Err(err(
+                    &self.file,
+                    line,
+                    i + 1,
+                    format!("column `{name}` is empty: expected a name"),
+                ))
+            } else {
+                Ok(v.to_string())
+            }
+        };
+        let sample = text(c.sample, "sample")?;
+        let object = text(c.object, "object")?;
+        let label = match c.label {
+            Some(i) if self.labels_required => Some(text(i, "label")?),
+            Some(i) if !field(i).is_empty() => Some(field(i).to_string()),
+            _ => None,
+        };
+        let mut pos = [0f32; 3];
+        for (axis, (&i, name)) in c.xyz.iter().zip(["x", "y", "z"]).enumerate() {
+            let v = field(i);
+            pos[axis] = match v.parse::<f32>() {
+                Ok(x) if x.is_finite() => x,
+                _ => {
+                    return Err(err(
+                        &self.file,
+                        line,
+                        i + 1,
+                        format!("column `{name}`: expected a finite number, found {v:?}"),
+                    ));
+                }
+            };
+        }
+        let frame = match c.frame {
+            Some(i) if !field(i).is_empty() => field(i).parse::<u64>().map_err(|_| {
+                err(
+                    &self.file,
+                    line,
+                    i + 1,
+                    format!(
+                        "column `frame`: expected an integer >= 0, found {:?}",
+                        field(i)
+                    ),
+                )
+            })?,
+            _ => 0,
+        };
+        let robot = match c.robot {
+            Some(i) if !field(i).is_empty() => field(i).to_string(),
+            _ => "0".to_string(),
+        };
+        Ok(Some(Row {
+            sample,
+            frame,
+            robot,
+            label,
+            node: Node { object, pos, line },
+        }))
+    }
+}
+
+fn csv_error(file: &Path, e: csv::Error) -> DataError {
+    let line = e.position().map_or(0, |p| p.line());
+    match e.kind() {
+        csv::ErrorKind::Utf8 { .. } => err(file, line, 0, "invalid UTF-8: expected UTF-8 text"),
+        csv::ErrorKind::Io(io) => err(file, line, 0, format!("read error: {io}")),
+        _ => err(file, line, 0, format!("malformed CSV: {e}")),
+    }
+}
+
+/// The seed repository's default id-to-name map (its `names.json`).
+pub const SEED_ID_MAP: [&str; 11] = [
+    "face",
+    "tvmonitor",
+    "laptop",
+    "mouse",
+    "keyboard",
+    "book",
+    "banana",
+    "apple",
+    "orange",
+    "pizza",
+    "cup",
+];
+
+/// Reads a folder of `pattern*.csv` files (one activity each, no header, rows of
+/// `timestamp, id, x, y, z, id, x, y, z, ...`), with optional `state.csv` (activity
+/// names in pattern order) and one optional `*.json` id-to-name map.
+pub fn load_wide_folder(dir: &Path) -> Result<Dataset> {
+    let mut patterns: Vec<(u64, PathBuf)> = Vec::new();
+    let mut maps: Vec<PathBuf> = Vec::new();
+    for entry in
+        std::fs::read_dir(dir).with_context(|| format!("cannot read folder {}", dir.display()))?
+    {
+        let path = entry?.path();
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if let Some(rest) = name
+            .strip_prefix("pattern")
+            .and_then(|r| r.strip_suffix(".csv"))
+        {
+            let digits = rest.trim_start_matches('_');
+            if let Ok(n) = digits.parse::<u64>() {
+                patterns.push((n, path));
+            }
+        } else if name.ends_with(".json") {
+            maps.push(path);
+        }
+    }
+    if patterns.is_empty() {
+        return Err(err(
+            dir,
+            0,
+            0,
+            "no pattern*.csv files: expected a canonical CSV file or a folder in the seed's wide format",
+        )
+        .into());
+    }
+    patterns.sort();
+    let names = match maps.as_slice() {
+        [] => SEED_ID_MAP
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (i as u64, s.to_string()))
+            .collect(),
+        [one] => read_id_map(one)?,
+        many => {
+            return Err(err(
+                dir,
+                0,
+                0,
+                format!(
+                    "{} id-to-name JSON files ({}): expected at most one",
+                    many.len(),
+                    many.iter()
+                        .map(|p| p.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            )
+            .into());
+        }
+    };
+    let states = read_states(&dir.join("state.csv"))?;
+    if let Some(states) = &states
+        && states.len() < patterns.len()
+    {
+        return Err(err(
+            &dir.join("state.csv"),
+            0,
+            0,
+            format!(
+                "{} activity names for {} pattern files: expected one per pattern, in pattern order",
+                states.len(),
+                patterns.len()
+            ),
+        )
+        .into());
+    }
+    let mut data = Dataset::default();
+    for (order, (_, path)) in patterns.iter().enumerate() {
+        let stem = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("pattern")
+            .to_string();
+        let label = states.as_ref().map_or(stem.clone(), |s| s[order].clone());
+        read_wide_file(path, &stem, &label, &names, &mut data)?;
+    }
+    if data.graphs.is_empty() {
+        return Err(err(
+            dir,
+            0,
+            0,
+            format!("no usable rows ({} skipped)", data.skipped_rows),
+        )
+        .into());
+    }
+    Ok(data)
+}
+
+fn read_id_map(path: &Path) -> Result<HashMap<u64, String>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let raw: HashMap<String, String> = serde_json::from_str(&text).map_err(|e| {
+        err(
+            path,
+            e.line() as u64,
+            e.column(),
+            format!("expected a JSON object of id -> name strings: {e}"),
+        )
+    })?;
+    raw.into_iter()
+        .map(|(k, v)| {
+            k.trim()
+                .parse::<u64>()
+                .map(|id| (id, v))
+                .map_err(|_| err(path, 0, 0, format!("key {k:?}: expected an integer id")).into())
+        })
+        .collect()
+}
+
+fn read_states(path: &Path) -> Result<Option<Vec<String>>> {
+    if !path.exists() {
+        return Ok(None);
+    }
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines().map(str::trim);
+    if lines.next() != Some("state") {
+        return Err(err(path, 1, 1, "expected the header `state`").into());
+    }
+    Ok(Some(
+        lines
+            .filter(|l| !l.is_empty())
+            .map(str::to_string)
+            .collect(),
+    ))
+}
+
+fn read_wide_file(
+    path: &Path,
+    stem: &str,
+    label: &str,
+    names: &HashMap<u64, String>,
+    data: &mut Dataset,
+) -> Result<()> {
+    let mut csv = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_path(path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    let mut record = csv::StringRecord::new();
+    let mut rows = 0usize;
+    loop {
+        match csv.read_record(&mut record) {
+            Ok(false) => break,
+            Ok(true) => {}
+            Err(e) => return Err(csv_error(path, e).into()),
+        }
+        rows += 1;
+        let line = record.position().map_or(0, |p| p.line());
+        // Trailing commas leave empty fields at the end; they carry nothing.
+        let mut fields: Vec<&str> = record.iter().collect();
+        while fields.last() == Some(&"") && fields.len() > 1 {
+            fields.pop();
+        }
+        if (fields.len().saturating_sub(1)) % 4 != 0 || fields.len() < 2 {
+            return Err(err(
+                path,
+                line,
+                fields.len(),
+                format!(
+                    "ragged row: {} fields; expected a timestamp then groups of 4 (id, x, y, z)",
+                    fields.len()
+                ),
+            )
+            .into());
+        }
+        if fields.iter().any(|f| f.is_empty()) {
+            data.skipped_rows += 1;
+            continue;
+        }
+        let mut nodes = Vec::new();
+        for (g, group) in fields[1..].chunks(4).enumerate() {
+            let col = 2 + g * 4;
+            let id = group[0]
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.fract() == 0.0 && *v >= 0.0)
+                .ok_or_else(|| {
+                    err(
+                        path,
+                        line,
+                        col,
+                        format!("expected an integer object id, found {:?}", group[0]),
+                    )
+                })?;
+            let object = names.get(&(id as u64)).ok_or_else(|| {
+                err(
+                    path,
+                    line,
+                    col,
+                    format!("object id {id} is not in the id-to-name map"),
+                )
+            })?;
+            let mut pos = [0f32; 3];
+            for a in 0..3 {
+                pos[a] = group[1 + a]
+                    .parse::<f32>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .ok_or_else(|| {
+                        err(
+                            path,
+                            line,
+                            col + 1 + a,
+                            format!("expected a finite number, found {:?}", group[1 + a]),
+                        )
+                    })?;
+            }
+            nodes.push(Node {
+                object: object.clone(),
+                pos,
+                line,
+            });
+        }
+        if nodes.len() < 2 {
+            data.skipped_rows += 1;
+            continue;
+        }
+        data.graphs.push(Graph {
+            sample: format!("{stem}:{line}"),
+            frame: 0,
+            robot: "0".into(),
+            label: Some(label.to_string()),
+            nodes,
+        });
+    }
+    if rows == 0 {
+        return Err(err(
+            path,
+            0,
+            0,
+            "the file is empty: expected rows of timestamp, id, x, y, z, ...",
+        )
+        .into());
+    }
+    Ok(())
+}
+
+/// Writes graphs as canonical CSV (used by `synth`).
+pub fn write_canonical<W: std::io::Write>(out: W, graphs: &[Graph]) -> Result<()> {
+    let mut w = csv::Writer::from_writer(out);
+    w.write_record(["sample", "label", "object", "x", "y", "z"])?;
+    for g in graphs {
+        for n in &g.nodes {
+            w.write_record([
+                g.sample.as_str(),
+                g.label.as_deref().unwrap_or(""),
+                n.object.as_str(),
+                &format!("{:.4}", n.pos[0]),
+                &format!("{:.4}", n.pos[1]),
+                &format!("{:.4}", n.pos[2]),
+            ])?;
+        }
+    }
+    w.flush()?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn read(text: &str, labels: LabelPolicy) -> Result<Dataset> {
+        let dir = crate::testutil::tempdir();
+        let path = dir.path().join("d.csv");
+        std::fs::write(&path, text).unwrap();
+        load(&path, labels)
+    }
+
+    fn error_of(text: &str) -> DataError {
+        read(text, LabelPolicy::Required)
+            .unwrap_err()
+            .downcast::<DataError>()
+            .unwrap()
+    }
+
+    #[test]
+    fn groups_rows_by_sample_frame_robot_in_any_order() {
+        let d = read(
+            "object,sample,label,x,y,z,frame\nface,a,eat,0,0,1,0\nface,b,read,0,0,1,0\ncup,a,eat,1,0,1,0\nface,a,eat,0,0,1,1\n",
+            LabelPolicy::Required,
+        )
+        .unwrap();
+        assert_eq!(d.graphs.len(), 3);
+        assert_eq!(d.graphs[0].nodes.len(), 2);
+        assert_eq!(d.graphs[0].nodes[1].object, "cup");
+        assert_eq!(d.graphs[2].frame, 1);
+        assert_eq!(d.graphs[0].nodes[1].line, 4);
+    }
+
+    #[test]
+    fn utf8_labels_and_objects() {
+        let d = read(
+            "sample,label,object,x,y,z\ns,読書,本,0,0,1\ns,読書,顔,0,1,1\n",
+            LabelPolicy::Required,
+        )
+        .unwrap();
+        assert_eq!(d.graphs[0].label.as_deref(), Some("読書"));
+        assert_eq!(d.graphs[0].nodes[0].object, "本");
+    }
+
+    #[test]
+    fn bad_coordinate_points_at_line_and_column() {
+        let e = error_of("sample,label,object,x,y,z\ns,a,face,0,0,1\ns,a,cup,0,zz,1\n");
+        assert_eq!((e.line, e.column), (3, 5));
+        assert!(e.message.contains("`y`"), "{e}");
+        let e = error_of("sample,label,object,x,y,z\ns,a,face,0,0,inf\n");
+        assert_eq!((e.line, e.column), (2, 6));
+    }
+
+    #[test]
+    fn missing_column_and_empty_file() {
+        let e = error_of("sample,label,object,x,y\n");
+        assert_eq!(e.line, 1);
+        assert!(e.message.contains("`z`"), "{e}");
+        let e = error_of("");
+        assert!(e.message.contains("empty"), "{e}");
+    }
+
+    #[test]
+    fn label_change_inside_a_sample() {
+        let e = error_of("sample,label,object,x,y,z\ns,a,face,0,0,1\ns,b,cup,0,0,1\n");
+        assert_eq!((e.line, e.column), (3, 2));
+        assert!(e.message.contains("line 2"), "{e}");
+    }
+
+    #[test]
+    fn labels_optional_for_inference() {
+        let d = read("sample,object,x,y,z\ns,face,0,0,1\n", LabelPolicy::Optional).unwrap();
+        assert_eq!(d.graphs[0].label, None);
+    }
+}

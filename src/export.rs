@@ -1,0 +1,116 @@
+//! `hoi export`: the weights under PyTorch Geometric's names and shapes (the seed's
+//! `NNConvNet`: `emb`, `convs.{l}.nn`, `convs.{l}.lin`, `convs.{l}.bias`, `fc{i}`;
+//! Linear weights as [out, in]) in a safetensors file, and a JSON model card.
+//! `docs/export.md` shows how to load them into PyTorch Geometric.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{Result, bail};
+use serde_json::json;
+use sha2::{Digest, Sha256};
+
+use crate::checkpoint::{self, Card};
+use crate::weights::{self, NamedTensor};
+
+/// Renames and transposes checkpoint tensors into PyTorch's layout.
+pub fn to_pytorch(card: &Card, tensors: &[NamedTensor]) -> Result<Vec<NamedTensor>> {
+    let hidden = card.architecture.ecc.edge_hidden.len();
+    let mut out = Vec::new();
+    for t in tensors {
+        let parts: Vec<&str> = t.name.split('.').collect();
+        let (name, transpose) = match parts.as_slice() {
+            ["embedding"] => ("emb.weight".to_string(), false),
+            ["layers", l, "edge_net", i, kind] => {
+                let i: usize = i.parse()?;
+                // A single Linear edge network is `nn` itself; an MLP is a Sequential
+                // with ReLU modules between, so its Linear layers sit at 0, 2, 4, ...
+                let prefix = if hidden == 0 {
+                    format!("convs.{l}.nn")
+                } else {
+                    format!("convs.{l}.nn.{}", 2 * i)
+                };
+                (format!("{prefix}.{kind}"), *kind == "weight")
+            }
+            ["layers", l, "root"] => (format!("convs.{l}.lin.weight"), true),
+            ["layers", l, "bias"] => (format!("convs.{l}.bias"), false),
+            ["head", i, kind] => (
+                format!("fc{}.{kind}", i.parse::<usize>()? + 1),
+                *kind == "weight",
+            ),
+            _ => bail!("no PyTorch name for tensor {:?}", t.name),
+        };
+        out.push(if transpose {
+            transposed(t, name)
+        } else {
+            NamedTensor { name, ..t.clone() }
+        });
+    }
+    Ok(out)
+}
+
+fn transposed(t: &NamedTensor, name: String) -> NamedTensor {
+    let (r, c) = (t.shape[0], t.shape[1]);
+    let mut values = vec![0f32; r * c];
+    for i in 0..r {
+        for j in 0..c {
+            values[j * r + i] = t.values[i * c + j];
+        }
+    }
+    NamedTensor {
+        name,
+        shape: vec![c, r],
+        values,
+    }
+}
+
+pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
+    let ck = checkpoint::load(&checkpoint::path(run, which))?;
+    let card = &ck.card;
+    let tensors = to_pytorch(card, &ck.model)?;
+    let meta = BTreeMap::from([("format".to_string(), "pt".to_string())]);
+    let bytes = weights::to_safetensors(&tensors, meta)?;
+    let sha: String = Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    let a = &card.architecture;
+    let model_card = json!({
+        "format": "hoi-model-card",
+        "format_version": 1,
+        "hoi_version": env!("CARGO_PKG_VERSION"),
+        "model": "ecc",
+        "weights": "model.safetensors",
+        "weights_sha256": sha,
+        "architecture": {
+            "embedding": {"num_embeddings": a.vocabulary_size, "embedding_dim": a.ecc.embedding_dim},
+            "ecc_widths": a.ecc.widths,
+            "edge_network_hidden": a.ecc.edge_hidden,
+            "edge_network_activation": "relu",
+            "aggregation": a.ecc.aggregation,
+            "root_weight": true,
+            "activation": "relu after every ECC layer and every hidden FC layer",
+            "readout": a.ecc.readout,
+            "fc": a.ecc.fc,
+            "classes": a.classes,
+            "dropout": a.ecc.dropout,
+        },
+        "objects": card.objects.names(),
+        "labels": card.labels.names(),
+        "input": {
+            "nodes": "one per detected object; node input = emb(index of the object class in `objects`)",
+            "edges": "every ordered pair (src, dst) with src != dst; messages flow src -> dst",
+            "edge_attr": if card.config.graph.edge_distance { "pos[src] - pos[dst], then |pos[src] - pos[dst]| (metres)" } else { "pos[src] - pos[dst] (metres)" },
+            "edge_dim": a.edge_dim,
+            "output": "logits over `labels`; softmax gives probabilities",
+        },
+        "trained": {"epochs": card.epoch, "best_epoch": card.best_epoch, "seed": card.config.seed},
+        "tensors": tensors.iter().map(|t| (t.name.clone(), t.shape.clone())).collect::<BTreeMap<_, _>>(),
+    });
+    crate::fsutil::write_atomic(&out.join("model.safetensors"), &bytes)?;
+    crate::fsutil::write_atomic(
+        &out.join("model_card.json"),
+        serde_json::to_string_pretty(&model_card)?.as_bytes(),
+    )?;
+    Ok(())
+}

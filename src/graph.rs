@@ -1,0 +1,293 @@
+//! Scene graphs as tensors.
+//!
+//! Every graph is fully connected: each ordered pair of distinct nodes (j → i) is
+//! an edge whose attribute is `pos_j − pos_i` (source minus destination, as
+//! PyTorch Geometric's `edge_attr = pos[src] − pos[dst]`), optionally followed by
+//! the distance. A batch pads graphs to its largest node count and carries masks,
+//! so the network runs as a few large tensor operations with no per-graph loop.
+//! (Dense padding beats index-scatter here: scene graphs are small, 2–10 nodes, so
+//! an N×N block per graph costs less than gathers and scatters over edge lists.)
+
+use std::collections::{BTreeSet, HashMap};
+
+use anyhow::Result;
+use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use crate::data::{DataError, Graph};
+
+/// A sorted list of names (object classes or activity labels) and their indices.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(from = "Vec<String>", into = "Vec<String>")]
+pub struct Vocabulary {
+    names: Vec<String>,
+    index: HashMap<String, usize>,
+}
+
+impl From<Vec<String>> for Vocabulary {
+    fn from(names: Vec<String>) -> Self {
+        let index = names
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (n.clone(), i))
+            .collect();
+        Self { names, index }
+    }
+}
+
+impl From<Vocabulary> for Vec<String> {
+    fn from(v: Vocabulary) -> Self {
+        v.names
+    }
+}
+
+impl Vocabulary {
+    /// The sorted set of names, so that the order does not depend on the file's.
+    pub fn from_names<'a>(names: impl IntoIterator<Item = &'a str>) -> Self {
+        let set: BTreeSet<&str> = names.into_iter().collect();
+        Self::from(set.into_iter().map(str::to_string).collect::<Vec<_>>())
+    }
+
+    pub fn get(&self, name: &str) -> Option<usize> {
+        self.index.get(name).copied()
+    }
+
+    pub fn name(&self, i: usize) -> &str {
+        &self.names[i]
+    }
+
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+
+    pub fn len(&self) -> usize {
+        self.names.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.names.is_empty()
+    }
+}
+
+/// A graph with its names resolved to indices, ready to batch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EncodedGraph {
+    pub classes: Vec<u32>,
+    pub pos: Vec<[f32; 3]>,
+    pub label: Option<usize>,
+}
+
+/// How graphs are encoded: the vocabularies and the limits.
+#[derive(Debug, Clone)]
+pub struct Encoder<'a> {
+    pub objects: &'a Vocabulary,
+    pub labels: &'a Vocabulary,
+    pub min_nodes: usize,
+    pub max_nodes: usize,
+    /// A training class that unknown objects map to, if the config allows it.
+    pub unknown_object: Option<usize>,
+}
+
+impl Encoder<'_> {
+    /// Resolves names; `file` is used for error messages only.
+    pub fn encode(&self, g: &Graph, file: &std::path::Path) -> Result<EncodedGraph, DataError> {
+        let fail = |line, message: String| DataError {
+            file: file.to_path_buf(),
+            line,
+            column: 0,
+            message,
+        };
+        if g.nodes.len() < self.min_nodes {
+            return Err(fail(
+                g.line(),
+                format!(
+                    "graph (sample {:?}, frame {}, robot {:?}) has {} node(s): the model needs at least {} (data.min_nodes)",
+                    g.sample,
+                    g.frame,
+                    g.robot,
+                    g.nodes.len(),
+                    self.min_nodes
+                ),
+            ));
+        }
+        if g.nodes.len() > self.max_nodes {
+            return Err(fail(
+                g.line(),
+                format!(
+                    "graph (sample {:?}, frame {}, robot {:?}) has {} nodes, above the limit of {} (raise data.max_nodes)",
+                    g.sample,
+                    g.frame,
+                    g.robot,
+                    g.nodes.len(),
+                    self.max_nodes
+                ),
+            ));
+        }
+        let mut classes = Vec::with_capacity(g.nodes.len());
+        for n in &g.nodes {
+            let c = self.objects.get(&n.object).or(self.unknown_object).ok_or_else(|| {
+                fail(
+                    n.line,
+                    format!(
+                        "unknown object class {:?}: the model knows {} (set data.unknown_object to map unknowns)",
+                        n.object,
+                        self.objects.names().join(", ")
+                    ),
+                )
+            })?;
+            classes.push(c as u32);
+        }
+        let label = match &g.label {
+            Some(l) => Some(self.labels.get(l).ok_or_else(|| {
+                fail(
+                    g.line(),
+                    format!(
+                        "unknown label {:?}: the model knows {}",
+                        l,
+                        self.labels.names().join(", ")
+                    ),
+                )
+            })?),
+            None => None,
+        };
+        Ok(EncodedGraph {
+            classes,
+            pos: g.nodes.iter().map(|n| n.pos).collect(),
+            label,
+        })
+    }
+}
+
+/// Number of edge attributes: the relative position, plus the distance if asked.
+pub fn edge_dim(edge_distance: bool) -> usize {
+    3 + usize::from(edge_distance)
+}
+
+/// A padded batch of graphs on a device.
+///
+/// Shapes use B = graphs, N = nodes of the largest graph, K = edge attributes.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    pub graphs: usize,
+    pub nodes: usize,
+    pub edge_dim: usize,
+    /// [B·N] class index per node slot (0 for padding).
+    pub classes: Tensor<1, Int>,
+    /// [B, N, N, K+1]: attributes of edge j → i at [b, i, j], and a last channel of
+    /// 1; all zero where the edge does not exist (i = j, or a padded node). The
+    /// constant channel carries the edge network's bias through the same matmul.
+    pub edges: Tensor<4>,
+    /// [B, N, N] true where edge j → i exists.
+    pub edge_mask: Tensor<3, Bool>,
+    /// [B, N, 1] 1 / in-degree (0 for padding and isolated nodes).
+    pub inv_degree: Tensor<3>,
+    /// [B, N, 1] true for padded node slots.
+    pub padding: Tensor<3, Bool>,
+    /// [B, N, 1] node count per graph, as float, for mean readout.
+    pub node_count: Tensor<2>,
+    /// [B] class targets, when every graph has a label.
+    pub targets: Option<Tensor<1, Int>>,
+}
+
+impl Batch {
+    pub fn new(graphs: &[&EncodedGraph], edge_distance: bool, device: &Device) -> Self {
+        let b = graphs.len();
+        let n = graphs
+            .iter()
+            .map(|g| g.classes.len())
+            .max()
+            .unwrap_or(1)
+            .max(1);
+        let k = edge_dim(edge_distance);
+        let mut classes = vec![0i64; b * n];
+        let mut edges = vec![0f32; b * n * n * (k + 1)];
+        let mut edge_mask = vec![false; b * n * n];
+        let mut inv_degree = vec![0f32; b * n];
+        let mut padding = vec![true; b * n];
+        let mut count = vec![0f32; b];
+        for (gi, g) in graphs.iter().enumerate() {
+            let m = g.classes.len();
+            count[gi] = m as f32;
+            for i in 0..m {
+                classes[gi * n + i] = i64::from(g.classes[i]);
+                padding[gi * n + i] = false;
+                inv_degree[gi * n + i] = if m > 1 { 1.0 / (m - 1) as f32 } else { 0.0 };
+                for j in 0..m {
+                    if i == j {
+                        continue;
+                    }
+                    edge_mask[(gi * n + i) * n + j] = true;
+                    let base = ((gi * n + i) * n + j) * (k + 1);
+                    let d = [
+                        g.pos[j][0] - g.pos[i][0],
+                        g.pos[j][1] - g.pos[i][1],
+                        g.pos[j][2] - g.pos[i][2],
+                    ];
+                    edges[base..base + 3].copy_from_slice(&d);
+                    if edge_distance {
+                        edges[base + 3] = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                    }
+                    edges[base + k] = 1.0;
+                }
+            }
+        }
+        let targets = graphs
+            .iter()
+            .map(|g| g.label.map(|l| l as i64))
+            .collect::<Option<Vec<_>>>()
+            .map(|t| Tensor::from_data(TensorData::new(t, [b]), device));
+        Self {
+            graphs: b,
+            nodes: n,
+            edge_dim: k,
+            classes: Tensor::from_data(TensorData::new(classes, [b * n]), device),
+            edges: Tensor::from_data(TensorData::new(edges, [b, n, n, k + 1]), device),
+            edge_mask: Tensor::from_data(TensorData::new(edge_mask, [b, n, n]), device),
+            inv_degree: Tensor::from_data(TensorData::new(inv_degree, [b, n, 1]), device),
+            padding: Tensor::from_data(TensorData::new(padding, [b, n, 1]), device),
+            node_count: Tensor::from_data(TensorData::new(count, [b, 1]), device),
+            targets,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn g(classes: &[u32], pos: &[[f32; 3]]) -> EncodedGraph {
+        EncodedGraph {
+            classes: classes.to_vec(),
+            pos: pos.to_vec(),
+            label: Some(0),
+        }
+    }
+
+    #[test]
+    fn vocabulary_is_sorted_and_deduplicated() {
+        let v = Vocabulary::from_names(["laptop", "face", "book", "face"]);
+        assert_eq!(v.names(), ["book", "face", "laptop"]);
+        assert_eq!(v.get("face"), Some(1));
+        assert_eq!(v.get("cup"), None);
+    }
+
+    #[test]
+    fn batch_pads_and_masks() {
+        let device = Device::flex();
+        let a = g(&[1, 2], &[[0.0, 0.0, 1.0], [1.0, 2.0, 3.0]]);
+        let b = g(&[0, 1, 2], &[[0.0; 3], [0.0; 3], [0.0; 3]]);
+        let batch = Batch::new(&[&a, &b], true, &device);
+        assert_eq!((batch.graphs, batch.nodes, batch.edge_dim), (2, 3, 4));
+        let edges = batch.edges.into_data().try_to_vec::<f32>().unwrap();
+        // Graph 0, edge 1 -> 0 (i = 0, j = 1): pos_1 - pos_0, distance, constant.
+        let at = |b: usize, i: usize, j: usize| &edges[((b * 3 + i) * 3 + j) * 5..][..5];
+        assert_eq!(at(0, 0, 1), &[1.0, 2.0, 2.0, 3.0, 1.0]);
+        assert_eq!(at(0, 1, 0), &[-1.0, -2.0, -2.0, 3.0, 1.0]);
+        assert_eq!(at(0, 0, 0), &[0.0; 5]);
+        assert_eq!(at(0, 0, 2), &[0.0; 5], "padded source");
+        let inv = batch.inv_degree.into_data().try_to_vec::<f32>().unwrap();
+        assert_eq!(inv, vec![1.0, 1.0, 0.0, 0.5, 0.5, 0.5]);
+        let pad = batch.padding.into_data().try_to_vec::<bool>().unwrap();
+        assert_eq!(pad, vec![false, false, true, false, false, false]);
+    }
+}

@@ -1,0 +1,215 @@
+//! `hoi infer`: one line per graph with the predicted label and every class
+//! probability. From a file, graphs are grouped by (sample, frame, robot) and
+//! predicted in batches; from standard input, rows are read as they arrive and a
+//! graph is answered as soon as it is complete, that is when the first row of the
+//! next graph (or the end of input) arrives, and the line is flushed at once.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use burn::tensor::Device;
+
+use crate::checkpoint::{self, Checkpoint};
+use crate::data::{self, CanonicalReader, Graph, LabelPolicy};
+use crate::eval;
+use crate::graph::{EncodedGraph, Encoder};
+use crate::model::EccNet;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Format {
+    Csv,
+    Jsonl,
+}
+
+/// A trained model ready to answer.
+pub struct Predictor {
+    pub checkpoint: Checkpoint,
+    net: EccNet,
+    device: Device,
+    unknown_object: Option<usize>,
+}
+
+impl Predictor {
+    pub fn load(run: &Path, which: &str, device: Device) -> Result<Self> {
+        let checkpoint = checkpoint::load(&checkpoint::path(run, which))?;
+        let net = checkpoint.network(&device)?;
+        let card = &checkpoint.card;
+        let unknown_object =
+            match &card.config.data.unknown_object {
+                Some(name) => Some(card.objects.get(name).with_context(|| {
+                    format!("data.unknown_object = {name:?} is not a known class")
+                })?),
+                None => None,
+            };
+        Ok(Self {
+            checkpoint,
+            net,
+            device,
+            unknown_object,
+        })
+    }
+
+    pub fn encoder(&self) -> Encoder<'_> {
+        let card = &self.checkpoint.card;
+        Encoder {
+            objects: &card.objects,
+            labels: &card.labels,
+            min_nodes: card.config.data.min_nodes,
+            max_nodes: card.config.data.max_nodes,
+            unknown_object: self.unknown_object,
+        }
+    }
+
+    pub fn predict(&self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
+        eval::predict(
+            &self.net,
+            graphs,
+            self.checkpoint.card.config.graph.edge_distance,
+            &self.device,
+        )
+    }
+}
+
+pub struct InferOptions {
+    pub run: PathBuf,
+    pub input: PathBuf,
+    pub format: Format,
+    pub checkpoint: String,
+}
+
+pub fn run(opts: &InferOptions, device: Device, out: &mut dyn Write) -> Result<()> {
+    let predictor = Predictor::load(&opts.run, &opts.checkpoint, device)?;
+    let labels: Vec<String> = predictor.checkpoint.card.labels.names().to_vec();
+    if opts.input.as_os_str() == "-" {
+        let stdin = std::io::stdin().lock();
+        let file = PathBuf::from("<stdin>");
+        let mut reader = CanonicalReader::new(stdin, &file, LabelPolicy::Optional)?;
+        let writer = LineWriter::new(opts.format, &labels, reader.has_frame(), reader.has_robot());
+        writer.header(out)?;
+        let mut current: Option<Graph> = None;
+        loop {
+            let row = reader.next_row()?;
+            let same = match (&current, &row) {
+                (Some(g), Some(r)) => {
+                    g.sample == r.sample && g.frame == r.frame && g.robot == r.robot
+                }
+                _ => false,
+            };
+            if !same && let Some(g) = current.take() {
+                let encoded = predictor.encoder().encode(&g, &file)?;
+                let p = predictor.predict(std::slice::from_ref(&encoded));
+                writer.line(out, &g, &p[0])?;
+                out.flush()?;
+            }
+            let Some(r) = row else { break };
+            match &mut current {
+                Some(g) => g.nodes.push(r.node),
+                None => {
+                    current = Some(Graph {
+                        sample: r.sample,
+                        frame: r.frame,
+                        robot: r.robot,
+                        label: r.label,
+                        nodes: vec![r.node],
+                    })
+                }
+            }
+        }
+    } else {
+        let dataset = data::load(&opts.input, LabelPolicy::Optional)?;
+        let encoder = predictor.encoder();
+        let encoded = dataset
+            .graphs
+            .iter()
+            .map(|g| encoder.encode(g, &opts.input))
+            .collect::<Result<Vec<_>, _>>()?;
+        let probs = predictor.predict(&encoded);
+        let writer = LineWriter::new(opts.format, &labels, dataset.has_frame, dataset.has_robot);
+        writer.header(out)?;
+        for (g, p) in dataset.graphs.iter().zip(&probs) {
+            writer.line(out, g, p)?;
+        }
+        out.flush()?;
+    }
+    Ok(())
+}
+
+struct LineWriter<'a> {
+    format: Format,
+    labels: &'a [String],
+    frame: bool,
+    robot: bool,
+}
+
+impl<'a> LineWriter<'a> {
+    fn new(format: Format, labels: &'a [String], frame: bool, robot: bool) -> Self {
+        Self {
+            format,
+            labels,
+            frame,
+            robot,
+        }
+    }
+
+    fn header(&self, out: &mut dyn Write) -> Result<()> {
+        if self.format == Format::Csv {
+            let mut cols = vec!["sample".to_string()];
+            if self.frame {
+                cols.push("frame".into());
+            }
+            if self.robot {
+                cols.push("robot".into());
+            }
+            cols.push("label".into());
+            cols.extend(self.labels.iter().map(|l| format!("p_{l}")));
+            csv_line(out, &cols)?;
+        }
+        Ok(())
+    }
+
+    fn line(&self, out: &mut dyn Write, g: &Graph, p: &[f32]) -> Result<()> {
+        let label = &self.labels[eval::argmax(p)];
+        match self.format {
+            Format::Csv => {
+                let mut cols = vec![g.sample.clone()];
+                if self.frame {
+                    cols.push(g.frame.to_string());
+                }
+                if self.robot {
+                    cols.push(g.robot.clone());
+                }
+                cols.push(label.clone());
+                cols.extend(p.iter().map(|v| format!("{v:.6}")));
+                csv_line(out, &cols)
+            }
+            Format::Jsonl => {
+                let mut obj = serde_json::Map::new();
+                obj.insert("sample".into(), g.sample.clone().into());
+                if self.frame {
+                    obj.insert("frame".into(), g.frame.into());
+                }
+                if self.robot {
+                    obj.insert("robot".into(), g.robot.clone().into());
+                }
+                obj.insert("label".into(), label.clone().into());
+                let probs: serde_json::Map<String, serde_json::Value> = self
+                    .labels
+                    .iter()
+                    .zip(p)
+                    .map(|(l, v)| (l.clone(), f64::from(*v).into()))
+                    .collect();
+                obj.insert("probabilities".into(), probs.into());
+                writeln!(out, "{}", serde_json::Value::Object(obj))?;
+                Ok(())
+            }
+        }
+    }
+}
+
+fn csv_line(out: &mut dyn Write, cols: &[String]) -> Result<()> {
+    let mut w = csv::WriterBuilder::new().from_writer(Vec::new());
+    w.write_record(cols)?;
+    out.write_all(&w.into_inner()?)?;
+    Ok(())
+}

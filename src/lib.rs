@@ -1,0 +1,41 @@
+//! hoi: recognise what a person is doing from where things are.
+//!
+//! Positional observations (a face and the objects around it, as 3-D points)
+//! become scene graphs, and graph neural networks classify them.
+//!
+//! | module | concept |
+//! |---|---|
+//! | [`data`] | the positional CSV contract and the seed's wide format |
+//! | [`graph`] | vocabularies, encoding, padded batches |
+//! | [`model`] | the edge-conditioned convolution network |
+//! | [`optim`] | Adam with path-keyed state |
+//! | [`train`] | splits, the training loop, run directories |
+//! | [`eval`] | prediction and the classification report |
+//! | [`infer`] | answering graphs from files or a stream |
+//! | [`export`] | PyTorch-named weights and a model card |
+//! | [`checkpoint`], [`weights`] | safetensors checkpoints with a card and checksum |
+//! | [`synth`] | generated datasets |
+//! | [`bench`] | speed measurements |
+//! | [`device`] | backend selection |
+#![forbid(unsafe_code)]
+
+pub mod bench;
+pub mod checkpoint;
+pub mod cli;
+pub mod config;
+pub mod data;
+pub mod device;
+pub mod eval;
+pub mod export;
+pub mod fsutil;
+pub mod graph;
+pub mod infer;
+pub mod model;
+pub mod optim;
+pub mod plot;
+pub mod synth;
+pub mod train;
+pub mod weights;
+
+#[cfg(test)]
+mod testutil;

@@ -1,0 +1,440 @@
+//! The edge-conditioned convolution network (Simonovsky & Komodakis, 2017), as the
+//! homecare seed uses it:
+//!
+//! ```text
+//! x_i' = ReLU( W_root·x_i + AGG_{j → i} Θ(L_ji)·x_j + b )
+//! ```
+//!
+//! where Θ is an edge network that turns the edge attribute L_ji into an in×out
+//! matrix. The model is backend-agnostic: the `Device` its tensors live on decides.
+//!
+//! **Fast path.** When Θ is one Linear layer, Θ(L)·x = Σ_k L_k·(A_k·x) + B·x, so no
+//! per-edge matrix has to exist: one matmul computes X·[A_1 … A_K | B | W_root]
+//! for every node, and one batched matmul with the [B, N, N·(K+1)] edge tensor
+//! aggregates. With a class-embedding input, layer 1's node transform is applied
+//! to the |vocabulary|-row embedding table and then gathered.
+//!
+//! **Exact path.** An MLP edge network (or `exact = true`) materialises Θ(L_ji) for
+//! every edge, as PyTorch Geometric's `NNConv` does. Tests hold the two paths equal.
+
+use burn::module::{Module, Param};
+use burn::nn::{Dropout, DropoutConfig, Linear};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{Aggregation, EccConfig, Readout};
+use crate::graph::Batch;
+
+/// Everything needed to rebuild the network's shape (saved with every checkpoint).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Architecture {
+    pub vocabulary_size: usize,
+    pub classes: usize,
+    pub edge_dim: usize,
+    pub ecc: EccConfig,
+}
+
+#[derive(Module, Debug)]
+pub struct EccLayer {
+    /// Hidden layers (ReLU between), then the layer producing in·out values.
+    pub edge_net: Vec<Linear>,
+    /// [in, out]
+    pub root: Param<Tensor<2>>,
+    /// [out]
+    pub bias: Param<Tensor<1>>,
+    #[module(skip)]
+    pub in_dim: usize,
+    #[module(skip)]
+    pub out_dim: usize,
+    #[module(skip)]
+    pub aggregation: Aggregation,
+}
+
+/// A layer's input: either node features, or an embedding table and the class of
+/// each node slot (layer 1, so that its transform runs on |vocabulary| rows).
+pub enum NodeInput {
+    Features(Tensor<2>),
+    Table {
+        table: Tensor<2>,
+        classes: Tensor<1, Int>,
+    },
+}
+
+impl NodeInput {
+    fn features(self) -> Tensor<2> {
+        match self {
+            NodeInput::Features(x) => x,
+            NodeInput::Table { table, classes } => table.select(0, classes),
+        }
+    }
+
+    /// x · w for every node slot.
+    fn transform(self, w: Tensor<2>) -> Tensor<2> {
+        match self {
+            NodeInput::Features(x) => x.matmul(w),
+            NodeInput::Table { table, classes } => table.matmul(w).select(0, classes),
+        }
+    }
+}
+
+impl EccLayer {
+    /// True when the edge network is one Linear layer, so the factorised form applies.
+    pub fn is_linear(&self) -> bool {
+        self.edge_net.len() == 1
+    }
+
+    /// Returns [B·N, out].
+    pub fn forward(&self, input: NodeInput, batch: &Batch, exact: bool) -> Tensor<2> {
+        let (agg, root) = if self.is_linear() && !exact {
+            self.forward_factorised(input, batch)
+        } else {
+            self.forward_exact(input, batch)
+        };
+        relu(agg + root + self.bias.val().unsqueeze_dim(0))
+    }
+
+    fn forward_factorised(&self, input: NodeInput, batch: &Batch) -> (Tensor<2>, Tensor<2>) {
+        let (b, n, k) = (batch.graphs, batch.nodes, batch.edge_dim);
+        let (din, dout) = (self.in_dim, self.out_dim);
+        let lin = &self.edge_net[0];
+        // PyG's Θ(L) = (W L + c).view(in, out): W is [K, in·out] here (burn's row
+        // layout), so A_k = W[k].view(in, out) and B = c.view(in, out).
+        let a = lin
+            .weight
+            .val()
+            .reshape([k, din, dout])
+            .swap_dims(0, 1)
+            .reshape([din, k * dout]);
+        let c = lin
+            .bias
+            .as_ref()
+            .expect("edge network has a bias")
+            .val()
+            .reshape([din, dout]);
+        let w = Tensor::cat(vec![a, c, self.root.val()], 1);
+        let y = input.transform(w).reshape([b, n, k + 2, dout]);
+        let messages = y
+            .clone()
+            .narrow(2, 0, k + 1)
+            .reshape([b, n * (k + 1), dout]);
+        let root = y.narrow(2, k + 1, 1).reshape([b * n, dout]);
+        let agg = match self.aggregation {
+            Aggregation::Sum | Aggregation::Mean => {
+                let agg = batch
+                    .edges
+                    .clone()
+                    .reshape([b, n, n * (k + 1)])
+                    .matmul(messages);
+                if self.aggregation == Aggregation::Mean {
+                    agg * batch.inv_degree.clone()
+                } else {
+                    agg
+                }
+            }
+            Aggregation::Max => {
+                // Per-edge messages are needed for a max, but only [B, N, N, out]:
+                // each mixes K+1 vectors, no in×out matrix per edge.
+                let e = batch.edges.clone().reshape([b, n, n, k + 1, 1]);
+                let m = messages.reshape([b, 1, n, k + 1, dout]);
+                let per_edge = (e * m).sum_dim(3).reshape([b, n, n, dout]);
+                masked_max(per_edge, batch)
+            }
+        };
+        (agg.reshape([b * n, dout]), root)
+    }
+
+    fn forward_exact(&self, input: NodeInput, batch: &Batch) -> (Tensor<2>, Tensor<2>) {
+        let (b, n, k) = (batch.graphs, batch.nodes, batch.edge_dim);
+        let (din, dout) = (self.in_dim, self.out_dim);
+        let x = input.features();
+        let mut theta = batch.edges.clone().narrow(3, 0, k).reshape([b * n * n, k]);
+        for (i, lin) in self.edge_net.iter().enumerate() {
+            theta = lin.forward(theta);
+            if i + 1 < self.edge_net.len() {
+                theta = relu(theta);
+            }
+        }
+        let theta = theta.reshape([b * n * n, din, dout]);
+        // x_j for edge j → i sits at [b, i, j].
+        let xj = x
+            .clone()
+            .reshape([b, 1, n, din])
+            .expand([b, n, n, din])
+            .reshape([b * n * n, 1, din]);
+        let per_edge = xj.matmul(theta).reshape([b, n, n, dout]);
+        let mask = batch
+            .edge_mask
+            .clone()
+            .unsqueeze_dim::<4>(3)
+            .expand([b, n, n, dout]);
+        let agg = match self.aggregation {
+            Aggregation::Sum | Aggregation::Mean => {
+                let s = per_edge
+                    .mask_fill(mask.bool_not(), 0.0)
+                    .sum_dim(2)
+                    .reshape([b, n, dout]);
+                if self.aggregation == Aggregation::Mean {
+                    s * batch.inv_degree.clone()
+                } else {
+                    s
+                }
+            }
+            Aggregation::Max => masked_max(per_edge, batch),
+        };
+        (agg.reshape([b * n, dout]), x.matmul(self.root.val()))
+    }
+}
+
+/// Max over existing edges of [B, N(i), N(j), out]; 0 for a node with no edge (as
+/// PyG's scatter-max).
+fn masked_max(per_edge: Tensor<4>, batch: &Batch) -> Tensor<3> {
+    let [b, n, _, dout] = per_edge.dims();
+    let mask = batch
+        .edge_mask
+        .clone()
+        .unsqueeze_dim::<4>(3)
+        .expand([b, n, n, dout]);
+    let max = per_edge
+        .mask_fill(mask.bool_not(), f32::NEG_INFINITY)
+        .max_dim(2)
+        .reshape([b, n, dout]);
+    let isolated = batch
+        .inv_degree
+        .clone()
+        .equal_elem(0.0)
+        .expand([b, n, dout]);
+    max.mask_fill(isolated, 0.0)
+}
+
+#[derive(Module, Debug)]
+pub struct EccNet {
+    /// [vocabulary, embedding_dim]: the learned class embedding (node input).
+    pub embedding: Param<Tensor<2>>,
+    pub layers: Vec<EccLayer>,
+    /// Hidden FC layers then the classifier.
+    pub head: Vec<Linear>,
+    pub dropout: Dropout,
+    #[module(skip)]
+    pub readout: Readout,
+    /// Force the exact (per-edge matrix) path, for tests and checks.
+    #[module(skip)]
+    pub exact: bool,
+}
+
+impl EccNet {
+    /// A network with PyTorch's default initialisation, drawn from `seed` on the
+    /// host so that every backend starts from the same weights.
+    pub fn init(arch: &Architecture, seed: u64, device: &Device) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let e = &arch.ecc;
+        let embedding = param(
+            normal(&mut rng, arch.vocabulary_size * e.embedding_dim),
+            [arch.vocabulary_size, e.embedding_dim],
+            device,
+        );
+        let mut layers = Vec::new();
+        let mut din = e.embedding_dim;
+        for &dout in &e.widths {
+            let mut edge_net = Vec::new();
+            let mut fan_in = arch.edge_dim;
+            for &h in e.edge_hidden.iter().chain(std::iter::once(&(din * dout))) {
+                edge_net.push(linear(&mut rng, fan_in, h, device));
+                fan_in = h;
+            }
+            let bound = 1.0 / (din as f32).sqrt();
+            layers.push(EccLayer {
+                edge_net,
+                root: param(uniform(&mut rng, din * dout, bound), [din, dout], device),
+                bias: param(vec![0.0; dout], [dout], device),
+                in_dim: din,
+                out_dim: dout,
+                aggregation: e.aggregation,
+            });
+            din = dout;
+        }
+        let mut head = Vec::new();
+        for &h in e.fc.iter().chain(std::iter::once(&arch.classes)) {
+            head.push(linear(&mut rng, din, h, device));
+            din = h;
+        }
+        Self {
+            embedding,
+            layers,
+            head,
+            dropout: DropoutConfig::new(e.dropout).init(),
+            readout: e.readout,
+            exact: false,
+        }
+    }
+
+    /// Class logits, [B, classes].
+    pub fn forward(&self, batch: &Batch) -> Tensor<2> {
+        let (b, n) = (batch.graphs, batch.nodes);
+        let mut input = NodeInput::Table {
+            table: self.embedding.val(),
+            classes: batch.classes.clone(),
+        };
+        let mut h = None;
+        for layer in &self.layers {
+            let out = layer.forward(input, batch, self.exact);
+            input = NodeInput::Features(out.clone());
+            h = Some(out);
+        }
+        let h = h.expect("at least one ECC layer");
+        let d = h.dims()[1];
+        let h = h.reshape([b, n, d]);
+        let padding = batch.padding.clone().expand([b, n, d]);
+        let mut x = match self.readout {
+            Readout::Max => h
+                .mask_fill(padding, f32::NEG_INFINITY)
+                .max_dim(1)
+                .reshape([b, d]),
+            Readout::Mean => {
+                h.mask_fill(padding, 0.0).sum_dim(1).reshape([b, d]) / batch.node_count.clone()
+            }
+        };
+        for (i, lin) in self.head.iter().enumerate() {
+            x = lin.forward(self.dropout.forward(x));
+            if i + 1 < self.head.len() {
+                x = relu(x);
+            }
+        }
+        x
+    }
+}
+
+fn param<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) -> Param<Tensor<D>> {
+    Param::from_tensor(Tensor::from_data(TensorData::new(values, shape), device))
+}
+
+/// PyTorch's `nn.Linear` default: weight and bias uniform in ±1/√fan_in.
+fn linear(rng: &mut ChaCha8Rng, din: usize, dout: usize, device: &Device) -> Linear {
+    let bound = 1.0 / (din as f32).sqrt();
+    Linear {
+        weight: param(uniform(rng, din * dout, bound), [din, dout], device),
+        bias: Some(param(uniform(rng, dout, bound), [dout], device)),
+    }
+}
+
+fn uniform(rng: &mut ChaCha8Rng, n: usize, bound: f32) -> Vec<f32> {
+    (0..n).map(|_| rng.random_range(-bound..bound)).collect()
+}
+
+/// Standard normal by Box–Muller (PyTorch's `nn.Embedding` default).
+fn normal(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|_| {
+            let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+            let u2: f64 = rng.random();
+            ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::graph::EncodedGraph;
+
+    fn graphs() -> Vec<EncodedGraph> {
+        vec![
+            EncodedGraph {
+                classes: vec![0, 1, 2],
+                pos: vec![[0.1, -0.2, 1.0], [0.4, 0.3, 0.7], [-0.3, 0.2, 0.9]],
+                label: Some(0),
+            },
+            EncodedGraph {
+                classes: vec![1, 3],
+                pos: vec![[0.0, 0.0, 1.2], [0.2, 0.5, 0.6]],
+                label: Some(1),
+            },
+            EncodedGraph {
+                classes: vec![3, 0, 2, 1],
+                pos: vec![
+                    [0.5, 0.1, 0.8],
+                    [0.1, 0.1, 1.1],
+                    [-0.2, 0.4, 0.5],
+                    [0.0, -0.3, 1.4],
+                ],
+                label: Some(0),
+            },
+        ]
+    }
+
+    fn arch(aggregation: Aggregation, edge_distance: bool) -> Architecture {
+        Architecture {
+            vocabulary_size: 4,
+            classes: 3,
+            edge_dim: crate::graph::edge_dim(edge_distance),
+            ecc: EccConfig {
+                embedding_dim: 6,
+                widths: vec![5, 7],
+                fc: vec![4],
+                aggregation,
+                ..EccConfig::default()
+            },
+        }
+    }
+
+    fn logits(net: &EccNet, graphs: &[&EncodedGraph], edge_distance: bool) -> Vec<f32> {
+        let batch = Batch::new(graphs, edge_distance, &Device::flex());
+        net.forward(&batch).into_data().try_to_vec::<f32>().unwrap()
+    }
+
+    fn assert_close(a: &[f32], b: &[f32], tol: f32) {
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(b) {
+            assert!((x - y).abs() <= tol, "{a:?} vs {b:?}");
+        }
+    }
+
+    #[test]
+    fn fast_path_equals_exact_path() {
+        for agg in [Aggregation::Mean, Aggregation::Sum, Aggregation::Max] {
+            for dist in [false, true] {
+                let mut net = EccNet::init(&arch(agg, dist), 3, &Device::flex());
+                let gs = graphs();
+                let refs: Vec<_> = gs.iter().collect();
+                let fast = logits(&net, &refs, dist);
+                net.exact = true;
+                let exact = logits(&net, &refs, dist);
+                assert_close(&fast, &exact, 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn padding_never_changes_a_prediction() {
+        let net = EccNet::init(&arch(Aggregation::Mean, false), 5, &Device::flex());
+        let gs = graphs();
+        let together = logits(&net, &gs.iter().collect::<Vec<_>>(), false);
+        let alone: Vec<f32> = gs.iter().flat_map(|g| logits(&net, &[g], false)).collect();
+        assert_close(&together, &alone, 1e-5);
+    }
+
+    #[test]
+    fn same_seed_same_weights_other_seed_other_weights() {
+        let a = arch(Aggregation::Mean, false);
+        let gs = graphs();
+        let refs: Vec<_> = gs.iter().collect();
+        let x = logits(&EccNet::init(&a, 1, &Device::flex()), &refs, false);
+        let y = logits(&EccNet::init(&a, 1, &Device::flex()), &refs, false);
+        let z = logits(&EccNet::init(&a, 2, &Device::flex()), &refs, false);
+        assert_eq!(x, y);
+        assert_ne!(x, z);
+    }
+
+    #[test]
+    fn mlp_edge_network_runs() {
+        let mut a = arch(Aggregation::Mean, false);
+        a.ecc.edge_hidden = vec![8];
+        let net = EccNet::init(&a, 0, &Device::flex());
+        let gs = graphs();
+        let out = logits(&net, &gs.iter().collect::<Vec<_>>(), false);
+        assert_eq!(out.len(), 9);
+        assert!(out.iter().all(|v| v.is_finite()));
+    }
+}

@@ -1,0 +1,379 @@
+//! `hoi synth homecare`: scenes after the homecare seed's Table 1.
+//!
+//! Three activities × scenarios A and B; each object is "always used", "sometimes
+//! used" (present half the time) or absent. A person sits facing the robot's
+//! camera (camera frame: x right, y down, z forward, metres); objects in use sit
+//! where that activity puts them relative to the face (a book held up close to
+//! read, a keyboard at arm's length to work, a bowl just below the face to eat).
+//!
+//! So that the object *set* alone does not give the answer, tables also hold idle
+//! objects pushed aside (a plate left on a desk, a closed laptop beside a reader),
+//! the camera misses detections (more often far away), and depth noise grows
+//! with distance: the positions relative to the face decide.
+
+use nalgebra::{Rotation3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::data::{Graph, Node};
+
+/// A box in the person's frame: forward (towards the camera), lateral, down.
+#[derive(Debug, Clone, Copy)]
+struct Place {
+    forward: (f32, f32),
+    lateral: (f32, f32),
+    down: (f32, f32),
+    /// Mirror the lateral offset to either side at random.
+    either_side: bool,
+}
+
+const fn place(
+    forward: (f32, f32),
+    lateral: (f32, f32),
+    down: (f32, f32),
+    either_side: bool,
+) -> Place {
+    Place {
+        forward,
+        lateral,
+        down,
+        either_side,
+    }
+}
+
+/// Pushed aside on the table: present, not in use.
+const ASIDE: Place = place((0.25, 0.70), (0.45, 0.80), (0.35, 0.50), true);
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Use {
+    Always,
+    Sometimes,
+}
+
+struct Scenario {
+    activity: &'static str,
+    objects: &'static [(&'static str, Use, Place)],
+}
+
+const FOOD_CLOSE: Place = place((0.25, 0.40), (-0.20, 0.20), (0.30, 0.45), false);
+
+const SCENARIOS: [Scenario; 6] = [
+    Scenario {
+        activity: "working",
+        // scenario A
+        objects: &[
+            (
+                "laptop",
+                Use::Always,
+                place((0.40, 0.60), (-0.10, 0.10), (0.25, 0.40), false),
+            ),
+            (
+                "tvmonitor",
+                Use::Sometimes,
+                place((0.70, 1.00), (-0.25, 0.25), (-0.05, 0.15), false),
+            ),
+            (
+                "keyboard",
+                Use::Sometimes,
+                place((0.30, 0.45), (-0.10, 0.10), (0.38, 0.48), false),
+            ),
+            (
+                "mouse",
+                Use::Sometimes,
+                place((0.30, 0.45), (0.20, 0.35), (0.40, 0.50), false),
+            ),
+            (
+                "book",
+                Use::Sometimes,
+                place((0.30, 0.50), (0.30, 0.50), (0.38, 0.50), true),
+            ),
+        ],
+    },
+    Scenario {
+        activity: "working",
+        // scenario B
+        objects: &[
+            (
+                "laptop",
+                Use::Always,
+                place((0.40, 0.60), (-0.25, 0.25), (0.25, 0.40), false),
+            ),
+            (
+                "tvmonitor",
+                Use::Always,
+                place((0.70, 1.00), (-0.25, 0.25), (-0.05, 0.15), false),
+            ),
+            (
+                "keyboard",
+                Use::Always,
+                place((0.30, 0.45), (-0.10, 0.10), (0.38, 0.48), false),
+            ),
+            (
+                "mouse",
+                Use::Always,
+                place((0.30, 0.45), (0.20, 0.35), (0.40, 0.50), false),
+            ),
+            (
+                "book",
+                Use::Sometimes,
+                place((0.30, 0.50), (0.30, 0.50), (0.38, 0.50), true),
+            ),
+        ],
+    },
+    Scenario {
+        activity: "eating",
+        // scenario A
+        objects: &[
+            (
+                "laptop",
+                Use::Sometimes,
+                place((0.60, 0.85), (-0.20, 0.20), (0.25, 0.40), false),
+            ),
+            (
+                "tvmonitor",
+                Use::Sometimes,
+                place((1.20, 2.00), (-0.40, 0.40), (-0.10, 0.20), false),
+            ),
+            ("book", Use::Sometimes, ASIDE),
+            ("salad", Use::Always, FOOD_CLOSE),
+            ("sandwich", Use::Sometimes, FOOD_CLOSE),
+            ("soup", Use::Sometimes, FOOD_CLOSE),
+        ],
+    },
+    Scenario {
+        activity: "eating",
+        // scenario B
+        objects: &[
+            (
+                "laptop",
+                Use::Sometimes,
+                place((0.60, 0.85), (-0.20, 0.20), (0.25, 0.40), false),
+            ),
+            (
+                "tvmonitor",
+                Use::Sometimes,
+                place((1.20, 2.00), (-0.40, 0.40), (-0.10, 0.20), false),
+            ),
+            ("book", Use::Sometimes, ASIDE),
+            ("salad", Use::Always, FOOD_CLOSE),
+            ("sandwich", Use::Always, FOOD_CLOSE),
+            ("soup", Use::Always, FOOD_CLOSE),
+        ],
+    },
+    Scenario {
+        activity: "reading",
+        // scenario A
+        objects: &[
+            (
+                "book",
+                Use::Always,
+                place((0.22, 0.35), (-0.10, 0.10), (0.12, 0.28), false),
+            ),
+            (
+                "soup",
+                Use::Sometimes,
+                place((0.30, 0.55), (0.30, 0.55), (0.35, 0.48), true),
+            ),
+        ],
+    },
+    Scenario {
+        activity: "reading",
+        // scenario B
+        objects: &[
+            (
+                "laptop",
+                Use::Always,
+                place((0.45, 0.70), (0.35, 0.60), (0.38, 0.48), true),
+            ),
+            (
+                "keyboard",
+                Use::Sometimes,
+                place((0.40, 0.60), (0.25, 0.50), (0.40, 0.50), true),
+            ),
+            (
+                "mouse",
+                Use::Sometimes,
+                place((0.40, 0.60), (0.40, 0.70), (0.40, 0.50), true),
+            ),
+            (
+                "book",
+                Use::Always,
+                place((0.22, 0.35), (-0.10, 0.10), (0.12, 0.28), false),
+            ),
+        ],
+    },
+];
+
+/// Every class of Table 1; each one a scene does not use may lie idle aside.
+const OBJECTS: [&str; 8] = [
+    "laptop",
+    "tvmonitor",
+    "keyboard",
+    "mouse",
+    "book",
+    "salad",
+    "sandwich",
+    "soup",
+];
+const IDLE_PROBABILITY: f64 = 0.3;
+
+fn uniform(rng: &mut ChaCha8Rng, (lo, hi): (f32, f32)) -> f32 {
+    rng.random_range(lo..=hi)
+}
+
+fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
+    let u1: f32 = rng.random_range(f32::EPSILON..1.0);
+    let u2: f32 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}
+
+/// `per_scenario` graphs for each of the 6 scenarios, deterministic for `seed`.
+pub fn homecare(per_scenario: usize, seed: u64) -> Vec<Graph> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::with_capacity(per_scenario * SCENARIOS.len());
+    for scenario in &SCENARIOS {
+        for _ in 0..per_scenario {
+            let mut g = scene(&mut rng, scenario);
+            // A scene where the camera missed every object is not a sample.
+            while g.nodes.len() < 2 {
+                g = scene(&mut rng, scenario);
+            }
+            g.sample = format!("s{:05}", out.len());
+            out.push(g);
+        }
+    }
+    out
+}
+
+fn scene(rng: &mut ChaCha8Rng, scenario: &Scenario) -> Graph {
+    let face = Vector3::new(
+        rng.random_range(-0.35f32..0.35),
+        rng.random_range(-0.35f32..-0.10),
+        rng.random_range(1.10f32..1.80),
+    );
+    // The person faces the camera, turned by up to ±50° about the vertical (y) axis.
+    let yaw = rng.random_range(-50f32..50f32).to_radians();
+    let turn = Rotation3::from_axis_angle(&Vector3::y_axis(), yaw);
+    let forward = turn * Vector3::new(0.0, 0.0, -1.0);
+    let lateral = turn * Vector3::new(1.0, 0.0, 0.0);
+    let down = Vector3::new(0.0, 1.0, 0.0);
+    let reach = rng.random_range(0.85f32..1.15);
+    let mut objects: Vec<(&str, Place)> = scenario
+        .objects
+        .iter()
+        .filter(|(_, u, _)| *u == Use::Always || rng.random_bool(0.5))
+        .map(|(name, _, p)| (*name, *p))
+        .collect();
+    for idle in OBJECTS {
+        if !objects.iter().any(|(o, _)| *o == idle) && rng.random_bool(IDLE_PROBABILITY) {
+            objects.push((idle, ASIDE));
+        }
+    }
+    let mut nodes = vec![observe(rng, "face", face)];
+    for (name, p) in objects {
+        let mut side = uniform(rng, p.lateral);
+        if p.either_side && rng.random_bool(0.5) {
+            side = -side;
+        }
+        let at = face
+            + forward * (uniform(rng, p.forward) * reach)
+            + lateral * side
+            + down * uniform(rng, p.down);
+        // Missed detections grow with distance from the camera.
+        let miss = 0.04 + 0.05 * f64::from((at.z - 1.0).max(0.0));
+        if rng.random_bool(miss.min(0.5)) {
+            continue;
+        }
+        nodes.push(observe(rng, name, at));
+    }
+    Graph {
+        sample: String::new(),
+        frame: 0,
+        robot: "0".into(),
+        label: Some(scenario.activity.to_string()),
+        nodes: nodes
+            .into_iter()
+            .map(|(object, pos)| Node {
+                object,
+                pos,
+                line: 0,
+            })
+            .collect(),
+    }
+}
+
+/// A detection: depth noise grows with distance.
+fn observe(rng: &mut ChaCha8Rng, name: &str, at: Vector3<f32>) -> (String, [f32; 3]) {
+    let sigma = 0.01 + 0.015 * at.z.max(0.0);
+    let noisy = at + Vector3::new(gaussian(rng), gaussian(rng), gaussian(rng)) * sigma;
+    (name.to_string(), [noisy.x, noisy.y, noisy.z])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn deterministic_for_a_seed() {
+        assert_eq!(homecare(20, 3), homecare(20, 3));
+        assert_ne!(homecare(20, 3), homecare(20, 4));
+    }
+
+    #[test]
+    fn follows_table_one() {
+        let gs = homecare(200, 1);
+        assert_eq!(gs.len(), 1200);
+        let has = |g: &Graph, o: &str| g.nodes.iter().any(|n| n.object == o);
+        for g in &gs {
+            assert_eq!(g.nodes[0].object, "face");
+            assert!(g.nodes.len() >= 2);
+        }
+        // "Always used": salad in eating (graphs 400..800), book in reading (800..),
+        // missing only when the camera missed it.
+        let share = |r: std::ops::Range<usize>, o: &str| {
+            gs[r.clone()].iter().filter(|g| has(g, o)).count() as f64 / r.len() as f64
+        };
+        assert!(share(400..800, "salad") > 0.85);
+        assert!(share(800..1200, "book") > 0.85);
+        // Idle food lies on working desks too, so food alone does not say "eating".
+        assert!(share(0..400, "salad") > 0.2);
+    }
+
+    /// The object set alone must not solve the task: a classifier that knows only
+    /// which objects are present (the majority label of each set) stays far below
+    /// what positions allow.
+    #[test]
+    fn object_set_alone_does_not_solve_it() {
+        use std::collections::{BTreeSet, HashMap};
+        let mut gs = homecare(500, 2);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        rand::seq::SliceRandom::shuffle(gs.as_mut_slice(), &mut rng);
+        let set = |g: &Graph| {
+            g.nodes
+                .iter()
+                .map(|n| n.object.clone())
+                .collect::<BTreeSet<_>>()
+        };
+        let (train, test) = gs.split_at(2000);
+        let mut votes: HashMap<BTreeSet<String>, HashMap<String, usize>> = HashMap::new();
+        for g in train {
+            *votes
+                .entry(set(g))
+                .or_default()
+                .entry(g.label.clone().unwrap())
+                .or_default() += 1;
+        }
+        let hits = test
+            .iter()
+            .filter(|g| {
+                let guess = votes
+                    .get(&set(g))
+                    .and_then(|v| v.iter().max_by_key(|(_, n)| **n))
+                    .map(|(l, _)| l.clone());
+                guess == g.label
+            })
+            .count();
+        let acc = hits as f64 / test.len() as f64;
+        assert!(acc < 0.85, "object-set-only accuracy {acc}");
+    }
+}

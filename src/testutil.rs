@@ -1,0 +1,29 @@
+//! A temporary directory removed on drop, for unit tests (std only: the tests
+//! build with exactly the features of the binary, so CI compiles burn once).
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+pub(crate) struct TempDir(PathBuf);
+
+static NEXT: AtomicUsize = AtomicUsize::new(0);
+
+pub(crate) fn tempdir() -> TempDir {
+    let n = NEXT.fetch_add(1, Ordering::Relaxed);
+    let dir = std::env::temp_dir().join(format!("hoi-test-{}-{n}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create a temporary directory");
+    TempDir(dir)
+}
+
+impl TempDir {
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}

@@ -1,0 +1,633 @@
+//! `hoi train`: split, train with Adam, validate, checkpoint, and report on the
+//! test split with the best checkpoint.
+//!
+//! Reproducibility: the split, the initial weights, the per-epoch shuffles and the
+//! dropout masks all derive from the config's seed (and the epoch number), never
+//! from state that a kill could lose. So `--resume` from the `last` checkpoint
+//! replays exactly what the uninterrupted run would have done.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use burn::module::Module;
+use burn::tensor::activation::log_softmax;
+use burn::tensor::{Device, Int, Tensor};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::checkpoint::{self, CardBase, EpochMetrics};
+use crate::config::{Backend, Config};
+use crate::data::{self, Dataset, LabelPolicy};
+use crate::eval::{self, Report};
+use crate::graph::{self, Batch, EncodedGraph, Encoder, Vocabulary};
+use crate::model::{Architecture, EccNet};
+use crate::optim::Adam;
+use crate::{device, fsutil, plot, weights};
+
+/// What the command line asks for.
+#[derive(Debug, Clone, Default)]
+pub struct TrainOptions {
+    pub config: Option<PathBuf>,
+    pub data: Option<PathBuf>,
+    pub test_data: Option<PathBuf>,
+    pub out: Option<PathBuf>,
+    pub epochs: Option<usize>,
+    pub device: Option<Backend>,
+    pub seed: Option<u64>,
+    pub resume: Option<PathBuf>,
+    /// Replace an existing run directory.
+    pub force: bool,
+    /// Print nothing but errors.
+    pub quiet: bool,
+}
+
+/// Where each sample went.
+#[derive(Debug, Clone, Serialize)]
+pub struct SplitSamples {
+    pub train: Vec<String>,
+    pub val: Vec<String>,
+    pub test: Vec<String>,
+}
+
+/// Graph indices per split.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Split {
+    pub train: Vec<usize>,
+    pub val: Vec<usize>,
+    pub test: Vec<usize>,
+}
+
+/// Splits by sample, so that no sample has graphs on two sides. Deterministic for
+/// a seed, independent of everything but the order of first appearance.
+pub fn split_by_sample(
+    graphs: &[data::Graph],
+    test_fraction: f64,
+    val_fraction: f64,
+    seed: u64,
+) -> Split {
+    let mut samples: Vec<&str> = Vec::new();
+    let mut seen = HashMap::new();
+    for g in graphs {
+        seen.entry(g.sample.as_str()).or_insert_with(|| {
+            samples.push(g.sample.as_str());
+        });
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(1);
+    samples.shuffle(&mut rng);
+    let s = samples.len();
+    let n_test = ((s as f64) * test_fraction).round() as usize;
+    let n_val = (((s - n_test) as f64) * val_fraction).round() as usize;
+    let side: HashMap<&str, u8> = samples
+        .iter()
+        .enumerate()
+        .map(|(i, &name)| {
+            (
+                name,
+                if i < n_test {
+                    2
+                } else if i < n_test + n_val {
+                    1
+                } else {
+                    0
+                },
+            )
+        })
+        .collect();
+    let mut split = Split {
+        train: vec![],
+        val: vec![],
+        test: vec![],
+    };
+    for (i, g) in graphs.iter().enumerate() {
+        match side[g.sample.as_str()] {
+            2 => split.test.push(i),
+            1 => split.val.push(i),
+            _ => split.train.push(i),
+        }
+    }
+    split
+}
+
+/// The order of training graphs in `epoch` (0-based).
+fn epoch_order(train: &[usize], seed: u64, epoch: usize, shuffle: bool) -> Vec<usize> {
+    let mut order = train.to_vec();
+    if shuffle {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(1000 + epoch as u64);
+        order.shuffle(&mut rng);
+    }
+    order
+}
+
+/// Mean cross-entropy of logits [B, C] against targets [B].
+pub fn cross_entropy(logits: Tensor<2>, targets: Tensor<1, Int>) -> Tensor<1> {
+    let b = targets.dims()[0];
+    let picked = log_softmax(logits, 1).gather(1, targets.reshape([b, 1]));
+    picked.mean().neg()
+}
+
+/// Everything loaded and checked before a run directory is touched.
+struct Prepared {
+    config: Config,
+    train_file: PathBuf,
+    test_file: Option<PathBuf>,
+    objects: Vocabulary,
+    labels: Vocabulary,
+    graphs: Vec<EncodedGraph>,
+    test_graphs: Vec<EncodedGraph>,
+    split: Split,
+    samples: SplitSamples,
+    skipped_rows: usize,
+}
+
+fn prepare(config: Config) -> Result<Prepared> {
+    let Some(train_file) = config.data.path.clone() else {
+        bail!("no training data: pass --data PATH or set data.path in the config");
+    };
+    let train = data::load(&train_file, LabelPolicy::Required)?;
+    let test = match &config.data.test_path {
+        Some(p) => Some(data::load(p, LabelPolicy::Required)?),
+        None => None,
+    };
+    // The vocabulary and label set come from the training data only.
+    let objects = Vocabulary::from_names(
+        train
+            .graphs
+            .iter()
+            .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
+    );
+    let labels = Vocabulary::from_names(train.graphs.iter().filter_map(|g| g.label.as_deref()));
+    if labels.len() < 2 {
+        bail!(
+            "{}: {} label(s) in the training data; a classifier needs at least 2",
+            train_file.display(),
+            labels.len()
+        );
+    }
+    let unknown_object = match &config.data.unknown_object {
+        Some(name) => Some(objects.get(name).with_context(|| {
+            format!("data.unknown_object = {name:?} is not an object class of the training data")
+        })?),
+        None => None,
+    };
+    let encoder = Encoder {
+        objects: &objects,
+        labels: &labels,
+        min_nodes: config.data.min_nodes,
+        max_nodes: config.data.max_nodes,
+        unknown_object,
+    };
+    let encode_all = |d: &Dataset, file: &Path| -> Result<Vec<EncodedGraph>> {
+        d.graphs
+            .iter()
+            .map(|g| encoder.encode(g, file).map_err(Into::into))
+            .collect()
+    };
+    let graphs = encode_all(&train, &train_file)?;
+    let (split, test_graphs) = match &test {
+        Some(t) => {
+            let file = config.data.test_path.clone().expect("test path set");
+            let mut s = split_by_sample(&train.graphs, 0.0, config.data.val_fraction, config.seed);
+            s.test.clear();
+            (s, encode_all(t, &file)?)
+        }
+        None => (
+            split_by_sample(
+                &train.graphs,
+                config.data.test_fraction,
+                config.data.val_fraction,
+                config.seed,
+            ),
+            Vec::new(),
+        ),
+    };
+    if split.train.is_empty() {
+        bail!("the split leaves no training graphs: lower data.test_fraction or data.val_fraction");
+    }
+    let names = |idx: &[usize], d: &Dataset| {
+        let mut v: Vec<String> = idx.iter().map(|&i| d.graphs[i].sample.clone()).collect();
+        v.dedup();
+        v
+    };
+    let samples = SplitSamples {
+        train: names(&split.train, &train),
+        val: names(&split.val, &train),
+        test: match &test {
+            Some(t) => names(&(0..t.graphs.len()).collect::<Vec<_>>(), t),
+            None => names(&split.test, &train),
+        },
+    };
+    Ok(Prepared {
+        test_file: config.data.test_path.clone(),
+        config,
+        train_file,
+        objects,
+        labels,
+        graphs,
+        test_graphs,
+        split,
+        samples,
+        skipped_rows: train.skipped_rows + test.map_or(0, |t| t.skipped_rows),
+    })
+}
+
+/// Runs `hoi train`; returns the run directory.
+pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
+    let (mut config, out, resume) = match &opts.resume {
+        Some(dir) => (Config::load(&dir.join("config.toml"))?, dir.clone(), true),
+        None => {
+            let config = match &opts.config {
+                Some(p) => Config::load(p)?,
+                None => Config::default(),
+            };
+            let out = opts.out.clone().unwrap_or_else(|| {
+                let stem = opts
+                    .config
+                    .as_ref()
+                    .and_then(|p| p.file_stem())
+                    .and_then(|s| s.to_str())
+                    .unwrap_or("run");
+                PathBuf::from("runs").join(stem)
+            });
+            (config, out, false)
+        }
+    };
+    if let Some(e) = opts.epochs {
+        config.train.epochs = e;
+    }
+    if !resume {
+        if let Some(d) = &opts.data {
+            config.data.path = Some(d.clone());
+        }
+        if let Some(d) = &opts.test_data {
+            config.data.test_path = Some(d.clone());
+        }
+        if let Some(s) = opts.seed {
+            config.seed = s;
+        }
+    }
+    if let Some(d) = opts.device {
+        config.train.device = d;
+    }
+    config.validate()?;
+    let p = prepare(config)?;
+    let device = device::select(p.config.train.device)?;
+
+    if !resume {
+        if out.join("config.toml").exists() || out.join("checkpoints").exists() {
+            if !opts.force {
+                bail!(
+                    "{} already holds a run: pass --resume {} to continue it, --force to replace it, or --out elsewhere",
+                    out.display(),
+                    out.display()
+                );
+            }
+            std::fs::remove_dir_all(&out)
+                .with_context(|| format!("cannot remove {}", out.display()))?;
+        }
+        fsutil::write_atomic(&out.join("config.toml"), p.config.to_toml().as_bytes())?;
+        fsutil::write_atomic(
+            &out.join("split.json"),
+            serde_json::to_string_pretty(&p.samples)?.as_bytes(),
+        )?;
+    }
+    let say = |s: String| {
+        if !opts.quiet {
+            eprintln!("{s}");
+        }
+    };
+    say(format!(
+        "hoi train: {} graphs from {} ({} train / {} val / {} test{}), {} classes, {} object classes, device {:?}",
+        p.graphs.len() + p.test_graphs.len(),
+        p.train_file.display(),
+        p.split.train.len(),
+        p.split.val.len(),
+        if p.test_file.is_some() {
+            p.test_graphs.len()
+        } else {
+            p.split.test.len()
+        },
+        if p.skipped_rows > 0 {
+            format!(", {} wide-format rows skipped", p.skipped_rows)
+        } else {
+            String::new()
+        },
+        p.labels.len(),
+        p.objects.len(),
+        p.config.train.device
+    ));
+    train_loop(&p, &out, resume, &device, opts.quiet)?;
+    Ok(out)
+}
+
+fn train_loop(p: &Prepared, out: &Path, resume: bool, device: &Device, quiet: bool) -> Result<()> {
+    let cfg = &p.config;
+    let arch = Architecture {
+        vocabulary_size: p.objects.len(),
+        classes: p.labels.len(),
+        edge_dim: graph::edge_dim(cfg.graph.edge_distance),
+        ecc: cfg.ecc.clone(),
+    };
+    let base = CardBase {
+        config: cfg,
+        architecture: &arch,
+        objects: &p.objects,
+        labels: &p.labels,
+    };
+    let ad = device.clone().autodiff();
+    let mut net = EccNet::init(&arch, cfg.seed, &ad);
+    let mut adam = Adam::new(cfg.train.learning_rate, cfg.train.weight_decay);
+    let mut history: Vec<EpochMetrics> = Vec::new();
+    let mut best: Option<(usize, f64)> = None;
+    if resume {
+        let file = checkpoint::path(out, "last");
+        let ck = checkpoint::load(&file)?;
+        if ck.card.architecture != arch
+            || ck.card.objects != p.objects
+            || ck.card.labels != p.labels
+        {
+            bail!(
+                "{}: the checkpoint was trained on another model or vocabulary than this config and data give",
+                file.display()
+            );
+        }
+        net = weights::assign(net, &ck.model)?;
+        adam.load_state(ck.card.adam_step, &ck.adam, &ad)?;
+        history = ck.card.history.clone();
+        best = ck
+            .card
+            .best_epoch
+            .map(|e| (e, history[e - 1].val_acc.unwrap_or(f64::NEG_INFINITY)));
+    }
+    let batches_per_epoch = p.split.train.len().div_ceil(cfg.train.batch_size);
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new((cfg.train.epochs * batches_per_epoch) as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] epoch {prefix} {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_position((history.len() * batches_per_epoch) as u64);
+    let val_graphs: Vec<EncodedGraph> = p.split.val.iter().map(|&i| p.graphs[i].clone()).collect();
+    let dist = cfg.graph.edge_distance;
+    for epoch in history.len()..cfg.train.epochs {
+        let started = Instant::now();
+        // Dropout masks come from the device RNG: seed it per epoch so a resumed run
+        // draws the same masks.
+        ad.seed(cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64));
+        bar.set_prefix(format!("{}/{}", epoch + 1, cfg.train.epochs));
+        let (mut loss_sum, mut correct, mut seen) = (0.0f64, 0usize, 0usize);
+        let order = epoch_order(&p.split.train, cfg.seed, epoch, cfg.train.shuffle);
+        for chunk in order.chunks(cfg.train.batch_size) {
+            let refs: Vec<&EncodedGraph> = chunk.iter().map(|&i| &p.graphs[i]).collect();
+            let batch = Batch::new(&refs, dist, &ad);
+            let targets = batch.targets.clone().expect("training graphs are labelled");
+            let logits = net.forward(&batch);
+            let loss = cross_entropy(logits.clone(), targets);
+            let grads = loss.backward();
+            net = adam.step(net, &grads);
+            let loss_value = loss.into_data().try_to_vec::<f32>().expect("f32 loss")[0] as f64;
+            let c = p.labels.len();
+            let flat = logits.into_data().try_to_vec::<f32>().expect("f32 logits");
+            correct += flat
+                .chunks(c)
+                .zip(&refs)
+                .filter(|(row, g)| Some(eval::argmax(row)) == g.label)
+                .count();
+            loss_sum += loss_value * chunk.len() as f64;
+            seen += chunk.len();
+            bar.inc(1);
+            bar.set_message(format!(
+                "loss {:.4} acc {:.3}",
+                loss_sum / seen as f64,
+                correct as f64 / seen as f64
+            ));
+        }
+        let n = p.split.train.len() as f64;
+        let (val_loss, val_acc) = if val_graphs.is_empty() {
+            (None, None)
+        } else {
+            let valid = net.valid();
+            let probs = eval::predict(&valid, &val_graphs, dist, device);
+            let (l, a) = loss_and_accuracy(&probs, &val_graphs);
+            (Some(l), Some(a))
+        };
+        let m = EpochMetrics {
+            epoch: epoch + 1,
+            train_loss: loss_sum / n,
+            train_acc: correct as f64 / n,
+            val_loss,
+            val_acc,
+            seconds: started.elapsed().as_secs_f64(),
+        };
+        bar.set_message(format!(
+            "loss {:.4} acc {:.3}{}",
+            m.train_loss,
+            m.train_acc,
+            m.val_acc
+                .map_or(String::new(), |a| format!(" val_acc {a:.3}"))
+        ));
+        let stride = (cfg.train.epochs / 10).max(1);
+        if !quiet && (m.epoch % stride == 0 || m.epoch == cfg.train.epochs) {
+            let line = format!(
+                "epoch {:>4}  train_loss {:.4}  train_acc {:.4}  val_loss {}  val_acc {}  {:.2}s",
+                m.epoch,
+                m.train_loss,
+                m.train_acc,
+                m.val_loss.map_or("-".into(), |v| format!("{v:.4}")),
+                m.val_acc.map_or("-".into(), |v| format!("{v:.4}")),
+                m.seconds
+            );
+            // `println` on a hidden bar (stderr not a terminal) prints nothing.
+            bar.suspend(|| eprintln!("{line}"));
+        }
+        // Without a validation split, the last epoch is the best one.
+        let score = m.val_acc.unwrap_or(f64::INFINITY);
+        let improved = best.is_none_or(|(_, b)| score > b || m.val_acc.is_none());
+        history.push(m);
+        if improved {
+            best = Some((epoch + 1, score));
+            checkpoint::save(
+                &checkpoint::path(out, "best"),
+                &base,
+                &net,
+                &adam,
+                &history,
+                Some(epoch + 1),
+            )?;
+        }
+        checkpoint::save(
+            &checkpoint::path(out, "last"),
+            &base,
+            &net,
+            &adam,
+            &history,
+            best.map(|b| b.0),
+        )?;
+        write_metrics(out, &history)?;
+    }
+    bar.finish_and_clear();
+    // The final report uses the best checkpoint on graphs it never trained or
+    // selected on.
+    let ck = checkpoint::load(&checkpoint::path(out, "best"))?;
+    let best_net = ck.network(device)?;
+    let test: Vec<EncodedGraph> = if p.test_file.is_some() {
+        p.test_graphs.clone()
+    } else {
+        p.split.test.iter().map(|&i| p.graphs[i].clone()).collect()
+    };
+    if test.is_empty() {
+        if !quiet {
+            eprintln!(
+                "no test split (data.test_fraction = 0 and no test data): skipping the test report"
+            );
+        }
+        return Ok(());
+    }
+    let probs = eval::predict(&best_net, &test, dist, device);
+    let truth: Vec<usize> = test.iter().map(|g| g.label.expect("labelled")).collect();
+    let predicted: Vec<usize> = probs.iter().map(|p| eval::argmax(p)).collect();
+    let report = Report::new(&p.labels, &truth, &predicted);
+    report.write(
+        &out.join("test"),
+        &format!("test split, best epoch {}", ck.card.best_epoch.unwrap_or(0)),
+    )?;
+    let total: f64 = history.iter().map(|m| m.seconds).sum();
+    if !quiet {
+        eprintln!(
+            "\ntest report (best checkpoint, epoch {}), {:.1}s training ({:.3}s/epoch):\n{}",
+            ck.card.best_epoch.unwrap_or(0),
+            total,
+            total / history.len().max(1) as f64,
+            report.table()
+        );
+        eprintln!("run directory: {}", out.display());
+    }
+    Ok(())
+}
+
+/// Mean negative log-likelihood and accuracy of probabilities against labels.
+pub fn loss_and_accuracy(probs: &[Vec<f32>], graphs: &[EncodedGraph]) -> (f64, f64) {
+    let mut loss = 0.0;
+    let mut hits = 0usize;
+    for (p, g) in probs.iter().zip(graphs) {
+        let t = g.label.expect("labelled");
+        loss -= f64::from(p[t].max(1e-12)).ln();
+        hits += usize::from(eval::argmax(p) == t);
+    }
+    let n = graphs.len().max(1) as f64;
+    (loss / n, hits as f64 / n)
+}
+
+fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record([
+        "epoch",
+        "train_loss",
+        "train_acc",
+        "val_loss",
+        "val_acc",
+        "seconds",
+    ])?;
+    let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
+    for m in history {
+        w.write_record([
+            m.epoch.to_string(),
+            format!("{:.6}", m.train_loss),
+            format!("{:.6}", m.train_acc),
+            opt(m.val_loss),
+            opt(m.val_acc),
+            format!("{:.3}", m.seconds),
+        ])?;
+    }
+    fsutil::write_atomic(&out.join("metrics.csv"), &w.into_inner()?)?;
+    let series = |f: fn(&EpochMetrics) -> Option<f64>| -> Vec<(f64, f64)> {
+        history
+            .iter()
+            .filter_map(|m| f(m).map(|v| (m.epoch as f64, v)))
+            .collect()
+    };
+    let loss = plot::line_chart_svg(
+        "loss",
+        "cross-entropy",
+        &[
+            ("train", "#1f77b4", series(|m| Some(m.train_loss))),
+            ("validation", "#ff7f0e", series(|m| m.val_loss)),
+        ],
+    );
+    fsutil::write_atomic(&out.join("loss.svg"), loss.as_bytes())?;
+    let acc = plot::line_chart_svg(
+        "accuracy",
+        "accuracy",
+        &[
+            ("train", "#1f77b4", series(|m| Some(m.train_acc))),
+            ("validation", "#ff7f0e", series(|m| m.val_acc)),
+        ],
+    );
+    fsutil::write_atomic(&out.join("accuracy.svg"), acc.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::{Graph, Node};
+
+    fn graphs(samples: usize, frames: u64) -> Vec<Graph> {
+        (0..samples)
+            .flat_map(|s| {
+                (0..frames).map(move |f| Graph {
+                    sample: format!("s{s}"),
+                    frame: f,
+                    robot: "0".into(),
+                    label: Some("a".into()),
+                    nodes: vec![Node {
+                        object: "face".into(),
+                        pos: [0.0; 3],
+                        line: 1,
+                    }],
+                })
+            })
+            .collect()
+    }
+
+    #[test]
+    fn split_is_by_sample_seeded_and_sized() {
+        let gs = graphs(100, 3);
+        let s = split_by_sample(&gs, 0.2, 0.1, 7);
+        assert_eq!(s.test.len(), 20 * 3);
+        assert_eq!(s.val.len(), 8 * 3);
+        assert_eq!(s.train.len(), 72 * 3);
+        let side = |idx: &[usize]| {
+            idx.iter()
+                .map(|&i| gs[i].sample.clone())
+                .collect::<std::collections::HashSet<_>>()
+        };
+        assert!(side(&s.train).is_disjoint(&side(&s.test)));
+        assert!(side(&s.train).is_disjoint(&side(&s.val)));
+        assert_eq!(s, split_by_sample(&gs, 0.2, 0.1, 7));
+        assert_ne!(s, split_by_sample(&gs, 0.2, 0.1, 8));
+    }
+
+    #[test]
+    fn epoch_orders_differ_by_epoch_and_repeat_by_seed() {
+        let train: Vec<usize> = (0..50).collect();
+        assert_eq!(
+            epoch_order(&train, 1, 3, true),
+            epoch_order(&train, 1, 3, true)
+        );
+        assert_ne!(
+            epoch_order(&train, 1, 3, true),
+            epoch_order(&train, 1, 4, true)
+        );
+        assert_eq!(epoch_order(&train, 1, 3, false), train);
+    }
+}

@@ -1,0 +1,632 @@
+//! End-to-end tests of the real `hoi` binary: synth → train → eval → infer →
+//! export, the seed's wide format, the bad inputs of the data contract, resume,
+//! and parity with an independent reference implementation.
+
+#[path = "../src/testutil.rs"]
+mod common;
+
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn hoi() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_hoi"))
+}
+
+fn run_ok(cmd: &mut Command) -> Output {
+    let out = cmd.output().expect("hoi runs");
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed:\nstdout: {}\nstderr: {}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8(o.stdout.clone()).unwrap()
+}
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A small network so that each training run takes a second or two.
+const TINY: &str = r#"
+seed = 3
+[data]
+test_fraction = 0.25
+val_fraction = 0.2
+[ecc]
+embedding_dim = 12
+widths = [8, 10]
+fc = [12]
+[train]
+epochs = 3
+batch_size = 32
+learning_rate = 0.005
+"#;
+
+fn tiny_setup(dir: &Path, per_scenario: usize) -> (PathBuf, PathBuf) {
+    let data = dir.join("homecare.csv");
+    run_ok(
+        hoi()
+            .args([
+                "synth",
+                "homecare",
+                "--per-scenario",
+                &per_scenario.to_string(),
+                "--seed",
+                "5",
+                "--out",
+            ])
+            .arg(&data),
+    );
+    let config = dir.join("tiny.toml");
+    std::fs::write(&config, TINY).unwrap();
+    (data, config)
+}
+
+fn metrics_without_seconds(run: &Path) -> Vec<String> {
+    std::fs::read_to_string(run.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect()
+}
+
+#[test]
+fn synth_train_eval_infer_export_end_to_end() {
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 20);
+    let csv = std::fs::read_to_string(&data).unwrap();
+    assert!(csv.starts_with("sample,label,object,x,y,z\n"));
+    let run = dir.path().join("run");
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(&run),
+    );
+    for f in [
+        "config.toml",
+        "split.json",
+        "metrics.csv",
+        "loss.svg",
+        "accuracy.svg",
+        "checkpoints/last.safetensors",
+        "checkpoints/best.safetensors",
+        "test/report.json",
+        "test/confusion.csv",
+        "test/confusion.svg",
+    ] {
+        assert!(run.join(f).is_file(), "missing {f}");
+    }
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let lines: Vec<&str> = metrics.lines().collect();
+    assert_eq!(
+        lines[0],
+        "epoch,train_loss,train_acc,val_loss,val_acc,seconds"
+    );
+    assert_eq!(lines.len(), 4, "{metrics}");
+
+    // A second train into the same directory refuses instead of clobbering it.
+    let again = hoi()
+        .args(["train", "--quiet", "--config"])
+        .arg(&config)
+        .arg("--data")
+        .arg(&data)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
+
+    // eval --json: one object with accuracy, per_class and confusion.
+    let out = run_ok(
+        hoi()
+            .args(["eval", "--json", "--run"])
+            .arg(&run)
+            .arg("--data")
+            .arg(&data),
+    );
+    let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let acc = report["accuracy"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&acc));
+    assert_eq!(report["per_class"].as_object().unwrap().len(), 3);
+    let total: u64 = report["confusion"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|r| r.as_array().unwrap())
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(total, 120);
+    assert!(run.join("eval/homecare/confusion.svg").is_file());
+
+    // infer from a file: one line per graph, probabilities summing to 1.
+    let out = run_ok(
+        hoi()
+            .args(["infer", "--format", "jsonl", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&data),
+    );
+    let lines: Vec<serde_json::Value> = stdout(&out)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 120);
+    let p: f64 = lines[0]["probabilities"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_f64().unwrap())
+        .sum();
+    assert!((p - 1.0).abs() < 1e-4, "{p}");
+    assert!(
+        lines[0].get("frame").is_none(),
+        "no frame column in the input"
+    );
+    let out = run_ok(
+        hoi()
+            .args(["infer", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&data),
+    );
+    let csv_out = stdout(&out);
+    assert_eq!(
+        csv_out.lines().next().unwrap(),
+        "sample,label,p_eating,p_reading,p_working"
+    );
+    assert_eq!(csv_out.lines().count(), 121);
+
+    // Accuracy from eval equals the agreement of infer's labels with the truth.
+    let truth: std::collections::HashMap<String, String> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].to_string(), f[1].to_string())
+        })
+        .collect();
+    let agree = lines
+        .iter()
+        .filter(|l| truth[l["sample"].as_str().unwrap()] == l["label"].as_str().unwrap())
+        .count();
+    assert!((agree as f64 / 120.0 - acc).abs() < 1e-9);
+
+    // export: PyTorch names and a model card.
+    let export = dir.path().join("export");
+    run_ok(
+        hoi()
+            .args(["export", "--format", "safetensors", "--run"])
+            .arg(&run)
+            .arg("--out")
+            .arg(&export),
+    );
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(export.join("model_card.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        card["labels"],
+        serde_json::json!(["eating", "reading", "working"])
+    );
+    assert_eq!(
+        card["tensors"]["convs.0.lin.weight"],
+        serde_json::json!([8, 12])
+    );
+    assert_eq!(
+        card["tensors"]["convs.1.nn.weight"],
+        serde_json::json!([80, 3])
+    );
+    assert_eq!(card["tensors"]["fc2.weight"], serde_json::json!([3, 12]));
+}
+
+#[test]
+fn infer_answers_a_stream_graph_by_graph() {
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 10);
+    let run = dir.path().join("run");
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--epochs", "1", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(&run),
+    );
+    let mut child = hoi()
+        .args(["infer", "--format", "jsonl", "--input", "-", "--run"])
+        .arg(&run)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    writeln!(stdin, "sample,frame,robot,object,x,y,z").unwrap();
+    writeln!(stdin, "a,0,r1,face,0,-0.2,1.2\na,0,r1,book,0,0.1,0.9").unwrap();
+    // The first row of the next graph completes graph (a, 0): its answer must come
+    // while stdin is still open.
+    writeln!(stdin, "a,1,r1,face,0,-0.2,1.2").unwrap();
+    stdin.flush().unwrap();
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+    assert_eq!(
+        (
+            v["sample"].as_str(),
+            v["frame"].as_u64(),
+            v["robot"].as_str()
+        ),
+        (Some("a"), Some(0), Some("r1"))
+    );
+    writeln!(stdin, "a,1,r1,laptop,0.1,0.1,0.8").unwrap();
+    drop(stdin);
+    line.clear();
+    out.read_line(&mut line).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+    assert_eq!(v["frame"].as_u64(), Some(1));
+    assert!(child.wait().unwrap().success());
+}
+
+#[test]
+fn resume_ends_where_an_uninterrupted_run_would() {
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 15);
+    let full = dir.path().join("full");
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--epochs", "4", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(&full),
+    );
+    let part = dir.path().join("part");
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--epochs", "2", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(&part),
+    );
+    assert_eq!(metrics_without_seconds(&part).len(), 3);
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--epochs", "4", "--resume"])
+            .arg(&part),
+    );
+    assert_eq!(
+        metrics_without_seconds(&full),
+        metrics_without_seconds(&part)
+    );
+    assert_eq!(
+        std::fs::read_to_string(full.join("test/report.json")).unwrap(),
+        std::fs::read_to_string(part.join("test/report.json")).unwrap()
+    );
+    // Another seed gives another run.
+    let other = dir.path().join("other");
+    run_ok(
+        hoi()
+            .args([
+                "train", "--quiet", "--epochs", "2", "--seed", "99", "--config",
+            ])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(&other),
+    );
+    assert_ne!(
+        metrics_without_seconds(&other),
+        metrics_without_seconds(&part)[..3].to_vec()
+    );
+}
+
+#[test]
+fn parity_with_independent_pyg_style_reference() {
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 8);
+    let run = dir.path().join("run");
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--epochs", "2", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(&run),
+    );
+    let export = dir.path().join("export");
+    run_ok(
+        hoi()
+            .args(["export", "--run"])
+            .arg(&run)
+            .arg("--out")
+            .arg(&export),
+    );
+    let reference = run_ok(
+        Command::new("python3")
+            .arg(repo().join("tests/reference/ecc_reference.py"))
+            .arg(&export)
+            .arg(&data),
+    );
+    let ours = run_ok(
+        hoi()
+            .args(["infer", "--format", "jsonl", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&data),
+    );
+    let ours: Vec<serde_json::Value> = stdout(&ours)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let theirs: Vec<serde_json::Value> = stdout(&reference)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(ours.len(), 48);
+    assert_eq!(ours.len(), theirs.len());
+    let labels = ["eating", "reading", "working"];
+    for (a, b) in ours.iter().zip(&theirs) {
+        assert_eq!(a["sample"], b["sample"]);
+        let logits: Vec<f64> = b["logits"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let m = logits.iter().cloned().fold(f64::MIN, f64::max);
+        let z: f64 = logits.iter().map(|l| (l - m).exp()).sum();
+        for (k, l) in labels.iter().enumerate() {
+            let p_ref = (logits[k] - m).exp() / z;
+            let p = a["probabilities"][l].as_f64().unwrap();
+            assert!(
+                (p - p_ref).abs() < 1e-5,
+                "{}: {l} {p} vs reference {p_ref}",
+                a["sample"]
+            );
+        }
+    }
+}
+
+/// Writes `text` as `name`, runs `hoi train` on it, expects a clear error.
+fn expect_train_error(name: &str, text: &str, expected: &[&str]) {
+    let dir = common::tempdir();
+    let data = dir.path().join(name);
+    std::fs::write(&data, text).unwrap();
+    let run = dir.path().join("run");
+    let out = hoi()
+        .args(["train", "--quiet", "--data"])
+        .arg(&data)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{name}: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    for e in expected {
+        assert!(stderr.contains(e), "{name}: expected {e:?} in {stderr}");
+    }
+    assert!(!run.exists(), "{name}: a run directory was written");
+}
+
+const HEADER: &str = "sample,label,object,x,y,z\n";
+
+#[test]
+fn bad_input_missing_column() {
+    expect_train_error(
+        "d.csv",
+        "sample,label,object,x,y\ns,a,face,0,0\n",
+        &["d.csv:1:", "missing column `z`"],
+    );
+}
+
+#[test]
+fn bad_input_non_numeric_and_non_finite_coordinates() {
+    expect_train_error(
+        "d.csv",
+        &format!("{HEADER}s,a,face,0,0,1\ns,a,cup,0,abc,1\n"),
+        &["d.csv:3:5:", "`y`", "finite number"],
+    );
+    expect_train_error(
+        "d.csv",
+        &format!("{HEADER}s,a,face,0,0,1\ns,a,cup,NaN,0,1\n"),
+        &["d.csv:3:4:", "`x`"],
+    );
+}
+
+#[test]
+fn bad_input_label_change_inside_a_sample() {
+    expect_train_error(
+        "d.csv",
+        &format!("{HEADER}s,a,face,0,0,1\ns,b,cup,0,0,1\n"),
+        &["d.csv:3:2:", "differs", "line 2"],
+    );
+}
+
+#[test]
+fn bad_input_too_few_nodes() {
+    expect_train_error(
+        "d.csv",
+        &format!("{HEADER}s,a,face,0,0,1\nt,b,face,0,0,1\nt,b,cup,0,0,1\n"),
+        &["d.csv:2:", "1 node", "data.min_nodes"],
+    );
+}
+
+#[test]
+fn bad_input_empty_file() {
+    expect_train_error("d.csv", "", &["d.csv", "empty"]);
+    expect_train_error("d.csv", HEADER, &["d.csv", "no data rows"]);
+}
+
+#[test]
+fn bad_input_ragged_wide_row() {
+    let dir = common::tempdir();
+    let wide = dir.path().join("wide");
+    std::fs::create_dir(&wide).unwrap();
+    std::fs::write(
+        wide.join("pattern0.csv"),
+        "1.0,0.0,0.1,0.2,1.0,5.0,0.1,0.3,0.9\n2.0,0.0,0.1,0.2,1.0,5.0,0.1,0.3\n",
+    )
+    .unwrap();
+    let out = hoi()
+        .args(["train", "--quiet", "--data"])
+        .arg(&wide)
+        .arg("--out")
+        .arg(dir.path().join("run"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr.contains("pattern0.csv:2:") && stderr.contains("ragged"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("run").exists());
+}
+
+#[test]
+fn bad_input_unknown_object_at_eval_time() {
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 6);
+    let run = dir.path().join("run");
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--epochs", "1", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(&run),
+    );
+    let bad = dir.path().join("new.csv");
+    std::fs::write(
+        &bad,
+        format!("{HEADER}s,eating,face,0,0,1\ns,eating,chopsticks,0,0.2,0.8\n"),
+    )
+    .unwrap();
+    for cmd in ["eval", "infer"] {
+        let flag = if cmd == "eval" { "--data" } else { "--input" };
+        let out = hoi()
+            .args([cmd, "--run"])
+            .arg(&run)
+            .arg(flag)
+            .arg(&bad)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{stderr}");
+        assert!(
+            stderr.contains("new.csv:3:") && stderr.contains("unknown object class \"chopsticks\""),
+            "{stderr}"
+        );
+    }
+    assert!(
+        !run.join("eval/new").exists(),
+        "eval wrote a report for bad data"
+    );
+}
+
+#[test]
+fn bad_config_is_rejected_before_any_work() {
+    let dir = common::tempdir();
+    let config = dir.path().join("c.toml");
+    std::fs::write(&config, "[train]\nlearnig_rate = 0.1\n").unwrap();
+    let out = hoi()
+        .args(["train", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(dir.path().join("run"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr.contains("learnig_rate") && stderr.contains("learning_rate"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("run").exists());
+}
+
+#[test]
+fn seed_wide_format_with_japanese_labels() {
+    let dir = common::tempdir();
+    let run = dir.path().join("run");
+    let fixture = repo().join("tests/fixtures/wide");
+    let config = dir.path().join("tiny.toml");
+    std::fs::write(&config, TINY.replace("epochs = 3", "epochs = 2")).unwrap();
+    let out = run_ok(
+        hoi()
+            .args(["train", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&fixture)
+            .arg("--out")
+            .arg(&run),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("2 wide-format rows skipped"), "{stderr}");
+    let out = run_ok(
+        hoi()
+            .args(["eval", "--json", "--run"])
+            .arg(&run)
+            .arg("--data")
+            .arg(&fixture),
+    );
+    let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let labels: Vec<&str> = report["labels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert_eq!(labels, ["仕事", "読書", "食事"]);
+    let svg = std::fs::read_to_string(run.join("eval/wide/confusion.svg")).unwrap();
+    assert!(svg.contains(">読書</text>"), "labels are text in the image");
+    let table = stdout(&run_ok(
+        hoi()
+            .args(["eval", "--run"])
+            .arg(&run)
+            .arg("--data")
+            .arg(&fixture),
+    ));
+    assert!(table.contains("読書"));
+}
+
+#[test]
+fn wgpu_is_selectable_and_fails_clearly_without_an_adapter() {
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 4);
+    let out = hoi()
+        .args([
+            "train", "--quiet", "--epochs", "1", "--device", "wgpu", "--config",
+        ])
+        .arg(&config)
+        .arg("--data")
+        .arg(&data)
+        .arg("--out")
+        .arg(dir.path().join("run"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // On a machine with a working GPU this trains; elsewhere it must say why, cleanly.
+    if !out.status.success() {
+        assert_eq!(out.status.code(), Some(1), "{stderr}");
+        assert!(stderr.contains("no usable GPU adapter"), "{stderr}");
+    }
+}
