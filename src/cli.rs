@@ -161,8 +161,9 @@ pub fn run(cli: Cli) -> Result<()> {
             checkpoint,
             device,
         } => {
-            let predictor = Predictor::load(&run, &checkpoint, device::select(device)?)?;
+            let mut predictor = Predictor::load(&run, &checkpoint, device::select(device)?)?;
             let dataset = data::load(&data, LabelPolicy::Required)?;
+            predictor.learn_classes(&dataset.graphs)?;
             let encoder = predictor.encoder();
             let graphs = dataset
                 .graphs

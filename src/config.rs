@@ -99,19 +99,11 @@ impl Default for DataConfig {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GraphConfig {
     /// Append the Euclidean distance to each edge's relative position vector.
     pub edge_distance: bool,
-}
-
-impl Default for GraphConfig {
-    fn default() -> Self {
-        Self {
-            edge_distance: false,
-        }
-    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -119,6 +111,9 @@ impl Default for GraphConfig {
 pub struct EccConfig {
     /// Size of the learned class embedding that is each node's input.
     pub embedding_dim: usize,
+    /// Fixed word vectors (`word v1 … vd` lines) instead of a learned embedding;
+    /// classes unseen in training then still get a vector at inference.
+    pub word_vectors: Option<PathBuf>,
     /// Output width of each ECC layer.
     pub widths: Vec<usize>,
     /// Hidden sizes of the edge network; empty = one Linear layer (the seed's code).
@@ -135,6 +130,7 @@ impl Default for EccConfig {
     fn default() -> Self {
         Self {
             embedding_dim: 300,
+            word_vectors: None,
             widths: vec![32, 48, 64, 128],
             edge_hidden: vec![],
             aggregation: Aggregation::Mean,
@@ -316,8 +312,10 @@ mod tests {
 
     #[test]
     fn round_trips_through_toml() {
-        let mut c = Config::default();
-        c.seed = 7;
+        let mut c = Config {
+            seed: 7,
+            ..Config::default()
+        };
         c.ecc.edge_hidden = vec![16];
         let back = Config::parse(&c.to_toml()).unwrap();
         assert_eq!(back, c);

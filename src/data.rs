@@ -507,7 +507,7 @@ fn read_wide_file(
         while fields.last() == Some(&"") && fields.len() > 1 {
             fields.pop();
         }
-        if (fields.len().saturating_sub(1)) % 4 != 0 || fields.len() < 2 {
+        if !fields.len().saturating_sub(1).is_multiple_of(4) || fields.len() < 2 {
             return Err(err(
                 path,
                 line,

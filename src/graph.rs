@@ -48,6 +48,16 @@ impl Vocabulary {
         Self::from(set.into_iter().map(str::to_string).collect::<Vec<_>>())
     }
 
+    /// Appends a name (inference-time classes from word vectors); returns its index.
+    pub fn push(&mut self, name: &str) -> usize {
+        if let Some(i) = self.get(name) {
+            return i;
+        }
+        self.names.push(name.to_string());
+        self.index.insert(name.to_string(), self.names.len() - 1);
+        self.names.len() - 1
+    }
+
     pub fn get(&self, name: &str) -> Option<usize> {
         self.index.get(name).copied()
     }

@@ -50,6 +50,42 @@ impl Predictor {
         })
     }
 
+    /// With word vectors (`ecc.word_vectors`), gives each object class of `graphs`
+    /// that training never saw its vector, so it can be encoded.
+    pub fn learn_classes(&mut self, graphs: &[Graph]) -> Result<()> {
+        let card = &self.checkpoint.card;
+        let Some(path) = card.config.ecc.word_vectors.clone() else {
+            return Ok(());
+        };
+        let mut new: Vec<&str> = graphs
+            .iter()
+            .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str()))
+            .filter(|o| card.objects.get(o).is_none())
+            .collect();
+        new.sort_unstable();
+        new.dedup();
+        if new.is_empty() {
+            return Ok(());
+        }
+        let vectors = crate::wordvec::load(&path, &new, card.config.ecc.embedding_dim)?;
+        let mut rows = Vec::new();
+        for name in new {
+            // Classes without a vector stay unknown: encoding reports them.
+            if let Some(v) = vectors.get(name) {
+                rows.extend_from_slice(v);
+                self.checkpoint.card.objects.push(name);
+            }
+        }
+        if !rows.is_empty() {
+            let net = std::mem::replace(
+                &mut self.net,
+                EccNet::init(&self.checkpoint.card.architecture, 0, &self.device),
+            );
+            self.net = net.append_embedding_rows(rows);
+        }
+        Ok(())
+    }
+
     pub fn encoder(&self) -> Encoder<'_> {
         let card = &self.checkpoint.card;
         Encoder {
@@ -79,7 +115,7 @@ pub struct InferOptions {
 }
 
 pub fn run(opts: &InferOptions, device: Device, out: &mut dyn Write) -> Result<()> {
-    let predictor = Predictor::load(&opts.run, &opts.checkpoint, device)?;
+    let mut predictor = Predictor::load(&opts.run, &opts.checkpoint, device)?;
     let labels: Vec<String> = predictor.checkpoint.card.labels.names().to_vec();
     if opts.input.as_os_str() == "-" {
         let stdin = std::io::stdin().lock();
@@ -97,6 +133,7 @@ pub fn run(opts: &InferOptions, device: Device, out: &mut dyn Write) -> Result<(
                 _ => false,
             };
             if !same && let Some(g) = current.take() {
+                predictor.learn_classes(std::slice::from_ref(&g))?;
                 let encoded = predictor.encoder().encode(&g, &file)?;
                 let p = predictor.predict(std::slice::from_ref(&encoded));
                 writer.line(out, &g, &p[0])?;
@@ -118,6 +155,7 @@ pub fn run(opts: &InferOptions, device: Device, out: &mut dyn Write) -> Result<(
         }
     } else {
         let dataset = data::load(&opts.input, LabelPolicy::Optional)?;
+        predictor.learn_classes(&dataset.graphs)?;
         let encoder = predictor.encoder();
         let encoded = dataset
             .graphs

@@ -17,6 +17,7 @@
 //! | [`synth`] | generated datasets |
 //! | [`bench`] | speed measurements |
 //! | [`device`] | backend selection |
+//! | [`wordvec`] | fixed word vectors as node inputs |
 #![forbid(unsafe_code)]
 
 pub mod bench;
@@ -36,6 +37,7 @@ pub mod plot;
 pub mod synth;
 pub mod train;
 pub mod weights;
+pub mod wordvec;
 
 #[cfg(test)]
 mod testutil;

@@ -55,6 +55,8 @@ pub struct EccLayer {
 
 /// A layer's input: either node features, or an embedding table and the class of
 /// each node slot (layer 1, so that its transform runs on |vocabulary| rows).
+// One short-lived value per layer call: the variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum NodeInput {
     Features(Tensor<2>),
     Table {
@@ -270,6 +272,27 @@ impl EccNet {
         }
     }
 
+    /// Replaces the embedding by fixed rows (word vectors): no gradient reaches it.
+    pub fn with_fixed_embedding(mut self, rows: Vec<f32>) -> Self {
+        let [v, d] = self.embedding.dims();
+        assert_eq!(rows.len(), v * d, "one row per class");
+        let device = self.embedding.device();
+        self.embedding =
+            Param::from_tensor(Tensor::from_data(TensorData::new(rows, [v, d]), &device))
+                .set_require_grad(false);
+        self
+    }
+
+    /// Appends embedding rows for classes added after training (word vectors).
+    pub fn append_embedding_rows(mut self, rows: Vec<f32>) -> Self {
+        let [_, d] = self.embedding.dims();
+        let device = self.embedding.device();
+        let extra = Tensor::from_data(TensorData::new(rows.clone(), [rows.len() / d, d]), &device);
+        let table = Tensor::cat(vec![self.embedding.val(), extra], 0);
+        self.embedding = Param::from_tensor(table).set_require_grad(false);
+        self
+    }
+
     /// Class logits, [B, classes].
     pub fn forward(&self, batch: &Batch) -> Tensor<2> {
         let (b, n) = (batch.graphs, batch.nodes);
@@ -388,6 +411,48 @@ mod tests {
         assert_eq!(a.len(), b.len());
         for (x, y) in a.iter().zip(b) {
             assert!((x - y).abs() <= tol, "{a:?} vs {b:?}");
+        }
+    }
+
+    /// One ECC layer on a two-node graph, computed by hand.
+    ///
+    /// x = [1, 2] (1-d embeddings), p_0 = (0,0,0), p_1 = (1,0,0). Edge network
+    /// Θ(L) = 2·L_x + 0.5 (a 1×1 matrix), root weight 3, bias 0.25.
+    /// Node 0 receives from node 1 with L = p_1 − p_0 = (1,0,0): Θ = 2.5, message
+    /// 2.5·2 = 5; root 3·1 = 3; output 5 + 3 + 0.25 = 8.25.
+    /// Node 1 receives L = (−1,0,0): Θ = −1.5, message −1.5·1 = −1.5; root 3·2 = 6;
+    /// output −1.5 + 6 + 0.25 = 4.75.
+    #[test]
+    fn ecc_layer_matches_hand_computation() {
+        let device = Device::flex();
+        let layer = EccLayer {
+            edge_net: vec![Linear {
+                weight: param(vec![2.0, 0.0, 0.0], [3, 1], &device),
+                bias: Some(param(vec![0.5], [1], &device)),
+            }],
+            root: param(vec![3.0], [1, 1], &device),
+            bias: param(vec![0.25], [1], &device),
+            in_dim: 1,
+            out_dim: 1,
+            aggregation: Aggregation::Mean,
+        };
+        let g = EncodedGraph {
+            classes: vec![0, 1],
+            pos: vec![[0.0; 3], [1.0, 0.0, 0.0]],
+            label: None,
+        };
+        let batch = Batch::new(&[&g], false, &device);
+        for exact in [false, true] {
+            let input = NodeInput::Table {
+                table: Tensor::from_data(TensorData::new(vec![1.0f32, 2.0], [2, 1]), &device),
+                classes: batch.classes.clone(),
+            };
+            let out = layer
+                .forward(input, &batch, exact)
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap();
+            assert_close(&out, &[8.25, 4.75], 1e-6);
         }
     }
 

@@ -75,14 +75,17 @@ pub fn confusion_svg(labels: &[String], confusion: &[Vec<usize>], title: &str) -
     s + "</svg>\n"
 }
 
+/// One line of a chart: a name, an SVG colour and (x, y) points.
+pub struct Series<'a> {
+    pub name: &'a str,
+    pub color: &'a str,
+    pub points: Vec<(f64, f64)>,
+}
+
 /// Line chart of one or more series over epochs.
-pub fn line_chart_svg(
-    title: &str,
-    y_label: &str,
-    series: &[(&str, &str, Vec<(f64, f64)>)],
-) -> String {
+pub fn line_chart_svg(title: &str, y_label: &str, series: &[Series]) -> String {
     let (w, h, l, r, t, b) = (640.0, 400.0, 70.0, 20.0, 40.0, 50.0);
-    let pts = series.iter().flat_map(|s| s.2.iter());
+    let pts = series.iter().flat_map(|s| s.points.iter());
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for &(x, y) in pts {
         x0 = x0.min(x);
@@ -151,8 +154,16 @@ pub fn line_chart_svg(
         (t + h - b) / 2.0,
         escape(y_label)
     );
-    for (k, (name, color, data)) in series.iter().enumerate() {
-        let path: Vec<String> = data
+    for (
+        k,
+        Series {
+            name,
+            color,
+            points,
+        },
+    ) in series.iter().enumerate()
+    {
+        let path: Vec<String> = points
             .iter()
             .map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y)))
             .collect();

@@ -27,7 +27,8 @@ use crate::eval::{self, Report};
 use crate::graph::{self, Batch, EncodedGraph, Encoder, Vocabulary};
 use crate::model::{Architecture, EccNet};
 use crate::optim::Adam;
-use crate::{device, fsutil, plot, weights};
+use crate::plot::{self, Series};
+use crate::{device, fsutil, weights};
 
 /// What the command line asks for.
 #[derive(Debug, Clone, Default)]
@@ -144,6 +145,8 @@ struct Prepared {
     split: Split,
     samples: SplitSamples,
     skipped_rows: usize,
+    /// Fixed node inputs from `ecc.word_vectors`, one row per object class.
+    embedding_rows: Option<Vec<f32>>,
 }
 
 fn prepare(config: Config) -> Result<Prepared> {
@@ -207,6 +210,17 @@ fn prepare(config: Config) -> Result<Prepared> {
             Vec::new(),
         ),
     };
+    let embedding_rows = match &config.ecc.word_vectors {
+        Some(path) => {
+            let names: Vec<&str> = objects.names().iter().map(String::as_str).collect();
+            Some(crate::wordvec::table(
+                path,
+                &names,
+                config.ecc.embedding_dim,
+            )?)
+        }
+        None => None,
+    };
     if split.train.is_empty() {
         bail!("the split leaves no training graphs: lower data.test_fraction or data.val_fraction");
     }
@@ -234,6 +248,7 @@ fn prepare(config: Config) -> Result<Prepared> {
         split,
         samples,
         skipped_rows: train.skipped_rows + test.map_or(0, |t| t.skipped_rows),
+        embedding_rows,
     })
 }
 
@@ -360,10 +375,14 @@ fn train_loop(p: &Prepared, out: &Path, resume: bool, device: &Device, quiet: bo
         net = weights::assign(net, &ck.model)?;
         adam.load_state(ck.card.adam_step, &ck.adam, &ad)?;
         history = ck.card.history.clone();
+        // (the fixed embedding, if any, is re-applied below: it is the same file)
         best = ck
             .card
             .best_epoch
             .map(|e| (e, history[e - 1].val_acc.unwrap_or(f64::NEG_INFINITY)));
+    }
+    if let Some(rows) = &p.embedding_rows {
+        net = net.with_fixed_embedding(rows.clone());
     }
     let batches_per_epoch = p.split.train.len().div_ceil(cfg.train.batch_size);
     let bar = if quiet {
@@ -437,7 +456,7 @@ fn train_loop(p: &Prepared, out: &Path, resume: bool, device: &Device, quiet: bo
                 .map_or(String::new(), |a| format!(" val_acc {a:.3}"))
         ));
         let stride = (cfg.train.epochs / 10).max(1);
-        if !quiet && (m.epoch % stride == 0 || m.epoch == cfg.train.epochs) {
+        if !quiet && (m.epoch.is_multiple_of(stride) || m.epoch == cfg.train.epochs) {
             let line = format!(
                 "epoch {:>4}  train_loss {:.4}  train_acc {:.4}  val_loss {}  val_acc {}  {:.2}s",
                 m.epoch,
@@ -560,8 +579,16 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
         "loss",
         "cross-entropy",
         &[
-            ("train", "#1f77b4", series(|m| Some(m.train_loss))),
-            ("validation", "#ff7f0e", series(|m| m.val_loss)),
+            Series {
+                name: "train",
+                color: "#1f77b4",
+                points: series(|m| Some(m.train_loss)),
+            },
+            Series {
+                name: "validation",
+                color: "#ff7f0e",
+                points: series(|m| m.val_loss),
+            },
         ],
     );
     fsutil::write_atomic(&out.join("loss.svg"), loss.as_bytes())?;
@@ -569,8 +596,16 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
         "accuracy",
         "accuracy",
         &[
-            ("train", "#1f77b4", series(|m| Some(m.train_acc))),
-            ("validation", "#ff7f0e", series(|m| m.val_acc)),
+            Series {
+                name: "train",
+                color: "#1f77b4",
+                points: series(|m| Some(m.train_acc)),
+            },
+            Series {
+                name: "validation",
+                color: "#ff7f0e",
+                points: series(|m| m.val_acc),
+            },
         ],
     );
     fsutil::write_atomic(&out.join("accuracy.svg"), acc.as_bytes())

@@ -630,3 +630,145 @@ fn wgpu_is_selectable_and_fails_clearly_without_an_adapter() {
         assert!(stderr.contains("no usable GPU adapter"), "{stderr}");
     }
 }
+
+#[test]
+fn word_vectors_give_unseen_classes_a_vector() {
+    let dir = common::tempdir();
+    let (data, _) = tiny_setup(dir.path(), 8);
+    // A tiny "fastText" file: a header, 4-d vectors, and one class never trained on.
+    let classes = [
+        "face",
+        "laptop",
+        "tvmonitor",
+        "keyboard",
+        "mouse",
+        "book",
+        "salad",
+        "sandwich",
+        "soup",
+        "chopsticks",
+    ];
+    let mut vec_file = format!("{} 4\n", classes.len());
+    for (i, c) in classes.iter().enumerate() {
+        vec_file += &format!(
+            "{c} {} {} {} {}\n",
+            i as f32 * 0.1,
+            1.0 - i as f32 * 0.05,
+            (i % 3) as f32,
+            0.5
+        );
+    }
+    let vectors = dir.path().join("words.vec");
+    std::fs::write(&vectors, vec_file).unwrap();
+    let config = dir.path().join("wv.toml");
+    std::fs::write(
+        &config,
+        TINY.replace(
+            "embedding_dim = 12",
+            &format!(
+                "embedding_dim = 4\nword_vectors = {:?}",
+                vectors.display().to_string()
+            ),
+        ),
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--epochs", "2", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(&run),
+    );
+    let new = dir.path().join("new.csv");
+    std::fs::write(
+        &new,
+        format!(
+            "{HEADER}s,eating,face,0,0,1\ns,eating,chopsticks,0,0.2,0.8\ns,eating,salad,0,0.3,0.8\n"
+        ),
+    )
+    .unwrap();
+    let out = run_ok(
+        hoi()
+            .args(["infer", "--format", "jsonl", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&new),
+    );
+    assert_eq!(stdout(&out).lines().count(), 1);
+    // The embedding stayed the word vectors: training did not move them.
+    let export = dir.path().join("export");
+    run_ok(
+        hoi()
+            .args(["export", "--run"])
+            .arg(&run)
+            .arg("--out")
+            .arg(&export),
+    );
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(export.join("model_card.json")).unwrap())
+            .unwrap();
+    let book = card["objects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .position(|v| v == "book")
+        .unwrap();
+    let bytes = std::fs::read(export.join("model.safetensors")).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let start =
+        header["emb.weight"]["data_offsets"][0].as_u64().unwrap() as usize + 8 + n + book * 16;
+    let row: Vec<f32> = bytes[start..start + 16]
+        .chunks(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    assert_eq!(row, vec![0.5, 0.75, 2.0, 0.5]);
+}
+
+#[test]
+fn canonical_csv_written_by_another_program() {
+    // Python's csv module: CRLF line ends, another column order, an extra column,
+    // quoted fields with spaces.
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 10);
+    let other = dir.path().join("other.csv");
+    let script = r#"
+import csv, sys
+rows = list(csv.DictReader(open(sys.argv[1])))
+with open(sys.argv[2], "w", newline="") as f:
+    w = csv.writer(f, quoting=csv.QUOTE_NONNUMERIC)
+    w.writerow(["confidence", "z", "object", "y", "x", "label", "sample"])
+    for r in rows:
+        w.writerow([0.9, float(r["z"]), r["object"], float(r["y"]), float(r["x"]), r["label"], "id " + r["sample"]])
+"#;
+    run_ok(
+        Command::new("python3")
+            .arg("-c")
+            .arg(script)
+            .arg(&data)
+            .arg(&other),
+    );
+    assert!(std::fs::read_to_string(&other).unwrap().contains("\r\n"));
+    let run = dir.path().join("run");
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--epochs", "1", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&other)
+            .arg("--out")
+            .arg(&run),
+    );
+    let out = run_ok(
+        hoi()
+            .args(["eval", "--json", "--run"])
+            .arg(&run)
+            .arg("--data")
+            .arg(&other),
+    );
+    let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(report["graphs"], 60);
+}
