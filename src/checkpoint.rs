@@ -170,3 +170,119 @@ impl Checkpoint {
         weights::assign(net, &self.model)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::EccConfig;
+
+    fn saved(dir: &Path) -> (PathBuf, Architecture) {
+        let config = Config::default();
+        let arch = Architecture {
+            vocabulary_size: 3,
+            classes: 2,
+            edge_dim: 3,
+            ecc: EccConfig {
+                embedding_dim: 4,
+                widths: vec![3],
+                fc: vec![2],
+                ..EccConfig::default()
+            },
+        };
+        let objects = Vocabulary::from_names(["book", "face", "cup"]);
+        let labels = Vocabulary::from_names(["eat", "read"]);
+        let base = CardBase {
+            config: &config,
+            architecture: &arch,
+            objects: &objects,
+            labels: &labels,
+        };
+        let net = EccNet::init(&arch, 1, &Device::flex());
+        let file = dir.join("c.safetensors");
+        save(&file, &base, &net, &Adam::new(1e-3, 0.0), &[], None).unwrap();
+        (file, arch)
+    }
+
+    fn error_of(file: &Path) -> String {
+        format!("{:#}", load(file).err().expect("the load must fail"))
+    }
+
+    #[test]
+    fn round_trip_gives_the_same_network() {
+        let dir = crate::testutil::tempdir();
+        let (file, arch) = saved(dir.path());
+        let ck = load(&file).unwrap();
+        let net = ck.network(&Device::flex()).unwrap();
+        let original = EccNet::init(&arch, 1, &Device::flex());
+        assert_eq!(weights::collect(&net), weights::collect(&original));
+    }
+
+    #[test]
+    fn truncated_altered_and_foreign_files_are_refused() {
+        let dir = crate::testutil::tempdir();
+        let (file, _) = saved(dir.path());
+        let bytes = std::fs::read(&file).unwrap();
+        std::fs::write(&file, &bytes[..bytes.len() - 7]).unwrap();
+        assert!(
+            error_of(&file).contains("truncated or corrupt"),
+            "{}",
+            error_of(&file)
+        );
+        let mut altered = bytes.clone();
+        let last = altered.len() - 2;
+        altered[last] ^= 0x40;
+        std::fs::write(&file, &altered).unwrap();
+        assert!(
+            error_of(&file).contains("checksum mismatch"),
+            "{}",
+            error_of(&file)
+        );
+        std::fs::write(&file, b"not a checkpoint at all").unwrap();
+        assert!(error_of(&file).contains("not a readable safetensors file"));
+        let one = NamedTensor {
+            name: "w".into(),
+            shape: vec![1],
+            values: vec![1.0],
+        };
+        let plain =
+            weights::to_safetensors(&[one], BTreeMap::from([("format".into(), "pt".into())]))
+                .unwrap();
+        std::fs::write(&file, plain).unwrap();
+        assert!(
+            error_of(&file).contains("not a hoi checkpoint"),
+            "{}",
+            error_of(&file)
+        );
+    }
+
+    #[test]
+    fn newer_format_version_is_refused() {
+        let dir = crate::testutil::tempdir();
+        let (file, _) = saved(dir.path());
+        let (tensors, mut meta) =
+            weights::from_safetensors(&std::fs::read(&file).unwrap(), &file).unwrap();
+        let mut card: serde_json::Value = serde_json::from_str(&meta[CARD_KEY]).unwrap();
+        card["format_version"] = (FORMAT_VERSION + 1).into();
+        meta.insert(CARD_KEY.into(), card.to_string());
+        std::fs::write(&file, weights::to_safetensors(&tensors, meta).unwrap()).unwrap();
+        assert!(
+            error_of(&file).contains("written by a newer hoi"),
+            "{}",
+            error_of(&file)
+        );
+    }
+
+    #[test]
+    fn weights_of_another_architecture_do_not_load() {
+        let dir = crate::testutil::tempdir();
+        let (file, mut arch) = saved(dir.path());
+        let ck = load(&file).unwrap();
+        arch.vocabulary_size = 5;
+        let other = EccNet::init(&arch, 0, &Device::flex());
+        let e = format!("{:#}", weights::assign(other, &ck.model).unwrap_err());
+        assert!(
+            e.contains("\"embedding\" has shape [3, 4], the model expects [5, 4]"),
+            "{e}"
+        );
+    }
+}

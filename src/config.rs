@@ -193,6 +193,8 @@ impl Config {
     }
 
     pub fn parse(text: &str) -> Result<Self> {
+        let value: toml::Table = toml::from_str(text).map_err(|e| anyhow::anyhow!("{e}"))?;
+        check_keys(&value)?;
         let config: Config = toml::from_str(text).map_err(|e| anyhow::anyhow!("{e}"))?;
         config.validate()?;
         Ok(config)
@@ -275,6 +277,60 @@ impl Config {
     }
 }
 
+/// Keys that have no value in the default config (optional ones).
+const OPTIONAL_KEYS: [&str; 4] = [
+    "data.path",
+    "data.test_path",
+    "data.unknown_object",
+    "ecc.word_vectors",
+];
+
+/// Rejects an unknown key with its full name and the closest valid one (serde
+/// alone would list every valid key of the table, without a suggestion).
+fn check_keys(value: &toml::Table) -> Result<()> {
+    let defaults = toml::Table::try_from(Config::default()).expect("the default config serialises");
+    let mut known: Vec<String> = OPTIONAL_KEYS.iter().map(|k| k.to_string()).collect();
+    for (k, v) in &defaults {
+        known.push(k.clone());
+        if let toml::Value::Table(t) = v {
+            known.extend(t.keys().map(|sub| format!("{k}.{sub}")));
+        }
+    }
+    let mut given = Vec::new();
+    for (k, v) in value {
+        given.push(k.clone());
+        if let toml::Value::Table(t) = v {
+            given.extend(t.keys().map(|sub| format!("{k}.{sub}")));
+        }
+    }
+    for key in given {
+        if known.contains(&key) {
+            continue;
+        }
+        let closest = known
+            .iter()
+            .min_by_key(|k| edit_distance(k, &key))
+            .expect("keys");
+        bail!("unknown key `{key}`: did you mean `{closest}`? (the README lists every key)");
+    }
+    Ok(())
+}
+
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for (j, &cb) in b.iter().enumerate() {
+            let cur = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != cb)).min(row[j] + 1).min(cur + 1);
+            prev = cur;
+        }
+    }
+    row[b.len()]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -293,8 +349,16 @@ mod tests {
         let err = Config::parse("[train]\nepoch = 3\n")
             .unwrap_err()
             .to_string();
-        assert!(err.contains("epoch"), "{err}");
-        assert!(err.contains("epochs"), "{err}");
+        assert!(
+            err.contains("`train.epoch`: did you mean `train.epochs`?"),
+            "{err}"
+        );
+        let err = Config::parse("sed = 3\n").unwrap_err().to_string();
+        assert!(err.contains("did you mean `seed`?"), "{err}");
+        let err = Config::parse("[ecc]\nword_vector = \"v.vec\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("did you mean `ecc.word_vectors`?"), "{err}");
     }
 
     #[test]

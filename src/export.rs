@@ -114,3 +114,61 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
     )?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Config, EccConfig};
+    use crate::graph::Vocabulary;
+    use crate::model::{Architecture, EccNet};
+    use burn::tensor::Device;
+
+    #[test]
+    fn pytorch_names_and_shapes() {
+        let arch = Architecture {
+            vocabulary_size: 4,
+            classes: 3,
+            edge_dim: 3,
+            ecc: EccConfig {
+                embedding_dim: 5,
+                widths: vec![2, 6],
+                fc: vec![7],
+                ..EccConfig::default()
+            },
+        };
+        let net = EccNet::init(&arch, 0, &Device::flex());
+        let tensors = weights::collect(&net);
+        let card = Card {
+            format: "hoi-checkpoint".into(),
+            format_version: 1,
+            hoi_version: "test".into(),
+            config: Config::default(),
+            architecture: arch,
+            objects: Vocabulary::from_names(["a", "b", "c", "d"]),
+            labels: Vocabulary::from_names(["x", "y", "z"]),
+            epoch: 0,
+            adam_step: 0,
+            history: vec![],
+            best_epoch: None,
+            tensors_sha256: String::new(),
+        };
+        let out = to_pytorch(&card, &tensors).unwrap();
+        let shape = |n: &str| {
+            out.iter()
+                .find(|t| t.name == n)
+                .map(|t| t.shape.clone())
+                .unwrap()
+        };
+        assert_eq!(shape("emb.weight"), [4, 5]);
+        assert_eq!(shape("convs.0.nn.weight"), [10, 3]);
+        assert_eq!(shape("convs.0.nn.bias"), [10]);
+        assert_eq!(shape("convs.1.lin.weight"), [6, 2]);
+        assert_eq!(shape("convs.1.bias"), [6]);
+        assert_eq!(shape("fc1.weight"), [7, 6]);
+        assert_eq!(shape("fc2.weight"), [3, 7]);
+        // Transposition: PyTorch's [out, in] element (o, i) is hoi's [in, out] (i, o).
+        let ours = tensors.iter().find(|t| t.name == "head.0.weight").unwrap();
+        let theirs = out.iter().find(|t| t.name == "fc1.weight").unwrap();
+        assert_eq!(theirs.values[3 * 6 + 2], ours.values[2 * 7 + 3]);
+    }
+}

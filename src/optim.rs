@@ -148,3 +148,50 @@ impl ModuleMapper for AdamMapper<'_> {
         Param::from_mapped_value(id, theta, mapper)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::weights;
+    use burn::nn::Linear;
+
+    fn linear(values: Vec<f32>, device: &Device) -> Linear {
+        Linear {
+            weight: Param::from_tensor(Tensor::from_data(TensorData::new(values, [2, 1]), device)),
+            bias: None,
+        }
+    }
+
+    /// Adam's first step moves each weight by lr · g / (|g| + ε) ≈ lr · sign(g).
+    #[test]
+    fn first_step_moves_by_the_learning_rate_against_the_gradient() {
+        let device = Device::flex().autodiff();
+        let lin = linear(vec![1.0, -2.0], &device);
+        // loss = 3·w0 − 0.5·w1, so the gradient is (3, −0.5).
+        let x = Tensor::<2>::from_data(TensorData::new(vec![3.0f32, -0.5], [1, 2]), &device);
+        let grads = lin.forward(x).sum().backward();
+        let mut adam = Adam::new(0.1, 0.0);
+        let lin = adam.step(lin, &grads);
+        let w = weights::collect(&lin)[0].values.clone();
+        assert!(
+            (w[0] - 0.9).abs() < 1e-6 && (w[1] - -1.9).abs() < 1e-6,
+            "{w:?}"
+        );
+        let state = adam.state();
+        assert_eq!(
+            state.iter().map(|t| t.name.as_str()).collect::<Vec<_>>(),
+            ["m.weight", "v.weight"]
+        );
+        // The state restores into a fresh optimizer and gives the same next step.
+        let mut again = Adam::new(0.1, 0.0);
+        again.load_state(adam.step, &state, &device).unwrap();
+        let x = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 1.0], [1, 2]), &device);
+        let grads = lin.forward(x.clone()).sum().backward();
+        let a = weights::collect(&adam.step(lin.clone(), &grads))[0]
+            .values
+            .clone();
+        let grads = lin.forward(x).sum().backward();
+        let b = weights::collect(&again.step(lin, &grads))[0].values.clone();
+        assert_eq!(a, b);
+    }
+}

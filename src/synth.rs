@@ -238,9 +238,14 @@ pub fn homecare(per_scenario: usize, seed: u64) -> Vec<Graph> {
             while g.nodes.len() < 2 {
                 g = scene(&mut rng, scenario);
             }
-            g.sample = format!("s{:05}", out.len());
             out.push(g);
         }
+    }
+    // Interleave the scenarios, so that any head / tail cut of the file (as the
+    // PyG reference's `graphs[:4000]`) holds every activity.
+    rand::seq::SliceRandom::shuffle(out.as_mut_slice(), &mut rng);
+    for (i, g) in out.iter_mut().enumerate() {
+        g.sample = format!("s{i:05}");
     }
     out
 }
@@ -328,15 +333,26 @@ mod tests {
             assert_eq!(g.nodes[0].object, "face");
             assert!(g.nodes.len() >= 2);
         }
-        // "Always used": salad in eating (graphs 400..800), book in reading (800..),
-        // missing only when the camera missed it.
-        let share = |r: std::ops::Range<usize>, o: &str| {
-            gs[r.clone()].iter().filter(|g| has(g, o)).count() as f64 / r.len() as f64
+        // "Always used": salad in eating, book in reading, missing only when the
+        // camera missed it.
+        let share = |label: &str, o: &str| {
+            let of: Vec<&Graph> = gs
+                .iter()
+                .filter(|g| g.label.as_deref() == Some(label))
+                .collect();
+            assert_eq!(of.len(), 400);
+            of.iter().filter(|g| has(g, o)).count() as f64 / of.len() as f64
         };
-        assert!(share(400..800, "salad") > 0.85);
-        assert!(share(800..1200, "book") > 0.85);
+        assert!(share("eating", "salad") > 0.85);
+        assert!(share("reading", "book") > 0.85);
         // Idle food lies on working desks too, so food alone does not say "eating".
-        assert!(share(0..400, "salad") > 0.2);
+        assert!(share("working", "salad") > 0.2);
+        // The scenarios are interleaved: the first sixth is not one scenario.
+        assert!(
+            gs[..200]
+                .iter()
+                .any(|g| g.label.as_deref() == Some("reading"))
+        );
     }
 
     /// The object set alone must not solve the task: a classifier that knows only
