@@ -30,7 +30,10 @@ pub struct EpochMetrics {
     /// `None` when the run has no validation split.
     pub val_loss: Option<f64>,
     pub val_acc: Option<f64>,
-    pub seconds: f64,
+    /// Wall time of the epoch. Not saved in checkpoints, so that the same seed gives
+    /// the same checkpoint bytes; `metrics.csv` keeps it (`None` = not known).
+    #[serde(skip)]
+    pub seconds: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

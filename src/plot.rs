@@ -174,18 +174,16 @@ pub fn line_chart_svg(title: &str, y_label: &str, series: &[Series]) -> String {
                 path.join(" ")
             );
         }
-        let ly = t + 16.0 * k as f64;
+        // The legend sits on the title line, right-aligned, clear of the data.
+        let lx = w - r - 110.0 * (series.len() - k) as f64;
         let _ = writeln!(
             s,
-            "<rect x=\"{}\" y=\"{}\" width=\"14\" height=\"4\" fill=\"{color}\"/>",
-            w - r - 120.0,
-            ly
+            "<rect x=\"{lx}\" y=\"16\" width=\"14\" height=\"4\" fill=\"{color}\"/>"
         );
         let _ = writeln!(
             s,
-            "<text x=\"{}\" y=\"{}\">{}</text>",
-            w - r - 100.0,
-            ly + 6.0,
+            "<text x=\"{}\" y=\"22\">{}</text>",
+            lx + 20.0,
             escape(name)
         );
     }

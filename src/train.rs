@@ -307,11 +307,16 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
                 .with_context(|| format!("cannot remove {}", out.display()))?;
         }
         fsutil::write_atomic(&out.join("config.toml"), p.config.to_toml().as_bytes())?;
-        fsutil::write_atomic(
-            &out.join("split.json"),
-            serde_json::to_string_pretty(&p.samples)?.as_bytes(),
-        )?;
+    } else {
+        // A kill can leave temporaries of files it was replacing; the files
+        // themselves are whole (old or new version).
+        fsutil::remove_temporaries(&out)?;
     }
+    // Deterministic from the config, so rewriting it on resume is harmless.
+    fsutil::write_atomic(
+        &out.join("split.json"),
+        serde_json::to_string_pretty(&p.samples)?.as_bytes(),
+    )?;
     let say = |s: String| {
         if !opts.quiet {
             eprintln!("{s}");
@@ -360,8 +365,10 @@ fn train_loop(p: &Prepared, out: &Path, resume: bool, device: &Device, quiet: bo
     let mut adam = Adam::new(cfg.train.learning_rate, cfg.train.weight_decay);
     let mut history: Vec<EpochMetrics> = Vec::new();
     let mut best: Option<(usize, f64)> = None;
-    if resume {
-        let file = checkpoint::path(out, "last");
+    let last = checkpoint::path(out, "last");
+    // A run killed before its first checkpoint resumes from the start.
+    if resume && last.exists() {
+        let file = last;
         let ck = checkpoint::load(&file)?;
         if ck.card.architecture != arch
             || ck.card.objects != p.objects
@@ -375,6 +382,7 @@ fn train_loop(p: &Prepared, out: &Path, resume: bool, device: &Device, quiet: bo
         net = weights::assign(net, &ck.model)?;
         adam.load_state(ck.card.adam_step, &ck.adam, &ad)?;
         history = ck.card.history.clone();
+        restore_seconds(out, &mut history);
         // (the fixed embedding, if any, is re-applied below: it is the same file)
         best = ck
             .card
@@ -446,7 +454,7 @@ fn train_loop(p: &Prepared, out: &Path, resume: bool, device: &Device, quiet: bo
             train_acc: correct as f64 / n,
             val_loss,
             val_acc,
-            seconds: started.elapsed().as_secs_f64(),
+            seconds: Some(started.elapsed().as_secs_f64()),
         };
         bar.set_message(format!(
             "loss {:.4} acc {:.3}{}",
@@ -464,7 +472,7 @@ fn train_loop(p: &Prepared, out: &Path, resume: bool, device: &Device, quiet: bo
                 m.train_acc,
                 m.val_loss.map_or("-".into(), |v| format!("{v:.4}")),
                 m.val_acc.map_or("-".into(), |v| format!("{v:.4}")),
-                m.seconds
+                m.seconds.unwrap_or(0.0)
             );
             // `println` on a hidden bar (stderr not a terminal) prints nothing.
             bar.suspend(|| eprintln!("{line}"));
@@ -520,7 +528,7 @@ fn train_loop(p: &Prepared, out: &Path, resume: bool, device: &Device, quiet: bo
         &out.join("test"),
         &format!("test split, best epoch {}", ck.card.best_epoch.unwrap_or(0)),
     )?;
-    let total: f64 = history.iter().map(|m| m.seconds).sum();
+    let total: f64 = history.iter().filter_map(|m| m.seconds).sum();
     if !quiet {
         eprintln!(
             "\ntest report (best checkpoint, epoch {}), {:.1}s training ({:.3}s/epoch):\n{}",
@@ -547,6 +555,24 @@ pub fn loss_and_accuracy(probs: &[Vec<f32>], graphs: &[EncodedGraph]) -> (f64, f
     (loss / n, hits as f64 / n)
 }
 
+/// Takes the epoch times of a resumed run back from its `metrics.csv` (they are
+/// measurements, not training state, so checkpoints do not carry them).
+fn restore_seconds(out: &Path, history: &mut [EpochMetrics]) {
+    let Ok(mut r) = csv::Reader::from_path(out.join("metrics.csv")) else {
+        return;
+    };
+    for row in r.records().flatten() {
+        let (Some(epoch), Some(seconds)) = (row.get(0), row.get(5)) else {
+            continue;
+        };
+        if let (Ok(e), Ok(s)) = (epoch.parse::<usize>(), seconds.parse::<f64>())
+            && (1..=history.len()).contains(&e)
+        {
+            history[e - 1].seconds = Some(s);
+        }
+    }
+}
+
 fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
     let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record([
@@ -565,7 +591,7 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
             format!("{:.6}", m.train_acc),
             opt(m.val_loss),
             opt(m.val_acc),
-            format!("{:.3}", m.seconds),
+            m.seconds.map_or(String::new(), |s| format!("{s:.3}")),
         ])?;
     }
     fsutil::write_atomic(&out.join("metrics.csv"), &w.into_inner()?)?;
