@@ -127,6 +127,46 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
     }
     let gps = 5.0 * test.len() as f64 / t.elapsed().as_secs_f64();
 
+    // The host path (`hostinfer.rs`): one graph a call, no allocation.
+    let host = crate::hostinfer::HostEcc::new(&arch, false, &crate::weights::collect(&net))?
+        .context("one-Linear edge network")?;
+    let mut ws = host.workspace(1024);
+    let mut out = vec![0f32; host.classes()];
+    let mut host_lat = Vec::new();
+    for g in test.iter().cycle().take(opts.calls.max(1) * 4) {
+        let t = Instant::now();
+        host.probabilities(g, &mut ws, &mut out);
+        host_lat.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    host_lat.sort_by(f64::total_cmp);
+    let host_pct = |q: f64| host_lat[((host_lat.len() as f64 - 1.0) * q).round() as usize];
+    let agree = test
+        .iter()
+        .zip(&probs)
+        .filter(|(g, p)| {
+            host.probabilities(g, &mut ws, &mut out);
+            eval::argmax(&out) == eval::argmax(p)
+        })
+        .count();
+    // Host throughput on every core, one workspace per thread.
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let t = Instant::now();
+    std::thread::scope(|s| {
+        for part in test.chunks(test.len().div_ceil(threads)) {
+            let host = &host;
+            s.spawn(move || {
+                let mut ws = host.workspace(1024);
+                let mut out = vec![0f32; host.classes()];
+                for _ in 0..5 {
+                    for g in part {
+                        host.probabilities(g, &mut ws, &mut out);
+                    }
+                }
+            });
+        }
+    });
+    let host_gps = 5.0 * test.len() as f64 / t.elapsed().as_secs_f64();
+
     let line = json!({
         "impl": "hoi",
         "device": format!("{:?}", opts.device).to_lowercase(),
@@ -141,6 +181,11 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
         "infer_us_p50": round(pct(0.5), 1),
         "infer_us_p99": round(pct(0.99), 1),
         "batched_graphs_per_s": gps.round(),
+        "host_infer_us_p50": round(host_pct(0.5), 2),
+        "host_infer_us_p99": round(host_pct(0.99), 2),
+        "host_graphs_per_s": host_gps.round(),
+        "host_threads": threads,
+        "host_agrees_with_tensor_path": round(agree as f64 / test.len().max(1) as f64, 4),
         "peak_rss_mb": peak_rss_mb().map(|v| round(v, 1)),
         "rss_before_mb": base_rss.map(|v| round(v, 1)),
     });
@@ -166,6 +211,8 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
                 "train_epoch_speedup": pyg_epoch.map(|p| round(p / train_epoch_s, 2)),
                 "infer_p50_speedup": f(&pyg, "infer_us_p50").map(|p| round(p / pct(0.5), 2)),
                 "batched_throughput_ratio": f(&pyg, "batched_graphs_per_s").map(|p| round(gps / p, 2)),
+                "host_infer_p50_speedup": f(&pyg, "infer_us_p50").map(|p| round(p / host_pct(0.5), 2)),
+                "host_throughput_ratio": f(&pyg, "batched_graphs_per_s").map(|p| round(host_gps / p, 2)),
             })
         );
     }

@@ -161,7 +161,7 @@ pub fn run(cli: Cli) -> Result<()> {
             checkpoint,
             device,
         } => {
-            let mut predictor = Predictor::load(&run, &checkpoint, device::select(device)?)?;
+            let mut predictor = Predictor::load(&run, &checkpoint, device)?;
             let dataset = data::load(&data, LabelPolicy::Required)?;
             predictor.learn_classes(&dataset.graphs)?;
             let encoder = predictor.encoder();
@@ -207,11 +207,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 format,
                 checkpoint,
             };
-            infer::run(
-                &opts,
-                device::select(device)?,
-                &mut std::io::stdout().lock(),
-            )?;
+            infer::run(&opts, device, &mut std::io::stdout().lock())?;
         }
         Command::Export {
             run,

@@ -11,9 +11,11 @@ use anyhow::{Context, Result};
 use burn::tensor::Device;
 
 use crate::checkpoint::{self, Checkpoint};
+use crate::config::Backend;
 use crate::data::{self, CanonicalReader, Graph, LabelPolicy};
 use crate::eval;
 use crate::graph::{EncodedGraph, Encoder};
+use crate::hostinfer::{HostEcc, Workspace};
 use crate::model::EccNet;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -28,10 +30,15 @@ pub struct Predictor {
     net: EccNet,
     device: Device,
     unknown_object: Option<usize>,
+    /// On the CPU, the allocation-free host path answers (measured several times
+    /// faster than a tensor forward pass, see BENCHMARKS.md); the tensor network
+    /// is kept for the architectures the host path does not cover.
+    host: Option<(HostEcc, Workspace)>,
 }
 
 impl Predictor {
-    pub fn load(run: &Path, which: &str, device: Device) -> Result<Self> {
+    pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Self> {
+        let device = crate::device::select(backend)?;
         let checkpoint = checkpoint::load(&checkpoint::path(run, which))?;
         let net = checkpoint.network(&device)?;
         let card = &checkpoint.card;
@@ -42,12 +49,32 @@ impl Predictor {
                 })?),
                 None => None,
             };
-        Ok(Self {
+        let mut predictor = Self {
             checkpoint,
             net,
             device,
             unknown_object,
-        })
+            host: None,
+        };
+        if backend != Backend::Wgpu {
+            predictor.build_host()?;
+        }
+        Ok(predictor)
+    }
+
+    fn build_host(&mut self) -> Result<()> {
+        let card = &self.checkpoint.card;
+        let tensors = crate::weights::collect(&self.net);
+        let host = HostEcc::new(
+            &card.architecture,
+            card.config.graph.edge_distance,
+            &tensors,
+        )?;
+        self.host = host.map(|h| {
+            let ws = h.workspace(card.config.data.max_nodes);
+            (h, ws)
+        });
+        Ok(())
     }
 
     /// With word vectors (`ecc.word_vectors`), gives each object class of `graphs`
@@ -82,6 +109,9 @@ impl Predictor {
                 EccNet::init(&self.checkpoint.card.architecture, 0, &self.device),
             );
             self.net = net.append_embedding_rows(rows);
+            if self.host.is_some() {
+                self.build_host()?;
+            }
         }
         Ok(())
     }
@@ -97,7 +127,17 @@ impl Predictor {
         }
     }
 
-    pub fn predict(&self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
+    pub fn predict(&mut self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
+        if let Some((host, ws)) = &mut self.host {
+            return graphs
+                .iter()
+                .map(|g| {
+                    let mut p = vec![0f32; host.classes()];
+                    host.probabilities(g, ws, &mut p);
+                    p
+                })
+                .collect();
+        }
         eval::predict(
             &self.net,
             graphs,
@@ -114,8 +154,8 @@ pub struct InferOptions {
     pub checkpoint: String,
 }
 
-pub fn run(opts: &InferOptions, device: Device, out: &mut dyn Write) -> Result<()> {
-    let mut predictor = Predictor::load(&opts.run, &opts.checkpoint, device)?;
+pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result<()> {
+    let mut predictor = Predictor::load(&opts.run, &opts.checkpoint, backend)?;
     let labels: Vec<String> = predictor.checkpoint.card.labels.names().to_vec();
     if opts.input.as_os_str() == "-" {
         let stdin = std::io::stdin().lock();

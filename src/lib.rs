@@ -12,6 +12,7 @@
 //! | [`train`] | splits, the training loop, run directories |
 //! | [`eval`] | prediction and the classification report |
 //! | [`infer`] | answering graphs from files or a stream |
+//! | [`hostinfer`] | allocation-free single-graph inference on the host |
 //! | [`export`] | PyTorch-named weights and a model card |
 //! | [`checkpoint`], [`weights`] | safetensors checkpoints with a card and checksum |
 //! | [`synth`] | generated datasets |
@@ -30,6 +31,7 @@ pub mod eval;
 pub mod export;
 pub mod fsutil;
 pub mod graph;
+pub mod hostinfer;
 pub mod infer;
 pub mod model;
 pub mod optim;

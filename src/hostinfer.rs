@@ -1,0 +1,385 @@
+//! Inference on the host without a tensor runtime, for a robot that answers one
+//! graph at a time: the ECC network with a one-Linear edge network, evaluated in
+//! plain loops over buffers allocated once ([`Workspace`]), so a call allocates
+//! nothing and pays no per-operation dispatch.
+//!
+//! Same factorisation as the tensor path (`model.rs`): every node computes
+//! x·[A_1 … A_K | B | W_root] once (layer 1: a lookup in the precomputed
+//! embedding·W table), and each edge only mixes K+1 vectors of size `out`.
+//! `tests` hold it equal to the burn forward pass.
+
+use anyhow::{Result, bail};
+
+use crate::config::{Aggregation, Readout};
+use crate::graph::{EncodedGraph, edge_dim};
+use crate::model::Architecture;
+use crate::weights::NamedTensor;
+
+struct Layer {
+    din: usize,
+    dout: usize,
+    /// [din, (K+2)·dout] row-major: A_1 … A_K, B, W_root.
+    w: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+struct Dense {
+    din: usize,
+    dout: usize,
+    /// [din, dout] row-major.
+    w: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+/// The network, laid out for loops.
+pub struct HostEcc {
+    k: usize,
+    edge_distance: bool,
+    aggregation: Aggregation,
+    readout: Readout,
+    /// [vocabulary, (K+2)·width_1]: embedding · W of layer 1.
+    table: Vec<f32>,
+    layers: Vec<Layer>,
+    head: Vec<Dense>,
+}
+
+/// Reusable buffers for one graph of up to `max_nodes` nodes.
+pub struct Workspace {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    h: Vec<f32>,
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+impl HostEcc {
+    /// Builds from checkpoint tensors; `None` when the architecture has an MLP
+    /// edge network (the tensor path handles those).
+    pub fn new(
+        arch: &Architecture,
+        edge_distance: bool,
+        tensors: &[NamedTensor],
+    ) -> Result<Option<Self>> {
+        if !arch.ecc.edge_hidden.is_empty() {
+            return Ok(None);
+        }
+        let get = |name: &str| -> Result<&NamedTensor> {
+            tensors
+                .iter()
+                .find(|t| t.name == name)
+                .ok_or_else(|| anyhow::anyhow!("tensor {name:?} missing"))
+        };
+        let k = edge_dim(edge_distance);
+        let mut layers = Vec::new();
+        let mut din = arch.ecc.embedding_dim;
+        for (l, &dout) in arch.ecc.widths.iter().enumerate() {
+            let ew = get(&format!("layers.{l}.edge_net.0.weight"))?;
+            let eb = get(&format!("layers.{l}.edge_net.0.bias"))?;
+            let root = get(&format!("layers.{l}.root"))?;
+            let bias = get(&format!("layers.{l}.bias"))?;
+            if ew.shape != [k, din * dout] || root.shape != [din, dout] {
+                bail!(
+                    "layer {l}: unexpected shapes {:?} / {:?}",
+                    ew.shape,
+                    root.shape
+                );
+            }
+            let cols = (k + 2) * dout;
+            let mut w = vec![0f32; din * cols];
+            for c in 0..din {
+                for o in 0..dout {
+                    for kk in 0..k {
+                        w[c * cols + kk * dout + o] = ew.values[kk * din * dout + c * dout + o];
+                    }
+                    w[c * cols + k * dout + o] = eb.values[c * dout + o];
+                    w[c * cols + (k + 1) * dout + o] = root.values[c * dout + o];
+                }
+            }
+            layers.push(Layer {
+                din,
+                dout,
+                w,
+                bias: bias.values.clone(),
+            });
+            din = dout;
+        }
+        let emb = get("embedding")?;
+        let vocab = emb.shape[0];
+        let first = &layers[0];
+        let cols = (k + 2) * first.dout;
+        let mut table = vec![0f32; vocab * cols];
+        for v in 0..vocab {
+            matvec_acc(
+                &emb.values[v * first.din..(v + 1) * first.din],
+                &first.w,
+                cols,
+                &mut table[v * cols..(v + 1) * cols],
+            );
+        }
+        let mut head = Vec::new();
+        for i in 0..=arch.ecc.fc.len() {
+            let w = get(&format!("head.{i}.weight"))?;
+            let b = get(&format!("head.{i}.bias"))?;
+            head.push(Dense {
+                din: w.shape[0],
+                dout: w.shape[1],
+                w: w.values.clone(),
+                bias: b.values.clone(),
+            });
+        }
+        Ok(Some(Self {
+            k,
+            edge_distance,
+            aggregation: arch.ecc.aggregation,
+            readout: arch.ecc.readout,
+            table,
+            layers,
+            head,
+        }))
+    }
+
+    pub fn workspace(&self, max_nodes: usize) -> Workspace {
+        let widest = self
+            .layers
+            .iter()
+            .map(|l| l.din.max(l.dout))
+            .max()
+            .unwrap_or(1);
+        let widest_cols = self
+            .layers
+            .iter()
+            .map(|l| (self.k + 2) * l.dout)
+            .max()
+            .unwrap_or(1);
+        let head = self
+            .head
+            .iter()
+            .map(|d| d.din.max(d.dout))
+            .max()
+            .unwrap_or(1);
+        Workspace {
+            x: vec![0.0; max_nodes * widest],
+            y: vec![0.0; max_nodes * widest_cols],
+            h: vec![0.0; max_nodes * widest],
+            a: vec![0.0; head.max(widest)],
+            b: vec![0.0; head.max(widest)],
+        }
+    }
+
+    pub fn classes(&self) -> usize {
+        self.head.last().map_or(0, |d| d.dout)
+    }
+
+    /// Class logits of one graph into `logits` (length [`HostEcc::classes`]).
+    pub fn logits(&self, g: &EncodedGraph, ws: &mut Workspace, logits: &mut [f32]) {
+        let n = g.classes.len();
+        let k = self.k;
+        for (l, layer) in self.layers.iter().enumerate() {
+            let (dout, cols) = (layer.dout, (k + 2) * layer.dout);
+            let y = &mut ws.y[..n * cols];
+            if l == 0 {
+                for (i, &c) in g.classes.iter().enumerate() {
+                    y[i * cols..(i + 1) * cols]
+                        .copy_from_slice(&self.table[c as usize * cols..(c as usize + 1) * cols]);
+                }
+            } else {
+                y.fill(0.0);
+                for i in 0..n {
+                    matvec_acc(
+                        &ws.x[i * layer.din..(i + 1) * layer.din],
+                        &layer.w,
+                        cols,
+                        &mut y[i * cols..(i + 1) * cols],
+                    );
+                }
+            }
+            let h = &mut ws.h[..n * dout];
+            for i in 0..n {
+                let out = &mut h[i * dout..(i + 1) * dout];
+                let init = if self.aggregation == Aggregation::Max {
+                    f32::NEG_INFINITY
+                } else {
+                    0.0
+                };
+                out.fill(init);
+                let mut attr = [0f32; 5];
+                for j in 0..n {
+                    if i == j {
+                        continue;
+                    }
+                    let d = [
+                        g.pos[j][0] - g.pos[i][0],
+                        g.pos[j][1] - g.pos[i][1],
+                        g.pos[j][2] - g.pos[i][2],
+                    ];
+                    attr[..3].copy_from_slice(&d);
+                    if self.edge_distance {
+                        attr[3] = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                    }
+                    attr[k] = 1.0;
+                    let yj = &y[j * cols..(j + 1) * cols];
+                    match self.aggregation {
+                        Aggregation::Max => {
+                            for o in 0..dout {
+                                let mut m = 0.0;
+                                for (kk, a) in attr[..=k].iter().enumerate() {
+                                    m += a * yj[kk * dout + o];
+                                }
+                                out[o] = out[o].max(m);
+                            }
+                        }
+                        _ => {
+                            for (kk, a) in attr[..=k].iter().enumerate() {
+                                for (acc, v) in out.iter_mut().zip(&yj[kk * dout..(kk + 1) * dout])
+                                {
+                                    *acc += a * v;
+                                }
+                            }
+                        }
+                    }
+                }
+                if n == 1 {
+                    out.fill(0.0);
+                } else if self.aggregation == Aggregation::Mean {
+                    let s = 1.0 / (n - 1) as f32;
+                    out.iter_mut().for_each(|v| *v *= s);
+                }
+                let root = &y[i * cols + (k + 1) * dout..(i + 1) * cols];
+                for o in 0..dout {
+                    out[o] = (out[o] + root[o] + layer.bias[o]).max(0.0);
+                }
+            }
+            ws.x[..n * dout].copy_from_slice(h);
+        }
+        let d = self.layers.last().map_or(0, |l| l.dout);
+        let pooled = &mut ws.a[..d];
+        match self.readout {
+            Readout::Max => {
+                pooled.fill(f32::NEG_INFINITY);
+                for i in 0..n {
+                    for (p, v) in pooled.iter_mut().zip(&ws.x[i * d..(i + 1) * d]) {
+                        *p = p.max(*v);
+                    }
+                }
+            }
+            Readout::Mean => {
+                pooled.fill(0.0);
+                for i in 0..n {
+                    for (p, v) in pooled.iter_mut().zip(&ws.x[i * d..(i + 1) * d]) {
+                        *p += v / n as f32;
+                    }
+                }
+            }
+        }
+        let (mut cur, mut next) = (&mut ws.a, &mut ws.b);
+        for (i, dense) in self.head.iter().enumerate() {
+            let out = &mut next[..dense.dout];
+            out.copy_from_slice(&dense.bias);
+            matvec_acc(&cur[..dense.din], &dense.w, dense.dout, out);
+            if i + 1 < self.head.len() {
+                out.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+            std::mem::swap(&mut cur, &mut next);
+        }
+        logits.copy_from_slice(&cur[..logits.len()]);
+    }
+
+    /// Class probabilities of one graph (softmax of the logits).
+    pub fn probabilities(&self, g: &EncodedGraph, ws: &mut Workspace, out: &mut [f32]) {
+        self.logits(g, ws, out);
+        let m = out.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let mut z = 0.0;
+        for v in out.iter_mut() {
+            *v = (*v - m).exp();
+            z += *v;
+        }
+        out.iter_mut().for_each(|v| *v /= z);
+    }
+}
+
+/// out += x · W for a row-major W of `cols` columns (the inner loop runs along a
+/// row, so it vectorises).
+fn matvec_acc(x: &[f32], w: &[f32], cols: usize, out: &mut [f32]) {
+    for (c, &xc) in x.iter().enumerate() {
+        if xc == 0.0 {
+            continue; // after ReLU many inputs are zero
+        }
+        for (o, wv) in out.iter_mut().zip(&w[c * cols..(c + 1) * cols]) {
+            *o += xc * wv;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::EccConfig;
+    use crate::graph::Batch;
+    use crate::model::EccNet;
+    use crate::weights;
+    use burn::tensor::Device;
+
+    #[test]
+    fn equals_the_tensor_path() {
+        let gs = crate::synth::homecare(10, 4);
+        let objects = crate::graph::Vocabulary::from_names(
+            gs.iter()
+                .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
+        );
+        let labels = crate::graph::Vocabulary::from_names(["eating", "reading", "working"]);
+        let enc = crate::graph::Encoder {
+            objects: &objects,
+            labels: &labels,
+            min_nodes: 1,
+            max_nodes: 64,
+            unknown_object: None,
+        };
+        let encoded: Vec<EncodedGraph> = gs
+            .iter()
+            .map(|g| enc.encode(g, std::path::Path::new("x")).unwrap())
+            .collect();
+        for (aggregation, readout, dist) in [
+            (Aggregation::Mean, Readout::Max, false),
+            (Aggregation::Sum, Readout::Mean, true),
+            (Aggregation::Max, Readout::Max, true),
+        ] {
+            let arch = Architecture {
+                vocabulary_size: objects.len(),
+                classes: 3,
+                edge_dim: edge_dim(dist),
+                ecc: EccConfig {
+                    embedding_dim: 20,
+                    widths: vec![8, 16, 12],
+                    fc: vec![10],
+                    aggregation,
+                    readout,
+                    ..EccConfig::default()
+                },
+            };
+            let device = Device::flex();
+            let net = EccNet::init(&arch, 9, &device);
+            let host = HostEcc::new(&arch, dist, &weights::collect(&net))
+                .unwrap()
+                .unwrap();
+            let mut ws = host.workspace(64);
+            let refs: Vec<&EncodedGraph> = encoded.iter().collect();
+            let expected = net
+                .forward(&Batch::new(&refs, dist, &device))
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap();
+            let mut got = vec![0f32; 3];
+            for (i, g) in encoded.iter().enumerate() {
+                host.logits(g, &mut ws, &mut got);
+                for c in 0..3 {
+                    let e = expected[i * 3 + c];
+                    assert!(
+                        (got[c] - e).abs() <= 1e-4 * (1.0 + e.abs()),
+                        "{aggregation:?} graph {i}: {got:?} vs {:?}",
+                        &expected[i * 3..i * 3 + 3]
+                    );
+                }
+            }
+        }
+    }
+}
