@@ -44,7 +44,7 @@ pub struct BenchOptions {
 
 pub fn run(opts: &BenchOptions) -> Result<()> {
     let graphs = match &opts.data {
-        Some(p) => data::load(p, LabelPolicy::Required)?.graphs,
+        Some(p) => data::load(p, LabelPolicy::Required, None)?.graphs,
         None => synth::homecare(1000, 0),
     };
     let objects = Vocabulary::from_names(

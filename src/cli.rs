@@ -162,7 +162,8 @@ pub fn run(cli: Cli) -> Result<()> {
             device,
         } => {
             let mut predictor = Predictor::load(&run, &checkpoint, device)?;
-            let dataset = data::load(&data, LabelPolicy::Required)?;
+            let camera = predictor.checkpoint.card.config.camera()?;
+            let dataset = data::load(&data, LabelPolicy::Required, camera.as_ref())?;
             predictor.learn_classes(&dataset.graphs)?;
             let encoder = predictor.encoder();
             let graphs = dataset

@@ -9,6 +9,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
+use crate::camera::{Camera, CameraConfig};
+
 /// Which network a run trains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -63,6 +65,10 @@ pub struct Config {
     pub ecc: EccConfig,
     #[serde(default)]
     pub train: TrainConfig,
+    /// Pinhole intrinsics (and camera-to-world transform) for rows given as
+    /// `u, v, depth`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<CameraConfig>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -179,6 +185,7 @@ impl Default for Config {
             graph: GraphConfig::default(),
             ecc: EccConfig::default(),
             train: TrainConfig::default(),
+            camera: None,
         }
     }
 }
@@ -204,8 +211,14 @@ impl Config {
         toml::to_string_pretty(self).expect("a Config always serialises")
     }
 
+    /// The camera that lifts `u, v, depth` rows, if the config has one.
+    pub fn camera(&self) -> Result<Option<Camera>> {
+        self.camera.as_ref().map(Camera::new).transpose()
+    }
+
     /// Rejects values no run could use, naming the key.
     pub fn validate(&self) -> Result<()> {
+        self.camera()?;
         let d = &self.data;
         if !(0.0..1.0).contains(&d.test_fraction) {
             bail!(
@@ -278,11 +291,18 @@ impl Config {
 }
 
 /// Keys that have no value in the default config (optional ones).
-const OPTIONAL_KEYS: [&str; 4] = [
+const OPTIONAL_KEYS: [&str; 11] = [
     "data.path",
     "data.test_path",
     "data.unknown_object",
     "ecc.word_vectors",
+    "camera",
+    "camera.fx",
+    "camera.fy",
+    "camera.cx",
+    "camera.cy",
+    "camera.translation",
+    "camera.rotation",
 ];
 
 /// Rejects an unknown key with its full name and the closest valid one (serde

@@ -11,6 +11,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
+use crate::camera::Camera;
+
 /// One detected object.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Node {
@@ -95,14 +97,14 @@ pub enum LabelPolicy {
 
 /// Loads a canonical CSV file or a seed wide-format folder, told apart by what the
 /// path is.
-pub fn load(path: &Path, labels: LabelPolicy) -> Result<Dataset> {
+pub fn load(path: &Path, labels: LabelPolicy, camera: Option<&Camera>) -> Result<Dataset> {
     if path.is_dir() {
         return load_wide_folder(path);
     }
     let file =
         std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
     let mut graphs = Vec::new();
-    let mut reader = CanonicalReader::new(file, path, labels)?;
+    let mut reader = CanonicalReader::new(file, path, labels, camera)?;
     // Rows of one graph need not be adjacent in a file: group by key.
     let mut index: HashMap<(String, u64, String), usize> = HashMap::new();
     let mut sample_labels: HashMap<String, (Option<String>, u64)> = HashMap::new();
@@ -167,9 +169,18 @@ struct Columns {
     sample: usize,
     label: Option<usize>,
     object: usize,
-    xyz: [usize; 3],
+    position: Position,
     frame: Option<usize>,
     robot: Option<usize>,
+}
+
+/// Where a row's position comes from.
+#[derive(Debug, Clone)]
+enum Position {
+    /// Columns `x`, `y`, `z`: metres.
+    Xyz([usize; 3]),
+    /// Columns `u`, `v`, `depth`: a pixel and its depth, lifted with the camera.
+    Pixel([usize; 3], Camera),
 }
 
 /// A streaming reader of canonical rows: memory stays bounded whatever the file size.
@@ -182,7 +193,13 @@ pub struct CanonicalReader<R: Read> {
 }
 
 impl<R: Read> CanonicalReader<R> {
-    pub fn new(input: R, file: &Path, labels: LabelPolicy) -> Result<Self, DataError> {
+    /// `camera` lifts `u, v, depth` rows to 3-D points (config `[camera]`).
+    pub fn new(
+        input: R,
+        file: &Path,
+        labels: LabelPolicy,
+        camera: Option<&Camera>,
+    ) -> Result<Self, DataError> {
         let mut csv = csv::ReaderBuilder::new()
             .has_headers(true)
             .flexible(true)
@@ -223,7 +240,22 @@ impl<R: Read> CanonicalReader<R> {
                 find("label")
             },
             object: require("object")?,
-            xyz: [require("x")?, require("y")?, require("z")?],
+            position: match (find("x"), find("u"), camera) {
+                // Without x but with u, v, depth: a pixel detection to lift.
+                (None, Some(_), Some(cam)) => Position::Pixel(
+                    [require("u")?, require("v")?, require("depth")?],
+                    cam.clone(),
+                ),
+                (None, Some(_), None) => {
+                    return Err(err(
+                        file,
+                        1,
+                        0,
+                        "columns u, v, depth need the camera intrinsics: add a [camera] section (fx, fy, cx, cy) to the config",
+                    ));
+                }
+                _ => Position::Xyz([require("x")?, require("y")?, require("z")?]),
+            },
             frame: find("frame"),
             robot: find("robot"),
         };
@@ -278,20 +310,41 @@ impl<R: Read> CanonicalReader<R> {
             Some(i) if !field(i).is_empty() => Some(field(i).to_string()),
             _ => None,
         };
-        let mut pos = [0f32; 3];
-        for (axis, (&i, name)) in c.xyz.iter().zip(["x", "y", "z"]).enumerate() {
+        let (columns, names) = match &c.position {
+            Position::Xyz(cols) => (cols, ["x", "y", "z"]),
+            Position::Pixel(cols, _) => (cols, ["u", "v", "depth"]),
+        };
+        let mut raw = [0f64; 3];
+        for (axis, (&i, name)) in columns.iter().zip(names).enumerate() {
             let v = field(i);
-            pos[axis] = match v.parse::<f32>() {
-                Ok(x) if x.is_finite() => x,
+            raw[axis] = match v.parse::<f64>() {
+                Ok(x) if x.is_finite() && (name != "depth" || x > 0.0) => x,
                 _ => {
+                    let what = if name == "depth" {
+                        "a positive number of metres"
+                    } else {
+                        "a finite number"
+                    };
                     return Err(err(
                         &self.file,
                         line,
                         i + 1,
-                        format!("column `{name}`: expected a finite number, found {v:?}"),
+                        format!("column `{name}`: expected {what}, found {v:?}"),
                     ));
                 }
             };
+        }
+        let pos = match &c.position {
+            Position::Xyz(_) => raw.map(|v| v as f32),
+            Position::Pixel(_, cam) => cam.lift(raw[0], raw[1], raw[2]),
+        };
+        if pos.iter().any(|v| !v.is_finite()) {
+            return Err(err(
+                &self.file,
+                line,
+                0,
+                "the position is beyond the range of f32",
+            ));
         }
         let frame = match c.frame {
             Some(i) if !field(i).is_empty() => field(i).parse::<u64>().map_err(|_| {
@@ -619,7 +672,7 @@ mod tests {
         let dir = crate::testutil::tempdir();
         let path = dir.path().join("d.csv");
         std::fs::write(&path, text).unwrap();
-        load(&path, labels)
+        load(&path, labels, None)
     }
 
     fn error_of(text: &str) -> DataError {

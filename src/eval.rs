@@ -146,7 +146,7 @@ impl Report {
             pad("", w)
         );
         for l in &self.labels {
-            s += &format!("  {}", pad(l, w));
+            s += &format!("  {}", pad_left(l, w));
         }
         s += "\n";
         for (i, l) in self.labels.iter().enumerate() {
@@ -195,6 +195,11 @@ fn is_wide(c: char) -> bool {
 
 fn pad(s: &str, w: usize) -> String {
     format!("{s}{}", " ".repeat(w.saturating_sub(display_width(s))))
+}
+
+/// Right-aligned, so that column headings sit over right-aligned counts.
+fn pad_left(s: &str, w: usize) -> String {
+    format!("{}{s}", " ".repeat(w.saturating_sub(display_width(s))))
 }
 
 #[cfg(test)]

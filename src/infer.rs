@@ -160,7 +160,9 @@ pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result
     if opts.input.as_os_str() == "-" {
         let stdin = std::io::stdin().lock();
         let file = PathBuf::from("<stdin>");
-        let mut reader = CanonicalReader::new(stdin, &file, LabelPolicy::Optional)?;
+        let camera = predictor.checkpoint.card.config.camera()?;
+        let mut reader =
+            CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref())?;
         let writer = LineWriter::new(opts.format, &labels, reader.has_frame(), reader.has_robot());
         writer.header(out)?;
         let mut current: Option<Graph> = None;
@@ -194,7 +196,8 @@ pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result
             }
         }
     } else {
-        let dataset = data::load(&opts.input, LabelPolicy::Optional)?;
+        let camera = predictor.checkpoint.card.config.camera()?;
+        let dataset = data::load(&opts.input, LabelPolicy::Optional, camera.as_ref())?;
         predictor.learn_classes(&dataset.graphs)?;
         let encoder = predictor.encoder();
         let encoded = dataset

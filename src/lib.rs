@@ -6,6 +6,7 @@
 //! | module | concept |
 //! |---|---|
 //! | [`data`] | the positional CSV contract and the seed's wide format |
+//! | [`camera`] | lifting pixel + depth detections to 3-D points |
 //! | [`graph`] | vocabularies, encoding, padded batches |
 //! | [`model`] | the edge-conditioned convolution network |
 //! | [`optim`] | Adam with path-keyed state |
@@ -22,6 +23,7 @@
 #![forbid(unsafe_code)]
 
 pub mod bench;
+pub mod camera;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;

@@ -284,6 +284,10 @@ fn scene(rng: &mut ChaCha8Rng, scenario: &Scenario) -> Graph {
             + forward * (uniform(rng, p.forward) * reach)
             + lateral * side
             + down * uniform(rng, p.down);
+        // Outside the camera's view (behind it, too close, or beyond a 90° field).
+        if at.z < 0.3 || at.x.abs() > at.z || at.y.abs() > at.z {
+            continue;
+        }
         // Missed detections grow with distance from the camera.
         let miss = 0.04 + 0.05 * f64::from((at.z - 1.0).max(0.0));
         if rng.random_bool(miss.min(0.5)) {

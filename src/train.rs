@@ -153,9 +153,10 @@ fn prepare(config: Config) -> Result<Prepared> {
     let Some(train_file) = config.data.path.clone() else {
         bail!("no training data: pass --data PATH or set data.path in the config");
     };
-    let train = data::load(&train_file, LabelPolicy::Required)?;
+    let camera = config.camera()?;
+    let train = data::load(&train_file, LabelPolicy::Required, camera.as_ref())?;
     let test = match &config.data.test_path {
-        Some(p) => Some(data::load(p, LabelPolicy::Required)?),
+        Some(p) => Some(data::load(p, LabelPolicy::Required, camera.as_ref())?),
         None => None,
     };
     // The vocabulary and label set come from the training data only.

@@ -772,3 +772,83 @@ with open(sys.argv[2], "w", newline="") as f:
     let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
     assert_eq!(report["graphs"], 60);
 }
+
+#[test]
+fn pixel_and_depth_rows_are_lifted_with_the_camera() {
+    let dir = common::tempdir();
+    let (data, _) = tiny_setup(dir.path(), 8);
+    // The same scenes as a camera sees them: pixel centre and depth, with a camera
+    // rotated 90° about its optical axis and moved (1, 2, 3) in the world frame.
+    let camera = "[camera]\nfx = 525.0\nfy = 520.0\ncx = 319.5\ncy = 239.5\ntranslation = [1.0, 2.0, 3.0]\nrotation = [0.0, 0.0, 0.7071067811865476, 0.7071067811865476]\n";
+    let config = dir.path().join("cam.toml");
+    std::fs::write(&config, format!("{TINY}{camera}")).unwrap();
+    let pixels = dir.path().join("pixels.csv");
+    let world = dir.path().join("world.csv");
+    let script = r#"
+import csv, math, sys
+fx, fy, cx, cy = 525.0, 520.0, 319.5, 239.5
+rows = list(csv.DictReader(open(sys.argv[1])))
+with open(sys.argv[2], "w", newline="") as p, open(sys.argv[3], "w", newline="") as w:
+    pw, ww = csv.writer(p), csv.writer(w)
+    pw.writerow(["sample", "label", "object", "u", "v", "depth"])
+    ww.writerow(["sample", "label", "object", "x", "y", "z"])
+    for r in rows:
+        x, y, z = float(r["x"]), float(r["y"]), float(r["z"])
+        pw.writerow([r["sample"], r["label"], r["object"], fx * x / z + cx, fy * y / z + cy, z])
+        # world = R_z(90) (x, y, z) + t: (-y + 1, x + 2, z + 3)
+        ww.writerow([r["sample"], r["label"], r["object"], -y + 1.0, x + 2.0, z + 3.0])
+"#;
+    run_ok(
+        Command::new("python3")
+            .arg("-c")
+            .arg(script)
+            .arg(&data)
+            .arg(&pixels)
+            .arg(&world),
+    );
+    let run = dir.path().join("run");
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--epochs", "2", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&pixels)
+            .arg("--out")
+            .arg(&run),
+    );
+    let probs = |input: &Path| -> Vec<f64> {
+        let out = run_ok(
+            hoi()
+                .args(["infer", "--format", "jsonl", "--run"])
+                .arg(&run)
+                .arg("--input")
+                .arg(input),
+        );
+        stdout(&out)
+            .lines()
+            .flat_map(|l| {
+                let v: serde_json::Value = serde_json::from_str(l).unwrap();
+                ["eating", "reading", "working"].map(|k| v["probabilities"][k].as_f64().unwrap())
+            })
+            .collect()
+    };
+    let (a, b) = (probs(&pixels), probs(&world));
+    assert_eq!(a.len(), 48 * 3);
+    assert!(
+        a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-3),
+        "lifted pixels and world points disagree"
+    );
+    // Without a [camera] section, pixel rows are an error that says what is missing.
+    let out = hoi()
+        .args(["train", "--quiet", "--data"])
+        .arg(&pixels)
+        .arg("--out")
+        .arg(dir.path().join("no"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("pixels.csv:1:") && stderr.contains("[camera]"),
+        "{stderr}"
+    );
+}
