@@ -26,35 +26,7 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Train a model; writes a run directory.
-    Train {
-        /// Config file (TOML); see the README's config reference.
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Training data: a canonical CSV file or a seed wide-format folder.
-        #[arg(long)]
-        data: Option<PathBuf>,
-        /// Separate test data (otherwise data.test_fraction of --data).
-        #[arg(long)]
-        test_data: Option<PathBuf>,
-        /// Run directory [default: runs/<config name>].
-        #[arg(long)]
-        out: Option<PathBuf>,
-        #[arg(long)]
-        epochs: Option<usize>,
-        #[arg(long, value_enum)]
-        device: Option<Backend>,
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Continue the run in DIR from its `last` checkpoint.
-        #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "data", "test_data", "out", "seed"])]
-        resume: Option<PathBuf>,
-        /// Replace an existing run directory.
-        #[arg(long)]
-        force: bool,
-        /// Print only errors.
-        #[arg(long, short)]
-        quiet: bool,
-    },
+    Train(TrainOptions),
     /// Evaluate a run's model on labelled data: accuracy, per-class scores, confusion matrix.
     Eval {
         #[arg(long)]
@@ -128,30 +100,8 @@ enum SynthKind {
 
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Train {
-            config,
-            data,
-            test_data,
-            out,
-            epochs,
-            device,
-            seed,
-            resume,
-            force,
-            quiet,
-        } => {
-            train::run(&TrainOptions {
-                config,
-                data,
-                test_data,
-                out,
-                epochs,
-                device,
-                seed,
-                resume,
-                force,
-                quiet,
-            })?;
+        Command::Train(opts) => {
+            train::run(&opts)?;
         }
         Command::Eval {
             run,

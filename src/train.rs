@@ -30,20 +30,35 @@ use crate::optim::Adam;
 use crate::plot::{self, Series};
 use crate::{device, fsutil, weights};
 
-/// What the command line asks for.
-#[derive(Debug, Clone, Default)]
+/// What the command line asks for (`hoi train`).
+#[derive(Debug, Clone, Default, clap::Args)]
 pub struct TrainOptions {
+    /// Config file (TOML); see the README's config reference.
+    #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Training data: a canonical CSV file or a seed wide-format folder.
+    #[arg(long)]
     pub data: Option<PathBuf>,
+    /// Separate test data (otherwise data.test_fraction of --data).
+    #[arg(long)]
     pub test_data: Option<PathBuf>,
+    /// Run directory [default: runs/<config name>].
+    #[arg(long)]
     pub out: Option<PathBuf>,
+    #[arg(long)]
     pub epochs: Option<usize>,
+    #[arg(long, value_enum)]
     pub device: Option<Backend>,
+    #[arg(long)]
     pub seed: Option<u64>,
+    /// Continue the run in DIR from its `last` checkpoint.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "data", "test_data", "out", "seed"])]
     pub resume: Option<PathBuf>,
     /// Replace an existing run directory.
+    #[arg(long)]
     pub force: bool,
-    /// Print nothing but errors.
+    /// Print only errors.
+    #[arg(long, short)]
     pub quiet: bool,
 }
 

@@ -13,6 +13,19 @@ fn hoi() -> Command {
     Command::new(env!("CARGO_BIN_EXE_hoi"))
 }
 
+/// `hoi train --quiet --config CONFIG --data DATA --out OUT EXTRA...`
+fn train(config: &Path, data: &Path, out: &Path, extra: &[&str]) -> Command {
+    let mut c = hoi();
+    c.args(["train", "--quiet", "--config"])
+        .arg(config)
+        .arg("--data")
+        .arg(data)
+        .arg("--out")
+        .arg(out)
+        .args(extra);
+    c
+}
+
 fn run_ok(cmd: &mut Command) -> Output {
     let out = cmd.output().expect("hoi runs");
     assert!(
@@ -83,15 +96,7 @@ fn synth_train_eval_infer_export_end_to_end() {
     let csv = std::fs::read_to_string(&data).unwrap();
     assert!(csv.starts_with("sample,label,object,x,y,z\n"));
     let run = dir.path().join("run");
-    run_ok(
-        hoi()
-            .args(["train", "--quiet", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(&run),
-    );
+    run_ok(&mut train(&config, &data, &run, &[]));
     for f in [
         "config.toml",
         "split.json",
@@ -115,15 +120,7 @@ fn synth_train_eval_infer_export_end_to_end() {
     assert_eq!(lines.len(), 4, "{metrics}");
 
     // A second train into the same directory refuses instead of clobbering it.
-    let again = hoi()
-        .args(["train", "--quiet", "--config"])
-        .arg(&config)
-        .arg("--data")
-        .arg(&data)
-        .arg("--out")
-        .arg(&run)
-        .output()
-        .unwrap();
+    let again = train(&config, &data, &run, &[]).output().unwrap();
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
 
@@ -234,15 +231,7 @@ fn infer_answers_a_stream_graph_by_graph() {
     let dir = common::tempdir();
     let (data, config) = tiny_setup(dir.path(), 10);
     let run = dir.path().join("run");
-    run_ok(
-        hoi()
-            .args(["train", "--quiet", "--epochs", "1", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(&run),
-    );
+    run_ok(&mut train(&config, &data, &run, &["--epochs", "1"]));
     let mut child = hoi()
         .args(["infer", "--format", "jsonl", "--input", "-", "--run"])
         .arg(&run)
@@ -283,25 +272,9 @@ fn resume_ends_where_an_uninterrupted_run_would() {
     let dir = common::tempdir();
     let (data, config) = tiny_setup(dir.path(), 15);
     let full = dir.path().join("full");
-    run_ok(
-        hoi()
-            .args(["train", "--quiet", "--epochs", "4", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(&full),
-    );
+    run_ok(&mut train(&config, &data, &full, &["--epochs", "4"]));
     let part = dir.path().join("part");
-    run_ok(
-        hoi()
-            .args(["train", "--quiet", "--epochs", "2", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(&part),
-    );
+    run_ok(&mut train(&config, &data, &part, &["--epochs", "2"]));
     assert_eq!(metrics_without_seconds(&part).len(), 3);
     run_ok(
         hoi()
@@ -318,17 +291,12 @@ fn resume_ends_where_an_uninterrupted_run_would() {
     );
     // Another seed gives another run.
     let other = dir.path().join("other");
-    run_ok(
-        hoi()
-            .args([
-                "train", "--quiet", "--epochs", "2", "--seed", "99", "--config",
-            ])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(&other),
-    );
+    run_ok(&mut train(
+        &config,
+        &data,
+        &other,
+        &["--epochs", "2", "--seed", "99"],
+    ));
     assert_ne!(
         metrics_without_seconds(&other),
         metrics_without_seconds(&part)[..3].to_vec()
@@ -340,15 +308,7 @@ fn parity_with_independent_pyg_style_reference() {
     let dir = common::tempdir();
     let (data, config) = tiny_setup(dir.path(), 8);
     let run = dir.path().join("run");
-    run_ok(
-        hoi()
-            .args(["train", "--quiet", "--epochs", "2", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(&run),
-    );
+    run_ok(&mut train(&config, &data, &run, &["--epochs", "2"]));
     let export = dir.path().join("export");
     run_ok(
         hoi()
@@ -408,21 +368,27 @@ fn expect_train_error(name: &str, text: &str, expected: &[&str]) {
     let dir = common::tempdir();
     let data = dir.path().join(name);
     std::fs::write(&data, text).unwrap();
-    let run = dir.path().join("run");
+    expect_train_failure(&["--data".as_ref(), data.as_os_str()], dir.path(), expected);
+}
+
+/// `hoi train ARGS --out DIR/run` fails with exit status 1, a message containing
+/// each of `expected`, no panic, and no run directory.
+fn expect_train_failure(args: &[&std::ffi::OsStr], dir: &Path, expected: &[&str]) {
+    let run = dir.join("run");
     let out = hoi()
-        .args(["train", "--quiet", "--data"])
-        .arg(&data)
+        .args(["train", "--quiet"])
+        .args(args)
         .arg("--out")
         .arg(&run)
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{name}: {stderr}");
+    assert_eq!(out.status.code(), Some(1), "{args:?}: {stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
     for e in expected {
-        assert!(stderr.contains(e), "{name}: expected {e:?} in {stderr}");
+        assert!(stderr.contains(e), "{args:?}: expected {e:?} in {stderr}");
     }
-    assert!(!run.exists(), "{name}: a run directory was written");
+    assert!(!run.exists(), "{args:?}: a run directory was written");
 }
 
 const HEADER: &str = "sample,label,object,x,y,z\n";
@@ -484,20 +450,11 @@ fn bad_input_ragged_wide_row() {
         "1.0,0.0,0.1,0.2,1.0,5.0,0.1,0.3,0.9\n2.0,0.0,0.1,0.2,1.0,5.0,0.1,0.3\n",
     )
     .unwrap();
-    let out = hoi()
-        .args(["train", "--quiet", "--data"])
-        .arg(&wide)
-        .arg("--out")
-        .arg(dir.path().join("run"))
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(
-        stderr.contains("pattern0.csv:2:") && stderr.contains("ragged"),
-        "{stderr}"
+    expect_train_failure(
+        &["--data".as_ref(), wide.as_os_str()],
+        dir.path(),
+        &["pattern0.csv:2:", "ragged"],
     );
-    assert!(!dir.path().join("run").exists());
 }
 
 #[test]
@@ -505,15 +462,7 @@ fn bad_input_unknown_object_at_eval_time() {
     let dir = common::tempdir();
     let (data, config) = tiny_setup(dir.path(), 6);
     let run = dir.path().join("run");
-    run_ok(
-        hoi()
-            .args(["train", "--quiet", "--epochs", "1", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(&run),
-    );
+    run_ok(&mut train(&config, &data, &run, &["--epochs", "1"]));
     let bad = dir.path().join("new.csv");
     std::fs::write(
         &bad,
@@ -547,20 +496,11 @@ fn bad_config_is_rejected_before_any_work() {
     let dir = common::tempdir();
     let config = dir.path().join("c.toml");
     std::fs::write(&config, "[train]\nlearnig_rate = 0.1\n").unwrap();
-    let out = hoi()
-        .args(["train", "--config"])
-        .arg(&config)
-        .arg("--out")
-        .arg(dir.path().join("run"))
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(
-        stderr.contains("learnig_rate") && stderr.contains("learning_rate"),
-        "{stderr}"
+    expect_train_failure(
+        &["--config".as_ref(), config.as_os_str()],
+        dir.path(),
+        &["`train.learnig_rate`: did you mean `train.learning_rate`?"],
     );
-    assert!(!dir.path().join("run").exists());
 }
 
 #[test]
@@ -673,15 +613,7 @@ fn word_vectors_give_unseen_classes_a_vector() {
     )
     .unwrap();
     let run = dir.path().join("run");
-    run_ok(
-        hoi()
-            .args(["train", "--quiet", "--epochs", "2", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(&run),
-    );
+    run_ok(&mut train(&config, &data, &run, &["--epochs", "2"]));
     let new = dir.path().join("new.csv");
     std::fs::write(
         &new,
@@ -753,15 +685,7 @@ with open(sys.argv[2], "w", newline="") as f:
     );
     assert!(std::fs::read_to_string(&other).unwrap().contains("\r\n"));
     let run = dir.path().join("run");
-    run_ok(
-        hoi()
-            .args(["train", "--quiet", "--epochs", "1", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&other)
-            .arg("--out")
-            .arg(&run),
-    );
+    run_ok(&mut train(&config, &other, &run, &["--epochs", "1"]));
     let out = run_ok(
         hoi()
             .args(["eval", "--json", "--run"])
@@ -807,15 +731,7 @@ with open(sys.argv[2], "w", newline="") as p, open(sys.argv[3], "w", newline="")
             .arg(&world),
     );
     let run = dir.path().join("run");
-    run_ok(
-        hoi()
-            .args(["train", "--quiet", "--epochs", "2", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&pixels)
-            .arg("--out")
-            .arg(&run),
-    );
+    run_ok(&mut train(&config, &pixels, &run, &["--epochs", "2"]));
     let probs = |input: &Path| -> Vec<f64> {
         let out = run_ok(
             hoi()
