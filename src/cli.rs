@@ -58,6 +58,8 @@ enum Command {
         #[arg(long, value_enum, default_value = "flex")]
         device: Backend,
     },
+    /// Each object's effect on a prediction: the drop in probability when it is removed.
+    Explain(crate::explain::ExplainOptions),
     /// Export a run's weights under PyTorch names, with a JSON model card.
     Export {
         #[arg(long)]
@@ -192,6 +194,7 @@ pub fn run(cli: Cli) -> Result<()> {
             );
         }
         Command::Bench(opts) => bench::run(&opts)?,
+        Command::Explain(opts) => crate::explain::run(&opts)?,
         Command::ProbeWgpu => device::probe_wgpu()?,
     }
     Ok(())

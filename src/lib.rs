@@ -14,6 +14,7 @@
 //! | [`eval`] | prediction and the classification report |
 //! | [`infer`] | answering graphs from files or a stream |
 //! | [`hostinfer`] | allocation-free single-graph inference on the host |
+//! | [`explain`] | per-object effects on a prediction |
 //! | [`export`] | PyTorch-named weights and a model card |
 //! | [`checkpoint`], [`weights`] | safetensors checkpoints with a card and checksum |
 //! | [`synth`] | generated datasets |
@@ -30,6 +31,7 @@ pub mod config;
 pub mod data;
 pub mod device;
 pub mod eval;
+pub mod explain;
 pub mod export;
 pub mod fsutil;
 pub mod graph;

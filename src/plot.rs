@@ -4,10 +4,10 @@
 
 use std::fmt::Write;
 
-const FONT: &str =
+pub(crate) const FONT: &str =
     "font-family=\"'Noto Sans CJK JP','Noto Sans JP','Hiragino Sans','Yu Gothic',sans-serif\"";
 
-fn escape(s: &str) -> String {
+pub(crate) fn escape(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")

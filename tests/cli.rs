@@ -768,3 +768,69 @@ with open(sys.argv[2], "w", newline="") as p, open(sys.argv[3], "w", newline="")
         "{stderr}"
     );
 }
+
+#[test]
+fn explain_effects_match_inference_without_each_object() {
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 8);
+    let run = dir.path().join("run");
+    run_ok(&mut train(&config, &data, &run, &["--epochs", "2"]));
+    let csv = std::fs::read_to_string(&data).unwrap();
+    let first: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .take_while(|l| l.starts_with("s00000,"))
+        .collect();
+    let one = dir.path().join("one.csv");
+    std::fs::write(&one, format!("{HEADER}{}\n", first.join("\n"))).unwrap();
+    let out = run_ok(
+        hoi()
+            .args(["explain", "--json", "--image", "s00000", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&one),
+    );
+    let e: serde_json::Value = serde_json::from_str(stdout(&out).lines().next().unwrap()).unwrap();
+    let effects = e["effects"].as_array().unwrap();
+    assert_eq!(effects.len(), first.len());
+    let values: Vec<f64> = effects
+        .iter()
+        .map(|f| f["effect"].as_f64().unwrap())
+        .collect();
+    assert!(
+        values.windows(2).all(|w| w[0] >= w[1]),
+        "sorted, largest first: {values:?}"
+    );
+    let label = e["label"].as_str().unwrap();
+    // Each "probability without" equals what `hoi infer` says of the graph with
+    // that row removed.
+    for f in effects {
+        let k = f["index"].as_u64().unwrap() as usize;
+        if first.len() - 1 < 2 {
+            continue; // a 1-node graph is below data.min_nodes for infer
+        }
+        let rest: Vec<&str> = first
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != k)
+            .map(|(_, l)| *l)
+            .collect();
+        let without = dir.path().join("without.csv");
+        std::fs::write(&without, format!("{HEADER}{}\n", rest.join("\n"))).unwrap();
+        let out = run_ok(
+            hoi()
+                .args(["infer", "--format", "jsonl", "--run"])
+                .arg(&run)
+                .arg("--input")
+                .arg(&without),
+        );
+        let v: serde_json::Value = serde_json::from_str(stdout(&out).trim()).unwrap();
+        let p = v["probabilities"][label].as_f64().unwrap();
+        assert!(
+            (p - f["probability_without"].as_f64().unwrap()).abs() < 1e-6,
+            "{f}: infer says {p}"
+        );
+    }
+    let svg = std::fs::read_to_string(run.join("explain/s00000.svg")).unwrap();
+    assert!(svg.contains("<circle") && svg.contains(">face "));
+}
