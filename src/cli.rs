@@ -60,6 +60,8 @@ enum Command {
     },
     /// Each object's effect on a prediction: the drop in probability when it is removed.
     Explain(crate::explain::ExplainOptions),
+    /// Write every combination of removable objects of each graph (the seed's augmentation).
+    Augment(crate::augment::AugmentOptions),
     /// Export a run's weights under PyTorch names, with a JSON model card.
     Export {
         #[arg(long)]
@@ -194,6 +196,7 @@ pub fn run(cli: Cli) -> Result<()> {
             );
         }
         Command::Bench(opts) => bench::run(&opts)?,
+        Command::Augment(opts) => crate::augment::run(&opts)?,
         Command::Explain(opts) => crate::explain::run(&opts)?,
         Command::ProbeWgpu => device::probe_wgpu()?,
     }

@@ -65,6 +65,8 @@ pub struct Config {
     pub ecc: EccConfig,
     #[serde(default)]
     pub train: TrainConfig,
+    #[serde(default)]
+    pub augment: AugmentConfig,
     /// Pinhole intrinsics (and camera-to-world transform) for rows given as
     /// `u, v, depth`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -89,6 +91,8 @@ pub struct DataConfig {
     /// At eval / infer time, an object class not seen in training is an error unless
     /// this names a training class to map it to.
     pub unknown_object: Option<String>,
+    /// The human's class: augmentation never removes it.
+    pub anchor: String,
 }
 
 impl Default for DataConfig {
@@ -101,6 +105,7 @@ impl Default for DataConfig {
             min_nodes: 2,
             max_nodes: 64,
             unknown_object: None,
+            anchor: "face".into(),
         }
     }
 }
@@ -172,6 +177,17 @@ impl Default for TrainConfig {
     }
 }
 
+/// Training-time removal of objects, as if the camera had missed them.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AugmentConfig {
+    /// Each removable object of a training graph is dropped with this
+    /// probability, afresh every epoch (never below data.min_nodes, never the anchor).
+    pub remove_probability: f64,
+    /// Classes that may be removed; empty = every class but the anchor.
+    pub removable: Vec<String>,
+}
+
 fn default_model() -> ModelKind {
     ModelKind::Ecc
 }
@@ -185,6 +201,7 @@ impl Default for Config {
             graph: GraphConfig::default(),
             ecc: EccConfig::default(),
             train: TrainConfig::default(),
+            augment: AugmentConfig::default(),
             camera: None,
         }
     }
@@ -265,6 +282,12 @@ impl Config {
             bail!(
                 "ecc.dropout = {} is out of range: expected 0 <= value < 1",
                 e.dropout
+            );
+        }
+        if !(0.0..1.0).contains(&self.augment.remove_probability) {
+            bail!(
+                "augment.remove_probability = {} is out of range: expected 0 <= value < 1",
+                self.augment.remove_probability
             );
         }
         let t = &self.train;

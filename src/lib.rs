@@ -18,11 +18,13 @@
 //! | [`export`] | PyTorch-named weights and a model card |
 //! | [`checkpoint`], [`weights`] | safetensors checkpoints with a card and checksum |
 //! | [`synth`] | generated datasets |
+//! | [`augment`] | removing objects, at random or every combination |
 //! | [`bench`] | speed measurements |
 //! | [`device`] | backend selection |
 //! | [`wordvec`] | fixed word vectors as node inputs |
 #![forbid(unsafe_code)]
 
+pub mod augment;
 pub mod bench;
 pub mod camera;
 pub mod checkpoint;

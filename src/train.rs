@@ -420,6 +420,7 @@ fn train_loop(p: &Prepared, out: &Path, resume: bool, device: &Device, quiet: bo
             .progress_chars("=> "),
     );
     bar.set_position((history.len() * batches_per_epoch) as u64);
+    let removable = crate::augment::removable_classes(cfg, &p.objects);
     let val_graphs: Vec<EncodedGraph> = p.split.val.iter().map(|&i| p.graphs[i].clone()).collect();
     let dist = cfg.graph.edge_distance;
     for epoch in history.len()..cfg.train.epochs {
@@ -430,8 +431,28 @@ fn train_loop(p: &Prepared, out: &Path, resume: bool, device: &Device, quiet: bo
         bar.set_prefix(format!("{}/{}", epoch + 1, cfg.train.epochs));
         let (mut loss_sum, mut correct, mut seen) = (0.0f64, 0usize, 0usize);
         let order = epoch_order(&p.split.train, cfg.seed, epoch, cfg.train.shuffle);
+        // Objects removed for this epoch (`[augment]`), from the seed and the epoch.
+        let mut augment_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        augment_rng.set_stream(500_000 + epoch as u64);
         for chunk in order.chunks(cfg.train.batch_size) {
-            let refs: Vec<&EncodedGraph> = chunk.iter().map(|&i| &p.graphs[i]).collect();
+            let augmented: Vec<EncodedGraph>;
+            let refs: Vec<&EncodedGraph> = if cfg.augment.remove_probability > 0.0 {
+                augmented = chunk
+                    .iter()
+                    .map(|&i| {
+                        crate::augment::drop_random(
+                            &p.graphs[i],
+                            &removable,
+                            cfg.augment.remove_probability,
+                            cfg.data.min_nodes,
+                            &mut augment_rng,
+                        )
+                    })
+                    .collect();
+                augmented.iter().collect()
+            } else {
+                chunk.iter().map(|&i| &p.graphs[i]).collect()
+            };
             let batch = Batch::new(&refs, dist, &ad);
             let targets = batch.targets.clone().expect("training graphs are labelled");
             let logits = net.forward(&batch);

@@ -834,3 +834,56 @@ fn explain_effects_match_inference_without_each_object() {
     let svg = std::fs::read_to_string(run.join("explain/s00000.svg")).unwrap();
     assert!(svg.contains("<circle") && svg.contains(">face "));
 }
+
+#[test]
+fn augment_writes_every_combination_and_training_removal_is_seeded() {
+    let dir = common::tempdir();
+    let small = dir.path().join("small.csv");
+    std::fs::write(&small, format!("{HEADER}a,eat,face,0,0,1\na,eat,cup,0,0.2,0.8\na,eat,salad,0.1,0.3,0.8\nb,read,face,0,0,1\nb,read,book,0,0.1,0.7\n")).unwrap();
+    let out_csv = dir.path().join("aug.csv");
+    let out = run_ok(
+        hoi()
+            .args(["augment", "--input"])
+            .arg(&small)
+            .arg("--out")
+            .arg(&out_csv),
+    );
+    // a: face + 2 removable -> 1 + 2 = 3 graphs; b: face + book -> 1 (never below 2 nodes).
+    assert!(
+        String::from_utf8_lossy(&out.stderr)
+            .contains("wrote 4 graphs (2 originals and 2 variants)")
+    );
+    let text = std::fs::read_to_string(&out_csv).unwrap();
+    let variants: std::collections::BTreeSet<&str> = text
+        .lines()
+        .filter_map(|l| l.split(',').next())
+        .filter(|s| s.starts_with("a~"))
+        .collect();
+    assert_eq!(variants.len(), 2, "{text}");
+    assert_eq!(
+        text.lines().count(),
+        1 + 5 + 2 + 2,
+        "originals, then the two 2-node variants"
+    );
+
+    let (data, config) = tiny_setup(dir.path(), 10);
+    let aug = dir.path().join("aug.toml");
+    std::fs::write(&aug, format!("{TINY}[augment]\nremove_probability = 0.3\n")).unwrap();
+    for r in ["r1", "r2"] {
+        run_ok(&mut train(
+            &aug,
+            &data,
+            &dir.path().join(r),
+            &["--epochs", "2"],
+        ));
+    }
+    run_ok(&mut train(
+        &config,
+        &data,
+        &dir.path().join("plain"),
+        &["--epochs", "2"],
+    ));
+    let m = |r: &str| metrics_without_seconds(&dir.path().join(r));
+    assert_eq!(m("r1"), m("r2"));
+    assert_ne!(m("r1"), m("plain"));
+}

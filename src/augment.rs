@@ -1,0 +1,215 @@
+//! Augmentation by removing objects, as if the camera had missed them: at random
+//! during training (`[augment]` in the config), or exhaustively as the homecare
+//! seed did (`hoi augment`: every combination of removable objects).
+
+use std::path::PathBuf;
+
+use anyhow::{Result, bail};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::Config;
+use crate::data::{self, Graph, LabelPolicy};
+use crate::graph::{EncodedGraph, Vocabulary};
+
+/// More removable objects than this in one graph is a limit error for
+/// `hoi augment` (2^n variants).
+pub const MAX_REMOVABLE: usize = 16;
+
+/// Which object classes may be removed: the configured ones, or all but the anchor.
+pub fn is_removable(config: &Config, object: &str) -> bool {
+    object != config.data.anchor
+        && (config.augment.removable.is_empty()
+            || config.augment.removable.iter().any(|r| r == object))
+}
+
+/// Per vocabulary index, whether that class may be removed.
+pub fn removable_classes(config: &Config, objects: &Vocabulary) -> Vec<bool> {
+    objects
+        .names()
+        .iter()
+        .map(|o| is_removable(config, o))
+        .collect()
+}
+
+/// Drops each removable node with probability `p`, keeping at least `min_nodes`
+/// (never fewer than 2) nodes.
+pub fn drop_random(
+    g: &EncodedGraph,
+    removable: &[bool],
+    p: f64,
+    min_nodes: usize,
+    rng: &mut ChaCha8Rng,
+) -> EncodedGraph {
+    let floor = min_nodes.max(2);
+    let mut out = EncodedGraph {
+        classes: Vec::new(),
+        pos: Vec::new(),
+        label: g.label,
+    };
+    let mut left = g.classes.len();
+    for (i, &c) in g.classes.iter().enumerate() {
+        // Draw for every node, so the stream stays aligned whatever is dropped.
+        let draw = rng.random_bool(p);
+        if draw && removable[c as usize] && left > floor {
+            left -= 1;
+            continue;
+        }
+        out.classes.push(c);
+        out.pos.push(g.pos[i]);
+    }
+    out
+}
+
+/// The graph and every variant with a subset of its removable objects removed,
+/// keeping at least `min_nodes` (and 2) nodes. The original comes first.
+pub fn combinations(g: &Graph, config: &Config) -> Result<Vec<Graph>> {
+    let removable: Vec<usize> = (0..g.nodes.len())
+        .filter(|&i| is_removable(config, &g.nodes[i].object))
+        .collect();
+    if removable.len() > MAX_REMOVABLE {
+        bail!(
+            "sample {:?} has {} removable objects: more than {MAX_REMOVABLE} would make 2^{} variants",
+            g.sample,
+            removable.len(),
+            removable.len()
+        );
+    }
+    let floor = config.data.min_nodes.max(2);
+    let mut out = Vec::new();
+    for mask in 0u32..(1 << removable.len()) {
+        let removed = mask.count_ones() as usize;
+        if g.nodes.len() - removed < floor {
+            continue;
+        }
+        let gone = |i: usize| {
+            removable
+                .iter()
+                .enumerate()
+                .any(|(b, &r)| r == i && mask & (1 << b) != 0)
+        };
+        let mut v = g.clone();
+        v.nodes = g
+            .nodes
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| !gone(*i))
+            .map(|(_, n)| n.clone())
+            .collect();
+        if mask != 0 {
+            v.sample = format!("{}~{mask}", g.sample);
+        }
+        out.push(v);
+    }
+    Ok(out)
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct AugmentOptions {
+    /// A canonical CSV file or a seed wide-format folder.
+    #[arg(long)]
+    pub input: PathBuf,
+    /// The expanded canonical CSV.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Config giving data.anchor, augment.removable and data.min_nodes.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+pub fn run(opts: &AugmentOptions) -> Result<()> {
+    let config = match &opts.config {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
+    let camera = config.camera()?;
+    let dataset = data::load(&opts.input, LabelPolicy::Required, camera.as_ref())?;
+    let mut out = Vec::new();
+    for g in &dataset.graphs {
+        out.extend(combinations(g, &config)?);
+    }
+    let mut bytes = Vec::new();
+    data::write_canonical(&mut bytes, &out)?;
+    crate::fsutil::write_atomic(&opts.out, &bytes)?;
+    eprintln!(
+        "wrote {} graphs ({} originals and {} variants) to {}",
+        out.len(),
+        dataset.graphs.len(),
+        out.len() - dataset.graphs.len(),
+        opts.out.display()
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::Node;
+    use rand::SeedableRng;
+
+    fn graph(objects: &[&str]) -> Graph {
+        Graph {
+            sample: "s".into(),
+            frame: 0,
+            robot: "0".into(),
+            label: Some("eat".into()),
+            nodes: objects
+                .iter()
+                .map(|o| Node {
+                    object: o.to_string(),
+                    pos: [0.0; 3],
+                    line: 1,
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn every_combination_by_hand() {
+        // face + 3 removable objects, at least 2 nodes left: remove none (1),
+        // one (3) or two (3) of them; removing all three would leave the face alone.
+        let config = Config::default();
+        let all = combinations(&graph(&["face", "cup", "book", "salad"]), &config).unwrap();
+        assert_eq!(all.len(), 7);
+        assert_eq!(all[0].sample, "s");
+        assert!(
+            all.iter()
+                .all(|g| g.nodes[0].object == "face" && g.nodes.len() >= 2)
+        );
+        let mut sets: Vec<Vec<String>> = all
+            .iter()
+            .map(|g| g.nodes.iter().map(|n| n.object.clone()).collect())
+            .collect();
+        sets.sort();
+        sets.dedup();
+        assert_eq!(sets.len(), 7, "all different");
+        // Only the configured classes are removable.
+        let mut config = Config::default();
+        config.augment.removable = vec!["cup".into()];
+        assert_eq!(
+            combinations(&graph(&["face", "cup", "book", "salad"]), &config)
+                .unwrap()
+                .len(),
+            2
+        );
+    }
+
+    #[test]
+    fn random_removal_keeps_the_anchor_and_the_floor() {
+        let g = EncodedGraph {
+            classes: vec![0, 1, 2, 3],
+            pos: vec![[0.0; 3]; 4],
+            label: Some(0),
+        };
+        let removable = [false, true, true, true];
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut sizes = std::collections::BTreeSet::new();
+        for _ in 0..200 {
+            let d = drop_random(&g, &removable, 0.6, 2, &mut rng);
+            assert_eq!(d.classes[0], 0, "the anchor stays");
+            assert!(d.classes.len() >= 2);
+            sizes.insert(d.classes.len());
+        }
+        assert_eq!(sizes.into_iter().collect::<Vec<_>>(), vec![2, 3, 4]);
+    }
+}
