@@ -54,6 +54,11 @@ pub struct TrainOptions {
     /// Continue the run in DIR from its `last` checkpoint.
     #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "data", "test_data", "out", "seed"])]
     pub resume: Option<PathBuf>,
+    /// Start from the trained run DIR (its config and best weights) and add the
+    /// labels and object classes of --data that it has not seen: the classifier
+    /// head grows, the graph layers keep their weights [default --out: DIR-taught].
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "resume"], requires = "data")]
+    pub from: Option<PathBuf>,
     /// Replace an existing run directory.
     #[arg(long)]
     pub force: bool,
@@ -164,7 +169,23 @@ struct Prepared {
     embedding_rows: Option<Vec<f32>>,
 }
 
-fn prepare(config: Config) -> Result<Prepared> {
+/// The vocabularies of a run being taught more (`--from`), and its weights.
+struct Base {
+    objects: Vocabulary,
+    labels: Vocabulary,
+    weights: Vec<crate::weights::NamedTensor>,
+}
+
+/// `base`'s names in their order, then the new ones, sorted.
+fn extend(base: &Vocabulary, new: &Vocabulary) -> Vocabulary {
+    let mut v = base.clone();
+    for name in new.names() {
+        v.push(name);
+    }
+    v
+}
+
+fn prepare(config: Config, base: Option<&Base>) -> Result<Prepared> {
     let Some(train_file) = config.data.path.clone() else {
         bail!("no training data: pass --data PATH or set data.path in the config");
     };
@@ -182,6 +203,11 @@ fn prepare(config: Config) -> Result<Prepared> {
             .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
     );
     let labels = Vocabulary::from_names(train.graphs.iter().filter_map(|g| g.label.as_deref()));
+    // Taught from a trained run: its classes keep their indices, new ones follow.
+    let (objects, labels) = match base {
+        Some(b) => (extend(&b.objects, &objects), extend(&b.labels, &labels)),
+        None => (objects, labels),
+    };
     if labels.len() < 2 {
         bail!(
             "{}: {} label(s) in the training data; a classifier needs at least 2",
@@ -270,9 +296,25 @@ fn prepare(config: Config) -> Result<Prepared> {
 
 /// Runs `hoi train`; returns the run directory.
 pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
-    let (mut config, out, resume) = match &opts.resume {
-        Some(dir) => (Config::load(&dir.join("config.toml"))?, dir.clone(), true),
-        None => {
+    let mut base = None;
+    let (mut config, out, resume) = match (&opts.resume, &opts.from) {
+        (Some(dir), _) => (Config::load(&dir.join("config.toml"))?, dir.clone(), true),
+        (None, Some(from)) => {
+            let ck = checkpoint::load(&checkpoint::path(from, "best"))?;
+            let config = ck.card.config.clone();
+            base = Some(Base {
+                objects: ck.card.objects,
+                labels: ck.card.labels,
+                weights: ck.model,
+            });
+            let out = opts.out.clone().unwrap_or_else(|| {
+                let mut name = from.file_name().unwrap_or_default().to_os_string();
+                name.push("-taught");
+                from.with_file_name(name)
+            });
+            (config, out, false)
+        }
+        (None, None) => {
             let config = match &opts.config {
                 Some(p) => Config::load(p)?,
                 None => Config::default(),
@@ -307,7 +349,7 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         config.train.device = d;
     }
     config.validate()?;
-    let p = prepare(config)?;
+    let p = prepare(config, base.as_ref())?;
     let device = device::select(p.config.train.device)?;
 
     if !resume {
@@ -358,11 +400,18 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         p.objects.len(),
         p.config.train.device
     ));
-    train_loop(&p, &out, resume, &device, opts.quiet)?;
+    train_loop(&p, &out, resume, base.as_ref(), &device, opts.quiet)?;
     Ok(out)
 }
 
-fn train_loop(p: &Prepared, out: &Path, resume: bool, device: &Device, quiet: bool) -> Result<()> {
+fn train_loop(
+    p: &Prepared,
+    out: &Path,
+    resume: bool,
+    taught_from: Option<&Base>,
+    device: &Device,
+    quiet: bool,
+) -> Result<()> {
     let cfg = &p.config;
     let arch = Architecture {
         vocabulary_size: p.objects.len(),
@@ -378,6 +427,9 @@ fn train_loop(p: &Prepared, out: &Path, resume: bool, device: &Device, quiet: bo
     };
     let ad = device.clone().autodiff();
     let mut net = EccNet::init(&arch, cfg.seed, &ad);
+    if let Some(b) = taught_from {
+        net = grow(net, &b.weights)?;
+    }
     let mut adam = Adam::new(cfg.train.learning_rate, cfg.train.weight_decay);
     let mut history: Vec<EpochMetrics> = Vec::new();
     let mut best: Option<(usize, f64)> = None;
@@ -579,6 +631,44 @@ fn train_loop(p: &Prepared, out: &Path, resume: bool, device: &Device, quiet: bo
     Ok(())
 }
 
+/// Copies a trained network's weights into a larger one: every tensor of the same
+/// shape as is, the old rows of the embedding, and the old columns of the
+/// classifier. New classes keep their fresh initialisation.
+fn grow(net: EccNet, old: &[crate::weights::NamedTensor]) -> Result<EccNet> {
+    let mut tensors = weights::collect(&net);
+    for t in &mut tensors {
+        let Some(o) = old.iter().find(|o| o.name == t.name) else {
+            bail!(
+                "--from: the trained run has no tensor {:?}: another architecture",
+                t.name
+            );
+        };
+        if o.shape == t.shape {
+            t.values.clone_from(&o.values);
+        } else if t.shape.len() == 2 && o.shape[1] == t.shape[1] && o.shape[0] <= t.shape[0] {
+            // More rows: the embedding with new object classes.
+            t.values[..o.values.len()].copy_from_slice(&o.values);
+        } else if t.shape.len() == 2 && o.shape[0] == t.shape[0] && o.shape[1] <= t.shape[1] {
+            // More columns: the classifier [in, classes] with new labels.
+            let (cols_old, cols_new) = (o.shape[1], t.shape[1]);
+            for r in 0..t.shape[0] {
+                t.values[r * cols_new..r * cols_new + cols_old]
+                    .copy_from_slice(&o.values[r * cols_old..(r + 1) * cols_old]);
+            }
+        } else if t.shape.len() == 1 && o.shape[0] <= t.shape[0] {
+            t.values[..o.values.len()].copy_from_slice(&o.values);
+        } else {
+            bail!(
+                "--from: tensor {:?} is {:?} in the trained run and {:?} here",
+                t.name,
+                o.shape,
+                t.shape
+            );
+        }
+    }
+    weights::assign(net, &tensors)
+}
+
 /// Mean negative log-likelihood and accuracy of probabilities against labels.
 pub fn loss_and_accuracy(probs: &[Vec<f32>], graphs: &[EncodedGraph]) -> (f64, f64) {
     let mut loss = 0.0;
@@ -713,6 +803,37 @@ mod tests {
         assert!(side(&s.train).is_disjoint(&side(&s.val)));
         assert_eq!(s, split_by_sample(&gs, 0.2, 0.1, 7));
         assert_ne!(s, split_by_sample(&gs, 0.2, 0.1, 8));
+    }
+
+    #[test]
+    fn grow_keeps_old_weights_rows_and_columns() {
+        use crate::config::EccConfig;
+        let arch = |vocabulary_size, classes| Architecture {
+            vocabulary_size,
+            classes,
+            edge_dim: 3,
+            ecc: EccConfig {
+                embedding_dim: 4,
+                widths: vec![3, 5],
+                fc: vec![6],
+                ..EccConfig::default()
+            },
+        };
+        let device = Device::flex();
+        let old = weights::collect(&EccNet::init(&arch(3, 2), 1, &device));
+        let grown = weights::collect(&grow(EccNet::init(&arch(4, 3), 2, &device), &old).unwrap());
+        let get =
+            |ts: &[weights::NamedTensor], n: &str| ts.iter().find(|t| t.name == n).unwrap().clone();
+        assert_eq!(get(&grown, "layers.1.root"), get(&old, "layers.1.root"));
+        assert_eq!(
+            get(&grown, "embedding").values[..12],
+            get(&old, "embedding").values[..]
+        );
+        let (g, o) = (get(&grown, "head.1.weight"), get(&old, "head.1.weight"));
+        assert_eq!((g.shape.clone(), o.shape.clone()), (vec![6, 3], vec![6, 2]));
+        for r in 0..6 {
+            assert_eq!(g.values[r * 3..r * 3 + 2], o.values[r * 2..r * 2 + 2]);
+        }
     }
 
     #[test]

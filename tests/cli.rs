@@ -887,3 +887,71 @@ fn augment_writes_every_combination_and_training_removal_is_seeded() {
     assert_eq!(m("r1"), m("r2"));
     assert_ne!(m("r1"), m("plain"));
 }
+
+#[test]
+fn teaching_a_new_activity_grows_the_head_and_keeps_the_graph_layers() {
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 15);
+    // First only reading and working; then the data with eating too.
+    let csv = std::fs::read_to_string(&data).unwrap();
+    let old = dir.path().join("read_work.csv");
+    std::fs::write(
+        &old,
+        csv.lines()
+            .filter(|l| !l.contains(",eating,"))
+            .collect::<Vec<_>>()
+            .join("\n")
+            + "\n",
+    )
+    .unwrap();
+    let first = dir.path().join("first");
+    run_ok(&mut train(&config, &old, &first, &[]));
+    let taught = dir.path().join("first-taught");
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--epochs", "3", "--from"])
+            .arg(&first)
+            .arg("--data")
+            .arg(&data),
+    );
+    assert!(
+        taught.join("checkpoints/best.safetensors").is_file(),
+        "default --out is DIR-taught"
+    );
+    let labels = |run: &Path| -> Vec<String> {
+        let out = run_ok(
+            hoi()
+                .args(["export", "--run"])
+                .arg(run)
+                .arg("--out")
+                .arg(run.join("export")),
+        );
+        drop(out);
+        let card: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(run.join("export/model_card.json")).unwrap(),
+        )
+        .unwrap();
+        card["labels"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(labels(&first), ["reading", "working"]);
+    // Old labels keep their indices; the new one is appended.
+    assert_eq!(labels(&taught), ["reading", "working", "eating"]);
+    let out = run_ok(
+        hoi()
+            .args(["eval", "--json", "--run"])
+            .arg(&taught)
+            .arg("--data")
+            .arg(&data),
+    );
+    let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(report["per_class"].as_object().unwrap().len(), 3);
+    assert!(
+        report["per_class"]["eating"]["recall"].as_f64().unwrap() > 0.0,
+        "the new activity is learned: {report}"
+    );
+}
