@@ -53,6 +53,13 @@ pub struct Card {
     pub best_epoch: Option<usize>,
     /// SHA-256 of all tensors (see `weights::digest`).
     pub tensors_sha256: String,
+    /// Softmax temperature fitted on the validation split (1 = none).
+    #[serde(default = "one")]
+    pub temperature: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// A loaded checkpoint.
@@ -106,6 +113,7 @@ pub fn save(
         history: history.to_vec(),
         best_epoch,
         tensors_sha256: weights::digest(&tensors),
+        temperature: 1.0,
     };
     let meta = BTreeMap::from([(CARD_KEY.to_string(), serde_json::to_string(&card)?)]);
     crate::fsutil::write_atomic(file, &weights::to_safetensors(&tensors, meta)?)
@@ -164,6 +172,18 @@ pub fn load(file: &Path) -> Result<Checkpoint> {
         }
     }
     Ok(Checkpoint { card, model, adam })
+}
+
+/// Records a fitted temperature in the card of `file` (rewritten atomically).
+pub fn set_temperature(file: &Path, temperature: f64) -> Result<()> {
+    let bytes = std::fs::read(file)
+        .with_context(|| format!("cannot read checkpoint {}", file.display()))?;
+    let (tensors, mut meta) = weights::from_safetensors(&bytes, file)?;
+    let mut card: Card = serde_json::from_str(meta.get(CARD_KEY).map_or("", String::as_str))
+        .with_context(|| format!("{}: the checkpoint card is unreadable", file.display()))?;
+    card.temperature = temperature;
+    meta.insert(CARD_KEY.to_string(), serde_json::to_string(&card)?);
+    crate::fsutil::write_atomic(file, &weights::to_safetensors(&tensors, meta)?)
 }
 
 impl Checkpoint {

@@ -7,7 +7,7 @@ use clap::{Parser, Subcommand};
 
 use crate::config::Backend;
 use crate::data::{self, LabelPolicy};
-use crate::eval::{self, Report};
+use crate::eval::Report;
 use crate::infer::{self, Format, InferOptions, Predictor};
 use crate::train::{self, TrainOptions};
 use crate::{bench, device, export, synth};
@@ -130,8 +130,8 @@ pub fn run(cli: Cli) -> Result<()> {
                 .iter()
                 .map(|g| g.label.expect("labels required"))
                 .collect();
-            let predicted: Vec<usize> = probs.iter().map(|p| eval::argmax(p)).collect();
-            let report = Report::new(&predictor.checkpoint.card.labels, &truth, &predicted);
+            let report =
+                Report::from_probabilities(&predictor.checkpoint.card.labels, &truth, &probs);
             let stem = data
                 .file_stem()
                 .and_then(|s| s.to_str())

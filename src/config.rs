@@ -67,6 +67,8 @@ pub struct Config {
     pub train: TrainConfig,
     #[serde(default)]
     pub augment: AugmentConfig,
+    #[serde(default)]
+    pub confidence: ConfidenceConfig,
     /// Pinhole intrinsics (and camera-to-world transform) for rows given as
     /// `u, v, depth`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -188,6 +190,17 @@ pub struct AugmentConfig {
     pub removable: Vec<String>,
 }
 
+/// When to answer `unknown` instead of guessing.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConfidenceConfig {
+    /// `infer` answers `unknown` when the top probability is below this (0 = never).
+    pub threshold: f64,
+    /// Fit a temperature on the validation split after training (temperature
+    /// scaling) and apply it to every probability; stored in the checkpoint.
+    pub calibrate: bool,
+}
+
 fn default_model() -> ModelKind {
     ModelKind::Ecc
 }
@@ -202,6 +215,7 @@ impl Default for Config {
             ecc: EccConfig::default(),
             train: TrainConfig::default(),
             augment: AugmentConfig::default(),
+            confidence: ConfidenceConfig::default(),
             camera: None,
         }
     }
@@ -288,6 +302,12 @@ impl Config {
             bail!(
                 "augment.remove_probability = {} is out of range: expected 0 <= value < 1",
                 self.augment.remove_probability
+            );
+        }
+        if !(0.0..=1.0).contains(&self.confidence.threshold) {
+            bail!(
+                "confidence.threshold = {} is out of range: expected 0 <= value <= 1",
+                self.confidence.threshold
             );
         }
         let t = &self.train;

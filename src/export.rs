@@ -105,6 +105,8 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
             "output": "logits over `labels`; softmax gives probabilities",
         },
         "trained": {"epochs": card.epoch, "best_epoch": card.best_epoch, "seed": card.config.seed},
+        "temperature": card.temperature,
+        "unknown_threshold": card.config.confidence.threshold,
         "tensors": tensors.iter().map(|t| (t.name.clone(), t.shape.clone())).collect::<BTreeMap<_, _>>(),
     });
     crate::fsutil::write_atomic(&out.join("model.safetensors"), &bytes)?;
@@ -151,6 +153,7 @@ mod tests {
             history: vec![],
             best_epoch: None,
             tensors_sha256: String::new(),
+            temperature: 1.0,
         };
         let out = to_pytorch(&card, &tensors).unwrap();
         let shape = |n: &str| {

@@ -127,7 +127,15 @@ impl Predictor {
         }
     }
 
+    /// Class probabilities (calibrated, when the run fitted a temperature).
     pub fn predict(&mut self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
+        let t = self.checkpoint.card.temperature;
+        let mut probs = self.predict_raw(graphs);
+        probs.iter_mut().for_each(|p| eval::apply_temperature(p, t));
+        probs
+    }
+
+    fn predict_raw(&mut self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
         if let Some((host, ws)) = &mut self.host {
             return graphs
                 .iter()
@@ -157,13 +165,20 @@ pub struct InferOptions {
 pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result<()> {
     let mut predictor = Predictor::load(&opts.run, &opts.checkpoint, backend)?;
     let labels: Vec<String> = predictor.checkpoint.card.labels.names().to_vec();
+    let threshold = predictor.checkpoint.card.config.confidence.threshold;
     if opts.input.as_os_str() == "-" {
         let stdin = std::io::stdin().lock();
         let file = PathBuf::from("<stdin>");
         let camera = predictor.checkpoint.card.config.camera()?;
         let mut reader =
             CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref())?;
-        let writer = LineWriter::new(opts.format, &labels, reader.has_frame(), reader.has_robot());
+        let writer = LineWriter::new(
+            opts.format,
+            &labels,
+            reader.has_frame(),
+            reader.has_robot(),
+            threshold,
+        );
         writer.header(out)?;
         let mut current: Option<Graph> = None;
         loop {
@@ -206,7 +221,13 @@ pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result
             .map(|g| encoder.encode(g, &opts.input))
             .collect::<Result<Vec<_>, _>>()?;
         let probs = predictor.predict(&encoded);
-        let writer = LineWriter::new(opts.format, &labels, dataset.has_frame, dataset.has_robot);
+        let writer = LineWriter::new(
+            opts.format,
+            &labels,
+            dataset.has_frame,
+            dataset.has_robot,
+            threshold,
+        );
         writer.header(out)?;
         for (g, p) in dataset.graphs.iter().zip(&probs) {
             writer.line(out, g, p)?;
@@ -221,15 +242,18 @@ struct LineWriter<'a> {
     labels: &'a [String],
     frame: bool,
     robot: bool,
+    /// Below this top probability the answer is `unknown` (config `confidence.threshold`).
+    threshold: f64,
 }
 
 impl<'a> LineWriter<'a> {
-    fn new(format: Format, labels: &'a [String], frame: bool, robot: bool) -> Self {
+    fn new(format: Format, labels: &'a [String], frame: bool, robot: bool, threshold: f64) -> Self {
         Self {
             format,
             labels,
             frame,
             robot,
+            threshold,
         }
     }
 
@@ -250,7 +274,13 @@ impl<'a> LineWriter<'a> {
     }
 
     fn line(&self, out: &mut dyn Write, g: &Graph, p: &[f32]) -> Result<()> {
-        let label = &self.labels[eval::argmax(p)];
+        let best = eval::argmax(p);
+        // Below the confidence threshold the answer is "unknown".
+        let label: &str = if f64::from(p[best]) < self.threshold {
+            "unknown"
+        } else {
+            &self.labels[best]
+        };
         match self.format {
             Format::Csv => {
                 let mut cols = vec![g.sample.clone()];
@@ -260,7 +290,7 @@ impl<'a> LineWriter<'a> {
                 if self.robot {
                     cols.push(g.robot.clone());
                 }
-                cols.push(label.clone());
+                cols.push(label.to_string());
                 cols.extend(p.iter().map(|v| format!("{v:.6}")));
                 csv_line(out, &cols)
             }
@@ -273,7 +303,7 @@ impl<'a> LineWriter<'a> {
                 if self.robot {
                     obj.insert("robot".into(), g.robot.clone().into());
                 }
-                obj.insert("label".into(), label.clone().into());
+                obj.insert("label".into(), label.into());
                 let probs: serde_json::Map<String, serde_json::Value> = self
                     .labels
                     .iter()

@@ -6,6 +6,15 @@ fn main() -> ExitCode {
     let cli = hoi::cli::Cli::parse();
     match hoi::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        // A reader that stops early (`hoi infer … | head`) is not an error.
+        Err(e)
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) =>
+        {
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

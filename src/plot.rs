@@ -83,7 +83,7 @@ pub struct Series<'a> {
 }
 
 /// Line chart of one or more series over epochs.
-pub fn line_chart_svg(title: &str, y_label: &str, series: &[Series]) -> String {
+pub fn line_chart_svg(title: &str, y_label: &str, x_label: &str, series: &[Series]) -> String {
     let (w, h, l, r, t, b) = (640.0, 400.0, 70.0, 20.0, 40.0, 50.0);
     let pts = series.iter().flat_map(|s| s.points.iter());
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
@@ -143,9 +143,10 @@ pub fn line_chart_svg(title: &str, y_label: &str, series: &[Series]) -> String {
     }
     let _ = writeln!(
         s,
-        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">epoch</text>",
+        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>",
         (l + w - r) / 2.0,
-        h - 10.0
+        h - 10.0,
+        escape(x_label)
     );
     let _ = writeln!(
         s,

@@ -263,6 +263,9 @@ fn prepare(config: Config, base: Option<&Base>) -> Result<Prepared> {
         }
         None => None,
     };
+    if config.confidence.calibrate && split.val.is_empty() {
+        bail!("confidence.calibrate needs a validation split: set data.val_fraction above 0");
+    }
     if split.train.is_empty() {
         bail!("the split leaves no training graphs: lower data.test_fraction or data.val_fraction");
     }
@@ -596,6 +599,25 @@ fn train_loop(
     // selected on.
     let ck = checkpoint::load(&checkpoint::path(out, "best"))?;
     let best_net = ck.network(device)?;
+    // Temperature scaling on the validation split (never on test graphs).
+    let temperature = if cfg.confidence.calibrate {
+        let probs = eval::predict(&best_net, &val_graphs, dist, device);
+        let truth: Vec<usize> = val_graphs
+            .iter()
+            .map(|g| g.label.expect("labelled"))
+            .collect();
+        let t = eval::fit_temperature(&probs, &truth);
+        checkpoint::set_temperature(&checkpoint::path(out, "best"), t)?;
+        if !quiet {
+            eprintln!(
+                "calibrated on {} validation graphs: temperature {t:.3}",
+                val_graphs.len()
+            );
+        }
+        t
+    } else {
+        1.0
+    };
     let test: Vec<EncodedGraph> = if p.test_file.is_some() {
         p.test_graphs.clone()
     } else {
@@ -609,10 +631,12 @@ fn train_loop(
         }
         return Ok(());
     }
-    let probs = eval::predict(&best_net, &test, dist, device);
+    let mut probs = eval::predict(&best_net, &test, dist, device);
+    probs
+        .iter_mut()
+        .for_each(|q| eval::apply_temperature(q, temperature));
     let truth: Vec<usize> = test.iter().map(|g| g.label.expect("labelled")).collect();
-    let predicted: Vec<usize> = probs.iter().map(|p| eval::argmax(p)).collect();
-    let report = Report::new(&p.labels, &truth, &predicted);
+    let report = Report::from_probabilities(&p.labels, &truth, &probs);
     report.write(
         &out.join("test"),
         &format!("test split, best epoch {}", ck.card.best_epoch.unwrap_or(0)),
@@ -731,6 +755,7 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
     let loss = plot::line_chart_svg(
         "loss",
         "cross-entropy",
+        "epoch",
         &[
             Series {
                 name: "train",
@@ -748,6 +773,7 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
     let acc = plot::line_chart_svg(
         "accuracy",
         "accuracy",
+        "epoch",
         &[
             Series {
                 name: "train",

@@ -955,3 +955,81 @@ fn teaching_a_new_activity_grows_the_head_and_keeps_the_graph_layers() {
         "the new activity is learned: {report}"
     );
 }
+
+#[test]
+fn calibrated_confidence_answers_unknown_below_the_threshold() {
+    let dir = common::tempdir();
+    let (data, _) = tiny_setup(dir.path(), 40);
+    let config = dir.path().join("conf.toml");
+    std::fs::write(
+        &config,
+        format!("{TINY}[confidence]\nthreshold = 0.7\ncalibrate = true\n"),
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    run_ok(&mut train(&config, &data, &run, &["--epochs", "15"]));
+    let export = dir.path().join("export");
+    run_ok(
+        hoi()
+            .args(["export", "--run"])
+            .arg(&run)
+            .arg("--out")
+            .arg(&export),
+    );
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(export.join("model_card.json")).unwrap())
+            .unwrap();
+    let t = card["temperature"].as_f64().unwrap();
+    assert!(
+        t > 0.0 && (t - 1.0).abs() > 1e-6,
+        "a temperature was fitted: {t}"
+    );
+    let out = run_ok(
+        hoi()
+            .args(["infer", "--format", "jsonl", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&data),
+    );
+    let lines: Vec<serde_json::Value> = stdout(&out)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    for l in &lines {
+        let top = l["probabilities"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v.as_f64().unwrap())
+            .fold(0.0, f64::max);
+        assert_eq!(l["label"] == "unknown", top < 0.7, "{l}");
+    }
+    let unknown = lines.iter().filter(|l| l["label"] == "unknown").count();
+    assert!(
+        unknown > 0 && unknown < lines.len(),
+        "{unknown} of {}",
+        lines.len()
+    );
+    let out = run_ok(
+        hoi()
+            .args(["eval", "--json", "--run"])
+            .arg(&run)
+            .arg("--data")
+            .arg(&data),
+    );
+    let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let at = report["coverage"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["threshold"] == 0.7)
+        .unwrap()
+        .clone();
+    assert!(
+        (at["coverage"].as_f64().unwrap() - (1.0 - unknown as f64 / lines.len() as f64)).abs()
+            < 1e-9
+    );
+    assert!(
+        run.join("eval/homecare/coverage.svg").is_file() && run.join("test/coverage.csv").is_file()
+    );
+}
