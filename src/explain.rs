@@ -69,7 +69,7 @@ pub fn explain(
     let labels = predictor.checkpoint.card.labels.clone();
     let mut out = Vec::with_capacity(graphs.len());
     for g in graphs {
-        let full = predictor.encoder().encode(g, file)?;
+        let full = predictor.encoder().encode_unlabelled(g, file)?;
         // The full graph and every graph with one node removed, in one call.
         let mut variants = vec![full.clone()];
         for k in 0..full.classes.len() {

@@ -101,6 +101,25 @@ pub struct Encoder<'a> {
 impl Encoder<'_> {
     /// Resolves names; `file` is used for error messages only.
     pub fn encode(&self, g: &Graph, file: &std::path::Path) -> Result<EncodedGraph, DataError> {
+        self.encode_with(g, file, true)
+    }
+
+    /// As [`Encoder::encode`], ignoring any label (inference: a label the model
+    /// does not know is no error there).
+    pub fn encode_unlabelled(
+        &self,
+        g: &Graph,
+        file: &std::path::Path,
+    ) -> Result<EncodedGraph, DataError> {
+        self.encode_with(g, file, false)
+    }
+
+    fn encode_with(
+        &self,
+        g: &Graph,
+        file: &std::path::Path,
+        with_label: bool,
+    ) -> Result<EncodedGraph, DataError> {
         let fail = |line, message: String| DataError {
             file: file.to_path_buf(),
             line,
@@ -147,7 +166,7 @@ impl Encoder<'_> {
             })?;
             classes.push(c as u32);
         }
-        let label = match &g.label {
+        let label = match g.label.as_ref().filter(|_| with_label) {
             Some(l) => Some(self.labels.get(l).ok_or_else(|| {
                 fail(
                     g.line(),

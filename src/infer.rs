@@ -191,7 +191,7 @@ pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result
             };
             if !same && let Some(g) = current.take() {
                 predictor.learn_classes(std::slice::from_ref(&g))?;
-                let encoded = predictor.encoder().encode(&g, &file)?;
+                let encoded = predictor.encoder().encode_unlabelled(&g, &file)?;
                 let p = predictor.predict(std::slice::from_ref(&encoded));
                 writer.line(out, &g, &p[0])?;
                 out.flush()?;
@@ -218,7 +218,7 @@ pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result
         let encoded = dataset
             .graphs
             .iter()
-            .map(|g| encoder.encode(g, &opts.input))
+            .map(|g| encoder.encode_unlabelled(g, &opts.input))
             .collect::<Result<Vec<_>, _>>()?;
         let probs = predictor.predict(&encoded);
         let writer = LineWriter::new(

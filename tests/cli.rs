@@ -939,6 +939,15 @@ fn teaching_a_new_activity_grows_the_head_and_keeps_the_graph_layers() {
             .collect()
     };
     assert_eq!(labels(&first), ["reading", "working"]);
+    // A label the model never saw is no error for inference: labels are ignored there.
+    let out = run_ok(
+        hoi()
+            .args(["infer", "--run"])
+            .arg(&first)
+            .arg("--input")
+            .arg(&data),
+    );
+    assert_eq!(stdout(&out).lines().count(), 91);
     // Old labels keep their indices; the new one is appended.
     assert_eq!(labels(&taught), ["reading", "working", "eating"]);
     let out = run_ok(
