@@ -28,6 +28,8 @@ pub fn select(backend: Backend) -> Result<Device> {
 }
 
 fn probe_wgpu_in_child() -> Result<()> {
+    // Set by a caller that has already checked the adapter (saves the child's
+    // start-up, seconds on some drivers).
     if std::env::var_os("HOI_WGPU_PROBED").is_some() {
         return Ok(());
     }

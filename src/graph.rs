@@ -212,7 +212,7 @@ pub struct Batch {
     pub inv_degree: Tensor<3>,
     /// [B, N, 1] true for padded node slots.
     pub padding: Tensor<3, Bool>,
-    /// [B, N, 1] node count per graph, as float, for mean readout.
+    /// [B, 1] node count per graph, as float, for mean readout.
     pub node_count: Tensor<2>,
     /// [B] class targets, when every graph has a label.
     pub targets: Option<Tensor<1, Int>>,
