@@ -752,42 +752,44 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
             .filter_map(|m| f(m).map(|v| (m.epoch as f64, v)))
             .collect()
     };
-    let loss = plot::line_chart_svg(
-        "loss",
-        "cross-entropy",
-        "epoch",
-        &[
-            Series {
-                name: "train",
-                color: "#1f77b4",
-                points: series(|m| Some(m.train_loss)),
-            },
-            Series {
-                name: "validation",
-                color: "#ff7f0e",
-                points: series(|m| m.val_loss),
-            },
-        ],
-    );
-    fsutil::write_atomic(&out.join("loss.svg"), loss.as_bytes())?;
-    let acc = plot::line_chart_svg(
-        "accuracy",
-        "accuracy",
-        "epoch",
-        &[
-            Series {
-                name: "train",
-                color: "#1f77b4",
-                points: series(|m| Some(m.train_acc)),
-            },
-            Series {
-                name: "validation",
-                color: "#ff7f0e",
-                points: series(|m| m.val_acc),
-            },
-        ],
-    );
-    fsutil::write_atomic(&out.join("accuracy.svg"), acc.as_bytes())
+    type Pick = fn(&EpochMetrics) -> Option<f64>;
+    let charts: [(&str, &str, &str, Pick, Pick); 2] = [
+        (
+            "loss.svg",
+            "loss",
+            "cross-entropy",
+            |m| Some(m.train_loss),
+            |m| m.val_loss,
+        ),
+        (
+            "accuracy.svg",
+            "accuracy",
+            "accuracy",
+            |m| Some(m.train_acc),
+            |m| m.val_acc,
+        ),
+    ];
+    for (file, title, y_label, train, val) in charts {
+        let svg = plot::line_chart_svg(
+            title,
+            y_label,
+            "epoch",
+            &[
+                Series {
+                    name: "train",
+                    color: "#1f77b4",
+                    points: series(train),
+                },
+                Series {
+                    name: "validation",
+                    color: "#ff7f0e",
+                    points: series(val),
+                },
+            ],
+        );
+        fsutil::write_atomic(&out.join(file), svg.as_bytes())?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -26,6 +26,18 @@ fn train(config: &Path, data: &Path, out: &Path, extra: &[&str]) -> Command {
     c
 }
 
+/// `hoi export --run RUN --out OUT`, and the model card it wrote.
+fn export_card(run: &Path, out: &Path) -> serde_json::Value {
+    run_ok(
+        hoi()
+            .args(["export", "--run"])
+            .arg(run)
+            .arg("--out")
+            .arg(out),
+    );
+    serde_json::from_str(&std::fs::read_to_string(out.join("model_card.json")).unwrap()).unwrap()
+}
+
 fn run_ok(cmd: &mut Command) -> Output {
     let out = cmd.output().expect("hoi runs");
     assert!(
@@ -632,16 +644,7 @@ fn word_vectors_give_unseen_classes_a_vector() {
     assert_eq!(stdout(&out).lines().count(), 1);
     // The embedding stayed the word vectors: training did not move them.
     let export = dir.path().join("export");
-    run_ok(
-        hoi()
-            .args(["export", "--run"])
-            .arg(&run)
-            .arg("--out")
-            .arg(&export),
-    );
-    let card: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(export.join("model_card.json")).unwrap())
-            .unwrap();
+    let card = export_card(&run, &export);
     let book = card["objects"]
         .as_array()
         .unwrap()
@@ -978,16 +981,7 @@ fn calibrated_confidence_answers_unknown_below_the_threshold() {
     let run = dir.path().join("run");
     run_ok(&mut train(&config, &data, &run, &["--epochs", "15"]));
     let export = dir.path().join("export");
-    run_ok(
-        hoi()
-            .args(["export", "--run"])
-            .arg(&run)
-            .arg("--out")
-            .arg(&export),
-    );
-    let card: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(export.join("model_card.json")).unwrap())
-            .unwrap();
+    let card = export_card(&run, &export);
     let t = card["temperature"].as_f64().unwrap();
     assert!(
         t > 0.0 && (t - 1.0).abs() > 1e-6,
