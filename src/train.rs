@@ -454,6 +454,9 @@ fn train_loop(
         adam.load_state(ck.card.adam_step, &ck.adam, &ad)?;
         history = ck.card.history.clone();
         restore_seconds(out, &mut history);
+        // A kill between saving `last` and writing metrics.csv leaves the file an
+        // epoch behind the checkpoint: rewrite it from the checkpoint's history.
+        write_metrics(out, &history)?;
         // (the fixed embedding, if any, is re-applied below: it is the same file)
         best = ck
             .card

@@ -196,3 +196,20 @@ fn same_seed_same_metrics_and_checkpoint_bytes_other_seed_other_ones() {
     assert_eq!(m("a"), m("c"));
     assert_ne!(m("a"), m("other"));
 }
+
+/// The kill window the random trials found once in CI: after `last` was saved
+/// for the final epoch, before `metrics.csv` was rewritten.
+#[test]
+fn resume_after_the_last_checkpoint_rewrites_metrics_from_it() {
+    let dir = common::tempdir();
+    setup(dir.path());
+    ok(&mut train(dir.path(), "run"));
+    let run = dir.path().join("run");
+    let full = metrics(&run);
+    let text = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines.pop();
+    std::fs::write(run.join("metrics.csv"), lines.join("\n") + "\n").unwrap();
+    ok(hoi().args(["train", "--quiet", "--resume"]).arg(&run));
+    assert_eq!(metrics(&run), full);
+}
