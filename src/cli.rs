@@ -99,6 +99,9 @@ enum SynthKind {
         per_scenario: usize,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Comma-separated activities: eating, reading, working (Table 1), studying.
+        #[arg(long, value_delimiter = ',', default_value = "eating,reading,working")]
+        activities: Vec<String>,
     },
 }
 
@@ -182,16 +185,19 @@ pub fn run(cli: Cli) -> Result<()> {
                     out,
                     per_scenario,
                     seed,
+                    activities,
                 },
         } => {
-            let graphs = synth::homecare(per_scenario, seed);
+            let names: Vec<&str> = activities.iter().map(String::as_str).collect();
+            let graphs = synth::homecare_of(&names, per_scenario, seed)?;
             let mut bytes = Vec::new();
             data::write_canonical(&mut bytes, &graphs)?;
             crate::fsutil::write_atomic(&out, &bytes)?;
             eprintln!(
-                "wrote {} graphs ({} per scenario × 6) to {}",
+                "wrote {} graphs ({} per scenario × {}) to {}",
                 graphs.len(),
                 per_scenario,
+                graphs.len() / per_scenario.max(1),
                 out.display()
             );
         }

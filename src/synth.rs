@@ -57,7 +57,7 @@ struct Scenario {
 
 const FOOD_CLOSE: Place = place((0.25, 0.40), (-0.20, 0.20), (0.30, 0.45), false);
 
-const SCENARIOS: [Scenario; 6] = [
+const SCENARIOS: [Scenario; 8] = [
     Scenario {
         activity: "working",
         // scenario A
@@ -202,7 +202,55 @@ const SCENARIOS: [Scenario; 6] = [
             ),
         ],
     },
+    // Not in the paper's Table 1: the activity its demo teaches afterwards. A book
+    // open flat on the desk beside the laptop (reading holds it up, working keeps
+    // it aside), `--activities` adds it.
+    Scenario {
+        activity: "studying",
+        // scenario A
+        objects: &[
+            (
+                "book",
+                Use::Always,
+                place((0.30, 0.45), (-0.12, 0.12), (0.32, 0.45), false),
+            ),
+            (
+                "laptop",
+                Use::Sometimes,
+                place((0.50, 0.70), (-0.20, 0.20), (0.25, 0.40), false),
+            ),
+            (
+                "keyboard",
+                Use::Sometimes,
+                place((0.35, 0.50), (0.15, 0.30), (0.40, 0.50), true),
+            ),
+        ],
+    },
+    Scenario {
+        activity: "studying",
+        // scenario B
+        objects: &[
+            (
+                "book",
+                Use::Always,
+                place((0.30, 0.45), (0.10, 0.25), (0.32, 0.45), true),
+            ),
+            (
+                "laptop",
+                Use::Always,
+                place((0.45, 0.65), (-0.15, 0.15), (0.25, 0.40), false),
+            ),
+            (
+                "mouse",
+                Use::Sometimes,
+                place((0.30, 0.45), (0.20, 0.35), (0.40, 0.50), false),
+            ),
+        ],
+    },
 ];
+
+/// The activities of the paper's Table 1 (the default of `hoi synth homecare`).
+pub const TABLE_ONE: [&str; 3] = ["eating", "reading", "working"];
 
 /// Every class of Table 1; each one a scene does not use may lie idle aside.
 const OBJECTS: [&str; 8] = [
@@ -229,9 +277,30 @@ fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
 
 /// `per_scenario` graphs for each of the 6 scenarios, deterministic for `seed`.
 pub fn homecare(per_scenario: usize, seed: u64) -> Vec<Graph> {
+    homecare_of(&TABLE_ONE, per_scenario, seed).expect("Table 1's activities exist")
+}
+
+/// Scenes of the chosen activities (`eating`, `reading`, `working`, `studying`),
+/// both scenarios of each; `per_scenario` graphs each, deterministic for `seed`.
+pub fn homecare_of(
+    activities: &[&str],
+    per_scenario: usize,
+    seed: u64,
+) -> anyhow::Result<Vec<Graph>> {
+    for a in activities {
+        if !SCENARIOS.iter().any(|s| s.activity == *a) {
+            anyhow::bail!(
+                "--activities: no scenes of {a:?}; known: eating, reading, working, studying"
+            );
+        }
+    }
+    let chosen: Vec<&Scenario> = SCENARIOS
+        .iter()
+        .filter(|s| activities.contains(&s.activity))
+        .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut out = Vec::with_capacity(per_scenario * SCENARIOS.len());
-    for scenario in &SCENARIOS {
+    let mut out = Vec::with_capacity(per_scenario * chosen.len());
+    for scenario in chosen {
         for _ in 0..per_scenario {
             let mut g = scene(&mut rng, scenario);
             // A scene where the camera missed every object is not a sample.
@@ -247,7 +316,7 @@ pub fn homecare(per_scenario: usize, seed: u64) -> Vec<Graph> {
     for (i, g) in out.iter_mut().enumerate() {
         g.sample = format!("s{i:05}");
     }
-    out
+    Ok(out)
 }
 
 fn scene(rng: &mut ChaCha8Rng, scenario: &Scenario) -> Graph {
@@ -357,6 +426,24 @@ mod tests {
                 .iter()
                 .any(|g| g.label.as_deref() == Some("reading"))
         );
+    }
+
+    #[test]
+    fn chosen_activities_only() {
+        let gs = homecare_of(&["studying", "reading"], 10, 1).unwrap();
+        assert_eq!(gs.len(), 40);
+        let studying = gs
+            .iter()
+            .filter(|g| g.label.as_deref() == Some("studying"))
+            .count();
+        assert_eq!(studying, 20);
+        assert!(
+            homecare_of(&["cooking"], 10, 1)
+                .unwrap_err()
+                .to_string()
+                .contains("cooking")
+        );
+        assert_eq!(homecare_of(&TABLE_ONE, 5, 3).unwrap(), homecare(5, 3));
     }
 
     /// The object set alone must not solve the task: a classifier that knows only
