@@ -26,6 +26,21 @@ fn train(config: &Path, data: &Path, out: &Path, extra: &[&str]) -> Command {
     c
 }
 
+/// `hoi infer --format jsonl`: one JSON object per graph.
+fn infer_jsonl(run: &Path, input: &Path) -> Vec<serde_json::Value> {
+    let out = run_ok(
+        hoi()
+            .args(["infer", "--format", "jsonl", "--run"])
+            .arg(run)
+            .arg("--input")
+            .arg(input),
+    );
+    stdout(&out)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
 /// `hoi export --run RUN --out OUT`, and the model card it wrote.
 fn export_card(run: &Path, out: &Path) -> serde_json::Value {
     run_ok(
@@ -159,17 +174,7 @@ fn synth_train_eval_infer_export_end_to_end() {
     assert!(run.join("eval/homecare/confusion.svg").is_file());
 
     // infer from a file: one line per graph, probabilities summing to 1.
-    let out = run_ok(
-        hoi()
-            .args(["infer", "--format", "jsonl", "--run"])
-            .arg(&run)
-            .arg("--input")
-            .arg(&data),
-    );
-    let lines: Vec<serde_json::Value> = stdout(&out)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let lines = infer_jsonl(&run, &data);
     assert_eq!(lines.len(), 120);
     let p: f64 = lines[0]["probabilities"]
         .as_object()
@@ -335,17 +340,7 @@ fn parity_with_independent_pyg_style_reference() {
             .arg(&export)
             .arg(&data),
     );
-    let ours = run_ok(
-        hoi()
-            .args(["infer", "--format", "jsonl", "--run"])
-            .arg(&run)
-            .arg("--input")
-            .arg(&data),
-    );
-    let ours: Vec<serde_json::Value> = stdout(&ours)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let ours = infer_jsonl(&run, &data);
     let theirs: Vec<serde_json::Value> = stdout(&reference)
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
@@ -634,14 +629,7 @@ fn word_vectors_give_unseen_classes_a_vector() {
         ),
     )
     .unwrap();
-    let out = run_ok(
-        hoi()
-            .args(["infer", "--format", "jsonl", "--run"])
-            .arg(&run)
-            .arg("--input")
-            .arg(&new),
-    );
-    assert_eq!(stdout(&out).lines().count(), 1);
+    assert_eq!(infer_jsonl(&run, &new).len(), 1);
     // The embedding stayed the word vectors: training did not move them.
     let export = dir.path().join("export");
     let card = export_card(&run, &export);
@@ -736,17 +724,9 @@ with open(sys.argv[2], "w", newline="") as p, open(sys.argv[3], "w", newline="")
     let run = dir.path().join("run");
     run_ok(&mut train(&config, &pixels, &run, &["--epochs", "2"]));
     let probs = |input: &Path| -> Vec<f64> {
-        let out = run_ok(
-            hoi()
-                .args(["infer", "--format", "jsonl", "--run"])
-                .arg(&run)
-                .arg("--input")
-                .arg(input),
-        );
-        stdout(&out)
-            .lines()
-            .flat_map(|l| {
-                let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        infer_jsonl(&run, input)
+            .iter()
+            .flat_map(|v| {
                 ["eating", "reading", "working"].map(|k| v["probabilities"][k].as_f64().unwrap())
             })
             .collect()
@@ -820,14 +800,9 @@ fn explain_effects_match_inference_without_each_object() {
             .collect();
         let without = dir.path().join("without.csv");
         std::fs::write(&without, format!("{HEADER}{}\n", rest.join("\n"))).unwrap();
-        let out = run_ok(
-            hoi()
-                .args(["infer", "--format", "jsonl", "--run"])
-                .arg(&run)
-                .arg("--input")
-                .arg(&without),
-        );
-        let v: serde_json::Value = serde_json::from_str(stdout(&out).trim()).unwrap();
+        let all = infer_jsonl(&run, &without);
+        assert_eq!(all.len(), 1);
+        let v = &all[0];
         let p = v["probabilities"][label].as_f64().unwrap();
         assert!(
             (p - f["probability_without"].as_f64().unwrap()).abs() < 1e-6,
@@ -987,17 +962,7 @@ fn calibrated_confidence_answers_unknown_below_the_threshold() {
         t > 0.0 && (t - 1.0).abs() > 1e-6,
         "a temperature was fitted: {t}"
     );
-    let out = run_ok(
-        hoi()
-            .args(["infer", "--format", "jsonl", "--run"])
-            .arg(&run)
-            .arg("--input")
-            .arg(&data),
-    );
-    let lines: Vec<serde_json::Value> = stdout(&out)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let lines = infer_jsonl(&run, &data);
     for l in &lines {
         let top = l["probabilities"]
             .as_object()
