@@ -104,11 +104,7 @@ impl Predictor {
             }
         }
         if !rows.is_empty() {
-            let net = std::mem::replace(
-                &mut self.net,
-                EccNet::init(&self.checkpoint.card.architecture, 0, &self.device),
-            );
-            self.net = net.append_embedding_rows(rows);
+            self.net.append_embedding_rows(rows);
             if self.host.is_some() {
                 self.build_host()?;
             }

@@ -284,13 +284,13 @@ impl EccNet {
     }
 
     /// Appends embedding rows for classes added after training (word vectors).
-    pub fn append_embedding_rows(mut self, rows: Vec<f32>) -> Self {
+    pub fn append_embedding_rows(&mut self, rows: Vec<f32>) {
         let [_, d] = self.embedding.dims();
         let device = self.embedding.device();
-        let extra = Tensor::from_data(TensorData::new(rows.clone(), [rows.len() / d, d]), &device);
+        let n = rows.len() / d;
+        let extra = Tensor::from_data(TensorData::new(rows, [n, d]), &device);
         let table = Tensor::cat(vec![self.embedding.val(), extra], 0);
         self.embedding = Param::from_tensor(table).set_require_grad(false);
-        self
     }
 
     /// Class logits, [B, classes].
