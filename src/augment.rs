@@ -159,6 +159,7 @@ mod tests {
                     object: o.to_string(),
                     pos: [0.0; 3],
                     line: 1,
+                    ..Node::default()
                 })
                 .collect(),
         }

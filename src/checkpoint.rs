@@ -10,14 +10,48 @@ use anyhow::{Context, Result, bail};
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
+use burn::module::Module;
+
 use crate::config::Config;
+use crate::gcn::{self, GcnGru};
 use crate::graph::Vocabulary;
-use crate::model::{Architecture, EccNet};
+use crate::model::{self, EccNet};
 use crate::optim::Adam;
 use crate::weights::{self, NamedTensor};
 
-/// Bumped when a change would make older readers misread a file.
-pub const FORMAT_VERSION: u32 = 1;
+/// Bumped when a change would make older readers misread a file. Version 2 added
+/// GCN-GRU architectures; version 1 files (ECC only) read as before.
+pub const FORMAT_VERSION: u32 = 2;
+
+/// The shape of a checkpoint's network, whichever model it is.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+// Untagged: an ECC architecture is stored exactly as in format version 1.
+#[serde(untagged)]
+pub enum Architecture {
+    Ecc(model::Architecture),
+    GcnGru(gcn::Architecture),
+}
+
+impl Architecture {
+    /// The ECC architecture, or an error naming what the run holds instead.
+    pub fn ecc(&self) -> Result<&model::Architecture> {
+        match self {
+            Architecture::Ecc(a) => Ok(a),
+            Architecture::GcnGru(_) => {
+                bail!("this run holds a gcn-gru model; the command needs an ecc one")
+            }
+        }
+    }
+
+    pub fn gcn_gru(&self) -> Result<&gcn::Architecture> {
+        match self {
+            Architecture::GcnGru(a) => Ok(a),
+            Architecture::Ecc(_) => {
+                bail!("this run holds an ecc model; the command needs a gcn-gru one")
+            }
+        }
+    }
+}
 const FORMAT: &str = "hoi-checkpoint";
 const CARD_KEY: &str = "hoi";
 
@@ -81,10 +115,10 @@ pub struct CardBase<'a> {
     pub labels: &'a Vocabulary,
 }
 
-pub fn save(
+pub fn save<M: Module>(
     file: &Path,
     base: &CardBase,
-    model: &EccNet,
+    model: &M,
     adam: &Adam,
     history: &[EpochMetrics],
     best_epoch: Option<usize>,
@@ -187,9 +221,15 @@ pub fn set_temperature(file: &Path, temperature: f64) -> Result<()> {
 }
 
 impl Checkpoint {
-    /// The network with this checkpoint's weights, on `device`.
+    /// The ECC network with this checkpoint's weights, on `device`.
     pub fn network(&self, device: &Device) -> Result<EccNet> {
-        let net = EccNet::init(&self.card.architecture, 0, device);
+        let net = EccNet::init(self.card.architecture.ecc()?, 0, device);
+        weights::assign(net, &self.model)
+    }
+
+    /// The GCN-GRU network with this checkpoint's weights, on `device`.
+    pub fn gcn_gru(&self, device: &Device) -> Result<GcnGru> {
+        let net = GcnGru::init(self.card.architecture.gcn_gru()?, 0, device);
         weights::assign(net, &self.model)
     }
 }
@@ -199,9 +239,9 @@ mod tests {
     use super::*;
     use crate::config::EccConfig;
 
-    fn saved(dir: &Path) -> (PathBuf, Architecture) {
+    fn saved(dir: &Path) -> (PathBuf, model::Architecture) {
         let config = Config::default();
-        let arch = Architecture {
+        let arch = model::Architecture {
             vocabulary_size: 3,
             classes: 2,
             edge_dim: 3,
@@ -214,9 +254,10 @@ mod tests {
         };
         let objects = Vocabulary::from_names(["book", "face", "cup"]);
         let labels = Vocabulary::from_names(["eat", "read"]);
+        let wrapped = Architecture::Ecc(arch.clone());
         let base = CardBase {
             config: &config,
-            architecture: &arch,
+            architecture: &wrapped,
             objects: &objects,
             labels: &labels,
         };

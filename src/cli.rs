@@ -5,10 +5,12 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
-use crate::config::Backend;
+use crate::config::{Backend, ModelKind};
 use crate::data::{self, LabelPolicy};
 use crate::eval::Report;
 use crate::infer::{self, Format, InferOptions, Predictor};
+use crate::synth::factory::{self, FactoryOptions, Starts};
+use crate::track::SequenceModel;
 use crate::train::{self, TrainOptions};
 use crate::{bench, device, export, synth};
 
@@ -78,6 +80,9 @@ enum Command {
         #[command(subcommand)]
         kind: SynthKind,
     },
+    /// Table II of the industrial seed on generated data: train and test GCN-GRU
+    /// models for robots 1..5 × history T × pose on / off.
+    Ablate(crate::ablate::AblateOptions),
     /// Measure training and inference speed; prints one JSON line per case.
     Bench(bench::BenchOptions),
     #[command(name = device::PROBE_COMMAND, hide = true)]
@@ -91,6 +96,34 @@ enum ExportFormat {
 
 #[derive(Subcommand, Debug)]
 enum SynthKind {
+    /// A worker walking to one of four factory stations, seen by 1-5 robots
+    /// (the industrial seed): sequences with frame, robot and pose columns.
+    Factory {
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 200)]
+        sequences: usize,
+        /// Robots watching (1-5 in the seed; any number works).
+        #[arg(long, default_value_t = 5)]
+        robots: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Seeds where the standing robots are: keep it for a test set of the
+        /// same floor.
+        #[arg(long, default_value_t = 0)]
+        layout_seed: u64,
+        /// Robots start anywhere and drive at a constant velocity (the seed's
+        /// "real-time" rows).
+        #[arg(long)]
+        moving_robots: bool,
+        /// Start positions: all, or one half of the floor's cells (seen) or the
+        /// other (unseen), to hold start positions out of training.
+        #[arg(long, value_enum, default_value = "all")]
+        starts: Starts,
+        /// Keep every k-th frame (1 = 30 fps; 3 = 10 fps, a third of the rows).
+        #[arg(long, default_value_t = 1)]
+        frame_step: u64,
+    },
     /// Homecare scenes after the seed's Table 1 (eating / reading / working).
     Homecare {
         #[arg(long)]
@@ -118,23 +151,38 @@ pub fn run(cli: Cli) -> Result<()> {
             checkpoint,
             device,
         } => {
-            let mut predictor = Predictor::load(&run, &checkpoint, device)?;
-            let camera = predictor.checkpoint.card.config.camera()?;
-            let dataset = data::load(&data, LabelPolicy::Required, camera.as_ref())?;
-            predictor.learn_classes(&dataset.graphs)?;
-            let encoder = predictor.encoder();
-            let graphs = dataset
-                .graphs
-                .iter()
-                .map(|g| encoder.encode(g, &data))
-                .collect::<Result<Vec<_>, _>>()?;
-            let probs = predictor.predict(&graphs);
-            let truth: Vec<usize> = graphs
-                .iter()
-                .map(|g| g.label.expect("labels required"))
-                .collect();
-            let report =
-                Report::from_probabilities(&predictor.checkpoint.card.labels, &truth, &probs);
+            let report = if infer::model_kind(&run, &checkpoint)? == ModelKind::GcnGru {
+                let model = SequenceModel::load(&run, &checkpoint, device)?;
+                let camera = model.checkpoint.card.config.camera()?;
+                let dataset = data::load(&data, LabelPolicy::Required, camera.as_ref())?;
+                let (truth, probs) = model.evaluate(&dataset.graphs, &data)?;
+                if truth.is_empty() {
+                    anyhow::bail!(
+                        "{}: no evaluation windows: the sequences are shorter than the model's {} steps of {} frames",
+                        data.display(),
+                        model.arch.steps,
+                        model.arch.stride
+                    );
+                }
+                Report::from_probabilities(model.labels(), &truth, &probs)
+            } else {
+                let mut predictor = Predictor::load(&run, &checkpoint, device)?;
+                let camera = predictor.checkpoint.card.config.camera()?;
+                let dataset = data::load(&data, LabelPolicy::Required, camera.as_ref())?;
+                predictor.learn_classes(&dataset.graphs)?;
+                let encoder = predictor.encoder();
+                let graphs = dataset
+                    .graphs
+                    .iter()
+                    .map(|g| encoder.encode(g, &data))
+                    .collect::<Result<Vec<_>, _>>()?;
+                let probs = predictor.predict(&graphs);
+                let truth: Vec<usize> = graphs
+                    .iter()
+                    .map(|g| g.label.expect("labels required"))
+                    .collect();
+                Report::from_probabilities(&predictor.checkpoint.card.labels, &truth, &probs)
+            };
             let stem = data
                 .file_stem()
                 .and_then(|s| s.to_str())
@@ -201,7 +249,44 @@ pub fn run(cli: Cli) -> Result<()> {
                 out.display()
             );
         }
+        Command::Synth {
+            kind:
+                SynthKind::Factory {
+                    out,
+                    sequences,
+                    robots,
+                    seed,
+                    layout_seed,
+                    moving_robots,
+                    starts,
+                    frame_step,
+                },
+        } => {
+            if robots == 0 || frame_step == 0 {
+                anyhow::bail!("--robots and --frame-step must be at least 1");
+            }
+            let graphs = factory::factory(&FactoryOptions {
+                sequences,
+                robots,
+                seed,
+                layout_seed,
+                moving: moving_robots,
+                starts,
+                frame_step,
+            });
+            let mut bytes = Vec::new();
+            data::write_canonical(&mut bytes, &graphs)?;
+            crate::fsutil::write_atomic(&out, &bytes)?;
+            eprintln!(
+                "wrote {} sequences ({} robot graphs, goals {}) to {}",
+                sequences,
+                graphs.len(),
+                factory::labels().join(", "),
+                out.display()
+            );
+        }
         Command::Bench(opts) => bench::run(&opts)?,
+        Command::Ablate(opts) => crate::ablate::run(&opts)?,
         Command::Augment(opts) => crate::augment::run(&opts)?,
         Command::Explain(opts) => crate::explain::run(&opts)?,
         Command::ProbeWgpu => device::probe_wgpu()?,

@@ -17,6 +17,43 @@ use crate::camera::{Camera, CameraConfig};
 pub enum ModelKind {
     /// Edge-conditioned convolution over fully connected scene graphs (homecare seed).
     Ecc,
+    /// Star-graph GCN per robot and frame, fused over robots, GRU over time
+    /// (industrial seed).
+    GcnGru,
+}
+
+/// How a star graph's edge weight follows from the centre–object distance d.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EdgeWeight {
+    /// w = d, as the seed's adjacency (A_1j = d_j).
+    Distance,
+    /// w = 1 / max(d, 0.1 m): near objects weigh more.
+    Inverse,
+    /// w = exp(−d² / 2σ²), σ = `gcn.sigma`.
+    Gaussian,
+}
+
+/// Which node output is the graph's embedding.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GcnReadout {
+    /// The centre (the human), as the seed.
+    Centre,
+    /// The mean over the graph's nodes.
+    Mean,
+}
+
+/// How a robot combines the other robots' embeddings of a time step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Fusion {
+    /// One slot per other robot in a fixed order (robot ids sorted), zeros and a
+    /// 0 flag for a robot that did not see the worker.
+    Concat,
+    /// The mean of the embeddings that are there, and the fraction that is:
+    /// independent of the robots' order and number.
+    Mean,
 }
 
 /// How a node combines its neighbours' messages.
@@ -63,6 +100,12 @@ pub struct Config {
     pub graph: GraphConfig,
     #[serde(default)]
     pub ecc: EccConfig,
+    #[serde(default)]
+    pub sequence: SequenceConfig,
+    #[serde(default)]
+    pub gcn: GcnConfig,
+    #[serde(default)]
+    pub temporal: TemporalConfig,
     #[serde(default)]
     pub train: TrainConfig,
     #[serde(default)]
@@ -154,6 +197,97 @@ impl Default for EccConfig {
     }
 }
 
+/// Sequence data (GCN-GRU): which windows of frames are examples.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SequenceConfig {
+    /// T: past time steps before the current one (the seed's T-1 … T-3).
+    pub history: usize,
+    /// Frames between two time steps of a window (30 fps data: 10 = 1/3 s).
+    pub stride: u64,
+    /// Frames between the ends of two training / evaluation windows.
+    pub every: u64,
+    /// Use the first N robot ids (sorted) of the training data; 0 = all.
+    pub robots: usize,
+    /// The robots whose point of view the model predicts from (each fusing the
+    /// others' embeddings); empty = every robot.
+    pub views: Vec<String>,
+}
+
+impl Default for SequenceConfig {
+    fn default() -> Self {
+        Self {
+            history: 3,
+            stride: 10,
+            every: 10,
+            robots: 0,
+            views: vec![],
+        }
+    }
+}
+
+/// The per-robot star-graph GCN.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GcnConfig {
+    /// Size of the learned class embedding (node input).
+    pub embedding_dim: usize,
+    /// Output width of each GCN layer (2 layers of 128 in the seed).
+    pub widths: Vec<usize>,
+    pub edge_weight: EdgeWeight,
+    /// σ of the Gaussian edge weight, metres.
+    pub sigma: f64,
+    /// Append each node's position (robot frame) to its input.
+    pub node_position: bool,
+    /// Append each node's `feat_*` columns to its input.
+    pub node_features: bool,
+    pub readout: GcnReadout,
+}
+
+impl Default for GcnConfig {
+    fn default() -> Self {
+        Self {
+            embedding_dim: 32,
+            widths: vec![128, 128],
+            edge_weight: EdgeWeight::Distance,
+            sigma: 2.0,
+            node_position: true,
+            node_features: false,
+            readout: GcnReadout::Centre,
+        }
+    }
+}
+
+/// The temporal model: per-step inputs, fusion over robots, GRU, head.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TemporalConfig {
+    /// Feed the pose vector (`pose_*` on the anchor row) at every step.
+    pub pose: bool,
+    /// Its length (17 keypoints × 2 in the seed).
+    pub pose_dim: usize,
+    pub fusion: Fusion,
+    /// GRU hidden size.
+    pub hidden: usize,
+    /// Hidden sizes of the FC head after the GRU.
+    pub fc: Vec<usize>,
+    /// Dropout before each FC layer, during training only.
+    pub dropout: f64,
+}
+
+impl Default for TemporalConfig {
+    fn default() -> Self {
+        Self {
+            pose: true,
+            pose_dim: 34,
+            fusion: Fusion::Concat,
+            hidden: 128,
+            fc: vec![],
+            dropout: 0.0,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
@@ -213,6 +347,9 @@ impl Default for Config {
             data: DataConfig::default(),
             graph: GraphConfig::default(),
             ecc: EccConfig::default(),
+            sequence: SequenceConfig::default(),
+            gcn: GcnConfig::default(),
+            temporal: TemporalConfig::default(),
             train: TrainConfig::default(),
             augment: AugmentConfig::default(),
             confidence: ConfidenceConfig::default(),
@@ -308,6 +445,45 @@ impl Config {
             bail!(
                 "confidence.threshold = {} is out of range: expected 0 <= value <= 1",
                 self.confidence.threshold
+            );
+        }
+        let q = &self.sequence;
+        if q.stride == 0 {
+            bail!("sequence.stride = 0 is out of range: expected at least 1 frame");
+        }
+        if q.every == 0 {
+            bail!("sequence.every = 0 is out of range: expected at least 1 frame");
+        }
+        let g = &self.gcn;
+        if g.embedding_dim == 0 {
+            bail!("gcn.embedding_dim = 0 is out of range: expected at least 1");
+        }
+        if g.widths.is_empty() || g.widths.contains(&0) {
+            bail!(
+                "gcn.widths = {:?}: expected at least one layer, each wider than 0",
+                g.widths
+            );
+        }
+        if !(g.sigma.is_finite() && g.sigma > 0.0) {
+            bail!(
+                "gcn.sigma = {} is out of range: expected a positive number of metres",
+                g.sigma
+            );
+        }
+        let m = &self.temporal;
+        if m.hidden == 0 {
+            bail!("temporal.hidden = 0 is out of range: expected at least 1");
+        }
+        if m.pose && m.pose_dim == 0 {
+            bail!("temporal.pose_dim = 0 with temporal.pose = true: expected at least 1");
+        }
+        if m.fc.contains(&0) {
+            bail!("temporal.fc = {:?}: sizes must be above 0", m.fc);
+        }
+        if !(0.0..1.0).contains(&m.dropout) {
+            bail!(
+                "temporal.dropout = {} is out of range: expected 0 <= value < 1",
+                m.dropout
             );
         }
         let t = &self.train;

@@ -14,12 +14,17 @@ use anyhow::{Context, Result};
 use crate::camera::Camera;
 
 /// One detected object.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Node {
     pub object: String,
     pub pos: [f32; 3],
     /// 1-based line of the row that gave this node (for error messages).
     pub line: u64,
+    /// The human pose vector (`pose_*` columns) when this row carries one: the
+    /// anchor row of a frame, in sequence data. Empty otherwise.
+    pub pose: Vec<f32>,
+    /// Appearance features (`feat_*` columns), empty when the file has none.
+    pub feat: Vec<f32>,
 }
 
 /// The rows that share (`sample`, `frame`, `robot`): one scene graph.
@@ -84,6 +89,9 @@ pub struct Dataset {
     /// Whether the input had `frame` / `robot` columns (inference echoes them).
     pub has_frame: bool,
     pub has_robot: bool,
+    /// Number of `pose_*` / `feat_*` columns (0 when absent).
+    pub pose_dim: usize,
+    pub feat_dim: usize,
 }
 
 /// What the reader demands of each row.
@@ -150,6 +158,8 @@ pub fn load(path: &Path, labels: LabelPolicy, camera: Option<&Camera>) -> Result
         skipped_rows: 0,
         has_frame: reader.has_frame(),
         has_robot: reader.has_robot(),
+        pose_dim: reader.pose_dim(),
+        feat_dim: reader.feat_dim(),
     })
 }
 
@@ -172,6 +182,52 @@ struct Columns {
     position: Position,
     frame: Option<usize>,
     robot: Option<usize>,
+    /// `pose_0` … `pose_K`, in index order.
+    pose: Vec<usize>,
+    /// `feat_0` … `feat_K`, in index order.
+    feat: Vec<usize>,
+}
+
+/// The columns `{prefix}0` … `{prefix}K` of a header, in index order. Gaps and
+/// duplicates are an error at line 1: a vector's length is its column count.
+fn numbered_columns(
+    header: &csv::StringRecord,
+    prefix: &str,
+    file: &Path,
+) -> Result<Vec<usize>, DataError> {
+    let mut found: Vec<(usize, usize)> = Vec::new();
+    for (col, name) in header.iter().enumerate() {
+        let Some(rest) = name.strip_prefix(prefix) else {
+            continue;
+        };
+        let Ok(k) = rest.parse::<usize>() else {
+            continue;
+        };
+        if found.iter().any(|&(j, _)| j == k) {
+            return Err(err(
+                file,
+                1,
+                col + 1,
+                format!("column `{name}` appears twice in the header"),
+            ));
+        }
+        found.push((k, col));
+    }
+    found.sort_unstable();
+    for (expected, &(k, _)) in found.iter().enumerate() {
+        if k != expected {
+            return Err(err(
+                file,
+                1,
+                0,
+                format!(
+                    "columns {prefix}0 … {prefix}{}: `{prefix}{expected}` is missing (a vector's columns are numbered from 0 without gaps)",
+                    found.last().map_or(0, |l| l.0)
+                ),
+            ));
+        }
+    }
+    Ok(found.into_iter().map(|(_, col)| col).collect())
 }
 
 /// Where a row's position comes from.
@@ -258,6 +314,8 @@ impl<R: Read> CanonicalReader<R> {
             },
             frame: find("frame"),
             robot: find("robot"),
+            pose: numbered_columns(&header, "pose_", file)?,
+            feat: numbered_columns(&header, "feat_", file)?,
         };
         Ok(Self {
             csv,
@@ -274,6 +332,52 @@ impl<R: Read> CanonicalReader<R> {
 
     pub fn has_robot(&self) -> bool {
         self.columns.robot.is_some()
+    }
+
+    pub fn pose_dim(&self) -> usize {
+        self.columns.pose.len()
+    }
+
+    pub fn feat_dim(&self) -> usize {
+        self.columns.feat.len()
+    }
+
+    /// A vector given by numbered columns: all empty (none, an empty `Vec`) or all
+    /// finite numbers; anything in between is an error at the first bad field.
+    fn vector(&self, columns: &[usize], name: &str, line: u64) -> Result<Vec<f32>, DataError> {
+        let field = |i: usize| self.record.get(i).unwrap_or("");
+        let given = columns.iter().filter(|&&i| !field(i).is_empty()).count();
+        if given == 0 {
+            return Ok(Vec::new());
+        }
+        let mut out = Vec::with_capacity(columns.len());
+        for (k, &i) in columns.iter().enumerate() {
+            let v = field(i);
+            if v.is_empty() {
+                return Err(err(
+                    &self.file,
+                    line,
+                    i + 1,
+                    format!(
+                        "{name} vector of the wrong length: {given} of {} values given ({name}_{k} is empty); a row has all of {name}_0 … {name}_{} or none",
+                        columns.len(),
+                        columns.len() - 1
+                    ),
+                ));
+            }
+            match v.parse::<f32>() {
+                Ok(x) if x.is_finite() => out.push(x),
+                _ => {
+                    return Err(err(
+                        &self.file,
+                        line,
+                        i + 1,
+                        format!("column `{name}_{k}`: expected a finite number, found {v:?}"),
+                    ));
+                }
+            }
+        }
+        Ok(out)
     }
 
     fn label_column(&self) -> usize {
@@ -364,12 +468,20 @@ impl<R: Read> CanonicalReader<R> {
             Some(i) if !field(i).is_empty() => field(i).to_string(),
             _ => "0".to_string(),
         };
+        let pose = self.vector(&c.pose, "pose", line)?;
+        let feat = self.vector(&c.feat, "feat", line)?;
         Ok(Some(Row {
             sample,
             frame,
             robot,
             label,
-            node: Node { object, pos, line },
+            node: Node {
+                object,
+                pos,
+                line,
+                pose,
+                feat,
+            },
         }))
     }
 }
@@ -618,6 +730,7 @@ fn read_wide_file(
                 object: object.clone(),
                 pos,
                 line,
+                ..Node::default()
             });
         }
         if nodes.len() < 2 {
@@ -644,20 +757,42 @@ fn read_wide_file(
     Ok(())
 }
 
-/// Writes graphs as canonical CSV (used by `synth`).
+/// Writes graphs as canonical CSV (used by `synth`). `frame` and `robot` are
+/// written when some graph has them; `pose_*` / `feat_*` when some node has them.
 pub fn write_canonical<W: std::io::Write>(out: W, graphs: &[Graph]) -> Result<()> {
+    let sequence = graphs.iter().any(|g| g.frame != 0 || g.robot != "0");
+    let nodes = || graphs.iter().flat_map(|g| g.nodes.iter());
+    let pose_dim = nodes().map(|n| n.pose.len()).max().unwrap_or(0);
+    let feat_dim = nodes().map(|n| n.feat.len()).max().unwrap_or(0);
+    let mut header: Vec<String> = ["sample", "label"].map(String::from).to_vec();
+    if sequence {
+        header.extend(["frame".to_string(), "robot".to_string()]);
+    }
+    header.extend(["object", "x", "y", "z"].map(String::from));
+    header.extend((0..pose_dim).map(|k| format!("pose_{k}")));
+    header.extend((0..feat_dim).map(|k| format!("feat_{k}")));
     let mut w = csv::Writer::from_writer(out);
-    w.write_record(["sample", "label", "object", "x", "y", "z"])?;
+    w.write_record(&header)?;
+    let mut record: Vec<String> = Vec::with_capacity(header.len());
+    let pad = |record: &mut Vec<String>, values: &[f32], dim: usize| {
+        for k in 0..dim {
+            record.push(values.get(k).map_or(String::new(), |v| format!("{v:.4}")));
+        }
+    };
     for g in graphs {
         for n in &g.nodes {
-            w.write_record([
-                g.sample.as_str(),
-                g.label.as_deref().unwrap_or(""),
-                n.object.as_str(),
-                &format!("{:.4}", n.pos[0]),
-                &format!("{:.4}", n.pos[1]),
-                &format!("{:.4}", n.pos[2]),
-            ])?;
+            record.clear();
+            record.push(g.sample.clone());
+            record.push(g.label.clone().unwrap_or_default());
+            if sequence {
+                record.push(g.frame.to_string());
+                record.push(g.robot.clone());
+            }
+            record.push(n.object.clone());
+            record.extend(n.pos.iter().map(|v| format!("{v:.4}")));
+            pad(&mut record, &n.pose, pose_dim);
+            pad(&mut record, &n.feat, feat_dim);
+            w.write_record(&record)?;
         }
     }
     w.flush()?;
@@ -730,6 +865,41 @@ mod tests {
         let e = error_of("sample,label,object,x,y,z\ns,a,face,0,0,1\ns,b,cup,0,0,1\n");
         assert_eq!((e.line, e.column), (3, 2));
         assert!(e.message.contains("line 2"), "{e}");
+    }
+
+    #[test]
+    fn pose_and_feature_vectors() {
+        let d = read(
+            "sample,label,frame,robot,object,x,y,z,pose_1,pose_0,feat_0\ns,a,0,r1,person,0,0,1,0.5,0.25,1\ns,a,0,r1,desk,1,0,1,,,2\n",
+            LabelPolicy::Required,
+        )
+        .unwrap();
+        assert_eq!((d.pose_dim, d.feat_dim), (2, 1));
+        let g = &d.graphs[0];
+        assert_eq!(g.nodes[0].pose, vec![0.25, 0.5]);
+        assert!(g.nodes[1].pose.is_empty());
+        assert_eq!(g.nodes[1].feat, vec![2.0]);
+        // A pose with a value missing is the wrong length.
+        let e = error_of("sample,label,object,x,y,z,pose_0,pose_1\ns,a,person,0,0,1,0.1,\n");
+        assert_eq!((e.line, e.column), (2, 8));
+        assert!(e.message.contains("wrong length: 1 of 2"), "{e}");
+        // A gap in the numbering.
+        let e = error_of("sample,label,object,x,y,z,pose_0,pose_2\n");
+        assert_eq!(e.line, 1);
+        assert!(e.message.contains("`pose_1` is missing"), "{e}");
+    }
+
+    #[test]
+    fn writes_what_it_reads() {
+        let d = read(
+            "sample,label,frame,robot,object,x,y,z,pose_0\ns,a,3,r1,person,0,0,1,0.5\ns,a,3,r1,desk,1,0,1,\n",
+            LabelPolicy::Required,
+        )
+        .unwrap();
+        let mut bytes = Vec::new();
+        write_canonical(&mut bytes, &d.graphs).unwrap();
+        let back = read(std::str::from_utf8(&bytes).unwrap(), LabelPolicy::Required).unwrap();
+        assert_eq!(back.graphs, d.graphs);
     }
 
     #[test]

@@ -1,7 +1,9 @@
-//! `hoi export`: the weights under PyTorch Geometric's names and shapes (the seed's
-//! `NNConvNet`: `emb`, `convs.{l}.nn`, `convs.{l}.lin`, `convs.{l}.bias`, `fc{i}`;
-//! Linear weights as [out, in]) in a safetensors file, and a JSON model card.
-//! `docs/export.md` shows how to load them into PyTorch Geometric.
+//! `hoi export`: the weights under PyTorch Geometric's names and shapes in a
+//! safetensors file, and a JSON model card. ECC: the seed's `NNConvNet` (`emb`,
+//! `convs.{l}.nn`, `convs.{l}.lin`, `convs.{l}.bias`, `fc{i}`). GCN-GRU: `emb`,
+//! `convs.{l}.lin` / `convs.{l}.bias` (`GCNConv`), `gru.*_l0` (`torch.nn.GRU`,
+//! gates stacked r, z, n), `fc{i}`. Linear weights as [out, in].
+//! `docs/export.md` shows how to load them.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -10,12 +12,18 @@ use anyhow::{Result, bail};
 use serde_json::json;
 use sha2::{Digest, Sha256};
 
-use crate::checkpoint::{self, Card};
+use crate::checkpoint::{self, Architecture, Card};
 use crate::weights::{self, NamedTensor};
 
 /// Renames and transposes checkpoint tensors into PyTorch's layout.
 pub fn to_pytorch(card: &Card, tensors: &[NamedTensor]) -> Result<Vec<NamedTensor>> {
-    let hidden = card.architecture.ecc.edge_hidden.len();
+    match &card.architecture {
+        Architecture::Ecc(a) => ecc_to_pytorch(a.ecc.edge_hidden.len(), tensors),
+        Architecture::GcnGru(_) => gcn_gru_to_pytorch(tensors),
+    }
+}
+
+fn ecc_to_pytorch(hidden: usize, tensors: &[NamedTensor]) -> Result<Vec<NamedTensor>> {
     let mut out = Vec::new();
     for t in tensors {
         let parts: Vec<&str> = t.name.split('.').collect();
@@ -49,6 +57,65 @@ pub fn to_pytorch(card: &Card, tensors: &[NamedTensor]) -> Result<Vec<NamedTenso
     Ok(out)
 }
 
+/// GCN-GRU tensors under PyTorch's names: burn's GRU keeps one Linear per gate
+/// and input / hidden side; `torch.nn.GRU` stacks the gates as (r, z, n).
+fn gcn_gru_to_pytorch(tensors: &[NamedTensor]) -> Result<Vec<NamedTensor>> {
+    let get = |name: &str| {
+        tensors
+            .iter()
+            .find(|t| t.name == name)
+            .ok_or_else(|| anyhow::anyhow!("the checkpoint has no tensor {name:?}"))
+    };
+    let mut out = Vec::new();
+    for t in tensors {
+        let parts: Vec<&str> = t.name.split('.').collect();
+        match parts.as_slice() {
+            ["embedding"] => out.push(NamedTensor {
+                name: "emb.weight".into(),
+                ..t.clone()
+            }),
+            ["gcn", l, "weight"] => out.push(transposed(t, format!("convs.{l}.lin.weight"))),
+            ["gcn", l, "bias"] => out.push(NamedTensor {
+                name: format!("convs.{l}.bias"),
+                ..t.clone()
+            }),
+            ["head", i, kind] => {
+                let name = format!("fc{}.{kind}", i.parse::<usize>()? + 1);
+                out.push(if *kind == "weight" {
+                    transposed(t, name)
+                } else {
+                    NamedTensor { name, ..t.clone() }
+                });
+            }
+            ["gru", ..] => {} // stacked below
+            _ => bail!("no PyTorch name for tensor {:?}", t.name),
+        }
+    }
+    for (side, torch) in [("input_transform", "ih"), ("hidden_transform", "hh")] {
+        for kind in ["weight", "bias"] {
+            let mut values = Vec::new();
+            let mut shape = Vec::new();
+            for gate in ["reset_gate", "update_gate", "new_gate"] {
+                let t = get(&format!("gru.{gate}.{side}.{kind}"))?;
+                let t = if kind == "weight" {
+                    transposed(t, String::new())
+                } else {
+                    t.clone()
+                };
+                values.extend_from_slice(&t.values);
+                shape = t.shape.clone();
+            }
+            shape[0] *= 3;
+            out.push(NamedTensor {
+                name: format!("gru.{kind}_{torch}_l0"),
+                shape,
+                values,
+            });
+        }
+    }
+    Ok(out)
+}
+
 fn transposed(t: &NamedTensor, name: String) -> NamedTensor {
     let (r, c) = (t.shape[0], t.shape[1]);
     let mut values = vec![0f32; r * c];
@@ -74,36 +141,69 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect();
-    let a = &card.architecture;
+    let (model, architecture, input) = match &card.architecture {
+        Architecture::Ecc(a) => (
+            "ecc",
+            json!({
+                "embedding": {"num_embeddings": a.vocabulary_size, "embedding_dim": a.ecc.embedding_dim},
+                "ecc_widths": a.ecc.widths,
+                "edge_network_hidden": a.ecc.edge_hidden,
+                "edge_network_activation": "relu",
+                "aggregation": a.ecc.aggregation,
+                "root_weight": true,
+                "activation": "relu after every ECC layer and every hidden FC layer",
+                "readout": a.ecc.readout,
+                "fc": a.ecc.fc,
+                "classes": a.classes,
+                "dropout": a.ecc.dropout,
+            }),
+            json!({
+                "nodes": "one per detected object; node input = emb(index of the object class in `objects`)",
+                "edges": "every ordered pair (src, dst) with src != dst; messages flow src -> dst",
+                "edge_attr": if card.config.graph.edge_distance { "pos[src] - pos[dst], then |pos[src] - pos[dst]| (metres)" } else { "pos[src] - pos[dst] (metres)" },
+                "edge_dim": a.edge_dim,
+                "output": "logits over `labels`; softmax gives probabilities",
+            }),
+        ),
+        Architecture::GcnGru(a) => (
+            "gcn-gru",
+            json!({
+                "embedding": {"num_embeddings": a.vocabulary_size, "embedding_dim": a.gcn.embedding_dim},
+                "node_input": format!("emb(class){}{}", if a.gcn.node_position { " ++ position (x, y, z in the robot's frame)" } else { "" }, if a.feat_dim > 0 { format!(" ++ feat_0..feat_{}", a.feat_dim - 1) } else { String::new() }),
+                "gcn_widths": a.gcn.widths,
+                "gcn": "GCNConv with the given edge weights, normalize=True, add_self_loops=True; relu after every layer",
+                "edge_weight": a.gcn.edge_weight,
+                "sigma": a.gcn.sigma,
+                "graph_embedding": a.gcn.readout,
+                "robots": a.robots,
+                "steps": a.steps,
+                "stride_frames": a.stride,
+                "pose_dim": a.pose_dim,
+                "fusion": a.temporal.fusion,
+                "gru_hidden": a.temporal.hidden,
+                "step_input_width": a.step_width(),
+                "fc": a.temporal.fc,
+                "classes": a.classes,
+            }),
+            json!({
+                "graph": "per (frame, robot): a star, node 0 = the anchor (data.anchor), an edge anchor <-> each other detection",
+                "step": "own embedding ++ [own seen] ++ (pose ++ [pose seen] if pose_dim > 0) ++ fusion of the other robots: concat = for each other robot in `robots` order, its embedding ++ [seen]; mean = the mean of the seen ones ++ [seen fraction]; a robot that did not see the worker is zeros",
+                "sequence": "steps frames end - (steps - 1) * stride_frames, ..., end; the GRU's last hidden state feeds fc",
+                "output": "logits over `labels`; softmax gives probabilities",
+            }),
+        ),
+    };
     let model_card = json!({
         "format": "hoi-model-card",
         "format_version": 1,
         "hoi_version": env!("CARGO_PKG_VERSION"),
-        "model": "ecc",
+        "model": model,
         "weights": "model.safetensors",
         "weights_sha256": sha,
-        "architecture": {
-            "embedding": {"num_embeddings": a.vocabulary_size, "embedding_dim": a.ecc.embedding_dim},
-            "ecc_widths": a.ecc.widths,
-            "edge_network_hidden": a.ecc.edge_hidden,
-            "edge_network_activation": "relu",
-            "aggregation": a.ecc.aggregation,
-            "root_weight": true,
-            "activation": "relu after every ECC layer and every hidden FC layer",
-            "readout": a.ecc.readout,
-            "fc": a.ecc.fc,
-            "classes": a.classes,
-            "dropout": a.ecc.dropout,
-        },
+        "architecture": architecture,
         "objects": card.objects.names(),
         "labels": card.labels.names(),
-        "input": {
-            "nodes": "one per detected object; node input = emb(index of the object class in `objects`)",
-            "edges": "every ordered pair (src, dst) with src != dst; messages flow src -> dst",
-            "edge_attr": if card.config.graph.edge_distance { "pos[src] - pos[dst], then |pos[src] - pos[dst]| (metres)" } else { "pos[src] - pos[dst] (metres)" },
-            "edge_dim": a.edge_dim,
-            "output": "logits over `labels`; softmax gives probabilities",
-        },
+        "input": input,
         "trained": {"epochs": card.epoch, "best_epoch": card.best_epoch, "seed": card.config.seed},
         "temperature": card.temperature,
         "unknown_threshold": card.config.confidence.threshold,
@@ -122,12 +222,12 @@ mod tests {
     use super::*;
     use crate::config::{Config, EccConfig};
     use crate::graph::Vocabulary;
-    use crate::model::{Architecture, EccNet};
+    use crate::model::EccNet;
     use burn::tensor::Device;
 
     #[test]
     fn pytorch_names_and_shapes() {
-        let arch = Architecture {
+        let arch = crate::model::Architecture {
             vocabulary_size: 4,
             classes: 3,
             edge_dim: 3,
@@ -145,7 +245,7 @@ mod tests {
             format_version: 1,
             hoi_version: "test".into(),
             config: Config::default(),
-            architecture: arch,
+            architecture: Architecture::Ecc(arch),
             objects: Vocabulary::from_names(["a", "b", "c", "d"]),
             labels: Vocabulary::from_names(["x", "y", "z"]),
             epoch: 0,

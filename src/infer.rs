@@ -11,12 +11,13 @@ use anyhow::{Context, Result};
 use burn::tensor::Device;
 
 use crate::checkpoint::{self, Checkpoint};
-use crate::config::Backend;
+use crate::config::{Backend, ModelKind};
 use crate::data::{self, CanonicalReader, Graph, LabelPolicy};
 use crate::eval;
 use crate::graph::{EncodedGraph, Encoder};
 use crate::hostinfer::{HostEcc, Workspace};
 use crate::model::EccNet;
+use crate::track::{Prediction, SequenceModel, Tracker};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Format {
@@ -66,7 +67,7 @@ impl Predictor {
         let card = &self.checkpoint.card;
         let tensors = crate::weights::collect(&self.net);
         let host = HostEcc::new(
-            &card.architecture,
+            card.architecture.ecc()?,
             card.config.graph.edge_distance,
             &tensors,
         )?;
@@ -158,7 +159,18 @@ pub struct InferOptions {
     pub checkpoint: String,
 }
 
+/// The model a run holds, read from its checkpoint's card.
+pub fn model_kind(run: &Path, which: &str) -> Result<ModelKind> {
+    Ok(checkpoint::load(&checkpoint::path(run, which))?
+        .card
+        .config
+        .model)
+}
+
 pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result<()> {
+    if model_kind(&opts.run, &opts.checkpoint)? == ModelKind::GcnGru {
+        return run_sequences(opts, backend, out);
+    }
     let mut predictor = Predictor::load(&opts.run, &opts.checkpoint, backend)?;
     let labels: Vec<String> = predictor.checkpoint.card.labels.names().to_vec();
     let threshold = predictor.checkpoint.card.config.confidence.threshold;
@@ -231,6 +243,121 @@ pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result
         out.flush()?;
     }
     Ok(())
+}
+
+/// `hoi infer` with a GCN-GRU model: frames in, one line per robot view and
+/// frame out, from a file or as rows arrive on standard input.
+fn run_sequences(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result<()> {
+    let model = SequenceModel::load(&opts.run, &opts.checkpoint, backend)?;
+    let card = &model.checkpoint.card;
+    let labels: Vec<String> = card.labels.names().to_vec();
+    let threshold = card.config.confidence.threshold;
+    let camera = card.config.camera()?;
+    let mut tracker = Tracker::new(&model);
+    if opts.format == Format::Csv {
+        let mut cols: Vec<String> = ["sample", "frame", "robot", "label"]
+            .map(String::from)
+            .to_vec();
+        cols.extend(labels.iter().map(|l| format!("p_{l}")));
+        cols.push("seen_by".into());
+        csv_line(out, &cols)?;
+    }
+    let emit = |out: &mut dyn Write, predictions: Vec<Prediction>| -> Result<()> {
+        for p in predictions {
+            prediction_line(out, opts.format, &labels, threshold, &p)?;
+        }
+        out.flush()?;
+        Ok(())
+    };
+    if opts.input.as_os_str() == "-" {
+        let file = PathBuf::from("<stdin>");
+        let stdin = std::io::stdin().lock();
+        let mut reader =
+            CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref())?;
+        let mut current: Option<Graph> = None;
+        loop {
+            let row = reader.next_row()?;
+            let same = match (&current, &row) {
+                (Some(g), Some(r)) => {
+                    g.sample == r.sample && g.frame == r.frame && g.robot == r.robot
+                }
+                _ => false,
+            };
+            if !same && let Some(g) = current.take() {
+                let predictions = tracker.push(g, &file)?;
+                emit(out, predictions)?;
+            }
+            let Some(r) = row else { break };
+            match &mut current {
+                Some(g) => g.nodes.push(r.node),
+                None => {
+                    current = Some(Graph {
+                        sample: r.sample,
+                        frame: r.frame,
+                        robot: r.robot,
+                        label: r.label,
+                        nodes: vec![r.node],
+                    })
+                }
+            }
+        }
+        let predictions = tracker.finish(&file)?;
+        emit(out, predictions)?;
+    } else {
+        let dataset = data::load(&opts.input, LabelPolicy::Optional, camera.as_ref())?;
+        for g in dataset.graphs {
+            let predictions = tracker.push(g, &opts.input)?;
+            emit(out, predictions)?;
+        }
+        let predictions = tracker.finish(&opts.input)?;
+        emit(out, predictions)?;
+    }
+    Ok(())
+}
+
+fn prediction_line(
+    out: &mut dyn Write,
+    format: Format,
+    labels: &[String],
+    threshold: f64,
+    p: &Prediction,
+) -> Result<()> {
+    let best = eval::argmax(&p.probabilities);
+    let label: &str = if f64::from(p.probabilities[best]) < threshold {
+        "unknown"
+    } else {
+        &labels[best]
+    };
+    match format {
+        Format::Csv => {
+            let mut cols = vec![
+                p.sample.clone(),
+                p.frame.to_string(),
+                p.robot.clone(),
+                label.to_string(),
+            ];
+            cols.extend(p.probabilities.iter().map(|v| format!("{v:.6}")));
+            cols.push(p.seen_by.join(";"));
+            csv_line(out, &cols)
+        }
+        Format::Jsonl => {
+            let probs: serde_json::Map<String, serde_json::Value> = labels
+                .iter()
+                .zip(&p.probabilities)
+                .map(|(l, v)| (l.clone(), f64::from(*v).into()))
+                .collect();
+            let line = serde_json::json!({
+                "sample": p.sample,
+                "frame": p.frame,
+                "robot": p.robot,
+                "label": label,
+                "probabilities": probs,
+                "seen_by": p.seen_by,
+            });
+            writeln!(out, "{line}")?;
+            Ok(())
+        }
+    }
 }
 
 struct LineWriter<'a> {

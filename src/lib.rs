@@ -24,6 +24,7 @@
 //! | [`wordvec`] | fixed word vectors as node inputs |
 #![forbid(unsafe_code)]
 
+pub mod ablate;
 pub mod augment;
 pub mod bench;
 pub mod camera;
@@ -36,13 +37,16 @@ pub mod eval;
 pub mod explain;
 pub mod export;
 pub mod fsutil;
+pub mod gcn;
 pub mod graph;
 pub mod hostinfer;
 pub mod infer;
 pub mod model;
 pub mod optim;
 pub mod plot;
+pub mod sequence;
 pub mod synth;
+pub mod track;
 pub mod train;
 pub mod weights;
 pub mod wordvec;

@@ -4,14 +4,13 @@
 
 #[path = "../src/testutil.rs"]
 mod common;
+mod support;
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 
-fn hoi() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_hoi"))
-}
+use support::{hoi, run_ok, stdout};
 
 /// `hoi train --quiet --config CONFIG --data DATA --out OUT EXTRA...`
 fn train(config: &Path, data: &Path, out: &Path, extra: &[&str]) -> Command {
@@ -51,21 +50,6 @@ fn export_card(run: &Path, out: &Path) -> serde_json::Value {
             .arg(out),
     );
     serde_json::from_str(&std::fs::read_to_string(out.join("model_card.json")).unwrap()).unwrap()
-}
-
-fn run_ok(cmd: &mut Command) -> Output {
-    let out = cmd.output().expect("hoi runs");
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed:\nstdout: {}\nstderr: {}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8(o.stdout.clone()).unwrap()
 }
 
 fn repo() -> PathBuf {

@@ -1,5 +1,6 @@
 //! `hoi train`: split, train with Adam, validate, checkpoint, and report on the
-//! test split with the best checkpoint.
+//! test split with the best checkpoint. One loop for both models: each is a
+//! [`Learner`] (`ecc.rs`: scene graphs; `sequence.rs`: windows of sequences).
 //!
 //! Reproducibility: the split, the initial weights, the per-epoch shuffles and the
 //! dropout masks all derive from the config's seed (and the epoch number), never
@@ -13,22 +14,24 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::tensor::activation::log_softmax;
-use burn::tensor::{Device, Int, Tensor};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::checkpoint::{self, CardBase, EpochMetrics};
-use crate::config::{Backend, Config};
-use crate::data::{self, Dataset, LabelPolicy};
+use crate::checkpoint::{self, Architecture, CardBase, EpochMetrics};
+use crate::config::{Backend, Config, ModelKind};
+use crate::data;
 use crate::eval::{self, Report};
-use crate::graph::{self, Batch, EncodedGraph, Encoder, Vocabulary};
-use crate::model::{Architecture, EccNet};
+use crate::graph::Vocabulary;
 use crate::optim::Adam;
 use crate::plot::{self, Series};
 use crate::{device, fsutil, weights};
+
+mod ecc;
+mod sequence;
 
 /// What the command line asks for (`hoi train`).
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -153,150 +156,6 @@ pub fn cross_entropy(logits: Tensor<2>, targets: Tensor<1, Int>) -> Tensor<1> {
     picked.mean().neg()
 }
 
-/// Everything loaded and checked before a run directory is touched.
-struct Prepared {
-    config: Config,
-    train_file: PathBuf,
-    test_file: Option<PathBuf>,
-    objects: Vocabulary,
-    labels: Vocabulary,
-    graphs: Vec<EncodedGraph>,
-    test_graphs: Vec<EncodedGraph>,
-    split: Split,
-    samples: SplitSamples,
-    skipped_rows: usize,
-    /// Fixed node inputs from `ecc.word_vectors`, one row per object class.
-    embedding_rows: Option<Vec<f32>>,
-}
-
-/// The vocabularies of a run being taught more (`--from`), and its weights.
-struct Base {
-    objects: Vocabulary,
-    labels: Vocabulary,
-    weights: Vec<crate::weights::NamedTensor>,
-}
-
-/// `base`'s names in their order, then the new ones, sorted.
-fn extend(base: &Vocabulary, new: &Vocabulary) -> Vocabulary {
-    let mut v = base.clone();
-    for name in new.names() {
-        v.push(name);
-    }
-    v
-}
-
-fn prepare(config: Config, base: Option<&Base>) -> Result<Prepared> {
-    let Some(train_file) = config.data.path.clone() else {
-        bail!("no training data: pass --data PATH or set data.path in the config");
-    };
-    let camera = config.camera()?;
-    let train = data::load(&train_file, LabelPolicy::Required, camera.as_ref())?;
-    let test = match &config.data.test_path {
-        Some(p) => Some(data::load(p, LabelPolicy::Required, camera.as_ref())?),
-        None => None,
-    };
-    // The vocabulary and label set come from the training data only.
-    let objects = Vocabulary::from_names(
-        train
-            .graphs
-            .iter()
-            .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
-    );
-    let labels = Vocabulary::from_names(train.graphs.iter().filter_map(|g| g.label.as_deref()));
-    // Taught from a trained run: its classes keep their indices, new ones follow.
-    let (objects, labels) = match base {
-        Some(b) => (extend(&b.objects, &objects), extend(&b.labels, &labels)),
-        None => (objects, labels),
-    };
-    if labels.len() < 2 {
-        bail!(
-            "{}: {} label(s) in the training data; a classifier needs at least 2",
-            train_file.display(),
-            labels.len()
-        );
-    }
-    let unknown_object = match &config.data.unknown_object {
-        Some(name) => Some(objects.get(name).with_context(|| {
-            format!("data.unknown_object = {name:?} is not an object class of the training data")
-        })?),
-        None => None,
-    };
-    let encoder = Encoder {
-        objects: &objects,
-        labels: &labels,
-        min_nodes: config.data.min_nodes,
-        max_nodes: config.data.max_nodes,
-        unknown_object,
-    };
-    let encode_all = |d: &Dataset, file: &Path| -> Result<Vec<EncodedGraph>> {
-        d.graphs
-            .iter()
-            .map(|g| encoder.encode(g, file).map_err(Into::into))
-            .collect()
-    };
-    let graphs = encode_all(&train, &train_file)?;
-    let (split, test_graphs) = match &test {
-        Some(t) => {
-            let file = config.data.test_path.clone().expect("test path set");
-            let mut s = split_by_sample(&train.graphs, 0.0, config.data.val_fraction, config.seed);
-            s.test.clear();
-            (s, encode_all(t, &file)?)
-        }
-        None => (
-            split_by_sample(
-                &train.graphs,
-                config.data.test_fraction,
-                config.data.val_fraction,
-                config.seed,
-            ),
-            Vec::new(),
-        ),
-    };
-    let embedding_rows = match &config.ecc.word_vectors {
-        Some(path) => {
-            let names: Vec<&str> = objects.names().iter().map(String::as_str).collect();
-            Some(crate::wordvec::table(
-                path,
-                &names,
-                config.ecc.embedding_dim,
-            )?)
-        }
-        None => None,
-    };
-    if config.confidence.calibrate && split.val.is_empty() {
-        bail!("confidence.calibrate needs a validation split: set data.val_fraction above 0");
-    }
-    if split.train.is_empty() {
-        bail!("the split leaves no training graphs: lower data.test_fraction or data.val_fraction");
-    }
-    let names = |idx: &[usize], d: &Dataset| {
-        let mut v: Vec<String> = idx.iter().map(|&i| d.graphs[i].sample.clone()).collect();
-        v.dedup();
-        v
-    };
-    let samples = SplitSamples {
-        train: names(&split.train, &train),
-        val: names(&split.val, &train),
-        test: match &test {
-            Some(t) => names(&(0..t.graphs.len()).collect::<Vec<_>>(), t),
-            None => names(&split.test, &train),
-        },
-    };
-    Ok(Prepared {
-        test_file: config.data.test_path.clone(),
-        config,
-        train_file,
-        objects,
-        labels,
-        graphs,
-        test_graphs,
-        split,
-        samples,
-        skipped_rows: train.skipped_rows + test.map_or(0, |t| t.skipped_rows),
-        embedding_rows,
-    })
-}
-
 /// Runs `hoi train`; returns the run directory.
 pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
     let mut base = None;
@@ -305,7 +164,7 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         (None, Some(from)) => {
             let ck = checkpoint::load(&checkpoint::path(from, "best"))?;
             let config = ck.card.config.clone();
-            base = Some(Base {
+            base = Some(ecc::Base {
                 objects: ck.card.objects,
                 labels: ck.card.labels,
                 weights: ck.model,
@@ -352,86 +211,152 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         config.train.device = d;
     }
     config.validate()?;
-    let p = prepare(config, base.as_ref())?;
-    let device = device::select(p.config.train.device)?;
+    match config.model {
+        ModelKind::Ecc => {
+            let learner = ecc::EccLearner::new(config, base.as_ref())?;
+            let old = base.map(|b| b.weights);
+            start(&learner, &out, resume, opts.force, opts.quiet, old)?;
+        }
+        ModelKind::GcnGru => {
+            if base.is_some() {
+                bail!(
+                    "--from (teaching a trained run more classes) is for ecc models; train a gcn-gru model afresh on the new data"
+                );
+            }
+            let learner = sequence::SequenceLearner::new(config)?;
+            start(&learner, &out, resume, opts.force, opts.quiet, None)?;
+        }
+    }
+    Ok(out)
+}
 
+/// Which held-out part of the data a prediction is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Part {
+    Val,
+    Test,
+}
+
+/// A model family as the training loop sees it: the ECC network on scene graphs
+/// (`ecc.rs`) or the GCN-GRU network on windows of sequences (`sequence.rs`).
+pub(crate) trait Learner {
+    type Net: Module;
+    fn config(&self) -> &Config;
+    fn card_base(&self) -> (&Architecture, &Vocabulary, &Vocabulary);
+    /// One line for the start of the run: what was loaded and how it was split.
+    fn summary(&self) -> String;
+    /// Where each sample went (`split.json`).
+    fn samples(&self) -> &SplitSamples;
+    fn train_len(&self) -> usize;
+    /// A fresh network, weights drawn from the config's seed.
+    fn init(&self, device: &Device) -> Result<Self::Net>;
+    /// Applied after `init` and after loading weights (fixed embeddings).
+    fn finish(&self, net: Self::Net) -> Self::Net {
+        net
+    }
+    /// Logits [B, classes] and targets of the training examples at `positions`
+    /// (indices into the training split). `rng` is the epoch's augmentation RNG.
+    fn logits(
+        &self,
+        net: &Self::Net,
+        positions: &[usize],
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> (Tensor<2>, Vec<usize>);
+    /// Class probabilities of every example of `part`, in order.
+    fn predict(&self, net: &Self::Net, part: Part, device: &Device) -> Vec<Vec<f32>>;
+    /// The label of every example of `part`.
+    fn truth(&self, part: Part) -> Vec<usize>;
+    /// The network of a checkpoint of this run.
+    fn load(&self, ck: &checkpoint::Checkpoint, device: &Device) -> Result<Self::Net>;
+}
+
+/// Trains `config` into the run directory `out`, replacing a run there (for
+/// commands that train many models, such as `hoi ablate`).
+pub fn train_config(config: Config, out: &Path, quiet: bool) -> Result<()> {
+    config.validate()?;
+    match config.model {
+        ModelKind::Ecc => start(
+            &ecc::EccLearner::new(config, None)?,
+            out,
+            false,
+            true,
+            quiet,
+            None,
+        ),
+        ModelKind::GcnGru => start(
+            &sequence::SequenceLearner::new(config)?,
+            out,
+            false,
+            true,
+            quiet,
+            None,
+        ),
+    }
+}
+
+/// Creates (or, resuming, tidies) the run directory, then trains.
+fn start<L: Learner>(
+    learner: &L,
+    out: &Path,
+    resume: bool,
+    force: bool,
+    quiet: bool,
+    taught_from: Option<Vec<crate::weights::NamedTensor>>,
+) -> Result<()> {
+    let device = device::select(learner.config().train.device)?;
     if !resume {
         if out.join("config.toml").exists() || out.join("checkpoints").exists() {
-            if !opts.force {
+            if !force {
                 bail!(
                     "{} already holds a run: pass --resume {} to continue it, --force to replace it, or --out elsewhere",
                     out.display(),
                     out.display()
                 );
             }
-            std::fs::remove_dir_all(&out)
+            std::fs::remove_dir_all(out)
                 .with_context(|| format!("cannot remove {}", out.display()))?;
         }
-        fsutil::write_atomic(&out.join("config.toml"), p.config.to_toml().as_bytes())?;
+        fsutil::write_atomic(
+            &out.join("config.toml"),
+            learner.config().to_toml().as_bytes(),
+        )?;
     } else {
         // A kill can leave temporaries of files it was replacing; the files
         // themselves are whole (old or new version).
-        fsutil::remove_temporaries(&out)?;
+        fsutil::remove_temporaries(out)?;
     }
     // Deterministic from the config, so rewriting it on resume is harmless.
     fsutil::write_atomic(
         &out.join("split.json"),
-        serde_json::to_string_pretty(&p.samples)?.as_bytes(),
+        serde_json::to_string_pretty(learner.samples())?.as_bytes(),
     )?;
-    let say = |s: String| {
-        if !opts.quiet {
-            eprintln!("{s}");
-        }
-    };
-    say(format!(
-        "hoi train: {} graphs from {} ({} train / {} val / {} test{}), {} classes, {} object classes, device {:?}",
-        p.graphs.len() + p.test_graphs.len(),
-        p.train_file.display(),
-        p.split.train.len(),
-        p.split.val.len(),
-        if p.test_file.is_some() {
-            p.test_graphs.len()
-        } else {
-            p.split.test.len()
-        },
-        if p.skipped_rows > 0 {
-            format!(", {} wide-format rows skipped", p.skipped_rows)
-        } else {
-            String::new()
-        },
-        p.labels.len(),
-        p.objects.len(),
-        p.config.train.device
-    ));
-    train_loop(&p, &out, resume, base.as_ref(), &device, opts.quiet)?;
-    Ok(out)
+    if !quiet {
+        eprintln!("{}", learner.summary());
+    }
+    fit(learner, out, resume, taught_from, &device, quiet)
 }
 
-fn train_loop(
-    p: &Prepared,
+fn fit<L: Learner>(
+    learner: &L,
     out: &Path,
     resume: bool,
-    taught_from: Option<&Base>,
+    taught_from: Option<Vec<crate::weights::NamedTensor>>,
     device: &Device,
     quiet: bool,
 ) -> Result<()> {
-    let cfg = &p.config;
-    let arch = Architecture {
-        vocabulary_size: p.objects.len(),
-        classes: p.labels.len(),
-        edge_dim: graph::edge_dim(cfg.graph.edge_distance),
-        ecc: cfg.ecc.clone(),
-    };
+    let cfg = learner.config();
+    let (architecture, objects, labels) = learner.card_base();
     let base = CardBase {
         config: cfg,
-        architecture: &arch,
-        objects: &p.objects,
-        labels: &p.labels,
+        architecture,
+        objects,
+        labels,
     };
     let ad = device.clone().autodiff();
-    let mut net = EccNet::init(&arch, cfg.seed, &ad);
-    if let Some(b) = taught_from {
-        net = grow(net, &b.weights)?;
+    let mut net = learner.init(&ad)?;
+    if let Some(old) = &taught_from {
+        net = ecc::grow(net, old)?;
     }
     let mut adam = Adam::new(cfg.train.learning_rate, cfg.train.weight_decay);
     let mut history: Vec<EpochMetrics> = Vec::new();
@@ -441,9 +366,9 @@ fn train_loop(
     if resume && last.exists() {
         let file = last;
         let ck = checkpoint::load(&file)?;
-        if ck.card.architecture != arch
-            || ck.card.objects != p.objects
-            || ck.card.labels != p.labels
+        if &ck.card.architecture != architecture
+            || &ck.card.objects != objects
+            || &ck.card.labels != labels
         {
             bail!(
                 "{}: the checkpoint was trained on another model or vocabulary than this config and data give",
@@ -457,16 +382,14 @@ fn train_loop(
         // A kill between saving `last` and writing metrics.csv leaves the file an
         // epoch behind the checkpoint: rewrite it from the checkpoint's history.
         write_metrics(out, &history)?;
-        // (the fixed embedding, if any, is re-applied below: it is the same file)
         best = ck
             .card
             .best_epoch
             .map(|e| (e, history[e - 1].val_acc.unwrap_or(f64::NEG_INFINITY)));
     }
-    if let Some(rows) = &p.embedding_rows {
-        net = net.with_fixed_embedding(rows.clone());
-    }
-    let batches_per_epoch = p.split.train.len().div_ceil(cfg.train.batch_size);
+    net = learner.finish(net);
+    let train_len = learner.train_len();
+    let batches_per_epoch = train_len.div_ceil(cfg.train.batch_size);
     let bar = if quiet {
         ProgressBar::hidden()
     } else {
@@ -478,9 +401,8 @@ fn train_loop(
             .progress_chars("=> "),
     );
     bar.set_position((history.len() * batches_per_epoch) as u64);
-    let removable = crate::augment::removable_classes(cfg, &p.objects);
-    let val_graphs: Vec<EncodedGraph> = p.split.val.iter().map(|&i| p.graphs[i].clone()).collect();
-    let dist = cfg.graph.edge_distance;
+    let has_val = !learner.truth(Part::Val).is_empty();
+    let positions: Vec<usize> = (0..train_len).collect();
     for epoch in history.len()..cfg.train.epochs {
         let started = Instant::now();
         // Dropout masks come from the device RNG: seed it per epoch so a resumed run
@@ -488,42 +410,24 @@ fn train_loop(
         ad.seed(cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64));
         bar.set_prefix(format!("{}/{}", epoch + 1, cfg.train.epochs));
         let (mut loss_sum, mut correct, mut seen) = (0.0f64, 0usize, 0usize);
-        let order = epoch_order(&p.split.train, cfg.seed, epoch, cfg.train.shuffle);
+        let order = epoch_order(&positions, cfg.seed, epoch, cfg.train.shuffle);
         // Objects removed for this epoch (`[augment]`), from the seed and the epoch.
         let mut augment_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         augment_rng.set_stream(500_000 + epoch as u64);
         for chunk in order.chunks(cfg.train.batch_size) {
-            let augmented: Vec<EncodedGraph>;
-            let refs: Vec<&EncodedGraph> = if cfg.augment.remove_probability > 0.0 {
-                augmented = chunk
-                    .iter()
-                    .map(|&i| {
-                        crate::augment::drop_random(
-                            &p.graphs[i],
-                            &removable,
-                            cfg.augment.remove_probability,
-                            cfg.data.min_nodes,
-                            &mut augment_rng,
-                        )
-                    })
-                    .collect();
-                augmented.iter().collect()
-            } else {
-                chunk.iter().map(|&i| &p.graphs[i]).collect()
-            };
-            let batch = Batch::new(&refs, dist, &ad);
-            let targets = batch.targets.clone().expect("training graphs are labelled");
-            let logits = net.forward(&batch);
+            let (logits, truth) = learner.logits(&net, chunk, &mut augment_rng, &ad);
+            let targets: Vec<i64> = truth.iter().map(|&t| t as i64).collect();
+            let targets = Tensor::<1, Int>::from_data(TensorData::new(targets, [truth.len()]), &ad);
             let loss = cross_entropy(logits.clone(), targets);
             let grads = loss.backward();
             net = adam.step(net, &grads);
             let loss_value = loss.into_data().try_to_vec::<f32>().expect("f32 loss")[0] as f64;
-            let c = p.labels.len();
+            let c = labels.len();
             let flat = logits.into_data().try_to_vec::<f32>().expect("f32 logits");
             correct += flat
                 .chunks(c)
-                .zip(&refs)
-                .filter(|(row, g)| Some(eval::argmax(row)) == g.label)
+                .zip(&truth)
+                .filter(|(row, t)| eval::argmax(row) == **t)
                 .count();
             loss_sum += loss_value * chunk.len() as f64;
             seen += chunk.len();
@@ -534,14 +438,13 @@ fn train_loop(
                 correct as f64 / seen as f64
             ));
         }
-        let n = p.split.train.len() as f64;
-        let (val_loss, val_acc) = if val_graphs.is_empty() {
-            (None, None)
-        } else {
-            let valid = net.valid();
-            let probs = eval::predict(&valid, &val_graphs, dist, device);
-            let (l, a) = loss_and_accuracy(&probs, &val_graphs);
+        let n = train_len as f64;
+        let (val_loss, val_acc) = if has_val {
+            let probs = learner.predict(&net.valid(), Part::Val, device);
+            let (l, a) = loss_and_accuracy(&probs, &learner.truth(Part::Val));
             (Some(l), Some(a))
+        } else {
+            (None, None)
         };
         let m = EpochMetrics {
             epoch: epoch + 1,
@@ -598,35 +501,28 @@ fn train_loop(
         write_metrics(out, &history)?;
     }
     bar.finish_and_clear();
-    // The final report uses the best checkpoint on graphs it never trained or
+    // The final report uses the best checkpoint on examples it never trained or
     // selected on.
     let ck = checkpoint::load(&checkpoint::path(out, "best"))?;
-    let best_net = ck.network(device)?;
-    // Temperature scaling on the validation split (never on test graphs).
+    let best_net = learner.finish(learner.load(&ck, device)?);
+    // Temperature scaling on the validation split (never on test examples).
     let temperature = if cfg.confidence.calibrate {
-        let probs = eval::predict(&best_net, &val_graphs, dist, device);
-        let truth: Vec<usize> = val_graphs
-            .iter()
-            .map(|g| g.label.expect("labelled"))
-            .collect();
+        let probs = learner.predict(&best_net, Part::Val, device);
+        let truth = learner.truth(Part::Val);
         let t = eval::fit_temperature(&probs, &truth);
         checkpoint::set_temperature(&checkpoint::path(out, "best"), t)?;
         if !quiet {
             eprintln!(
-                "calibrated on {} validation graphs: temperature {t:.3}",
-                val_graphs.len()
+                "calibrated on {} validation examples: temperature {t:.3}",
+                truth.len()
             );
         }
         t
     } else {
         1.0
     };
-    let test: Vec<EncodedGraph> = if p.test_file.is_some() {
-        p.test_graphs.clone()
-    } else {
-        p.split.test.iter().map(|&i| p.graphs[i].clone()).collect()
-    };
-    if test.is_empty() {
+    let truth = learner.truth(Part::Test);
+    if truth.is_empty() {
         if !quiet {
             eprintln!(
                 "no test split (data.test_fraction = 0 and no test data): skipping the test report"
@@ -634,12 +530,11 @@ fn train_loop(
         }
         return Ok(());
     }
-    let mut probs = eval::predict(&best_net, &test, dist, device);
+    let mut probs = learner.predict(&best_net, Part::Test, device);
     probs
         .iter_mut()
         .for_each(|q| eval::apply_temperature(q, temperature));
-    let truth: Vec<usize> = test.iter().map(|g| g.label.expect("labelled")).collect();
-    let report = Report::from_probabilities(&p.labels, &truth, &probs);
+    let report = Report::from_probabilities(labels, &truth, &probs);
     report.write(
         &out.join("test"),
         &format!("test split, best epoch {}", ck.card.best_epoch.unwrap_or(0)),
@@ -658,54 +553,15 @@ fn train_loop(
     Ok(())
 }
 
-/// Copies a trained network's weights into a larger one: every tensor of the same
-/// shape as is, the old rows of the embedding, and the old columns of the
-/// classifier. New classes keep their fresh initialisation.
-fn grow(net: EccNet, old: &[crate::weights::NamedTensor]) -> Result<EccNet> {
-    let mut tensors = weights::collect(&net);
-    for t in &mut tensors {
-        let Some(o) = old.iter().find(|o| o.name == t.name) else {
-            bail!(
-                "--from: the trained run has no tensor {:?}: another architecture",
-                t.name
-            );
-        };
-        if o.shape == t.shape {
-            t.values.clone_from(&o.values);
-        } else if t.shape.len() == 2 && o.shape[1] == t.shape[1] && o.shape[0] <= t.shape[0] {
-            // More rows: the embedding with new object classes.
-            t.values[..o.values.len()].copy_from_slice(&o.values);
-        } else if t.shape.len() == 2 && o.shape[0] == t.shape[0] && o.shape[1] <= t.shape[1] {
-            // More columns: the classifier [in, classes] with new labels.
-            let (cols_old, cols_new) = (o.shape[1], t.shape[1]);
-            for r in 0..t.shape[0] {
-                t.values[r * cols_new..r * cols_new + cols_old]
-                    .copy_from_slice(&o.values[r * cols_old..(r + 1) * cols_old]);
-            }
-        } else if t.shape.len() == 1 && o.shape[0] <= t.shape[0] {
-            t.values[..o.values.len()].copy_from_slice(&o.values);
-        } else {
-            bail!(
-                "--from: tensor {:?} is {:?} in the trained run and {:?} here",
-                t.name,
-                o.shape,
-                t.shape
-            );
-        }
-    }
-    weights::assign(net, &tensors)
-}
-
 /// Mean negative log-likelihood and accuracy of probabilities against labels.
-pub fn loss_and_accuracy(probs: &[Vec<f32>], graphs: &[EncodedGraph]) -> (f64, f64) {
+pub fn loss_and_accuracy(probs: &[Vec<f32>], truth: &[usize]) -> (f64, f64) {
     let mut loss = 0.0;
     let mut hits = 0usize;
-    for (p, g) in probs.iter().zip(graphs) {
-        let t = g.label.expect("labelled");
+    for (p, &t) in probs.iter().zip(truth) {
         loss -= f64::from(p[t].max(1e-12)).ln();
         hits += usize::from(eval::argmax(p) == t);
     }
-    let n = graphs.len().max(1) as f64;
+    let n = truth.len().max(1) as f64;
     (loss / n, hits as f64 / n)
 }
 
@@ -812,6 +668,7 @@ mod tests {
                         object: "face".into(),
                         pos: [0.0; 3],
                         line: 1,
+                        ..Node::default()
                     }],
                 })
             })
@@ -834,37 +691,6 @@ mod tests {
         assert!(side(&s.train).is_disjoint(&side(&s.val)));
         assert_eq!(s, split_by_sample(&gs, 0.2, 0.1, 7));
         assert_ne!(s, split_by_sample(&gs, 0.2, 0.1, 8));
-    }
-
-    #[test]
-    fn grow_keeps_old_weights_rows_and_columns() {
-        use crate::config::EccConfig;
-        let arch = |vocabulary_size, classes| Architecture {
-            vocabulary_size,
-            classes,
-            edge_dim: 3,
-            ecc: EccConfig {
-                embedding_dim: 4,
-                widths: vec![3, 5],
-                fc: vec![6],
-                ..EccConfig::default()
-            },
-        };
-        let device = Device::flex();
-        let old = weights::collect(&EccNet::init(&arch(3, 2), 1, &device));
-        let grown = weights::collect(&grow(EccNet::init(&arch(4, 3), 2, &device), &old).unwrap());
-        let get =
-            |ts: &[weights::NamedTensor], n: &str| ts.iter().find(|t| t.name == n).unwrap().clone();
-        assert_eq!(get(&grown, "layers.1.root"), get(&old, "layers.1.root"));
-        assert_eq!(
-            get(&grown, "embedding").values[..12],
-            get(&old, "embedding").values[..]
-        );
-        let (g, o) = (get(&grown, "head.1.weight"), get(&old, "head.1.weight"));
-        assert_eq!((g.shape.clone(), o.shape.clone()), (vec![6, 3], vec![6, 2]));
-        for r in 0..6 {
-            assert_eq!(g.values[r * 3..r * 3 + 2], o.values[r * 2..r * 2 + 2]);
-        }
     }
 
     #[test]

@@ -17,6 +17,8 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::data::{Graph, Node};
 
+pub mod factory;
+
 /// A box in the person's frame: forward (towards the camera), lateral, down.
 #[derive(Debug, Clone, Copy)]
 struct Place {
@@ -375,6 +377,7 @@ fn scene(rng: &mut ChaCha8Rng, scenario: &Scenario) -> Graph {
                 object,
                 pos,
                 line: 0,
+                ..Node::default()
             })
             .collect(),
     }

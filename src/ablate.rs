@@ -1,0 +1,269 @@
+//! `hoi ablate`: the industrial seed's Table II on generated data. One factory
+//! dataset; for robots 1..=R, history T in the chosen set, and pose on / off, a
+//! GCN-GRU model is trained and tested on the same split, always predicting
+//! from the first robot's point of view (it fuses what the others share). The
+//! table is written as Markdown and CSV, with a check of each of Table II's
+//! trends: accuracy grows with robots and with T, and the pose helps.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+
+use crate::config::{Config, ModelKind};
+use crate::data::{self, LabelPolicy};
+use crate::fsutil;
+use crate::synth::factory::{self, FactoryOptions};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct AblateOptions {
+    /// A gcn-gru config (its data.path is replaced by the generated data).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Use this sequence file instead of generating one.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Where the runs, the data and the tables go.
+    #[arg(long, default_value = "runs/ablate")]
+    pub out: PathBuf,
+    /// Generated sequences (without --data).
+    #[arg(long, default_value_t = 160)]
+    pub sequences: usize,
+    /// Keep every k-th generated frame (3 = 10 fps).
+    #[arg(long, default_value_t = 3)]
+    pub frame_step: u64,
+    /// Up to this many robots.
+    #[arg(long, default_value_t = 5)]
+    pub robots: usize,
+    /// The histories T to compare.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
+    pub histories: Vec<usize>,
+    /// Epochs per run (default: the config's).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// One cell of the table.
+#[derive(Debug, Clone)]
+pub struct Cell {
+    pub robots: usize,
+    pub history: usize,
+    pub pose: bool,
+    pub accuracy: f64,
+    pub windows: usize,
+    pub seconds: f64,
+}
+
+pub fn run(opts: &AblateOptions) -> Result<()> {
+    let base = Config::load(&opts.config)?;
+    if base.model != ModelKind::GcnGru {
+        bail!(
+            "{}: hoi ablate compares gcn-gru settings; the config's model is {:?}",
+            opts.config.display(),
+            base.model
+        );
+    }
+    if opts.robots == 0 || opts.histories.is_empty() {
+        bail!("--robots and --histories need at least one value");
+    }
+    let data_file = match &opts.data {
+        Some(d) => d.clone(),
+        None => {
+            let file = opts.out.join("factory.csv");
+            let graphs = factory::factory(&FactoryOptions {
+                sequences: opts.sequences,
+                robots: opts.robots,
+                seed: base.seed,
+                frame_step: opts.frame_step,
+                ..FactoryOptions::default()
+            });
+            let mut bytes = Vec::new();
+            data::write_canonical(&mut bytes, &graphs)?;
+            fsutil::write_atomic(&file, &bytes)?;
+            if !opts.quiet {
+                eprintln!(
+                    "generated {} sequences seen by {} robots ({} graphs) in {}",
+                    opts.sequences,
+                    opts.robots,
+                    graphs.len(),
+                    file.display()
+                );
+            }
+            file
+        }
+    };
+    // The first robot id (sorted) is the point of view of every run.
+    let dataset = data::load(&data_file, LabelPolicy::Required, None)?;
+    let robots = crate::sequence::robot_vocabulary(&dataset.graphs, opts.robots);
+    drop(dataset);
+    if robots.len() < opts.robots {
+        bail!(
+            "{}: {} robot(s) in the data, --robots asks for {}",
+            data_file.display(),
+            robots.len(),
+            opts.robots
+        );
+    }
+    let view = robots.name(0).to_string();
+    let mut cells = Vec::new();
+    for r in 1..=opts.robots {
+        for &t in &opts.histories {
+            for pose in [true, false] {
+                let mut c = base.clone();
+                c.data.path = Some(data_file.clone());
+                c.data.test_path = None;
+                c.sequence.robots = r;
+                c.sequence.history = t;
+                c.sequence.views = vec![view.clone()];
+                c.temporal.pose = pose;
+                if let Some(e) = opts.epochs {
+                    c.train.epochs = e;
+                }
+                let dir = run_dir(&opts.out, r, t, pose);
+                let name = dir
+                    .file_name()
+                    .map_or(String::new(), |n| n.to_string_lossy().into_owned());
+                let started = Instant::now();
+                crate::train::train_config(c, &dir, true)
+                    .with_context(|| format!("ablation run {name}"))?;
+                let seconds = started.elapsed().as_secs_f64();
+                let report: serde_json::Value = serde_json::from_slice(
+                    &std::fs::read(dir.join("test/report.json"))
+                        .with_context(|| format!("{name}: no test report"))?,
+                )?;
+                let cell = Cell {
+                    robots: r,
+                    history: t,
+                    pose,
+                    accuracy: report["accuracy"].as_f64().unwrap_or(f64::NAN),
+                    windows: report["graphs"].as_u64().unwrap_or(0) as usize,
+                    seconds,
+                };
+                if !opts.quiet {
+                    eprintln!(
+                        "{name:<14} test accuracy {:>6.2} % on {} windows ({:.1} s)",
+                        100.0 * cell.accuracy,
+                        cell.windows,
+                        seconds
+                    );
+                }
+                cells.push(cell);
+            }
+        }
+    }
+    let (markdown, csv) = (markdown(&cells, &opts.histories, &view), csv(&cells)?);
+    fsutil::write_atomic(&opts.out.join("ablation.md"), markdown.as_bytes())?;
+    fsutil::write_atomic(&opts.out.join("ablation.csv"), &csv)?;
+    print!("{markdown}");
+    eprintln!(
+        "\nwrote {} and {}",
+        opts.out.join("ablation.md").display(),
+        opts.out.join("ablation.csv").display()
+    );
+    Ok(())
+}
+
+fn find(cells: &[Cell], robots: usize, history: usize, pose: bool) -> Option<&Cell> {
+    cells
+        .iter()
+        .find(|c| c.robots == robots && c.history == history && c.pose == pose)
+}
+
+/// Table II's layout (rows: robots and pose, columns: T), then the trend checks.
+pub fn markdown(cells: &[Cell], histories: &[usize], view: &str) -> String {
+    let max_robots = cells.iter().map(|c| c.robots).max().unwrap_or(0);
+    let mut s = format!(
+        "Test accuracy (%) of robot {view}'s prediction, by robots sharing and history T\n\n| robots | pose |"
+    );
+    for t in histories {
+        s.push_str(&format!(" T-{t} |"));
+    }
+    s.push_str("\n|---|---|");
+    s.push_str(&"---:|".repeat(histories.len()));
+    s.push('\n');
+    for r in 1..=max_robots {
+        for pose in [true, false] {
+            s.push_str(&format!("| {r} | {} |", if pose { "yes" } else { "no" }));
+            for &t in histories {
+                match find(cells, r, t, pose) {
+                    Some(c) => s.push_str(&format!(" {:.2} |", 100.0 * c.accuracy)),
+                    None => s.push_str(" – |"),
+                }
+            }
+            s.push('\n');
+        }
+    }
+    // Each trend as pairs that hold / pairs compared.
+    let trend = |name: &str, pairs: Vec<(&Cell, &Cell)>| {
+        let holds = pairs
+            .iter()
+            .filter(|(a, b)| b.accuracy > a.accuracy)
+            .count();
+        let mean: f64 = pairs
+            .iter()
+            .map(|(a, b)| b.accuracy - a.accuracy)
+            .sum::<f64>()
+            / pairs.len().max(1) as f64;
+        format!(
+            "- {name}: higher in {holds} of {} comparisons, by {:+.2} pp on average\n",
+            pairs.len(),
+            100.0 * mean
+        )
+    };
+    let mut more_robots = Vec::new();
+    let mut longer = Vec::new();
+    let mut with_pose = Vec::new();
+    for c in cells {
+        if let Some(n) = find(cells, c.robots + 1, c.history, c.pose) {
+            more_robots.push((c, n));
+        }
+        if let Some(next_t) = histories.iter().filter(|&&t| t > c.history).min()
+            && let Some(n) = find(cells, c.robots, *next_t, c.pose)
+        {
+            longer.push((c, n));
+        }
+        if !c.pose
+            && let Some(p) = find(cells, c.robots, c.history, true)
+        {
+            with_pose.push((c, p));
+        }
+    }
+    s.push_str("\nTrends of Table II:\n\n");
+    s.push_str(&trend("one robot more", more_robots));
+    s.push_str(&trend("a longer history (next T)", longer));
+    s.push_str(&trend("with the pose", with_pose));
+    s
+}
+
+fn csv(cells: &[Cell]) -> Result<Vec<u8>> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record([
+        "robots",
+        "history",
+        "pose",
+        "test_accuracy",
+        "test_windows",
+        "seconds",
+    ])?;
+    for c in cells {
+        w.write_record([
+            c.robots.to_string(),
+            c.history.to_string(),
+            c.pose.to_string(),
+            format!("{:.6}", c.accuracy),
+            c.windows.to_string(),
+            format!("{:.1}", c.seconds),
+        ])?;
+    }
+    Ok(w.into_inner()?)
+}
+
+/// Where `hoi ablate` keeps the run of one cell.
+pub fn run_dir(out: &Path, robots: usize, history: usize, pose: bool) -> PathBuf {
+    out.join(format!(
+        "r{robots}-t{history}-{}",
+        if pose { "pose" } else { "nopose" }
+    ))
+}

@@ -1,0 +1,436 @@
+//! The GCN-GRU network of the industrial seed: a graph convolution network
+//! (Kipf & Welling) embeds each robot's star graph of a frame,
+//!
+//! ```text
+//! H' = ReLU( D'^−1/2 (A + I) D'^−1/2 · H · W + b )
+//! ```
+//!
+//! and a GRU reads, for each of the window's T + 1 steps, the own robot's
+//! embedding ⊕ its pose vector ⊕ the other robots' embeddings (concatenated in a
+//! fixed order, or averaged), each with a 0/1 flag saying whether it is there.
+//! The last hidden state goes through an FC head to the goal classes.
+//!
+//! Backend-agnostic like `model.rs`: the `Device` decides. Weights are drawn on
+//! the host from the seed so that every backend starts from the same ones.
+
+use burn::module::{Module, Param};
+use burn::nn::gru::{Gru, GruConfig};
+use burn::nn::{Dropout, DropoutConfig, Linear};
+use burn::tensor::activation::{relu, softmax};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{Fusion, GcnConfig, GcnReadout, TemporalConfig};
+use crate::sequence::{SequenceSet, StepLayout, Window, WindowBatch};
+
+/// Everything needed to rebuild the network's shape (saved with every checkpoint).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Architecture {
+    pub vocabulary_size: usize,
+    pub classes: usize,
+    /// Robot ids in slot order: the fixed order of `concat` fusion.
+    pub robots: Vec<String>,
+    /// T + 1.
+    pub steps: usize,
+    /// Frames between steps.
+    pub stride: u64,
+    /// Length of the pose vector fed to the GRU (0 = no pose).
+    pub pose_dim: usize,
+    /// Length of each node's `feat_*` input (0 = none).
+    pub feat_dim: usize,
+    pub gcn: GcnConfig,
+    pub temporal: TemporalConfig,
+}
+
+impl Architecture {
+    /// Extra node inputs besides the class embedding: (positions, features).
+    pub fn extra_inputs(&self) -> (bool, usize) {
+        (self.gcn.node_position, self.feat_dim)
+    }
+
+    pub fn layout(&self) -> StepLayout {
+        StepLayout {
+            steps: self.steps,
+            robots: self.robots.len(),
+            pose_dim: self.pose_dim,
+            stride: self.stride,
+        }
+    }
+
+    fn embedding_width(&self) -> usize {
+        *self.gcn.widths.last().expect("at least one GCN layer")
+    }
+
+    /// Width of one GRU input step.
+    pub fn step_width(&self) -> usize {
+        let e = self.embedding_width();
+        let pose = if self.pose_dim > 0 {
+            self.pose_dim + 1
+        } else {
+            0
+        };
+        let others = self.robots.len().saturating_sub(1);
+        let fused = match (others, self.temporal.fusion) {
+            (0, _) => 0,
+            (k, Fusion::Concat) => k * (e + 1),
+            (_, Fusion::Mean) => e + 1,
+        };
+        e + 1 + pose + fused
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct GcnGru {
+    /// [vocabulary, embedding_dim]
+    pub embedding: Param<Tensor<2>>,
+    /// One Linear (H·W + b) per GCN layer; the adjacency product is in `forward`.
+    pub gcn: Vec<Linear>,
+    pub gru: Gru,
+    /// Hidden FC layers then the classifier.
+    pub head: Vec<Linear>,
+    pub dropout: Dropout,
+    #[module(skip)]
+    pub readout: GcnReadout,
+    #[module(skip)]
+    pub fusion: Fusion,
+}
+
+impl GcnGru {
+    pub fn init(arch: &Architecture, seed: u64, device: &Device) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let g = &arch.gcn;
+        let embedding = param(
+            normal(&mut rng, arch.vocabulary_size * g.embedding_dim),
+            [arch.vocabulary_size, g.embedding_dim],
+            device,
+        );
+        let (positions, feat) = arch.extra_inputs();
+        let mut din = g.embedding_dim + if positions { 3 } else { 0 } + feat;
+        let mut gcn = Vec::new();
+        for &dout in &g.widths {
+            gcn.push(linear(&mut rng, din, dout, device));
+            din = dout;
+        }
+        let t = &arch.temporal;
+        let input = arch.step_width();
+        let mut gru = GruConfig::new(input, t.hidden, true).init(device);
+        // PyTorch's GRU default: every weight and bias uniform in ±1/√hidden, drawn
+        // on the host (burn's initialiser would use the device's RNG).
+        let bound = 1.0 / (t.hidden as f32).sqrt();
+        for gate in [&mut gru.update_gate, &mut gru.reset_gate, &mut gru.new_gate] {
+            gate.input_transform = linear_bounded(&mut rng, input, t.hidden, bound, device);
+            gate.hidden_transform = linear_bounded(&mut rng, t.hidden, t.hidden, bound, device);
+        }
+        let mut head = Vec::new();
+        let mut din = t.hidden;
+        for &h in t.fc.iter().chain(std::iter::once(&arch.classes)) {
+            head.push(linear(&mut rng, din, h, device));
+            din = h;
+        }
+        Self {
+            embedding,
+            gcn,
+            gru,
+            head,
+            dropout: DropoutConfig::new(t.dropout).init(),
+            readout: g.readout,
+            fusion: t.fusion,
+        }
+    }
+
+    /// One embedding per distinct star graph of the batch, [G, width].
+    pub fn embed(&self, batch: &WindowBatch) -> Tensor<2> {
+        let gs = batch.adjacency.dims()[0];
+        let n = batch.nodes;
+        let mut h = self.embedding.val().select(0, batch.classes.clone());
+        let d = h.dims()[1];
+        let mut h3 = h.reshape([gs, n, d]);
+        if let Some(x) = &batch.extras {
+            h3 = Tensor::cat(vec![h3, x.clone()], 2);
+        }
+        for layer in &self.gcn {
+            // Â·(H·W) + b, as PyTorch Geometric's GCNConv (the bias after the
+            // propagation, so a node's degree does not scale it).
+            let din = h3.dims()[2];
+            let xw = h3.reshape([gs * n, din]).matmul(layer.weight.val());
+            let dout = xw.dims()[1];
+            let mut z = batch.adjacency.clone().matmul(xw.reshape([gs, n, dout]));
+            if let Some(b) = &layer.bias {
+                z = z + b.val().reshape([1, 1, dout]);
+            }
+            h3 = relu(z);
+        }
+        let dout = h3.dims()[2];
+        h = match self.readout {
+            GcnReadout::Centre => h3.slice([0..gs, 0..1, 0..dout]).reshape([gs, dout]),
+            GcnReadout::Mean => {
+                let mask = batch.node_mask.clone();
+                let count = mask.clone().sum_dim(1).clamp_min(1.0).reshape([gs, 1]);
+                (h3 * mask.expand([gs, n, dout]))
+                    .sum_dim(1)
+                    .reshape([gs, dout])
+                    / count
+            }
+        };
+        h
+    }
+
+    /// Class logits, [B, classes].
+    pub fn forward(&self, batch: &WindowBatch, layout: StepLayout) -> Tensor<2> {
+        let (b, s, r) = (batch.windows, layout.steps, layout.robots);
+        let emb = self.embed(batch);
+        let e = emb.dims()[1];
+        let device = emb.device();
+        // Row G of the table is the zero vector of a missing view.
+        let table = Tensor::cat(vec![emb, Tensor::zeros([1, e], &device)], 0);
+        let views = table.select(0, batch.slots.clone()).reshape([b, s, r, e]);
+        let present = batch.present.clone();
+        let own = views
+            .clone()
+            .slice([0..b, 0..s, 0..1, 0..e])
+            .reshape([b, s, e]);
+        let mut parts = vec![own, present.clone().slice([0..b, 0..s, 0..1])];
+        if let Some(p) = &batch.pose {
+            parts.push(p.clone());
+        }
+        if r > 1 {
+            let others = views.slice([0..b, 0..s, 1..r, 0..e]);
+            let seen = present.slice([0..b, 0..s, 1..r]);
+            match self.fusion {
+                Fusion::Concat => {
+                    // [view ⊕ flag] per other robot, in slot order.
+                    let flagged = Tensor::cat(vec![others, seen.reshape([b, s, r - 1, 1])], 3);
+                    parts.push(flagged.reshape([b, s, (r - 1) * (e + 1)]));
+                }
+                Fusion::Mean => {
+                    let count = seen.clone().sum_dim(2);
+                    let mean = others.sum_dim(2).reshape([b, s, e]) / count.clone().clamp_min(1.0);
+                    parts.push(mean);
+                    parts.push(count / (r - 1) as f64);
+                }
+            }
+        }
+        let steps = Tensor::cat(parts, 2);
+        let hidden = self.gru.forward(steps, None);
+        let hd = hidden.dims()[2];
+        let mut x = hidden.slice([0..b, s - 1..s, 0..hd]).reshape([b, hd]);
+        for (i, lin) in self.head.iter().enumerate() {
+            x = lin.forward(self.dropout.forward(x));
+            if i + 1 < self.head.len() {
+                x = relu(x);
+            }
+        }
+        x
+    }
+}
+
+impl GcnGru {
+    /// Class probabilities of `windows` of `set`, in batches.
+    pub fn probabilities(
+        &self,
+        arch: &Architecture,
+        set: &SequenceSet,
+        windows: &[Window],
+        device: &Device,
+    ) -> Vec<Vec<f32>> {
+        let mut out = Vec::with_capacity(windows.len());
+        for chunk in windows.chunks(crate::eval::EVAL_BATCH) {
+            let batch = WindowBatch::new(set, chunk, arch.layout(), arch.extra_inputs(), device);
+            let probs = softmax(self.forward(&batch, arch.layout()), 1);
+            let c = probs.dims()[1];
+            let flat = probs
+                .into_data()
+                .try_to_vec::<f32>()
+                .expect("f32 probabilities");
+            out.extend(flat.chunks(c).map(<[f32]>::to_vec));
+        }
+        out
+    }
+}
+
+fn param<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) -> Param<Tensor<D>> {
+    Param::from_tensor(Tensor::from_data(TensorData::new(values, shape), device))
+}
+
+/// PyTorch's `nn.Linear` default: weight and bias uniform in ±1/√fan_in.
+fn linear(rng: &mut ChaCha8Rng, din: usize, dout: usize, device: &Device) -> Linear {
+    linear_bounded(rng, din, dout, 1.0 / (din as f32).sqrt(), device)
+}
+
+fn linear_bounded(
+    rng: &mut ChaCha8Rng,
+    din: usize,
+    dout: usize,
+    bound: f32,
+    device: &Device,
+) -> Linear {
+    let mut uniform =
+        |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-bound..bound)).collect() };
+    let weight = uniform(din * dout);
+    let bias = uniform(dout);
+    Linear {
+        weight: param(weight, [din, dout], device),
+        bias: Some(param(bias, [dout], device)),
+    }
+}
+
+/// Standard normal by Box–Muller (PyTorch's `nn.Embedding` default).
+fn normal(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|_| {
+            let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+            let u2: f64 = rng.random();
+            ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Config, EdgeWeight};
+    use crate::sequence::{Sequence, StarGraph};
+
+    fn arch(robots: usize, fusion: Fusion) -> Architecture {
+        let c = Config::default();
+        let mut temporal = c.temporal.clone();
+        temporal.fusion = fusion;
+        temporal.pose_dim = 2;
+        temporal.hidden = 8;
+        Architecture {
+            vocabulary_size: 3,
+            classes: 4,
+            robots: (0..robots).map(|r| r.to_string()).collect(),
+            steps: 2,
+            stride: 1,
+            pose_dim: 2,
+            feat_dim: 0,
+            gcn: GcnConfig {
+                embedding_dim: 4,
+                widths: vec![5, 6],
+                edge_weight: EdgeWeight::Distance,
+                ..GcnConfig::default()
+            },
+            temporal,
+        }
+    }
+
+    fn star(classes: Vec<u32>, weights: Vec<f32>, pose: Option<Vec<f32>>) -> StarGraph {
+        let n = classes.len();
+        StarGraph {
+            classes,
+            positions: (0..n).map(|i| [i as f32, 2.0 * i as f32, 0.5]).collect(),
+            features: vec![],
+            weights,
+            pose,
+        }
+    }
+
+    /// One sequence where robot 0 saw graph 0 at frame 0 (and nothing else).
+    fn single(graph: StarGraph, robots: usize) -> SequenceSet {
+        let mut s = Sequence::new("s".into(), Some(0), 1);
+        s.observe(0, 0, robots, 0);
+        SequenceSet {
+            graphs: vec![graph],
+            sequences: vec![s],
+        }
+    }
+
+    /// The embedding of one star graph against a hand-written GCN layer.
+    #[test]
+    fn gcn_layer_matches_the_formula_by_hand() {
+        let a = arch(1, Fusion::Concat);
+        let device = Device::flex();
+        let mut net = GcnGru::init(&a, 3, &device);
+        net.gcn.truncate(1);
+        let g = star(vec![2, 0, 1], vec![1.0, 2.0], None);
+        let set = single(g.clone(), 1);
+        let tensors = crate::weights::collect(&net);
+        let get = |n: &str| tensors.iter().find(|t| t.name == n).unwrap().clone();
+        let (emb, w, bias) = (get("embedding"), get("gcn.0.weight"), get("gcn.0.bias"));
+        let (din, dout) = (w.shape[0], w.shape[1]);
+        // X = embedding row ⊕ position; ReLU(Â·X·W + b); row 0 = the centre.
+        let xw: Vec<Vec<f32>> = (0..3)
+            .map(|i| {
+                let c = g.classes[i] as usize;
+                let mut x = emb.values[c * 4..(c + 1) * 4].to_vec();
+                x.extend_from_slice(&g.positions[i]);
+                (0..dout)
+                    .map(|o| (0..din).map(|k| x[k] * w.values[k * dout + o]).sum::<f32>())
+                    .collect()
+            })
+            .collect();
+        let adj = g.normalized_adjacency();
+        let expected: Vec<f32> = (0..dout)
+            .map(|o| ((0..3).map(|j| adj[j] * xw[j][o]).sum::<f32>() + bias.values[o]).max(0.0))
+            .collect();
+        let w0 = Window {
+            sequence: 0,
+            end: 0,
+            own: 0,
+        };
+        let layout = StepLayout {
+            steps: 1,
+            ..a.layout()
+        };
+        let batch = WindowBatch::new(&set, &[w0], layout, a.extra_inputs(), &device);
+        let got = net.embed(&batch).into_data().try_to_vec::<f32>().unwrap();
+        assert_eq!(got.len(), expected.len());
+        for (x, y) in got.iter().zip(&expected) {
+            assert!((x - y).abs() < 1e-5, "{got:?} vs {expected:?}");
+        }
+    }
+
+    #[test]
+    fn padding_and_missing_views_do_not_change_a_prediction() {
+        for fusion in [Fusion::Concat, Fusion::Mean] {
+            let a = arch(3, fusion);
+            let device = Device::flex();
+            let net = GcnGru::init(&a, 1, &device);
+            let small = star(vec![2, 0], vec![1.0], Some(vec![0.1, 0.2]));
+            let set = single(small.clone(), 3);
+            let w = Window {
+                sequence: 0,
+                end: 1,
+                own: 0,
+            };
+            let alone = WindowBatch::new(&set, &[w], a.layout(), a.extra_inputs(), &device);
+            let alone = net
+                .forward(&alone, a.layout())
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap();
+            assert_eq!(alone.len(), 4);
+            assert!(alone.iter().all(|x| x.is_finite()));
+            // The same window beside one with a bigger graph (more padding for
+            // the small one) gives the same logits.
+            let mut big = Sequence::new("t".into(), Some(1), 1);
+            big.observe(1, 2, 3, 1);
+            let both = SequenceSet {
+                graphs: vec![
+                    small,
+                    star(vec![2, 0, 1, 1, 0], vec![1.0, 2.0, 0.5, 3.0], None),
+                ],
+                sequences: vec![set.sequences[0].clone(), big],
+            };
+            let other = Window {
+                sequence: 1,
+                end: 1,
+                own: 0,
+            };
+            let batch = WindowBatch::new(&both, &[w, other], a.layout(), a.extra_inputs(), &device);
+            assert_eq!(batch.nodes, 5);
+            let v = net
+                .forward(&batch, a.layout())
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap();
+            for (x, y) in v[..4].iter().zip(&alone) {
+                assert!((x - y).abs() < 1e-5, "{fusion:?}: {v:?} vs {alone:?}");
+            }
+            assert_ne!(v[..4], v[4..]);
+        }
+    }
+}

@@ -1,0 +1,301 @@
+//! Inference with a GCN-GRU model: evaluation on labelled sequences, and a
+//! [`Tracker`] that follows streams of frames from several robots and predicts,
+//! for each new frame once T past steps fit, the worker's goal from each robot's
+//! point of view.
+//!
+//! A frame of a sample is complete when a graph of a later frame of that sample
+//! arrives, or the input ends: rows of one frame from all robots come before the
+//! next frame's (the frame order rule of `docs/data-format.md`).
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::path::Path;
+
+use anyhow::Result;
+use burn::tensor::Device;
+
+use crate::checkpoint::{self, Checkpoint};
+use crate::config::Backend;
+use crate::data::{DataError, Graph};
+use crate::gcn::{Architecture, GcnGru};
+use crate::graph::Vocabulary;
+use crate::sequence::{Sequence, SequenceSet, SetOptions, StarEncoder, StarGraph, Window};
+
+/// A trained GCN-GRU model ready to answer.
+pub struct SequenceModel {
+    pub checkpoint: Checkpoint,
+    pub arch: Architecture,
+    net: GcnGru,
+    device: Device,
+    robots: Vocabulary,
+    /// The robot slots the model answers for (`sequence.views`).
+    views: Vec<usize>,
+}
+
+/// One answer: the goal probabilities at `frame` from robot `robot`'s view.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
+    pub sample: String,
+    pub frame: u64,
+    pub robot: String,
+    pub probabilities: Vec<f32>,
+    /// The robots whose view of this frame took part.
+    pub seen_by: Vec<String>,
+}
+
+impl SequenceModel {
+    pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Self> {
+        let device = crate::device::select(backend)?;
+        let checkpoint = checkpoint::load(&checkpoint::path(run, which))?;
+        let arch = checkpoint.card.architecture.gcn_gru()?.clone();
+        let net = checkpoint.gcn_gru(&device)?;
+        let robots = Vocabulary::from(arch.robots.clone());
+        let views = crate::sequence::view_slots(&robots, &checkpoint.card.config.sequence.views)?;
+        Ok(Self {
+            checkpoint,
+            arch,
+            net,
+            device,
+            robots,
+            views,
+        })
+    }
+
+    pub fn labels(&self) -> &Vocabulary {
+        &self.checkpoint.card.labels
+    }
+
+    fn encoder(&self) -> StarEncoder<'_> {
+        let card = &self.checkpoint.card;
+        StarEncoder::new(&card.config, &card.objects, self.arch.feat_dim)
+    }
+
+    /// The robot slots of the model (sorted ids).
+    pub fn robots(&self) -> &Vocabulary {
+        &self.robots
+    }
+
+    /// Builds sequences from `graphs`; robots the model does not know are an
+    /// error unless the model was trained on a chosen subset (`sequence.robots`).
+    pub fn sequences(&self, graphs: &[Graph], file: &Path, labelled: bool) -> Result<SequenceSet> {
+        let encoder = self.encoder();
+        let card = &self.checkpoint.card;
+        let set = SequenceSet::build(
+            graphs,
+            file,
+            &SetOptions {
+                encoder: &encoder,
+                robots: &self.robots,
+                labels: &card.labels,
+                labelled,
+                strict_robots: card.config.sequence.robots == 0,
+            },
+        )?;
+        Ok(set)
+    }
+
+    /// Probabilities (calibrated when the run fitted a temperature).
+    pub fn predict(&self, set: &SequenceSet, windows: &[Window]) -> Vec<Vec<f32>> {
+        let t = self.checkpoint.card.temperature;
+        let mut probs = self
+            .net
+            .probabilities(&self.arch, set, windows, &self.device);
+        probs
+            .iter_mut()
+            .for_each(|p| crate::eval::apply_temperature(p, t));
+        probs
+    }
+
+    /// The evaluation windows of labelled sequences (`sequence.every` apart, as
+    /// in training), their labels and predicted probabilities.
+    pub fn evaluate(&self, graphs: &[Graph], file: &Path) -> Result<(Vec<usize>, Vec<Vec<f32>>)> {
+        let set = self.sequences(graphs, file, true)?;
+        let q = &self.checkpoint.card.config.sequence;
+        let windows = set.windows(q.history, q.stride, q.every, &self.views);
+        let truth = windows
+            .iter()
+            .map(|w| set.sequences[w.sequence].label.expect("labelled"))
+            .collect();
+        Ok((truth, self.predict(&set, &windows)))
+    }
+}
+
+/// What the tracker keeps of one sample.
+#[derive(Default)]
+struct Track {
+    /// The frame being collected, and its graphs so far.
+    pending: Option<(u64, u64, Vec<Graph>)>,
+    /// Star graphs of recent frames per robot slot (only a window's span is kept).
+    history: BTreeMap<u64, Vec<Option<StarGraph>>>,
+    first: Option<u64>,
+    /// Robot slots that have sent this sample anything: those of them among the
+    /// model's views get answers.
+    robots: BTreeSet<usize>,
+}
+
+/// Follows samples frame by frame (see the module docs).
+pub struct Tracker<'m> {
+    model: &'m SequenceModel,
+    tracks: HashMap<String, Track>,
+    /// Sample order of first appearance, so that `finish` is deterministic.
+    order: Vec<String>,
+}
+
+impl<'m> Tracker<'m> {
+    pub fn new(model: &'m SequenceModel) -> Self {
+        Self {
+            model,
+            tracks: HashMap::new(),
+            order: Vec::new(),
+        }
+    }
+
+    /// Takes one graph (one robot's rows of one frame). Returns the predictions of
+    /// the sample's previous frame when this graph starts a new one.
+    pub fn push(&mut self, g: Graph, file: &Path) -> Result<Vec<Prediction>> {
+        let robot = self.model.robots.get(&g.robot);
+        if robot.is_none() && self.model.checkpoint.card.config.sequence.robots == 0 {
+            return Err(DataError {
+                file: file.to_path_buf(),
+                line: g.line(),
+                column: 0,
+                message: format!(
+                    "robot {:?} is not one the model was trained with ({})",
+                    g.robot,
+                    self.model.robots.names().join(", ")
+                ),
+            }
+            .into());
+        }
+        if !self.tracks.contains_key(&g.sample) {
+            self.order.push(g.sample.clone());
+        }
+        let track = self.tracks.entry(g.sample.clone()).or_default();
+        if let Some(robot) = robot {
+            track.robots.insert(robot);
+        }
+        let mut out = Vec::new();
+        match &mut track.pending {
+            Some((frame, line, _)) if g.frame < *frame => {
+                return Err(DataError {
+                    file: file.to_path_buf(),
+                    line: g.line(),
+                    column: 0,
+                    message: format!(
+                        "frame {} of sample {:?} comes after frame {frame} (line {line}): the frames of a sequence must not go backwards",
+                        g.frame, g.sample
+                    ),
+                }
+                .into());
+            }
+            Some((frame, _, graphs)) if g.frame == *frame => {
+                graphs.push(g);
+                return Ok(out);
+            }
+            _ => {}
+        }
+        let sample = g.sample.clone();
+        let next = (g.frame, g.line(), vec![g]);
+        if let Some((frame, _, graphs)) = track.pending.replace(next) {
+            out.extend(self.complete(&sample, frame, graphs, file)?);
+        }
+        Ok(out)
+    }
+
+    /// Completes every pending frame (the end of the input).
+    pub fn finish(&mut self, file: &Path) -> Result<Vec<Prediction>> {
+        let mut out = Vec::new();
+        for sample in self.order.clone() {
+            let pending = self.tracks.get_mut(&sample).and_then(|t| t.pending.take());
+            if let Some((frame, _, graphs)) = pending {
+                out.extend(self.complete(&sample, frame, graphs, file)?);
+            }
+        }
+        Ok(out)
+    }
+
+    fn complete(
+        &mut self,
+        sample: &str,
+        frame: u64,
+        graphs: Vec<Graph>,
+        file: &Path,
+    ) -> Result<Vec<Prediction>> {
+        let model = self.model;
+        let encoder = model.encoder();
+        let r = model.robots.len();
+        let track = self.tracks.get_mut(sample).expect("tracked sample");
+        let mut views: Vec<Option<StarGraph>> = vec![None; r];
+        // A robot the model leaves out (`sequence.robots`) that saw the worker
+        // makes the frame count, as in training.
+        let mut seen = false;
+        for g in &graphs {
+            match model.robots.get(&g.robot) {
+                // Without the anchor, the robot did not see the worker: a masked step.
+                Some(slot) => views[slot] = encoder.encode(g, file, false)?,
+                None => seen |= g.nodes.iter().any(|n| n.object == encoder.anchor),
+            }
+        }
+        if !seen && views.iter().all(Option::is_none) {
+            return Ok(Vec::new());
+        }
+        let first = *track.first.get_or_insert(frame);
+        track.history.insert(frame, views);
+        let span = (model.arch.steps as u64 - 1) * model.arch.stride;
+        // Keep what a later window can still reach.
+        let keep_from = frame.saturating_sub(span);
+        track.history = track.history.split_off(&keep_from);
+        if frame < first + span {
+            return Ok(Vec::new());
+        }
+        // A one-sequence set of the steps of the window that ends here.
+        let mut set = SequenceSet::default();
+        let mut seq = Sequence::new(sample.to_string(), None, 0);
+        for k in (0..model.arch.steps as u64).rev() {
+            let Some(f) = frame.checked_sub(k * model.arch.stride) else {
+                continue;
+            };
+            if let Some(views) = track.history.get(&f) {
+                for (slot, v) in views.iter().enumerate() {
+                    if let Some(star) = v {
+                        seq.observe(f, slot, r, set.graphs.len() as u32);
+                        set.graphs.push(star.clone());
+                    }
+                }
+            }
+        }
+        seq.tick(frame, r);
+        set.sequences.push(seq);
+        let seen_by: Vec<String> = track.history[&frame]
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.is_some())
+            .map(|(slot, _)| model.robots.name(slot).to_string())
+            .collect();
+        let owners: Vec<usize> = track
+            .robots
+            .iter()
+            .copied()
+            .filter(|r| model.views.contains(r))
+            .collect();
+        let windows: Vec<Window> = owners
+            .iter()
+            .map(|&own| Window {
+                sequence: 0,
+                end: frame,
+                own,
+            })
+            .collect();
+        let probs = model.predict(&set, &windows);
+        Ok(owners
+            .iter()
+            .zip(probs)
+            .map(|(&own, probabilities)| Prediction {
+                sample: sample.to_string(),
+                frame,
+                robot: model.robots.name(own).to_string(),
+                probabilities,
+                seen_by: seen_by.clone(),
+            })
+            .collect())
+    }
+}

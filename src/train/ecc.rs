@@ -1,0 +1,387 @@
+//! The ECC model's side of training: scene graphs, split by sample, optional
+//! augmentation, word vectors, and growing a trained network (`--from`).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+use rand_chacha::ChaCha8Rng;
+
+use super::{Learner, Part, Split, SplitSamples, split_by_sample};
+use crate::checkpoint::{Architecture, Checkpoint};
+use crate::config::Config;
+use crate::data::{self, Dataset, LabelPolicy};
+use crate::eval;
+use crate::graph::{self, Batch, EncodedGraph, Encoder, Vocabulary};
+use crate::model::{self, EccNet};
+use crate::weights;
+
+/// Everything loaded and checked before a run directory is touched.
+pub(super) struct Prepared {
+    config: Config,
+    train_file: PathBuf,
+    test_file: Option<PathBuf>,
+    objects: Vocabulary,
+    labels: Vocabulary,
+    graphs: Vec<EncodedGraph>,
+    test_graphs: Vec<EncodedGraph>,
+    split: Split,
+    samples: SplitSamples,
+    skipped_rows: usize,
+    /// Fixed node inputs from `ecc.word_vectors`, one row per object class.
+    embedding_rows: Option<Vec<f32>>,
+}
+
+/// The vocabularies of a run being taught more (`--from`), and its weights.
+pub(crate) struct Base {
+    pub objects: Vocabulary,
+    pub labels: Vocabulary,
+    pub weights: Vec<crate::weights::NamedTensor>,
+}
+
+/// `base`'s names in their order, then the new ones, sorted.
+fn extend(base: &Vocabulary, new: &Vocabulary) -> Vocabulary {
+    let mut v = base.clone();
+    for name in new.names() {
+        v.push(name);
+    }
+    v
+}
+
+fn prepare(config: Config, base: Option<&Base>) -> Result<Prepared> {
+    let Some(train_file) = config.data.path.clone() else {
+        bail!("no training data: pass --data PATH or set data.path in the config");
+    };
+    let camera = config.camera()?;
+    let train = data::load(&train_file, LabelPolicy::Required, camera.as_ref())?;
+    let test = match &config.data.test_path {
+        Some(p) => Some(data::load(p, LabelPolicy::Required, camera.as_ref())?),
+        None => None,
+    };
+    // The vocabulary and label set come from the training data only.
+    let objects = Vocabulary::from_names(
+        train
+            .graphs
+            .iter()
+            .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
+    );
+    let labels = Vocabulary::from_names(train.graphs.iter().filter_map(|g| g.label.as_deref()));
+    // Taught from a trained run: its classes keep their indices, new ones follow.
+    let (objects, labels) = match base {
+        Some(b) => (extend(&b.objects, &objects), extend(&b.labels, &labels)),
+        None => (objects, labels),
+    };
+    if labels.len() < 2 {
+        bail!(
+            "{}: {} label(s) in the training data; a classifier needs at least 2",
+            train_file.display(),
+            labels.len()
+        );
+    }
+    let unknown_object = match &config.data.unknown_object {
+        Some(name) => Some(objects.get(name).with_context(|| {
+            format!("data.unknown_object = {name:?} is not an object class of the training data")
+        })?),
+        None => None,
+    };
+    let encoder = Encoder {
+        objects: &objects,
+        labels: &labels,
+        min_nodes: config.data.min_nodes,
+        max_nodes: config.data.max_nodes,
+        unknown_object,
+    };
+    let encode_all = |d: &Dataset, file: &Path| -> Result<Vec<EncodedGraph>> {
+        d.graphs
+            .iter()
+            .map(|g| encoder.encode(g, file).map_err(Into::into))
+            .collect()
+    };
+    let graphs = encode_all(&train, &train_file)?;
+    let (split, test_graphs) = match &test {
+        Some(t) => {
+            let file = config.data.test_path.clone().expect("test path set");
+            let mut s = split_by_sample(&train.graphs, 0.0, config.data.val_fraction, config.seed);
+            s.test.clear();
+            (s, encode_all(t, &file)?)
+        }
+        None => (
+            split_by_sample(
+                &train.graphs,
+                config.data.test_fraction,
+                config.data.val_fraction,
+                config.seed,
+            ),
+            Vec::new(),
+        ),
+    };
+    let embedding_rows = match &config.ecc.word_vectors {
+        Some(path) => {
+            let names: Vec<&str> = objects.names().iter().map(String::as_str).collect();
+            Some(crate::wordvec::table(
+                path,
+                &names,
+                config.ecc.embedding_dim,
+            )?)
+        }
+        None => None,
+    };
+    if config.confidence.calibrate && split.val.is_empty() {
+        bail!("confidence.calibrate needs a validation split: set data.val_fraction above 0");
+    }
+    if split.train.is_empty() {
+        bail!("the split leaves no training graphs: lower data.test_fraction or data.val_fraction");
+    }
+    let names = |idx: &[usize], d: &Dataset| {
+        let mut v: Vec<String> = idx.iter().map(|&i| d.graphs[i].sample.clone()).collect();
+        v.dedup();
+        v
+    };
+    let samples = SplitSamples {
+        train: names(&split.train, &train),
+        val: names(&split.val, &train),
+        test: match &test {
+            Some(t) => names(&(0..t.graphs.len()).collect::<Vec<_>>(), t),
+            None => names(&split.test, &train),
+        },
+    };
+    Ok(Prepared {
+        test_file: config.data.test_path.clone(),
+        config,
+        train_file,
+        objects,
+        labels,
+        graphs,
+        test_graphs,
+        split,
+        samples,
+        skipped_rows: train.skipped_rows + test.map_or(0, |t| t.skipped_rows),
+        embedding_rows,
+    })
+}
+
+/// The ECC network on scene graphs.
+pub(super) struct EccLearner {
+    p: Prepared,
+    architecture: Architecture,
+    removable: Vec<bool>,
+    val: Vec<EncodedGraph>,
+    test: Vec<EncodedGraph>,
+}
+
+impl EccLearner {
+    pub(super) fn new(config: Config, base: Option<&Base>) -> Result<Self> {
+        let p = prepare(config, base)?;
+        let architecture = Architecture::Ecc(model::Architecture {
+            vocabulary_size: p.objects.len(),
+            classes: p.labels.len(),
+            edge_dim: graph::edge_dim(p.config.graph.edge_distance),
+            ecc: p.config.ecc.clone(),
+        });
+        let removable = crate::augment::removable_classes(&p.config, &p.objects);
+        let val = p.split.val.iter().map(|&i| p.graphs[i].clone()).collect();
+        let test = if p.test_file.is_some() {
+            p.test_graphs.clone()
+        } else {
+            p.split.test.iter().map(|&i| p.graphs[i].clone()).collect()
+        };
+        Ok(Self {
+            p,
+            architecture,
+            removable,
+            val,
+            test,
+        })
+    }
+
+    fn part(&self, part: Part) -> &[EncodedGraph] {
+        match part {
+            Part::Val => &self.val,
+            Part::Test => &self.test,
+        }
+    }
+}
+
+impl Learner for EccLearner {
+    type Net = EccNet;
+
+    fn config(&self) -> &Config {
+        &self.p.config
+    }
+
+    fn card_base(&self) -> (&Architecture, &Vocabulary, &Vocabulary) {
+        (&self.architecture, &self.p.objects, &self.p.labels)
+    }
+
+    fn summary(&self) -> String {
+        let p = &self.p;
+        format!(
+            "hoi train: {} graphs from {} ({} train / {} val / {} test{}), {} classes, {} object classes, device {:?}",
+            p.graphs.len() + p.test_graphs.len(),
+            p.train_file.display(),
+            p.split.train.len(),
+            p.split.val.len(),
+            self.test.len(),
+            if p.skipped_rows > 0 {
+                format!(", {} wide-format rows skipped", p.skipped_rows)
+            } else {
+                String::new()
+            },
+            p.labels.len(),
+            p.objects.len(),
+            p.config.train.device
+        )
+    }
+
+    fn samples(&self) -> &SplitSamples {
+        &self.p.samples
+    }
+
+    fn train_len(&self) -> usize {
+        self.p.split.train.len()
+    }
+
+    fn init(&self, device: &Device) -> Result<EccNet> {
+        Ok(EccNet::init(
+            self.architecture.ecc()?,
+            self.p.config.seed,
+            device,
+        ))
+    }
+
+    fn finish(&self, net: EccNet) -> EccNet {
+        match &self.p.embedding_rows {
+            Some(rows) => net.with_fixed_embedding(rows.clone()),
+            None => net,
+        }
+    }
+
+    fn logits(
+        &self,
+        net: &EccNet,
+        positions: &[usize],
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> (Tensor<2>, Vec<usize>) {
+        let (p, cfg) = (&self.p, &self.p.config);
+        let picked = positions.iter().map(|&k| &p.graphs[p.split.train[k]]);
+        let augmented: Vec<EncodedGraph>;
+        let refs: Vec<&EncodedGraph> = if cfg.augment.remove_probability > 0.0 {
+            augmented = picked
+                .map(|g| {
+                    crate::augment::drop_random(
+                        g,
+                        &self.removable,
+                        cfg.augment.remove_probability,
+                        cfg.data.min_nodes,
+                        rng,
+                    )
+                })
+                .collect();
+            augmented.iter().collect()
+        } else {
+            picked.collect()
+        };
+        let batch = Batch::new(&refs, cfg.graph.edge_distance, device);
+        let truth = refs
+            .iter()
+            .map(|g| g.label.expect("training graphs are labelled"))
+            .collect();
+        (net.forward(&batch), truth)
+    }
+
+    fn predict(&self, net: &EccNet, part: Part, device: &Device) -> Vec<Vec<f32>> {
+        eval::predict(
+            net,
+            self.part(part),
+            self.p.config.graph.edge_distance,
+            device,
+        )
+    }
+
+    fn truth(&self, part: Part) -> Vec<usize> {
+        self.part(part)
+            .iter()
+            .map(|g| g.label.expect("labelled"))
+            .collect()
+    }
+
+    fn load(&self, ck: &Checkpoint, device: &Device) -> Result<EccNet> {
+        ck.network(device)
+    }
+}
+
+/// Copies a trained network's weights into a larger one: every tensor of the same
+/// shape as is, the old rows of the embedding, and the old columns of the
+/// classifier. New classes keep their fresh initialisation.
+pub(super) fn grow<M: Module>(net: M, old: &[crate::weights::NamedTensor]) -> Result<M> {
+    let mut tensors = weights::collect(&net);
+    for t in &mut tensors {
+        let Some(o) = old.iter().find(|o| o.name == t.name) else {
+            bail!(
+                "--from: the trained run has no tensor {:?}: another architecture",
+                t.name
+            );
+        };
+        if o.shape == t.shape {
+            t.values.clone_from(&o.values);
+        } else if t.shape.len() == 2 && o.shape[1] == t.shape[1] && o.shape[0] <= t.shape[0] {
+            // More rows: the embedding with new object classes.
+            t.values[..o.values.len()].copy_from_slice(&o.values);
+        } else if t.shape.len() == 2 && o.shape[0] == t.shape[0] && o.shape[1] <= t.shape[1] {
+            // More columns: the classifier [in, classes] with new labels.
+            let (cols_old, cols_new) = (o.shape[1], t.shape[1]);
+            for r in 0..t.shape[0] {
+                t.values[r * cols_new..r * cols_new + cols_old]
+                    .copy_from_slice(&o.values[r * cols_old..(r + 1) * cols_old]);
+            }
+        } else if t.shape.len() == 1 && o.shape[0] <= t.shape[0] {
+            t.values[..o.values.len()].copy_from_slice(&o.values);
+        } else {
+            bail!(
+                "--from: tensor {:?} is {:?} in the trained run and {:?} here",
+                t.name,
+                o.shape,
+                t.shape
+            );
+        }
+    }
+    weights::assign(net, &tensors)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grow_keeps_old_weights_rows_and_columns() {
+        use crate::config::EccConfig;
+        let arch = |vocabulary_size, classes| model::Architecture {
+            vocabulary_size,
+            classes,
+            edge_dim: 3,
+            ecc: EccConfig {
+                embedding_dim: 4,
+                widths: vec![3, 5],
+                fc: vec![6],
+                ..EccConfig::default()
+            },
+        };
+        let device = Device::flex();
+        let old = weights::collect(&EccNet::init(&arch(3, 2), 1, &device));
+        let grown = weights::collect(&grow(EccNet::init(&arch(4, 3), 2, &device), &old).unwrap());
+        let get =
+            |ts: &[weights::NamedTensor], n: &str| ts.iter().find(|t| t.name == n).unwrap().clone();
+        assert_eq!(get(&grown, "layers.1.root"), get(&old, "layers.1.root"));
+        assert_eq!(
+            get(&grown, "embedding").values[..12],
+            get(&old, "embedding").values[..]
+        );
+        let (g, o) = (get(&grown, "head.1.weight"), get(&old, "head.1.weight"));
+        assert_eq!((g.shape.clone(), o.shape.clone()), (vec![6, 3], vec![6, 2]));
+        for r in 0..6 {
+            assert_eq!(g.values[r * 3..r * 3 + 2], o.values[r * 2..r * 2 + 2]);
+        }
+    }
+}

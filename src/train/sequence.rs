@@ -1,0 +1,270 @@
+//! The GCN-GRU model's side of training: sequences split by sample, windows of
+//! T + 1 steps as examples.
+
+use std::collections::HashSet;
+use std::path::PathBuf;
+
+use anyhow::{Result, bail};
+use burn::tensor::{Device, Tensor};
+use rand_chacha::ChaCha8Rng;
+
+use super::{Learner, Part, SplitSamples, split_by_sample};
+use crate::checkpoint::{Architecture, Checkpoint};
+use crate::config::Config;
+use crate::data::{self, LabelPolicy};
+use crate::gcn::{self, GcnGru};
+use crate::graph::Vocabulary;
+use crate::sequence::{
+    SequenceSet, SetOptions, StarEncoder, Window, WindowBatch, robot_vocabulary, view_slots,
+};
+
+/// Sequences loaded, checked and cut into windows before a run directory is touched.
+pub(super) struct SequenceLearner {
+    config: Config,
+    train_file: PathBuf,
+    objects: Vocabulary,
+    labels: Vocabulary,
+    architecture: Architecture,
+    set: SequenceSet,
+    /// The separate test file's sequences (`data.test_path`), if any.
+    test_set: Option<SequenceSet>,
+    train: Vec<Window>,
+    val: Vec<Window>,
+    test: Vec<Window>,
+    samples: SplitSamples,
+}
+
+impl SequenceLearner {
+    pub(super) fn new(config: Config) -> Result<Self> {
+        let Some(train_file) = config.data.path.clone() else {
+            bail!("no training data: pass --data PATH or set data.path in the config");
+        };
+        let camera = config.camera()?;
+        let data = data::load(&train_file, LabelPolicy::Required, camera.as_ref())?;
+        let objects = Vocabulary::from_names(
+            data.graphs
+                .iter()
+                .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
+        );
+        let labels = Vocabulary::from_names(data.graphs.iter().filter_map(|g| g.label.as_deref()));
+        if labels.len() < 2 {
+            bail!(
+                "{}: {} label(s) in the training data; a classifier needs at least 2",
+                train_file.display(),
+                labels.len()
+            );
+        }
+        if objects.get(&config.data.anchor).is_none() {
+            bail!(
+                "{}: no `{}` node in the training data: the star graph's centre is data.anchor",
+                train_file.display(),
+                config.data.anchor
+            );
+        }
+        if config.temporal.pose && data.pose_dim != config.temporal.pose_dim {
+            bail!(
+                "{}:1: {} pose_* column(s), the config expects {} (temporal.pose_dim); set temporal.pose = false to train without a pose",
+                train_file.display(),
+                data.pose_dim,
+                config.temporal.pose_dim
+            );
+        }
+        if config.gcn.node_features && data.feat_dim == 0 {
+            bail!(
+                "{}:1: gcn.node_features = true but the header has no feat_* columns",
+                train_file.display()
+            );
+        }
+        if config.augment.remove_probability > 0.0 {
+            bail!("augment.remove_probability applies to the ecc model; set it to 0 for gcn-gru");
+        }
+        let robots = robot_vocabulary(&data.graphs, config.sequence.robots);
+        let views = view_slots(&robots, &config.sequence.views)?;
+        let encoder = StarEncoder::new(&config, &objects, data.feat_dim);
+        let opts = SetOptions {
+            encoder: &encoder,
+            robots: &robots,
+            labels: &labels,
+            labelled: true,
+            strict_robots: false,
+        };
+        let set = SequenceSet::build(&data.graphs, &train_file, &opts)?;
+        let test_set = match &config.data.test_path {
+            Some(p) => {
+                let t = data::load(p, LabelPolicy::Required, camera.as_ref())?;
+                Some(SequenceSet::build(&t.graphs, p, &opts)?)
+            }
+            None => None,
+        };
+        let q = &config.sequence;
+        let architecture = gcn::Architecture {
+            vocabulary_size: objects.len(),
+            classes: labels.len(),
+            robots: robots.names().to_vec(),
+            steps: q.history + 1,
+            stride: q.stride,
+            pose_dim: encoder.pose_dim,
+            feat_dim: encoder.feat_dim,
+            gcn: config.gcn.clone(),
+            temporal: config.temporal.clone(),
+        };
+        let test_fraction = if test_set.is_some() {
+            0.0
+        } else {
+            config.data.test_fraction
+        };
+        let split = split_by_sample(
+            &data.graphs,
+            test_fraction,
+            config.data.val_fraction,
+            config.seed,
+        );
+        let names = |idx: &[usize]| -> Vec<String> {
+            let mut v: Vec<String> = idx.iter().map(|&i| data.graphs[i].sample.clone()).collect();
+            v.dedup();
+            let mut seen = HashSet::new();
+            v.retain(|s| seen.insert(s.clone()));
+            v
+        };
+        let (train_names, val_names, test_names) =
+            (names(&split.train), names(&split.val), names(&split.test));
+        let windows_of = |set: &SequenceSet, keep: &dyn Fn(&str) -> bool| -> Vec<Window> {
+            set.windows(q.history, q.stride, q.every, &views)
+                .into_iter()
+                .filter(|w| keep(&set.sequences[w.sequence].sample))
+                .collect()
+        };
+        let side = |names: &[String]| names.iter().cloned().collect::<HashSet<String>>();
+        let (tr, va, te) = (side(&train_names), side(&val_names), side(&test_names));
+        let train = windows_of(&set, &|s| tr.contains(s));
+        let val = windows_of(&set, &|s| va.contains(s));
+        let (test, test_names) = match &test_set {
+            Some(t) => (
+                windows_of(t, &|_| true),
+                t.sequences.iter().map(|s| s.sample.clone()).collect(),
+            ),
+            None => (windows_of(&set, &|s| te.contains(s)), test_names),
+        };
+        if train.is_empty() {
+            bail!(
+                "no training windows: the sequences are shorter than sequence.history × sequence.stride = {} frames, or the split leaves none",
+                q.history as u64 * q.stride
+            );
+        }
+        if config.confidence.calibrate && val.is_empty() {
+            bail!("confidence.calibrate needs a validation split: set data.val_fraction above 0");
+        }
+        Ok(Self {
+            samples: SplitSamples {
+                train: train_names,
+                val: val_names,
+                test: test_names,
+            },
+            config,
+            train_file,
+            objects,
+            labels,
+            architecture: Architecture::GcnGru(architecture),
+            set,
+            test_set,
+            train,
+            val,
+            test,
+        })
+    }
+
+    fn arch(&self) -> &gcn::Architecture {
+        self.architecture.gcn_gru().expect("a gcn-gru learner")
+    }
+
+    fn part(&self, part: Part) -> (&SequenceSet, &[Window]) {
+        match part {
+            Part::Val => (&self.set, &self.val),
+            Part::Test => (self.test_set.as_ref().unwrap_or(&self.set), &self.test),
+        }
+    }
+}
+
+impl Learner for SequenceLearner {
+    type Net = GcnGru;
+
+    fn config(&self) -> &Config {
+        &self.config
+    }
+
+    fn card_base(&self) -> (&Architecture, &Vocabulary, &Vocabulary) {
+        (&self.architecture, &self.objects, &self.labels)
+    }
+
+    fn summary(&self) -> String {
+        let test_sequences = self
+            .test_set
+            .as_ref()
+            .map_or(self.samples.test.len(), |t| t.sequences.len());
+        format!(
+            "hoi train: {} sequences from {} ({} train / {} val / {} test), windows {} / {} / {} (T = {}, stride {}, every {}), {} robot(s) {}, {} classes, {} object classes, device {:?}",
+            self.set.sequences.len(),
+            self.train_file.display(),
+            self.samples.train.len(),
+            self.samples.val.len(),
+            test_sequences,
+            self.train.len(),
+            self.val.len(),
+            self.test.len(),
+            self.config.sequence.history,
+            self.config.sequence.stride,
+            self.config.sequence.every,
+            self.arch().robots.len(),
+            self.arch().robots.join(","),
+            self.labels.len(),
+            self.objects.len(),
+            self.config.train.device
+        )
+    }
+
+    fn samples(&self) -> &SplitSamples {
+        &self.samples
+    }
+
+    fn train_len(&self) -> usize {
+        self.train.len()
+    }
+
+    fn init(&self, device: &Device) -> Result<GcnGru> {
+        Ok(GcnGru::init(self.arch(), self.config.seed, device))
+    }
+
+    fn logits(
+        &self,
+        net: &GcnGru,
+        positions: &[usize],
+        _rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> (Tensor<2>, Vec<usize>) {
+        let windows: Vec<Window> = positions.iter().map(|&k| self.train[k]).collect();
+        let a = self.arch();
+        let batch = WindowBatch::new(&self.set, &windows, a.layout(), a.extra_inputs(), device);
+        let truth = windows
+            .iter()
+            .map(|w| self.set.sequences[w.sequence].label.expect("labelled"))
+            .collect();
+        (net.forward(&batch, a.layout()), truth)
+    }
+
+    fn predict(&self, net: &GcnGru, part: Part, device: &Device) -> Vec<Vec<f32>> {
+        let (set, windows) = self.part(part);
+        net.probabilities(self.arch(), set, windows, device)
+    }
+
+    fn truth(&self, part: Part) -> Vec<usize> {
+        let (set, windows) = self.part(part);
+        windows
+            .iter()
+            .map(|w| set.sequences[w.sequence].label.expect("labelled"))
+            .collect()
+    }
+
+    fn load(&self, ck: &Checkpoint, device: &Device) -> Result<GcnGru> {
+        ck.gcn_gru(device)
+    }
+}
