@@ -1,6 +1,6 @@
 //! `hoi ablate`: the industrial seed's Table II on generated data. One factory
-//! dataset; for robots 1..=R, history T in the chosen set, and pose on / off, a
-//! GCN-GRU model is trained and tested on the same split, always predicting
+//! training set and one test set (another seed, the same floor); for robots 1..=R, history T in the chosen set, and pose on / off, a
+//! GCN-GRU model is trained and tested on the same sequences, always predicting
 //! from the first robot's point of view (it fuses what the others share). The
 //! table is written as Markdown and CSV, with a check of each of Table II's
 //! trends: accuracy grows with robots and with T, and the pose helps.
@@ -26,9 +26,13 @@ pub struct AblateOptions {
     /// Where the runs, the data and the tables go.
     #[arg(long, default_value = "runs/ablate")]
     pub out: PathBuf,
-    /// Generated sequences (without --data).
-    #[arg(long, default_value_t = 160)]
+    /// Generated training sequences (without --data).
+    #[arg(long, default_value_t = 300)]
     pub sequences: usize,
+    /// Generated test sequences (another seed, the same floor layout): one
+    /// test set for every cell, larger than a split would give.
+    #[arg(long, default_value_t = 300)]
+    pub test_sequences: usize,
     /// Keep every k-th generated frame (3 = 10 fps).
     #[arg(long, default_value_t = 3)]
     pub frame_step: u64,
@@ -68,31 +72,38 @@ pub fn run(opts: &AblateOptions) -> Result<()> {
     if opts.robots == 0 || opts.histories.is_empty() {
         bail!("--robots and --histories need at least one value");
     }
-    let data_file = match &opts.data {
-        Some(d) => d.clone(),
-        None => {
-            let file = opts.out.join("factory.csv");
-            let graphs = factory::factory(&FactoryOptions {
-                sequences: opts.sequences,
-                robots: opts.robots,
-                seed: base.seed,
-                frame_step: opts.frame_step,
-                ..FactoryOptions::default()
-            });
-            let mut bytes = Vec::new();
-            data::write_canonical(&mut bytes, &graphs)?;
-            fsutil::write_atomic(&file, &bytes)?;
-            if !opts.quiet {
-                eprintln!(
-                    "generated {} sequences seen by {} robots ({} graphs) in {}",
-                    opts.sequences,
-                    opts.robots,
-                    graphs.len(),
-                    file.display()
-                );
-            }
-            file
+    let generate = |name: &str, sequences: usize, seed: u64| -> Result<PathBuf> {
+        let file = opts.out.join(name);
+        let graphs = factory::factory(&FactoryOptions {
+            sequences,
+            robots: opts.robots,
+            seed,
+            frame_step: opts.frame_step,
+            ..FactoryOptions::default()
+        });
+        let mut bytes = Vec::new();
+        data::write_canonical(&mut bytes, &graphs)?;
+        fsutil::write_atomic(&file, &bytes)?;
+        if !opts.quiet {
+            eprintln!(
+                "generated {sequences} sequences seen by {} robots ({} graphs) in {}",
+                opts.robots,
+                graphs.len(),
+                file.display()
+            );
         }
+        Ok(file)
+    };
+    let (data_file, test_file) = match &opts.data {
+        Some(d) => (d.clone(), None),
+        None => (
+            generate("factory.csv", opts.sequences, base.seed)?,
+            Some(generate(
+                "factory-test.csv",
+                opts.test_sequences,
+                base.seed.wrapping_add(1),
+            )?),
+        ),
     };
     // The first robot id (sorted) is the point of view of every run.
     let dataset = data::load(&data_file, LabelPolicy::Required, None)?;
@@ -113,7 +124,7 @@ pub fn run(opts: &AblateOptions) -> Result<()> {
             for pose in [true, false] {
                 let mut c = base.clone();
                 c.data.path = Some(data_file.clone());
-                c.data.test_path = None;
+                c.data.test_path = test_file.clone();
                 c.sequence.robots = r;
                 c.sequence.history = t;
                 c.sequence.views = vec![view.clone()];

@@ -40,9 +40,29 @@ pub struct BenchOptions {
     /// A JSON line printed by `pyg_ecc.py`, to print hoi/PyG ratios.
     #[arg(long)]
     pub compare: Option<PathBuf>,
+    /// `ecc` (the homecare seed's model) or `gcn-gru` (the industrial seed's, on
+    /// `synth factory` data with 5 robots unless --data is given).
+    #[arg(long, value_enum, default_value = "ecc")]
+    pub case: BenchCase,
+    /// Sequences to generate for the gcn-gru case.
+    #[arg(long, default_value_t = 200)]
+    pub sequences: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BenchCase {
+    Ecc,
+    GcnGru,
+    /// 2-5 `hoi robot` processes on loopback: publish-to-consensus latency.
+    Robots,
 }
 
 pub fn run(opts: &BenchOptions) -> Result<()> {
+    match opts.case {
+        BenchCase::GcnGru => return gcn_gru(opts),
+        BenchCase::Robots => return robots(opts),
+        BenchCase::Ecc => {}
+    }
     let graphs = match &opts.data {
         Some(p) => data::load(p, LabelPolicy::Required, None)?.graphs,
         None => synth::homecare(1000, 0),
@@ -216,6 +236,244 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
             })
         );
     }
+    Ok(())
+}
+
+/// The industrial seed's GCN-GRU (configs/gcn_gru.toml's architecture): training
+/// windows per second, and the time to answer a frame from every robot's view as
+/// `hoi infer` does on a stream.
+fn gcn_gru(opts: &BenchOptions) -> Result<()> {
+    use crate::sequence::{SequenceSet, SetOptions, StarEncoder, Window, WindowBatch};
+    use crate::synth::factory::{self, FactoryOptions};
+
+    let graphs = match &opts.data {
+        Some(p) => data::load(p, LabelPolicy::Required, None)?.graphs,
+        None => factory::factory(&FactoryOptions {
+            sequences: opts.sequences,
+            ..FactoryOptions::default()
+        }),
+    };
+    let file = opts
+        .data
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("<synth>"));
+    let mut config = crate::config::Config::default();
+    config.model = crate::config::ModelKind::GcnGru;
+    config.data.anchor = factory::PERSON.into();
+    let objects = Vocabulary::from_names(
+        graphs
+            .iter()
+            .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
+    );
+    let labels = Vocabulary::from_names(graphs.iter().filter_map(|g| g.label.as_deref()));
+    let robots = crate::sequence::robot_vocabulary(&graphs, 0);
+    let encoder = StarEncoder::new(&config, &objects, 0);
+    let set = SequenceSet::build(
+        &graphs,
+        &file,
+        &SetOptions {
+            encoder: &encoder,
+            robots: &robots,
+            labels: &labels,
+            labelled: true,
+            strict_robots: true,
+        },
+    )?;
+    let q = &config.sequence;
+    let views: Vec<usize> = (0..robots.len()).collect();
+    let windows: Vec<Window> = set.windows(q.history, q.stride, q.every, &views);
+    let arch = crate::gcn::Architecture {
+        vocabulary_size: objects.len(),
+        classes: labels.len(),
+        robots: robots.names().to_vec(),
+        steps: q.history + 1,
+        stride: q.stride,
+        pose_dim: config.temporal.pose_dim,
+        feat_dim: 0,
+        gcn: config.gcn.clone(),
+        temporal: config.temporal.clone(),
+    };
+    let device = device::select(opts.device)?;
+    let ad = device.clone().autodiff();
+    let mut net = crate::gcn::GcnGru::init(&arch, 0, &ad);
+    let mut adam = Adam::new(1e-3, 0.0);
+    let batch_size = 64;
+    let mut epoch_s = Vec::new();
+    for _ in 0..opts.epochs {
+        let t = Instant::now();
+        for chunk in windows.chunks(batch_size) {
+            let batch = WindowBatch::new(&set, chunk, arch.layout(), arch.extra_inputs(), &ad);
+            let loss = cross_entropy(
+                net.forward(&batch, arch.layout()),
+                batch.targets.clone().context("labelled")?,
+            );
+            let grads = loss.backward();
+            net = adam.step(net, &grads);
+        }
+        sync(&ad);
+        epoch_s.push(t.elapsed().as_secs_f64());
+    }
+    epoch_s.sort_by(f64::total_cmp);
+    let epoch = epoch_s[epoch_s.len() / 2];
+
+    // Per-frame latency through the tracker, with a checkpoint-free model.
+    let net = net.valid();
+    let mut frame_us = Vec::new();
+    let model = crate::track::SequenceModel::from_parts(
+        config.clone(),
+        arch.clone(),
+        objects.clone(),
+        labels.clone(),
+        net,
+        device.clone(),
+    );
+    let mut tracker = crate::track::Tracker::new(&model);
+    let mut answers = 0usize;
+    for g in graphs.iter().take(20_000) {
+        let t = Instant::now();
+        let out = tracker.push(g.clone(), &file)?;
+        if !out.is_empty() {
+            frame_us.push(t.elapsed().as_secs_f64() * 1e6);
+            answers += out.len();
+        }
+    }
+    frame_us.sort_by(f64::total_cmp);
+    let pct = |q: f64| {
+        frame_us
+            .get(((frame_us.len().max(1) as f64 - 1.0) * q).round() as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    let line = json!({
+        "impl": "hoi",
+        "device": format!("{:?}", opts.device).to_lowercase(),
+        "case": "gcn-gru-seed",
+        "sequences": set.sequences.len(),
+        "robots": robots.len(),
+        "train_windows": windows.len(),
+        "batch": batch_size,
+        "epochs_timed": opts.epochs,
+        "train_epoch_s": round(epoch, 3),
+        "train_windows_per_s": (windows.len() as f64 / epoch).round(),
+        "frames_answered": frame_us.len(),
+        "answers_per_frame": round(answers as f64 / frame_us.len().max(1) as f64, 2),
+        "frame_us_p50": round(pct(0.5), 1),
+        "frame_us_p99": round(pct(0.99), 1),
+        "peak_rss_mb": peak_rss_mb().map(|v| round(v, 1)),
+    });
+    println!("{line}");
+    Ok(())
+}
+
+/// For 2..=5 robots: a small model trained on generated data, then one
+/// `hoi robot` process per robot replaying 2 sequences on loopback at 30 fps;
+/// per frame, the time from the first robot's publication of its view to the
+/// last robot's consensus answer.
+fn robots(opts: &BenchOptions) -> Result<()> {
+    use crate::synth::factory::{self, FactoryOptions};
+    let dir = std::env::temp_dir().join(format!("hoi-bench-robots-{}", std::process::id()));
+    let exe = std::env::current_exe()?;
+    for n in 2..=5usize {
+        let run = dir.join(format!("run{n}"));
+        let write = |name: &str, sequences: usize, seed: u64| -> Result<PathBuf> {
+            let graphs = factory::factory(&FactoryOptions {
+                sequences,
+                robots: n,
+                seed,
+                frame_step: 3,
+                ..FactoryOptions::default()
+            });
+            let mut bytes = Vec::new();
+            data::write_canonical(&mut bytes, &graphs)?;
+            let file = dir.join(format!("{name}{n}.csv"));
+            crate::fsutil::write_atomic(&file, &bytes)?;
+            Ok(file)
+        };
+        let train = write("train", 16, 0)?;
+        let replay = write("replay", 2, 9)?;
+        let mut config = crate::config::Config::parse(
+            "model = \"gcn-gru\"\n[data]\nanchor = \"person\"\nmin_nodes = 1\ntest_fraction = 0.0\nval_fraction = 0.0\n[sequence]\nhistory = 3\nstride = 3\n[train]\nepochs = 1\nbatch_size = 64\n",
+        )?;
+        config.data.path = Some(train);
+        config.train.device = opts.device;
+        crate::train::train_config(config, &run, true)?;
+        let ports: Vec<u16> = (0..n)
+            .map(|_| {
+                std::net::TcpListener::bind("127.0.0.1:0")
+                    .and_then(|l| l.local_addr())
+                    .map(|a| a.port())
+            })
+            .collect::<std::io::Result<_>>()?;
+        let children: Vec<std::process::Child> = (0..n)
+            .map(|i| {
+                let mut c = std::process::Command::new(&exe);
+                c.arg("robot")
+                    .arg("--run")
+                    .arg(&run)
+                    .args(["--robot", &factory::robot_id(i), "--input"])
+                    .arg(&replay)
+                    .args([
+                        "--fps",
+                        "30",
+                        "--listen",
+                        &format!("tcp/127.0.0.1:{}", ports[i]),
+                    ]);
+                for p in &ports[..i] {
+                    c.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
+                }
+                c.stdout(std::process::Stdio::piped())
+                    .stderr(std::process::Stdio::null())
+                    .spawn()
+            })
+            .collect::<std::io::Result<_>>()?;
+        let mut frames: std::collections::HashMap<(String, u64), (u64, u64, usize)> =
+            std::collections::HashMap::new();
+        for c in children {
+            let out = c.wait_with_output()?;
+            if !out.status.success() {
+                anyhow::bail!("a robot process failed in the {n}-robot bench");
+            }
+            for line in String::from_utf8_lossy(&out.stdout).lines() {
+                let v: serde_json::Value = serde_json::from_str(line)?;
+                let k = (
+                    v["sample"].as_str().unwrap_or("").to_string(),
+                    v["frame"].as_u64().unwrap_or(0),
+                );
+                let (sent, answered) = (
+                    v["sent_us"].as_u64().unwrap_or(0),
+                    v["answered_us"].as_u64().unwrap_or(0),
+                );
+                let e = frames.entry(k).or_insert((u64::MAX, 0, 0));
+                e.0 = e.0.min(sent);
+                e.1 = e.1.max(answered);
+                e.2 += 1;
+            }
+        }
+        // Frames every robot answered: first publication to last consensus.
+        let mut lat: Vec<f64> = frames
+            .values()
+            .filter(|f| f.2 == n)
+            .map(|f| f.1.saturating_sub(f.0) as f64 / 1000.0)
+            .collect();
+        lat.sort_by(f64::total_cmp);
+        let pct = |q: f64| {
+            lat.get(((lat.len().max(1) as f64 - 1.0) * q).round() as usize)
+                .copied()
+                .unwrap_or(f64::NAN)
+        };
+        println!(
+            "{}",
+            json!({
+                "impl": "hoi",
+                "case": "robots-loopback",
+                "robots": n,
+                "frames_all_answered": lat.len(),
+                "publish_to_consensus_ms_p50": round(pct(0.5), 2),
+                "publish_to_consensus_ms_p99": round(pct(0.99), 2),
+            })
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }
 

@@ -83,6 +83,16 @@ enum Command {
     /// Table II of the industrial seed on generated data: train and test GCN-GRU
     /// models for robots 1..5 × history T × pose on / off.
     Ablate(crate::ablate::AblateOptions),
+    /// Run one robot of a fleet: share GCN embeddings over Zenoh, fuse, predict,
+    /// agree; one JSON line per frame.
+    Robot {
+        #[command(flatten)]
+        opts: crate::robot::RobotOptions,
+        #[arg(long, value_enum, default_value = "flex")]
+        device: Backend,
+    },
+    #[command(name = "__robot-inject", hide = true)]
+    RobotInject(crate::robot::InjectOptions),
     /// Measure training and inference speed; prints one JSON line per case.
     Bench(bench::BenchOptions),
     #[command(name = device::PROBE_COMMAND, hide = true)]
@@ -287,6 +297,8 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Bench(opts) => bench::run(&opts)?,
         Command::Ablate(opts) => crate::ablate::run(&opts)?,
+        Command::Robot { opts, device } => crate::robot::run(&opts, device)?,
+        Command::RobotInject(opts) => crate::robot::inject(&opts)?,
         Command::Augment(opts) => crate::augment::run(&opts)?,
         Command::Explain(opts) => crate::explain::run(&opts)?,
         Command::ProbeWgpu => device::probe_wgpu()?,

@@ -170,6 +170,7 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
             json!({
                 "embedding": {"num_embeddings": a.vocabulary_size, "embedding_dim": a.gcn.embedding_dim},
                 "node_input": format!("emb(class){}{}", if a.gcn.node_position { " ++ position (x, y, z in the robot's frame)" } else { "" }, if a.feat_dim > 0 { format!(" ++ feat_0..feat_{}", a.feat_dim - 1) } else { String::new() }),
+                "node_position": a.gcn.node_position,
                 "gcn_widths": a.gcn.widths,
                 "gcn": "GCNConv with the given edge weights, normalize=True, add_self_loops=True; relu after every layer",
                 "edge_weight": a.gcn.edge_weight,
@@ -186,7 +187,8 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
                 "classes": a.classes,
             }),
             json!({
-                "graph": "per (frame, robot): a star, node 0 = the anchor (data.anchor), an edge anchor <-> each other detection",
+                "anchor": card.config.data.anchor,
+                "graph": "per (frame, robot): a star, node 0 = the anchor, an edge anchor <-> each other detection",
                 "step": "own embedding ++ [own seen] ++ (pose ++ [pose seen] if pose_dim > 0) ++ fusion of the other robots: concat = for each other robot in `robots` order, its embedding ++ [seen]; mean = the mean of the seen ones ++ [seen fraction]; a robot that did not see the worker is zeros",
                 "sequence": "steps frames end - (steps - 1) * stride_frames, ..., end; the GRU's last hidden state feeds fc",
                 "output": "logits over `labels`; softmax gives probabilities",

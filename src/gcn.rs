@@ -23,7 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Fusion, GcnConfig, GcnReadout, TemporalConfig};
-use crate::sequence::{SequenceSet, StepLayout, Window, WindowBatch};
+use crate::sequence::{SequenceSet, StarBatch, StepLayout, Steps, Window, WindowBatch};
 
 /// Everything needed to rebuild the network's shape (saved with every checkpoint).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -140,8 +140,8 @@ impl GcnGru {
         }
     }
 
-    /// One embedding per distinct star graph of the batch, [G, width].
-    pub fn embed(&self, batch: &WindowBatch) -> Tensor<2> {
+    /// One embedding per star graph of the batch, [G, width].
+    pub fn embed(&self, batch: &StarBatch) -> Tensor<2> {
         let gs = batch.adjacency.dims()[0];
         let n = batch.nodes;
         let mut h = self.embedding.val().select(0, batch.classes.clone());
@@ -179,20 +179,33 @@ impl GcnGru {
 
     /// Class logits, [B, classes].
     pub fn forward(&self, batch: &WindowBatch, layout: StepLayout) -> Tensor<2> {
-        let (b, s, r) = (batch.windows, layout.steps, layout.robots);
-        let emb = self.embed(batch);
-        let e = emb.dims()[1];
-        let device = emb.device();
-        // Row G of the table is the zero vector of a missing view.
-        let table = Tensor::cat(vec![emb, Tensor::zeros([1, e], &device)], 0);
-        let views = table.select(0, batch.slots.clone()).reshape([b, s, r, e]);
-        let present = batch.present.clone();
+        let emb = self.embed(&batch.stars);
+        // A batch where no robot saw anything holds one padding graph: not a
+        // view, so its row becomes the zero vector too.
+        let emb = if batch.stars.graphs == 0 {
+            emb.zeros_like()
+        } else {
+            emb
+        };
+        self.temporal(emb, &batch.steps, layout)
+    }
+
+    /// Class logits [B, classes] from graph embeddings [G, width] (computed here
+    /// or received from other robots) and the steps that pick them.
+    pub fn temporal(&self, embeddings: Tensor<2>, steps: &Steps, layout: StepLayout) -> Tensor<2> {
+        let (b, s, r) = (steps.windows, layout.steps, layout.robots);
+        let e = embeddings.dims()[1];
+        let device = embeddings.device();
+        // The row after the embeddings is the zero vector of a missing view.
+        let table = Tensor::cat(vec![embeddings, Tensor::zeros([1, e], &device)], 0);
+        let views = table.select(0, steps.slots.clone()).reshape([b, s, r, e]);
+        let present = steps.present.clone();
         let own = views
             .clone()
             .slice([0..b, 0..s, 0..1, 0..e])
             .reshape([b, s, e]);
         let mut parts = vec![own, present.clone().slice([0..b, 0..s, 0..1])];
-        if let Some(p) = &batch.pose {
+        if let Some(p) = &steps.pose {
             parts.push(p.clone());
         }
         if r > 1 {
@@ -376,7 +389,11 @@ mod tests {
             ..a.layout()
         };
         let batch = WindowBatch::new(&set, &[w0], layout, a.extra_inputs(), &device);
-        let got = net.embed(&batch).into_data().try_to_vec::<f32>().unwrap();
+        let got = net
+            .embed(&batch.stars)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
         assert_eq!(got.len(), expected.len());
         for (x, y) in got.iter().zip(&expected) {
             assert!((x - y).abs() < 1e-5, "{got:?} vs {expected:?}");
@@ -421,7 +438,7 @@ mod tests {
                 own: 0,
             };
             let batch = WindowBatch::new(&both, &[w, other], a.layout(), a.extra_inputs(), &device);
-            assert_eq!(batch.nodes, 5);
+            assert_eq!(batch.stars.nodes, 5);
             let v = net
                 .forward(&batch, a.layout())
                 .into_data()

@@ -44,6 +44,7 @@ pub mod infer;
 pub mod model;
 pub mod optim;
 pub mod plot;
+pub mod robot;
 pub mod sequence;
 pub mod synth;
 pub mod track;

@@ -485,14 +485,8 @@ pub struct StepLayout {
     pub stride: u64,
 }
 
-/// A batch of windows as dense tensors.
-///
-/// The GCN runs once on every distinct star graph of the batch (`adjacency`,
-/// `classes`, `extras`); `slots` then picks, for each window, step and robot slot
-/// (own robot first, then the others in robot order), a row of the embedding
-/// table, where row `graphs` is all zeros (a missing view).
-pub struct WindowBatch {
-    pub windows: usize,
+/// Star graphs as dense tensors, padded to the largest: what the GCN reads.
+pub struct StarBatch {
     pub graphs: usize,
     pub nodes: usize,
     /// [G, N, N] normalised adjacency, zero rows and columns for padding.
@@ -503,12 +497,70 @@ pub struct WindowBatch {
     pub extras: Option<Tensor<3>>,
     /// [G, N, 1]: 1 for real nodes (the mean readout), 0 for padding.
     pub node_mask: Tensor<3>,
-    /// [B · S · R] rows of the embedding table (G = missing).
+}
+
+impl StarBatch {
+    /// `extra_dim`: (append positions, feature count), as [`crate::gcn::Architecture::extra_inputs`].
+    /// An empty list gives one all-padding graph, so that shapes stay valid.
+    pub fn new(stars: &[&StarGraph], extra_dim: (bool, usize), device: &Device) -> Self {
+        let g_count = stars.len();
+        let n = stars.iter().map(|g| g.len()).max().unwrap_or(1);
+        let (positions, feat_dim) = extra_dim;
+        let extra = if positions { 3 } else { 0 } + feat_dim;
+        let gs = g_count.max(1);
+        let mut adjacency = vec![0f32; gs * n * n];
+        let mut classes = vec![0i64; gs * n];
+        let mut node_mask = vec![0f32; gs * n];
+        let mut extras = vec![0f32; gs * n * extra];
+        for (li, star) in stars.iter().enumerate() {
+            let k = star.len();
+            let a = star.normalized_adjacency();
+            for i in 0..k {
+                let row = (li * n + i) * n;
+                adjacency[row..row + k].copy_from_slice(&a[i * k..(i + 1) * k]);
+                classes[li * n + i] = i64::from(star.classes[i]);
+                node_mask[li * n + i] = 1.0;
+                let o = (li * n + i) * extra;
+                let mut c = 0;
+                if positions {
+                    extras[o..o + 3].copy_from_slice(&star.positions[i]);
+                    c = 3;
+                }
+                if feat_dim > 0 {
+                    extras[o + c..o + c + feat_dim]
+                        .copy_from_slice(&star.features[i * feat_dim..(i + 1) * feat_dim]);
+                }
+            }
+        }
+        Self {
+            graphs: g_count,
+            nodes: n,
+            adjacency: Tensor::from_data(TensorData::new(adjacency, [gs, n, n]), device),
+            classes: Tensor::from_data(TensorData::new(classes, [gs * n]), device),
+            extras: (extra > 0)
+                .then(|| Tensor::from_data(TensorData::new(extras, [gs, n, extra]), device)),
+            node_mask: Tensor::from_data(TensorData::new(node_mask, [gs, n, 1]), device),
+        }
+    }
+}
+
+/// What the temporal model reads of a batch of windows, besides the embeddings.
+pub struct Steps {
+    pub windows: usize,
+    /// [B · S · R] rows of the embedding table, own robot first, then the others
+    /// in robot order (the last row, one past the embeddings, is a missing view).
     pub slots: Tensor<1, Int>,
     /// [B, S, R]: 1 where the slot's robot saw the worker.
     pub present: Tensor<3>,
     /// [B, S, pose_dim + 1]: the own robot's pose and a 1 when it has one.
     pub pose: Option<Tensor<3>>,
+}
+
+/// A batch of windows as dense tensors: the distinct star graphs it uses (the
+/// GCN runs once on each) and, per window, step and robot slot, which of them.
+pub struct WindowBatch {
+    pub stars: StarBatch,
+    pub steps: Steps,
     pub targets: Option<Tensor<1, Int>>,
 }
 
@@ -530,7 +582,6 @@ impl WindowBatch {
         // Distinct graphs of the batch, in first-use order.
         let mut local: HashMap<u32, usize> = HashMap::new();
         let mut used: Vec<u32> = Vec::new();
-        let mut slots = vec![0i64; b * steps * robots];
         let mut present = vec![0f32; b * steps * robots];
         let mut pose = vec![0f32; b * steps * (pose_dim + 1)];
         let mut slot_graph = vec![None; b * steps * robots];
@@ -542,83 +593,48 @@ impl WindowBatch {
                 // Own robot first, then the others in robot order.
                 let order = std::iter::once(w.own).chain((0..robots).filter(|&r| r != w.own));
                 for (slot, robot) in order.enumerate() {
-                    let g = frame.and_then(|f| s.graph_at(f, robot));
+                    let Some(g) = frame.and_then(|f| s.graph_at(f, robot)) else {
+                        continue;
+                    };
                     let at = (wi * steps + step) * robots + slot;
-                    if let Some(g) = g {
-                        let next = used.len();
-                        let li = *local.entry(g).or_insert_with(|| {
-                            used.push(g);
-                            next
-                        });
-                        slot_graph[at] = Some(li);
-                        present[at] = 1.0;
-                        if slot == 0
-                            && pose_dim > 0
-                            && let Some(p) = &set.graphs[g as usize].pose
-                        {
-                            let o = (wi * steps + step) * (pose_dim + 1);
-                            pose[o..o + pose_dim].copy_from_slice(p);
-                            pose[o + pose_dim] = 1.0;
-                        }
+                    let next = used.len();
+                    let li = *local.entry(g).or_insert_with(|| {
+                        used.push(g);
+                        next
+                    });
+                    slot_graph[at] = Some(li);
+                    present[at] = 1.0;
+                    if slot == 0
+                        && pose_dim > 0
+                        && let Some(p) = &set.graphs[g as usize].pose
+                    {
+                        let o = (wi * steps + step) * (pose_dim + 1);
+                        pose[o..o + pose_dim].copy_from_slice(p);
+                        pose[o + pose_dim] = 1.0;
                     }
                 }
             }
         }
-        let g_count = used.len();
-        for (at, g) in slot_graph.iter().enumerate() {
-            slots[at] = g.map_or(g_count as i64, |g| g as i64);
-        }
-        let n = used
+        let missing = used.len() as i64;
+        let slots: Vec<i64> = slot_graph
             .iter()
-            .map(|&g| set.graphs[g as usize].len())
-            .max()
-            .unwrap_or(1);
-        let (positions, feat_dim) = extra_dim;
-        let extra = if positions { 3 } else { 0 } + feat_dim;
-        let mut adjacency = vec![0f32; g_count.max(1) * n * n];
-        let mut classes = vec![0i64; g_count.max(1) * n];
-        let mut node_mask = vec![0f32; g_count.max(1) * n];
-        let mut extras = vec![0f32; g_count.max(1) * n * extra];
-        for (li, &g) in used.iter().enumerate() {
-            let star = &set.graphs[g as usize];
-            let k = star.len();
-            let a = star.normalized_adjacency();
-            for i in 0..k {
-                let row = (li * n + i) * n;
-                adjacency[row..row + k].copy_from_slice(&a[i * k..(i + 1) * k]);
-                classes[li * n + i] = i64::from(star.classes[i]);
-                node_mask[li * n + i] = 1.0;
-                let o = (li * n + i) * extra;
-                let mut c = 0;
-                if positions {
-                    extras[o..o + 3].copy_from_slice(&star.positions[i]);
-                    c = 3;
-                }
-                if feat_dim > 0 {
-                    extras[o + c..o + c + feat_dim]
-                        .copy_from_slice(&star.features[i * feat_dim..(i + 1) * feat_dim]);
-                }
-            }
-        }
-        let gs = g_count.max(1);
+            .map(|g| g.map_or(missing, |g| g as i64))
+            .collect();
+        let stars: Vec<&StarGraph> = used.iter().map(|&g| &set.graphs[g as usize]).collect();
         let targets = windows
             .iter()
             .map(|w| set.sequences[w.sequence].label.map(|l| l as i64))
             .collect::<Option<Vec<i64>>>();
         Self {
-            windows: b,
-            graphs: g_count,
-            nodes: n,
-            adjacency: Tensor::from_data(TensorData::new(adjacency, [gs, n, n]), device),
-            classes: Tensor::from_data(TensorData::new(classes, [gs * n]), device),
-            extras: (extra > 0)
-                .then(|| Tensor::from_data(TensorData::new(extras, [gs, n, extra]), device)),
-            node_mask: Tensor::from_data(TensorData::new(node_mask, [gs, n, 1]), device),
-            slots: Tensor::from_data(TensorData::new(slots, [b * steps * robots]), device),
-            present: Tensor::from_data(TensorData::new(present, [b, steps, robots]), device),
-            pose: (pose_dim > 0).then(|| {
-                Tensor::from_data(TensorData::new(pose, [b, steps, pose_dim + 1]), device)
-            }),
+            stars: StarBatch::new(&stars, extra_dim, device),
+            steps: Steps {
+                windows: b,
+                slots: Tensor::from_data(TensorData::new(slots, [b * steps * robots]), device),
+                present: Tensor::from_data(TensorData::new(present, [b, steps, robots]), device),
+                pose: (pose_dim > 0).then(|| {
+                    Tensor::from_data(TensorData::new(pose, [b, steps, pose_dim + 1]), device)
+                }),
+            },
             targets: targets.map(|t| Tensor::from_data(TensorData::new(t, [b]), device)),
         }
     }
@@ -801,16 +817,17 @@ mod tests {
             own: 1,
         };
         let batch = WindowBatch::new(&set, &[w], layout, (false, 0), &device);
-        let present = batch.present.into_data().try_to_vec::<f32>().unwrap();
+        let present = batch.steps.present.into_data().try_to_vec::<f32>().unwrap();
         // steps 1, 2, 3 × slots (own = robot 1, other = robot 0)
         assert_eq!(present, vec![0.0, 1.0, 1.0, 1.0, 0.0, 1.0]);
         let slots = batch
+            .steps
             .slots
             .into_data()
             .convert::<i64>()
             .try_to_vec::<i64>()
             .unwrap();
-        let missing = batch.graphs as i64;
+        let missing = batch.stars.graphs as i64;
         assert_eq!(slots[0], missing);
         assert_eq!(slots[4], missing);
         assert!(
@@ -826,7 +843,7 @@ mod tests {
             own: 0,
         };
         let batch = WindowBatch::new(&set, &[early], layout, (false, 0), &device);
-        let present = batch.present.into_data().try_to_vec::<f32>().unwrap();
+        let present = batch.steps.present.into_data().try_to_vec::<f32>().unwrap();
         assert_eq!(present, vec![0.0, 0.0, 1.0, 0.0, 1.0, 0.0]);
     }
 }

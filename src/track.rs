@@ -11,14 +11,21 @@ use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::Path;
 
 use anyhow::Result;
-use burn::tensor::Device;
+use burn::tensor::activation::softmax;
+use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::checkpoint::{self, Checkpoint};
 use crate::config::Backend;
 use crate::data::{DataError, Graph};
 use crate::gcn::{Architecture, GcnGru};
 use crate::graph::Vocabulary;
-use crate::sequence::{Sequence, SequenceSet, SetOptions, StarEncoder, StarGraph, Window};
+use crate::sequence::{
+    Sequence, SequenceSet, SetOptions, StarBatch, StarEncoder, StarGraph, Steps, Window,
+};
+
+/// One step of a window as a robot holds it: each robot slot's shared
+/// embedding (own robot first; `None` = did not see the worker) and the own pose.
+pub type StepViews<'a> = (Vec<Option<&'a [f32]>>, Option<&'a [f32]>);
 
 /// A trained GCN-GRU model ready to answer.
 pub struct SequenceModel {
@@ -58,6 +65,46 @@ impl SequenceModel {
             robots,
             views,
         })
+    }
+
+    /// A model from its parts, without a checkpoint (benchmarks).
+    pub fn from_parts(
+        config: crate::config::Config,
+        arch: Architecture,
+        objects: Vocabulary,
+        labels: Vocabulary,
+        net: GcnGru,
+        device: Device,
+    ) -> Self {
+        let robots = Vocabulary::from(arch.robots.clone());
+        let views = (0..robots.len()).collect();
+        let card = checkpoint::Card {
+            format: String::new(),
+            format_version: checkpoint::FORMAT_VERSION,
+            hoi_version: env!("CARGO_PKG_VERSION").into(),
+            config,
+            architecture: checkpoint::Architecture::GcnGru(arch.clone()),
+            objects,
+            labels,
+            epoch: 0,
+            adam_step: 0,
+            history: vec![],
+            best_epoch: None,
+            tensors_sha256: String::new(),
+            temperature: 1.0,
+        };
+        Self {
+            checkpoint: Checkpoint {
+                card,
+                model: vec![],
+                adam: vec![],
+            },
+            arch,
+            net,
+            device,
+            robots,
+            views,
+        }
     }
 
     pub fn labels(&self) -> &Vocabulary {
@@ -103,6 +150,100 @@ impl SequenceModel {
             .iter_mut()
             .for_each(|p| crate::eval::apply_temperature(p, t));
         probs
+    }
+
+    /// The GCN embedding of one robot's view (what a robot shares).
+    pub fn embed(&self, star: &StarGraph) -> Vec<f32> {
+        let batch = StarBatch::new(&[star], self.arch.extra_inputs(), &self.device);
+        self.net
+            .embed(&batch)
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32 embeddings")
+    }
+
+    /// Probabilities from embeddings: for each of the window's steps (oldest
+    /// first), each robot slot's embedding (own robot first, then the others in
+    /// robot order; `None` = did not see the worker) and the own pose.
+    pub fn predict_embeddings(&self, steps: &[StepViews<'_>]) -> Vec<f32> {
+        let (s, r, p) = (self.arch.steps, self.robots.len(), self.arch.pose_dim);
+        assert_eq!(steps.len(), s, "one entry per step");
+        let e = *self.arch.gcn.widths.last().expect("a GCN layer");
+        let mut table: Vec<f32> = Vec::new();
+        let mut slots = Vec::with_capacity(s * r);
+        let mut present = Vec::with_capacity(s * r);
+        let mut pose = vec![0f32; s * (p + 1)];
+        let mut rows = 0i64;
+        for (k, (views, own_pose)) in steps.iter().enumerate() {
+            for v in views {
+                match v {
+                    Some(v) => {
+                        table.extend_from_slice(v);
+                        slots.push(rows);
+                        rows += 1;
+                        present.push(1f32);
+                    }
+                    None => {
+                        slots.push(-1);
+                        present.push(0f32);
+                    }
+                }
+            }
+            if p > 0
+                && let Some(q) = own_pose
+            {
+                pose[k * (p + 1)..k * (p + 1) + p].copy_from_slice(q);
+                pose[k * (p + 1) + p] = 1.0;
+            }
+        }
+        // Missing views point at the zero row after the embeddings.
+        let slots: Vec<i64> = slots
+            .iter()
+            .map(|&i| if i < 0 { rows } else { i })
+            .collect();
+        if rows == 0 {
+            table = vec![0f32; e];
+        }
+        let d = &self.device;
+        let steps = Steps {
+            windows: 1,
+            slots: Tensor::from_data(TensorData::new(slots, [s * r]), d),
+            present: Tensor::from_data(TensorData::new(present, [1, s, r]), d),
+            pose: (p > 0).then(|| Tensor::from_data(TensorData::new(pose, [1, s, p + 1]), d)),
+        };
+        let embeddings = Tensor::from_data(TensorData::new(table, [(rows as usize).max(1), e]), d);
+        let logits = self.net.temporal(embeddings, &steps, self.arch.layout());
+        let mut probs = softmax(logits, 1)
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32 probabilities");
+        crate::eval::apply_temperature(&mut probs, self.checkpoint.card.temperature);
+        probs
+    }
+
+    /// A short id of the weights: robots drop messages from another model.
+    pub fn id(&self) -> String {
+        self.checkpoint
+            .card
+            .tensors_sha256
+            .chars()
+            .take(16)
+            .collect()
+    }
+
+    /// Width of a shared embedding.
+    pub fn embedding_width(&self) -> usize {
+        *self.arch.gcn.widths.last().expect("a GCN layer")
+    }
+
+    /// The star graph of one robot's rows of a frame (`None`: no worker in it).
+    pub fn star(&self, g: &Graph, file: &Path) -> Result<Option<StarGraph>> {
+        Ok(self.encoder().encode(g, file, false)?)
+    }
+
+    /// The robot slots the model answers for.
+    pub fn views(&self) -> &[usize] {
+        &self.views
     }
 
     /// The evaluation windows of labelled sequences (`sequence.every` apart, as
@@ -170,9 +311,6 @@ impl<'m> Tracker<'m> {
             self.order.push(g.sample.clone());
         }
         let track = self.tracks.entry(g.sample.clone()).or_default();
-        if let Some(robot) = robot {
-            track.robots.insert(robot);
-        }
         let mut out = Vec::new();
         match &mut track.pending {
             Some((frame, line, _)) if g.frame < *frame => {
@@ -224,6 +362,12 @@ impl<'m> Tracker<'m> {
         let encoder = model.encoder();
         let r = model.robots.len();
         let track = self.tracks.get_mut(sample).expect("tracked sample");
+        // The robots that sent rows of this sample, up to this frame.
+        for g in &graphs {
+            if let Some(slot) = model.robots.get(&g.robot) {
+                track.robots.insert(slot);
+            }
+        }
         let mut views: Vec<Option<StarGraph>> = vec![None; r];
         // A robot the model leaves out (`sequence.robots`) that saw the worker
         // makes the frame count, as in training.

@@ -189,6 +189,70 @@ fn factory_train_eval_infer_export_end_to_end() {
     assert_eq!(tensors["fc1.weight"], serde_json::json!([4, 16]));
 }
 
+/// `hoi infer` against `tests/reference/gcn_gru_reference.py`, a plain-Python
+/// GCNConv + torch.nn.GRU written from their definitions, on exported weights.
+#[test]
+fn parity_with_independent_reference() {
+    let dir = common::tempdir();
+    let (data, config) = setup(dir.path());
+    let run = dir.path().join("run");
+    train(&config, &data, &run);
+    let export = dir.path().join("export");
+    run_ok(
+        hoi()
+            .args(["export", "--run"])
+            .arg(&run)
+            .arg("--out")
+            .arg(&export),
+    );
+    let ours = stdout(&run_ok(
+        hoi()
+            .args(["infer", "--format", "jsonl", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&data),
+    ));
+    let lines: Vec<&str> = ours.lines().take(80).collect();
+    assert!(lines.len() >= 40, "{ours}");
+    let predictions = dir.path().join("predictions.jsonl");
+    std::fs::write(&predictions, lines.join("\n") + "\n").unwrap();
+    let reference = run_ok(
+        std::process::Command::new("python3")
+            .arg(
+                PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                    .join("tests/reference/gcn_gru_reference.py"),
+            )
+            .arg(&export)
+            .arg(&data)
+            .arg(&predictions),
+    );
+    let theirs = json_lines(&stdout(&reference));
+    assert_eq!(theirs.len(), lines.len());
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(export.join("model_card.json")).unwrap())
+            .unwrap();
+    let labels: Vec<&str> = card["labels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l.as_str().unwrap())
+        .collect();
+    for (line, r) in lines.iter().zip(&theirs) {
+        let h: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert_eq!(
+            (&h["sample"], &h["frame"], &h["robot"]),
+            (&r["sample"], &r["frame"], &r["robot"])
+        );
+        for (k, label) in labels.iter().enumerate() {
+            let (a, b) = (
+                h["probabilities"][label].as_f64().unwrap(),
+                r["probabilities"][k].as_f64().unwrap(),
+            );
+            assert!((a - b).abs() < 1e-5, "{line}: {label} {a} vs {b}");
+        }
+    }
+}
+
 #[test]
 fn same_seed_same_run_and_generator() {
     let dir = common::tempdir();
@@ -219,7 +283,15 @@ fn ablation_writes_the_table() {
         hoi()
             .args(["ablate", "--quiet", "--config"])
             .arg(&config)
-            .args(["--sequences", "12", "--robots", "2", "--histories", "1,2"])
+            .args([
+                "--sequences",
+                "12",
+                "--test-sequences",
+                "8",
+                "--robots",
+                "2",
+            ])
+            .args(["--histories", "1,2"])
             .args(["--epochs", "1", "--out"])
             .arg(&out),
     );

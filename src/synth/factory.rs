@@ -25,7 +25,7 @@ const FLOOR: (f32, f32) = (16.0, 11.0);
 const FPS: f32 = 30.0;
 /// Half the horizontal field of view: 90° in all.
 const FOV_HALF: f32 = std::f32::consts::FRAC_PI_4;
-const RANGE: f32 = 9.0;
+const RANGE: f32 = 10.0;
 const CAMERA_HEIGHT: f32 = 0.6;
 /// The person's class (the star graph's centre; `data.anchor = "person"`).
 pub const PERSON: &str = "person";
@@ -314,10 +314,10 @@ fn detect(
     if d > RANGE || local.x <= 0.2 || local.y.atan2(local.x).abs() > FOV_HALF {
         return None;
     }
-    if rng.random::<f32>() < 0.02 + 0.03 * d {
+    if rng.random::<f32>() < 0.02 + 0.04 * d {
         return None;
     }
-    let sigma = 0.02 + 0.015 * d;
+    let sigma = 0.03 + 0.04 * d;
     Some([
         local.x + sigma * gaussian(rng),
         local.y + sigma * gaussian(rng),

@@ -1,0 +1,219 @@
+//! The messages robots exchange: versioned, compact (CBOR through serde), and
+//! checked on arrival. A message with another version or model id, the wrong
+//! dimension, an unknown sender, too many bytes or undecodable bytes is dropped
+//! and counted, never trusted and never a crash.
+
+use serde::{Deserialize, Serialize};
+
+/// Bumped when a change would make older robots misread a message.
+pub const WIRE_VERSION: u16 = 1;
+/// Larger payloads are dropped before decoding (a 128-value embedding is ~600 B).
+pub const MAX_PAYLOAD: usize = 64 * 1024;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Message {
+    pub version: u16,
+    /// The sender's model id (`SequenceModel::id`): robots only fuse what the
+    /// same weights computed.
+    pub model: String,
+    pub robot: String,
+    /// Milliseconds since the Unix epoch at the sender.
+    pub timestamp_ms: u64,
+    pub body: Body,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Body {
+    /// Still here (sent while waiting, so that the others know it is alive).
+    Hello,
+    /// The sender's view of `frame`: its GCN embedding, or `None` when it did not
+    /// see the worker. It also says the sender is done with earlier frames.
+    Embedding {
+        sample: String,
+        frame: u64,
+        embedding: Option<Vec<f32>>,
+    },
+    /// The sender's own prediction for `frame` (the consensus input).
+    Prediction {
+        sample: String,
+        frame: u64,
+        probabilities: Vec<f32>,
+    },
+    /// The sender has no more frames of `sample`.
+    Done { sample: String },
+}
+
+/// Why a message was dropped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Drop {
+    Oversized,
+    Undecodable,
+    Version,
+    Model,
+    Dimension,
+    UnknownRobot,
+}
+
+/// Counts of dropped messages, by reason (the robot's status).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Dropped {
+    pub oversized: u64,
+    pub undecodable: u64,
+    pub version: u64,
+    pub model: u64,
+    pub dimension: u64,
+    pub unknown_robot: u64,
+}
+
+impl Dropped {
+    pub fn count(&mut self, why: Drop) {
+        let c = match why {
+            Drop::Oversized => &mut self.oversized,
+            Drop::Undecodable => &mut self.undecodable,
+            Drop::Version => &mut self.version,
+            Drop::Model => &mut self.model,
+            Drop::Dimension => &mut self.dimension,
+            Drop::UnknownRobot => &mut self.unknown_robot,
+        };
+        *c += 1;
+    }
+
+    pub fn total(&self) -> u64 {
+        self.oversized
+            + self.undecodable
+            + self.version
+            + self.model
+            + self.dimension
+            + self.unknown_robot
+    }
+}
+
+pub fn encode(m: &Message) -> Vec<u8> {
+    let mut out = Vec::new();
+    ciborium::into_writer(m, &mut out).expect("a message always encodes");
+    out
+}
+
+/// What a receiver expects of every message.
+pub struct Expect<'a> {
+    pub model: &'a str,
+    pub robots: &'a [String],
+    pub embedding: usize,
+    pub classes: usize,
+}
+
+/// Decodes and checks one payload.
+pub fn decode(bytes: &[u8], expect: &Expect) -> Result<Message, Drop> {
+    if bytes.len() > MAX_PAYLOAD {
+        return Err(Drop::Oversized);
+    }
+    // The version first, so that a newer layout is counted as such rather
+    // than as garbage.
+    #[derive(Deserialize)]
+    struct Versioned {
+        version: u16,
+    }
+    let v: Versioned = ciborium::from_reader(bytes).map_err(|_| Drop::Undecodable)?;
+    if v.version != WIRE_VERSION {
+        return Err(Drop::Version);
+    }
+    let m: Message = ciborium::from_reader(bytes).map_err(|_| Drop::Undecodable)?;
+    if m.model != expect.model {
+        return Err(Drop::Model);
+    }
+    if !expect.robots.contains(&m.robot) {
+        return Err(Drop::UnknownRobot);
+    }
+    let ok = match &m.body {
+        Body::Embedding {
+            embedding: Some(e), ..
+        } => e.len() == expect.embedding && e.iter().all(|x| x.is_finite()),
+        Body::Prediction { probabilities, .. } => {
+            probabilities.len() == expect.classes && probabilities.iter().all(|x| x.is_finite())
+        }
+        _ => true,
+    };
+    if !ok {
+        return Err(Drop::Dimension);
+    }
+    Ok(m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn expect() -> (Vec<String>, Message) {
+        let robots = vec!["r0".to_string(), "r1".to_string()];
+        let m = Message {
+            version: WIRE_VERSION,
+            model: "abc".into(),
+            robot: "r1".into(),
+            timestamp_ms: 5,
+            body: Body::Embedding {
+                sample: "s".into(),
+                frame: 3,
+                embedding: Some(vec![0.5; 4]),
+            },
+        };
+        (robots, m)
+    }
+
+    #[test]
+    fn round_trip_and_every_drop_reason() {
+        let (robots, m) = expect();
+        let e = Expect {
+            model: "abc",
+            robots: &robots,
+            embedding: 4,
+            classes: 2,
+        };
+        assert_eq!(decode(&encode(&m), &e), Ok(m.clone()));
+        let with = |f: &dyn Fn(&mut Message)| {
+            let mut x = m.clone();
+            f(&mut x);
+            decode(&encode(&x), &e)
+        };
+        assert_eq!(with(&|x| x.version = 9), Err(Drop::Version));
+        assert_eq!(with(&|x| x.model = "other".into()), Err(Drop::Model));
+        assert_eq!(with(&|x| x.robot = "r7".into()), Err(Drop::UnknownRobot));
+        assert_eq!(
+            with(&|x| x.body = Body::Embedding {
+                sample: "s".into(),
+                frame: 1,
+                embedding: Some(vec![0.0; 3])
+            }),
+            Err(Drop::Dimension)
+        );
+        assert_eq!(
+            with(&|x| x.body = Body::Prediction {
+                sample: "s".into(),
+                frame: 1,
+                probabilities: vec![f32::NAN, 0.5]
+            }),
+            Err(Drop::Dimension)
+        );
+        assert_eq!(decode(b"\xff\x00garbage", &e), Err(Drop::Undecodable));
+        assert_eq!(
+            decode(&vec![0u8; MAX_PAYLOAD + 1], &e),
+            Err(Drop::Oversized)
+        );
+        let bytes = encode(&m);
+        assert_eq!(
+            decode(&bytes[..bytes.len() / 2], &e),
+            Err(Drop::Undecodable)
+        );
+    }
+
+    #[test]
+    fn an_embedding_message_is_compact() {
+        let (_, mut m) = expect();
+        m.body = Body::Embedding {
+            sample: "q00000".into(),
+            frame: 120,
+            embedding: Some(vec![0.25; 128]),
+        };
+        // 128 f32 values and a few fields.
+        assert!(encode(&m).len() < 128 * 5 + 64, "{}", encode(&m).len());
+    }
+}

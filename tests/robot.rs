@@ -1,0 +1,343 @@
+//! The robot runtime with real zenoh sessions on loopback: three `hoi robot`
+//! processes replaying a generated factory file answer as offline `hoi infer`
+//! does; a killed robot leaves the others answering; malformed messages are
+//! counted and ignored. Every process runs under a deadline.
+
+#[path = "../src/testutil.rs"]
+mod common;
+mod support;
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use support::{hoi, run_ok, stdout};
+
+const TINY: &str = r#"
+model = "gcn-gru"
+seed = 2
+[data]
+test_fraction = 0.0
+val_fraction = 0.0
+anchor = "person"
+min_nodes = 1
+# A short training set may miss a rarely seen class that the replay has.
+unknown_object = "box"
+[sequence]
+history = 2
+stride = 3
+every = 6
+[gcn]
+embedding_dim = 8
+widths = [16, 16]
+[temporal]
+hidden = 16
+[train]
+epochs = 2
+batch_size = 32
+learning_rate = 0.005
+"#;
+
+/// A trained tiny model and a short replay file of 2 sequences, 3 robots.
+fn setup(dir: &Path) -> (PathBuf, PathBuf) {
+    let data = dir.join("train.csv");
+    run_ok(
+        hoi()
+            .args(["synth", "factory", "--sequences", "40", "--robots", "3"])
+            .args(["--frame-step", "3", "--out"])
+            .arg(&data),
+    );
+    let config = dir.join("tiny.toml");
+    std::fs::write(&config, TINY).unwrap();
+    let run = dir.join("run");
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(&run),
+    );
+    let replay = dir.join("replay.csv");
+    run_ok(
+        hoi()
+            .args(["synth", "factory", "--sequences", "2", "--robots", "3"])
+            .args(["--frame-step", "3", "--seed", "4", "--out"])
+            .arg(&replay),
+    );
+    (run, replay)
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Robot `id` listening on `port`, connected to the `others`' ports.
+fn robot(run: &Path, input: &Path, id: &str, port: u16, others: &[u16], extra: &[&str]) -> Child {
+    let mut c = hoi();
+    c.args(["robot", "--run"])
+        .arg(run)
+        .args(["--robot", id, "--input"])
+        .arg(input)
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--startup-ms", "10000"])
+        .args(extra);
+    for p in others {
+        c.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
+    }
+    c.stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits for `child` with a deadline; kills it and fails past the deadline.
+fn finish(mut child: Child, limit: Duration) -> Output {
+    let start = Instant::now();
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "a robot ran past {limit:?}; stderr: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn lines(out: &Output) -> Vec<serde_json::Value> {
+    stdout(out)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn status(out: &Output) -> serde_json::Value {
+    let err = String::from_utf8_lossy(&out.stderr);
+    let last = err
+        .lines()
+        .rev()
+        .find(|l| l.contains("\"status\""))
+        .unwrap_or_else(|| panic!("{err}"));
+    serde_json::from_str(last).unwrap()
+}
+
+/// The tests start several processes each: one at a time keeps them from
+/// starving each other on a 2-core machine.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+type Key = (String, u64, String);
+
+fn key(v: &serde_json::Value) -> Key {
+    (
+        v["sample"].as_str().unwrap().to_string(),
+        v["frame"].as_u64().unwrap(),
+        v["robot"].as_str().unwrap().to_string(),
+    )
+}
+
+fn three_robots(run: &Path, replay: &Path, extra: &[&str]) -> (Vec<u16>, Vec<Child>) {
+    let ports: Vec<u16> = (0..3).map(|_| free_port()).collect();
+    let children = (0..3)
+        .map(|i| {
+            let others: Vec<u16> = ports[..i].to_vec();
+            robot(run, replay, &format!("r{i}"), ports[i], &others, extra)
+        })
+        .collect();
+    (ports, children)
+}
+
+#[test]
+fn three_robots_answer_as_offline_infer_and_agree() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = common::tempdir();
+    let (run, replay) = setup(dir.path());
+    let offline: HashMap<Key, serde_json::Value> = stdout(&run_ok(
+        hoi()
+            .args(["infer", "--format", "jsonl", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&replay),
+    ))
+    .lines()
+    .map(|l| {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        (key(&v), v)
+    })
+    .collect();
+    // A generous timeout: waits end as soon as the messages are there, and a
+    // loaded machine must not turn a late message into a missing robot.
+    let (_, children) = three_robots(&run, &replay, &["--timeout-ms", "10000"]);
+    let outs: Vec<Output> = children
+        .into_iter()
+        .map(|c| finish(c, Duration::from_secs(60)))
+        .collect();
+    let mut answered = 0;
+    let mut consensus: HashMap<(String, u64), Vec<serde_json::Value>> = HashMap::new();
+    for out in &outs {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert_eq!(status(out)["status"]["dropped_total"], 0);
+        for v in lines(out) {
+            let k = key(&v);
+            let o = offline
+                .get(&k)
+                .unwrap_or_else(|| panic!("offline has no {k:?}"));
+            assert_eq!(v["label"], o["label"], "{k:?}");
+            assert_eq!(v["seen_by"], o["seen_by"], "{k:?}");
+            for (label, p) in o["probabilities"].as_object().unwrap() {
+                let q = v["probabilities"][label].as_f64().unwrap();
+                assert!((q - p.as_f64().unwrap()).abs() < 1e-4, "{k:?} {label}");
+            }
+            consensus
+                .entry((k.0, k.1))
+                .or_default()
+                .push(v["consensus"].clone());
+            answered += 1;
+        }
+    }
+    // Every offline answer was given by its robot.
+    assert_eq!(answered, offline.len());
+    assert!(answered > 50, "{answered} answers");
+    // Where all three answered a frame, they agree, and all three took part.
+    let mut full = 0;
+    for c in consensus.values().filter(|c| c.len() == 3) {
+        assert!(c.iter().all(|x| x == &c[0]), "{c:?}");
+        assert_eq!(c[0]["robots"], serde_json::json!(["r0", "r1", "r2"]));
+        full += 1;
+    }
+    assert!(full > 10, "{full} frames with three answers");
+}
+
+#[test]
+fn a_killed_robot_leaves_the_others_answering() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = common::tempdir();
+    let (run, replay) = setup(dir.path());
+    // 30 frames a second: the replay takes several seconds.
+    let (_, mut children) = three_robots(&run, &replay, &["--fps", "30", "--timeout-ms", "400"]);
+    // Kill r2 once it has answered 10 frames.
+    let mut dead = children.remove(2);
+    let mut r2_out = std::io::BufReader::new(dead.stdout.take().unwrap());
+    let mut seen = 0;
+    let mut line = String::new();
+    while seen < 10 {
+        line.clear();
+        if std::io::BufRead::read_line(&mut r2_out, &mut line).unwrap() == 0 {
+            break;
+        }
+        seen += 1;
+    }
+    assert_eq!(seen, 10, "r2 answered before the kill");
+    dead.kill().unwrap();
+    let _ = dead.wait();
+    let killed_us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_micros() as u64;
+    let outs: Vec<Output> = children
+        .into_iter()
+        .map(|c| finish(c, Duration::from_secs(90)))
+        .collect();
+    for out in &outs {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let ls = lines(out);
+        let after: Vec<&serde_json::Value> = ls
+            .iter()
+            .filter(|v| v["answered_us"].as_u64().unwrap() > killed_us)
+            .collect();
+        assert!(after.len() >= 20, "{} answers after the kill", after.len());
+        // Within a second of the kill, r2 is missing from the consensus.
+        let late = after
+            .iter()
+            .filter(|v| v["answered_us"].as_u64().unwrap() > killed_us + 1_000_000);
+        for v in late {
+            let robots = v["consensus"]["robots"].as_array().unwrap();
+            assert!(!robots.iter().any(|r| r == "r2"), "{v}");
+            assert!(
+                !v["seen_by"].as_array().unwrap().iter().any(|r| r == "r2"),
+                "{v}"
+            );
+        }
+        // And they kept their pace: no gap of more than 2 s between answers.
+        let mut times: Vec<u64> = after
+            .iter()
+            .map(|v| v["answered_us"].as_u64().unwrap())
+            .collect();
+        times.sort_unstable();
+        let gap = times.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0);
+        assert!(gap < 2_000_000, "a gap of {gap} µs after the kill");
+    }
+}
+
+#[test]
+fn malformed_messages_are_counted_and_ignored() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = common::tempdir();
+    let (run, replay) = setup(dir.path());
+    // 30 frames a second: the replay outlasts the injection (which first waits
+    // until it is connected to all three).
+    let (ports, children) = three_robots(&run, &replay, &["--fps", "30"]);
+    let inject = Command::new(env!("CARGO_BIN_EXE_hoi"))
+        .args(["__robot-inject", "--robot", "r1", "--rounds", "5", "--run"])
+        .arg(&run)
+        .args(
+            ports
+                .iter()
+                .flat_map(|p| ["--connect".to_string(), format!("tcp/127.0.0.1:{p}")]),
+        )
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let injected = finish(inject, Duration::from_secs(20));
+    assert!(
+        injected.status.success(),
+        "{}",
+        String::from_utf8_lossy(&injected.stderr)
+    );
+    let outs: Vec<Output> = children
+        .into_iter()
+        .map(|c| finish(c, Duration::from_secs(90)))
+        .collect();
+    for out in &outs {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let s = status(out);
+        let d = &s["status"]["dropped"];
+        // Rounds of 6 kinds, each counted under its reason (a robot still
+        // starting may miss the first rounds, never part of one).
+        let undecodable = d["undecodable"].as_u64().unwrap();
+        assert!((1..=5).contains(&undecodable), "{s}");
+        for reason in [
+            "oversized",
+            "version",
+            "model",
+            "dimension",
+            "unknown_robot",
+        ] {
+            assert_eq!(d[reason], undecodable, "{reason}: {s}");
+        }
+        assert!(!lines(out).is_empty());
+    }
+}
