@@ -428,8 +428,16 @@ fn robots(opts: &BenchOptions) -> Result<()> {
             .collect::<std::io::Result<_>>()?;
         let mut frames: std::collections::HashMap<(String, u64), (u64, u64, usize)> =
             std::collections::HashMap::new();
-        for c in children {
-            let out = c.wait_with_output()?;
+        // Drain every robot at once: a full pipe would stall a robot the others wait for.
+        let outputs: Vec<std::io::Result<std::process::Output>> = children
+            .into_iter()
+            .map(|c| std::thread::spawn(move || c.wait_with_output()))
+            .collect::<Vec<_>>()
+            .into_iter()
+            .map(|h| h.join().expect("a waiting thread"))
+            .collect();
+        for out in outputs {
+            let out = out?;
             if !out.status.success() {
                 anyhow::bail!("a robot process failed in the {n}-robot bench");
             }

@@ -50,7 +50,10 @@ fn factory(dir: &Path, name: &str, extra: &[&str]) -> PathBuf {
 
 fn setup(dir: &Path) -> (PathBuf, PathBuf) {
     let config = dir.join("tiny.toml");
-    std::fs::write(&config, TINY).unwrap();
+    // 16 sequences seen by 3 robots may miss a rarely seen class (the machine
+    // stands where only a fourth robot looks) that a fresh set has.
+    let mapped = TINY.replace("min_nodes = 1", "min_nodes = 1\nunknown_object = \"box\"");
+    std::fs::write(&config, mapped).unwrap();
     (factory(dir, "factory.csv", &[]), config)
 }
 

@@ -325,15 +325,17 @@ fn detect(
     ])
 }
 
-/// Where robot k of a fixed layout stands and looks: the middle of the south,
-/// west, north and east walls, then the floor's centre; jittered by the layout's
-/// RNG. Robots beyond five stand at random places facing the centre.
+/// Where robot k of a fixed layout stands and looks (x, y, heading in degrees):
+/// the middle of the south wall looking at the two western stations, the
+/// middle of the north wall looking at the two eastern ones, then the west and
+/// east walls looking along the floor, then its centre; jittered by the
+/// layout's RNG. Robots beyond five stand at random places facing the centre.
 const LAYOUT: [(f32, f32, f32); 5] = [
-    (8.0, 0.8, 90.0),
+    (8.0, 0.8, 150.0),
+    (8.0, 10.2, -30.0),
     (0.8, 5.5, 0.0),
-    (8.0, 10.2, -90.0),
     (15.2, 5.5, 180.0),
-    (8.0, 5.5, 30.0),
+    (8.0, 5.5, 150.0),
 ];
 
 fn fixed_robots(rng: &mut ChaCha8Rng, n: usize) -> Vec<Robot> {

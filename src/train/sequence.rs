@@ -78,6 +78,11 @@ impl SequenceLearner {
         if config.augment.remove_probability > 0.0 {
             bail!("augment.remove_probability applies to the ecc model; set it to 0 for gcn-gru");
         }
+        if let Some(name) = &config.data.unknown_object
+            && objects.get(name).is_none()
+        {
+            bail!("data.unknown_object = {name:?} is not an object class of the training data");
+        }
         let robots = robot_vocabulary(&data.graphs, config.sequence.robots);
         let views = view_slots(&robots, &config.sequence.views)?;
         let encoder = StarEncoder::new(&config, &objects, data.feat_dim);
