@@ -486,6 +486,48 @@ impl<R: Read> CanonicalReader<R> {
     }
 }
 
+/// Graphs from a stream of rows, each as soon as it is complete: when a row of
+/// another (sample, frame, robot) arrives, or the input ends.
+pub struct GraphStream<R: Read> {
+    pub reader: CanonicalReader<R>,
+    pending: Option<Graph>,
+}
+
+impl<R: Read> GraphStream<R> {
+    pub fn new(reader: CanonicalReader<R>) -> Self {
+        Self {
+            reader,
+            pending: None,
+        }
+    }
+
+    /// The next complete graph, or `None` at the end of the input.
+    pub fn next_graph(&mut self) -> Result<Option<Graph>, DataError> {
+        loop {
+            let Some(r) = self.reader.next_row()? else {
+                return Ok(self.pending.take());
+            };
+            match &mut self.pending {
+                Some(g) if g.sample == r.sample && g.frame == r.frame && g.robot == r.robot => {
+                    g.nodes.push(r.node);
+                }
+                _ => {
+                    let next = Graph {
+                        sample: r.sample,
+                        frame: r.frame,
+                        robot: r.robot,
+                        label: r.label,
+                        nodes: vec![r.node],
+                    };
+                    if let Some(done) = self.pending.replace(next) {
+                        return Ok(Some(done));
+                    }
+                }
+            }
+        }
+    }
+}
+
 fn csv_error(file: &Path, e: csv::Error) -> DataError {
     let line = e.position().map_or(0, |p| p.line());
     match e.kind() {

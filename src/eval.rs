@@ -36,15 +36,20 @@ pub fn predict_batched(
     for chunk in graphs.chunks(batch_size.max(1)) {
         let refs: Vec<&EncodedGraph> = chunk.iter().collect();
         let batch = Batch::new(&refs, edge_distance, device);
-        let probs = softmax(net.forward(&batch), 1);
-        let c = probs.dims()[1];
-        let flat = probs
-            .into_data()
-            .try_to_vec::<f32>()
-            .expect("f32 probabilities");
-        out.extend(flat.chunks(c).map(<[f32]>::to_vec));
+        out.extend(probability_rows(net.forward(&batch)));
     }
     out
+}
+
+/// Softmax of logits [B, C], one row of probabilities per example.
+pub fn probability_rows(logits: burn::tensor::Tensor<2>) -> Vec<Vec<f32>> {
+    let probs = softmax(logits, 1);
+    let c = probs.dims()[1];
+    let flat = probs
+        .into_data()
+        .try_to_vec::<f32>()
+        .expect("f32 probabilities");
+    flat.chunks(c).map(<[f32]>::to_vec).collect()
 }
 
 pub fn argmax(p: &[f32]) -> usize {

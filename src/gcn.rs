@@ -16,13 +16,14 @@
 use burn::module::{Module, Param};
 use burn::nn::gru::{Gru, GruConfig};
 use burn::nn::{Dropout, DropoutConfig, Linear};
-use burn::tensor::activation::{relu, softmax};
-use burn::tensor::{Device, Tensor, TensorData};
-use rand::{Rng, SeedableRng};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Fusion, GcnConfig, GcnReadout, TemporalConfig};
+use crate::model::{linear, linear_bounded, normal, param};
 use crate::sequence::{SequenceSet, StarBatch, StepLayout, Steps, Window, WindowBatch};
 
 /// Everything needed to rebuild the network's shape (saved with every checkpoint).
@@ -251,53 +252,12 @@ impl GcnGru {
         let mut out = Vec::with_capacity(windows.len());
         for chunk in windows.chunks(crate::eval::EVAL_BATCH) {
             let batch = WindowBatch::new(set, chunk, arch.layout(), arch.extra_inputs(), device);
-            let probs = softmax(self.forward(&batch, arch.layout()), 1);
-            let c = probs.dims()[1];
-            let flat = probs
-                .into_data()
-                .try_to_vec::<f32>()
-                .expect("f32 probabilities");
-            out.extend(flat.chunks(c).map(<[f32]>::to_vec));
+            out.extend(crate::eval::probability_rows(
+                self.forward(&batch, arch.layout()),
+            ));
         }
         out
     }
-}
-
-fn param<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) -> Param<Tensor<D>> {
-    Param::from_tensor(Tensor::from_data(TensorData::new(values, shape), device))
-}
-
-/// PyTorch's `nn.Linear` default: weight and bias uniform in ±1/√fan_in.
-fn linear(rng: &mut ChaCha8Rng, din: usize, dout: usize, device: &Device) -> Linear {
-    linear_bounded(rng, din, dout, 1.0 / (din as f32).sqrt(), device)
-}
-
-fn linear_bounded(
-    rng: &mut ChaCha8Rng,
-    din: usize,
-    dout: usize,
-    bound: f32,
-    device: &Device,
-) -> Linear {
-    let mut uniform =
-        |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-bound..bound)).collect() };
-    let weight = uniform(din * dout);
-    let bias = uniform(dout);
-    Linear {
-        weight: param(weight, [din, dout], device),
-        bias: Some(param(bias, [dout], device)),
-    }
-}
-
-/// Standard normal by Box–Muller (PyTorch's `nn.Embedding` default).
-fn normal(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
-    (0..n)
-        .map(|_| {
-            let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-            let u2: f64 = rng.random();
-            ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
-        })
-        .collect()
 }
 
 #[cfg(test)]

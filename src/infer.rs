@@ -12,7 +12,7 @@ use burn::tensor::Device;
 
 use crate::checkpoint::{self, Checkpoint};
 use crate::config::{Backend, ModelKind};
-use crate::data::{self, CanonicalReader, Graph, LabelPolicy};
+use crate::data::{self, CanonicalReader, Graph, GraphStream, LabelPolicy};
 use crate::eval;
 use crate::graph::{EncodedGraph, Encoder};
 use crate::hostinfer::{HostEcc, Workspace};
@@ -178,8 +178,7 @@ pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result
         let stdin = std::io::stdin().lock();
         let file = PathBuf::from("<stdin>");
         let camera = predictor.checkpoint.card.config.camera()?;
-        let mut reader =
-            CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref())?;
+        let reader = CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref())?;
         let writer = LineWriter::new(
             opts.format,
             &labels,
@@ -188,35 +187,13 @@ pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result
             threshold,
         );
         writer.header(out)?;
-        let mut current: Option<Graph> = None;
-        loop {
-            let row = reader.next_row()?;
-            let same = match (&current, &row) {
-                (Some(g), Some(r)) => {
-                    g.sample == r.sample && g.frame == r.frame && g.robot == r.robot
-                }
-                _ => false,
-            };
-            if !same && let Some(g) = current.take() {
-                predictor.learn_classes(std::slice::from_ref(&g))?;
-                let encoded = predictor.encoder().encode_unlabelled(&g, &file)?;
-                let p = predictor.predict(std::slice::from_ref(&encoded));
-                writer.line(out, &g, &p[0])?;
-                out.flush()?;
-            }
-            let Some(r) = row else { break };
-            match &mut current {
-                Some(g) => g.nodes.push(r.node),
-                None => {
-                    current = Some(Graph {
-                        sample: r.sample,
-                        frame: r.frame,
-                        robot: r.robot,
-                        label: r.label,
-                        nodes: vec![r.node],
-                    })
-                }
-            }
+        let mut graphs = GraphStream::new(reader);
+        while let Some(g) = graphs.next_graph()? {
+            predictor.learn_classes(std::slice::from_ref(&g))?;
+            let encoded = predictor.encoder().encode_unlabelled(&g, &file)?;
+            let p = predictor.predict(std::slice::from_ref(&encoded));
+            writer.line(out, &g, &p[0])?;
+            out.flush()?;
         }
     } else {
         let camera = predictor.checkpoint.card.config.camera()?;
@@ -272,34 +249,11 @@ fn run_sequences(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> 
     if opts.input.as_os_str() == "-" {
         let file = PathBuf::from("<stdin>");
         let stdin = std::io::stdin().lock();
-        let mut reader =
-            CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref())?;
-        let mut current: Option<Graph> = None;
-        loop {
-            let row = reader.next_row()?;
-            let same = match (&current, &row) {
-                (Some(g), Some(r)) => {
-                    g.sample == r.sample && g.frame == r.frame && g.robot == r.robot
-                }
-                _ => false,
-            };
-            if !same && let Some(g) = current.take() {
-                let predictions = tracker.push(g, &file)?;
-                emit(out, predictions)?;
-            }
-            let Some(r) = row else { break };
-            match &mut current {
-                Some(g) => g.nodes.push(r.node),
-                None => {
-                    current = Some(Graph {
-                        sample: r.sample,
-                        frame: r.frame,
-                        robot: r.robot,
-                        label: r.label,
-                        nodes: vec![r.node],
-                    })
-                }
-            }
+        let reader = CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref())?;
+        let mut graphs = GraphStream::new(reader);
+        while let Some(g) = graphs.next_graph()? {
+            let predictions = tracker.push(g, &file)?;
+            emit(out, predictions)?;
         }
         let predictions = tracker.finish(&file)?;
         emit(out, predictions)?;

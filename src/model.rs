@@ -329,25 +329,39 @@ impl EccNet {
     }
 }
 
-fn param<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) -> Param<Tensor<D>> {
+pub(crate) fn param<const D: usize>(
+    values: Vec<f32>,
+    shape: [usize; D],
+    device: &Device,
+) -> Param<Tensor<D>> {
     Param::from_tensor(Tensor::from_data(TensorData::new(values, shape), device))
 }
 
 /// PyTorch's `nn.Linear` default: weight and bias uniform in ±1/√fan_in.
-fn linear(rng: &mut ChaCha8Rng, din: usize, dout: usize, device: &Device) -> Linear {
-    let bound = 1.0 / (din as f32).sqrt();
+pub(crate) fn linear(rng: &mut ChaCha8Rng, din: usize, dout: usize, device: &Device) -> Linear {
+    linear_bounded(rng, din, dout, 1.0 / (din as f32).sqrt(), device)
+}
+
+/// A Linear [din → dout] with weight, then bias, uniform in ±`bound`.
+pub(crate) fn linear_bounded(
+    rng: &mut ChaCha8Rng,
+    din: usize,
+    dout: usize,
+    bound: f32,
+    device: &Device,
+) -> Linear {
     Linear {
         weight: param(uniform(rng, din * dout, bound), [din, dout], device),
         bias: Some(param(uniform(rng, dout, bound), [dout], device)),
     }
 }
 
-fn uniform(rng: &mut ChaCha8Rng, n: usize, bound: f32) -> Vec<f32> {
+pub(crate) fn uniform(rng: &mut ChaCha8Rng, n: usize, bound: f32) -> Vec<f32> {
     (0..n).map(|_| rng.random_range(-bound..bound)).collect()
 }
 
 /// Standard normal by Box–Muller (PyTorch's `nn.Embedding` default).
-fn normal(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+pub(crate) fn normal(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
     (0..n)
         .map(|_| {
             let u1: f64 = rng.random_range(f64::EPSILON..1.0);
