@@ -318,6 +318,64 @@ fn a_killed_robot_leaves_the_others_answering() {
 }
 
 #[test]
+fn a_restarted_robot_rejoins_without_restarting_the_others() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = common::tempdir();
+    let (run, replay) = setup(dir.path());
+    let (ports, mut children) =
+        three_robots(&run, &replay, &["--fps", "20", "--timeout-ms", "400"]);
+    let mut dead = children.remove(2);
+    let mut r2_out = std::io::BufReader::new(dead.stdout.take().unwrap());
+    let mut line = String::new();
+    for _ in 0..5 {
+        line.clear();
+        std::io::BufRead::read_line(&mut r2_out, &mut line).unwrap();
+    }
+    dead.kill().unwrap();
+    let _ = dead.wait();
+    std::thread::sleep(Duration::from_millis(800));
+    // Back, replaying from the start as fast as it can: it catches up with the
+    // others, then keeps their pace.
+    let back_us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_micros() as u64;
+    let again = robot(
+        &run,
+        &replay,
+        "r2",
+        free_port(),
+        &ports[..2],
+        &["--timeout-ms", "400"],
+    );
+    let outs: Vec<Output> = children
+        .into_iter()
+        .chain(std::iter::once(again))
+        .map(|c| finish(c, Duration::from_secs(90)))
+        .collect();
+    for out in &outs {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    // After the restart, r0 fuses r2's views and agrees with it again.
+    let rejoined = lines(&outs[0])
+        .into_iter()
+        .filter(|v| v["answered_us"].as_u64().unwrap() > back_us)
+        .filter(|v| {
+            v["consensus"]["robots"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|r| r == "r2")
+        })
+        .count();
+    assert!(rejoined > 5, "{rejoined} answers of r0 with r2 back");
+}
+
+#[test]
 fn malformed_messages_are_counted_and_ignored() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = common::tempdir();
@@ -354,18 +412,18 @@ fn malformed_messages_are_counted_and_ignored() {
         );
         let s = status(out);
         let d = &s["status"]["dropped"];
-        // Rounds of 6 kinds, each counted under its reason (a robot still
-        // starting may miss the first rounds, never part of one).
-        let undecodable = d["undecodable"].as_u64().unwrap();
-        assert!((1..=5).contains(&undecodable), "{s}");
+        // 5 rounds of 6 kinds, each counted under its reason (a robot whose
+        // link to the injector comes up late misses the first messages).
         for reason in [
+            "undecodable",
             "oversized",
             "version",
             "model",
             "dimension",
             "unknown_robot",
         ] {
-            assert_eq!(d[reason], undecodable, "{reason}: {s}");
+            let n = d[reason].as_u64().unwrap();
+            assert!((1..=5).contains(&n), "{reason}: {s}");
         }
         assert!(!lines(out).is_empty());
     }

@@ -69,6 +69,10 @@ pub struct RobotOptions {
     /// Before the first frame, wait up to this long to hear every other robot.
     #[arg(long, default_value_t = 5000)]
     pub startup_ms: u64,
+    /// A robot more than this many frames behind is not waited for (one that
+    /// restarted and replays older frames); it counts again once it catches up.
+    #[arg(long, default_value_t = 90)]
+    pub max_lag_frames: u64,
     /// Replay at this many frames per second (0 = as fast as rows come).
     #[arg(long, default_value_t = 0.0)]
     pub fps: f64,
@@ -128,6 +132,8 @@ struct Runtime<'m> {
     /// Whether the model predicts from this robot's view (`sequence.views`); a
     /// robot that does not still shares its embeddings.
     answers: bool,
+    /// Frames a robot may be behind and still be waited for.
+    max_lag: u64,
 }
 
 impl<'m> Runtime<'m> {
@@ -318,7 +324,13 @@ impl<'m> Runtime<'m> {
         )?;
         // Everything the others will say about frames up to this one.
         let s2 = sample.clone();
-        self.wait_for(&|rt, r| rt.reached(r, &s2) >= frame)?;
+        let lag = self.max_lag;
+        self.wait_for(&|rt, r| {
+            let at = rt.reached(r, &s2);
+            // A robot far behind (restarted, replaying old frames) is not
+            // waited for: it has nothing for this frame yet.
+            at >= frame || at.saturating_add(lag) < frame
+        })?;
         let (steps, stride) = (self.model.arch.steps as u64, self.model.arch.stride);
         let span = (steps - 1) * stride;
         let track = self.tracks.get_mut(&sample).expect("tracked");
@@ -373,7 +385,8 @@ impl<'m> Runtime<'m> {
                 .get(&s3)
                 .and_then(|t| t.predictions.get(&frame))
                 .is_some_and(|p| p.iter().any(|(q, _)| q == r));
-            predicted || rt.reached(r, &s3) > frame
+            let at = rt.reached(r, &s3);
+            predicted || at > frame || at.saturating_add(lag) < frame
         })?;
         let mut heard = vec![(self.me.clone(), probabilities.clone())];
         if let Some(p) = self.tracks[&sample].predictions.get(&frame) {
@@ -482,6 +495,7 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
         received: 0,
         last_hello: Instant::now(),
         answers: model.views().contains(&slot),
+        max_lag: opts.max_lag_frames,
     };
     // Hear every other robot (or give up after --startup-ms) before the first frame.
     let start = Instant::now();
