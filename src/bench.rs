@@ -367,8 +367,8 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
 
 /// For 2..=5 robots: a small model trained on generated data, then one
 /// `hoi robot` process per robot replaying 2 sequences on loopback at 30 fps;
-/// per frame, the time from the first robot's publication of its view to the
-/// last robot's consensus answer.
+/// per frame that two or more robots answer, the time from the first robot's
+/// publication of its view to the last robot's consensus answer.
 fn robots(opts: &BenchOptions) -> Result<()> {
     use crate::synth::factory::{self, FactoryOptions};
     let dir = std::env::temp_dir().join(format!("hoi-bench-robots-{}", std::process::id()));
@@ -457,10 +457,12 @@ fn robots(opts: &BenchOptions) -> Result<()> {
                 e.2 += 1;
             }
         }
-        // Frames every robot answered: first publication to last consensus.
-        let mut lat: Vec<f64> = frames
-            .values()
-            .filter(|f| f.2 == n)
+        // Frames two or more robots answered (a robot answers once it has seen
+        // the sequence): first publication to last consensus.
+        let shared: Vec<&(u64, u64, usize)> = frames.values().filter(|f| f.2 >= 2).collect();
+        let answers = shared.iter().map(|f| f.2).sum::<usize>() as f64 / shared.len().max(1) as f64;
+        let mut lat: Vec<f64> = shared
+            .iter()
             .map(|f| f.1.saturating_sub(f.0) as f64 / 1000.0)
             .collect();
         lat.sort_by(f64::total_cmp);
@@ -475,7 +477,8 @@ fn robots(opts: &BenchOptions) -> Result<()> {
                 "impl": "hoi",
                 "case": "robots-loopback",
                 "robots": n,
-                "frames_all_answered": lat.len(),
+                "frames_shared": lat.len(),
+                "answers_per_frame": round(answers, 2),
                 "publish_to_consensus_ms_p50": round(pct(0.5), 2),
                 "publish_to_consensus_ms_p99": round(pct(0.99), 2),
             })
