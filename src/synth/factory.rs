@@ -536,6 +536,40 @@ mod tests {
     }
 
     #[test]
+    fn moving_robots_see_a_standing_object_move() {
+        // A palette seen by the same robot: still in the world, so its
+        // position in the robot's frame changes only when the robot drives.
+        let spread = |moving| {
+            let gs = factory(&FactoryOptions {
+                sequences: 8,
+                robots: 3,
+                moving,
+                ..FactoryOptions::default()
+            });
+            let mut by_robot: std::collections::HashMap<(String, String), Vec<[f32; 3]>> =
+                std::collections::HashMap::new();
+            for g in &gs {
+                for n in g.nodes.iter().filter(|n| n.object == "palette") {
+                    by_robot
+                        .entry((g.sample.clone(), g.robot.clone()))
+                        .or_default()
+                        .push(n.pos);
+                }
+            }
+            by_robot
+                .values()
+                .filter(|p| p.len() > 10)
+                .map(|p| {
+                    let (a, b) = (p[0], p[p.len() - 1]);
+                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+                })
+                .fold(0f32, f32::max)
+        };
+        let (still, moving) = (spread(false), spread(true));
+        assert!(moving > 1.0 && still < moving / 2.0, "{still} vs {moving}");
+    }
+
+    #[test]
     fn held_out_starts_differ_from_seen_ones() {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let cell = |p: Vector2<f32>| (p.x / 4.0) as usize + (p.y / (11.0 / 3.0)) as usize;
