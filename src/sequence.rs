@@ -346,30 +346,48 @@ pub fn view_slots(robots: &Vocabulary, views: &[String]) -> anyhow::Result<Vec<u
         .collect()
 }
 
-/// Checks that no sample's frame index goes backwards in file order (graphs come
-/// in order of first appearance), as a stream reader needs.
-pub fn check_frame_order(graphs: &[Graph], file: &Path) -> Result<(), DataError> {
-    let mut latest: HashMap<&str, (u64, u64)> = HashMap::new();
-    for g in graphs {
-        match latest.get(g.sample.as_str()) {
-            Some(&(frame, line)) if g.frame < frame => {
-                return Err(DataError {
-                    file: file.to_path_buf(),
-                    line: g.line(),
-                    column: 0,
-                    message: format!(
-                        "frame {} of sample {:?} comes after frame {frame} (line {line}): the frames of a sequence must not go backwards",
-                        g.frame, g.sample
-                    ),
-                });
-            }
-            Some(&(frame, _)) if g.frame == frame => {}
+/// The rule that a sample's frames never go back, checked as rows or graphs
+/// arrive (file order), by every reader that needs it: sequences, the tracker,
+/// the robot runtime.
+#[derive(Debug, Default)]
+pub struct FrameOrder {
+    /// Per sample: the latest frame and the line it started on.
+    latest: HashMap<String, (u64, u64)>,
+}
+
+impl FrameOrder {
+    pub fn check(
+        &mut self,
+        sample: &str,
+        frame: u64,
+        line: u64,
+        file: &Path,
+    ) -> Result<(), DataError> {
+        match self.latest.get(sample) {
+            Some(&(latest, first_line)) if frame < latest => Err(DataError {
+                file: file.to_path_buf(),
+                line,
+                column: 0,
+                message: format!(
+                    "frame {frame} of sample {sample:?} comes after frame {latest} (line {first_line}): the frames of a sequence must not go backwards"
+                ),
+            }),
+            Some(&(latest, _)) if frame == latest => Ok(()),
             _ => {
-                latest.insert(&g.sample, (g.frame, g.line()));
+                self.latest.insert(sample.to_string(), (frame, line));
+                Ok(())
             }
         }
     }
-    Ok(())
+}
+
+/// Checks that no sample's frame index goes backwards in file order (graphs come
+/// in order of first appearance), as a stream reader needs.
+pub fn check_frame_order(graphs: &[Graph], file: &Path) -> Result<(), DataError> {
+    let mut order = FrameOrder::default();
+    graphs
+        .iter()
+        .try_for_each(|g| order.check(&g.sample, g.frame, g.line(), file))
 }
 
 /// What building a set needs besides the graphs.

@@ -20,7 +20,7 @@ use crate::data::{DataError, Graph};
 use crate::gcn::{Architecture, GcnGru};
 use crate::graph::Vocabulary;
 use crate::sequence::{
-    Sequence, SequenceSet, SetOptions, StarBatch, StarEncoder, StarGraph, Steps, Window,
+    FrameOrder, Sequence, SequenceSet, SetOptions, StarBatch, StarEncoder, StarGraph, Steps, Window,
 };
 
 /// One step of a window as a robot holds it: each robot slot's shared
@@ -264,7 +264,7 @@ impl SequenceModel {
 #[derive(Default)]
 struct Track {
     /// The frame being collected, and its graphs so far.
-    pending: Option<(u64, u64, Vec<Graph>)>,
+    pending: Option<(u64, Vec<Graph>)>,
     /// Star graphs of recent frames per robot slot (only a window's span is kept).
     history: BTreeMap<u64, Vec<Option<StarGraph>>>,
     first: Option<u64>,
@@ -279,6 +279,7 @@ pub struct Tracker<'m> {
     tracks: HashMap<String, Track>,
     /// Sample order of first appearance, so that `finish` is deterministic.
     order: Vec<String>,
+    frame_order: FrameOrder,
 }
 
 impl<'m> Tracker<'m> {
@@ -287,6 +288,7 @@ impl<'m> Tracker<'m> {
             model,
             tracks: HashMap::new(),
             order: Vec::new(),
+            frame_order: FrameOrder::default(),
         }
     }
 
@@ -312,28 +314,17 @@ impl<'m> Tracker<'m> {
         }
         let track = self.tracks.entry(g.sample.clone()).or_default();
         let mut out = Vec::new();
+        self.frame_order.check(&g.sample, g.frame, g.line(), file)?;
         match &mut track.pending {
-            Some((frame, line, _)) if g.frame < *frame => {
-                return Err(DataError {
-                    file: file.to_path_buf(),
-                    line: g.line(),
-                    column: 0,
-                    message: format!(
-                        "frame {} of sample {:?} comes after frame {frame} (line {line}): the frames of a sequence must not go backwards",
-                        g.frame, g.sample
-                    ),
-                }
-                .into());
-            }
-            Some((frame, _, graphs)) if g.frame == *frame => {
+            Some((frame, graphs)) if g.frame == *frame => {
                 graphs.push(g);
                 return Ok(out);
             }
             _ => {}
         }
         let sample = g.sample.clone();
-        let next = (g.frame, g.line(), vec![g]);
-        if let Some((frame, _, graphs)) = track.pending.replace(next) {
+        let next = (g.frame, vec![g]);
+        if let Some((frame, graphs)) = track.pending.replace(next) {
             out.extend(self.complete(&sample, frame, graphs, file)?);
         }
         Ok(out)
@@ -344,7 +335,7 @@ impl<'m> Tracker<'m> {
         let mut out = Vec::new();
         for sample in self.order.clone() {
             let pending = self.tracks.get_mut(&sample).and_then(|t| t.pending.take());
-            if let Some((frame, _, graphs)) = pending {
+            if let Some((frame, graphs)) = pending {
                 out.extend(self.complete(&sample, frame, graphs, file)?);
             }
         }

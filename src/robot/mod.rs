@@ -524,7 +524,7 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
     // The tick being read: its (sample, frame) and this robot's rows of it.
     let mut tick: Option<(String, u64, Option<Graph>)> = None;
     let mut samples: Vec<String> = Vec::new();
-    let mut last_frame: HashMap<String, (u64, u64)> = HashMap::new();
+    let mut frame_order = crate::sequence::FrameOrder::default();
     let pace = (opts.fps > 0.0).then(|| Duration::from_secs_f64(1.0 / opts.fps));
     let mut next_frame_at = Instant::now();
     loop {
@@ -549,24 +549,7 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
         }
         let Some(r) = row else { break };
         // Frames never go back within a sample: the clock (and `Done`) rely on it.
-        match last_frame.get(&r.sample) {
-            Some(&(f, line)) if r.frame < f => {
-                return Err(crate::data::DataError {
-                    file: file.clone(),
-                    line: r.node.line,
-                    column: 0,
-                    message: format!(
-                        "frame {} of sample {:?} comes after frame {f} (line {line}): the frames of a sequence must not go backwards",
-                        r.frame, r.sample
-                    ),
-                }
-                .into());
-            }
-            Some(&(f, _)) if r.frame == f => {}
-            _ => {
-                last_frame.insert(r.sample.clone(), (r.frame, r.node.line));
-            }
-        }
+        frame_order.check(&r.sample, r.frame, r.node.line, &file)?;
         let t = tick.get_or_insert_with(|| (r.sample.clone(), r.frame, None));
         if r.robot == opts.robot {
             t.2.get_or_insert_with(|| Graph {
