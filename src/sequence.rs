@@ -287,14 +287,6 @@ impl Sequence {
         }
     }
 
-    /// Forgets the frames before `frame` (a stream keeps only a window's span).
-    pub fn forget_before(&mut self, frame: u64) {
-        let keep = self.frames.partition_point(|&f| f < frame);
-        for f in self.frames.drain(..keep) {
-            self.steps.remove(&f);
-        }
-    }
-
     /// The graph index of `robot` at `frame`.
     pub fn graph_at(&self, frame: u64, robot: usize) -> Option<u32> {
         self.steps.get(&frame).and_then(|r| r[robot])
