@@ -106,7 +106,12 @@ pub fn run(opts: &AblateOptions) -> Result<()> {
         ),
     };
     // The first robot id (sorted) is the point of view of every run.
-    let dataset = data::load(&data_file, LabelPolicy::Required, None)?;
+    let dataset = data::load(
+        &data_file,
+        LabelPolicy::Required,
+        None,
+        data::Limits::default(),
+    )?;
     let robots = crate::sequence::robot_vocabulary(&dataset.graphs, opts.robots);
     drop(dataset);
     if robots.len() < opts.robots {

@@ -123,7 +123,12 @@ pub fn run(opts: &AugmentOptions) -> Result<()> {
         None => Config::default(),
     };
     let camera = config.camera()?;
-    let dataset = data::load(&opts.input, LabelPolicy::Required, camera.as_ref())?;
+    let dataset = data::load(
+        &opts.input,
+        LabelPolicy::Required,
+        camera.as_ref(),
+        data::Limits::of(&config.data),
+    )?;
     let mut out = Vec::new();
     for g in &dataset.graphs {
         out.extend(combinations(g, &config)?);

@@ -14,7 +14,7 @@ use serde_json::json;
 
 use crate::config::{Backend, EccConfig};
 use crate::data::{self, LabelPolicy};
-use crate::graph::{self, Batch, EncodedGraph, Encoder, Vocabulary};
+use crate::graph::{self, EncodedGraph, Encoder, Vocabulary};
 use crate::model::{Architecture, EccNet};
 use crate::optim::Adam;
 use crate::train::cross_entropy;
@@ -64,7 +64,7 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
         BenchCase::Ecc => {}
     }
     let graphs = match &opts.data {
-        Some(p) => data::load(p, LabelPolicy::Required, None)?.graphs,
+        Some(p) => data::load(p, LabelPolicy::Required, None, data::Limits::default())?.graphs,
         None => synth::homecare(1000, 0),
     };
     let objects = Vocabulary::from_names(
@@ -107,12 +107,19 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
     for _ in 0..opts.epochs {
         let t = Instant::now();
         for chunk in train.chunks(opts.batch) {
+            // As `hoi train` does: one forward pass per graph size.
             let refs: Vec<&EncodedGraph> = chunk.iter().collect();
-            let batch = Batch::new(&refs, false, &ad);
-            let loss = cross_entropy(
-                net.forward(&batch),
-                batch.targets.clone().context("labelled")?,
+            let (logits, order) = net.forward_by_size(&refs, false, &ad);
+            let targets: Vec<i64> = order
+                .iter()
+                .map(|&i| refs[i].label.map(|l| l as i64).context("labelled"))
+                .collect::<Result<_>>()?;
+            let n = targets.len();
+            let targets = burn::tensor::Tensor::<1, burn::tensor::Int>::from_data(
+                burn::tensor::TensorData::new(targets, [n]),
+                &ad,
             );
+            let loss = cross_entropy(logits, targets);
             let grads = loss.backward();
             net = adam.step(net, &grads);
         }
@@ -247,7 +254,7 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
     use crate::synth::factory::{self, FactoryOptions};
 
     let graphs = match &opts.data {
-        Some(p) => data::load(p, LabelPolicy::Required, None)?.graphs,
+        Some(p) => data::load(p, LabelPolicy::Required, None, data::Limits::default())?.graphs,
         None => factory::factory(&FactoryOptions {
             sequences: opts.sequences,
             ..FactoryOptions::default()
@@ -370,6 +377,9 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
 /// per frame that two or more robots answer, the time from the first robot's
 /// publication of its view to the last robot's consensus answer.
 fn robots(opts: &BenchOptions) -> Result<()> {
+    if !cfg!(feature = "robot") {
+        anyhow::bail!("--case robots needs the `robot` feature (on by default)");
+    }
     use crate::synth::factory::{self, FactoryOptions};
     let dir = std::env::temp_dir().join(format!("hoi-bench-robots-{}", std::process::id()));
     let exe = std::env::current_exe()?;

@@ -157,7 +157,12 @@ pub fn save<M: Module>(
 pub fn load(file: &Path) -> Result<Checkpoint> {
     let bytes = std::fs::read(file)
         .with_context(|| format!("cannot read checkpoint {}", file.display()))?;
-    let (tensors, meta) = weights::from_safetensors(&bytes, file)?;
+    from_bytes(&bytes, file)
+}
+
+/// [`load`] on bytes already read; `file` names them in errors.
+pub fn from_bytes(bytes: &[u8], file: &Path) -> Result<Checkpoint> {
+    let (tensors, meta) = weights::from_safetensors(bytes, file)?;
     let Some(card) = meta.get(CARD_KEY) else {
         bail!(
             "{}: a safetensors file, but not a hoi checkpoint (no `{CARD_KEY}` card)",
@@ -223,14 +228,30 @@ pub fn set_temperature(file: &Path, temperature: f64) -> Result<()> {
 impl Checkpoint {
     /// The ECC network with this checkpoint's weights, on `device`.
     pub fn network(&self, device: &Device) -> Result<EccNet> {
-        let net = EccNet::init(self.card.architecture.ecc()?, 0, device);
-        weights::assign(net, &self.model)
+        let arch = self.card.architecture.ecc()?;
+        self.holds(arch.parameter_count())?;
+        weights::assign(EccNet::init(arch, 0, device), &self.model)
     }
 
     /// The GCN-GRU network with this checkpoint's weights, on `device`.
     pub fn gcn_gru(&self, device: &Device) -> Result<GcnGru> {
-        let net = GcnGru::init(self.card.architecture.gcn_gru()?, 0, device);
-        weights::assign(net, &self.model)
+        let arch = self.card.architecture.gcn_gru()?;
+        self.holds(arch.parameter_count())?;
+        weights::assign(GcnGru::init(arch, 0, device), &self.model)
+    }
+
+    /// The card's architecture must need exactly the parameters the file holds
+    /// (checked before a network of that architecture is allocated: the
+    /// checksum covers the tensors, not the card).
+    fn holds(&self, needed: Result<u128>) -> Result<()> {
+        let needed = needed.context("the checkpoint card's architecture is invalid")?;
+        let held: u128 = self.model.iter().map(|t| t.values.len() as u128).sum();
+        if needed != held {
+            bail!(
+                "the checkpoint card's architecture needs {needed} parameters, the file holds {held}: the card was altered or belongs to other weights"
+            );
+        }
+        Ok(())
     }
 }
 

@@ -85,12 +85,14 @@ enum Command {
     Ablate(crate::ablate::AblateOptions),
     /// Run one robot of a fleet: share GCN embeddings over Zenoh, fuse, predict,
     /// agree; one JSON line per frame.
+    #[cfg(feature = "robot")]
     Robot {
         #[command(flatten)]
         opts: crate::robot::RobotOptions,
         #[arg(long, value_enum, default_value = "flex")]
         device: Backend,
     },
+    #[cfg(feature = "robot")]
     #[command(name = "__robot-inject", hide = true)]
     RobotInject(crate::robot::InjectOptions),
     /// Measure training and inference speed; prints one JSON line per case.
@@ -164,7 +166,8 @@ pub fn run(cli: Cli) -> Result<()> {
             let report = if infer::model_kind(&run, &checkpoint)? == ModelKind::GcnGru {
                 let model = SequenceModel::load(&run, &checkpoint, device)?;
                 let camera = model.checkpoint.card.config.camera()?;
-                let dataset = data::load(&data, LabelPolicy::Required, camera.as_ref())?;
+                let limits = data::Limits::of(&model.checkpoint.card.config.data);
+                let dataset = data::load(&data, LabelPolicy::Required, camera.as_ref(), limits)?;
                 let (truth, probs) = model.evaluate(&dataset.graphs, &data)?;
                 if truth.is_empty() {
                     anyhow::bail!(
@@ -178,7 +181,8 @@ pub fn run(cli: Cli) -> Result<()> {
             } else {
                 let mut predictor = Predictor::load(&run, &checkpoint, device)?;
                 let camera = predictor.checkpoint.card.config.camera()?;
-                let dataset = data::load(&data, LabelPolicy::Required, camera.as_ref())?;
+                let limits = data::Limits::of(&predictor.checkpoint.card.config.data);
+                let dataset = data::load(&data, LabelPolicy::Required, camera.as_ref(), limits)?;
                 predictor.learn_classes(&dataset.graphs)?;
                 let encoder = predictor.encoder();
                 let graphs = dataset
@@ -297,7 +301,9 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Bench(opts) => bench::run(&opts)?,
         Command::Ablate(opts) => crate::ablate::run(&opts)?,
+        #[cfg(feature = "robot")]
         Command::Robot { opts, device } => crate::robot::run(&opts, device)?,
+        #[cfg(feature = "robot")]
         Command::RobotInject(opts) => crate::robot::inject(&opts)?,
         Command::Augment(opts) => crate::augment::run(&opts)?,
         Command::Explain(opts) => crate::explain::run(&opts)?,

@@ -133,6 +133,12 @@ pub struct DataConfig {
     pub min_nodes: usize,
     /// Graphs with more nodes are a limit error (protects memory: padding is N²).
     pub max_nodes: usize,
+    /// A longer line of input is a limit error (the CSV parser holds a whole line).
+    pub max_line_bytes: usize,
+    /// A loaded file with more rows is a limit error: a dataset is held in memory,
+    /// up to about 500 bytes a row (measured with 2-node graphs: 4 million rows
+    /// took 2.0 GB). `hoi infer` on stdin streams instead.
+    pub max_rows: usize,
     /// At eval / infer time, an object class not seen in training is an error unless
     /// this names a training class to map it to.
     pub unknown_object: Option<String>,
@@ -149,6 +155,8 @@ impl Default for DataConfig {
             val_fraction: 0.1,
             min_nodes: 2,
             max_nodes: 64,
+            max_line_bytes: 1 << 20,
+            max_rows: 1_000_000,
             unknown_object: None,
             anchor: "face".into(),
         }
@@ -398,6 +406,13 @@ impl Config {
             bail!(
                 "data.val_fraction = {} is out of range: expected 0 <= value < 1",
                 d.val_fraction
+            );
+        }
+        if d.max_line_bytes < 1 || d.max_rows < 1 {
+            bail!(
+                "data.max_line_bytes = {} and data.max_rows = {}: expected both at least 1",
+                d.max_line_bytes,
+                d.max_rows
             );
         }
         if d.min_nodes < 1 {

@@ -80,6 +80,99 @@ fn err(file: &Path, line: u64, column: usize, message: impl Into<String>) -> Dat
     }
 }
 
+/// How much one read may take in. Past a limit the reader stops with an error
+/// naming the limit and the config key that raises it, so memory is bounded by
+/// these figures, not by the size of the input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Bytes in one physical line (`data.max_line_bytes`): a row with a million
+    /// fields is refused before it is held.
+    pub max_line_bytes: usize,
+    /// Rows a loaded dataset may hold (`data.max_rows`); streams hold one graph.
+    pub max_rows: usize,
+    /// Nodes in one graph (`data.max_nodes`).
+    pub max_nodes: usize,
+}
+
+impl Limits {
+    pub fn of(config: &crate::config::DataConfig) -> Self {
+        Self {
+            max_line_bytes: config.max_line_bytes,
+            max_rows: config.max_rows,
+            max_nodes: config.max_nodes,
+        }
+    }
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self::of(&crate::config::DataConfig::default())
+    }
+}
+
+/// A reader that fails once a line grows past `max` bytes. It sits under the CSV
+/// parser, which would otherwise buffer a whole line however long it is.
+struct LineGuard<R> {
+    inner: R,
+    max: usize,
+    line: u64,
+    since_newline: usize,
+}
+
+/// The error a [`LineGuard`] returns, found again in [`csv_error`].
+#[derive(Debug)]
+struct LineTooLong {
+    line: u64,
+    max: usize,
+}
+
+impl fmt::Display for LineTooLong {
+    fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(
+            f,
+            "the line is longer than {} bytes (data.max_line_bytes): a row that long is not positional data; raise the limit in the config if it is",
+            self.max
+        )
+    }
+}
+
+impl std::error::Error for LineTooLong {}
+
+impl<R: Read> LineGuard<R> {
+    fn new(inner: R, max: usize) -> Self {
+        Self {
+            inner,
+            max,
+            line: 1,
+            since_newline: 0,
+        }
+    }
+}
+
+impl<R: Read> Read for LineGuard<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        for &b in &buf[..n] {
+            if b == b'\n' {
+                self.line += 1;
+                self.since_newline = 0;
+            } else {
+                self.since_newline += 1;
+                if self.since_newline > self.max {
+                    return Err(std::io::Error::new(
+                        std::io::ErrorKind::InvalidData,
+                        LineTooLong {
+                            line: self.line,
+                            max: self.max,
+                        },
+                    ));
+                }
+            }
+        }
+        Ok(n)
+    }
+}
+
 /// A loaded dataset: graphs in order of first appearance, and what was skipped.
 #[derive(Debug, Clone, Default)]
 pub struct Dataset {
@@ -105,18 +198,48 @@ pub enum LabelPolicy {
 
 /// Loads a canonical CSV file or a seed wide-format folder, told apart by what the
 /// path is.
-pub fn load(path: &Path, labels: LabelPolicy, camera: Option<&Camera>) -> Result<Dataset> {
+pub fn load(
+    path: &Path,
+    labels: LabelPolicy,
+    camera: Option<&Camera>,
+    limits: Limits,
+) -> Result<Dataset> {
     if path.is_dir() {
-        return load_wide_folder(path);
+        return load_wide_folder(path, limits);
     }
     let file =
         std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
+    read_canonical(file, path, labels, camera, limits)
+}
+
+/// Reads a whole canonical CSV from `input` (`path` names it in errors).
+pub fn read_canonical(
+    input: impl Read,
+    path: &Path,
+    labels: LabelPolicy,
+    camera: Option<&Camera>,
+    limits: Limits,
+) -> Result<Dataset> {
     let mut graphs = Vec::new();
-    let mut reader = CanonicalReader::new(file, path, labels, camera)?;
+    let mut reader = CanonicalReader::new(input, path, labels, camera, limits)?;
+    let mut rows = 0usize;
     // Rows of one graph need not be adjacent in a file: group by key.
     let mut index: HashMap<(String, u64, String), usize> = HashMap::new();
     let mut sample_labels: HashMap<String, (Option<String>, u64)> = HashMap::new();
     while let Some(row) = reader.next_row()? {
+        rows += 1;
+        if rows > limits.max_rows {
+            return Err(err(
+                path,
+                row.node.line,
+                0,
+                format!(
+                    "more than {} rows (data.max_rows): raise the limit in the config, or stream the file to `hoi infer` on stdin",
+                    limits.max_rows
+                ),
+            )
+            .into());
+        }
         match sample_labels.get(&row.sample) {
             Some((label, first_line)) if *label != row.label => {
                 return Err(err(
@@ -241,11 +364,12 @@ enum Position {
 
 /// A streaming reader of canonical rows: memory stays bounded whatever the file size.
 pub struct CanonicalReader<R: Read> {
-    csv: csv::Reader<R>,
+    csv: csv::Reader<LineGuard<R>>,
     file: PathBuf,
     columns: Columns,
     record: csv::StringRecord,
     labels_required: bool,
+    limits: Limits,
 }
 
 impl<R: Read> CanonicalReader<R> {
@@ -255,12 +379,13 @@ impl<R: Read> CanonicalReader<R> {
         file: &Path,
         labels: LabelPolicy,
         camera: Option<&Camera>,
+        limits: Limits,
     ) -> Result<Self, DataError> {
         let mut csv = csv::ReaderBuilder::new()
             .has_headers(true)
             .flexible(true)
             .trim(csv::Trim::All)
-            .from_reader(input);
+            .from_reader(LineGuard::new(input, limits.max_line_bytes));
         let header = match csv.headers() {
             Ok(h) => h.clone(),
             Err(e) => return Err(csv_error(file, e)),
@@ -323,6 +448,7 @@ impl<R: Read> CanonicalReader<R> {
             columns,
             record: csv::StringRecord::new(),
             labels_required: labels == LabelPolicy::Required,
+            limits,
         })
     }
 
@@ -509,6 +635,7 @@ impl<R: Read> GraphStream<R> {
             };
             match &mut self.pending {
                 Some(g) if g.sample == r.sample && g.frame == r.frame && g.robot == r.robot => {
+                    room_for_a_node(g, self.reader.limits, &self.reader.file, r.node.line)?;
                     g.nodes.push(r.node);
                 }
                 _ => {
@@ -528,11 +655,35 @@ impl<R: Read> GraphStream<R> {
     }
 }
 
+/// Whether a graph being read may take one more node (`line` is the node's):
+/// readers that gather a graph row by row call it so that a stream of one
+/// endless graph stops at `data.max_nodes`.
+pub fn room_for_a_node(g: &Graph, limits: Limits, file: &Path, line: u64) -> Result<(), DataError> {
+    let max = limits.max_nodes;
+    if g.nodes.len() < max {
+        return Ok(());
+    }
+    Err(err(
+        file,
+        line,
+        0,
+        format!(
+            "graph (sample {:?}, frame {}, robot {:?}) has more than {max} nodes (data.max_nodes): raise the limit in the config",
+            g.sample, g.frame, g.robot
+        ),
+    ))
+}
+
 fn csv_error(file: &Path, e: csv::Error) -> DataError {
     let line = e.position().map_or(0, |p| p.line());
     match e.kind() {
         csv::ErrorKind::Utf8 { .. } => err(file, line, 0, "invalid UTF-8: expected UTF-8 text"),
-        csv::ErrorKind::Io(io) => err(file, line, 0, format!("read error: {io}")),
+        csv::ErrorKind::Io(io) => {
+            match io.get_ref().and_then(|e| e.downcast_ref::<LineTooLong>()) {
+                Some(long) => err(file, long.line, 0, long.to_string()),
+                None => err(file, line, 0, format!("read error: {io}")),
+            }
+        }
         _ => err(file, line, 0, format!("malformed CSV: {e}")),
     }
 }
@@ -555,7 +706,7 @@ pub const SEED_ID_MAP: [&str; 11] = [
 /// Reads a folder of `pattern*.csv` files (one activity each, no header, rows of
 /// `timestamp, id, x, y, z, id, x, y, z, ...`), with optional `state.csv` (activity
 /// names in pattern order) and one optional `*.json` id-to-name map.
-pub fn load_wide_folder(dir: &Path) -> Result<Dataset> {
+pub fn load_wide_folder(dir: &Path, limits: Limits) -> Result<Dataset> {
     let mut patterns: Vec<(u64, PathBuf)> = Vec::new();
     let mut maps: Vec<PathBuf> = Vec::new();
     for entry in
@@ -633,7 +784,15 @@ pub fn load_wide_folder(dir: &Path) -> Result<Dataset> {
             .unwrap_or("pattern")
             .to_string();
         let label = states.as_ref().map_or(stem.clone(), |s| s[order].clone());
-        read_wide_file(path, &stem, &label, &names, &mut data)?;
+        let file =
+            std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
+        let wide = WideFile {
+            path,
+            stem: &stem,
+            label: &label,
+            names: &names,
+        };
+        read_wide(file, &wide, limits, &mut data)?;
     }
     if data.graphs.is_empty() {
         return Err(err(
@@ -686,19 +845,33 @@ fn read_states(path: &Path) -> Result<Option<Vec<String>>> {
     ))
 }
 
-fn read_wide_file(
-    path: &Path,
-    stem: &str,
-    label: &str,
-    names: &HashMap<u64, String>,
+/// One pattern file of the wide format: where it is, what its rows are.
+pub struct WideFile<'a> {
+    pub path: &'a Path,
+    /// Sample names are `<stem>:<line>`.
+    pub stem: &'a str,
+    pub label: &'a str,
+    pub names: &'a HashMap<u64, String>,
+}
+
+/// Appends the graphs of one wide-format pattern file, read from `input`.
+pub fn read_wide(
+    input: impl Read,
+    file: &WideFile,
+    limits: Limits,
     data: &mut Dataset,
 ) -> Result<()> {
+    let WideFile {
+        path,
+        stem,
+        label,
+        names,
+    } = *file;
     let mut csv = csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
         .trim(csv::Trim::All)
-        .from_path(path)
-        .with_context(|| format!("cannot open {}", path.display()))?;
+        .from_reader(LineGuard::new(input, limits.max_line_bytes));
     let mut record = csv::StringRecord::new();
     let mut rows = 0usize;
     loop {
@@ -779,6 +952,18 @@ fn read_wide_file(
             data.skipped_rows += 1;
             continue;
         }
+        if data.graphs.len() >= limits.max_rows {
+            return Err(err(
+                path,
+                line,
+                0,
+                format!(
+                    "more than {} rows (data.max_rows): raise the limit in the config",
+                    limits.max_rows
+                ),
+            )
+            .into());
+        }
         data.graphs.push(Graph {
             sample: format!("{stem}:{line}"),
             frame: 0,
@@ -849,7 +1034,7 @@ mod tests {
         let dir = crate::testutil::tempdir();
         let path = dir.path().join("d.csv");
         std::fs::write(&path, text).unwrap();
-        load(&path, labels, None)
+        load(&path, labels, None, Limits::default())
     }
 
     fn error_of(text: &str) -> DataError {
@@ -857,6 +1042,93 @@ mod tests {
             .unwrap_err()
             .downcast::<DataError>()
             .unwrap()
+    }
+
+    #[test]
+    fn a_row_with_a_million_fields_is_refused_before_it_is_held() {
+        let mut text = String::from("sample,label,object,x,y,z\ns,eat,face,0,0,1\ns,eat");
+        text.push_str(&",1".repeat(1_000_000));
+        text.push('\n');
+        let e = error_of(&text);
+        assert_eq!(e.line, 3);
+        assert!(
+            e.message
+                .contains("longer than 1048576 bytes (data.max_line_bytes)"),
+            "{e}"
+        );
+        // The header is a line like any other.
+        let header = format!("sample,label,object,x,y,z{}\n", ",pose_0".repeat(200_000));
+        assert_eq!(error_of(&header).line, 1);
+    }
+
+    #[test]
+    fn more_rows_than_data_max_rows_is_a_limit_error() {
+        let dir = crate::testutil::tempdir();
+        let path = dir.path().join("d.csv");
+        let rows: String = (0..50).map(|i| format!("s{i},eat,face,0,0,1\n")).collect();
+        std::fs::write(&path, format!("sample,label,object,x,y,z\n{rows}")).unwrap();
+        let limits = Limits {
+            max_rows: 40,
+            ..Limits::default()
+        };
+        let e = load(&path, LabelPolicy::Required, None, limits).unwrap_err();
+        let e = e.downcast::<DataError>().unwrap();
+        assert_eq!(e.line, 42, "the 41st row");
+        assert!(
+            e.message.contains("more than 40 rows (data.max_rows)"),
+            "{e}"
+        );
+        let all = Limits {
+            max_rows: 50,
+            ..Limits::default()
+        };
+        assert_eq!(
+            load(&path, LabelPolicy::Required, None, all)
+                .unwrap()
+                .graphs
+                .len(),
+            50
+        );
+    }
+
+    #[test]
+    fn a_stream_never_holds_a_graph_above_data_max_nodes() {
+        let rows: String = (0..10).map(|_| "s,eat,cup,0,0,1\n").collect();
+        let text = format!("sample,label,object,x,y,z\n{rows}");
+        let limits = Limits {
+            max_nodes: 4,
+            ..Limits::default()
+        };
+        let reader = CanonicalReader::new(
+            text.as_bytes(),
+            Path::new("<stdin>"),
+            LabelPolicy::Required,
+            None,
+            limits,
+        )
+        .unwrap();
+        let e = GraphStream::new(reader).next_graph().unwrap_err();
+        assert_eq!(e.line, 6, "the fifth node");
+        assert!(
+            e.message.contains("more than 4 nodes (data.max_nodes)"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn wide_rows_have_the_same_line_limit() {
+        let names: HashMap<u64, String> = [(0, "face".to_string())].into();
+        let file = WideFile {
+            path: Path::new("pattern1.csv"),
+            stem: "pattern1",
+            label: "eat",
+            names: &names,
+        };
+        let row = format!("1{}\n", ",0,0.1,0.2,0.3".repeat(100_000));
+        let mut data = Dataset::default();
+        let e = read_wide(row.as_bytes(), &file, Limits::default(), &mut data).unwrap_err();
+        let e = e.downcast::<DataError>().unwrap();
+        assert!(e.message.contains("(data.max_line_bytes)"), "{e}");
     }
 
     #[test]

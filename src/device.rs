@@ -1,10 +1,14 @@
 //! Backend selection. Models never name a backend: the `Device` built here decides.
 
+#[cfg(feature = "wgpu")]
 use std::process::{Command, Stdio};
+#[cfg(feature = "wgpu")]
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail};
-use burn::tensor::{Device, DeviceKind, Tensor};
+use burn::tensor::Device;
+#[cfg(feature = "wgpu")]
+use burn::tensor::{DeviceKind, Tensor};
 
 use crate::config::Backend;
 
@@ -20,13 +24,26 @@ pub fn select(backend: Backend) -> Result<Device> {
         Backend::Flex => Device::flex(),
         #[allow(deprecated)] // on the design card, kept for comparison (README)
         Backend::Ndarray => Device::ndarray(),
+        #[cfg(feature = "wgpu")]
         Backend::Wgpu => {
             probe_wgpu_in_child()?;
             Device::wgpu(DeviceKind::DefaultDevice)
         }
+        #[cfg(not(feature = "wgpu"))]
+        Backend::Wgpu => bail!(NO_WGPU),
     })
 }
 
+#[cfg(not(feature = "wgpu"))]
+const NO_WGPU: &str = "this hoi was built without the `wgpu` feature (cargo build --no-default-features); \
+                       rebuild with the default features for --device wgpu, or use --device flex";
+
+#[cfg(not(feature = "wgpu"))]
+pub fn probe_wgpu() -> Result<()> {
+    bail!(NO_WGPU)
+}
+
+#[cfg(feature = "wgpu")]
 fn probe_wgpu_in_child() -> Result<()> {
     // Set by a caller that has already checked the adapter (saves the child's
     // start-up, seconds on some drivers).
@@ -93,6 +110,7 @@ fn probe_wgpu_in_child() -> Result<()> {
 }
 
 /// Runs in the child: one small kernel on the default wgpu adapter, checked.
+#[cfg(feature = "wgpu")]
 pub fn probe_wgpu() -> Result<()> {
     let device = Device::wgpu(DeviceKind::DefaultDevice);
     let a = Tensor::<2>::from_floats([[1.0, 2.0], [3.0, 4.0]], &device);

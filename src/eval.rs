@@ -8,7 +8,7 @@ use burn::tensor::Device;
 use burn::tensor::activation::softmax;
 use serde::Serialize;
 
-use crate::graph::{Batch, EncodedGraph, Vocabulary};
+use crate::graph::{EncodedGraph, Vocabulary};
 use crate::model::EccNet;
 
 /// Graphs per forward pass at evaluation time (no gradients, so memory is small).
@@ -32,11 +32,13 @@ pub fn predict_batched(
     device: &Device,
     batch_size: usize,
 ) -> Vec<Vec<f32>> {
-    let mut out = Vec::with_capacity(graphs.len());
-    for chunk in graphs.chunks(batch_size.max(1)) {
+    let mut out = vec![Vec::new(); graphs.len()];
+    for (c, chunk) in graphs.chunks(batch_size.max(1)).enumerate() {
         let refs: Vec<&EncodedGraph> = chunk.iter().collect();
-        let batch = Batch::new(&refs, edge_distance, device);
-        out.extend(probability_rows(net.forward(&batch)));
+        let (logits, order) = net.forward_by_size(&refs, edge_distance, device);
+        for (i, row) in order.into_iter().zip(probability_rows(logits)) {
+            out[c * batch_size.max(1) + i] = row;
+        }
     }
     out
 }

@@ -112,7 +112,12 @@ pub fn explain(
 pub fn run(opts: &ExplainOptions) -> Result<()> {
     let mut predictor = Predictor::load(&opts.run, &opts.checkpoint, opts.device)?;
     let camera = predictor.checkpoint.card.config.camera()?;
-    let dataset = data::load(&opts.input, LabelPolicy::Optional, camera.as_ref())?;
+    let dataset = data::load(
+        &opts.input,
+        LabelPolicy::Optional,
+        camera.as_ref(),
+        data::Limits::of(&predictor.checkpoint.card.config.data),
+    )?;
     let explanations = explain(&mut predictor, &dataset.graphs, &opts.input)?;
     for e in &explanations {
         if opts.json {

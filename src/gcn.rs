@@ -13,6 +13,7 @@
 //! Backend-agnostic like `model.rs`: the `Device` decides. Weights are drawn on
 //! the host from the seed so that every backend starts from the same ones.
 
+use anyhow::Result;
 use burn::module::{Module, Param};
 use burn::nn::gru::{Gru, GruConfig};
 use burn::nn::{Dropout, DropoutConfig, Linear};
@@ -46,6 +47,49 @@ pub struct Architecture {
 }
 
 impl Architecture {
+    /// The number of parameters [`GcnGru::init`] allocates, counted without
+    /// allocating (see `model::Architecture::parameter_count`).
+    pub fn parameter_count(&self) -> Result<u128> {
+        use crate::model::{check_dims, linear_parameters};
+        let (g, t) = (&self.gcn, &self.temporal);
+        if g.widths.is_empty() {
+            anyhow::bail!("gcn.widths is empty: expected at least one layer");
+        }
+        let sizes = [
+            ("vocabulary size", self.vocabulary_size),
+            ("classes", self.classes),
+            ("robots", self.robots.len()),
+            ("gcn.embedding_dim", g.embedding_dim),
+            ("temporal.hidden", t.hidden),
+            ("pose_dim + 1", self.pose_dim.saturating_add(1)),
+            ("feat_dim + 1", self.feat_dim.saturating_add(1)),
+        ];
+        let lists = [("gcn.widths", &g.widths), ("temporal.fc", &t.fc)];
+        check_dims(
+            sizes.into_iter().chain(
+                lists
+                    .into_iter()
+                    .flat_map(|(name, v)| v.iter().map(move |&d| (name, d))),
+            ),
+        )?;
+        let (positions, feat) = self.extra_inputs();
+        let mut n = (self.vocabulary_size as u128) * (g.embedding_dim as u128);
+        let mut din = g.embedding_dim + if positions { 3 } else { 0 } + feat;
+        for &dout in &g.widths {
+            n += linear_parameters(din, dout);
+            din = dout;
+        }
+        // Three gates, each an input and a hidden transform (PyTorch's layout).
+        let h = t.hidden;
+        n += 3 * (linear_parameters(self.step_width(), h) + linear_parameters(h, h));
+        let mut din = h;
+        for &d in t.fc.iter().chain(std::iter::once(&self.classes)) {
+            n += linear_parameters(din, d);
+            din = d;
+        }
+        Ok(n)
+    }
+
     /// Extra node inputs besides the class embedding: (positions, features).
     pub fn extra_inputs(&self) -> (bool, usize) {
         (self.gcn.node_position, self.feat_dim)
@@ -309,6 +353,28 @@ mod tests {
             graphs: vec![graph],
             sequences: vec![s],
         }
+    }
+
+    #[test]
+    fn parameter_count_is_what_init_allocates() {
+        for (robots, fusion, fc, feat) in [
+            (1, Fusion::Concat, vec![], 0),
+            (3, Fusion::Concat, vec![7], 2),
+            (4, Fusion::Mean, vec![3, 5], 0),
+        ] {
+            let mut a = arch(robots, fusion);
+            a.temporal.fc = fc;
+            a.feat_dim = feat;
+            let net = GcnGru::init(&a, 0, &Device::flex());
+            let allocated: usize = crate::weights::collect(&net)
+                .iter()
+                .map(|t| t.values.len())
+                .sum();
+            assert_eq!(a.parameter_count().unwrap(), allocated as u128);
+        }
+        let mut a = arch(2, Fusion::Concat);
+        a.gcn.widths.clear();
+        assert!(a.parameter_count().is_err(), "no GCN layer");
     }
 
     /// The embedding of one star graph against a hand-written GCN layer.

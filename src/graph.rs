@@ -281,7 +281,7 @@ impl Batch {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn g(classes: &[u32], pos: &[[f32; 3]]) -> EncodedGraph {
@@ -298,6 +298,126 @@ mod tests {
         assert_eq!(v.names(), ["book", "face", "laptop"]);
         assert_eq!(v.get("face"), Some(1));
         assert_eq!(v.get("cup"), None);
+    }
+
+    pub(crate) mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        /// Any valid encoded graph: 1-8 nodes of 6 classes anywhere in a 10 m cube.
+        pub(crate) fn encoded_graph() -> impl Strategy<Value = EncodedGraph> {
+            (1usize..=8).prop_flat_map(|m| {
+                (
+                    proptest::collection::vec(0u32..6, m),
+                    proptest::collection::vec(prop::array::uniform3(-5.0f32..5.0), m),
+                    proptest::option::of(0usize..3),
+                )
+                    .prop_map(|(classes, pos, label)| EncodedGraph {
+                        classes,
+                        pos,
+                        label,
+                    })
+            })
+        }
+
+        /// Graph `b` of a batch back out of its tensors. Edges hold only relative
+        /// positions (the model is translation-free), so positions come back
+        /// relative to node 0: the input is compared after the same translation.
+        fn unbatch(batch: &Batch, b: usize) -> EncodedGraph {
+            let (n, k) = (batch.nodes, batch.edge_dim);
+            let classes = batch.classes.clone().into_data().convert::<i64>();
+            let classes = classes.as_slice::<i64>().unwrap();
+            let padding = batch.padding.clone().into_data();
+            let padding = padding.as_slice::<bool>().unwrap();
+            let edges = batch.edges.clone().into_data();
+            let edges = edges.as_slice::<f32>().unwrap();
+            let m = (0..n).take_while(|&i| !padding[b * n + i]).count();
+            assert!(
+                padding[b * n + m..(b + 1) * n].iter().all(|&p| p),
+                "padding is a suffix"
+            );
+            let edge = |i: usize, j: usize| &edges[((b * n + i) * n + j) * (k + 1)..][..k + 1];
+            let mut pos = vec![[0f32; 3]];
+            for j in 1..m {
+                pos.push(edge(0, j)[..3].try_into().unwrap());
+            }
+            let targets = batch
+                .targets
+                .clone()
+                .map(|t| t.into_data().convert::<i64>().try_to_vec::<i64>().unwrap());
+            EncodedGraph {
+                classes: classes[b * n..b * n + m]
+                    .iter()
+                    .map(|&c| c as u32)
+                    .collect(),
+                pos,
+                label: targets.map(|t| t[b] as usize),
+            }
+        }
+
+        fn relative_to_first(g: &EncodedGraph) -> EncodedGraph {
+            let o = g.pos[0];
+            let mut g = g.clone();
+            for (j, p) in g.pos.iter_mut().enumerate() {
+                *p = if j == 0 {
+                    [0.0; 3]
+                } else {
+                    [p[0] - o[0], p[1] - o[1], p[2] - o[2]]
+                };
+            }
+            g
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(64))]
+
+            /// Batching loses nothing and invents nothing: every graph comes back,
+            /// every edge is the difference of its end points (antisymmetric, with
+            /// the constant channel), and padded slots are all zero.
+            #[test]
+            fn any_graphs_batch_and_unbatch_to_themselves(
+                graphs in proptest::collection::vec(encoded_graph(), 1..6),
+                edge_distance in any::<bool>(),
+            ) {
+                let refs: Vec<&EncodedGraph> = graphs.iter().collect();
+                let batch = Batch::new(&refs, edge_distance, &Device::flex());
+                let n = graphs.iter().map(|g| g.classes.len()).max().unwrap();
+                prop_assert_eq!((batch.graphs, batch.nodes), (graphs.len(), n));
+                let all_labelled = graphs.iter().all(|g| g.label.is_some());
+                prop_assert_eq!(batch.targets.is_some(), all_labelled);
+                let k = batch.edge_dim;
+                let edges = batch.edges.clone().into_data().try_to_vec::<f32>().unwrap();
+                let mask = batch.edge_mask.clone().into_data().try_to_vec::<bool>().unwrap();
+                for (b, g) in graphs.iter().enumerate() {
+                    let mut back = unbatch(&batch, b);
+                    let mut want = relative_to_first(g);
+                    if !all_labelled {
+                        back.label = None;
+                        want.label = None;
+                    }
+                    prop_assert_eq!(back, want);
+                    let m = g.classes.len();
+                    for i in 0..n {
+                        for j in 0..n {
+                            let at = ((b * n + i) * n + j) * (k + 1);
+                            let e = &edges[at..at + k + 1];
+                            let real = i < m && j < m && i != j;
+                            prop_assert_eq!(mask[(b * n + i) * n + j], real);
+                            if !real {
+                                prop_assert!(e.iter().all(|&v| v == 0.0));
+                                continue;
+                            }
+                            let back_at = ((b * n + j) * n + i) * (k + 1);
+                            for a in 0..3 {
+                                prop_assert_eq!(e[a], g.pos[j][a] - g.pos[i][a]);
+                                prop_assert_eq!(edges[back_at + a], -e[a]);
+                            }
+                            prop_assert_eq!(e[k], 1.0);
+                        }
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -184,14 +184,7 @@ impl HostEcc {
                 }
             } else {
                 y.fill(0.0);
-                for i in 0..n {
-                    matvec_acc(
-                        &ws.x[i * layer.din..(i + 1) * layer.din],
-                        &layer.w,
-                        cols,
-                        &mut y[i * cols..(i + 1) * cols],
-                    );
-                }
+                matmul_acc(&ws.x[..n * layer.din], layer.din, &layer.w, cols, y);
             }
             let h = &mut ws.h[..n * dout];
             for i in 0..n {
@@ -294,6 +287,27 @@ impl HostEcc {
             z += *v;
         }
         out.iter_mut().for_each(|v| *v /= z);
+    }
+}
+
+/// y += x · W for the rows of x (one per node, `din` wide) at once, W row-major
+/// with `cols` columns. Each row of W is read once for all nodes and stays in
+/// L1 while their outputs take it in; a matvec per node would stream all of W
+/// (160 KB in the seed's last layer) through the cache once per node. Every
+/// output sums over the inputs in the same order as [`matvec_acc`].
+fn matmul_acc(x: &[f32], din: usize, w: &[f32], cols: usize, y: &mut [f32]) {
+    let n = x.len() / din;
+    for c in 0..din {
+        let row = &w[c * cols..(c + 1) * cols];
+        for i in 0..n {
+            let xc = x[i * din + c];
+            if xc == 0.0 {
+                continue; // after ReLU many inputs are zero
+            }
+            for (o, wv) in y[i * cols..(i + 1) * cols].iter_mut().zip(row) {
+                *o += xc * wv;
+            }
+        }
     }
 }
 

@@ -178,7 +178,9 @@ pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result
         let stdin = std::io::stdin().lock();
         let file = PathBuf::from("<stdin>");
         let camera = predictor.checkpoint.card.config.camera()?;
-        let reader = CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref())?;
+        let limits = data::Limits::of(&predictor.checkpoint.card.config.data);
+        let reader =
+            CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
         let writer = LineWriter::new(
             opts.format,
             &labels,
@@ -197,7 +199,8 @@ pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result
         }
     } else {
         let camera = predictor.checkpoint.card.config.camera()?;
-        let dataset = data::load(&opts.input, LabelPolicy::Optional, camera.as_ref())?;
+        let limits = data::Limits::of(&predictor.checkpoint.card.config.data);
+        let dataset = data::load(&opts.input, LabelPolicy::Optional, camera.as_ref(), limits)?;
         predictor.learn_classes(&dataset.graphs)?;
         let encoder = predictor.encoder();
         let encoded = dataset
@@ -230,6 +233,7 @@ fn run_sequences(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> 
     let labels: Vec<String> = card.labels.names().to_vec();
     let threshold = card.config.confidence.threshold;
     let camera = card.config.camera()?;
+    let limits = data::Limits::of(&card.config.data);
     let mut tracker = Tracker::new(&model);
     if opts.format == Format::Csv {
         let mut cols: Vec<String> = ["sample", "frame", "robot", "label"]
@@ -249,7 +253,8 @@ fn run_sequences(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> 
     if opts.input.as_os_str() == "-" {
         let file = PathBuf::from("<stdin>");
         let stdin = std::io::stdin().lock();
-        let reader = CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref())?;
+        let reader =
+            CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
         let mut graphs = GraphStream::new(reader);
         while let Some(g) = graphs.next_graph()? {
             let predictions = tracker.push(g, &file)?;
@@ -258,7 +263,7 @@ fn run_sequences(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> 
         let predictions = tracker.finish(&file)?;
         emit(out, predictions)?;
     } else {
-        let dataset = data::load(&opts.input, LabelPolicy::Optional, camera.as_ref())?;
+        let dataset = data::load(&opts.input, LabelPolicy::Optional, camera.as_ref(), limits)?;
         for g in dataset.graphs {
             let predictions = tracker.push(g, &opts.input)?;
             emit(out, predictions)?;

@@ -17,6 +17,7 @@
 //! **Exact path.** An MLP edge network (or `exact = true`) materialises Θ(L_ji) for
 //! every edge, as PyTorch Geometric's `NNConv` does. Tests hold the two paths equal.
 
+use anyhow::Result;
 use burn::module::{Module, Param};
 use burn::nn::{Dropout, DropoutConfig, Linear};
 use burn::tensor::activation::relu;
@@ -26,7 +27,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Aggregation, EccConfig, Readout};
-use crate::graph::Batch;
+use crate::graph::{Batch, EncodedGraph};
 
 /// Everything needed to rebuild the network's shape (saved with every checkpoint).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -35,6 +36,71 @@ pub struct Architecture {
     pub classes: usize,
     pub edge_dim: usize,
     pub ecc: EccConfig,
+}
+
+/// The largest size any one dimension of a network may have (2^20): far above
+/// any real model, far below what would overflow a count of its parameters.
+pub(crate) const MAX_DIM: usize = 1 << 20;
+
+/// Checks that sizes are in 1..=MAX_DIM, naming the first that is not.
+pub(crate) fn check_dims<'a>(dims: impl IntoIterator<Item = (&'a str, usize)>) -> Result<()> {
+    for (name, d) in dims {
+        if !(1..=MAX_DIM).contains(&d) {
+            anyhow::bail!("{name} = {d}: expected 1..={MAX_DIM}");
+        }
+    }
+    Ok(())
+}
+
+/// Parameters of a Linear [din → dout] with bias.
+pub(crate) fn linear_parameters(din: usize, dout: usize) -> u128 {
+    (din as u128) * (dout as u128) + dout as u128
+}
+
+impl Architecture {
+    /// The number of parameters [`EccNet::init`] allocates, counted without
+    /// allocating: a checkpoint's card is held against its tensors with it
+    /// before a network is built, so an altered card cannot ask for terabytes.
+    pub fn parameter_count(&self) -> Result<u128> {
+        let e = &self.ecc;
+        if e.widths.is_empty() {
+            anyhow::bail!("ecc.widths is empty: expected at least one layer");
+        }
+        let sizes = [
+            ("vocabulary size", self.vocabulary_size),
+            ("classes", self.classes),
+            ("edge_dim", self.edge_dim),
+            ("ecc.embedding_dim", e.embedding_dim),
+        ];
+        let lists = [
+            ("ecc.widths", &e.widths),
+            ("ecc.edge_hidden", &e.edge_hidden),
+            ("ecc.fc", &e.fc),
+        ];
+        check_dims(
+            sizes.into_iter().chain(
+                lists
+                    .into_iter()
+                    .flat_map(|(name, v)| v.iter().map(move |&d| (name, d))),
+            ),
+        )?;
+        let mut n = (self.vocabulary_size as u128) * (e.embedding_dim as u128);
+        let mut din = e.embedding_dim;
+        for &dout in &e.widths {
+            let mut fan_in = self.edge_dim;
+            for &h in e.edge_hidden.iter().chain(std::iter::once(&(din * dout))) {
+                n += linear_parameters(fan_in, h);
+                fan_in = h;
+            }
+            n += linear_parameters(din, dout);
+            din = dout;
+        }
+        for &h in e.fc.iter().chain(std::iter::once(&self.classes)) {
+            n += linear_parameters(din, h);
+            din = h;
+        }
+        Ok(n)
+    }
 }
 
 #[derive(Module, Debug)]
@@ -293,6 +359,29 @@ impl EccNet {
         self.embedding = Param::from_tensor(table).set_require_grad(false);
     }
 
+    /// Class logits of `graphs`, one forward pass per graph size, rows in the
+    /// returned order (indices into `graphs`, smallest graphs first). A mixed
+    /// batch pads every graph to the largest: on homecare data 40 % of node
+    /// slots and two thirds of edge slots would be padding. Padding never
+    /// changes a graph's logits, so a loss over these rows is the padded batch's.
+    pub fn forward_by_size(
+        &self,
+        graphs: &[&EncodedGraph],
+        edge_distance: bool,
+        device: &Device,
+    ) -> (Tensor<2>, Vec<usize>) {
+        let mut order: Vec<usize> = (0..graphs.len()).collect();
+        order.sort_by_key(|&i| graphs[i].classes.len());
+        let parts = order
+            .chunk_by(|&a, &b| graphs[a].classes.len() == graphs[b].classes.len())
+            .map(|same| {
+                let sub: Vec<&EncodedGraph> = same.iter().map(|&i| graphs[i]).collect();
+                self.forward(&Batch::new(&sub, edge_distance, device))
+            })
+            .collect();
+        (Tensor::cat(parts, 0), order)
+    }
+
     /// Class logits, [B, classes].
     pub fn forward(&self, batch: &Batch) -> Tensor<2> {
         let (b, n) = (batch.graphs, batch.nodes);
@@ -492,6 +581,99 @@ mod tests {
         let together = logits(&net, &gs.iter().collect::<Vec<_>>(), false);
         let alone: Vec<f32> = gs.iter().flat_map(|g| logits(&net, &[g], false)).collect();
         assert_close(&together, &alone, 1e-5);
+    }
+
+    mod properties {
+        use super::*;
+        use crate::graph::tests::properties::encoded_graph;
+        use proptest::prelude::*;
+
+        fn close(a: &[f32], b: &[f32]) -> bool {
+            a.len() == b.len()
+                && a.iter()
+                    .zip(b)
+                    .all(|(x, y)| (x - y).abs() <= 1e-5 * (1.0 + x.abs().max(y.abs())))
+        }
+
+        fn any_aggregation() -> impl Strategy<Value = Aggregation> {
+            prop_oneof![
+                Just(Aggregation::Mean),
+                Just(Aggregation::Sum),
+                Just(Aggregation::Max)
+            ]
+        }
+
+        fn any_readout() -> impl Strategy<Value = Readout> {
+            prop_oneof![Just(Readout::Max), Just(Readout::Mean)]
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(48))]
+
+            /// A graph's logits are the same alone as beside bigger graphs (whose
+            /// size pads it), for every aggregation and readout, on both paths.
+            #[test]
+            fn padding_never_changes_any_prediction(
+                graphs in proptest::collection::vec(encoded_graph(), 1..5),
+                aggregation in any_aggregation(),
+                readout in any_readout(),
+                edge_distance in any::<bool>(),
+                exact in any::<bool>(),
+                seed in 0u64..1000,
+            ) {
+                let mut a = arch(aggregation, edge_distance);
+                a.vocabulary_size = 6;
+                a.ecc.readout = readout;
+                let mut net = EccNet::init(&a, seed, &Device::flex());
+                net.exact = exact;
+                let together = logits(&net, &graphs.iter().collect::<Vec<_>>(), edge_distance);
+                let alone: Vec<f32> = graphs
+                    .iter()
+                    .flat_map(|g| logits(&net, &[g], edge_distance))
+                    .collect();
+                prop_assert!(close(&together, &alone), "{:?} vs {:?}", together, alone);
+            }
+
+            /// The factorised fast path and the per-edge exact path agree on any
+            /// graphs and weights (the 1e-5 the performance issue asks for).
+            #[test]
+            fn fast_path_equals_exact_path_on_any_graphs(
+                graphs in proptest::collection::vec(encoded_graph(), 1..5),
+                aggregation in any_aggregation(),
+                edge_distance in any::<bool>(),
+                seed in 0u64..1000,
+            ) {
+                let mut a = arch(aggregation, edge_distance);
+                a.vocabulary_size = 6;
+                let mut net = EccNet::init(&a, seed, &Device::flex());
+                let refs: Vec<_> = graphs.iter().collect();
+                let fast = logits(&net, &refs, edge_distance);
+                net.exact = true;
+                let exact = logits(&net, &refs, edge_distance);
+                prop_assert!(close(&fast, &exact), "{:?} vs {:?}", fast, exact);
+            }
+        }
+    }
+
+    #[test]
+    fn parameter_count_is_what_init_allocates() {
+        for (agg, dist, hidden) in [
+            (Aggregation::Mean, false, vec![]),
+            (Aggregation::Max, true, vec![8, 3]),
+        ] {
+            let mut a = arch(agg, dist);
+            a.ecc.edge_hidden = hidden;
+            let net = EccNet::init(&a, 0, &Device::flex());
+            let allocated: usize = crate::weights::collect(&net)
+                .iter()
+                .map(|t| t.values.len())
+                .sum();
+            assert_eq!(a.parameter_count().unwrap(), allocated as u128);
+        }
+        let mut a = arch(Aggregation::Mean, false);
+        a.ecc.widths = vec![8, 1 << 40];
+        let e = a.parameter_count().unwrap_err().to_string();
+        assert!(e.contains("ecc.widths = 1099511627776"), "{e}");
     }
 
     #[test]

@@ -556,10 +556,16 @@ fn wgpu_is_selectable_and_fails_clearly_without_an_adapter() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     // On a machine with a working GPU this trains; elsewhere it must say why, cleanly.
+    let why = if cfg!(feature = "wgpu") {
+        "no usable GPU adapter"
+    } else {
+        "built without the `wgpu` feature"
+    };
     if !out.status.success() {
         assert_eq!(out.status.code(), Some(1), "{stderr}");
-        assert!(stderr.contains("no usable GPU adapter"), "{stderr}");
+        assert!(stderr.contains(why), "{stderr}");
     }
+    assert!(cfg!(feature = "wgpu") || !out.status.success());
 }
 
 #[test]

@@ -2,6 +2,7 @@
 //! processes replaying a generated factory file answer as offline `hoi infer`
 //! does; a killed robot leaves the others answering; malformed messages are
 //! counted and ignored. Every process runs under a deadline.
+#![cfg(feature = "robot")]
 
 #[path = "../src/testutil.rs"]
 mod common;

@@ -216,4 +216,78 @@ mod tests {
         // 128 f32 values and a few fields.
         assert!(encode(&m).len() < 128 * 5 + 64, "{}", encode(&m).len());
     }
+
+    /// The seed corpus of the `wire` fuzz target (fuzz/seeds/wire): one message
+    /// of each kind, as the fuzz target's `Expect` accepts them.
+    fn fuzz_seeds() -> Vec<(&'static str, Message)> {
+        let m = |robot: &str, body| Message {
+            version: WIRE_VERSION,
+            model: "fuzz-model".into(),
+            robot: robot.into(),
+            timestamp_ms: 1_765_000_000_000,
+            body,
+        };
+        let sample = || "q00007".to_string();
+        vec![
+            ("hello", m("r0", Body::Hello)),
+            (
+                "embedding",
+                m(
+                    "r1",
+                    Body::Embedding {
+                        sample: sample(),
+                        frame: 42,
+                        embedding: Some(vec![0.5, -1.25, 3.0, 0.0]),
+                    },
+                ),
+            ),
+            (
+                "nothing-seen",
+                m(
+                    "r2",
+                    Body::Embedding {
+                        sample: sample(),
+                        frame: 43,
+                        embedding: None,
+                    },
+                ),
+            ),
+            (
+                "prediction",
+                m(
+                    "r0",
+                    Body::Prediction {
+                        sample: sample(),
+                        frame: 42,
+                        probabilities: vec![0.7, 0.2, 0.1],
+                    },
+                ),
+            ),
+            ("done", m("r1", Body::Done { sample: sample() })),
+        ]
+    }
+
+    /// The seeds in the repository are today's encodings of `fuzz_seeds()`
+    /// (`HOI_WRITE_FUZZ_SEEDS=1 cargo test --release fuzz_seeds` rewrites them).
+    #[test]
+    fn fuzz_seeds_are_current_encodings() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/seeds/wire");
+        let robots = ["r0", "r1", "r2"].map(String::from);
+        let e = Expect {
+            model: "fuzz-model",
+            robots: &robots,
+            embedding: 4,
+            classes: 3,
+        };
+        for (name, m) in fuzz_seeds() {
+            let file = dir.join(format!("{name}.cbor"));
+            if std::env::var_os("HOI_WRITE_FUZZ_SEEDS").is_some() {
+                std::fs::create_dir_all(&dir).unwrap();
+                std::fs::write(&file, encode(&m)).unwrap();
+            }
+            let bytes = std::fs::read(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+            assert_eq!(bytes, encode(&m), "{} is stale", file.display());
+            assert_eq!(decode(&bytes, &e), Ok(m));
+        }
+    }
 }

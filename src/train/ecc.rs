@@ -13,7 +13,7 @@ use crate::checkpoint::{Architecture, Checkpoint};
 use crate::config::Config;
 use crate::data::{self, Dataset, LabelPolicy};
 use crate::eval;
-use crate::graph::{self, Batch, EncodedGraph, Encoder, Vocabulary};
+use crate::graph::{self, EncodedGraph, Encoder, Vocabulary};
 use crate::model::{self, EccNet};
 use crate::weights;
 
@@ -54,9 +54,19 @@ fn prepare(config: Config, base: Option<&Base>) -> Result<Prepared> {
         bail!("no training data: pass --data PATH or set data.path in the config");
     };
     let camera = config.camera()?;
-    let train = data::load(&train_file, LabelPolicy::Required, camera.as_ref())?;
+    let train = data::load(
+        &train_file,
+        LabelPolicy::Required,
+        camera.as_ref(),
+        data::Limits::of(&config.data),
+    )?;
     let test = match &config.data.test_path {
-        Some(p) => Some(data::load(p, LabelPolicy::Required, camera.as_ref())?),
+        Some(p) => Some(data::load(
+            p,
+            LabelPolicy::Required,
+            camera.as_ref(),
+            data::Limits::of(&config.data),
+        )?),
         None => None,
     };
     // The vocabulary and label set come from the training data only.
@@ -283,12 +293,12 @@ impl Learner for EccLearner {
         } else {
             picked.collect()
         };
-        let batch = Batch::new(&refs, cfg.graph.edge_distance, device);
-        let truth = refs
+        let (logits, order) = net.forward_by_size(&refs, cfg.graph.edge_distance, device);
+        let truth = order
             .iter()
-            .map(|g| g.label.expect("training graphs are labelled"))
+            .map(|&i| refs[i].label.expect("training graphs are labelled"))
             .collect();
-        (net.forward(&batch), truth)
+        (logits, truth)
     }
 
     fn predict(&self, net: &EccNet, part: Part, device: &Device) -> Vec<Vec<f32>> {

@@ -40,7 +40,12 @@ impl SequenceLearner {
             bail!("no training data: pass --data PATH or set data.path in the config");
         };
         let camera = config.camera()?;
-        let data = data::load(&train_file, LabelPolicy::Required, camera.as_ref())?;
+        let data = data::load(
+            &train_file,
+            LabelPolicy::Required,
+            camera.as_ref(),
+            data::Limits::of(&config.data),
+        )?;
         let objects = Vocabulary::from_names(
             data.graphs
                 .iter()
@@ -96,7 +101,12 @@ impl SequenceLearner {
         let set = SequenceSet::build(&data.graphs, &train_file, &opts)?;
         let test_set = match &config.data.test_path {
             Some(p) => {
-                let t = data::load(p, LabelPolicy::Required, camera.as_ref())?;
+                let t = data::load(
+                    p,
+                    LabelPolicy::Required,
+                    camera.as_ref(),
+                    data::Limits::of(&config.data),
+                )?;
                 Some(SequenceSet::build(&t.graphs, p, &opts)?)
             }
             None => None,

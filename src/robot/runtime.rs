@@ -1,0 +1,642 @@
+//! The robot runtime (feature `robot`): the Zenoh session, the clock, the waits
+//! and the JSON lines; `super` says how they fit together.
+
+use std::collections::{BTreeMap, HashMap};
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result, anyhow, bail};
+use serde_json::json;
+use zenoh::Wait;
+
+use super::consensus;
+use super::wire::{self, Body, Dropped, Expect, Message, WIRE_VERSION};
+use crate::config::Backend;
+use crate::data::{CanonicalReader, Graph, LabelPolicy};
+use crate::track::SequenceModel;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct RobotOptions {
+    /// The trained gcn-gru run.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// This robot's id (a robot of the model, e.g. r0).
+    #[arg(long)]
+    pub robot: String,
+    /// Canonical rows (a file, or `-` for standard input); rows of other robots are skipped.
+    #[arg(long)]
+    pub input: PathBuf,
+    /// The key space shared by one fleet: `hoi/<scene>/...`.
+    #[arg(long, default_value = "factory")]
+    pub scene: String,
+    /// A zenoh configuration file (zenoh's JSON5 format); the options below override it.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+    /// `peer` (default), `client` or `router`.
+    #[arg(long, default_value = "peer")]
+    pub mode: String,
+    /// Endpoints to listen on [default: tcp/127.0.0.1:0, loopback only].
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// Endpoints of other robots (or a router) to connect to.
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// A robot silent for this long is missing (masked) until heard again.
+    #[arg(long, default_value_t = 500)]
+    pub timeout_ms: u64,
+    /// Before the first frame, wait up to this long to hear every other robot.
+    #[arg(long, default_value_t = 5000)]
+    pub startup_ms: u64,
+    /// A robot more than this many frames behind is not waited for (one that
+    /// restarted and replays older frames); it counts again once it catches up.
+    #[arg(long, default_value_t = 90)]
+    pub max_lag_frames: u64,
+    /// Replay at this many frames per second (0 = as fast as rows come).
+    #[arg(long, default_value_t = 0.0)]
+    pub fps: f64,
+    #[arg(long, default_value = "best")]
+    pub checkpoint: String,
+}
+
+/// Microseconds since the Unix epoch (latency across processes of one machine).
+fn now_us() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
+}
+
+fn now_ms() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64)
+}
+
+/// What one robot knows of another.
+#[derive(Default)]
+struct Peer {
+    last_heard: Option<Instant>,
+    /// Per sample: the latest frame it sent (u64::MAX once `Done`).
+    reached: HashMap<String, u64>,
+}
+
+/// Per sample: the views of recent frames (slot = model robot order) and poses.
+#[derive(Default)]
+struct Track {
+    /// The first frame anyone saw the worker.
+    first: Option<u64>,
+    /// Whether this robot has had rows of the sample (it answers from then on).
+    appeared: bool,
+    views: BTreeMap<u64, Vec<Option<Vec<f32>>>>,
+    poses: BTreeMap<u64, Vec<f32>>,
+    /// Predictions heard for each frame, by robot.
+    predictions: BTreeMap<u64, Vec<(String, Vec<f32>)>>,
+}
+
+struct Runtime<'m> {
+    model: &'m SequenceModel,
+    me: String,
+    slot: usize,
+    session: zenoh::Session,
+    subscriber:
+        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    scene: String,
+    timeout: Duration,
+    peers: HashMap<String, Peer>,
+    tracks: HashMap<String, Track>,
+    dropped: Dropped,
+    received: u64,
+    model_id: String,
+    last_hello: Instant,
+    /// Whether the model predicts from this robot's view (`sequence.views`); a
+    /// robot that does not still shares its embeddings.
+    answers: bool,
+    /// Frames a robot may be behind and still be waited for.
+    max_lag: u64,
+}
+
+impl<'m> Runtime<'m> {
+    fn send(&mut self, kind: &str, body: Body) -> Result<()> {
+        let m = Message {
+            version: WIRE_VERSION,
+            model: self.model_id.clone(),
+            robot: self.me.clone(),
+            timestamp_ms: now_ms(),
+            body,
+        };
+        let key = format!("hoi/{}/{kind}/{}", self.scene, self.me);
+        self.session
+            .put(key, wire::encode(&m))
+            .wait()
+            .map_err(|e| anyhow!("zenoh put: {e}"))?;
+        Ok(())
+    }
+
+    /// Takes in whatever has arrived, for at most `wait` (none = do not block).
+    fn receive(&mut self, wait: Duration) -> Result<()> {
+        let deadline = Instant::now() + wait;
+        loop {
+            let sample = if wait.is_zero() {
+                self.subscriber.try_recv()
+            } else {
+                self.subscriber.recv_deadline(deadline)
+            }
+            .map_err(|e| anyhow!("zenoh receive: {e}"))?;
+            let Some(sample) = sample else {
+                return Ok(());
+            };
+            self.take(&sample.payload().to_bytes());
+            if Instant::now() >= deadline {
+                return Ok(());
+            }
+        }
+    }
+
+    fn take(&mut self, bytes: &[u8]) {
+        let expect = Expect {
+            model: &self.model_id,
+            robots: &self.model.arch.robots,
+            embedding: self.model.embedding_width(),
+            classes: self.model.labels().len(),
+        };
+        let m = match wire::decode(bytes, &expect) {
+            Ok(m) => m,
+            Err(why) => {
+                self.dropped.count(why);
+                return;
+            }
+        };
+        if m.robot == self.me {
+            return; // our own publication, delivered locally
+        }
+        self.received += 1;
+        let peer = self.peers.entry(m.robot.clone()).or_default();
+        peer.last_heard = Some(Instant::now());
+        match m.body {
+            Body::Hello => {}
+            Body::Done { sample } => {
+                peer.reached.insert(sample, u64::MAX);
+            }
+            Body::Embedding {
+                sample,
+                frame,
+                embedding,
+            } => {
+                let r = peer.reached.entry(sample.clone()).or_insert(frame);
+                *r = (*r).max(frame);
+                let slot = self
+                    .model
+                    .robots()
+                    .get(&m.robot)
+                    .expect("checked by decode");
+                let robots = self.model.robots().len();
+                let track = self.tracks.entry(sample).or_default();
+                if embedding.is_some() {
+                    track.first = Some(track.first.map_or(frame, |f| f.min(frame)));
+                }
+                track
+                    .views
+                    .entry(frame)
+                    .or_insert_with(|| vec![None; robots])[slot] = embedding;
+            }
+            Body::Prediction {
+                sample,
+                frame,
+                probabilities,
+            } => {
+                self.tracks
+                    .entry(sample)
+                    .or_default()
+                    .predictions
+                    .entry(frame)
+                    .or_default()
+                    .push((m.robot, probabilities));
+            }
+        }
+    }
+
+    fn alive(&self, robot: &str) -> bool {
+        self.peers
+            .get(robot)
+            .and_then(|p| p.last_heard)
+            .is_some_and(|t| t.elapsed() < self.timeout)
+    }
+
+    fn others(&self) -> Vec<String> {
+        self.model
+            .arch
+            .robots
+            .iter()
+            .filter(|r| **r != self.me)
+            .cloned()
+            .collect()
+    }
+
+    /// Waits until `done(self, robot)` holds for every other robot that is alive,
+    /// for at most the timeout (a robot silent that long is not waited for).
+    fn wait_for(&mut self, done: &dyn Fn(&Self, &str) -> bool) -> Result<()> {
+        let started = Instant::now();
+        loop {
+            self.receive(Duration::ZERO)?;
+            let pending = self
+                .others()
+                .into_iter()
+                .any(|r| self.alive(&r) && !done(self, &r));
+            if !pending || started.elapsed() >= self.timeout {
+                return Ok(());
+            }
+            if self.last_hello.elapsed() > self.timeout / 4 {
+                self.send("status", Body::Hello)?;
+                self.last_hello = Instant::now();
+            }
+            self.receive(Duration::from_millis(5))?;
+        }
+    }
+
+    fn reached(&self, robot: &str, sample: &str) -> u64 {
+        self.peers
+            .get(robot)
+            .and_then(|p| p.reached.get(sample))
+            .copied()
+            .unwrap_or(0)
+    }
+
+    /// One tick (`sample`, `frame`) with this robot's rows of it, if any: share,
+    /// fuse, predict, agree; the JSON line.
+    fn tick(
+        &mut self,
+        sample: &str,
+        frame: u64,
+        own: Option<&Graph>,
+        out: &mut dyn Write,
+        file: &std::path::Path,
+    ) -> Result<()> {
+        let star = match own {
+            Some(g) => self.model.star(g, file)?,
+            None => None,
+        };
+        let embedding = star.as_ref().map(|s| self.model.embed(s));
+        let robots = self.model.robots().len();
+        let sample = sample.to_string();
+        let sent_us = now_us();
+        {
+            let track = self.tracks.entry(sample.clone()).or_default();
+            track.appeared |= own.is_some();
+            if embedding.is_some() {
+                track.first = Some(track.first.map_or(frame, |f| f.min(frame)));
+            }
+            track
+                .views
+                .entry(frame)
+                .or_insert_with(|| vec![None; robots])[self.slot] = embedding.clone();
+            if let Some(p) = star.as_ref().and_then(|s| s.pose.clone()) {
+                track.poses.insert(frame, p);
+            }
+        }
+        self.send(
+            "embedding",
+            Body::Embedding {
+                sample: sample.clone(),
+                frame,
+                embedding,
+            },
+        )?;
+        // Everything the others will say about frames up to this one.
+        let s2 = sample.clone();
+        let lag = self.max_lag;
+        self.wait_for(&|rt, r| {
+            let at = rt.reached(r, &s2);
+            // A robot far behind (restarted, replaying old frames) is not
+            // waited for: it has nothing for this frame yet.
+            at >= frame || at.saturating_add(lag) < frame
+        })?;
+        let (steps, stride) = (self.model.arch.steps as u64, self.model.arch.stride);
+        let span = (steps - 1) * stride;
+        let track = self.tracks.get_mut(&sample).expect("tracked");
+        // Keep what later windows can reach.
+        let keep = frame.saturating_sub(span);
+        track.views = track.views.split_off(&keep);
+        track.poses = track.poses.split_off(&keep);
+        track.predictions = track.predictions.split_off(&keep);
+        // As `hoi infer`: an answer once this robot has appeared in the sample,
+        // someone saw the worker now, and T steps fit since the first sighting.
+        let nobody = track.views[&frame].iter().all(Option::is_none);
+        let Some(first) = track.first else {
+            return Ok(());
+        };
+        if !self.answers || !track.appeared || nobody || frame < first + span {
+            return Ok(());
+        }
+        let seen_by: Vec<String> = track.views[&frame]
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.is_some())
+            .map(|(slot, _)| self.model.robots().name(slot).to_string())
+            .collect();
+        let order: Vec<usize> = std::iter::once(self.slot)
+            .chain((0..robots).filter(|&r| r != self.slot))
+            .collect();
+        let mut step_views = Vec::new();
+        for k in (0..steps).rev() {
+            let f = frame.checked_sub(k * stride);
+            let views = f.and_then(|f| track.views.get(&f));
+            let slots: Vec<Option<&[f32]>> = order
+                .iter()
+                .map(|&r| views.and_then(|v| v[r].as_deref()))
+                .collect();
+            let pose = f.and_then(|f| track.poses.get(&f)).map(Vec::as_slice);
+            step_views.push((slots, pose));
+        }
+        let probabilities = self.model.predict_embeddings(&step_views);
+        self.send(
+            "prediction",
+            Body::Prediction {
+                sample: sample.clone(),
+                frame,
+                probabilities: probabilities.clone(),
+            },
+        )?;
+        // The others predict this frame too, or move past it without: wait.
+        let s3 = sample.clone();
+        self.wait_for(&|rt, r| {
+            let predicted = rt
+                .tracks
+                .get(&s3)
+                .and_then(|t| t.predictions.get(&frame))
+                .is_some_and(|p| p.iter().any(|(q, _)| q == r));
+            let at = rt.reached(r, &s3);
+            predicted || at > frame || at.saturating_add(lag) < frame
+        })?;
+        let mut heard = vec![(self.me.clone(), probabilities.clone())];
+        if let Some(p) = self.tracks[&sample].predictions.get(&frame) {
+            heard.extend(p.iter().cloned());
+        }
+        let (mixed, robots_in) = consensus::consensus(&heard);
+        let labels = self.model.labels().names();
+        let named = |p: &[f32]| -> serde_json::Map<String, serde_json::Value> {
+            labels
+                .iter()
+                .zip(p)
+                .map(|(l, v)| (l.clone(), f64::from(*v).into()))
+                .collect()
+        };
+        let line = json!({
+            "sample": sample,
+            "frame": frame,
+            "robot": self.me,
+            "label": labels[crate::eval::argmax(&probabilities)],
+            "probabilities": named(&probabilities),
+            "seen_by": seen_by,
+            "consensus": {
+                "label": labels[crate::eval::argmax(&mixed)],
+                "probabilities": named(&mixed),
+                "robots": robots_in,
+            },
+            // When this robot published its view of the frame and when it had
+            // the consensus (Unix µs): `hoi bench --case robots` reads them.
+            "sent_us": sent_us,
+            "answered_us": now_us(),
+        });
+        writeln!(out, "{line}")?;
+        out.flush()?;
+        Ok(())
+    }
+}
+
+fn zenoh_config(opts: &RobotOptions) -> Result<zenoh::Config> {
+    let mut config = match &opts.zenoh_config {
+        Some(p) => zenoh::Config::from_file(p)
+            .map_err(|e| anyhow!("{}: not a zenoh configuration: {e}", p.display()))?,
+        None => {
+            let mut c = zenoh::Config::default();
+            // Safe defaults: no multicast scouting (it would announce the robot on
+            // every interface); listen on loopback only.
+            c.insert_json5("scouting/multicast/enabled", "false")
+                .map_err(|e| anyhow!("{e}"))?;
+            c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]")
+                .map_err(|e| anyhow!("{e}"))?;
+            c
+        }
+    };
+    let set = |c: &mut zenoh::Config, key: &str, value: String| {
+        c.insert_json5(key, &value)
+            .map_err(|e| anyhow!("zenoh option {key} = {value}: {e}"))
+    };
+    set(&mut config, "mode", format!("{:?}", opts.mode))?;
+    if !opts.listen.is_empty() {
+        set(
+            &mut config,
+            "listen/endpoints",
+            serde_json::to_string(&opts.listen)?,
+        )?;
+    }
+    if !opts.connect.is_empty() {
+        set(
+            &mut config,
+            "connect/endpoints",
+            serde_json::to_string(&opts.connect)?,
+        )?;
+    }
+    Ok(config)
+}
+
+pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
+    let model = SequenceModel::load(&opts.run, &opts.checkpoint, backend)?;
+    let Some(slot) = model.robots().get(&opts.robot) else {
+        bail!(
+            "--robot {:?} is not one of the model's robots ({})",
+            opts.robot,
+            model.robots().names().join(", ")
+        );
+    };
+    if opts.timeout_ms == 0 {
+        bail!("--timeout-ms must be above 0");
+    }
+    let session = zenoh::open(zenoh_config(opts)?)
+        .wait()
+        .map_err(|e| anyhow!("cannot open a zenoh session: {e}"))?;
+    let subscriber = session
+        .declare_subscriber(format!("hoi/{}/**", opts.scene))
+        .wait()
+        .map_err(|e| anyhow!("zenoh subscribe: {e}"))?;
+    let mut rt = Runtime {
+        model_id: model.id(),
+        model: &model,
+        me: opts.robot.clone(),
+        slot,
+        session,
+        subscriber,
+        scene: opts.scene.clone(),
+        timeout: Duration::from_millis(opts.timeout_ms),
+        peers: HashMap::new(),
+        tracks: HashMap::new(),
+        dropped: Dropped::default(),
+        received: 0,
+        last_hello: Instant::now(),
+        answers: model.views().contains(&slot),
+        max_lag: opts.max_lag_frames,
+    };
+    // Hear every other robot (or give up after --startup-ms) before the first frame.
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_millis(opts.startup_ms)
+        && rt.others().iter().any(|r| !rt.alive(r))
+    {
+        rt.send("status", Body::Hello)?;
+        rt.receive(Duration::from_millis(50))?;
+    }
+    let file = if opts.input.as_os_str() == "-" {
+        PathBuf::from("<stdin>")
+    } else {
+        opts.input.clone()
+    };
+    let input: Box<dyn std::io::Read> = if opts.input.as_os_str() == "-" {
+        Box::new(std::io::stdin().lock())
+    } else {
+        Box::new(
+            std::fs::File::open(&opts.input)
+                .with_context(|| format!("cannot open {}", opts.input.display()))?,
+        )
+    };
+    let camera = model.checkpoint.card.config.camera()?;
+    let limits = crate::data::Limits::of(&model.checkpoint.card.config.data);
+    let mut reader =
+        CanonicalReader::new(input, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
+    let mut stdout = std::io::stdout().lock();
+    // The tick being read: its (sample, frame) and this robot's rows of it.
+    let mut tick: Option<(String, u64, Option<Graph>)> = None;
+    let mut samples: Vec<String> = Vec::new();
+    let mut frame_order = crate::sequence::FrameOrder::default();
+    let pace = (opts.fps > 0.0).then(|| Duration::from_secs_f64(1.0 / opts.fps));
+    let mut next_frame_at = Instant::now();
+    loop {
+        let row = reader.next_row()?;
+        let same =
+            matches!((&tick, &row), (Some((s, f, _)), Some(r)) if *s == r.sample && *f == r.frame);
+        if !same && let Some((sample, frame, own)) = tick.take() {
+            if let Some(p) = pace {
+                let now = Instant::now();
+                if next_frame_at > now {
+                    std::thread::sleep(next_frame_at - now);
+                }
+                next_frame_at = Instant::now().max(next_frame_at) + p;
+            }
+            if samples.last() != Some(&sample) {
+                if let Some(prev) = samples.last().cloned() {
+                    rt.send("status", Body::Done { sample: prev })?;
+                }
+                samples.push(sample.clone());
+            }
+            rt.tick(&sample, frame, own.as_ref(), &mut stdout, &file)?;
+        }
+        let Some(r) = row else { break };
+        // Frames never go back within a sample: the clock (and `Done`) rely on it.
+        frame_order.check(&r.sample, r.frame, r.node.line, &file)?;
+        let t = tick.get_or_insert_with(|| (r.sample.clone(), r.frame, None));
+        if r.robot == opts.robot {
+            let own = t.2.get_or_insert_with(|| Graph {
+                sample: r.sample,
+                frame: r.frame,
+                robot: r.robot,
+                label: None,
+                nodes: Vec::new(),
+            });
+            crate::data::room_for_a_node(own, limits, &file, r.node.line)?;
+            own.nodes.push(r.node);
+        }
+    }
+    for s in &samples {
+        rt.send("status", Body::Done { sample: s.clone() })?;
+    }
+    // Let the last messages reach the others before the session closes.
+    rt.receive(Duration::from_millis(100))?;
+    eprintln!(
+        "{}",
+        json!({"robot": rt.me, "status": {"received": rt.received, "dropped": rt.dropped, "dropped_total": rt.dropped.total()}})
+    );
+    let Runtime { session, .. } = rt;
+    session
+        .close()
+        .wait()
+        .map_err(|e| anyhow!("zenoh close: {e}"))?;
+    Ok(())
+}
+
+/// Options of the hidden `hoi __robot-inject` (tests): publish malformed messages.
+#[derive(Debug, Clone, clap::Args)]
+pub struct InjectOptions {
+    #[arg(long)]
+    pub connect: Vec<String>,
+    #[arg(long, default_value = "factory")]
+    pub scene: String,
+    /// The run whose model id well-formed messages carry.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// A robot id the model knows.
+    #[arg(long)]
+    pub robot: String,
+    /// How many rounds of the malformed set to send.
+    #[arg(long, default_value_t = 1)]
+    pub rounds: usize,
+}
+
+/// Sends one message of each malformed kind per round, 300 ms apart: garbage
+/// bytes, an oversized payload, another wire version, another model, a wrong
+/// embedding length and an unknown robot. Six per round.
+pub fn inject(opts: &InjectOptions) -> Result<()> {
+    let model_id = SequenceModel::load(&opts.run, "best", Backend::Flex)?.id();
+    let mut c = zenoh::Config::default();
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .map_err(|e| anyhow!("{e}"))?;
+    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]")
+        .map_err(|e| anyhow!("{e}"))?;
+    c.insert_json5("connect/endpoints", &serde_json::to_string(&opts.connect)?)
+        .map_err(|e| anyhow!("{e}"))?;
+    let session = zenoh::open(c).wait().map_err(|e| anyhow!("{e}"))?;
+    // Wait (up to 10 s) until connected to every endpoint, then a moment for
+    // the robots' subscriptions to reach this session.
+    let start = Instant::now();
+    while session.info().peers_zid().wait().count() < opts.connect.len()
+        && start.elapsed() < Duration::from_secs(10)
+    {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let key = format!("hoi/{}/embedding/{}", opts.scene, opts.robot);
+    let good = |f: &dyn Fn(&mut Message)| {
+        let mut m = Message {
+            version: WIRE_VERSION,
+            model: model_id.clone(),
+            robot: opts.robot.clone(),
+            timestamp_ms: now_ms(),
+            body: Body::Embedding {
+                sample: "injected".into(),
+                frame: 0,
+                embedding: Some(vec![0.0; 1]),
+            },
+        };
+        f(&mut m);
+        wire::encode(&m)
+    };
+    for round in 0..opts.rounds {
+        if round > 0 {
+            std::thread::sleep(Duration::from_millis(300));
+        }
+        let payloads: Vec<Vec<u8>> = vec![
+            b"\xff\xfe not cbor at all".to_vec(),
+            vec![0u8; wire::MAX_PAYLOAD + 1],
+            good(&|m| m.version = WIRE_VERSION + 1),
+            good(&|m| m.model = "another-model".into()),
+            good(&|_| {}), // an embedding of length 1: the wrong dimension
+            good(&|m| m.robot = "not-a-robot".into()),
+        ];
+        for p in payloads {
+            session
+                .put(&key, p)
+                .wait()
+                .map_err(|e| anyhow!("zenoh put: {e}"))?;
+        }
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    session.close().wait().map_err(|e| anyhow!("{e}"))?;
+    Ok(())
+}
