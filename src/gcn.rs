@@ -355,6 +355,81 @@ mod tests {
         }
     }
 
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        /// Any star graph the encoder can produce: the anchor and 0-7 objects of 3
+        /// classes, non-negative edge weights, positions within 10 m.
+        fn any_star() -> impl Strategy<Value = StarGraph> {
+            (0usize..8).prop_flat_map(|leaves| {
+                (
+                    proptest::collection::vec(0u32..3, leaves + 1),
+                    proptest::collection::vec(prop::array::uniform3(-10.0f32..10.0), leaves + 1),
+                    proptest::collection::vec(0.0f32..12.0, leaves),
+                )
+                    .prop_map(|(classes, positions, weights)| StarGraph {
+                        classes,
+                        positions,
+                        features: vec![],
+                        weights,
+                        pose: None,
+                    })
+            })
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(64))]
+
+            /// The star's closed form equals D^-1/2 (A + I) D^-1/2 computed as
+            /// for any graph, and is symmetric.
+            #[test]
+            fn star_normalisation_equals_the_general_formula(star in any_star()) {
+                let n = star.len();
+                let mut a = vec![0f32; n * n];
+                for i in 0..n {
+                    a[i * n + i] = 1.0;
+                }
+                for (k, &w) in star.weights.iter().enumerate() {
+                    a[k + 1] = w;
+                    a[(k + 1) * n] = w;
+                }
+                let d: Vec<f32> = (0..n).map(|i| a[i * n..(i + 1) * n].iter().sum()).collect();
+                let closed = star.normalized_adjacency();
+                for i in 0..n {
+                    for j in 0..n {
+                        let general = a[i * n + j] / (d[i] * d[j]).sqrt();
+                        let c = closed[i * n + j];
+                        prop_assert!((c - general).abs() <= 1e-6, "[{i},{j}] {c} vs {general}");
+                        prop_assert_eq!(c, closed[j * n + i]);
+                    }
+                }
+            }
+
+            /// A star graph's GCN embedding is the same alone as beside bigger
+            /// ones (whose size pads it).
+            #[test]
+            fn padding_never_changes_an_embedding(
+                stars in proptest::collection::vec(any_star(), 1..5),
+                seed in 0u64..1000,
+            ) {
+                let a = arch(1, Fusion::Concat);
+                let device = Device::flex();
+                let net = GcnGru::init(&a, seed, &device);
+                let embed = |s: &[&StarGraph]| {
+                    let batch = StarBatch::new(s, a.extra_inputs(), &device);
+                    net.embed(&batch).into_data().try_to_vec::<f32>().unwrap()
+                };
+                let together = embed(&stars.iter().collect::<Vec<_>>());
+                let alone: Vec<f32> = stars.iter().flat_map(|s| embed(&[s])).collect();
+                prop_assert_eq!(together.len(), alone.len());
+                for (x, y) in together.iter().zip(&alone) {
+                    prop_assert!((x - y).abs() <= 1e-5 * (1.0 + x.abs()), "{} vs {}", x, y);
+                }
+            }
+        }
+    }
+
     #[test]
     fn parameter_count_is_what_init_allocates() {
         for (robots, fusion, fc, feat) in [

@@ -50,6 +50,9 @@ pub struct Workspace {
     h: Vec<f32>,
     a: Vec<f32>,
     b: Vec<f32>,
+    /// Per-graph sums of [`HostEcc::layer_by_sums`]: inputs, then outputs.
+    sums: Vec<f32>,
+    projected: Vec<f32>,
 }
 
 impl HostEcc {
@@ -163,6 +166,8 @@ impl HostEcc {
             h: vec![0.0; max_nodes * widest],
             a: vec![0.0; head.max(widest)],
             b: vec![0.0; head.max(widest)],
+            sums: vec![0.0; 4 * widest],
+            projected: vec![0.0; 4 * widest],
         }
     }
 
@@ -175,6 +180,12 @@ impl HostEcc {
         let n = g.classes.len();
         let k = self.k;
         for (l, layer) in self.layers.iter().enumerate() {
+            // Layer 1 is a table lookup either way; from three nodes on, sums
+            // per graph cost fewer multiply-adds than messages per node.
+            if l > 0 && n >= 3 && self.linear_messages() {
+                self.layer_by_sums(layer, &g.pos, ws, n);
+                continue;
+            }
             let (dout, cols) = (layer.dout, (k + 2) * layer.dout);
             let y = &mut ws.y[..n * cols];
             if l == 0 {
@@ -277,6 +288,104 @@ impl HostEcc {
         logits.copy_from_slice(&cur[..logits.len()]);
     }
 
+    /// Whether the messages a node receives are linear in the edge attribute
+    /// and summed: mean or sum aggregation over the relative position alone.
+    fn linear_messages(&self) -> bool {
+        !self.edge_distance && self.aggregation != Aggregation::Max
+    }
+
+    /// One layer from per-graph sums instead of per-edge messages (mean or sum
+    /// aggregation, L_ji = p_j − p_i). With Θ(L)·x = Σ_k L_k·A_k·x + B·x, the
+    /// messages node i receives sum to
+    ///
+    /// ```text
+    /// Σ_k (P_k − p_ik·X)·A_k + (X − x_i)·B,   P_k = Σ_j p_jk·x_j,   X = Σ_j x_j
+    /// ```
+    ///
+    /// (the j = i terms cancel), so the A_k meet 2K vectors per graph instead of
+    /// every node's input: (2K + 1 + 2n)·in·out multiply-adds where messages
+    /// cost (K + 2)·n·in·out, a third fewer at the seed's 5 nodes. Positions
+    /// are taken relative to their mean, which keeps P_k and p_ik·X small and
+    /// their difference accurate; `tests` hold the result to the tensor path.
+    fn layer_by_sums(&self, layer: &Layer, pos: &[[f32; 3]], ws: &mut Workspace, n: usize) {
+        let (din, dout) = (layer.din, layer.dout);
+        let cols = 5 * dout; // A_1, A_2, A_3, B, W_root
+        let mut centre = [0f32; 3];
+        for p in pos {
+            for a in 0..3 {
+                centre[a] += p[a] / n as f32;
+            }
+        }
+        let rel = |i: usize| {
+            [
+                pos[i][0] - centre[0],
+                pos[i][1] - centre[1],
+                pos[i][2] - centre[2],
+            ]
+        };
+        // P_1, P_2, P_3, X.
+        let sums = &mut ws.sums[..4 * din];
+        sums.fill(0.0);
+        for j in 0..n {
+            let q = rel(j);
+            let xj = &ws.x[j * din..(j + 1) * din];
+            for (c, &v) in xj.iter().enumerate() {
+                sums[c] += q[0] * v;
+                sums[din + c] += q[1] * v;
+                sums[2 * din + c] += q[2] * v;
+                sums[3 * din + c] += v;
+            }
+        }
+        // G = Σ_k P_k·A_k + X·B, and H_k = X·A_k.
+        let projected = &mut ws.projected[..4 * dout];
+        projected.fill(0.0);
+        let (g, h) = projected.split_at_mut(dout);
+        for c in 0..din {
+            let row = &w_row(&layer.w, c, cols);
+            let (p1, p2, p3, x) = (sums[c], sums[din + c], sums[2 * din + c], sums[3 * din + c]);
+            for o in 0..dout {
+                g[o] += p1 * row[o]
+                    + p2 * row[dout + o]
+                    + p3 * row[2 * dout + o]
+                    + x * row[3 * dout + o];
+                h[o] += x * row[o];
+                h[dout + o] += x * row[dout + o];
+                h[2 * dout + o] += x * row[2 * dout + o];
+            }
+        }
+        // Per node: x_i·B and x_i·W_root.
+        let own = &mut ws.y[..n * 2 * dout];
+        own.fill(0.0);
+        for i in 0..n {
+            let out = &mut own[i * 2 * dout..(i + 1) * 2 * dout];
+            for (c, &v) in ws.x[i * din..(i + 1) * din].iter().enumerate() {
+                if v == 0.0 {
+                    continue; // after ReLU many inputs are zero
+                }
+                let row = &w_row(&layer.w, c, cols)[3 * dout..];
+                for (acc, wv) in out.iter_mut().zip(row) {
+                    *acc += v * wv;
+                }
+            }
+        }
+        let scale = if self.aggregation == Aggregation::Mean {
+            1.0 / (n - 1) as f32
+        } else {
+            1.0
+        };
+        for i in 0..n {
+            let q = rel(i);
+            let (b, root) = own[i * 2 * dout..(i + 1) * 2 * dout].split_at(dout);
+            let out = &mut ws.h[i * dout..(i + 1) * dout];
+            for o in 0..dout {
+                let messages =
+                    g[o] - q[0] * h[o] - q[1] * h[dout + o] - q[2] * h[2 * dout + o] - b[o];
+                out[o] = (messages * scale + root[o] + layer.bias[o]).max(0.0);
+            }
+        }
+        ws.x[..n * dout].copy_from_slice(&ws.h[..n * dout]);
+    }
+
     /// Class probabilities of one graph (softmax of the logits).
     pub fn probabilities(&self, g: &EncodedGraph, ws: &mut Workspace, out: &mut [f32]) {
         self.logits(g, ws, out);
@@ -288,6 +397,11 @@ impl HostEcc {
         }
         out.iter_mut().for_each(|v| *v /= z);
     }
+}
+
+/// Row `c` of a row-major matrix of `cols` columns.
+fn w_row(w: &[f32], c: usize, cols: usize) -> &[f32] {
+    &w[c * cols..(c + 1) * cols]
 }
 
 /// y += x · W for the rows of x (one per node, `din` wide) at once, W row-major
