@@ -21,7 +21,15 @@ struct Layer {
     /// [din, (K+2)·dout] row-major: A_1 … A_K, B, W_root.
     w: Vec<f32>,
     bias: Vec<f32>,
+    /// For [`HostEcc::layer_by_sums`]: W_root − s·B, [din, dout] row-major, for
+    /// graphs of n = 0..=FOLDED_MAX nodes (s = 1/(n − 1) for mean aggregation,
+    /// 1 for sum; empty below 3 nodes and where messages are not linear).
+    folded: Vec<Vec<f32>>,
 }
+
+/// The largest graph whose W_root − s·B is precomputed (the seed's have 2-9
+/// nodes); larger ones take x·B and x·W_root separately.
+const FOLDED_MAX: usize = 16;
 
 struct Dense {
     din: usize,
@@ -98,11 +106,30 @@ impl HostEcc {
                     w[c * cols + (k + 1) * dout + o] = root.values[c * dout + o];
                 }
             }
+            let folded = (0..=FOLDED_MAX)
+                .map(|n| {
+                    let scale = match arch.ecc.aggregation {
+                        _ if n < 3 || edge_distance => return Vec::new(),
+                        Aggregation::Max => return Vec::new(),
+                        Aggregation::Mean => 1.0 / (n - 1) as f32,
+                        Aggregation::Sum => 1.0,
+                    };
+                    let mut m = vec![0f32; din * dout];
+                    for c in 0..din {
+                        for o in 0..dout {
+                            m[c * dout + o] = w[c * cols + (k + 1) * dout + o]
+                                - scale * w[c * cols + k * dout + o];
+                        }
+                    }
+                    m
+                })
+                .collect();
             layers.push(Layer {
                 din,
                 dout,
                 w,
                 bias: bias.values.clone(),
+                folded,
             });
             din = dout;
         }
@@ -303,8 +330,9 @@ impl HostEcc {
     /// ```
     ///
     /// (the j = i terms cancel), so the A_k meet 2K vectors per graph instead of
-    /// every node's input: (2K + 1 + 2n)·in·out multiply-adds where messages
-    /// cost (K + 2)·n·in·out, a third fewer at the seed's 5 nodes. Positions
+    /// every node's input; with x_i·B folded into the root weight (W_root − s·B,
+    /// precomputed per graph size) that is (2K + 1 + n)·in·out multiply-adds
+    /// where messages cost (K + 2)·n·in·out: half at the seed's 5 nodes. Positions
     /// are taken relative to their mean, which keeps P_k and p_ik·X small and
     /// their difference accurate; `tests` hold the result to the tensor path.
     fn layer_by_sums(&self, layer: &Layer, pos: &[[f32; 3]], ws: &mut Workspace, n: usize) {
@@ -353,34 +381,46 @@ impl HostEcc {
                 h[2 * dout + o] += x * row[2 * dout + o];
             }
         }
-        // Per node: x_i·B and x_i·W_root.
-        let own = &mut ws.y[..n * 2 * dout];
-        own.fill(0.0);
-        for i in 0..n {
-            let out = &mut own[i * 2 * dout..(i + 1) * 2 * dout];
-            for (c, &v) in ws.x[i * din..(i + 1) * din].iter().enumerate() {
-                if v == 0.0 {
-                    continue; // after ReLU many inputs are zero
-                }
-                let row = &w_row(&layer.w, c, cols)[3 * dout..];
-                for (acc, wv) in out.iter_mut().zip(row) {
-                    *acc += v * wv;
-                }
-            }
-        }
         let scale = if self.aggregation == Aggregation::Mean {
             1.0 / (n - 1) as f32
         } else {
             1.0
         };
+        // Per node: x_i·(W_root − s·B) in one pass where it is precomputed,
+        // else x_i·B and x_i·W_root.
+        let folded = layer.folded.get(n).filter(|m| !m.is_empty());
+        let width = if folded.is_some() { dout } else { 2 * dout };
+        let own = &mut ws.y[..n * width];
+        own.fill(0.0);
+        match folded {
+            Some(m) => matmul_acc(&ws.x[..n * din], din, m, dout, own),
+            None => {
+                for i in 0..n {
+                    let out = &mut own[i * width..(i + 1) * width];
+                    for (c, &v) in ws.x[i * din..(i + 1) * din].iter().enumerate() {
+                        if v == 0.0 {
+                            continue; // after ReLU many inputs are zero
+                        }
+                        let row = &w_row(&layer.w, c, cols)[3 * dout..];
+                        for (acc, wv) in out.iter_mut().zip(row) {
+                            *acc += v * wv;
+                        }
+                    }
+                }
+            }
+        }
         for i in 0..n {
             let q = rel(i);
-            let (b, root) = own[i * 2 * dout..(i + 1) * 2 * dout].split_at(dout);
+            let mine = &own[i * width..(i + 1) * width];
             let out = &mut ws.h[i * dout..(i + 1) * dout];
             for o in 0..dout {
-                let messages =
-                    g[o] - q[0] * h[o] - q[1] * h[dout + o] - q[2] * h[2 * dout + o] - b[o];
-                out[o] = (messages * scale + root[o] + layer.bias[o]).max(0.0);
+                let shared = g[o] - q[0] * h[o] - q[1] * h[dout + o] - q[2] * h[2 * dout + o];
+                let own_part = if folded.is_some() {
+                    mine[o]
+                } else {
+                    mine[dout + o] - scale * mine[o]
+                };
+                out[o] = (shared * scale + own_part + layer.bias[o]).max(0.0);
             }
         }
         ws.x[..n * dout].copy_from_slice(&ws.h[..n * dout]);
@@ -462,12 +502,23 @@ mod tests {
             max_nodes: 64,
             unknown_object: None,
         };
-        let encoded: Vec<EncodedGraph> = gs
+        let mut encoded: Vec<EncodedGraph> = gs
             .iter()
             .map(|g| enc.encode(g, std::path::Path::new("x")).unwrap())
             .collect();
+        // One graph above FOLDED_MAX nodes, far from the origin (the sums path
+        // centres positions; the unfolded branch serves it).
+        let n = FOLDED_MAX + 4;
+        encoded.push(EncodedGraph {
+            classes: (0..n).map(|i| (i % objects.len()) as u32).collect(),
+            pos: (0..n)
+                .map(|i| [40.0 + 0.3 * i as f32, -25.0 + 0.1 * (i * i % 7) as f32, 1.5])
+                .collect(),
+            label: Some(0),
+        });
         for (aggregation, readout, dist) in [
             (Aggregation::Mean, Readout::Max, false),
+            (Aggregation::Sum, Readout::Mean, false),
             (Aggregation::Sum, Readout::Mean, true),
             (Aggregation::Max, Readout::Max, true),
         ] {
