@@ -357,6 +357,35 @@ mod tests {
         );
     }
 
+    /// Found by the `checkpoint` fuzzer: the checksum covers the tensors, not
+    /// the card, so a card can claim any architecture. A dropout of 5 made
+    /// burn panic; widths of 2^40 would allocate terabytes.
+    #[test]
+    fn a_card_that_lies_about_its_architecture_is_refused() {
+        let dir = crate::testutil::tempdir();
+        let (file, _) = saved(dir.path());
+        let edit = |path: &str, value: serde_json::Value| {
+            let (tensors, mut meta) =
+                weights::from_safetensors(&std::fs::read(&file).unwrap(), &file).unwrap();
+            let mut card: serde_json::Value = serde_json::from_str(&meta[CARD_KEY]).unwrap();
+            *card.pointer_mut(path).unwrap() = value;
+            meta.insert(CARD_KEY.into(), card.to_string());
+            let edited = dir.path().join("edited.safetensors");
+            std::fs::write(&edited, weights::to_safetensors(&tensors, meta).unwrap()).unwrap();
+            let ck = load(&edited).unwrap();
+            format!("{:#}", ck.network(&Device::flex()).unwrap_err())
+        };
+        let e = edit("/architecture/ecc/dropout", 5.0.into());
+        assert!(
+            e.contains("ecc.dropout = 5: expected 0 <= value < 1"),
+            "{e}"
+        );
+        let e = edit("/architecture/ecc/widths", serde_json::json!([1u64 << 40]));
+        assert!(e.contains("ecc.widths = 1099511627776"), "{e}");
+        let e = edit("/architecture/ecc/widths", serde_json::json!([5]));
+        assert!(e.contains("parameters, the file holds"), "{e}");
+    }
+
     #[test]
     fn weights_of_another_architecture_do_not_load() {
         let dir = crate::testutil::tempdir();

@@ -48,9 +48,10 @@ pub struct Architecture {
 
 impl Architecture {
     /// The number of parameters [`GcnGru::init`] allocates, counted without
-    /// allocating (see `model::Architecture::parameter_count`).
+    /// allocating, or why `init` could not build this architecture (see
+    /// `model::Architecture::parameter_count`).
     pub fn parameter_count(&self) -> Result<u128> {
-        use crate::model::{check_dims, linear_parameters};
+        use crate::model::{check_dims, check_dropout, linear_parameters};
         let (g, t) = (&self.gcn, &self.temporal);
         if g.widths.is_empty() {
             anyhow::bail!("gcn.widths is empty: expected at least one layer");
@@ -72,6 +73,7 @@ impl Architecture {
                     .flat_map(|(name, v)| v.iter().map(move |&d| (name, d))),
             ),
         )?;
+        check_dropout("temporal.dropout", t.dropout)?;
         let (positions, feat) = self.extra_inputs();
         let mut n = (self.vocabulary_size as u128) * (g.embedding_dim as u128);
         let mut din = g.embedding_dim + if positions { 3 } else { 0 } + feat;

@@ -52,6 +52,14 @@ pub(crate) fn check_dims<'a>(dims: impl IntoIterator<Item = (&'a str, usize)>) -
     Ok(())
 }
 
+/// Dropout must be a probability below 1 (burn's `Dropout` panics otherwise).
+pub(crate) fn check_dropout(name: &str, p: f64) -> Result<()> {
+    if !(0.0..1.0).contains(&p) {
+        anyhow::bail!("{name} = {p}: expected 0 <= value < 1");
+    }
+    Ok(())
+}
+
 /// Parameters of a Linear [din → dout] with bias.
 pub(crate) fn linear_parameters(din: usize, dout: usize) -> u128 {
     (din as u128) * (dout as u128) + dout as u128
@@ -59,8 +67,9 @@ pub(crate) fn linear_parameters(din: usize, dout: usize) -> u128 {
 
 impl Architecture {
     /// The number of parameters [`EccNet::init`] allocates, counted without
-    /// allocating: a checkpoint's card is held against its tensors with it
-    /// before a network is built, so an altered card cannot ask for terabytes.
+    /// allocating, or why `init` could not build this architecture: a
+    /// checkpoint's card is held against its tensors with it before a network
+    /// is built, so an altered card cannot ask for terabytes or panic burn.
     pub fn parameter_count(&self) -> Result<u128> {
         let e = &self.ecc;
         if e.widths.is_empty() {
@@ -84,6 +93,7 @@ impl Architecture {
                     .flat_map(|(name, v)| v.iter().map(move |&d| (name, d))),
             ),
         )?;
+        check_dropout("ecc.dropout", e.dropout)?;
         let mut n = (self.vocabulary_size as u128) * (e.embedding_dim as u128);
         let mut din = e.embedding_dim;
         for &dout in &e.widths {
