@@ -110,16 +110,11 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
             // As `hoi train` does: one forward pass per graph size.
             let refs: Vec<&EncodedGraph> = chunk.iter().collect();
             let (logits, order) = net.forward_by_size(&refs, false, &ad);
-            let targets: Vec<i64> = order
+            let truth: Vec<usize> = order
                 .iter()
-                .map(|&i| refs[i].label.map(|l| l as i64).context("labelled"))
+                .map(|&i| refs[i].label.context("labelled"))
                 .collect::<Result<_>>()?;
-            let n = targets.len();
-            let targets = burn::tensor::Tensor::<1, burn::tensor::Int>::from_data(
-                burn::tensor::TensorData::new(targets, [n]),
-                &ad,
-            );
-            let loss = cross_entropy(logits, targets);
+            let loss = cross_entropy(logits, crate::train::targets(&truth, &ad));
             let grads = loss.backward();
             net = adam.step(net, &grads);
         }

@@ -65,14 +65,8 @@ impl Architecture {
             ("pose_dim + 1", self.pose_dim.saturating_add(1)),
             ("feat_dim + 1", self.feat_dim.saturating_add(1)),
         ];
-        let lists = [("gcn.widths", &g.widths), ("temporal.fc", &t.fc)];
-        check_dims(
-            sizes.into_iter().chain(
-                lists
-                    .into_iter()
-                    .flat_map(|(name, v)| v.iter().map(move |&d| (name, d))),
-            ),
-        )?;
+        let lists: [(&str, &[usize]); 2] = [("gcn.widths", &g.widths), ("temporal.fc", &t.fc)];
+        check_dims(&sizes, &lists)?;
         check_dropout("temporal.dropout", t.dropout)?;
         let (positions, feat) = self.extra_inputs();
         let mut n = (self.vocabulary_size as u128) * (g.embedding_dim as u128);

@@ -108,12 +108,10 @@ impl HostEcc {
             }
             let folded = (0..=FOLDED_MAX)
                 .map(|n| {
-                    let scale = match arch.ecc.aggregation {
-                        _ if n < 3 || edge_distance => return Vec::new(),
-                        Aggregation::Max => return Vec::new(),
-                        Aggregation::Mean => 1.0 / (n - 1) as f32,
-                        Aggregation::Sum => 1.0,
-                    };
+                    if n < 3 || !linear_messages(edge_distance, arch.ecc.aggregation) {
+                        return Vec::new();
+                    }
+                    let scale = sum_scale(arch.ecc.aggregation, n);
                     let mut m = vec![0f32; din * dout];
                     for c in 0..din {
                         for o in 0..dout {
@@ -209,7 +207,7 @@ impl HostEcc {
         for (l, layer) in self.layers.iter().enumerate() {
             // Layer 1 is a table lookup either way; from three nodes on, sums
             // per graph cost fewer multiply-adds than messages per node.
-            if l > 0 && n >= 3 && self.linear_messages() {
+            if l > 0 && n >= 3 && linear_messages(self.edge_distance, self.aggregation) {
                 self.layer_by_sums(layer, &g.pos, ws, n);
                 continue;
             }
@@ -315,12 +313,6 @@ impl HostEcc {
         logits.copy_from_slice(&cur[..logits.len()]);
     }
 
-    /// Whether the messages a node receives are linear in the edge attribute
-    /// and summed: mean or sum aggregation over the relative position alone.
-    fn linear_messages(&self) -> bool {
-        !self.edge_distance && self.aggregation != Aggregation::Max
-    }
-
     /// One layer from per-graph sums instead of per-edge messages (mean or sum
     /// aggregation, L_ji = p_j − p_i). With Θ(L)·x = Σ_k L_k·A_k·x + B·x, the
     /// messages node i receives sum to
@@ -381,11 +373,7 @@ impl HostEcc {
                 h[2 * dout + o] += x * row[2 * dout + o];
             }
         }
-        let scale = if self.aggregation == Aggregation::Mean {
-            1.0 / (n - 1) as f32
-        } else {
-            1.0
-        };
+        let scale = sum_scale(self.aggregation, n);
         // Per node: x_i·(W_root − s·B) in one pass where it is precomputed,
         // else x_i·B and x_i·W_root.
         let folded = layer.folded.get(n).filter(|m| !m.is_empty());
@@ -436,6 +424,23 @@ impl HostEcc {
             z += *v;
         }
         out.iter_mut().for_each(|v| *v /= z);
+    }
+}
+
+/// Whether the messages a node receives are linear in the edge attribute and
+/// summed: mean or sum aggregation over the relative position alone (what
+/// [`HostEcc::layer_by_sums`] needs).
+fn linear_messages(edge_distance: bool, aggregation: Aggregation) -> bool {
+    !edge_distance && aggregation != Aggregation::Max
+}
+
+/// The factor on a node's summed messages: 1/(n − 1) for mean aggregation
+/// over the other n − 1 nodes, 1 for sum.
+fn sum_scale(aggregation: Aggregation, n: usize) -> f32 {
+    if aggregation == Aggregation::Mean {
+        1.0 / (n - 1) as f32
+    } else {
+        1.0
     }
 }
 

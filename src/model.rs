@@ -42,9 +42,13 @@ pub struct Architecture {
 /// any real model, far below what would overflow a count of its parameters.
 pub(crate) const MAX_DIM: usize = 1 << 20;
 
-/// Checks that sizes are in 1..=MAX_DIM, naming the first that is not.
-pub(crate) fn check_dims<'a>(dims: impl IntoIterator<Item = (&'a str, usize)>) -> Result<()> {
-    for (name, d) in dims {
+/// Checks that sizes, and every entry of the lists of sizes, are in
+/// 1..=MAX_DIM, naming the first that is not.
+pub(crate) fn check_dims(sizes: &[(&str, usize)], lists: &[(&str, &[usize])]) -> Result<()> {
+    let entries = lists
+        .iter()
+        .flat_map(|&(name, v)| v.iter().map(move |&d| (name, d)));
+    for (name, d) in sizes.iter().copied().chain(entries) {
         if !(1..=MAX_DIM).contains(&d) {
             anyhow::bail!("{name} = {d}: expected 1..={MAX_DIM}");
         }
@@ -81,18 +85,12 @@ impl Architecture {
             ("edge_dim", self.edge_dim),
             ("ecc.embedding_dim", e.embedding_dim),
         ];
-        let lists = [
+        let lists: [(&str, &[usize]); 3] = [
             ("ecc.widths", &e.widths),
             ("ecc.edge_hidden", &e.edge_hidden),
             ("ecc.fc", &e.fc),
         ];
-        check_dims(
-            sizes.into_iter().chain(
-                lists
-                    .into_iter()
-                    .flat_map(|(name, v)| v.iter().map(move |&d| (name, d))),
-            ),
-        )?;
+        check_dims(&sizes, &lists)?;
         check_dropout("ecc.dropout", e.dropout)?;
         let mut n = (self.vocabulary_size as u128) * (e.embedding_dim as u128);
         let mut din = e.embedding_dim;

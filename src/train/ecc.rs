@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use super::{Learner, Part, Split, SplitSamples, split_by_sample};
 use crate::checkpoint::{Architecture, Checkpoint};
 use crate::config::Config;
-use crate::data::{self, Dataset, LabelPolicy};
+use crate::data::Dataset;
 use crate::eval;
 use crate::graph::{self, EncodedGraph, Encoder, Vocabulary};
 use crate::model::{self, EccNet};
@@ -53,20 +53,9 @@ fn prepare(config: Config, base: Option<&Base>) -> Result<Prepared> {
     let Some(train_file) = config.data.path.clone() else {
         bail!("no training data: pass --data PATH or set data.path in the config");
     };
-    let camera = config.camera()?;
-    let train = data::load(
-        &train_file,
-        LabelPolicy::Required,
-        camera.as_ref(),
-        data::Limits::of(&config.data),
-    )?;
+    let train = super::load_labelled(&config, &train_file)?;
     let test = match &config.data.test_path {
-        Some(p) => Some(data::load(
-            p,
-            LabelPolicy::Required,
-            camera.as_ref(),
-            data::Limits::of(&config.data),
-        )?),
+        Some(p) => Some(super::load_labelled(&config, p)?),
         None => None,
     };
     // The vocabulary and label set come from the training data only.

@@ -150,6 +150,23 @@ fn epoch_order(train: &[usize], seed: u64, epoch: usize, shuffle: bool) -> Vec<u
 }
 
 /// Mean cross-entropy of logits [B, C] against targets [B].
+/// A labelled training or test file, read as the config says (camera, limits).
+fn load_labelled(config: &Config, path: &Path) -> Result<data::Dataset> {
+    let camera = config.camera()?;
+    data::load(
+        path,
+        data::LabelPolicy::Required,
+        camera.as_ref(),
+        data::Limits::of(&config.data),
+    )
+}
+
+/// Class indices as a target tensor for [`cross_entropy`].
+pub fn targets(truth: &[usize], device: &Device) -> Tensor<1, Int> {
+    let t: Vec<i64> = truth.iter().map(|&t| t as i64).collect();
+    Tensor::from_data(TensorData::new(t, [truth.len()]), device)
+}
+
 pub fn cross_entropy(logits: Tensor<2>, targets: Tensor<1, Int>) -> Tensor<1> {
     let b = targets.dims()[0];
     let picked = log_softmax(logits, 1).gather(1, targets.reshape([b, 1]));
@@ -416,9 +433,7 @@ fn fit<L: Learner>(
         augment_rng.set_stream(500_000 + epoch as u64);
         for chunk in order.chunks(cfg.train.batch_size) {
             let (logits, truth) = learner.logits(&net, chunk, &mut augment_rng, &ad);
-            let targets: Vec<i64> = truth.iter().map(|&t| t as i64).collect();
-            let targets = Tensor::<1, Int>::from_data(TensorData::new(targets, [truth.len()]), &ad);
-            let loss = cross_entropy(logits.clone(), targets);
+            let loss = cross_entropy(logits.clone(), targets(&truth, &ad));
             let grads = loss.backward();
             net = adam.step(net, &grads);
             let loss_value = loss.into_data().try_to_vec::<f32>().expect("f32 loss")[0] as f64;

@@ -11,7 +11,6 @@ use rand_chacha::ChaCha8Rng;
 use super::{Learner, Part, SplitSamples, split_by_sample};
 use crate::checkpoint::{Architecture, Checkpoint};
 use crate::config::Config;
-use crate::data::{self, LabelPolicy};
 use crate::gcn::{self, GcnGru};
 use crate::graph::Vocabulary;
 use crate::sequence::{
@@ -39,13 +38,7 @@ impl SequenceLearner {
         let Some(train_file) = config.data.path.clone() else {
             bail!("no training data: pass --data PATH or set data.path in the config");
         };
-        let camera = config.camera()?;
-        let data = data::load(
-            &train_file,
-            LabelPolicy::Required,
-            camera.as_ref(),
-            data::Limits::of(&config.data),
-        )?;
+        let data = super::load_labelled(&config, &train_file)?;
         let objects = Vocabulary::from_names(
             data.graphs
                 .iter()
@@ -101,12 +94,7 @@ impl SequenceLearner {
         let set = SequenceSet::build(&data.graphs, &train_file, &opts)?;
         let test_set = match &config.data.test_path {
             Some(p) => {
-                let t = data::load(
-                    p,
-                    LabelPolicy::Required,
-                    camera.as_ref(),
-                    data::Limits::of(&config.data),
-                )?;
+                let t = super::load_labelled(&config, p)?;
                 Some(SequenceSet::build(&t.graphs, p, &opts)?)
             }
             None => None,
