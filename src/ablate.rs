@@ -83,7 +83,7 @@ pub fn run(opts: &AblateOptions) -> Result<()> {
         });
         let mut bytes = Vec::new();
         data::write_canonical(&mut bytes, &graphs)?;
-        fsutil::write_atomic(&file, &bytes)?;
+        fsutil::write_data(&file, &bytes)?;
         if !opts.quiet {
             eprintln!(
                 "generated {sequences} sequences seen by {} robots ({} graphs) in {}",

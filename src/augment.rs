@@ -135,7 +135,7 @@ pub fn run(opts: &AugmentOptions) -> Result<()> {
     }
     let mut bytes = Vec::new();
     data::write_canonical(&mut bytes, &out)?;
-    crate::fsutil::write_atomic(&opts.out, &bytes)?;
+    crate::fsutil::write_data(&opts.out, &bytes)?;
     eprintln!(
         "wrote {} graphs ({} originals and {} variants) to {}",
         out.len(),

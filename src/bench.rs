@@ -376,7 +376,16 @@ fn robots(opts: &BenchOptions) -> Result<()> {
         anyhow::bail!("--case robots needs the `robot` feature (on by default)");
     }
     use crate::synth::factory::{self, FactoryOptions};
-    let dir = std::env::temp_dir().join(format!("hoi-bench-robots-{}", std::process::id()));
+    // A folder of its own (`create_dir` fails on one that exists), so removing
+    // it at the end removes only what this benchmark wrote.
+    let dir = std::env::temp_dir().join(format!(
+        "hoi-bench-robots-{}-{}",
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos())
+    ));
+    std::fs::create_dir(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let exe = std::env::current_exe()?;
     for n in 2..=5usize {
         let run = dir.join(format!("run{n}"));
@@ -391,7 +400,7 @@ fn robots(opts: &BenchOptions) -> Result<()> {
             let mut bytes = Vec::new();
             data::write_canonical(&mut bytes, &graphs)?;
             let file = dir.join(format!("{name}{n}.csv"));
-            crate::fsutil::write_atomic(&file, &bytes)?;
+            crate::fsutil::write_data(&file, &bytes)?;
             Ok(file)
         };
         let train = write("train", 16, 0)?;

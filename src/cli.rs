@@ -254,7 +254,7 @@ pub fn run(cli: Cli) -> Result<()> {
             let graphs = synth::homecare_of(&names, per_scenario, seed)?;
             let mut bytes = Vec::new();
             data::write_canonical(&mut bytes, &graphs)?;
-            crate::fsutil::write_atomic(&out, &bytes)?;
+            crate::fsutil::write_data(&out, &bytes)?;
             eprintln!(
                 "wrote {} graphs ({} per scenario × {}) to {}",
                 graphs.len(),
@@ -290,7 +290,7 @@ pub fn run(cli: Cli) -> Result<()> {
             });
             let mut bytes = Vec::new();
             data::write_canonical(&mut bytes, &graphs)?;
-            crate::fsutil::write_atomic(&out, &bytes)?;
+            crate::fsutil::write_data(&out, &bytes)?;
             eprintln!(
                 "wrote {} sequences ({} robot graphs, goals {}) to {}",
                 sequences,

@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use burn::module::Module;
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
@@ -62,7 +62,8 @@ pub struct TrainOptions {
     /// head grows, the graph layers keep their weights [default --out: DIR-taught].
     #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "resume"], requires = "data")]
     pub from: Option<PathBuf>,
-    /// Replace an existing run directory.
+    /// Replace the run in --out: removes that run's own files, never data and
+    /// never a file hoi did not write.
     #[arg(long)]
     pub force: bool,
     /// Print only errors.
@@ -323,17 +324,7 @@ fn start<L: Learner>(
 ) -> Result<()> {
     let device = device::select(learner.config().train.device)?;
     if !resume {
-        if out.join("config.toml").exists() || out.join("checkpoints").exists() {
-            if !force {
-                bail!(
-                    "{} already holds a run: pass --resume {} to continue it, --force to replace it, or --out elsewhere",
-                    out.display(),
-                    out.display()
-                );
-            }
-            std::fs::remove_dir_all(out)
-                .with_context(|| format!("cannot remove {}", out.display()))?;
-        }
+        prepare_run_dir(out, force, learner.config())?;
         fsutil::write_atomic(
             &out.join("config.toml"),
             learner.config().to_toml().as_bytes(),
@@ -352,6 +343,76 @@ fn start<L: Learner>(
         eprintln!("{}", learner.summary());
     }
     fit(learner, out, resume, taught_from, &device, quiet)
+}
+
+/// Makes `out` ready for a new run without touching a file hoi did not write:
+/// refuses the working folder (or one above it) and any folder holding files
+/// that are not hoi's, and with `force` removes the run files of an earlier run
+/// (never its data, never the data this run reads).
+fn prepare_run_dir(out: &Path, force: bool, config: &Config) -> Result<()> {
+    if let (Ok(here), Ok(dir)) = (std::env::current_dir(), std::fs::canonicalize(out))
+        && here.starts_with(&dir)
+    {
+        bail!(
+            "--out {} is the working folder{}: a run needs a folder of its own, such as --out runs/NAME",
+            out.display(),
+            if here == dir { "" } else { " or one above it" }
+        );
+    }
+    if !out.exists() {
+        return Ok(());
+    }
+    if !out.is_dir() {
+        bail!(
+            "--out {} is a file, not a folder: choose a new folder for the run",
+            out.display()
+        );
+    }
+    let foreign = fsutil::foreign_files(out)?;
+    if !foreign.is_empty() {
+        const SHOWN: usize = 5;
+        let mut names: Vec<String> = foreign
+            .iter()
+            .take(SHOWN)
+            .map(|p| p.display().to_string())
+            .collect();
+        if foreign.len() > SHOWN {
+            names.push(format!("and {} more", foreign.len() - SHOWN));
+        }
+        // Runs written before hoi kept manifests are the user's to remove.
+        let old_run = foreign.iter().any(|p| p == Path::new("config.toml"))
+            && out.join("checkpoints").is_dir()
+            && !out.join(fsutil::MANIFEST).exists();
+        bail!(
+            "{} holds files hoi did not write ({}): hoi trains only into a new or empty folder or over a run of its own, and never removes your files; choose another --out{}",
+            out.display(),
+            names.join(", "),
+            if old_run {
+                format!(
+                    " (a run written before hoi kept a {} manifest: remove it yourself if it is no longer needed)",
+                    fsutil::MANIFEST
+                )
+            } else {
+                String::new()
+            }
+        );
+    }
+    if fsutil::is_run(out) {
+        if !force {
+            bail!(
+                "{} already holds a run: pass --resume {} to continue it, --force to replace it, or --out elsewhere",
+                out.display(),
+                out.display()
+            );
+        }
+        let data: Vec<PathBuf> = [&config.data.path, &config.data.test_path]
+            .into_iter()
+            .flatten()
+            .cloned()
+            .collect();
+        fsutil::remove_run_files(out, &data)?;
+    }
+    Ok(())
 }
 
 fn fit<L: Learner>(
