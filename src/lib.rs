@@ -5,52 +5,59 @@
 //!
 //! | module | concept |
 //! |---|---|
-//! | [`data`] | the positional CSV contract and the seed's wide format |
-//! | [`camera`] | lifting pixel + depth detections to 3-D points |
-//! | [`graph`] | vocabularies, encoding, padded batches |
-//! | [`model`] | the edge-conditioned convolution network |
-//! | [`optim`] | Adam with path-keyed state |
-//! | [`train`] | splits, the training loop, run directories |
-//! | [`eval`] | prediction and the classification report |
-//! | [`infer`] | answering graphs from files or a stream |
-//! | [`hostinfer`] | allocation-free single-graph inference on the host |
-//! | [`explain`] | per-object effects on a prediction |
-//! | [`export`] | PyTorch-named weights and a model card |
-//! | [`checkpoint`], [`weights`] | safetensors checkpoints with a card and checksum |
-//! | [`synth`] | generated datasets |
-//! | [`augment`] | removing objects, at random or every combination |
+//! | [`cli`] | argument parsing and dispatch to the subcommands |
+//! | [`config`] | the TOML config and its validation |
+//! | [`data`] | the positional CSV contract, the seed's wide format, camera lifting, augmentation, vocabularies, word vectors |
+//! | [`models`] | the networks, one folder each: [`models::ecc`] (homecare), [`models::gcn_gru`] (industrial), and what they share |
+//! | [`eval`] | a run's model on labelled data, as a report (`hoi eval`) |
+//! | [`train`] | splits, the one training loop, run directories, Adam |
+//! | [`checkpoint`] | safetensors checkpoints with a card and checksum, PyTorch-named export |
+//! | [`report`] | the classification report, calibration, SVG charts |
+//! | [`serve`] | answering graphs from files or a stream (`hoi infer`), robots over Zenoh (`hoi robot`) |
+//! | [`synth`] | generated datasets: homecare scenes, the factory floor |
 //! | [`bench`] | speed measurements |
 //! | [`device`] | backend selection |
-//! | [`wordvec`] | fixed word vectors as node inputs |
+//! | [`files`] | atomic writes of hoi's own files, and the manifests that say which they are |
 #![forbid(unsafe_code)]
 
-pub mod ablate;
-pub mod augment;
 pub mod bench;
-pub mod camera;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;
 pub mod data;
 pub mod device;
 pub mod eval;
-pub mod explain;
-pub mod export;
-pub mod fsutil;
-pub mod gcn;
-pub mod graph;
-pub mod hostinfer;
-pub mod infer;
-pub mod model;
-pub mod optim;
-pub mod plot;
-pub mod robot;
-pub mod sequence;
+pub mod files;
+pub mod models;
+pub mod report;
+pub mod serve;
 pub mod synth;
-pub mod track;
 pub mod train;
-pub mod weights;
-pub mod wordvec;
 
 #[cfg(test)]
 mod testutil;
+
+#[cfg(test)]
+mod tests {
+    /// Every public module is in the table above (a new module must say what
+    /// it holds), and the table names no module that is gone.
+    #[test]
+    fn the_module_table_lists_every_module() {
+        let text = include_str!("lib.rs");
+        let mut modules: Vec<&str> = text
+            .lines()
+            .filter_map(|l| l.strip_prefix("pub mod ")?.strip_suffix(';'))
+            .collect();
+        let mut listed: Vec<&str> = text
+            .lines()
+            .filter_map(|l| l.strip_prefix("//! | [`")?.split('`').next())
+            .collect();
+        modules.sort_unstable();
+        listed.sort_unstable();
+        assert_eq!(
+            modules, listed,
+            "lib.rs: `pub mod` lines vs the module table"
+        );
+        assert!(modules.len() >= 12);
+    }
+}

@@ -27,3 +27,16 @@ impl Drop for TempDir {
         let _ = std::fs::remove_dir_all(&self.0);
     }
 }
+
+/// The proptest settings of hoi's property tests: `cases` cases, drawn from a
+/// fixed seed under `CI` (so a CI run passes or fails on the code, never on
+/// the draw) and from a fresh one elsewhere (so local runs keep exploring;
+/// failures are kept in `proptest-regressions/` and replayed first).
+#[allow(dead_code)]
+pub(crate) fn proptest_config(cases: u32) -> proptest::test_runner::Config {
+    let mut config = proptest::test_runner::Config::with_cases(cases);
+    if std::env::var_os("CI").is_some() {
+        config.rng_seed = proptest::test_runner::RngSeed::Fixed(0x686f_6900);
+    }
+    config
+}

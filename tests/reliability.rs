@@ -94,6 +94,20 @@ fn assert_whole(run: &Path) {
             continue; // a temporary a kill left behind; never read
         }
         let text = || std::fs::read_to_string(&f).unwrap();
+        if name == ".hoi-files" {
+            // The manifest of hoi's files: whole lines, each a role and a name.
+            let t = text();
+            assert!(t.ends_with('\n'), "{} torn: {t}", f.display());
+            assert!(
+                t.lines().all(|l| l.starts_with('#')
+                    || l.strip_prefix("run ")
+                        .or(l.strip_prefix("data "))
+                        .is_some_and(|n| !n.is_empty())),
+                "{} torn: {t}",
+                f.display()
+            );
+            continue;
+        }
         match f.extension().and_then(|e| e.to_str()) {
             Some("toml") => {
                 hoi::config::Config::parse(&text()).unwrap_or_else(|e| panic!("{name}: {e}"));

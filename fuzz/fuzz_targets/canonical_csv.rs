@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use hoi::camera::{Camera, CameraConfig};
+use hoi::data::camera::{Camera, CameraConfig};
 use hoi::data::{self, CanonicalReader, Graph, GraphStream, LabelPolicy, Limits};
 use libfuzzer_sys::fuzz_target;
 

@@ -3,7 +3,7 @@
 //! to itself.
 #![no_main]
 
-use hoi::robot::wire::{self, Expect};
+use hoi::serve::robot::wire::{self, Expect};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|bytes: &[u8]| {

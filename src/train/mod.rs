@@ -21,17 +21,19 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use crate::checkpoint::weights;
 use crate::checkpoint::{self, Architecture, CardBase, EpochMetrics};
 use crate::config::{Backend, Config, ModelKind};
 use crate::data;
-use crate::eval::{self, Report};
-use crate::graph::Vocabulary;
-use crate::optim::Adam;
-use crate::plot::{self, Series};
-use crate::{device, fsutil, weights};
+use crate::data::Vocabulary;
+use crate::models::ecc::learner::{self as ecc_learner, EccBase, EccLearner};
+use crate::models::gcn_gru::learner::GcnGruLearner;
+use crate::report::plot::{self, Series};
+use crate::report::{self, Report};
+use crate::train::optim::Adam;
+use crate::{device, files};
 
-mod ecc;
-mod sequence;
+pub mod optim;
 
 /// What the command line asks for (`hoi train`).
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -152,7 +154,7 @@ fn epoch_order(train: &[usize], seed: u64, epoch: usize, shuffle: bool) -> Vec<u
 
 /// Mean cross-entropy of logits [B, C] against targets [B].
 /// A labelled training or test file, read as the config says (camera, limits).
-fn load_labelled(config: &Config, path: &Path) -> Result<data::Dataset> {
+pub(crate) fn load_labelled(config: &Config, path: &Path) -> Result<data::Dataset> {
     let camera = config.camera()?;
     data::load(
         path,
@@ -182,7 +184,7 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         (None, Some(from)) => {
             let ck = checkpoint::load(&checkpoint::path(from, "best"))?;
             let config = ck.card.config.clone();
-            base = Some(ecc::Base {
+            base = Some(EccBase {
                 objects: ck.card.objects,
                 labels: ck.card.labels,
                 weights: ck.model,
@@ -231,7 +233,7 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
     config.validate()?;
     match config.model {
         ModelKind::Ecc => {
-            let learner = ecc::EccLearner::new(config, base.as_ref())?;
+            let learner = EccLearner::new(config, base.as_ref())?;
             let old = base.map(|b| b.weights);
             start(&learner, &out, resume, opts.force, opts.quiet, old)?;
         }
@@ -241,7 +243,7 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
                     "--from (teaching a trained run more classes) is for ecc models; train a gcn-gru model afresh on the new data"
                 );
             }
-            let learner = sequence::SequenceLearner::new(config)?;
+            let learner = GcnGruLearner::new(config)?;
             start(&learner, &out, resume, opts.force, opts.quiet, None)?;
         }
     }
@@ -295,21 +297,14 @@ pub fn train_config(config: Config, out: &Path, quiet: bool) -> Result<()> {
     config.validate()?;
     match config.model {
         ModelKind::Ecc => start(
-            &ecc::EccLearner::new(config, None)?,
+            &EccLearner::new(config, None)?,
             out,
             false,
             true,
             quiet,
             None,
         ),
-        ModelKind::GcnGru => start(
-            &sequence::SequenceLearner::new(config)?,
-            out,
-            false,
-            true,
-            quiet,
-            None,
-        ),
+        ModelKind::GcnGru => start(&GcnGruLearner::new(config)?, out, false, true, quiet, None),
     }
 }
 
@@ -320,22 +315,22 @@ fn start<L: Learner>(
     resume: bool,
     force: bool,
     quiet: bool,
-    taught_from: Option<Vec<crate::weights::NamedTensor>>,
+    taught_from: Option<Vec<crate::checkpoint::weights::NamedTensor>>,
 ) -> Result<()> {
     let device = device::select(learner.config().train.device)?;
     if !resume {
         prepare_run_dir(out, force, learner.config())?;
-        fsutil::write_atomic(
+        files::write_atomic(
             &out.join("config.toml"),
             learner.config().to_toml().as_bytes(),
         )?;
     } else {
         // A kill can leave temporaries of files it was replacing; the files
         // themselves are whole (old or new version).
-        fsutil::remove_temporaries(out)?;
+        files::remove_temporaries(out)?;
     }
     // Deterministic from the config, so rewriting it on resume is harmless.
-    fsutil::write_atomic(
+    files::write_atomic(
         &out.join("split.json"),
         serde_json::to_string_pretty(learner.samples())?.as_bytes(),
     )?;
@@ -368,7 +363,7 @@ fn prepare_run_dir(out: &Path, force: bool, config: &Config) -> Result<()> {
             out.display()
         );
     }
-    let foreign = fsutil::foreign_files(out)?;
+    let foreign = files::foreign_files(out)?;
     if !foreign.is_empty() {
         const SHOWN: usize = 5;
         let mut names: Vec<String> = foreign
@@ -382,7 +377,7 @@ fn prepare_run_dir(out: &Path, force: bool, config: &Config) -> Result<()> {
         // Runs written before hoi kept manifests are the user's to remove.
         let old_run = foreign.iter().any(|p| p == Path::new("config.toml"))
             && out.join("checkpoints").is_dir()
-            && !out.join(fsutil::MANIFEST).exists();
+            && !out.join(files::MANIFEST).exists();
         bail!(
             "{} holds files hoi did not write ({}): hoi trains only into a new or empty folder or over a run of its own, and never removes your files; choose another --out{}",
             out.display(),
@@ -390,14 +385,14 @@ fn prepare_run_dir(out: &Path, force: bool, config: &Config) -> Result<()> {
             if old_run {
                 format!(
                     " (a run written before hoi kept a {} manifest: remove it yourself if it is no longer needed)",
-                    fsutil::MANIFEST
+                    files::MANIFEST
                 )
             } else {
                 String::new()
             }
         );
     }
-    if fsutil::is_run(out) {
+    if files::is_run(out) {
         if !force {
             bail!(
                 "{} already holds a run: pass --resume {} to continue it, --force to replace it, or --out elsewhere",
@@ -410,7 +405,7 @@ fn prepare_run_dir(out: &Path, force: bool, config: &Config) -> Result<()> {
             .flatten()
             .cloned()
             .collect();
-        fsutil::remove_run_files(out, &data)?;
+        files::remove_run_files(out, &data)?;
     }
     Ok(())
 }
@@ -419,7 +414,7 @@ fn fit<L: Learner>(
     learner: &L,
     out: &Path,
     resume: bool,
-    taught_from: Option<Vec<crate::weights::NamedTensor>>,
+    taught_from: Option<Vec<crate::checkpoint::weights::NamedTensor>>,
     device: &Device,
     quiet: bool,
 ) -> Result<()> {
@@ -434,7 +429,7 @@ fn fit<L: Learner>(
     let ad = device.clone().autodiff();
     let mut net = learner.init(&ad)?;
     if let Some(old) = &taught_from {
-        net = ecc::grow(net, old)?;
+        net = ecc_learner::grow(net, old)?;
     }
     let mut adam = Adam::new(cfg.train.learning_rate, cfg.train.weight_decay);
     let mut history: Vec<EpochMetrics> = Vec::new();
@@ -503,7 +498,7 @@ fn fit<L: Learner>(
             correct += flat
                 .chunks(c)
                 .zip(&truth)
-                .filter(|(row, t)| eval::argmax(row) == **t)
+                .filter(|(row, t)| report::argmax(row) == **t)
                 .count();
             loss_sum += loss_value * chunk.len() as f64;
             seen += chunk.len();
@@ -585,7 +580,7 @@ fn fit<L: Learner>(
     let temperature = if cfg.confidence.calibrate {
         let probs = learner.predict(&best_net, Part::Val, device);
         let truth = learner.truth(Part::Val);
-        let t = eval::fit_temperature(&probs, &truth);
+        let t = report::fit_temperature(&probs, &truth);
         checkpoint::set_temperature(&checkpoint::path(out, "best"), t)?;
         if !quiet {
             eprintln!(
@@ -609,7 +604,7 @@ fn fit<L: Learner>(
     let mut probs = learner.predict(&best_net, Part::Test, device);
     probs
         .iter_mut()
-        .for_each(|q| eval::apply_temperature(q, temperature));
+        .for_each(|q| report::apply_temperature(q, temperature));
     let report = Report::from_probabilities(labels, &truth, &probs);
     report.write(
         &out.join("test"),
@@ -635,7 +630,7 @@ pub fn loss_and_accuracy(probs: &[Vec<f32>], truth: &[usize]) -> (f64, f64) {
     let mut hits = 0usize;
     for (p, &t) in probs.iter().zip(truth) {
         loss -= f64::from(p[t].max(1e-12)).ln();
-        hits += usize::from(eval::argmax(p) == t);
+        hits += usize::from(report::argmax(p) == t);
     }
     let n = truth.len().max(1) as f64;
     (loss / n, hits as f64 / n)
@@ -680,7 +675,7 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
             m.seconds.map_or(String::new(), |s| format!("{s:.3}")),
         ])?;
     }
-    fsutil::write_atomic(&out.join("metrics.csv"), &w.into_inner()?)?;
+    files::write_atomic(&out.join("metrics.csv"), &w.into_inner()?)?;
     let series = |f: fn(&EpochMetrics) -> Option<f64>| -> Vec<(f64, f64)> {
         history
             .iter()
@@ -722,7 +717,7 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
                 },
             ],
         );
-        fsutil::write_atomic(&out.join(file), svg.as_bytes())?;
+        files::write_atomic(&out.join(file), svg.as_bytes())?;
     }
     Ok(())
 }

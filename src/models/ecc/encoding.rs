@@ -8,76 +8,10 @@
 //! (Dense padding beats index-scatter here: scene graphs are small, 2–10 nodes, so
 //! an N×N block per graph costs less than gathers and scatters over edge lists.)
 
-use std::collections::{BTreeSet, HashMap};
-
 use anyhow::Result;
 use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
-use serde::{Deserialize, Serialize};
 
-use crate::data::{DataError, Graph};
-
-/// A sorted list of names (object classes or activity labels) and their indices.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(from = "Vec<String>", into = "Vec<String>")]
-pub struct Vocabulary {
-    names: Vec<String>,
-    index: HashMap<String, usize>,
-}
-
-impl From<Vec<String>> for Vocabulary {
-    fn from(names: Vec<String>) -> Self {
-        let index = names
-            .iter()
-            .enumerate()
-            .map(|(i, n)| (n.clone(), i))
-            .collect();
-        Self { names, index }
-    }
-}
-
-impl From<Vocabulary> for Vec<String> {
-    fn from(v: Vocabulary) -> Self {
-        v.names
-    }
-}
-
-impl Vocabulary {
-    /// The sorted set of names, so that the order does not depend on the file's.
-    pub fn from_names<'a>(names: impl IntoIterator<Item = &'a str>) -> Self {
-        let set: BTreeSet<&str> = names.into_iter().collect();
-        Self::from(set.into_iter().map(str::to_string).collect::<Vec<_>>())
-    }
-
-    /// Appends a name (inference-time classes from word vectors); returns its index.
-    pub fn push(&mut self, name: &str) -> usize {
-        if let Some(i) = self.get(name) {
-            return i;
-        }
-        self.names.push(name.to_string());
-        self.index.insert(name.to_string(), self.names.len() - 1);
-        self.names.len() - 1
-    }
-
-    pub fn get(&self, name: &str) -> Option<usize> {
-        self.index.get(name).copied()
-    }
-
-    pub fn name(&self, i: usize) -> &str {
-        &self.names[i]
-    }
-
-    pub fn names(&self) -> &[String] {
-        &self.names
-    }
-
-    pub fn len(&self) -> usize {
-        self.names.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.names.is_empty()
-    }
-}
+use crate::data::{DataError, Graph, Vocabulary};
 
 /// A graph with its names resolved to indices, ready to batch.
 #[derive(Debug, Clone, PartialEq)]
@@ -369,7 +303,7 @@ pub(crate) mod tests {
         }
 
         proptest! {
-            #![proptest_config(ProptestConfig::with_cases(64))]
+            #![proptest_config(crate::testutil::proptest_config(64))]
 
             /// Batching loses nothing and invents nothing: every graph comes back,
             /// every edge is the difference of its end points (antisymmetric, with

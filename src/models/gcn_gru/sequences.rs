@@ -15,8 +15,8 @@ use std::path::Path;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use crate::config::{Config, EdgeWeight};
+use crate::data::Vocabulary;
 use crate::data::{DataError, Graph};
-use crate::graph::Vocabulary;
 
 /// One robot's view of one frame, encoded: the centre is node 0.
 #[derive(Debug, Clone, PartialEq)]
@@ -510,7 +510,7 @@ pub struct StarBatch {
 }
 
 impl StarBatch {
-    /// `extra_dim`: (append positions, feature count), as [`crate::gcn::Architecture::extra_inputs`].
+    /// `extra_dim`: (append positions, feature count), as [`crate::models::gcn_gru::network::GcnGruArchitecture::extra_inputs`].
     /// An empty list gives one all-padding graph, so that shapes stay valid.
     pub fn new(stars: &[&StarGraph], extra_dim: (bool, usize), device: &Device) -> Self {
         let g_count = stars.len();

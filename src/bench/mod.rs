@@ -13,12 +13,15 @@ use burn::tensor::Device;
 use serde_json::json;
 
 use crate::config::{Backend, EccConfig};
+use crate::data::Vocabulary;
 use crate::data::{self, LabelPolicy};
-use crate::graph::{self, EncodedGraph, Encoder, Vocabulary};
-use crate::model::{Architecture, EccNet};
-use crate::optim::Adam;
+use crate::models::ecc::encoding::{self, EncodedGraph, Encoder};
+use crate::models::ecc::network::{EccArchitecture, EccNet};
+use crate::models::ecc::predict;
+use crate::report;
 use crate::train::cross_entropy;
-use crate::{device, eval, synth};
+use crate::train::optim::Adam;
+use crate::{device, synth};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct BenchOptions {
@@ -90,10 +93,10 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
         .collect::<Result<_, _>>()?;
     let n_train = opts.train.min(encoded.len().saturating_sub(1)).max(1);
     let (train, test) = encoded.split_at(n_train);
-    let arch = Architecture {
+    let arch = EccArchitecture {
         vocabulary_size: objects.len(),
         classes: labels.len(),
-        edge_dim: graph::edge_dim(false),
+        edge_dim: encoding::edge_dim(false),
         ecc: EccConfig::default(),
     };
     let device = device::select(opts.device)?;
@@ -124,11 +127,11 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
     epoch_s.sort_by(f64::total_cmp);
     let train_epoch_s = epoch_s[epoch_s.len() / 2];
     let net = net.valid();
-    let probs = eval::predict(&net, test, false, &device);
+    let probs = predict::predict(&net, test, false, &device);
     let test_acc = probs
         .iter()
         .zip(test)
-        .filter(|(p, g)| Some(eval::argmax(p)) == g.label)
+        .filter(|(p, g)| Some(report::argmax(p)) == g.label)
         .count() as f64
         / test.len().max(1) as f64;
 
@@ -136,7 +139,7 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
     let mut lat = Vec::new();
     for g in test.iter().cycle().take(opts.calls) {
         let t = Instant::now();
-        let _ = eval::predict(&net, std::slice::from_ref(g), false, &device);
+        let _ = predict::predict(&net, std::slice::from_ref(g), false, &device);
         lat.push(t.elapsed().as_secs_f64() * 1e6);
     }
     lat.sort_by(f64::total_cmp);
@@ -145,13 +148,17 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
     // Batched throughput: the whole test set in one call, 5 times.
     let t = Instant::now();
     for _ in 0..5 {
-        let _ = eval::predict_batched(&net, test, false, &device, test.len());
+        let _ = predict::predict_batched(&net, test, false, &device, test.len());
     }
     let gps = 5.0 * test.len() as f64 / t.elapsed().as_secs_f64();
 
     // The host path (`hostinfer.rs`): one graph a call, no allocation.
-    let host = crate::hostinfer::HostEcc::new(&arch, false, &crate::weights::collect(&net))?
-        .context("one-Linear edge network")?;
+    let host = crate::models::ecc::host::HostEcc::new(
+        &arch,
+        false,
+        &crate::checkpoint::weights::collect(&net),
+    )?
+    .context("one-Linear edge network")?;
     let mut ws = host.workspace(1024);
     let mut out = vec![0f32; host.classes()];
     let mut host_lat = Vec::new();
@@ -167,7 +174,7 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
         .zip(&probs)
         .filter(|(g, p)| {
             host.probabilities(g, &mut ws, &mut out);
-            eval::argmax(&out) == eval::argmax(p)
+            report::argmax(&out) == report::argmax(p)
         })
         .count();
     // Host throughput on every core, one workspace per thread.
@@ -245,7 +252,9 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
 /// windows per second, and the time to answer a frame from every robot's view as
 /// `hoi infer` does on a stream.
 fn gcn_gru(opts: &BenchOptions) -> Result<()> {
-    use crate::sequence::{SequenceSet, SetOptions, StarEncoder, Window, WindowBatch};
+    use crate::models::gcn_gru::sequences::{
+        SequenceSet, SetOptions, StarEncoder, Window, WindowBatch,
+    };
     use crate::synth::factory::{self, FactoryOptions};
 
     let graphs = match &opts.data {
@@ -268,7 +277,7 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
             .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
     );
     let labels = Vocabulary::from_names(graphs.iter().filter_map(|g| g.label.as_deref()));
-    let robots = crate::sequence::robot_vocabulary(&graphs, 0);
+    let robots = crate::models::gcn_gru::sequences::robot_vocabulary(&graphs, 0);
     let encoder = StarEncoder::new(&config, &objects, 0);
     let set = SequenceSet::build(
         &graphs,
@@ -284,7 +293,7 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
     let q = &config.sequence;
     let views: Vec<usize> = (0..robots.len()).collect();
     let windows: Vec<Window> = set.windows(q.history, q.stride, q.every, &views);
-    let arch = crate::gcn::Architecture {
+    let arch = crate::models::gcn_gru::network::GcnGruArchitecture {
         vocabulary_size: objects.len(),
         classes: labels.len(),
         robots: robots.names().to_vec(),
@@ -297,7 +306,7 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
     };
     let device = device::select(opts.device)?;
     let ad = device.clone().autodiff();
-    let mut net = crate::gcn::GcnGru::init(&arch, 0, &ad);
+    let mut net = crate::models::gcn_gru::network::GcnGru::init(&arch, 0, &ad);
     let mut adam = Adam::new(1e-3, 0.0);
     let batch_size = 64;
     let mut epoch_s = Vec::new();
@@ -321,7 +330,7 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
     // Per-frame latency through the tracker, with a checkpoint-free model.
     let net = net.valid();
     let mut frame_us = Vec::new();
-    let model = crate::track::SequenceModel::from_parts(
+    let model = crate::models::gcn_gru::tracker::GcnGruModel::from_parts(
         config.clone(),
         arch.clone(),
         objects.clone(),
@@ -329,7 +338,7 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
         net,
         device.clone(),
     );
-    let mut tracker = crate::track::Tracker::new(&model);
+    let mut tracker = crate::models::gcn_gru::tracker::Tracker::new(&model);
     let mut answers = 0usize;
     for g in graphs.iter().take(20_000) {
         let t = Instant::now();
@@ -400,7 +409,7 @@ fn robots(opts: &BenchOptions) -> Result<()> {
             let mut bytes = Vec::new();
             data::write_canonical(&mut bytes, &graphs)?;
             let file = dir.join(format!("{name}{n}.csv"));
-            crate::fsutil::write_data(&file, &bytes)?;
+            crate::files::write_data(&file, &bytes)?;
             Ok(file)
         };
         let train = write("train", 16, 0)?;

@@ -22,54 +22,26 @@ use burn::module::{Module, Param};
 use burn::nn::{Dropout, DropoutConfig, Linear};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Int, Tensor, TensorData};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Aggregation, EccConfig, Readout};
-use crate::graph::{Batch, EncodedGraph};
+use crate::models::ecc::encoding::{Batch, EncodedGraph};
+use crate::models::init::{
+    check_dims, check_dropout, linear, linear_parameters, normal, param, uniform,
+};
 
 /// Everything needed to rebuild the network's shape (saved with every checkpoint).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Architecture {
+pub struct EccArchitecture {
     pub vocabulary_size: usize,
     pub classes: usize,
     pub edge_dim: usize,
     pub ecc: EccConfig,
 }
 
-/// The largest size any one dimension of a network may have (2^20): far above
-/// any real model, far below what would overflow a count of its parameters.
-pub(crate) const MAX_DIM: usize = 1 << 20;
-
-/// Checks that sizes, and every entry of the lists of sizes, are in
-/// 1..=MAX_DIM, naming the first that is not.
-pub(crate) fn check_dims(sizes: &[(&str, usize)], lists: &[(&str, &[usize])]) -> Result<()> {
-    let entries = lists
-        .iter()
-        .flat_map(|&(name, v)| v.iter().map(move |&d| (name, d)));
-    for (name, d) in sizes.iter().copied().chain(entries) {
-        if !(1..=MAX_DIM).contains(&d) {
-            anyhow::bail!("{name} = {d}: expected 1..={MAX_DIM}");
-        }
-    }
-    Ok(())
-}
-
-/// Dropout must be a probability below 1 (burn's `Dropout` panics otherwise).
-pub(crate) fn check_dropout(name: &str, p: f64) -> Result<()> {
-    if !(0.0..1.0).contains(&p) {
-        anyhow::bail!("{name} = {p}: expected 0 <= value < 1");
-    }
-    Ok(())
-}
-
-/// Parameters of a Linear [din → dout] with bias.
-pub(crate) fn linear_parameters(din: usize, dout: usize) -> u128 {
-    (din as u128) * (dout as u128) + dout as u128
-}
-
-impl Architecture {
+impl EccArchitecture {
     /// The number of parameters [`EccNet::init`] allocates, counted without
     /// allocating, or why `init` could not build this architecture: a
     /// checkpoint's card is held against its tensors with it before a network
@@ -303,7 +275,7 @@ pub struct EccNet {
 impl EccNet {
     /// A network with PyTorch's default initialisation, drawn from `seed` on the
     /// host so that every backend starts from the same weights.
-    pub fn init(arch: &Architecture, seed: u64, device: &Device) -> Self {
+    pub fn init(arch: &EccArchitecture, seed: u64, device: &Device) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let e = &arch.ecc;
         let embedding = param(
@@ -426,52 +398,10 @@ impl EccNet {
     }
 }
 
-pub(crate) fn param<const D: usize>(
-    values: Vec<f32>,
-    shape: [usize; D],
-    device: &Device,
-) -> Param<Tensor<D>> {
-    Param::from_tensor(Tensor::from_data(TensorData::new(values, shape), device))
-}
-
-/// PyTorch's `nn.Linear` default: weight and bias uniform in ±1/√fan_in.
-pub(crate) fn linear(rng: &mut ChaCha8Rng, din: usize, dout: usize, device: &Device) -> Linear {
-    linear_bounded(rng, din, dout, 1.0 / (din as f32).sqrt(), device)
-}
-
-/// A Linear [din → dout] with weight, then bias, uniform in ±`bound`.
-pub(crate) fn linear_bounded(
-    rng: &mut ChaCha8Rng,
-    din: usize,
-    dout: usize,
-    bound: f32,
-    device: &Device,
-) -> Linear {
-    Linear {
-        weight: param(uniform(rng, din * dout, bound), [din, dout], device),
-        bias: Some(param(uniform(rng, dout, bound), [dout], device)),
-    }
-}
-
-pub(crate) fn uniform(rng: &mut ChaCha8Rng, n: usize, bound: f32) -> Vec<f32> {
-    (0..n).map(|_| rng.random_range(-bound..bound)).collect()
-}
-
-/// Standard normal by Box–Muller (PyTorch's `nn.Embedding` default).
-pub(crate) fn normal(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
-    (0..n)
-        .map(|_| {
-            let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-            let u2: f64 = rng.random();
-            ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
-        })
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::graph::EncodedGraph;
+    use crate::models::ecc::encoding::EncodedGraph;
 
     fn graphs() -> Vec<EncodedGraph> {
         vec![
@@ -498,11 +428,11 @@ mod tests {
         ]
     }
 
-    fn arch(aggregation: Aggregation, edge_distance: bool) -> Architecture {
-        Architecture {
+    fn arch(aggregation: Aggregation, edge_distance: bool) -> EccArchitecture {
+        EccArchitecture {
             vocabulary_size: 4,
             classes: 3,
-            edge_dim: crate::graph::edge_dim(edge_distance),
+            edge_dim: crate::models::ecc::encoding::edge_dim(edge_distance),
             ecc: EccConfig {
                 embedding_dim: 6,
                 widths: vec![5, 7],
@@ -593,14 +523,21 @@ mod tests {
 
     mod properties {
         use super::*;
-        use crate::graph::tests::properties::encoded_graph;
+        use crate::models::ecc::encoding::tests::properties::encoded_graph;
         use proptest::prelude::*;
 
+        /// Equal up to f32 rounding at the scale of the vectors compared: each
+        /// logit is a sum of a few hundred products whose rounding errors (2^-24
+        /// relative each) scale with the largest magnitudes in the sum, which the
+        /// largest logit bounds; so a small logit beside a large one may differ
+        /// by 1e-5 of the large one (a per-element tolerance failed 3 runs in
+        /// 101: 0.80257225 vs 0.80259514 beside -76.49).
         fn close(a: &[f32], b: &[f32]) -> bool {
+            let scale = a.iter().chain(b).fold(0f32, |m, v| m.max(v.abs()));
             a.len() == b.len()
                 && a.iter()
                     .zip(b)
-                    .all(|(x, y)| (x - y).abs() <= 1e-5 * (1.0 + x.abs().max(y.abs())))
+                    .all(|(x, y)| (x - y).abs() <= 1e-5 * (1.0 + scale))
         }
 
         fn any_aggregation() -> impl Strategy<Value = Aggregation> {
@@ -616,7 +553,7 @@ mod tests {
         }
 
         proptest! {
-            #![proptest_config(ProptestConfig::with_cases(48))]
+            #![proptest_config(crate::testutil::proptest_config(48))]
 
             /// A graph's logits are the same alone as beside bigger graphs (whose
             /// size pads it), for every aggregation and readout, on both paths.
@@ -672,7 +609,7 @@ mod tests {
             let mut a = arch(agg, dist);
             a.ecc.edge_hidden = hidden;
             let net = EccNet::init(&a, 0, &Device::flex());
-            let allocated: usize = crate::weights::collect(&net)
+            let allocated: usize = crate::checkpoint::weights::collect(&net)
                 .iter()
                 .map(|t| t.values.len())
                 .sum();

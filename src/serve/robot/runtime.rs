@@ -14,7 +14,7 @@ use super::consensus;
 use super::wire::{self, Body, Dropped, Expect, Message, WIRE_VERSION};
 use crate::config::Backend;
 use crate::data::{CanonicalReader, Graph, LabelPolicy};
-use crate::track::SequenceModel;
+use crate::models::gcn_gru::tracker::GcnGruModel;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct RobotOptions {
@@ -94,7 +94,7 @@ struct Track {
 }
 
 struct Runtime<'m> {
-    model: &'m SequenceModel,
+    model: &'m GcnGruModel,
     me: String,
     slot: usize,
     session: zenoh::Session,
@@ -384,11 +384,11 @@ impl<'m> Runtime<'m> {
             "sample": sample,
             "frame": frame,
             "robot": self.me,
-            "label": labels[crate::eval::argmax(&probabilities)],
+            "label": labels[crate::report::argmax(&probabilities)],
             "probabilities": named(&probabilities),
             "seen_by": seen_by,
             "consensus": {
-                "label": labels[crate::eval::argmax(&mixed)],
+                "label": labels[crate::report::argmax(&mixed)],
                 "probabilities": named(&mixed),
                 "robots": robots_in,
             },
@@ -441,7 +441,7 @@ fn zenoh_config(opts: &RobotOptions) -> Result<zenoh::Config> {
 }
 
 pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
-    let model = SequenceModel::load(&opts.run, &opts.checkpoint, backend)?;
+    let model = GcnGruModel::load(&opts.run, &opts.checkpoint, backend)?;
     let Some(slot) = model.robots().get(&opts.robot) else {
         bail!(
             "--robot {:?} is not one of the model's robots ({})",
@@ -505,7 +505,7 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
     // The tick being read: its (sample, frame) and this robot's rows of it.
     let mut tick: Option<(String, u64, Option<Graph>)> = None;
     let mut samples: Vec<String> = Vec::new();
-    let mut frame_order = crate::sequence::FrameOrder::default();
+    let mut frame_order = crate::models::gcn_gru::sequences::FrameOrder::default();
     let pace = (opts.fps > 0.0).then(|| Duration::from_secs_f64(1.0 / opts.fps));
     let mut next_frame_at = Instant::now();
     loop {
@@ -583,7 +583,7 @@ pub struct InjectOptions {
 /// bytes, an oversized payload, another wire version, another model, a wrong
 /// embedding length and an unknown robot. Six per round.
 pub fn inject(opts: &InjectOptions) -> Result<()> {
-    let model_id = SequenceModel::load(&opts.run, "best", Backend::Flex)?.id();
+    let model_id = GcnGruModel::load(&opts.run, "best", Backend::Flex)?.id();
     let mut c = zenoh::Config::default();
     c.insert_json5("scouting/multicast/enabled", "false")
         .map_err(|e| anyhow!("{e}"))?;

@@ -12,7 +12,7 @@ use anyhow::{Context, Result, bail};
 
 use crate::config::{Config, ModelKind};
 use crate::data::{self, LabelPolicy};
-use crate::fsutil;
+use crate::files;
 use crate::synth::factory::{self, FactoryOptions};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -83,7 +83,7 @@ pub fn run(opts: &AblateOptions) -> Result<()> {
         });
         let mut bytes = Vec::new();
         data::write_canonical(&mut bytes, &graphs)?;
-        fsutil::write_data(&file, &bytes)?;
+        files::write_data(&file, &bytes)?;
         if !opts.quiet {
             eprintln!(
                 "generated {sequences} sequences seen by {} robots ({} graphs) in {}",
@@ -112,7 +112,7 @@ pub fn run(opts: &AblateOptions) -> Result<()> {
         None,
         data::Limits::default(),
     )?;
-    let robots = crate::sequence::robot_vocabulary(&dataset.graphs, opts.robots);
+    let robots = crate::models::gcn_gru::sequences::robot_vocabulary(&dataset.graphs, opts.robots);
     drop(dataset);
     if robots.len() < opts.robots {
         bail!(
@@ -170,8 +170,8 @@ pub fn run(opts: &AblateOptions) -> Result<()> {
         }
     }
     let (markdown, csv) = (markdown(&cells, &opts.histories, &view), csv(&cells)?);
-    fsutil::write_atomic(&opts.out.join("ablation.md"), markdown.as_bytes())?;
-    fsutil::write_atomic(&opts.out.join("ablation.csv"), &csv)?;
+    files::write_atomic(&opts.out.join("ablation.md"), markdown.as_bytes())?;
+    files::write_atomic(&opts.out.join("ablation.csv"), &csv)?;
     print!("{markdown}");
     eprintln!(
         "\nwrote {} and {}",

@@ -8,17 +8,18 @@ use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
 
-use super::{Learner, Part, Split, SplitSamples, split_by_sample};
+use crate::checkpoint::weights;
 use crate::checkpoint::{Architecture, Checkpoint};
 use crate::config::Config;
 use crate::data::Dataset;
-use crate::eval;
-use crate::graph::{self, EncodedGraph, Encoder, Vocabulary};
-use crate::model::{self, EccNet};
-use crate::weights;
+use crate::data::Vocabulary;
+use crate::models::ecc::encoding::{self, EncodedGraph, Encoder};
+use crate::models::ecc::network::{EccArchitecture, EccNet};
+use crate::models::ecc::predict;
+use crate::train::{Learner, Part, Split, SplitSamples, split_by_sample};
 
 /// Everything loaded and checked before a run directory is touched.
-pub(super) struct Prepared {
+pub(crate) struct Prepared {
     config: Config,
     train_file: PathBuf,
     test_file: Option<PathBuf>,
@@ -34,10 +35,10 @@ pub(super) struct Prepared {
 }
 
 /// The vocabularies of a run being taught more (`--from`), and its weights.
-pub(crate) struct Base {
+pub(crate) struct EccBase {
     pub objects: Vocabulary,
     pub labels: Vocabulary,
-    pub weights: Vec<crate::weights::NamedTensor>,
+    pub weights: Vec<crate::checkpoint::weights::NamedTensor>,
 }
 
 /// `base`'s names in their order, then the new ones, sorted.
@@ -49,13 +50,13 @@ fn extend(base: &Vocabulary, new: &Vocabulary) -> Vocabulary {
     v
 }
 
-fn prepare(config: Config, base: Option<&Base>) -> Result<Prepared> {
+fn prepare(config: Config, base: Option<&EccBase>) -> Result<Prepared> {
     let Some(train_file) = config.data.path.clone() else {
         bail!("no training data: pass --data PATH or set data.path in the config");
     };
-    let train = super::load_labelled(&config, &train_file)?;
+    let train = crate::train::load_labelled(&config, &train_file)?;
     let test = match &config.data.test_path {
-        Some(p) => Some(super::load_labelled(&config, p)?),
+        Some(p) => Some(crate::train::load_labelled(&config, p)?),
         None => None,
     };
     // The vocabulary and label set come from the training data only.
@@ -118,7 +119,7 @@ fn prepare(config: Config, base: Option<&Base>) -> Result<Prepared> {
     let embedding_rows = match &config.ecc.word_vectors {
         Some(path) => {
             let names: Vec<&str> = objects.names().iter().map(String::as_str).collect();
-            Some(crate::wordvec::table(
+            Some(crate::data::wordvec::table(
                 path,
                 &names,
                 config.ecc.embedding_dim,
@@ -161,7 +162,7 @@ fn prepare(config: Config, base: Option<&Base>) -> Result<Prepared> {
 }
 
 /// The ECC network on scene graphs.
-pub(super) struct EccLearner {
+pub(crate) struct EccLearner {
     p: Prepared,
     architecture: Architecture,
     removable: Vec<bool>,
@@ -170,15 +171,15 @@ pub(super) struct EccLearner {
 }
 
 impl EccLearner {
-    pub(super) fn new(config: Config, base: Option<&Base>) -> Result<Self> {
+    pub(crate) fn new(config: Config, base: Option<&EccBase>) -> Result<Self> {
         let p = prepare(config, base)?;
-        let architecture = Architecture::Ecc(model::Architecture {
+        let architecture = Architecture::Ecc(EccArchitecture {
             vocabulary_size: p.objects.len(),
             classes: p.labels.len(),
-            edge_dim: graph::edge_dim(p.config.graph.edge_distance),
+            edge_dim: encoding::edge_dim(p.config.graph.edge_distance),
             ecc: p.config.ecc.clone(),
         });
-        let removable = crate::augment::removable_classes(&p.config, &p.objects);
+        let removable = crate::data::augment::removable_classes(&p.config, &p.objects);
         let val = p.split.val.iter().map(|&i| p.graphs[i].clone()).collect();
         let test = if p.test_file.is_some() {
             p.test_graphs.clone()
@@ -269,7 +270,7 @@ impl Learner for EccLearner {
         let refs: Vec<&EncodedGraph> = if cfg.augment.remove_probability > 0.0 {
             augmented = picked
                 .map(|g| {
-                    crate::augment::drop_random(
+                    crate::data::augment::drop_random(
                         g,
                         &self.removable,
                         cfg.augment.remove_probability,
@@ -291,7 +292,7 @@ impl Learner for EccLearner {
     }
 
     fn predict(&self, net: &EccNet, part: Part, device: &Device) -> Vec<Vec<f32>> {
-        eval::predict(
+        predict::predict(
             net,
             self.part(part),
             self.p.config.graph.edge_distance,
@@ -314,7 +315,10 @@ impl Learner for EccLearner {
 /// Copies a trained network's weights into a larger one: every tensor of the same
 /// shape as is, the old rows of the embedding, and the old columns of the
 /// classifier. New classes keep their fresh initialisation.
-pub(super) fn grow<M: Module>(net: M, old: &[crate::weights::NamedTensor]) -> Result<M> {
+pub(crate) fn grow<M: Module>(
+    net: M,
+    old: &[crate::checkpoint::weights::NamedTensor],
+) -> Result<M> {
     let mut tensors = weights::collect(&net);
     for t in &mut tensors {
         let Some(o) = old.iter().find(|o| o.name == t.name) else {
@@ -356,7 +360,7 @@ mod tests {
     #[test]
     fn grow_keeps_old_weights_rows_and_columns() {
         use crate::config::EccConfig;
-        let arch = |vocabulary_size, classes| model::Architecture {
+        let arch = |vocabulary_size, classes| EccArchitecture {
             vocabulary_size,
             classes,
             edge_dim: 3,

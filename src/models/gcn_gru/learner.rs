@@ -8,17 +8,17 @@ use anyhow::{Result, bail};
 use burn::tensor::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
 
-use super::{Learner, Part, SplitSamples, split_by_sample};
 use crate::checkpoint::{Architecture, Checkpoint};
 use crate::config::Config;
-use crate::gcn::{self, GcnGru};
-use crate::graph::Vocabulary;
-use crate::sequence::{
+use crate::data::Vocabulary;
+use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture};
+use crate::models::gcn_gru::sequences::{
     SequenceSet, SetOptions, StarEncoder, Window, WindowBatch, robot_vocabulary, view_slots,
 };
+use crate::train::{Learner, Part, SplitSamples, split_by_sample};
 
 /// Sequences loaded, checked and cut into windows before a run directory is touched.
-pub(super) struct SequenceLearner {
+pub(crate) struct GcnGruLearner {
     config: Config,
     train_file: PathBuf,
     objects: Vocabulary,
@@ -33,12 +33,12 @@ pub(super) struct SequenceLearner {
     samples: SplitSamples,
 }
 
-impl SequenceLearner {
-    pub(super) fn new(config: Config) -> Result<Self> {
+impl GcnGruLearner {
+    pub(crate) fn new(config: Config) -> Result<Self> {
         let Some(train_file) = config.data.path.clone() else {
             bail!("no training data: pass --data PATH or set data.path in the config");
         };
-        let data = super::load_labelled(&config, &train_file)?;
+        let data = crate::train::load_labelled(&config, &train_file)?;
         let objects = Vocabulary::from_names(
             data.graphs
                 .iter()
@@ -94,13 +94,13 @@ impl SequenceLearner {
         let set = SequenceSet::build(&data.graphs, &train_file, &opts)?;
         let test_set = match &config.data.test_path {
             Some(p) => {
-                let t = super::load_labelled(&config, p)?;
+                let t = crate::train::load_labelled(&config, p)?;
                 Some(SequenceSet::build(&t.graphs, p, &opts)?)
             }
             None => None,
         };
         let q = &config.sequence;
-        let architecture = gcn::Architecture {
+        let architecture = GcnGruArchitecture {
             vocabulary_size: objects.len(),
             classes: labels.len(),
             robots: robots.names().to_vec(),
@@ -176,7 +176,7 @@ impl SequenceLearner {
         })
     }
 
-    fn arch(&self) -> &gcn::Architecture {
+    fn arch(&self) -> &GcnGruArchitecture {
         self.architecture.gcn_gru().expect("a gcn-gru learner")
     }
 
@@ -188,7 +188,7 @@ impl SequenceLearner {
     }
 }
 
-impl Learner for SequenceLearner {
+impl Learner for GcnGruLearner {
     type Net = GcnGru;
 
     fn config(&self) -> &Config {

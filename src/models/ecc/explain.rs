@@ -10,10 +10,10 @@ use serde::Serialize;
 
 use crate::config::Backend;
 use crate::data::{self, Graph, LabelPolicy};
-use crate::eval;
-use crate::graph::EncodedGraph;
-use crate::infer::Predictor;
-use crate::plot::{FONT, escape};
+use crate::models::ecc::encoding::EncodedGraph;
+use crate::models::ecc::predict::EccModel;
+use crate::report;
+use crate::report::plot::{FONT, escape};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Effect {
@@ -61,7 +61,7 @@ pub struct ExplainOptions {
 
 /// Occlusion effects for each graph.
 pub fn explain(
-    predictor: &mut Predictor,
+    predictor: &mut EccModel,
     graphs: &[Graph],
     file: &Path,
 ) -> Result<Vec<Explanation>> {
@@ -79,7 +79,7 @@ pub fn explain(
             variants.push(v);
         }
         let probs = predictor.predict(&variants);
-        let label = eval::argmax(&probs[0]);
+        let label = report::argmax(&probs[0]);
         let p = f64::from(probs[0][label]);
         let mut effects: Vec<Effect> = g
             .nodes
@@ -110,7 +110,7 @@ pub fn explain(
 }
 
 pub fn run(opts: &ExplainOptions) -> Result<()> {
-    let mut predictor = Predictor::load(&opts.run, &opts.checkpoint, opts.device)?;
+    let mut predictor = EccModel::load(&opts.run, &opts.checkpoint, opts.device)?;
     let camera = predictor.checkpoint.card.config.camera()?;
     let dataset = data::load(
         &opts.input,
@@ -146,7 +146,7 @@ pub fn run(opts: &ExplainOptions) -> Result<()> {
             .image_out
             .clone()
             .unwrap_or_else(|| opts.run.join("explain").join(format!("{sample}.svg")));
-        crate::fsutil::write_atomic(&path, importance_svg(e).as_bytes())
+        crate::files::write_atomic(&path, importance_svg(e).as_bytes())
             .with_context(|| format!("cannot write the image for {sample:?}"))?;
         eprintln!("wrote {}", path.display());
     }

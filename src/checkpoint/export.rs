@@ -12,8 +12,8 @@ use anyhow::{Result, bail};
 use serde_json::json;
 use sha2::{Digest, Sha256};
 
+use crate::checkpoint::weights::{self, NamedTensor};
 use crate::checkpoint::{self, Architecture, Card};
-use crate::weights::{self, NamedTensor};
 
 /// Renames and transposes checkpoint tensors into PyTorch's layout.
 pub fn to_pytorch(card: &Card, tensors: &[NamedTensor]) -> Result<Vec<NamedTensor>> {
@@ -211,8 +211,8 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
         "unknown_threshold": card.config.confidence.threshold,
         "tensors": tensors.iter().map(|t| (t.name.clone(), t.shape.clone())).collect::<BTreeMap<_, _>>(),
     });
-    crate::fsutil::write_atomic(&out.join("model.safetensors"), &bytes)?;
-    crate::fsutil::write_atomic(
+    crate::files::write_atomic(&out.join("model.safetensors"), &bytes)?;
+    crate::files::write_atomic(
         &out.join("model_card.json"),
         serde_json::to_string_pretty(&model_card)?.as_bytes(),
     )?;
@@ -223,13 +223,13 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
 mod tests {
     use super::*;
     use crate::config::{Config, EccConfig};
-    use crate::graph::Vocabulary;
-    use crate::model::EccNet;
+    use crate::data::Vocabulary;
+    use crate::models::ecc::network::EccNet;
     use burn::tensor::Device;
 
     #[test]
     fn pytorch_names_and_shapes() {
-        let arch = crate::model::Architecture {
+        let arch = crate::models::ecc::network::EccArchitecture {
             vocabulary_size: 4,
             classes: 3,
             edge_dim: 3,

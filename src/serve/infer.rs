@@ -5,151 +5,21 @@
 //! next graph (or the end of input) arrives, and the line is flushed at once.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{Context, Result};
-use burn::tensor::Device;
+use anyhow::Result;
 
-use crate::checkpoint::{self, Checkpoint};
-use crate::config::{Backend, ModelKind};
+use crate::config::Backend;
 use crate::data::{self, CanonicalReader, Graph, GraphStream, LabelPolicy};
-use crate::eval;
-use crate::graph::{EncodedGraph, Encoder};
-use crate::hostinfer::{HostEcc, Workspace};
-use crate::model::EccNet;
-use crate::track::{Prediction, SequenceModel, Tracker};
+use crate::models::ecc::predict::EccModel;
+use crate::models::gcn_gru::tracker::{GcnGruModel, Prediction, Tracker};
+use crate::models::{self, Trained};
+use crate::report;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Format {
     Csv,
     Jsonl,
-}
-
-/// A trained model ready to answer.
-pub struct Predictor {
-    pub checkpoint: Checkpoint,
-    net: EccNet,
-    device: Device,
-    unknown_object: Option<usize>,
-    /// On the CPU, the allocation-free host path answers (measured several times
-    /// faster than a tensor forward pass, see BENCHMARKS.md); the tensor network
-    /// is kept for the architectures the host path does not cover.
-    host: Option<(HostEcc, Workspace)>,
-}
-
-impl Predictor {
-    pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Self> {
-        let device = crate::device::select(backend)?;
-        let checkpoint = checkpoint::load(&checkpoint::path(run, which))?;
-        let net = checkpoint.network(&device)?;
-        let card = &checkpoint.card;
-        let unknown_object =
-            match &card.config.data.unknown_object {
-                Some(name) => Some(card.objects.get(name).with_context(|| {
-                    format!("data.unknown_object = {name:?} is not a known class")
-                })?),
-                None => None,
-            };
-        let mut predictor = Self {
-            checkpoint,
-            net,
-            device,
-            unknown_object,
-            host: None,
-        };
-        if backend != Backend::Wgpu {
-            predictor.build_host()?;
-        }
-        Ok(predictor)
-    }
-
-    fn build_host(&mut self) -> Result<()> {
-        let card = &self.checkpoint.card;
-        let tensors = crate::weights::collect(&self.net);
-        let host = HostEcc::new(
-            card.architecture.ecc()?,
-            card.config.graph.edge_distance,
-            &tensors,
-        )?;
-        self.host = host.map(|h| {
-            let ws = h.workspace(card.config.data.max_nodes);
-            (h, ws)
-        });
-        Ok(())
-    }
-
-    /// With word vectors (`ecc.word_vectors`), gives each object class of `graphs`
-    /// that training never saw its vector, so it can be encoded.
-    pub fn learn_classes(&mut self, graphs: &[Graph]) -> Result<()> {
-        let card = &self.checkpoint.card;
-        let Some(path) = card.config.ecc.word_vectors.clone() else {
-            return Ok(());
-        };
-        let mut new: Vec<&str> = graphs
-            .iter()
-            .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str()))
-            .filter(|o| card.objects.get(o).is_none())
-            .collect();
-        new.sort_unstable();
-        new.dedup();
-        if new.is_empty() {
-            return Ok(());
-        }
-        let vectors = crate::wordvec::load(&path, &new, card.config.ecc.embedding_dim)?;
-        let mut rows = Vec::new();
-        for name in new {
-            // Classes without a vector stay unknown: encoding reports them.
-            if let Some(v) = vectors.get(name) {
-                rows.extend_from_slice(v);
-                self.checkpoint.card.objects.push(name);
-            }
-        }
-        if !rows.is_empty() {
-            self.net.append_embedding_rows(rows);
-            if self.host.is_some() {
-                self.build_host()?;
-            }
-        }
-        Ok(())
-    }
-
-    pub fn encoder(&self) -> Encoder<'_> {
-        let card = &self.checkpoint.card;
-        Encoder {
-            objects: &card.objects,
-            labels: &card.labels,
-            min_nodes: card.config.data.min_nodes,
-            max_nodes: card.config.data.max_nodes,
-            unknown_object: self.unknown_object,
-        }
-    }
-
-    /// Class probabilities (calibrated, when the run fitted a temperature).
-    pub fn predict(&mut self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
-        let t = self.checkpoint.card.temperature;
-        let mut probs = self.predict_raw(graphs);
-        probs.iter_mut().for_each(|p| eval::apply_temperature(p, t));
-        probs
-    }
-
-    fn predict_raw(&mut self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
-        if let Some((host, ws)) = &mut self.host {
-            return graphs
-                .iter()
-                .map(|g| {
-                    let mut p = vec![0f32; host.classes()];
-                    host.probabilities(g, ws, &mut p);
-                    p
-                })
-                .collect();
-        }
-        eval::predict(
-            &self.net,
-            graphs,
-            self.checkpoint.card.config.graph.edge_distance,
-            &self.device,
-        )
-    }
 }
 
 pub struct InferOptions {
@@ -159,19 +29,16 @@ pub struct InferOptions {
     pub checkpoint: String,
 }
 
-/// The model a run holds, read from its checkpoint's card.
-pub fn model_kind(run: &Path, which: &str) -> Result<ModelKind> {
-    Ok(checkpoint::load(&checkpoint::path(run, which))?
-        .card
-        .config
-        .model)
+pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result<()> {
+    match models::load(&opts.run, &opts.checkpoint, backend)? {
+        Trained::Ecc(model) => run_graphs(model, opts, out),
+        Trained::GcnGru(model) => run_sequences(&model, opts, out),
+    }
 }
 
-pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result<()> {
-    if model_kind(&opts.run, &opts.checkpoint)? == ModelKind::GcnGru {
-        return run_sequences(opts, backend, out);
-    }
-    let mut predictor = Predictor::load(&opts.run, &opts.checkpoint, backend)?;
+/// `hoi infer` with an ECC model: one line per graph, from a file in batches
+/// or as rows arrive on standard input.
+fn run_graphs(mut predictor: EccModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
     let labels: Vec<String> = predictor.checkpoint.card.labels.names().to_vec();
     let threshold = predictor.checkpoint.card.config.confidence.threshold;
     if opts.input.as_os_str() == "-" {
@@ -227,14 +94,13 @@ pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result
 
 /// `hoi infer` with a GCN-GRU model: frames in, one line per robot view and
 /// frame out, from a file or as rows arrive on standard input.
-fn run_sequences(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result<()> {
-    let model = SequenceModel::load(&opts.run, &opts.checkpoint, backend)?;
+fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
     let card = &model.checkpoint.card;
     let labels: Vec<String> = card.labels.names().to_vec();
     let threshold = card.config.confidence.threshold;
     let camera = card.config.camera()?;
     let limits = data::Limits::of(&card.config.data);
-    let mut tracker = Tracker::new(&model);
+    let mut tracker = Tracker::new(model);
     if opts.format == Format::Csv {
         let mut cols: Vec<String> = ["sample", "frame", "robot", "label"]
             .map(String::from)
@@ -281,7 +147,7 @@ fn prediction_line(
     threshold: f64,
     p: &Prediction,
 ) -> Result<()> {
-    let best = eval::argmax(&p.probabilities);
+    let best = report::argmax(&p.probabilities);
     let label: &str = if f64::from(p.probabilities[best]) < threshold {
         "unknown"
     } else {
@@ -356,7 +222,7 @@ impl<'a> LineWriter<'a> {
     }
 
     fn line(&self, out: &mut dyn Write, g: &Graph, p: &[f32]) -> Result<()> {
-        let best = eval::argmax(p);
+        let best = report::argmax(p);
         // Below the confidence threshold the answer is "unknown".
         let label: &str = if f64::from(p[best]) < self.threshold {
             "unknown"

@@ -13,11 +13,14 @@ use serde::{Deserialize, Serialize};
 use burn::module::Module;
 
 use crate::config::Config;
-use crate::gcn::{self, GcnGru};
-use crate::graph::Vocabulary;
-use crate::model::{self, EccNet};
-use crate::optim::Adam;
-use crate::weights::{self, NamedTensor};
+use crate::data::Vocabulary;
+use crate::models::ecc::network::{EccArchitecture, EccNet};
+use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture};
+use crate::train::optim::Adam;
+use weights::NamedTensor;
+
+pub mod export;
+pub mod weights;
 
 /// Bumped when a change would make older readers misread a file. Version 2 added
 /// GCN-GRU architectures; version 1 files (ECC only) read as before.
@@ -28,13 +31,13 @@ pub const FORMAT_VERSION: u32 = 2;
 // Untagged: an ECC architecture is stored exactly as in format version 1.
 #[serde(untagged)]
 pub enum Architecture {
-    Ecc(model::Architecture),
-    GcnGru(gcn::Architecture),
+    Ecc(EccArchitecture),
+    GcnGru(GcnGruArchitecture),
 }
 
 impl Architecture {
     /// The ECC architecture, or an error naming what the run holds instead.
-    pub fn ecc(&self) -> Result<&model::Architecture> {
+    pub fn ecc(&self) -> Result<&EccArchitecture> {
         match self {
             Architecture::Ecc(a) => Ok(a),
             Architecture::GcnGru(_) => {
@@ -43,7 +46,7 @@ impl Architecture {
         }
     }
 
-    pub fn gcn_gru(&self) -> Result<&gcn::Architecture> {
+    pub fn gcn_gru(&self) -> Result<&GcnGruArchitecture> {
         match self {
             Architecture::GcnGru(a) => Ok(a),
             Architecture::Ecc(_) => {
@@ -90,6 +93,16 @@ pub struct Card {
     /// Softmax temperature fitted on the validation split (1 = none).
     #[serde(default = "one")]
     pub temperature: f64,
+}
+
+impl Card {
+    /// Applies the run's fitted temperature to class probabilities (the one
+    /// place every model's answers are calibrated).
+    pub fn calibrate(&self, probs: &mut [Vec<f32>]) {
+        for p in probs {
+            crate::report::apply_temperature(p, self.temperature);
+        }
+    }
 }
 
 fn one() -> f64 {
@@ -150,7 +163,7 @@ pub fn save<M: Module>(
         temperature: 1.0,
     };
     let meta = BTreeMap::from([(CARD_KEY.to_string(), serde_json::to_string(&card)?)]);
-    crate::fsutil::write_atomic(file, &weights::to_safetensors(&tensors, meta)?)
+    crate::files::write_atomic(file, &weights::to_safetensors(&tensors, meta)?)
 }
 
 /// Reads and verifies a checkpoint: format, version and checksum.
@@ -222,7 +235,7 @@ pub fn set_temperature(file: &Path, temperature: f64) -> Result<()> {
         .with_context(|| format!("{}: the checkpoint card is unreadable", file.display()))?;
     card.temperature = temperature;
     meta.insert(CARD_KEY.to_string(), serde_json::to_string(&card)?);
-    crate::fsutil::write_atomic(file, &weights::to_safetensors(&tensors, meta)?)
+    crate::files::write_atomic(file, &weights::to_safetensors(&tensors, meta)?)
 }
 
 impl Checkpoint {
@@ -260,9 +273,9 @@ mod tests {
     use super::*;
     use crate::config::EccConfig;
 
-    fn saved(dir: &Path) -> (PathBuf, model::Architecture) {
+    fn saved(dir: &Path) -> (PathBuf, EccArchitecture) {
         let config = Config::default();
-        let arch = model::Architecture {
+        let arch = EccArchitecture {
             vocabulary_size: 3,
             classes: 2,
             edge_dim: 3,

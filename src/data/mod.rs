@@ -2,7 +2,8 @@
 //! homecare seed's "wide" folder format. See `docs/data-format.md`.
 //!
 //! Everything here is backend-free: rows become [`Graph`]s of named objects at
-//! 3-D positions. Turning names into indices is `graph.rs`'s job.
+//! 3-D positions. Turning names into indices is each model's encoding (`models/*/`); the
+//! vocabularies it uses ([`Vocabulary`]) live here.
 
 use std::collections::HashMap;
 use std::fmt;
@@ -11,7 +12,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use crate::camera::Camera;
+use camera::Camera;
+
+pub mod augment;
+pub mod camera;
+mod vocabulary;
+pub mod wordvec;
+
+pub use vocabulary::Vocabulary;
 
 /// One detected object.
 #[derive(Debug, Clone, PartialEq, Default)]

@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use burn::module::{Module, ModuleMapper, Param};
 use burn::tensor::{Device, Gradients, Tensor, TensorData};
 
-use crate::weights::{NamedTensor, PathStack};
+use crate::checkpoint::weights::{NamedTensor, PathStack};
 
 #[derive(Debug, Clone)]
 pub struct Adam {
@@ -152,7 +152,7 @@ impl ModuleMapper for AdamMapper<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::weights;
+    use crate::checkpoint::weights;
     use burn::nn::Linear;
 
     fn linear(values: Vec<f32>, device: &Device) -> Linear {

@@ -9,8 +9,9 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::Config;
+use crate::data::Vocabulary;
 use crate::data::{self, Graph, LabelPolicy};
-use crate::graph::{EncodedGraph, Vocabulary};
+use crate::models::ecc::encoding::EncodedGraph;
 
 /// More removable objects than this in one graph is a limit error for
 /// `hoi augment` (2^n variants).
@@ -135,7 +136,7 @@ pub fn run(opts: &AugmentOptions) -> Result<()> {
     }
     let mut bytes = Vec::new();
     data::write_canonical(&mut bytes, &out)?;
-    crate::fsutil::write_data(&opts.out, &bytes)?;
+    crate::files::write_data(&opts.out, &bytes)?;
     eprintln!(
         "wrote {} graphs ({} originals and {} variants) to {}",
         out.len(),

@@ -16,10 +16,10 @@ use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::checkpoint::{self, Checkpoint};
 use crate::config::Backend;
+use crate::data::Vocabulary;
 use crate::data::{DataError, Graph};
-use crate::gcn::{Architecture, GcnGru};
-use crate::graph::Vocabulary;
-use crate::sequence::{
+use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture};
+use crate::models::gcn_gru::sequences::{
     FrameOrder, Sequence, SequenceSet, SetOptions, StarBatch, StarEncoder, StarGraph, Steps, Window,
 };
 
@@ -28,9 +28,9 @@ use crate::sequence::{
 pub type StepViews<'a> = (Vec<Option<&'a [f32]>>, Option<&'a [f32]>);
 
 /// A trained GCN-GRU model ready to answer.
-pub struct SequenceModel {
+pub struct GcnGruModel {
     pub checkpoint: Checkpoint,
-    pub arch: Architecture,
+    pub arch: GcnGruArchitecture,
     net: GcnGru,
     device: Device,
     robots: Vocabulary,
@@ -49,14 +49,21 @@ pub struct Prediction {
     pub seen_by: Vec<String>,
 }
 
-impl SequenceModel {
+impl GcnGruModel {
+    /// The model in a run's `which` checkpoint (`best` or `last`).
     pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Self> {
+        Self::from_checkpoint(checkpoint::load(&checkpoint::path(run, which))?, backend)
+    }
+
+    pub fn from_checkpoint(checkpoint: Checkpoint, backend: Backend) -> Result<Self> {
         let device = crate::device::select(backend)?;
-        let checkpoint = checkpoint::load(&checkpoint::path(run, which))?;
         let arch = checkpoint.card.architecture.gcn_gru()?.clone();
         let net = checkpoint.gcn_gru(&device)?;
         let robots = Vocabulary::from(arch.robots.clone());
-        let views = crate::sequence::view_slots(&robots, &checkpoint.card.config.sequence.views)?;
+        let views = crate::models::gcn_gru::sequences::view_slots(
+            &robots,
+            &checkpoint.card.config.sequence.views,
+        )?;
         Ok(Self {
             checkpoint,
             arch,
@@ -70,7 +77,7 @@ impl SequenceModel {
     /// A model from its parts, without a checkpoint (benchmarks).
     pub fn from_parts(
         config: crate::config::Config,
-        arch: Architecture,
+        arch: GcnGruArchitecture,
         objects: Vocabulary,
         labels: Vocabulary,
         net: GcnGru,
@@ -142,13 +149,10 @@ impl SequenceModel {
 
     /// Probabilities (calibrated when the run fitted a temperature).
     pub fn predict(&self, set: &SequenceSet, windows: &[Window]) -> Vec<Vec<f32>> {
-        let t = self.checkpoint.card.temperature;
         let mut probs = self
             .net
             .probabilities(&self.arch, set, windows, &self.device);
-        probs
-            .iter_mut()
-            .for_each(|p| crate::eval::apply_temperature(p, t));
+        self.checkpoint.card.calibrate(&mut probs);
         probs
     }
 
@@ -217,7 +221,7 @@ impl SequenceModel {
             .into_data()
             .try_to_vec::<f32>()
             .expect("f32 probabilities");
-        crate::eval::apply_temperature(&mut probs, self.checkpoint.card.temperature);
+        crate::report::apply_temperature(&mut probs, self.checkpoint.card.temperature);
         probs
     }
 
@@ -275,7 +279,7 @@ struct Track {
 
 /// Follows samples frame by frame (see the module docs).
 pub struct Tracker<'m> {
-    model: &'m SequenceModel,
+    model: &'m GcnGruModel,
     tracks: HashMap<String, Track>,
     /// Sample order of first appearance, so that `finish` is deterministic.
     order: Vec<String>,
@@ -283,7 +287,7 @@ pub struct Tracker<'m> {
 }
 
 impl<'m> Tracker<'m> {
-    pub fn new(model: &'m SequenceModel) -> Self {
+    pub fn new(model: &'m GcnGruModel) -> Self {
         Self {
             model,
             tracks: HashMap::new(),

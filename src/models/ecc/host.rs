@@ -10,10 +10,10 @@
 
 use anyhow::{Result, bail};
 
+use crate::checkpoint::weights::NamedTensor;
 use crate::config::{Aggregation, Readout};
-use crate::graph::{EncodedGraph, edge_dim};
-use crate::model::Architecture;
-use crate::weights::NamedTensor;
+use crate::models::ecc::encoding::{EncodedGraph, edge_dim};
+use crate::models::ecc::network::EccArchitecture;
 
 struct Layer {
     din: usize,
@@ -67,7 +67,7 @@ impl HostEcc {
     /// Builds from checkpoint tensors; `None` when the architecture has an MLP
     /// edge network (the tensor path handles those).
     pub fn new(
-        arch: &Architecture,
+        arch: &EccArchitecture,
         edge_distance: bool,
         tensors: &[NamedTensor],
     ) -> Result<Option<Self>> {
@@ -486,21 +486,21 @@ fn matvec_acc(x: &[f32], w: &[f32], cols: usize, out: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::checkpoint::weights;
     use crate::config::EccConfig;
-    use crate::graph::Batch;
-    use crate::model::EccNet;
-    use crate::weights;
+    use crate::models::ecc::encoding::Batch;
+    use crate::models::ecc::network::EccNet;
     use burn::tensor::Device;
 
     #[test]
     fn equals_the_tensor_path() {
         let gs = crate::synth::homecare(10, 4);
-        let objects = crate::graph::Vocabulary::from_names(
+        let objects = crate::data::Vocabulary::from_names(
             gs.iter()
                 .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
         );
-        let labels = crate::graph::Vocabulary::from_names(["eating", "reading", "working"]);
-        let enc = crate::graph::Encoder {
+        let labels = crate::data::Vocabulary::from_names(["eating", "reading", "working"]);
+        let enc = crate::models::ecc::encoding::Encoder {
             objects: &objects,
             labels: &labels,
             min_nodes: 1,
@@ -527,7 +527,7 @@ mod tests {
             (Aggregation::Sum, Readout::Mean, true),
             (Aggregation::Max, Readout::Max, true),
         ] {
-            let arch = Architecture {
+            let arch = EccArchitecture {
                 vocabulary_size: objects.len(),
                 classes: 3,
                 edge_dim: edge_dim(dist),

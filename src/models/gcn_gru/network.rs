@@ -24,12 +24,14 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Fusion, GcnConfig, GcnReadout, TemporalConfig};
-use crate::model::{linear, linear_bounded, normal, param};
-use crate::sequence::{SequenceSet, StarBatch, StepLayout, Steps, Window, WindowBatch};
+use crate::models::gcn_gru::sequences::{
+    SequenceSet, StarBatch, StepLayout, Steps, Window, WindowBatch,
+};
+use crate::models::init::{linear, linear_bounded, normal, param};
 
 /// Everything needed to rebuild the network's shape (saved with every checkpoint).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Architecture {
+pub struct GcnGruArchitecture {
     pub vocabulary_size: usize,
     pub classes: usize,
     /// Robot ids in slot order: the fixed order of `concat` fusion.
@@ -46,12 +48,12 @@ pub struct Architecture {
     pub temporal: TemporalConfig,
 }
 
-impl Architecture {
+impl GcnGruArchitecture {
     /// The number of parameters [`GcnGru::init`] allocates, counted without
     /// allocating, or why `init` could not build this architecture (see
-    /// `model::Architecture::parameter_count`).
+    /// `network::GcnGruArchitecture::parameter_count`).
     pub fn parameter_count(&self) -> Result<u128> {
-        use crate::model::{check_dims, check_dropout, linear_parameters};
+        use crate::models::init::{check_dims, check_dropout, linear_parameters};
         let (g, t) = (&self.gcn, &self.temporal);
         if g.widths.is_empty() {
             anyhow::bail!("gcn.widths is empty: expected at least one layer");
@@ -139,7 +141,7 @@ pub struct GcnGru {
 }
 
 impl GcnGru {
-    pub fn init(arch: &Architecture, seed: u64, device: &Device) -> Self {
+    pub fn init(arch: &GcnGruArchitecture, seed: u64, device: &Device) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let g = &arch.gcn;
         let embedding = param(
@@ -284,15 +286,15 @@ impl GcnGru {
     /// Class probabilities of `windows` of `set`, in batches.
     pub fn probabilities(
         &self,
-        arch: &Architecture,
+        arch: &GcnGruArchitecture,
         set: &SequenceSet,
         windows: &[Window],
         device: &Device,
     ) -> Vec<Vec<f32>> {
         let mut out = Vec::with_capacity(windows.len());
-        for chunk in windows.chunks(crate::eval::EVAL_BATCH) {
+        for chunk in windows.chunks(crate::models::EVAL_BATCH) {
             let batch = WindowBatch::new(set, chunk, arch.layout(), arch.extra_inputs(), device);
-            out.extend(crate::eval::probability_rows(
+            out.extend(crate::models::probability_rows(
                 self.forward(&batch, arch.layout()),
             ));
         }
@@ -304,15 +306,15 @@ impl GcnGru {
 mod tests {
     use super::*;
     use crate::config::{Config, EdgeWeight};
-    use crate::sequence::{Sequence, StarGraph};
+    use crate::models::gcn_gru::sequences::{Sequence, StarGraph};
 
-    fn arch(robots: usize, fusion: Fusion) -> Architecture {
+    fn arch(robots: usize, fusion: Fusion) -> GcnGruArchitecture {
         let c = Config::default();
         let mut temporal = c.temporal.clone();
         temporal.fusion = fusion;
         temporal.pose_dim = 2;
         temporal.hidden = 8;
-        Architecture {
+        GcnGruArchitecture {
             vocabulary_size: 3,
             classes: 4,
             robots: (0..robots).map(|r| r.to_string()).collect(),
@@ -375,7 +377,7 @@ mod tests {
         }
 
         proptest! {
-            #![proptest_config(ProptestConfig::with_cases(64))]
+            #![proptest_config(crate::testutil::proptest_config(64))]
 
             /// The star's closed form equals D^-1/2 (A + I) D^-1/2 computed as
             /// for any graph, and is symmetric.
@@ -419,8 +421,12 @@ mod tests {
                 let together = embed(&stars.iter().collect::<Vec<_>>());
                 let alone: Vec<f32> = stars.iter().flat_map(|s| embed(&[s])).collect();
                 prop_assert_eq!(together.len(), alone.len());
+                // f32 rounding scales with the largest magnitude summed into an
+                // entry, which the vector's largest entry bounds (see
+                // `models::ecc::network`'s `close`).
+                let scale = together.iter().fold(0f32, |m, v| m.max(v.abs()));
                 for (x, y) in together.iter().zip(&alone) {
-                    prop_assert!((x - y).abs() <= 1e-5 * (1.0 + x.abs()), "{} vs {}", x, y);
+                    prop_assert!((x - y).abs() <= 1e-5 * (1.0 + scale), "{} vs {}", x, y);
                 }
             }
         }
@@ -437,7 +443,7 @@ mod tests {
             a.temporal.fc = fc;
             a.feat_dim = feat;
             let net = GcnGru::init(&a, 0, &Device::flex());
-            let allocated: usize = crate::weights::collect(&net)
+            let allocated: usize = crate::checkpoint::weights::collect(&net)
                 .iter()
                 .map(|t| t.values.len())
                 .sum();
@@ -457,7 +463,7 @@ mod tests {
         net.gcn.truncate(1);
         let g = star(vec![2, 0, 1], vec![1.0, 2.0], None);
         let set = single(g.clone(), 1);
-        let tensors = crate::weights::collect(&net);
+        let tensors = crate::checkpoint::weights::collect(&net);
         let get = |n: &str| tensors.iter().find(|t| t.name == n).unwrap().clone();
         let (emb, w, bias) = (get("embedding"), get("gcn.0.weight"), get("gcn.0.bias"));
         let (din, dout) = (w.shape[0], w.shape[1]);

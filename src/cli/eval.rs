@@ -1,0 +1,54 @@
+//! `hoi eval`: a run's model on labelled data.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use crate::config::Backend;
+
+#[derive(clap::Args, Debug)]
+pub struct EvalArgs {
+    #[arg(long)]
+    run: PathBuf,
+    #[arg(long)]
+    data: PathBuf,
+    /// Print one JSON object on standard output instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Where to write confusion.csv / report.json / confusion.svg [default: RUN/eval/<data name>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long, default_value = "best")]
+    checkpoint: String,
+    #[arg(long, value_enum, default_value = "flex")]
+    device: Backend,
+}
+
+pub fn run(args: EvalArgs) -> Result<()> {
+    let EvalArgs {
+        run,
+        data,
+        json,
+        out,
+        checkpoint,
+        device,
+    } = args;
+    let report = crate::eval::evaluate(&run, &checkpoint, &data, device)?;
+    let stem = data
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("data")
+        .to_string();
+    let dir = out.unwrap_or_else(|| run.join("eval").join(&stem));
+    report.write(&dir, &format!("{stem} ({} graphs)", report.graphs))?;
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        print!("{}", report.table());
+        eprintln!(
+            "\nwrote {}/confusion.csv, report.json, confusion.svg",
+            dir.display()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,34 @@
+//! `hoi export`: a run's weights under PyTorch names, with a model card.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use crate::checkpoint::export;
+
+#[derive(clap::Args, Debug)]
+pub struct ExportArgs {
+    #[arg(long)]
+    run: PathBuf,
+    #[arg(long, value_enum, default_value = "safetensors")]
+    format: ExportFormat,
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value = "best")]
+    checkpoint: String,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum ExportFormat {
+    Safetensors,
+}
+
+pub fn run(args: ExportArgs) -> Result<()> {
+    let ExportFormat::Safetensors = args.format;
+    export::run(&args.run, &args.checkpoint, &args.out)?;
+    eprintln!(
+        "wrote {}/model.safetensors and model_card.json",
+        args.out.display()
+    );
+    Ok(())
+}

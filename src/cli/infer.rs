@@ -1,0 +1,33 @@
+//! `hoi infer`: answers for graphs in a file or streamed on standard input.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use crate::config::Backend;
+use crate::serve::infer::{self, Format, InferOptions};
+
+#[derive(clap::Args, Debug)]
+pub struct InferArgs {
+    #[arg(long)]
+    run: PathBuf,
+    /// A canonical CSV file, a seed wide-format folder, or `-` for standard input.
+    #[arg(long)]
+    input: PathBuf,
+    #[arg(long, value_enum, default_value = "csv")]
+    format: Format,
+    #[arg(long, default_value = "best")]
+    checkpoint: String,
+    #[arg(long, value_enum, default_value = "flex")]
+    device: Backend,
+}
+
+pub fn run(args: InferArgs) -> Result<()> {
+    let opts = InferOptions {
+        run: args.run,
+        input: args.input,
+        format: args.format,
+        checkpoint: args.checkpoint,
+    };
+    infer::run(&opts, args.device, &mut std::io::stdout().lock())
+}

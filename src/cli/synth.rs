@@ -1,0 +1,114 @@
+//! `hoi synth`: generated datasets.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Subcommand;
+
+use crate::data;
+use crate::synth::{
+    self,
+    factory::{self, FactoryOptions, Starts},
+};
+
+#[derive(Subcommand, Debug)]
+pub enum SynthKind {
+    /// A worker walking to one of four factory stations, seen by 1-5 robots
+    /// (the industrial seed): sequences with frame, robot and pose columns.
+    Factory {
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 200)]
+        sequences: usize,
+        /// Robots watching (1-5 in the seed; any number works).
+        #[arg(long, default_value_t = 5)]
+        robots: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Seeds where the standing robots are: keep it for a test set of the
+        /// same floor.
+        #[arg(long, default_value_t = 0)]
+        layout_seed: u64,
+        /// Robots start anywhere and drive at a constant velocity (the seed's
+        /// "real-time" rows).
+        #[arg(long)]
+        moving_robots: bool,
+        /// Start positions: all, or one half of the floor's cells (seen) or the
+        /// other (unseen), to hold start positions out of training.
+        #[arg(long, value_enum, default_value = "all")]
+        starts: Starts,
+        /// Keep every k-th frame (1 = 30 fps; 3 = 10 fps, a third of the rows).
+        #[arg(long, default_value_t = 1)]
+        frame_step: u64,
+    },
+    /// Homecare scenes after the seed's Table 1 (eating / reading / working).
+    Homecare {
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 1000)]
+        per_scenario: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Comma-separated activities: eating, reading, working (Table 1), studying.
+        #[arg(long, value_delimiter = ',', default_value = "eating,reading,working")]
+        activities: Vec<String>,
+    },
+}
+
+pub fn run(kind: SynthKind) -> Result<()> {
+    match kind {
+        SynthKind::Homecare {
+            out,
+            per_scenario,
+            seed,
+            activities,
+        } => {
+            let names: Vec<&str> = activities.iter().map(String::as_str).collect();
+            let graphs = synth::homecare_of(&names, per_scenario, seed)?;
+            let mut bytes = Vec::new();
+            data::write_canonical(&mut bytes, &graphs)?;
+            crate::files::write_data(&out, &bytes)?;
+            eprintln!(
+                "wrote {} graphs ({} per scenario × {}) to {}",
+                graphs.len(),
+                per_scenario,
+                graphs.len() / per_scenario.max(1),
+                out.display()
+            );
+        }
+        SynthKind::Factory {
+            out,
+            sequences,
+            robots,
+            seed,
+            layout_seed,
+            moving_robots,
+            starts,
+            frame_step,
+        } => {
+            if robots == 0 || frame_step == 0 {
+                anyhow::bail!("--robots and --frame-step must be at least 1");
+            }
+            let graphs = factory::factory(&FactoryOptions {
+                sequences,
+                robots,
+                seed,
+                layout_seed,
+                moving: moving_robots,
+                starts,
+                frame_step,
+            });
+            let mut bytes = Vec::new();
+            data::write_canonical(&mut bytes, &graphs)?;
+            crate::files::write_data(&out, &bytes)?;
+            eprintln!(
+                "wrote {} sequences ({} robot graphs, goals {}) to {}",
+                sequences,
+                graphs.len(),
+                factory::labels().join(", "),
+                out.display()
+            );
+        }
+    }
+    Ok(())
+}

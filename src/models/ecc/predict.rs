@@ -1,0 +1,176 @@
+//! ECC prediction: a trained model loaded from a checkpoint ([`EccModel`]),
+//! and class probabilities for many encoded graphs in batches, one forward pass
+//! per graph size (no padding) and at most [`EVAL_BATCH`] graphs per pass.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use burn::tensor::Device;
+
+use super::encoding::{EncodedGraph, Encoder};
+use super::host::{HostEcc, Workspace};
+use super::network::EccNet;
+use crate::checkpoint::{self, Checkpoint};
+use crate::config::Backend;
+use crate::data::Graph;
+use crate::models::{EVAL_BATCH, probability_rows};
+
+/// A trained ECC model ready to answer: the tensor network, and on the CPU the
+/// host fast path.
+pub struct EccModel {
+    pub checkpoint: Checkpoint,
+    net: EccNet,
+    device: Device,
+    unknown_object: Option<usize>,
+    /// On the CPU, the allocation-free host path answers (measured several times
+    /// faster than a tensor forward pass, see BENCHMARKS.md); the tensor network
+    /// is kept for the architectures the host path does not cover.
+    host: Option<(HostEcc, Workspace)>,
+}
+
+impl EccModel {
+    /// The model in a run's `which` checkpoint (`best` or `last`).
+    pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Self> {
+        Self::from_checkpoint(checkpoint::load(&checkpoint::path(run, which))?, backend)
+    }
+
+    pub fn from_checkpoint(checkpoint: Checkpoint, backend: Backend) -> Result<Self> {
+        let device = crate::device::select(backend)?;
+        let net = checkpoint.network(&device)?;
+        let card = &checkpoint.card;
+        let unknown_object =
+            match &card.config.data.unknown_object {
+                Some(name) => Some(card.objects.get(name).with_context(|| {
+                    format!("data.unknown_object = {name:?} is not a known class")
+                })?),
+                None => None,
+            };
+        let mut predictor = Self {
+            checkpoint,
+            net,
+            device,
+            unknown_object,
+            host: None,
+        };
+        if backend != Backend::Wgpu {
+            predictor.build_host()?;
+        }
+        Ok(predictor)
+    }
+
+    fn build_host(&mut self) -> Result<()> {
+        let card = &self.checkpoint.card;
+        let tensors = crate::checkpoint::weights::collect(&self.net);
+        let host = HostEcc::new(
+            card.architecture.ecc()?,
+            card.config.graph.edge_distance,
+            &tensors,
+        )?;
+        self.host = host.map(|h| {
+            let ws = h.workspace(card.config.data.max_nodes);
+            (h, ws)
+        });
+        Ok(())
+    }
+
+    /// With word vectors (`ecc.word_vectors`), gives each object class of `graphs`
+    /// that training never saw its vector, so it can be encoded.
+    pub fn learn_classes(&mut self, graphs: &[Graph]) -> Result<()> {
+        let card = &self.checkpoint.card;
+        let Some(path) = card.config.ecc.word_vectors.clone() else {
+            return Ok(());
+        };
+        let mut new: Vec<&str> = graphs
+            .iter()
+            .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str()))
+            .filter(|o| card.objects.get(o).is_none())
+            .collect();
+        new.sort_unstable();
+        new.dedup();
+        if new.is_empty() {
+            return Ok(());
+        }
+        let vectors = crate::data::wordvec::load(&path, &new, card.config.ecc.embedding_dim)?;
+        let mut rows = Vec::new();
+        for name in new {
+            // Classes without a vector stay unknown: encoding reports them.
+            if let Some(v) = vectors.get(name) {
+                rows.extend_from_slice(v);
+                self.checkpoint.card.objects.push(name);
+            }
+        }
+        if !rows.is_empty() {
+            self.net.append_embedding_rows(rows);
+            if self.host.is_some() {
+                self.build_host()?;
+            }
+        }
+        Ok(())
+    }
+
+    pub fn encoder(&self) -> Encoder<'_> {
+        let card = &self.checkpoint.card;
+        Encoder {
+            objects: &card.objects,
+            labels: &card.labels,
+            min_nodes: card.config.data.min_nodes,
+            max_nodes: card.config.data.max_nodes,
+            unknown_object: self.unknown_object,
+        }
+    }
+
+    /// Class probabilities (calibrated, when the run fitted a temperature).
+    pub fn predict(&mut self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
+        let mut probs = self.predict_raw(graphs);
+        self.checkpoint.card.calibrate(&mut probs);
+        probs
+    }
+
+    fn predict_raw(&mut self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
+        if let Some((host, ws)) = &mut self.host {
+            return graphs
+                .iter()
+                .map(|g| {
+                    let mut p = vec![0f32; host.classes()];
+                    host.probabilities(g, ws, &mut p);
+                    p
+                })
+                .collect();
+        }
+        predict(
+            &self.net,
+            graphs,
+            self.checkpoint.card.config.graph.edge_distance,
+            &self.device,
+        )
+    }
+}
+
+/// Class probabilities for each graph, in order.
+pub fn predict(
+    net: &EccNet,
+    graphs: &[EncodedGraph],
+    edge_distance: bool,
+    device: &Device,
+) -> Vec<Vec<f32>> {
+    predict_batched(net, graphs, edge_distance, device, EVAL_BATCH)
+}
+
+/// [`predict`] with a chosen number of graphs per forward pass.
+pub fn predict_batched(
+    net: &EccNet,
+    graphs: &[EncodedGraph],
+    edge_distance: bool,
+    device: &Device,
+    batch_size: usize,
+) -> Vec<Vec<f32>> {
+    let mut out = vec![Vec::new(); graphs.len()];
+    for (c, chunk) in graphs.chunks(batch_size.max(1)).enumerate() {
+        let refs: Vec<&EncodedGraph> = chunk.iter().collect();
+        let (logits, order) = net.forward_by_size(&refs, edge_distance, device);
+        for (i, row) in order.into_iter().zip(probability_rows(logits)) {
+            out[c * batch_size.max(1) + i] = row;
+        }
+    }
+    out
+}

@@ -1,0 +1,57 @@
+//! The models, one folder each, and what every model shares.
+//!
+//! * [`ecc`]: the homecare seed's edge-conditioned convolution network on
+//!   fully connected scene graphs (one graph → one activity).
+//! * [`gcn_gru`]: the industrial seed's GCN on star graphs, fused over robots
+//!   and run through a GRU over time (a window of frames → a goal).
+//!
+//! A model folder holds its encoding and batching, its network (burn
+//! modules), its side of the training loop (a [`crate::train::Learner`]), its
+//! inference and its export mapping. It may use [`crate::data`],
+//! [`crate::config`], [`crate::checkpoint`] and [`crate::report`], and the
+//! training seam in [`crate::train`]; the pipeline reaches a model only
+//! through that seam and the loaders in each folder.
+
+use std::path::Path;
+
+use anyhow::Result;
+use burn::tensor::activation::softmax;
+
+use crate::checkpoint;
+use crate::config::{Backend, ModelKind};
+
+pub mod ecc;
+pub mod gcn_gru;
+pub mod init;
+
+/// Examples (graphs or windows) per forward pass at evaluation time (no gradients, so memory is small).
+pub const EVAL_BATCH: usize = 2048;
+
+/// Softmax of logits [B, C], one row of probabilities per example.
+pub fn probability_rows(logits: burn::tensor::Tensor<2>) -> Vec<Vec<f32>> {
+    let probs = softmax(logits, 1);
+    let c = probs.dims()[1];
+    let flat = probs
+        .into_data()
+        .try_to_vec::<f32>()
+        .expect("f32 probabilities");
+    flat.chunks(c).map(<[f32]>::to_vec).collect()
+}
+
+/// A trained model of either kind, as a run's checkpoint holds it.
+pub enum Trained {
+    Ecc(ecc::predict::EccModel),
+    GcnGru(gcn_gru::tracker::GcnGruModel),
+}
+
+/// Loads the model in a run's `which` checkpoint (`best` or `last`), reading
+/// the checkpoint once: its card says which model it is.
+pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Trained> {
+    let ck = checkpoint::load(&checkpoint::path(run, which))?;
+    Ok(match ck.card.config.model {
+        ModelKind::Ecc => Trained::Ecc(ecc::predict::EccModel::from_checkpoint(ck, backend)?),
+        ModelKind::GcnGru => {
+            Trained::GcnGru(gcn_gru::tracker::GcnGruModel::from_checkpoint(ck, backend)?)
+        }
+    })
+}

@@ -1,0 +1,294 @@
+//! What hoi reports about a model's answers: the classification report
+//! (accuracy, per-class precision / recall / F1, the confusion matrix as table,
+//! CSV, JSON and SVG), calibration ([`calibration`]) and the SVG charts
+//! ([`plot`]). Works on probabilities and labels only: no model, no tensors.
+
+use std::path::Path;
+
+use anyhow::Result;
+use serde::Serialize;
+
+use crate::data::Vocabulary;
+
+pub mod calibration;
+pub mod plot;
+
+pub use calibration::{CoveragePoint, apply_temperature, coverage, fit_temperature};
+
+/// The index of the largest probability (the first, on a tie).
+pub fn argmax(p: &[f32]) -> usize {
+    p.iter()
+        .enumerate()
+        .fold((0, f32::NEG_INFINITY), |best, (i, &v)| {
+            if v > best.1 { (i, v) } else { best }
+        })
+        .0
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ClassScores {
+    pub precision: f64,
+    pub recall: f64,
+    pub f1: f64,
+    pub support: usize,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Report {
+    pub graphs: usize,
+    pub accuracy: f64,
+    pub labels: Vec<String>,
+    pub per_class: std::collections::BTreeMap<String, ClassScores>,
+    /// `confusion[true][predicted]`, rows and columns in `labels` order.
+    pub confusion: Vec<Vec<usize>>,
+    /// The accuracy / coverage trade-off of answering `unknown` below a threshold.
+    pub coverage: Vec<CoveragePoint>,
+}
+
+impl Report {
+    pub fn new(labels: &Vocabulary, truth: &[usize], predicted: &[usize]) -> Self {
+        let c = labels.len();
+        let mut confusion = vec![vec![0usize; c]; c];
+        for (&t, &p) in truth.iter().zip(predicted) {
+            confusion[t][p] += 1;
+        }
+        let correct: usize = (0..c).map(|i| confusion[i][i]).sum();
+        let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+        let per_class = (0..c)
+            .map(|i| {
+                let tp = confusion[i][i];
+                let support: usize = confusion[i].iter().sum();
+                let predicted: usize = confusion.iter().map(|row| row[i]).sum();
+                let precision = ratio(tp, predicted);
+                let recall = ratio(tp, support);
+                let f1 = if precision + recall == 0.0 {
+                    0.0
+                } else {
+                    2.0 * precision * recall / (precision + recall)
+                };
+                (
+                    labels.name(i).to_string(),
+                    ClassScores {
+                        precision,
+                        recall,
+                        f1,
+                        support,
+                    },
+                )
+            })
+            .collect();
+        Self {
+            graphs: truth.len(),
+            accuracy: ratio(correct, truth.len()),
+            labels: labels.names().to_vec(),
+            per_class,
+            confusion,
+            coverage: Vec::new(),
+        }
+    }
+
+    /// The report of `probs` against `truth`, with the coverage trade-off.
+    pub fn from_probabilities(labels: &Vocabulary, truth: &[usize], probs: &[Vec<f32>]) -> Self {
+        let predicted: Vec<usize> = probs.iter().map(|p| argmax(p)).collect();
+        let mut r = Self::new(labels, truth, &predicted);
+        r.coverage = coverage(probs, truth);
+        r
+    }
+
+    /// A human-readable summary for the terminal.
+    pub fn table(&self) -> String {
+        let w = self
+            .labels
+            .iter()
+            .map(|l| display_width(l))
+            .max()
+            .unwrap_or(5)
+            .max(9);
+        let mut s = format!(
+            "accuracy {:.2} % on {} graphs\n\n",
+            100.0 * self.accuracy,
+            self.graphs
+        );
+        s += &format!("{}  precision  recall     f1  support\n", pad("class", w));
+        for l in &self.labels {
+            let c = &self.per_class[l];
+            s += &format!(
+                "{}  {:9.3}  {:6.3}  {:5.3}  {:7}\n",
+                pad(l, w),
+                c.precision,
+                c.recall,
+                c.f1,
+                c.support
+            );
+        }
+        s += &format!(
+            "\nconfusion (rows: true, columns: predicted)\n{}",
+            pad("", w)
+        );
+        for l in &self.labels {
+            s += &format!("  {}", pad_left(l, w));
+        }
+        s += "\n";
+        for (i, l) in self.labels.iter().enumerate() {
+            s += &pad(l, w);
+            for v in &self.confusion[i] {
+                s += &format!("  {:>w$}", v, w = w);
+            }
+            s += "\n";
+        }
+        if !self.coverage.is_empty() {
+            s += "\nanswering `unknown` below a confidence threshold\nthreshold  coverage  accuracy\n";
+            for c in &self.coverage {
+                s += &format!(
+                    "{:>9}  {:>7.2}%  {:>7.2}%\n",
+                    c.threshold,
+                    100.0 * c.coverage,
+                    100.0 * c.accuracy
+                );
+            }
+        }
+        s
+    }
+
+    pub fn confusion_csv(&self) -> Result<Vec<u8>> {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        let mut header = vec!["true\\predicted".to_string()];
+        header.extend(self.labels.iter().cloned());
+        w.write_record(&header)?;
+        for (i, l) in self.labels.iter().enumerate() {
+            let mut row = vec![l.clone()];
+            row.extend(self.confusion[i].iter().map(|v| v.to_string()));
+            w.write_record(&row)?;
+        }
+        Ok(w.into_inner()?)
+    }
+
+    /// Writes `confusion.csv`, `report.json` and `confusion.svg` into `dir`.
+    pub fn write(&self, dir: &Path, title: &str) -> Result<()> {
+        crate::files::write_atomic(&dir.join("confusion.csv"), &self.confusion_csv()?)?;
+        crate::files::write_atomic(
+            &dir.join("report.json"),
+            serde_json::to_string_pretty(self)?.as_bytes(),
+        )?;
+        let svg = crate::report::plot::confusion_svg(&self.labels, &self.confusion, title);
+        crate::files::write_atomic(&dir.join("confusion.svg"), svg.as_bytes())?;
+        if self.coverage.is_empty() {
+            return Ok(());
+        }
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.write_record(["threshold", "coverage", "accuracy"])?;
+        for c in &self.coverage {
+            w.write_record([
+                c.threshold.to_string(),
+                format!("{:.6}", c.coverage),
+                format!("{:.6}", c.accuracy),
+            ])?;
+        }
+        crate::files::write_atomic(&dir.join("coverage.csv"), &w.into_inner()?)?;
+        let points = self
+            .coverage
+            .iter()
+            .map(|c| (100.0 * c.coverage, 100.0 * c.accuracy))
+            .collect();
+        let svg = crate::report::plot::line_chart_svg(
+            "accuracy of the answered graphs vs coverage (thresholds 0 … 0.999)",
+            "accuracy %",
+            "coverage %",
+            &[crate::report::plot::Series {
+                name: "answered",
+                color: "#2ca02c",
+                points,
+            }],
+        );
+        crate::files::write_atomic(&dir.join("coverage.svg"), svg.as_bytes())
+    }
+}
+
+/// Terminal columns a string takes: East Asian wide characters take two.
+fn display_width(s: &str) -> usize {
+    s.chars().map(|c| if is_wide(c) { 2 } else { 1 }).sum()
+}
+
+fn is_wide(c: char) -> bool {
+    matches!(c as u32, 0x1100..=0x115F | 0x2E80..=0xA4CF | 0xAC00..=0xD7A3 | 0xF900..=0xFAFF | 0xFE30..=0xFE4F | 0xFF00..=0xFF60 | 0xFFE0..=0xFFE6 | 0x20000..=0x3FFFD)
+}
+
+fn pad(s: &str, w: usize) -> String {
+    format!("{s}{}", " ".repeat(w.saturating_sub(display_width(s))))
+}
+
+/// Right-aligned, so that column headings sit over right-aligned counts.
+fn pad_left(s: &str, w: usize) -> String {
+    format!("{}{s}", " ".repeat(w.saturating_sub(display_width(s))))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn report_counts_and_scores() {
+        let labels = Vocabulary::from_names(["a", "b"]);
+        let r = Report::new(&labels, &[0, 0, 1, 1, 1], &[0, 1, 1, 1, 0]);
+        assert_eq!(r.confusion, vec![vec![1, 1], vec![1, 2]]);
+        assert!((r.accuracy - 0.6).abs() < 1e-12);
+        let b = &r.per_class["b"];
+        assert!((b.precision - 2.0 / 3.0).abs() < 1e-12);
+        assert!((b.recall - 2.0 / 3.0).abs() < 1e-12);
+        assert_eq!(b.support, 3);
+    }
+
+    #[test]
+    fn temperature_scaling_recovers_the_temperature() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let softmax = |l: &[f64], t: f64| -> Vec<f32> {
+            let z: f64 = l.iter().map(|v| (v / t).exp()).sum();
+            l.iter().map(|v| ((v / t).exp() / z) as f32).collect()
+        };
+        let (mut probs, mut truth) = (Vec::new(), Vec::new());
+        for _ in 0..4000 {
+            let l: Vec<f64> = (0..3).map(|_| rng.random_range(-4.0..4.0)).collect();
+            // Labels drawn as if the true temperature were 2: the model is overconfident.
+            let p = softmax(&l, 2.0);
+            let u: f32 = rng.random();
+            truth.push(if u < p[0] {
+                0
+            } else if u < p[0] + p[1] {
+                1
+            } else {
+                2
+            });
+            probs.push(softmax(&l, 1.0));
+        }
+        let t = fit_temperature(&probs, &truth);
+        assert!((t - 2.0).abs() < 0.25, "fitted {t}");
+        let mut p = probs[0].clone();
+        apply_temperature(&mut p, t);
+        assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn coverage_falls_as_the_threshold_rises() {
+        let probs = vec![
+            vec![0.9, 0.1],
+            vec![0.55, 0.45],
+            vec![0.3, 0.7],
+            vec![0.97, 0.03],
+        ];
+        let truth = [0, 1, 1, 1];
+        let c = coverage(&probs, &truth);
+        assert_eq!((c[0].coverage, c[0].accuracy), (1.0, 0.5));
+        assert!(c.windows(2).all(|w| w[1].coverage <= w[0].coverage));
+        let at = |t: f64| c.iter().find(|p| p.threshold == t).unwrap();
+        // Above 0.6 only the 0.9, 0.7 and 0.97 answers remain: two right of three.
+        assert_eq!(at(0.6).coverage, 0.75);
+        assert!((at(0.6).accuracy - 2.0 / 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn wide_labels_align() {
+        assert_eq!(display_width("読書"), 4);
+        assert_eq!(pad("読書", 6), "読書  ");
+    }
+}
