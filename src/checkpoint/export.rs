@@ -132,7 +132,7 @@ fn transposed(t: &NamedTensor, name: String) -> NamedTensor {
 }
 
 pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
-    let ck = checkpoint::load(&checkpoint::path(run, which))?;
+    let ck = checkpoint::load(&checkpoint::resolve(run, which)?)?;
     let card = &ck.card;
     let tensors = to_pytorch(card, &ck.model)?;
     let meta = BTreeMap::from([("format".to_string(), "pt".to_string())]);

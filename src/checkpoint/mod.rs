@@ -116,8 +116,44 @@ pub struct Checkpoint {
     pub adam: Vec<NamedTensor>,
 }
 
+/// Where a run keeps its `best` or `last` checkpoint.
 pub fn path(run: &Path, which: &str) -> PathBuf {
     run.join("checkpoints").join(format!("{which}.safetensors"))
+}
+
+/// The checkpoint a user names with `--run RUN --checkpoint WHICH`: `best` or
+/// `last` of the run, or a checkpoint file. Says what is wrong when the run or
+/// the checkpoint is not there, before anything is read.
+pub fn resolve(run: &Path, which: &str) -> Result<PathBuf> {
+    if !matches!(which, "best" | "last") {
+        let file = Path::new(which);
+        if file.is_file() {
+            return Ok(file.to_path_buf());
+        }
+        bail!("--checkpoint {which}: expected best, last, or a checkpoint file that exists");
+    }
+    let file = path(run, which);
+    if file.is_file() {
+        return Ok(file);
+    }
+    if !run.join("config.toml").is_file() {
+        bail!(
+            "--run {}: not a run directory (no config.toml; `hoi train --out DIR` writes one)",
+            run.display()
+        );
+    }
+    let other = if which == "best" { "last" } else { "best" };
+    if path(run, other).is_file() {
+        bail!(
+            "{}: the run has no `{which}` checkpoint (it stopped before writing one): try --checkpoint {other}",
+            run.display()
+        );
+    }
+    bail!(
+        "{}: the run has no checkpoint yet (it stopped before its first epoch ended): continue it with `hoi train --resume {}`",
+        run.display(),
+        run.display()
+    )
 }
 
 /// The card's fields that describe the model, filled in by the trainer.

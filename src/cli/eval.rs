@@ -18,7 +18,8 @@ pub struct EvalArgs {
     /// Where to write confusion.csv / report.json / confusion.svg [default: RUN/eval/<data name>].
     #[arg(long)]
     out: Option<PathBuf>,
-    #[arg(long, default_value = "best")]
+    /// Which checkpoint: best, last, or a checkpoint file.
+    #[arg(long, default_value = "best", value_name = "best|last|FILE")]
     checkpoint: String,
     #[arg(long, value_enum, default_value = "flex")]
     device: Backend,

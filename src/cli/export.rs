@@ -14,7 +14,8 @@ pub struct ExportArgs {
     format: ExportFormat,
     #[arg(long)]
     out: PathBuf,
-    #[arg(long, default_value = "best")]
+    /// Which checkpoint: best, last, or a checkpoint file.
+    #[arg(long, default_value = "best", value_name = "best|last|FILE")]
     checkpoint: String,
 }
 

@@ -16,7 +16,8 @@ pub struct InferArgs {
     input: PathBuf,
     #[arg(long, value_enum, default_value = "csv")]
     format: Format,
-    #[arg(long, default_value = "best")]
+    /// Which checkpoint: best, last, or a checkpoint file.
+    #[arg(long, default_value = "best", value_name = "best|last|FILE")]
     checkpoint: String,
     #[arg(long, value_enum, default_value = "flex")]
     device: Backend,

@@ -5,7 +5,6 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
-use crate::config::Backend;
 use crate::train::{self, TrainOptions};
 use crate::{bench, device};
 
@@ -54,7 +53,7 @@ enum Command {
         #[command(flatten)]
         opts: crate::serve::robot::RobotOptions,
         #[arg(long, value_enum, default_value = "flex")]
-        device: Backend,
+        device: crate::config::Backend,
     },
     #[cfg(feature = "robot")]
     #[command(name = "__robot-inject", hide = true)]

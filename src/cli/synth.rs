@@ -63,16 +63,27 @@ pub fn run(kind: SynthKind) -> Result<()> {
             seed,
             activities,
         } => {
+            if per_scenario == 0 {
+                anyhow::bail!("--per-scenario 0: expected at least 1 graph per scenario");
+            }
             let names: Vec<&str> = activities.iter().map(String::as_str).collect();
+            if let Some(twice) = names
+                .iter()
+                .enumerate()
+                .find_map(|(i, a)| names[..i].contains(a).then_some(*a))
+            {
+                anyhow::bail!("--activities names {twice:?} twice: name each activity once");
+            }
             let graphs = synth::homecare_of(&names, per_scenario, seed)?;
             let mut bytes = Vec::new();
             data::write_canonical(&mut bytes, &graphs)?;
             crate::files::write_data(&out, &bytes)?;
             eprintln!(
-                "wrote {} graphs ({} per scenario × {}) to {}",
+                "wrote {} graphs ({} per scenario × {} scenarios of {}) to {}",
                 graphs.len(),
                 per_scenario,
-                graphs.len() / per_scenario.max(1),
+                graphs.len() / per_scenario,
+                names.join(", "),
                 out.display()
             );
         }
@@ -86,8 +97,8 @@ pub fn run(kind: SynthKind) -> Result<()> {
             starts,
             frame_step,
         } => {
-            if robots == 0 || frame_step == 0 {
-                anyhow::bail!("--robots and --frame-step must be at least 1");
+            if sequences == 0 || robots == 0 || frame_step == 0 {
+                anyhow::bail!("--sequences, --robots and --frame-step must be at least 1");
             }
             let graphs = factory::factory(&FactoryOptions {
                 sequences,
@@ -101,14 +112,27 @@ pub fn run(kind: SynthKind) -> Result<()> {
             let mut bytes = Vec::new();
             data::write_canonical(&mut bytes, &graphs)?;
             crate::files::write_data(&out, &bytes)?;
+            // The goals the file holds, which a few sequences may not cover.
+            let goals =
+                data::Vocabulary::from_names(graphs.iter().filter_map(|g| g.label.as_deref()));
             eprintln!(
-                "wrote {} sequences ({} robot graphs, goals {}) to {}",
-                sequences,
+                "wrote {} seen by {} ({} robot graphs, goals {}) to {}",
+                plural(sequences, "sequence"),
+                plural(robots, "robot"),
                 graphs.len(),
-                factory::labels().join(", "),
+                goals.names().join(", "),
                 out.display()
             );
         }
     }
     Ok(())
+}
+
+/// `1 robot`, `3 robots`.
+fn plural(n: usize, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
+    }
 }

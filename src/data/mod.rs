@@ -361,6 +361,48 @@ fn numbered_columns(
     Ok(found.into_iter().map(|(_, col)| col).collect())
 }
 
+/// A header hoi can read: comma-separated (a header that is one field holding
+/// `;`, tabs or `|` is another separator's), and each column named once (hoi
+/// would otherwise read the first and ignore the other without a word).
+fn check_header(header: &csv::StringRecord, file: &Path) -> Result<(), DataError> {
+    if header.len() == 1 {
+        let only = &header[0];
+        let separator = [(';', "`;`"), ('\t', "tab"), ('|', "`|`")]
+            .into_iter()
+            .find(|(c, _)| only.contains(*c));
+        if let Some((_, name)) = separator {
+            return Err(err(
+                file,
+                1,
+                0,
+                format!(
+                    "the header looks {name}-separated ({only:?}), but hoi reads comma-separated files: convert it (for example, `tr ';' ','`)"
+                ),
+            ));
+        }
+    }
+    for (col, name) in header.iter().enumerate() {
+        if name.is_empty() {
+            continue;
+        }
+        if let Some(first) = header.iter().position(|h| h == name)
+            && first < col
+        {
+            return Err(err(
+                file,
+                1,
+                col + 1,
+                format!(
+                    "column `{name}` appears twice in the header (columns {} and {}): name each column once",
+                    first + 1,
+                    col + 1
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Where a row's position comes from.
 #[derive(Debug, Clone)]
 enum Position {
@@ -376,6 +418,8 @@ pub struct CanonicalReader<R: Read> {
     file: PathBuf,
     columns: Columns,
     record: csv::StringRecord,
+    /// Fields in the header: every row must have as many.
+    header_len: usize,
     labels_required: bool,
     limits: Limits,
 }
@@ -406,6 +450,7 @@ impl<R: Read> CanonicalReader<R> {
                 "the file is empty: expected a header row naming sample,label,object,x,y,z",
             ));
         }
+        check_header(&header, file)?;
         let find = |name: &str| header.iter().position(|h| h == name);
         let require = |name: &str| {
             find(name).ok_or_else(|| {
@@ -453,6 +498,7 @@ impl<R: Read> CanonicalReader<R> {
         Ok(Self {
             csv,
             file: file.to_path_buf(),
+            header_len: header.len(),
             columns,
             record: csv::StringRecord::new(),
             labels_required: labels == LabelPolicy::Required,
@@ -526,6 +572,18 @@ impl<R: Read> CanonicalReader<R> {
             Err(e) => return Err(csv_error(&self.file, e)),
         }
         let line = self.record.position().map_or(0, |p| p.line());
+        if self.record.len() != self.header_len {
+            return Err(err(
+                &self.file,
+                line,
+                0,
+                format!(
+                    "the row has {} fields and the header {}: every row needs one field per header column (an empty one is written `,,`)",
+                    self.record.len(),
+                    self.header_len
+                ),
+            ));
+        }
         let c = &self.columns;
         let field = |i: usize| self.record.get(i).unwrap_or("");
         let text = |i: usize, name: &str| -> Result<String, DataError> {

@@ -47,7 +47,7 @@ pub enum Trained {
 /// Loads the model in a run's `which` checkpoint (`best` or `last`), reading
 /// the checkpoint once: its card says which model it is.
 pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Trained> {
-    let ck = checkpoint::load(&checkpoint::path(run, which))?;
+    let ck = checkpoint::load(&checkpoint::resolve(run, which)?)?;
     Ok(match ck.card.config.model {
         ModelKind::Ecc => Trained::Ecc(ecc::predict::EccModel::from_checkpoint(ck, backend)?),
         ModelKind::GcnGru => {

@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
@@ -226,6 +226,15 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         if let Some(s) = opts.seed {
             config.seed = s;
         }
+        // Stored absolute in the run's config.toml, so that `--resume` finds the
+        // data from any working folder.
+        for path in [&mut config.data.path, &mut config.data.test_path]
+            .into_iter()
+            .flatten()
+        {
+            *path = std::path::absolute(&*path)
+                .with_context(|| format!("cannot resolve {}", path.display()))?;
+        }
     }
     if let Some(d) = opts.device {
         config.train.device = d;
@@ -410,6 +419,17 @@ fn prepare_run_dir(out: &Path, force: bool, config: &Config) -> Result<()> {
     Ok(())
 }
 
+/// What training carries from epoch to epoch, and what a checkpoint restores.
+struct Progress<N> {
+    net: N,
+    adam: Adam,
+    history: Vec<EpochMetrics>,
+    /// The best epoch so far (1-based) and its validation accuracy.
+    best: Option<(usize, f64)>,
+}
+
+/// Trains for the epochs the run has not done yet, checkpointing after each,
+/// then reports on the test split with the best checkpoint.
 fn fit<L: Learner>(
     learner: &L,
     out: &Path,
@@ -427,104 +447,20 @@ fn fit<L: Learner>(
         labels,
     };
     let ad = device.clone().autodiff();
-    let mut net = learner.init(&ad)?;
-    if let Some(old) = &taught_from {
-        net = ecc_learner::grow(net, old)?;
-    }
-    let mut adam = Adam::new(cfg.train.learning_rate, cfg.train.weight_decay);
-    let mut history: Vec<EpochMetrics> = Vec::new();
-    let mut best: Option<(usize, f64)> = None;
-    let last = checkpoint::path(out, "last");
-    // A run killed before its first checkpoint resumes from the start.
-    if resume && last.exists() {
-        let file = last;
-        let ck = checkpoint::load(&file)?;
-        if &ck.card.architecture != architecture
-            || &ck.card.objects != objects
-            || &ck.card.labels != labels
-        {
-            bail!(
-                "{}: the checkpoint was trained on another model or vocabulary than this config and data give",
-                file.display()
-            );
-        }
-        net = weights::assign(net, &ck.model)?;
-        adam.load_state(ck.card.adam_step, &ck.adam, &ad)?;
-        history = ck.card.history.clone();
-        restore_seconds(out, &mut history);
-        // A kill between saving `last` and writing metrics.csv leaves the file an
-        // epoch behind the checkpoint: rewrite it from the checkpoint's history.
-        write_metrics(out, &history)?;
-        best = ck
-            .card
-            .best_epoch
-            .map(|e| (e, history[e - 1].val_acc.unwrap_or(f64::NEG_INFINITY)));
-    }
-    net = learner.finish(net);
-    let train_len = learner.train_len();
-    let batches_per_epoch = train_len.div_ceil(cfg.train.batch_size);
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new((cfg.train.epochs * batches_per_epoch) as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] epoch {prefix} {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
+    let mut progress = initial_progress(learner, out, resume, taught_from, &ad)?;
+    let batches_per_epoch = learner.train_len().div_ceil(cfg.train.batch_size);
+    let bar = progress_bar(
+        quiet,
+        cfg.train.epochs * batches_per_epoch,
+        progress.history.len() * batches_per_epoch,
     );
-    bar.set_position((history.len() * batches_per_epoch) as u64);
-    let has_val = !learner.truth(Part::Val).is_empty();
-    let positions: Vec<usize> = (0..train_len).collect();
-    for epoch in history.len()..cfg.train.epochs {
+    for epoch in progress.history.len()..cfg.train.epochs {
         let started = Instant::now();
-        // Dropout masks come from the device RNG: seed it per epoch so a resumed run
-        // draws the same masks.
-        ad.seed(cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64));
-        bar.set_prefix(format!("{}/{}", epoch + 1, cfg.train.epochs));
-        let (mut loss_sum, mut correct, mut seen) = (0.0f64, 0usize, 0usize);
-        let order = epoch_order(&positions, cfg.seed, epoch, cfg.train.shuffle);
-        // Objects removed for this epoch (`[augment]`), from the seed and the epoch.
-        let mut augment_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-        augment_rng.set_stream(500_000 + epoch as u64);
-        for chunk in order.chunks(cfg.train.batch_size) {
-            let (logits, truth) = learner.logits(&net, chunk, &mut augment_rng, &ad);
-            let loss = cross_entropy(logits.clone(), targets(&truth, &ad));
-            let grads = loss.backward();
-            net = adam.step(net, &grads);
-            let loss_value = loss.into_data().try_to_vec::<f32>().expect("f32 loss")[0] as f64;
-            let c = labels.len();
-            let flat = logits.into_data().try_to_vec::<f32>().expect("f32 logits");
-            correct += flat
-                .chunks(c)
-                .zip(&truth)
-                .filter(|(row, t)| report::argmax(row) == **t)
-                .count();
-            loss_sum += loss_value * chunk.len() as f64;
-            seen += chunk.len();
-            bar.inc(1);
-            bar.set_message(format!(
-                "loss {:.4} acc {:.3}",
-                loss_sum / seen as f64,
-                correct as f64 / seen as f64
-            ));
-        }
-        let n = train_len as f64;
-        let (val_loss, val_acc) = if has_val {
-            let probs = learner.predict(&net.valid(), Part::Val, device);
-            let (l, a) = loss_and_accuracy(&probs, &learner.truth(Part::Val));
-            (Some(l), Some(a))
-        } else {
-            (None, None)
-        };
-        let m = EpochMetrics {
-            epoch: epoch + 1,
-            train_loss: loss_sum / n,
-            train_acc: correct as f64 / n,
-            val_loss,
-            val_acc,
-            seconds: Some(started.elapsed().as_secs_f64()),
-        };
+        let (net, m) = train_epoch(learner, progress.net, &mut progress.adam, epoch, &bar, &ad);
+        progress.net = net;
+        let mut m = validate(learner, &progress.net, m, device);
+        // An epoch's time includes its validation, as it always has.
+        m.seconds = Some(started.elapsed().as_secs_f64());
         bar.set_message(format!(
             "loss {:.4} acc {:.3}{}",
             m.train_loss,
@@ -534,49 +470,223 @@ fn fit<L: Learner>(
         ));
         let stride = (cfg.train.epochs / 10).max(1);
         if !quiet && (m.epoch.is_multiple_of(stride) || m.epoch == cfg.train.epochs) {
-            let line = format!(
-                "epoch {:>4}  train_loss {:.4}  train_acc {:.4}  val_loss {}  val_acc {}  {:.2}s",
-                m.epoch,
-                m.train_loss,
-                m.train_acc,
-                m.val_loss.map_or("-".into(), |v| format!("{v:.4}")),
-                m.val_acc.map_or("-".into(), |v| format!("{v:.4}")),
-                m.seconds.unwrap_or(0.0)
-            );
             // `println` on a hidden bar (stderr not a terminal) prints nothing.
-            bar.suspend(|| eprintln!("{line}"));
+            bar.suspend(|| eprintln!("{}", epoch_line(&m)));
         }
-        // Without a validation split, the last epoch is the best one.
-        let score = m.val_acc.unwrap_or(f64::INFINITY);
-        let improved = best.is_none_or(|(_, b)| score > b || m.val_acc.is_none());
-        history.push(m);
-        if improved {
-            best = Some((epoch + 1, score));
-            checkpoint::save(
-                &checkpoint::path(out, "best"),
-                &base,
-                &net,
-                &adam,
-                &history,
-                Some(epoch + 1),
-            )?;
-        }
-        checkpoint::save(
-            &checkpoint::path(out, "last"),
-            &base,
-            &net,
-            &adam,
-            &history,
-            best.map(|b| b.0),
-        )?;
-        write_metrics(out, &history)?;
+        save_epoch(out, &base, &mut progress, m)?;
     }
     bar.finish_and_clear();
-    // The final report uses the best checkpoint on examples it never trained or
-    // selected on.
+    final_report(learner, out, &progress.history, device, quiet)
+}
+
+/// A fresh network (grown from a taught run's weights, if any), or, resuming,
+/// the state of the run's `last` checkpoint.
+fn initial_progress<L: Learner>(
+    learner: &L,
+    out: &Path,
+    resume: bool,
+    taught_from: Option<Vec<crate::checkpoint::weights::NamedTensor>>,
+    ad: &Device,
+) -> Result<Progress<L::Net>> {
+    let cfg = learner.config();
+    let (architecture, objects, labels) = learner.card_base();
+    let mut net = learner.init(ad)?;
+    if let Some(old) = &taught_from {
+        net = ecc_learner::grow(net, old)?;
+    }
+    let mut progress = Progress {
+        net,
+        adam: Adam::new(cfg.train.learning_rate, cfg.train.weight_decay),
+        history: Vec::new(),
+        best: None,
+    };
+    let last = checkpoint::path(out, "last");
+    if resume && !last.exists() {
+        eprintln!(
+            "note: {} has no `last` checkpoint (the run stopped before its first epoch ended): starting from epoch 1",
+            out.display()
+        );
+    }
+    // A run killed before its first checkpoint resumes from the start.
+    if resume && last.exists() {
+        let ck = checkpoint::load(&last)?;
+        if &ck.card.architecture != architecture
+            || &ck.card.objects != objects
+            || &ck.card.labels != labels
+        {
+            bail!(
+                "{}: the checkpoint was trained on another model or vocabulary than this config and data give",
+                last.display()
+            );
+        }
+        progress.net = weights::assign(progress.net, &ck.model)?;
+        progress.adam.load_state(ck.card.adam_step, &ck.adam, ad)?;
+        progress.history = ck.card.history.clone();
+        restore_seconds(out, &mut progress.history);
+        // A kill between saving `last` and writing metrics.csv leaves the file an
+        // epoch behind the checkpoint: rewrite it from the checkpoint's history.
+        write_metrics(out, &progress.history)?;
+        progress.best = ck.card.best_epoch.map(|e| {
+            (
+                e,
+                progress.history[e - 1].val_acc.unwrap_or(f64::NEG_INFINITY),
+            )
+        });
+    }
+    if resume && progress.history.len() >= cfg.train.epochs {
+        eprintln!(
+            "note: {} already finished its {} epochs: nothing to train (pass --epochs N to train on); the report below is its best checkpoint's",
+            out.display(),
+            progress.history.len()
+        );
+    }
+    progress.net = learner.finish(progress.net);
+    Ok(progress)
+}
+
+fn progress_bar(quiet: bool, total: usize, done: usize) -> ProgressBar {
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] epoch {prefix} {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_position(done as u64);
+    bar
+}
+
+/// One pass over the training split (`epoch` is 0-based): the trained network
+/// and the epoch's metrics on the training examples (no validation, no time).
+fn train_epoch<L: Learner>(
+    learner: &L,
+    mut net: L::Net,
+    adam: &mut Adam,
+    epoch: usize,
+    bar: &ProgressBar,
+    ad: &Device,
+) -> (L::Net, EpochMetrics) {
+    let cfg = learner.config();
+    // Dropout masks come from the device RNG: seed it per epoch so a resumed run
+    // draws the same masks.
+    ad.seed(cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64));
+    bar.set_prefix(format!("{}/{}", epoch + 1, cfg.train.epochs));
+    let classes = learner.card_base().2.len();
+    let (mut loss_sum, mut correct, mut seen) = (0.0f64, 0usize, 0usize);
+    let positions: Vec<usize> = (0..learner.train_len()).collect();
+    let order = epoch_order(&positions, cfg.seed, epoch, cfg.train.shuffle);
+    // Objects removed for this epoch (`[augment]`), from the seed and the epoch.
+    let mut augment_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    augment_rng.set_stream(500_000 + epoch as u64);
+    for chunk in order.chunks(cfg.train.batch_size) {
+        let (logits, truth) = learner.logits(&net, chunk, &mut augment_rng, ad);
+        let loss = cross_entropy(logits.clone(), targets(&truth, ad));
+        let grads = loss.backward();
+        net = adam.step(net, &grads);
+        let loss_value = loss.into_data().try_to_vec::<f32>().expect("f32 loss")[0] as f64;
+        let flat = logits.into_data().try_to_vec::<f32>().expect("f32 logits");
+        correct += flat
+            .chunks(classes)
+            .zip(&truth)
+            .filter(|(row, t)| report::argmax(row) == **t)
+            .count();
+        loss_sum += loss_value * chunk.len() as f64;
+        seen += chunk.len();
+        bar.inc(1);
+        bar.set_message(format!(
+            "loss {:.4} acc {:.3}",
+            loss_sum / seen as f64,
+            correct as f64 / seen as f64
+        ));
+    }
+    let n = learner.train_len() as f64;
+    let m = EpochMetrics {
+        epoch: epoch + 1,
+        train_loss: loss_sum / n,
+        train_acc: correct as f64 / n,
+        val_loss: None,
+        val_acc: None,
+        seconds: None,
+    };
+    (net, m)
+}
+
+/// `m` with the validation loss and accuracy, where there is a validation split.
+fn validate<L: Learner>(
+    learner: &L,
+    net: &L::Net,
+    mut m: EpochMetrics,
+    device: &Device,
+) -> EpochMetrics {
+    let truth = learner.truth(Part::Val);
+    if !truth.is_empty() {
+        let probs = learner.predict(&net.valid(), Part::Val, device);
+        let (l, a) = loss_and_accuracy(&probs, &truth);
+        (m.val_loss, m.val_acc) = (Some(l), Some(a));
+    }
+    m
+}
+
+fn epoch_line(m: &EpochMetrics) -> String {
+    format!(
+        "epoch {:>4}  train_loss {:.4}  train_acc {:.4}  val_loss {}  val_acc {}  {:.2}s",
+        m.epoch,
+        m.train_loss,
+        m.train_acc,
+        m.val_loss.map_or("-".into(), |v| format!("{v:.4}")),
+        m.val_acc.map_or("-".into(), |v| format!("{v:.4}")),
+        m.seconds.unwrap_or(0.0)
+    )
+}
+
+/// Records epoch `m`: `best` when validation accuracy improved (without a
+/// validation split, every epoch is the best so far), `last` always, then
+/// `metrics.csv` and the curves.
+fn save_epoch<N: Module>(
+    out: &Path,
+    base: &CardBase,
+    progress: &mut Progress<N>,
+    m: EpochMetrics,
+) -> Result<()> {
+    let epoch = m.epoch;
+    let score = m.val_acc.unwrap_or(f64::INFINITY);
+    let improved = progress
+        .best
+        .is_none_or(|(_, b)| score > b || m.val_acc.is_none());
+    progress.history.push(m);
+    let save = |which: &str, best: Option<usize>| {
+        checkpoint::save(
+            &checkpoint::path(out, which),
+            base,
+            &progress.net,
+            &progress.adam,
+            &progress.history,
+            best,
+        )
+    };
+    if improved {
+        save("best", Some(epoch))?;
+        progress.best = Some((epoch, score));
+    }
+    save("last", progress.best.map(|b| b.0))?;
+    write_metrics(out, &progress.history)
+}
+
+/// Calibrates the best checkpoint on the validation split (never on test
+/// examples) and reports it on the test split.
+fn final_report<L: Learner>(
+    learner: &L,
+    out: &Path,
+    history: &[EpochMetrics],
+    device: &Device,
+    quiet: bool,
+) -> Result<()> {
+    let cfg = learner.config();
     let ck = checkpoint::load(&checkpoint::path(out, "best"))?;
     let best_net = learner.finish(learner.load(&ck, device)?);
-    // Temperature scaling on the validation split (never on test examples).
     let temperature = if cfg.confidence.calibrate {
         let probs = learner.predict(&best_net, Part::Val, device);
         let truth = learner.truth(Part::Val);
@@ -595,9 +705,17 @@ fn fit<L: Learner>(
     let truth = learner.truth(Part::Test);
     if truth.is_empty() {
         if !quiet {
-            eprintln!(
-                "no test split (data.test_fraction = 0 and no test data): skipping the test report"
-            );
+            let data = &cfg.data;
+            let why = if data.test_path.is_none() && data.test_fraction > 0.0 {
+                format!(
+                    "data.test_fraction = {} of {} samples rounds to none: the data is too small for a test split (give more samples, or --test-data)",
+                    data.test_fraction,
+                    learner.samples().train.len() + learner.samples().val.len()
+                )
+            } else {
+                "data.test_fraction = 0 and no test data".to_string()
+            };
+            eprintln!("no test split ({why}): skipping the test report");
         }
         return Ok(());
     }
@@ -605,21 +723,24 @@ fn fit<L: Learner>(
     probs
         .iter_mut()
         .for_each(|q| report::apply_temperature(q, temperature));
+    let labels = learner.card_base().2;
     let report = Report::from_probabilities(labels, &truth, &probs);
+    let best_epoch = ck.card.best_epoch.unwrap_or(0);
     report.write(
         &out.join("test"),
-        &format!("test split, best epoch {}", ck.card.best_epoch.unwrap_or(0)),
+        &format!("test split, best epoch {best_epoch}"),
     )?;
-    let total: f64 = history.iter().filter_map(|m| m.seconds).sum();
     if !quiet {
-        eprintln!(
-            "\ntest report (best checkpoint, epoch {}), {:.1}s training ({:.3}s/epoch):\n{}",
-            ck.card.best_epoch.unwrap_or(0),
+        let total: f64 = history.iter().filter_map(|m| m.seconds).sum();
+        // The report is the command's output (stdout, as `hoi eval`'s);
+        // progress and notes go to stderr.
+        println!(
+            "test report (best checkpoint, epoch {best_epoch}), {:.1}s training ({:.3}s/epoch):\n{}",
             total,
             total / history.len().max(1) as f64,
             report.table()
         );
-        eprintln!("run directory: {}", out.display());
+        println!("run directory: {}", out.display());
     }
     Ok(())
 }

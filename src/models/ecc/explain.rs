@@ -51,9 +51,10 @@ pub struct ExplainOptions {
     #[arg(long, value_name = "SAMPLE")]
     pub image: Option<String>,
     /// Where the image goes [default: RUN/explain/<sample>.svg].
-    #[arg(long)]
+    #[arg(long, requires = "image")]
     pub image_out: Option<PathBuf>,
-    #[arg(long, default_value = "best")]
+    /// Which checkpoint: best, last, or a checkpoint file.
+    #[arg(long, default_value = "best", value_name = "best|last|FILE")]
     pub checkpoint: String,
     #[arg(long, value_enum, default_value = "flex")]
     pub device: Backend,
@@ -118,6 +119,16 @@ pub fn run(opts: &ExplainOptions) -> Result<()> {
         camera.as_ref(),
         data::Limits::of(&predictor.checkpoint.card.config.data),
     )?;
+    // Checked before any work or output: a typo in the sample is not worth a
+    // screenful of explanations followed by an error.
+    if let Some(sample) = &opts.image
+        && !dataset.graphs.iter().any(|g| &g.sample == sample)
+    {
+        bail!(
+            "--image {sample:?}: no graph of that sample in {}",
+            opts.input.display()
+        );
+    }
     let explanations = explain(&mut predictor, &dataset.graphs, &opts.input)?;
     for e in &explanations {
         if opts.json {

@@ -52,7 +52,10 @@ pub struct Prediction {
 impl GcnGruModel {
     /// The model in a run's `which` checkpoint (`best` or `last`).
     pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Self> {
-        Self::from_checkpoint(checkpoint::load(&checkpoint::path(run, which))?, backend)
+        Self::from_checkpoint(
+            checkpoint::load(&checkpoint::resolve(run, which)?)?,
+            backend,
+        )
     }
 
     pub fn from_checkpoint(checkpoint: Checkpoint, backend: Backend) -> Result<Self> {

@@ -55,7 +55,8 @@ pub struct RobotOptions {
     /// Replay at this many frames per second (0 = as fast as rows come).
     #[arg(long, default_value_t = 0.0)]
     pub fps: f64,
-    #[arg(long, default_value = "best")]
+    /// Which checkpoint: best, last, or a checkpoint file.
+    #[arg(long, default_value = "best", value_name = "best|last|FILE")]
     pub checkpoint: String,
 }
 

@@ -1,0 +1,324 @@
+//! The rough edges of a new user's first hour (issue 18): each one a clear
+//! message naming what was wrong and what to do, through the real binary.
+
+#[path = "../src/testutil.rs"]
+mod common;
+mod support;
+
+use std::path::Path;
+
+use support::{hoi, run_fails, run_ok, stdout};
+
+const HEADER: &str = "sample,label,object,x,y,z\n";
+
+/// `hoi train` on `text` written as `name`: the error, and no run directory.
+fn train_error(name: &str, text: &str) -> String {
+    let dir = common::tempdir();
+    let data = dir.path().join(name);
+    std::fs::write(&data, text).unwrap();
+    let run = dir.path().join("run");
+    let err = run_fails(
+        hoi()
+            .args(["train", "--quiet", "--data"])
+            .arg(&data)
+            .arg("--out")
+            .arg(&run),
+    );
+    assert!(!run.exists(), "a run directory was written: {err}");
+    err
+}
+
+#[test]
+fn a_column_named_twice_is_refused() {
+    let err = train_error("d.csv", "sample,label,object,x,y,z,x\ns,a,face,0,0,1,5\n");
+    assert!(
+        err.contains("d.csv:1:7:")
+            && err.contains("column `x` appears twice in the header (columns 4 and 7)"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_row_with_too_few_or_too_many_fields_says_how_many() {
+    let err = train_error("d.csv", &format!("{HEADER}s,a,face,0,0,1\ns,a,cup,0,0\n"));
+    assert!(
+        err.contains("d.csv:3:") && err.contains("the row has 5 fields and the header 6"),
+        "{err}"
+    );
+    let err = train_error("d.csv", &format!("{HEADER}s,a,face,0,0,1,7\n"));
+    assert!(
+        err.contains("the row has 7 fields and the header 6"),
+        "{err}"
+    );
+}
+
+#[test]
+fn another_separator_is_named() {
+    for (text, name) in [
+        (
+            "sample;label;object;x;y;z\ns;a;face;0;0;1\n",
+            "`;`-separated",
+        ),
+        (
+            "sample\tlabel\tobject\tx\ty\tz\ns\ta\tface\t0\t0\t1\n",
+            "tab-separated",
+        ),
+    ] {
+        let err = train_error("d.csv", text);
+        assert!(
+            err.contains(name) && err.contains("hoi reads comma-separated files"),
+            "{err}"
+        );
+    }
+}
+
+#[test]
+fn synth_refuses_empty_and_repeated_requests_and_reports_what_it_wrote() {
+    let dir = common::tempdir();
+    let out = dir.path().join("d.csv");
+    let err = run_fails(
+        hoi()
+            .args(["synth", "homecare", "--per-scenario", "0", "--out"])
+            .arg(&out),
+    );
+    assert!(err.contains("--per-scenario 0"), "{err}");
+    let err = run_fails(
+        hoi()
+            .args([
+                "synth",
+                "homecare",
+                "--activities",
+                "eating,eating",
+                "--out",
+            ])
+            .arg(&out),
+    );
+    assert!(err.contains("\"eating\" twice"), "{err}");
+    assert!(!out.exists());
+    // One sequence holds one goal: the message lists that one, in the singular.
+    let o = run_ok(
+        hoi()
+            .args([
+                "synth",
+                "factory",
+                "--sequences",
+                "1",
+                "--robots",
+                "1",
+                "--out",
+            ])
+            .arg(&out),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    let data = std::fs::read_to_string(&out).unwrap();
+    let label = data
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(1)
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains(&format!("wrote 1 sequence seen by 1 robot ("))
+            && err.contains(&format!("goals {label}) ")),
+        "{err}"
+    );
+}
+
+fn tiny_run(dir: &Path, per_scenario: usize, test_fraction: f64) -> std::process::Output {
+    let data = dir.join("d.csv");
+    run_ok(
+        hoi()
+            .args([
+                "synth",
+                "homecare",
+                "--per-scenario",
+                &per_scenario.to_string(),
+                "--out",
+            ])
+            .arg(&data),
+    );
+    let config = dir.join("c.toml");
+    std::fs::write(
+        &config,
+        format!("[data]\ntest_fraction = {test_fraction}\nval_fraction = 0.0\n[ecc]\nembedding_dim = 4\nwidths = [4]\nfc = [4]\n[train]\nepochs = 1\n"),
+    )
+    .unwrap();
+    run_ok(
+        hoi()
+            .args(["train", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(dir.join("run")),
+    )
+}
+
+#[test]
+fn too_small_for_a_test_split_blames_the_data_not_the_setting() {
+    let dir = common::tempdir();
+    // 6 samples at 0.05 round to no test sample.
+    let o = tiny_run(dir.path(), 1, 0.05);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(
+            "data.test_fraction = 0.05 of 6 samples rounds to none: the data is too small"
+        ),
+        "{err}"
+    );
+}
+
+#[test]
+fn the_test_report_is_on_stdout_and_progress_on_stderr() {
+    let dir = common::tempdir();
+    let o = tiny_run(dir.path(), 10, 0.5);
+    let out = stdout(&o);
+    assert!(
+        out.contains("test report (best checkpoint, epoch 1)"),
+        "{out}"
+    );
+    assert!(out.contains("run directory:"), "{out}");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("hoi train:"),
+        "the summary stays on stderr: {err}"
+    );
+    assert!(!err.contains("test report"), "{err}");
+}
+
+#[test]
+fn checkpoint_and_run_mistakes_say_what_to_do() {
+    let dir = common::tempdir();
+    tiny_run(dir.path(), 4, 0.5);
+    let run = dir.path().join("run");
+    let data = dir.path().join("d.csv");
+    let infer = |run: &Path, which: &str| {
+        let mut c = hoi();
+        c.args(["infer", "--run"])
+            .arg(run)
+            .arg("--input")
+            .arg(&data)
+            .args(["--checkpoint", which]);
+        c
+    };
+    let err = run_fails(&mut infer(&run, "runs/ecc/last"));
+    assert!(
+        err.contains("--checkpoint runs/ecc/last: expected best, last, or a checkpoint file"),
+        "{err}"
+    );
+    let err = run_fails(&mut infer(&dir.path().join("nope"), "best"));
+    assert!(err.contains("not a run directory"), "{err}");
+    // A checkpoint file by path answers like `best` does.
+    let best = run.join("checkpoints/best.safetensors");
+    let by_name = run_ok(&mut infer(&run, "best"));
+    let by_path = run_ok(&mut infer(&run, best.to_str().unwrap()));
+    assert_eq!(stdout(&by_name), stdout(&by_path));
+    // Without `best`, the message points at `last`.
+    std::fs::remove_file(&best).unwrap();
+    let err = run_fails(&mut infer(&run, "best"));
+    assert!(err.contains("try --checkpoint last"), "{err}");
+}
+
+#[test]
+fn explain_checks_its_image_options_before_any_output() {
+    let dir = common::tempdir();
+    tiny_run(dir.path(), 4, 0.5);
+    let base = |extra: &[&str]| {
+        let mut c = hoi();
+        c.args(["explain", "--run"])
+            .arg(dir.path().join("run"))
+            .arg("--input")
+            .arg(dir.path().join("d.csv"))
+            .args(extra);
+        c
+    };
+    let o = base(&["--image", "s99999"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(o.stdout.is_empty(), "nothing printed before the error");
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--image \"s99999\": no graph of that sample")
+    );
+    let o = base(&["--image-out", "x.svg"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "a usage error");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--image <SAMPLE>"));
+}
+
+#[test]
+fn resume_works_from_any_folder_and_says_what_it_does() {
+    let dir = common::tempdir();
+    let work = dir.path().join("work");
+    std::fs::create_dir(&work).unwrap();
+    run_ok(
+        hoi()
+            .args([
+                "synth",
+                "homecare",
+                "--per-scenario",
+                "4",
+                "--out",
+                "small.csv",
+            ])
+            .current_dir(&work),
+    );
+    std::fs::write(
+        work.join("c.toml"),
+        "[ecc]\nembedding_dim = 4\nwidths = [4]\nfc = [4]\n[train]\nepochs = 1\n",
+    )
+    .unwrap();
+    run_ok(
+        hoi()
+            .args([
+                "train",
+                "--quiet",
+                "--config",
+                "c.toml",
+                "--data",
+                "small.csv",
+                "--out",
+                "run",
+            ])
+            .current_dir(&work),
+    );
+    let run = work.join("run");
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    let stored = work.join("small.csv");
+    assert!(
+        config.contains(&format!("{:?}", stored.to_str().unwrap())),
+        "{config}"
+    );
+    // A finished run: a note, not a silent reprint.
+    let o = run_ok(
+        hoi()
+            .arg("train")
+            .arg("--resume")
+            .arg(&run)
+            .current_dir(dir.path()),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("already finished its 1 epochs: nothing to train"),
+        "{err}"
+    );
+    // From another folder, one more epoch.
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--epochs", "2", "--resume"])
+            .arg(&run)
+            .current_dir(dir.path()),
+    );
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(metrics.lines().count(), 3, "{metrics}");
+    // Without `last`, a note says the run starts over.
+    std::fs::remove_file(run.join("checkpoints/last.safetensors")).unwrap();
+    let o = run_ok(
+        hoi()
+            .arg("train")
+            .arg("--resume")
+            .arg(&run)
+            .current_dir(dir.path()),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("has no `last` checkpoint"), "{err}");
+}
