@@ -120,7 +120,7 @@ fn synth_refuses_empty_and_repeated_requests_and_reports_what_it_wrote() {
         .unwrap()
         .to_string();
     assert!(
-        err.contains(&format!("wrote 1 sequence seen by 1 robot ("))
+        err.contains("wrote 1 sequence seen by 1 robot (")
             && err.contains(&format!("goals {label}) ")),
         "{err}"
     );
@@ -321,4 +321,37 @@ fn resume_works_from_any_folder_and_says_what_it_does() {
     );
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("has no `last` checkpoint"), "{err}");
+}
+
+/// Robot options are checked as they are parsed: one line naming the option
+/// and the expected form, never zenoh's parser error or a panic.
+#[cfg(feature = "robot")]
+#[test]
+fn robot_options_name_the_expected_form() {
+    let robot = |extra: &[&str]| {
+        let out = hoi()
+            .args(["robot", "--run", "nope", "--robot", "r0", "--input", "-"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "a usage error: {extra:?}");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = robot(&["--listen", "127.0.0.1:7447"]);
+    assert!(
+        err.contains("--listen <ENDPOINT>") && err.contains("such as tcp/127.0.0.1:7447"),
+        "{err}"
+    );
+    assert!(!err.contains("Json5") && !err.contains(".cargo"), "{err}");
+    let err = robot(&["--connect", "tcpx/127.0.0.1:7447"]);
+    assert!(err.contains("unknown protocol \"tcpx\""), "{err}");
+    let err = robot(&["--mode", "bogus"]);
+    assert!(
+        err.contains("[possible values: peer, client, router]"),
+        "{err}"
+    );
+    for fps in ["1e-300", "-1", "inf"] {
+        let err = robot(&[&format!("--fps={fps}")]);
+        assert!(err.contains("or 0.01 to 1000 frames per second"), "{err}");
+    }
 }

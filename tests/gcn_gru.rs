@@ -423,3 +423,56 @@ fn bad_sequence_input_is_a_clear_error() {
         "{e}"
     );
 }
+
+/// Data that never gives a window (homecare scenes, or sequences shorter than
+/// T steps): an error naming why, not a bare header with exit status 0; on a
+/// stream, a note on stderr.
+#[test]
+fn infer_says_why_it_gives_no_answer() {
+    let dir = common::tempdir();
+    let (data, config) = setup(dir.path());
+    let run = dir.path().join("run");
+    train(&config, &data, &run);
+    // Each sequence cut to its first frame.
+    let text = std::fs::read_to_string(&data).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    let frame = header.split(',').position(|c| c == "frame").unwrap();
+    let short: Vec<&str> = lines
+        .filter(|l| l.split(',').nth(frame) == Some("0"))
+        .collect();
+    let file = dir.path().join("short.csv");
+    std::fs::write(&file, format!("{header}\n{}\n", short.join("\n"))).unwrap();
+    let infer = || {
+        let mut c = hoi();
+        c.args(["infer", "--run"]).arg(&run);
+        c
+    };
+    let out = infer().arg("--input").arg(&file).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(out.stdout.is_empty(), "no header before the error");
+    assert!(
+        err.contains("short.csv: 0 answers: this run is a gcn-gru model")
+            && err.contains("3 frames 3 apart"),
+        "{err}"
+    );
+    let mut child = infer()
+        .args(["--input", "-"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    use std::io::Write;
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(std::fs::read(&file).unwrap().as_slice())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("note: <stdin>: 0 answers"), "{err}");
+}

@@ -40,8 +40,9 @@ pub fn probability_rows(logits: burn::tensor::Tensor<2>) -> Vec<Vec<f32>> {
 
 /// A trained model of either kind, as a run's checkpoint holds it.
 pub enum Trained {
-    Ecc(ecc::predict::EccModel),
-    GcnGru(gcn_gru::tracker::GcnGruModel),
+    // Boxed: each model holds a network of kilobytes; the enum stays small.
+    Ecc(Box<ecc::predict::EccModel>),
+    GcnGru(Box<gcn_gru::tracker::GcnGruModel>),
 }
 
 /// Loads the model in a run's `which` checkpoint (`best` or `last`), reading
@@ -49,9 +50,12 @@ pub enum Trained {
 pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Trained> {
     let ck = checkpoint::load(&checkpoint::resolve(run, which)?)?;
     Ok(match ck.card.config.model {
-        ModelKind::Ecc => Trained::Ecc(ecc::predict::EccModel::from_checkpoint(ck, backend)?),
+        ModelKind::Ecc => Trained::Ecc(Box::new(ecc::predict::EccModel::from_checkpoint(
+            ck, backend,
+        )?)),
         ModelKind::GcnGru => {
-            Trained::GcnGru(gcn_gru::tracker::GcnGruModel::from_checkpoint(ck, backend)?)
+            let model = gcn_gru::tracker::GcnGruModel::from_checkpoint(ck, backend)?;
+            Trained::GcnGru(Box::new(model))
         }
     })
 }

@@ -31,7 +31,7 @@ pub struct InferOptions {
 
 pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result<()> {
     match models::load(&opts.run, &opts.checkpoint, backend)? {
-        Trained::Ecc(model) => run_graphs(model, opts, out),
+        Trained::Ecc(model) => run_graphs(*model, opts, out),
         Trained::GcnGru(model) => run_sequences(&model, opts, out),
     }
 }
@@ -101,14 +101,27 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
     let camera = card.config.camera()?;
     let limits = data::Limits::of(&card.config.data);
     let mut tracker = Tracker::new(model);
-    if opts.format == Format::Csv {
-        let mut cols: Vec<String> = ["sample", "frame", "robot", "label"]
-            .map(String::from)
-            .to_vec();
-        cols.extend(labels.iter().map(|l| format!("p_{l}")));
-        cols.push("seen_by".into());
-        csv_line(out, &cols)?;
-    }
+    let header = |out: &mut dyn Write| -> Result<()> {
+        if opts.format == Format::Csv {
+            let mut cols: Vec<String> = ["sample", "frame", "robot", "label"]
+                .map(String::from)
+                .to_vec();
+            cols.extend(labels.iter().map(|l| format!("p_{l}")));
+            cols.push("seen_by".into());
+            csv_line(out, &cols)?;
+        }
+        Ok(())
+    };
+    // Why a file or stream gave no answer at all (a GCN-GRU model answers
+    // windows of frames, not single graphs).
+    let no_windows = |file: &std::path::Path| {
+        format!(
+            "{}: 0 answers: this run is a gcn-gru model, which answers a robot's view once its sequence has {} frames {} apart; no sequence here is that long (single-frame data is for ecc runs)",
+            file.display(),
+            model.arch.steps,
+            model.arch.stride
+        )
+    };
     let emit = |out: &mut dyn Write, predictions: Vec<Prediction>| -> Result<()> {
         for p in predictions {
             prediction_line(out, opts.format, &labels, threshold, &p)?;
@@ -121,20 +134,33 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
         let stdin = std::io::stdin().lock();
         let reader =
             CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
+        header(out)?;
         let mut graphs = GraphStream::new(reader);
+        let mut answered = 0usize;
         while let Some(g) = graphs.next_graph()? {
             let predictions = tracker.push(g, &file)?;
+            answered += predictions.len();
             emit(out, predictions)?;
         }
         let predictions = tracker.finish(&file)?;
+        answered += predictions.len();
         emit(out, predictions)?;
-    } else {
-        let dataset = data::load(&opts.input, LabelPolicy::Optional, camera.as_ref(), limits)?;
-        for g in dataset.graphs {
-            let predictions = tracker.push(g, &opts.input)?;
-            emit(out, predictions)?;
+        if answered == 0 {
+            eprintln!("note: {}", no_windows(&file));
         }
-        let predictions = tracker.finish(&opts.input)?;
+    } else {
+        // The whole file is answered before the first line is written, so that
+        // a file that gives no answer is an error, not a bare header.
+        let dataset = data::load(&opts.input, LabelPolicy::Optional, camera.as_ref(), limits)?;
+        let mut predictions = Vec::new();
+        for g in dataset.graphs {
+            predictions.extend(tracker.push(g, &opts.input)?);
+        }
+        predictions.extend(tracker.finish(&opts.input)?);
+        if predictions.is_empty() {
+            anyhow::bail!(no_windows(&opts.input));
+        }
+        header(out)?;
         emit(out, predictions)?;
     }
     Ok(())

@@ -33,14 +33,14 @@ pub struct RobotOptions {
     /// A zenoh configuration file (zenoh's JSON5 format); the options below override it.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
-    /// `peer` (default), `client` or `router`.
-    #[arg(long, default_value = "peer")]
-    pub mode: String,
-    /// Endpoints to listen on [default: tcp/127.0.0.1:0, loopback only].
-    #[arg(long)]
+    /// How this robot joins the fleet (zenoh's session modes).
+    #[arg(long, value_enum, default_value = "peer")]
+    pub mode: Mode,
+    /// Endpoints to listen on, as PROTOCOL/ADDRESS [default: tcp/127.0.0.1:0, loopback only].
+    #[arg(long, value_name = "ENDPOINT", value_parser = endpoint)]
     pub listen: Vec<String>,
-    /// Endpoints of other robots (or a router) to connect to.
-    #[arg(long)]
+    /// Endpoints of other robots (or a router) to connect to, as PROTOCOL/ADDRESS.
+    #[arg(long, value_name = "ENDPOINT", value_parser = endpoint)]
     pub connect: Vec<String>,
     /// A robot silent for this long is missing (masked) until heard again.
     #[arg(long, default_value_t = 500)]
@@ -52,12 +52,61 @@ pub struct RobotOptions {
     /// restarted and replays older frames); it counts again once it catches up.
     #[arg(long, default_value_t = 90)]
     pub max_lag_frames: u64,
-    /// Replay at this many frames per second (0 = as fast as rows come).
-    #[arg(long, default_value_t = 0.0)]
+    /// Replay at this many frames per second (0 = as fast as rows come; at most 1000).
+    #[arg(long, default_value_t = 0.0, value_parser = frames_per_second)]
     pub fps: f64,
     /// Which checkpoint: best, last, or a checkpoint file.
     #[arg(long, default_value = "best", value_name = "best|last|FILE")]
     pub checkpoint: String,
+}
+
+/// Zenoh's session modes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    Peer,
+    Client,
+    Router,
+}
+
+impl Mode {
+    fn zenoh_name(self) -> &'static str {
+        match self {
+            Mode::Peer => "peer",
+            Mode::Client => "client",
+            Mode::Router => "router",
+        }
+    }
+}
+
+/// A zenoh endpoint, `PROTOCOL/ADDRESS` (`tcp/127.0.0.1:7447`), checked here so
+/// that a mistake is one plain line rather than zenoh's parser error.
+fn endpoint(text: &str) -> Result<String, String> {
+    const PROTOCOLS: [&str; 4] = ["tcp", "tls", "udp", "quic"];
+    let example = "expected PROTOCOL/ADDRESS, such as tcp/127.0.0.1:7447";
+    let Some((protocol, address)) = text.split_once('/') else {
+        return Err(format!("{text:?}: no protocol: {example}"));
+    };
+    if !PROTOCOLS.contains(&protocol) {
+        return Err(format!(
+            "{text:?}: unknown protocol {protocol:?} (known: {}): {example}",
+            PROTOCOLS.join(", ")
+        ));
+    }
+    if address.is_empty() || address.contains(char::is_whitespace) {
+        return Err(format!("{text:?}: no address: {example}"));
+    }
+    Ok(text.to_string())
+}
+
+/// `--fps`: 0 (as fast as rows come), or 0.01 to 1000 frames per second (a
+/// frame period must be a duration: 1 / 1e-300 s is not).
+fn frames_per_second(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(f) if f == 0.0 || (0.01..=1000.0).contains(&f) => Ok(f),
+        _ => Err(format!(
+            "{text:?}: expected 0 (as fast as rows come) or 0.01 to 1000 frames per second"
+        )),
+    }
 }
 
 /// Microseconds since the Unix epoch (latency across processes of one machine).
@@ -423,7 +472,7 @@ fn zenoh_config(opts: &RobotOptions) -> Result<zenoh::Config> {
         c.insert_json5(key, &value)
             .map_err(|e| anyhow!("zenoh option {key} = {value}: {e}"))
     };
-    set(&mut config, "mode", format!("{:?}", opts.mode))?;
+    set(&mut config, "mode", format!("{:?}", opts.mode.zenoh_name()))?;
     if !opts.listen.is_empty() {
         set(
             &mut config,
