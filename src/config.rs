@@ -366,6 +366,49 @@ impl Default for Config {
     }
 }
 
+/// A value of the wrong type, named by its key (`train.epochs: expected a whole
+/// number, found string "two" (line 2)`), where the error points at one.
+fn type_error(text: &str, e: &toml::de::Error) -> anyhow::Error {
+    let plain = e.message().to_string();
+    let Some(span) = e.span() else {
+        return anyhow::anyhow!("{e}");
+    };
+    let line_no = text[..span.start.min(text.len())].matches('\n').count();
+    let lines: Vec<&str> = text.lines().collect();
+    let Some((key, _)) = lines.get(line_no).and_then(|l| l.split_once('=')) else {
+        return anyhow::anyhow!("{e}");
+    };
+    let table = lines[..line_no]
+        .iter()
+        .rev()
+        .map(|l| l.trim())
+        .find(|l| l.starts_with('[') && l.ends_with(']'))
+        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim());
+    let key = key.trim().trim_matches('"');
+    let name = table.map_or(key.to_string(), |t| format!("{t}.{key}"));
+    let wanted = [
+        ("expected usize", "expected a whole number"),
+        ("expected u64", "expected a whole number"),
+        ("expected u32", "expected a whole number"),
+        ("expected f64", "expected a number"),
+        ("expected f32", "expected a number"),
+        ("expected a boolean", "expected true or false"),
+    ];
+    let message = wanted
+        .iter()
+        .find(|(serde, _)| plain.contains(serde))
+        .map_or(plain.clone(), |(serde, human)| {
+            let found = plain
+                .strip_prefix("invalid type: ")
+                .and_then(|r| r.split_once(", ").map(|(f, _)| f.to_string()));
+            match found {
+                Some(f) => format!("{human}, found {f}"),
+                None => plain.replace(serde, human),
+            }
+        });
+    anyhow::anyhow!("{name}: {message} (line {})", line_no + 1)
+}
+
 impl Config {
     /// Reads and validates a config file. Relative data paths are resolved against
     /// the current directory, as a user typing them would expect.
@@ -378,7 +421,7 @@ impl Config {
     pub fn parse(text: &str) -> Result<Self> {
         let value: toml::Table = toml::from_str(text).map_err(|e| anyhow::anyhow!("{e}"))?;
         check_keys(&value)?;
-        let config: Config = toml::from_str(text).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let config: Config = toml::from_str(text).map_err(|e| type_error(text, &e))?;
         config.validate()?;
         Ok(config)
     }
@@ -588,6 +631,20 @@ fn edit_distance(a: &str, b: &str) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_value_of_the_wrong_type_names_its_key() {
+        let e = Config::parse("seed = 1\n[train]\nepochs = \"two\"\n").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "train.epochs: expected a whole number, found string \"two\" (line 3)"
+        );
+        let e = Config::parse("[data]\ntest_fraction = true\n").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "data.test_fraction: expected a number, found boolean `true` (line 2)"
+        );
+    }
 
     #[test]
     fn defaults_are_the_seed_architecture() {

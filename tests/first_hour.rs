@@ -355,3 +355,50 @@ fn robot_options_name_the_expected_form() {
         assert!(err.contains("or 0.01 to 1000 frames per second"), "{err}");
     }
 }
+
+#[test]
+fn bench_checks_its_inputs_before_measuring() {
+    let dir = common::tempdir();
+    for flag in ["--epochs", "--batch", "--calls", "--train"] {
+        let err = run_fails(hoi().args(["bench", flag, "0"]));
+        assert!(
+            err.contains(&format!("{flag} 0: expected at least 1")),
+            "{err}"
+        );
+    }
+    let o = hoi()
+        .args(["bench", "--compare"])
+        .arg(dir.path().join("nope.json"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(o.stdout.is_empty(), "no measurement before the error");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nope.json"));
+    let one = dir.path().join("one.csv");
+    std::fs::write(&one, format!("{HEADER}s,a,face,0,0,1\ns,a,cup,0,1,1\n")).unwrap();
+    let err = run_fails(hoi().args(["bench", "--data"]).arg(&one));
+    assert!(
+        err.contains("1 graph(s): the benchmark needs at least 2"),
+        "{err}"
+    );
+}
+
+#[test]
+fn augment_warns_when_the_anchor_is_absent() {
+    let dir = common::tempdir();
+    let data = dir.path().join("f.csv");
+    let text = format!("{HEADER}s,goal,person,0,0,1\ns,goal,crate,1,0,1\n");
+    std::fs::write(&data, text).unwrap();
+    let o = run_ok(
+        hoi()
+            .args(["augment", "--input"])
+            .arg(&data)
+            .arg("--out")
+            .arg(dir.path().join("aug.csv")),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("is the anchor \"face\"") && err.contains("data.anchor = \"person\""),
+        "{err}"
+    );
+}

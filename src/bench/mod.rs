@@ -60,7 +60,31 @@ pub enum BenchCase {
     Robots,
 }
 
+/// The JSON line a PyTorch reference printed (`--compare`), read before any
+/// measuring so that a wrong path fails at once.
+fn read_reference(path: &std::path::Path) -> Result<serde_json::Value> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(text.lines().last().unwrap_or("")).with_context(|| {
+        format!(
+            "{}: expected the JSON line pyg_ecc.py prints",
+            path.display()
+        )
+    })
+}
+
 pub fn run(opts: &BenchOptions) -> Result<()> {
+    for (flag, value) in [
+        ("--epochs", opts.epochs),
+        ("--batch", opts.batch),
+        ("--calls", opts.calls),
+        ("--train", opts.train),
+    ] {
+        if value == 0 {
+            anyhow::bail!("{flag} 0: expected at least 1");
+        }
+    }
+    let reference = opts.compare.as_deref().map(read_reference).transpose()?;
     match opts.case {
         BenchCase::GcnGru => return gcn_gru(opts),
         BenchCase::Robots => return robots(opts),
@@ -91,7 +115,22 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
         .iter()
         .map(|g| encoder.encode(g, &file))
         .collect::<Result<_, _>>()?;
-    let n_train = opts.train.min(encoded.len().saturating_sub(1)).max(1);
+    if encoded.len() < 2 {
+        anyhow::bail!(
+            "{}: {} graph(s): the benchmark needs at least 2 (one to train on, one to answer)",
+            file.display(),
+            encoded.len()
+        );
+    }
+    let n_train = opts.train.min(encoded.len() - 1);
+    if n_train < opts.train || encoded.len() - n_train < 100 {
+        eprintln!(
+            "warning: --train {} on {} graphs leaves {} to answer: inference figures from so few graphs are noisy (use more data or a smaller --train)",
+            opts.train,
+            encoded.len(),
+            encoded.len() - n_train
+        );
+    }
     let (train, test) = encoded.split_at(n_train);
     let arch = EccArchitecture {
         vocabulary_size: objects.len(),
@@ -219,16 +258,7 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
         "rss_before_mb": base_rss.map(|v| round(v, 1)),
     });
     println!("{line}");
-    if let Some(path) = &opts.compare {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        let pyg: serde_json::Value = serde_json::from_str(text.lines().last().unwrap_or(""))
-            .with_context(|| {
-                format!(
-                    "{}: expected the JSON line pyg_ecc.py prints",
-                    path.display()
-                )
-            })?;
+    if let Some(pyg) = reference {
         let f = |v: &serde_json::Value, k: &str| v.get(k).and_then(serde_json::Value::as_f64);
         let pyg_epoch = f(&pyg, "train_s")
             .zip(f(&pyg, "epochs"))

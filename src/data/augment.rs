@@ -130,6 +130,23 @@ pub fn run(opts: &AugmentOptions) -> Result<()> {
         camera.as_ref(),
         data::Limits::of(&config.data),
     )?;
+    let anchor = &config.data.anchor;
+    if !dataset
+        .graphs
+        .iter()
+        .any(|g| g.nodes.iter().any(|n| &n.object == anchor))
+    {
+        // Every object is then removable, the person included.
+        eprintln!(
+            "warning: no object of {} is the anchor {anchor:?} (data.anchor{}), so the variants remove people too: pass --config with the data's anchor (for factory data, data.anchor = \"person\")",
+            opts.input.display(),
+            if opts.config.is_none() {
+                ", the default without --config"
+            } else {
+                ""
+            }
+        );
+    }
     let mut out = Vec::new();
     for g in &dataset.graphs {
         out.extend(combinations(g, &config)?);
