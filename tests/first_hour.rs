@@ -402,3 +402,20 @@ fn augment_warns_when_the_anchor_is_absent() {
         "{err}"
     );
 }
+
+#[test]
+fn ablate_says_when_its_training_data_is_too_small_for_every_goal() {
+    let dir = common::tempdir();
+    let config = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("configs/ablate.toml");
+    let err = run_fails(
+        hoi()
+            .args(["ablate", "--quiet", "--config"])
+            .arg(&config)
+            .args(["--sequences", "2", "--test-sequences", "8", "--out"])
+            .arg(dir.path().join("ablate")),
+    );
+    assert!(
+        err.contains("--sequences 2: the generated training sequences never walk to"),
+        "{err}"
+    );
+}

@@ -113,6 +113,25 @@ pub fn run(opts: &AblateOptions) -> Result<()> {
         data::Limits::default(),
     )?;
     let robots = crate::models::gcn_gru::sequences::robot_vocabulary(&dataset.graphs, opts.robots);
+    // Every goal of the test data must be one the training data walks to,
+    // checked before the first of many trainings.
+    if let Some(test) = &test_file {
+        let seen = crate::data::Vocabulary::from_names(
+            dataset.graphs.iter().filter_map(|g| g.label.as_deref()),
+        );
+        let test = data::load(test, LabelPolicy::Required, None, data::Limits::default())?;
+        if let Some(missing) = test
+            .graphs
+            .iter()
+            .filter_map(|g| g.label.as_deref())
+            .find(|l| seen.get(l).is_none())
+        {
+            bail!(
+                "--sequences {}: the generated training sequences never walk to {missing:?}, which the test sequences do: too few to see every goal (use --sequences 40 or more)",
+                opts.sequences
+            );
+        }
+    }
     drop(dataset);
     if robots.len() < opts.robots {
         bail!(
