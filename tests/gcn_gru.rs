@@ -475,4 +475,16 @@ fn infer_says_why_it_gives_no_answer() {
     assert!(out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("note: <stdin>: 0 answers"), "{err}");
+    // An ECC-only command on this run says so in one line.
+    let err = support::run_fails(
+        hoi()
+            .args(["explain", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&data),
+    );
+    assert!(
+        err.contains("hoi explain is for ecc runs; this run is a gcn-gru model"),
+        "{err}"
+    );
 }

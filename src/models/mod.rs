@@ -59,3 +59,25 @@ pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Trained> {
         }
     })
 }
+
+impl Trained {
+    /// The ECC model, or an error saying that `command` needs one.
+    pub fn into_ecc(self, command: &str) -> Result<ecc::predict::EccModel> {
+        match self {
+            Trained::Ecc(m) => Ok(*m),
+            Trained::GcnGru(_) => anyhow::bail!(
+                "{command} is for ecc runs; this run is a gcn-gru model (try hoi infer or hoi eval)"
+            ),
+        }
+    }
+
+    /// The GCN-GRU model, or an error saying that `command` needs one.
+    pub fn into_gcn_gru(self, command: &str) -> Result<gcn_gru::tracker::GcnGruModel> {
+        match self {
+            Trained::GcnGru(m) => Ok(*m),
+            Trained::Ecc(_) => anyhow::bail!(
+                "{command} is for gcn-gru runs; this run is an ecc model (try hoi infer or hoi eval)"
+            ),
+        }
+    }
+}

@@ -111,7 +111,8 @@ pub fn explain(
 }
 
 pub fn run(opts: &ExplainOptions) -> Result<()> {
-    let mut predictor = EccModel::load(&opts.run, &opts.checkpoint, opts.device)?;
+    let mut predictor =
+        crate::models::load(&opts.run, &opts.checkpoint, opts.device)?.into_ecc("hoi explain")?;
     let camera = predictor.checkpoint.card.config.camera()?;
     let dataset = data::load(
         &opts.input,

@@ -2,15 +2,13 @@
 //! and class probabilities for many encoded graphs in batches, one forward pass
 //! per graph size (no padding) and at most [`EVAL_BATCH`] graphs per pass.
 
-use std::path::Path;
-
 use anyhow::{Context, Result};
 use burn::tensor::Device;
 
 use super::encoding::{EncodedGraph, Encoder};
 use super::host::{HostEcc, Workspace};
 use super::network::EccNet;
-use crate::checkpoint::{self, Checkpoint};
+use crate::checkpoint::Checkpoint;
 use crate::config::Backend;
 use crate::data::Graph;
 use crate::models::{EVAL_BATCH, probability_rows};
@@ -29,14 +27,7 @@ pub struct EccModel {
 }
 
 impl EccModel {
-    /// The model in a run's `which` checkpoint (`best` or `last`).
-    pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Self> {
-        Self::from_checkpoint(
-            checkpoint::load(&checkpoint::resolve(run, which)?)?,
-            backend,
-        )
-    }
-
+    /// The model of a loaded checkpoint (see [`crate::models::load`]).
     pub fn from_checkpoint(checkpoint: Checkpoint, backend: Backend) -> Result<Self> {
         let device = crate::device::select(backend)?;
         let net = checkpoint.network(&device)?;

@@ -50,14 +50,7 @@ pub struct Prediction {
 }
 
 impl GcnGruModel {
-    /// The model in a run's `which` checkpoint (`best` or `last`).
-    pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Self> {
-        Self::from_checkpoint(
-            checkpoint::load(&checkpoint::resolve(run, which)?)?,
-            backend,
-        )
-    }
-
+    /// The model of a loaded checkpoint (see [`crate::models::load`]).
     pub fn from_checkpoint(checkpoint: Checkpoint, backend: Backend) -> Result<Self> {
         let device = crate::device::select(backend)?;
         let arch = checkpoint.card.architecture.gcn_gru()?.clone();

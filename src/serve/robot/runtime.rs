@@ -491,7 +491,8 @@ fn zenoh_config(opts: &RobotOptions) -> Result<zenoh::Config> {
 }
 
 pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
-    let model = GcnGruModel::load(&opts.run, &opts.checkpoint, backend)?;
+    let model =
+        crate::models::load(&opts.run, &opts.checkpoint, backend)?.into_gcn_gru("hoi robot")?;
     let Some(slot) = model.robots().get(&opts.robot) else {
         bail!(
             "--robot {:?} is not one of the model's robots ({})",
@@ -633,7 +634,9 @@ pub struct InjectOptions {
 /// bytes, an oversized payload, another wire version, another model, a wrong
 /// embedding length and an unknown robot. Six per round.
 pub fn inject(opts: &InjectOptions) -> Result<()> {
-    let model_id = GcnGruModel::load(&opts.run, "best", Backend::Flex)?.id();
+    let model_id = crate::models::load(&opts.run, "best", Backend::Flex)?
+        .into_gcn_gru("hoi robot")?
+        .id();
     let mut c = zenoh::Config::default();
     c.insert_json5("scouting/multicast/enabled", "false")
         .map_err(|e| anyhow!("{e}"))?;
