@@ -419,3 +419,23 @@ fn ablate_says_when_its_training_data_is_too_small_for_every_goal() {
         "{err}"
     );
 }
+
+#[test]
+fn jsonl_keys_come_in_the_documented_order() {
+    let dir = common::tempdir();
+    tiny_run(dir.path(), 4, 0.5);
+    let o = run_ok(
+        hoi()
+            .args(["infer", "--format", "jsonl", "--run"])
+            .arg(dir.path().join("run"))
+            .arg("--input")
+            .arg(dir.path().join("d.csv")),
+    );
+    let first = stdout(&o).lines().next().unwrap().to_string();
+    assert!(first.starts_with("{\"sample\":\"s0"), "{first}");
+    let label = first.find("\"label\"").unwrap();
+    let probs = first.find("\"probabilities\"").unwrap();
+    assert!(label < probs, "{first}");
+    let v: serde_json::Value = serde_json::from_str(&first).unwrap();
+    assert_eq!(v["probabilities"].as_object().unwrap().len(), 3);
+}

@@ -192,19 +192,14 @@ fn prediction_line(
             csv_line(out, &cols)
         }
         Format::Jsonl => {
-            let probs: serde_json::Map<String, serde_json::Value> = labels
-                .iter()
-                .zip(&p.probabilities)
-                .map(|(l, v)| (l.clone(), f64::from(*v).into()))
-                .collect();
-            let line = serde_json::json!({
-                "sample": p.sample,
-                "frame": p.frame,
-                "robot": p.robot,
-                "label": label,
-                "probabilities": probs,
-                "seen_by": p.seen_by,
-            });
+            let line = json_line(&[
+                ("sample", p.sample.clone().into()),
+                ("frame", p.frame.into()),
+                ("robot", p.robot.clone().into()),
+                ("label", label.into()),
+                ("probabilities", probabilities(labels, &p.probabilities)),
+                ("seen_by", p.seen_by.clone().into()),
+            ]);
             writeln!(out, "{line}")?;
             Ok(())
         }
@@ -269,27 +264,40 @@ impl<'a> LineWriter<'a> {
                 csv_line(out, &cols)
             }
             Format::Jsonl => {
-                let mut obj = serde_json::Map::new();
-                obj.insert("sample".into(), g.sample.clone().into());
+                let mut fields = vec![("sample", g.sample.clone().into())];
                 if self.frame {
-                    obj.insert("frame".into(), g.frame.into());
+                    fields.push(("frame", g.frame.into()));
                 }
                 if self.robot {
-                    obj.insert("robot".into(), g.robot.clone().into());
+                    fields.push(("robot", g.robot.clone().into()));
                 }
-                obj.insert("label".into(), label.into());
-                let probs: serde_json::Map<String, serde_json::Value> = self
-                    .labels
-                    .iter()
-                    .zip(p)
-                    .map(|(l, v)| (l.clone(), f64::from(*v).into()))
-                    .collect();
-                obj.insert("probabilities".into(), probs.into());
-                writeln!(out, "{}", serde_json::Value::Object(obj))?;
+                fields.push(("label", label.into()));
+                fields.push(("probabilities", probabilities(self.labels, p)));
+                writeln!(out, "{}", json_line(&fields))?;
                 Ok(())
             }
         }
     }
+}
+
+/// One JSON object with its keys in the documented order (`sample` first, as
+/// in the CSV), which serde_json's sorted map would not keep.
+fn json_line(fields: &[(&str, serde_json::Value)]) -> String {
+    let body: Vec<String> = fields
+        .iter()
+        .map(|(k, v)| format!("{}:{v}", serde_json::Value::from(*k)))
+        .collect();
+    format!("{{{}}}", body.join(","))
+}
+
+/// `{label: probability}` (keys sorted, as serde_json's map keeps them).
+fn probabilities(labels: &[String], p: &[f32]) -> serde_json::Value {
+    labels
+        .iter()
+        .zip(p)
+        .map(|(l, v)| (l.clone(), serde_json::Value::from(f64::from(*v))))
+        .collect::<serde_json::Map<_, _>>()
+        .into()
 }
 
 fn csv_line(out: &mut dyn Write, cols: &[String]) -> Result<()> {
