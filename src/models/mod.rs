@@ -28,6 +28,9 @@ pub mod init;
 pub const EVAL_BATCH: usize = 2048;
 
 /// Softmax of logits [B, C], one row of probabilities per example.
+// Inlined across modules: measured ~10 % on the one-graph tensor path when it
+// was not (after the move out of eval.rs; `hoi bench`, infer_us_p50).
+#[inline]
 pub fn probability_rows(logits: burn::tensor::Tensor<2>) -> Vec<Vec<f32>> {
     let probs = softmax(logits, 1);
     let c = probs.dims()[1];

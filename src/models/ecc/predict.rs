@@ -141,6 +141,7 @@ impl EccModel {
 }
 
 /// Class probabilities for each graph, in order.
+#[inline]
 pub fn predict(
     net: &EccNet,
     graphs: &[EncodedGraph],
@@ -151,6 +152,7 @@ pub fn predict(
 }
 
 /// [`predict`] with a chosen number of graphs per forward pass.
+#[inline]
 pub fn predict_batched(
     net: &EccNet,
     graphs: &[EncodedGraph],
