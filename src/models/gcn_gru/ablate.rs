@@ -232,6 +232,10 @@ pub fn markdown(cells: &[Cell], histories: &[usize], view: &str) -> String {
     }
     // Each trend as pairs that hold / pairs compared.
     let trend = |name: &str, pairs: Vec<(&Cell, &Cell)>| {
+        if pairs.is_empty() {
+            // One robot count, one history or no pose pair: nothing to compare.
+            return format!("- {name}: no comparison in this grid\n");
+        }
         let holds = pairs
             .iter()
             .filter(|(a, b)| b.accuracy > a.accuracy)
@@ -240,7 +244,7 @@ pub fn markdown(cells: &[Cell], histories: &[usize], view: &str) -> String {
             .iter()
             .map(|(a, b)| b.accuracy - a.accuracy)
             .sum::<f64>()
-            / pairs.len().max(1) as f64;
+            / pairs.len() as f64;
         format!(
             "- {name}: higher in {holds} of {} comparisons, by {:+.2} pp on average\n",
             pairs.len(),
@@ -301,4 +305,33 @@ pub fn run_dir(out: &Path, robots: usize, history: usize, pose: bool) -> PathBuf
         "r{robots}-t{history}-{}",
         if pose { "pose" } else { "nopose" }
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cell(robots: usize, history: usize, pose: bool, accuracy: f64) -> Cell {
+        Cell {
+            robots,
+            history,
+            pose,
+            accuracy,
+            windows: 10,
+            seconds: 1.0,
+        }
+    }
+
+    #[test]
+    fn a_trend_with_nothing_to_compare_says_so() {
+        // One robot count and one history: only the pose trend has pairs.
+        let cells = [cell(1, 2, true, 0.8), cell(1, 2, false, 0.7)];
+        let md = markdown(&cells, &[2], "r0");
+        assert!(md.contains("no comparison in this grid"), "{md}");
+        assert!(!md.contains("0 of 0"), "{md}");
+        assert!(
+            md.contains("higher in 1 of 1 comparisons, by +10.00 pp"),
+            "{md}"
+        );
+    }
 }
