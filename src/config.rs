@@ -430,6 +430,23 @@ impl Config {
         toml::to_string_pretty(self).expect("a Config always serialises")
     }
 
+    /// A data file or wide folder, read as this config says: its camera lifts
+    /// pixel rows and its `[data]` limits bound what is held. Training, eval,
+    /// infer, explain and augment all read data this one way.
+    pub fn load_data(
+        &self,
+        path: &Path,
+        labels: crate::data::LabelPolicy,
+    ) -> Result<crate::data::Dataset> {
+        let camera = self.camera()?;
+        crate::data::load(
+            path,
+            labels,
+            camera.as_ref(),
+            crate::data::Limits::of(&self.data),
+        )
+    }
+
     /// The camera that lifts `u, v, depth` rows, if the config has one.
     pub fn camera(&self) -> Result<Option<Camera>> {
         self.camera.as_ref().map(Camera::new).transpose()

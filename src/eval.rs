@@ -6,7 +6,7 @@ use std::path::Path;
 use anyhow::{Result, bail};
 
 use crate::config::Backend;
-use crate::data::{self, LabelPolicy};
+use crate::data::LabelPolicy;
 use crate::models::{self, Trained};
 use crate::report::Report;
 
@@ -15,9 +15,7 @@ pub fn evaluate(run: &Path, which: &str, data: &Path, device: Backend) -> Result
     match models::load(run, which, device)? {
         Trained::GcnGru(model) => {
             let config = &model.checkpoint.card.config;
-            let camera = config.camera()?;
-            let limits = data::Limits::of(&config.data);
-            let dataset = data::load(data, LabelPolicy::Required, camera.as_ref(), limits)?;
+            let dataset = config.load_data(data, LabelPolicy::Required)?;
             let (truth, probs) = model.evaluate(&dataset.graphs, data)?;
             if truth.is_empty() {
                 bail!(
@@ -31,9 +29,7 @@ pub fn evaluate(run: &Path, which: &str, data: &Path, device: Backend) -> Result
         }
         Trained::Ecc(mut model) => {
             let config = &model.checkpoint.card.config;
-            let camera = config.camera()?;
-            let limits = data::Limits::of(&config.data);
-            let dataset = data::load(data, LabelPolicy::Required, camera.as_ref(), limits)?;
+            let dataset = config.load_data(data, LabelPolicy::Required)?;
             model.learn_classes(&dataset.graphs)?;
             let encoder = model.encoder();
             let graphs = dataset

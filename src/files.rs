@@ -19,7 +19,7 @@ pub const MANIFEST: &str = ".hoi-files";
 
 /// What a file hoi wrote is for: `--force` replaces run files, never data.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Role {
+enum Role {
     /// Written by a run or a report (checkpoints, metrics, plots, exports).
     Run,
     /// A dataset hoi generated (`hoi synth`, `hoi augment`): the user's data
@@ -176,7 +176,7 @@ fn record(dir: &Path, name: &str, role: Role) -> Result<()> {
 }
 
 /// Whether hoi wrote `path` (its folder's manifest names it).
-pub fn is_hoi_file(path: &Path) -> bool {
+fn is_hoi_file(path: &Path) -> bool {
     match split(path) {
         Ok((dir, name)) => manifest(dir).contains_key(&name),
         Err(_) => false,

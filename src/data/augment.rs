@@ -123,13 +123,7 @@ pub fn run(opts: &AugmentOptions) -> Result<()> {
         Some(p) => Config::load(p)?,
         None => Config::default(),
     };
-    let camera = config.camera()?;
-    let dataset = data::load(
-        &opts.input,
-        LabelPolicy::Required,
-        camera.as_ref(),
-        data::Limits::of(&config.data),
-    )?;
+    let dataset = config.load_data(&opts.input, LabelPolicy::Required)?;
     let anchor = &config.data.anchor;
     if !dataset
         .graphs

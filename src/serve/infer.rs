@@ -65,9 +65,11 @@ fn run_graphs(mut predictor: EccModel, opts: &InferOptions, out: &mut dyn Write)
             out.flush()?;
         }
     } else {
-        let camera = predictor.checkpoint.card.config.camera()?;
-        let limits = data::Limits::of(&predictor.checkpoint.card.config.data);
-        let dataset = data::load(&opts.input, LabelPolicy::Optional, camera.as_ref(), limits)?;
+        let dataset = predictor
+            .checkpoint
+            .card
+            .config
+            .load_data(&opts.input, LabelPolicy::Optional)?;
         predictor.learn_classes(&dataset.graphs)?;
         let encoder = predictor.encoder();
         let encoded = dataset
@@ -98,8 +100,6 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
     let card = &model.checkpoint.card;
     let labels: Vec<String> = card.labels.names().to_vec();
     let threshold = card.config.confidence.threshold;
-    let camera = card.config.camera()?;
-    let limits = data::Limits::of(&card.config.data);
     let mut tracker = Tracker::new(model);
     let header = |out: &mut dyn Write| -> Result<()> {
         if opts.format == Format::Csv {
@@ -132,6 +132,8 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
     if opts.input.as_os_str() == "-" {
         let file = PathBuf::from("<stdin>");
         let stdin = std::io::stdin().lock();
+        let camera = card.config.camera()?;
+        let limits = data::Limits::of(&card.config.data);
         let reader =
             CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
         header(out)?;
@@ -151,7 +153,7 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
     } else {
         // The whole file is answered before the first line is written, so that
         // a file that gives no answer is an error, not a bare header.
-        let dataset = data::load(&opts.input, LabelPolicy::Optional, camera.as_ref(), limits)?;
+        let dataset = card.config.load_data(&opts.input, LabelPolicy::Optional)?;
         let mut predictions = Vec::new();
         for g in dataset.graphs {
             predictions.extend(tracker.push(g, &opts.input)?);

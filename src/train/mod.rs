@@ -152,24 +152,13 @@ fn epoch_order(train: &[usize], seed: u64, epoch: usize, shuffle: bool) -> Vec<u
     order
 }
 
-/// Mean cross-entropy of logits [B, C] against targets [B].
-/// A labelled training or test file, read as the config says (camera, limits).
-pub(crate) fn load_labelled(config: &Config, path: &Path) -> Result<data::Dataset> {
-    let camera = config.camera()?;
-    data::load(
-        path,
-        data::LabelPolicy::Required,
-        camera.as_ref(),
-        data::Limits::of(&config.data),
-    )
-}
-
 /// Class indices as a target tensor for [`cross_entropy`].
 pub fn targets(truth: &[usize], device: &Device) -> Tensor<1, Int> {
     let t: Vec<i64> = truth.iter().map(|&t| t as i64).collect();
     Tensor::from_data(TensorData::new(t, [truth.len()]), device)
 }
 
+/// Mean cross-entropy of logits [B, C] against targets [B].
 pub fn cross_entropy(logits: Tensor<2>, targets: Tensor<1, Int>) -> Tensor<1> {
     let b = targets.dims()[0];
     let picked = log_softmax(logits, 1).gather(1, targets.reshape([b, 1]));

@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use serde::Serialize;
 
 use crate::config::Backend;
-use crate::data::{self, Graph, LabelPolicy};
+use crate::data::{Graph, LabelPolicy};
 use crate::models::ecc::encoding::EncodedGraph;
 use crate::models::ecc::predict::EccModel;
 use crate::report;
@@ -113,13 +113,11 @@ pub fn explain(
 pub fn run(opts: &ExplainOptions) -> Result<()> {
     let mut predictor =
         crate::models::load(&opts.run, &opts.checkpoint, opts.device)?.into_ecc("hoi explain")?;
-    let camera = predictor.checkpoint.card.config.camera()?;
-    let dataset = data::load(
-        &opts.input,
-        LabelPolicy::Optional,
-        camera.as_ref(),
-        data::Limits::of(&predictor.checkpoint.card.config.data),
-    )?;
+    let dataset = predictor
+        .checkpoint
+        .card
+        .config
+        .load_data(&opts.input, LabelPolicy::Optional)?;
     // Checked before any work or output: a typo in the sample is not worth a
     // screenful of explanations followed by an error.
     if let Some(sample) = &opts.image

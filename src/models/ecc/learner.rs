@@ -54,9 +54,9 @@ fn prepare(config: Config, base: Option<&EccBase>) -> Result<Prepared> {
     let Some(train_file) = config.data.path.clone() else {
         bail!("no training data: pass --data PATH or set data.path in the config");
     };
-    let train = crate::train::load_labelled(&config, &train_file)?;
+    let train = config.load_data(&train_file, crate::data::LabelPolicy::Required)?;
     let test = match &config.data.test_path {
-        Some(p) => Some(crate::train::load_labelled(&config, p)?),
+        Some(p) => Some(config.load_data(p, crate::data::LabelPolicy::Required)?),
         None => None,
     };
     // The vocabulary and label set come from the training data only.

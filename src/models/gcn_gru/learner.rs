@@ -38,7 +38,7 @@ impl GcnGruLearner {
         let Some(train_file) = config.data.path.clone() else {
             bail!("no training data: pass --data PATH or set data.path in the config");
         };
-        let data = crate::train::load_labelled(&config, &train_file)?;
+        let data = config.load_data(&train_file, crate::data::LabelPolicy::Required)?;
         let objects = Vocabulary::from_names(
             data.graphs
                 .iter()
@@ -94,7 +94,7 @@ impl GcnGruLearner {
         let set = SequenceSet::build(&data.graphs, &train_file, &opts)?;
         let test_set = match &config.data.test_path {
             Some(p) => {
-                let t = crate::train::load_labelled(&config, p)?;
+                let t = config.load_data(p, crate::data::LabelPolicy::Required)?;
                 Some(SequenceSet::build(&t.graphs, p, &opts)?)
             }
             None => None,
