@@ -22,6 +22,25 @@ pub enum ModelKind {
     GcnGru,
 }
 
+/// How samples are divided into train / validation / test (`data.split`).
+/// Frames of one recording are near copies of each other, so a split that puts
+/// neighbours on both sides measures memory, not recognition.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum SplitRule {
+    /// `time` for a wide folder (its rows are consecutive frames), `group` for
+    /// a file with a `group` column, `sample` otherwise.
+    #[default]
+    Auto,
+    /// Whole samples at random: right when samples are independent episodes.
+    Sample,
+    /// Whole groups (recordings, sessions) at random, stratified by label.
+    Group,
+    /// Within each group, contiguous blocks in recording order (train, then
+    /// validation, then test), `data.split_gap` samples left out after each border.
+    Time,
+}
+
 /// How a star graph's edge weight follows from the centre–object distance d.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -144,6 +163,16 @@ pub struct DataConfig {
     pub unknown_object: Option<String>,
     /// The human's class: augmentation never removes it.
     pub anchor: String,
+    /// How samples are divided ([`SplitRule`]).
+    pub split: SplitRule,
+    /// In a `time` split, the samples (scenes) left out after each border
+    /// between blocks, so that no two neighbouring frames sit on two sides.
+    pub split_gap: usize,
+    /// Cross-validation (`hoi cv` sets these): with `folds` = K ≥ 2, the test
+    /// side is fold `fold` of K (by the split rule's units), validation the
+    /// next fold; 0 = an ordinary split by the fractions.
+    pub folds: usize,
+    pub fold: usize,
 }
 
 impl Default for DataConfig {
@@ -159,6 +188,10 @@ impl Default for DataConfig {
             max_rows: 1_000_000,
             unknown_object: None,
             anchor: "face".into(),
+            split: SplitRule::Auto,
+            split_gap: 2,
+            folds: 0,
+            fold: 0,
         }
     }
 }
@@ -460,6 +493,18 @@ impl Config {
             bail!(
                 "data.test_fraction = {} is out of range: expected 0 <= value < 1",
                 d.test_fraction
+            );
+        }
+        if d.folds == 1 || (d.folds > 0 && d.fold >= d.folds) {
+            bail!(
+                "data.folds = {}, data.fold = {}: expected folds >= 2 and 0 <= fold < folds (or folds = 0)",
+                d.folds,
+                d.fold
+            );
+        }
+        if d.folds > 0 && d.test_path.is_some() {
+            bail!(
+                "data.folds: cross-validation tests on its own folds; leave data.test_path unset"
             );
         }
         if !(0.0..1.0).contains(&d.val_fraction) {

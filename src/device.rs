@@ -26,7 +26,9 @@ pub fn select(backend: Backend) -> Result<Device> {
         Backend::Ndarray => Device::ndarray(),
         #[cfg(feature = "wgpu")]
         Backend::Wgpu => {
-            probe_wgpu_in_child()?;
+            if let Some(adapter) = probe_wgpu_in_child()? {
+                eprintln!("{}", adapter_note(&adapter));
+            }
             Device::wgpu(DeviceKind::DefaultDevice)
         }
         #[cfg(not(feature = "wgpu"))]
@@ -43,12 +45,38 @@ pub fn probe_wgpu() -> Result<()> {
     bail!(NO_WGPU)
 }
 
+/// The line `--device wgpu` prints: which adapter runs the work, and a warning
+/// when it is a software one (a CPU rasteriser such as llvmpipe), on which wgpu
+/// is many times slower than `--device flex`.
 #[cfg(feature = "wgpu")]
-fn probe_wgpu_in_child() -> Result<()> {
+fn adapter_note(adapter: &str) -> String {
+    const SOFTWARE: [&str; 6] = [
+        "llvmpipe",
+        "lavapipe",
+        "softpipe",
+        "swiftshader",
+        "microsoft basic render",
+        "warp",
+    ];
+    let lower = adapter.to_lowercase();
+    if SOFTWARE.iter().any(|s| lower.contains(s)) {
+        format!(
+            "--device wgpu: {adapter}, a software adapter that runs on the CPU \
+             (expect it to be slower than --device flex; is a GPU driver installed?)"
+        )
+    } else {
+        format!("--device wgpu: {adapter}")
+    }
+}
+
+/// The probe's verdict: the adapter's name, or `None` when the caller set
+/// `HOI_WGPU_PROBED` (it checked already) or the adapter gave no name.
+#[cfg(feature = "wgpu")]
+fn probe_wgpu_in_child() -> Result<Option<String>> {
     // Set by a caller that has already checked the adapter (saves the child's
     // start-up, seconds on some drivers).
     if std::env::var_os("HOI_WGPU_PROBED").is_some() {
-        return Ok(());
+        return Ok(None);
     }
     let exe = std::env::current_exe()?;
     let mut child = Command::new(exe)
@@ -75,7 +103,12 @@ fn probe_wgpu_in_child() -> Result<()> {
     };
     let output = child.wait_with_output()?;
     if status.success() {
-        return Ok(());
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        return Ok(stdout
+            .lines()
+            .find_map(|l| l.strip_prefix(PROBE_OK))
+            .map(|name| name.trim().to_string())
+            .filter(|name| !name.is_empty()));
     }
     let stderr = String::from_utf8_lossy(&output.stderr);
     let last = stderr
@@ -123,6 +156,26 @@ pub fn probe_wgpu() -> Result<()> {
     if v != [7.0, 10.0, 15.0, 22.0] {
         bail!("the GPU computed a wrong matmul: {v:?}");
     }
-    println!("wgpu ok");
+    let name = device.identity().map(|i| i.name).unwrap_or_default();
+    println!("{PROBE_OK}{name}");
     Ok(())
+}
+
+/// What the probe prints before the adapter's name when the kernel was right.
+#[cfg(feature = "wgpu")]
+const PROBE_OK: &str = "wgpu ok: ";
+
+#[cfg(all(test, feature = "wgpu"))]
+mod tests {
+    use super::adapter_note;
+
+    #[test]
+    fn a_software_adapter_is_named_and_warned_about() {
+        let cpu = adapter_note("llvmpipe (LLVM 15.0.6, 256 bits)");
+        assert!(
+            cpu.contains("llvmpipe (LLVM 15.0.6, 256 bits)") && cpu.contains("software adapter")
+        );
+        let gpu = adapter_note("NVIDIA GeForce RTX 4090");
+        assert_eq!(gpu, "--device wgpu: NVIDIA GeForce RTX 4090");
+    }
 }

@@ -10,7 +10,7 @@
 //! | [`data`] | the positional CSV contract, the seed's wide format, camera lifting, augmentation, vocabularies, word vectors |
 //! | [`models`] | the networks, one folder each: [`models::ecc`] (homecare), [`models::gcn_gru`] (industrial), and what they share |
 //! | [`eval`] | a run's model on labelled data, as a report (`hoi eval`) |
-//! | [`train`] | splits, the one training loop, run directories, Adam |
+//! | [`train`] | splits that cannot leak, the one training loop, cross-validation, Ctrl-C, run directories, Adam |
 //! | [`checkpoint`] | safetensors checkpoints with a card and checksum, PyTorch-named export |
 //! | [`report`] | the classification report, calibration, SVG charts |
 //! | [`serve`] | answering graphs from files or a stream (`hoi infer`), robots over Zenoh (`hoi robot`) |

@@ -15,6 +15,14 @@ fn main() -> ExitCode {
         {
             ExitCode::SUCCESS
         }
+        // Ctrl-C during training: a note, not an error, and the shell's 130.
+        Err(e)
+            if e.downcast_ref::<hoi::train::interrupt::Interrupted>()
+                .is_some() =>
+        {
+            eprintln!("{e}");
+            ExitCode::from(130)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

@@ -564,6 +564,15 @@ fn wgpu_is_selectable_and_fails_clearly_without_an_adapter() {
     if !out.status.success() {
         assert_eq!(out.status.code(), Some(1), "{stderr}");
         assert!(stderr.contains(why), "{stderr}");
+    } else {
+        // It trained: the adapter is named, and a CPU one is warned about.
+        let line = stderr
+            .lines()
+            .find(|l| l.starts_with("--device wgpu: "))
+            .unwrap_or_else(|| panic!("no adapter named: {stderr}"));
+        if line.to_lowercase().contains("llvmpipe") {
+            assert!(line.contains("software adapter"), "{line}");
+        }
     }
     assert!(cfg!(feature = "wgpu") || !out.status.success());
 }
@@ -951,6 +960,13 @@ fn calibrated_confidence_answers_unknown_below_the_threshold() {
     assert!(
         t > 0.0 && (t - 1.0).abs() > 1e-6,
         "a temperature was fitted: {t}"
+    );
+    // `last` is calibrated too, so `--checkpoint last` is not silently T = 1.
+    let last = hoi::checkpoint::load(&hoi::checkpoint::path(&run, "last")).unwrap();
+    assert!(
+        (last.card.temperature - 1.0).abs() > 1e-6,
+        "last: {}",
+        last.card.temperature
     );
     let lines = infer_jsonl(&run, &data);
     for l in &lines {

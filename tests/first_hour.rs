@@ -359,12 +359,37 @@ fn robot_options_name_the_expected_form() {
 #[test]
 fn bench_checks_its_inputs_before_measuring() {
     let dir = common::tempdir();
-    for flag in ["--epochs", "--batch", "--calls", "--train"] {
-        let err = run_fails(hoi().args(["bench", flag, "0"]));
+    // Counts are checked by the argument parser: a usage error (status 2)
+    // that names the flag and the range, before any work.
+    for flag in ["--epochs", "--batch", "--calls", "--train", "--sequences"] {
+        let o = hoi().args(["bench", flag, "0"]).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
         assert!(
-            err.contains(&format!("{flag} 0: expected at least 1")),
+            err.contains(&format!("invalid value '0' for '{flag} <"))
+                && err.contains("expected a whole number of at least 1"),
             "{err}"
         );
+    }
+    let mut cases = vec![&["train", "--epochs", "0"][..], &["cv", "--folds", "1"]];
+    if cfg!(feature = "robot") {
+        cases.push(&[
+            "robot",
+            "--run",
+            "r",
+            "--robot",
+            "r0",
+            "--input",
+            "-",
+            "--timeout-ms",
+            "0",
+        ]);
+    }
+    for args in cases {
+        let o = hoi().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("expected a whole number of at least"), "{err}");
     }
     let o = hoi()
         .args(["bench", "--compare"])
@@ -438,4 +463,268 @@ fn jsonl_keys_come_in_the_documented_order() {
     assert!(label < probs, "{first}");
     let v: serde_json::Value = serde_json::from_str(&first).unwrap();
     assert_eq!(v["probabilities"].as_object().unwrap().len(), 3);
+}
+
+/// Homecare rows with objects the homecare runs never saw: a person twice
+/// and a crate.
+const UNSEEN: &str = "sample,object,x,y,z\n\
+                      u1,face,0,0,1\nu1,person,0.2,0,1\nu1,book,0,0.3,0.9\n\
+                      u2,face,0,0,1\nu2,person,0.1,0.1,1\nu2,crate,0.3,0,1\n";
+
+#[test]
+fn unknown_objects_are_counted_when_mapped_and_the_hint_names_a_training_setting() {
+    let dir = common::tempdir();
+    tiny_run(dir.path(), 4, 0.5);
+    let input = dir.path().join("unseen.csv");
+    std::fs::write(&input, UNSEEN).unwrap();
+    let infer = |run: &str| {
+        let mut c = hoi();
+        c.args(["infer", "--run"])
+            .arg(dir.path().join(run))
+            .arg("--input")
+            .arg(&input);
+        c
+    };
+    let err = run_fails(&mut infer("run"));
+    assert!(
+        err.contains("unknown object class \"person\"")
+            && err.contains("train with data.unknown_object set: it is a training setting"),
+        "{err}"
+    );
+    // A run trained with the mapping says what it mapped, by name and count.
+    let config = dir.path().join("mapped.toml");
+    std::fs::write(
+        &config,
+        "[data]\nunknown_object = \"book\"\nval_fraction = 0.0\n[ecc]\nembedding_dim = 4\nwidths = [4]\nfc = [4]\n[train]\nepochs = 1\n",
+    )
+    .unwrap();
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(dir.path().join("d.csv"))
+            .arg("--out")
+            .arg(dir.path().join("mapped")),
+    );
+    let o = run_ok(&mut infer("mapped"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(
+            "note: data.unknown_object = \"book\": 3 nodes of objects the model never saw were read as book: crate ×1, person ×2"
+        ),
+        "{err}"
+    );
+    assert_eq!(stdout(&o).lines().count(), 3, "a header and two answers");
+}
+
+#[test]
+fn an_ecc_run_fed_sequence_data_says_what_it_expects_before_any_output() {
+    let dir = common::tempdir();
+    tiny_run(dir.path(), 4, 0.5);
+    let factory = dir.path().join("factory.csv");
+    run_ok(
+        hoi()
+            .args([
+                "synth",
+                "factory",
+                "--sequences",
+                "2",
+                "--seed",
+                "3",
+                "--out",
+            ])
+            .arg(&factory),
+    );
+    let expected = "this run is an ecc model: it answers single scene graphs of";
+    let out = hoi()
+        .args(["infer", "--run"])
+        .arg(dir.path().join("run"))
+        .arg("--input")
+        .arg(&factory)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains(expected), "{err}");
+    assert!(
+        out.stdout.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    // Streamed on stdin: the same line, and not even a header on stdout.
+    let mut child = hoi()
+        .args(["infer", "--input", "-", "--run"])
+        .arg(dir.path().join("run"))
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let text = std::fs::read(&factory).unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    // The child may stop reading at the error: a broken pipe here is fine.
+    let _ = std::io::Write::write_all(&mut stdin, &text);
+    drop(stdin);
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains(expected), "{err}");
+    assert!(
+        out.stdout.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+}
+
+#[test]
+fn teaching_a_run_unrelated_data_warns() {
+    let dir = common::tempdir();
+    tiny_run(dir.path(), 4, 0.5);
+    // A warehouse task: nothing in common with homecare scenes.
+    let other = dir.path().join("warehouse.csv");
+    let mut text = String::from("sample,label,object,x,y,z\n");
+    for i in 0..12 {
+        let label = if i % 2 == 0 { "picking" } else { "packing" };
+        text.push_str(&format!(
+            "w{i},{label},person,0,0,1\nw{i},{label},crate,0.{i},0,1\n"
+        ));
+    }
+    std::fs::write(&other, text).unwrap();
+    let o = run_ok(
+        hoi()
+            .args(["train", "--quiet", "--epochs", "1", "--from"])
+            .arg(dir.path().join("run"))
+            .arg("--data")
+            .arg(&other)
+            .arg("--out")
+            .arg(dir.path().join("taught")),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(
+            "warning: --from: the new data shares no object class and no label with the run"
+        ),
+        "{err}"
+    );
+    // Data of the same setting: no warning.
+    let more = dir.path().join("more.csv");
+    run_ok(
+        hoi()
+            .args([
+                "synth",
+                "homecare",
+                "--per-scenario",
+                "3",
+                "--seed",
+                "9",
+                "--out",
+            ])
+            .arg(&more),
+    );
+    let o = run_ok(
+        hoi()
+            .args(["train", "--quiet", "--epochs", "1", "--from"])
+            .arg(dir.path().join("run"))
+            .arg("--data")
+            .arg(&more)
+            .arg("--out")
+            .arg(dir.path().join("taught2")),
+    );
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("warning"));
+}
+
+#[test]
+fn eval_on_the_runs_own_training_file_warns_and_counts() {
+    let dir = common::tempdir();
+    tiny_run(dir.path(), 10, 0.5);
+    let run = dir.path().join("run");
+    let o = run_ok(
+        hoi()
+            .args(["eval", "--run"])
+            .arg(&run)
+            .arg("--data")
+            .arg(dir.path().join("d.csv")),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    let split: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("split.json")).unwrap()).unwrap();
+    let n = |k: &str| split[k].as_array().unwrap().len();
+    assert!(
+        err.contains(&format!(
+            "is this run's training data: {} of its {} samples were trained on ({}) or used to choose the checkpoint ({}); only {} are the run's test split",
+            n("train") + n("val"),
+            n("train") + n("val") + n("test"),
+            n("train"),
+            n("val"),
+            n("test")
+        )),
+        "{err}"
+    );
+    // Other data: no warning.
+    let other = dir.path().join("other.csv");
+    run_ok(
+        hoi()
+            .args([
+                "synth",
+                "homecare",
+                "--per-scenario",
+                "3",
+                "--seed",
+                "9",
+                "--out",
+            ])
+            .arg(&other),
+    );
+    let o = run_ok(
+        hoi()
+            .args(["eval", "--run"])
+            .arg(&run)
+            .arg("--data")
+            .arg(&other),
+    );
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("warning"));
+}
+
+#[test]
+fn wide_folder_errors_name_the_pattern_file_or_state_csv() {
+    let dir = common::tempdir();
+    tiny_run(dir.path(), 4, 0.5);
+    let wide = dir.path().join("wide");
+    std::fs::create_dir(&wide).unwrap();
+    // Seed ids: 0 face, 5 book, 2 laptop.
+    std::fs::write(
+        wide.join("pattern0.csv"),
+        "1.0,0.0,0,0,1,5.0,0,0.3,0.9\n2.0,0.0,0,0,1,5.0,0,0.3,0.9\n",
+    )
+    .unwrap();
+    std::fs::write(wide.join("pattern1.csv"), "1.0,0.0,0,0,1,2.0,0.2,0.3,0.9\n").unwrap();
+    std::fs::write(wide.join("state.csv"), "state\nreading\ndancing\n").unwrap();
+    let err = run_fails(
+        hoi()
+            .args(["eval", "--run"])
+            .arg(dir.path().join("run"))
+            .arg("--data")
+            .arg(&wide),
+    );
+    assert!(
+        err.contains(&format!("{}:", wide.join("state.csv").display()))
+            && err.contains("unknown label \"dancing\" (sample \"pattern1:1\")"),
+        "{err}"
+    );
+    // An object the run does not know: the pattern file and its line.
+    std::fs::write(wide.join("state.csv"), "state\nreading\nworking\n").unwrap();
+    std::fs::write(wide.join("pattern1.csv"), "1.0,0.0,0,0,1,9.0,0.2,0.3,0.9\n").unwrap();
+    let err = run_fails(
+        hoi()
+            .args(["eval", "--run"])
+            .arg(dir.path().join("run"))
+            .arg("--data")
+            .arg(&wide),
+    );
+    assert!(
+        err.contains(&format!("{}:1:", wide.join("pattern1.csv").display()))
+            && err.contains("unknown object class \"pizza\""),
+        "{err}"
+    );
 }

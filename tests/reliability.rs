@@ -227,3 +227,56 @@ fn resume_after_the_last_checkpoint_rewrites_metrics_from_it() {
     ok(hoi().args(["train", "--quiet", "--resume"]).arg(&run));
     assert_eq!(metrics(&run), full);
 }
+
+/// Ctrl-C (SIGINT) stops at a batch boundary: exit 130, a line naming the last
+/// saved epoch and the command that continues, a run that is whole, and a
+/// resume from it that finishes.
+#[test]
+fn sigint_stops_with_a_note_and_the_run_resumes() {
+    let dir = common::tempdir();
+    setup(dir.path());
+    let run = dir.path().join("run");
+    let child = train(dir.path(), "run")
+        .args(["--epochs", "100000"])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    // Wait for two saved epochs, so the signal lands while training runs.
+    while std::fs::read_to_string(run.join("metrics.csv")).map_or(0, |t| t.lines().count()) < 3 {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no epoch saved"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    ok(Command::new("kill").args(["-INT", &child.id().to_string()]));
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    let saved = std::fs::read_to_string(run.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert!(
+        stderr.contains(&format!(
+            "interrupted after epoch {saved}; continue with `hoi train --resume {}`",
+            run.display()
+        )),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("error"), "{stderr}");
+    assert_whole(&run);
+    let more = (saved + 2).to_string();
+    ok(hoi()
+        .args(["train", "--quiet", "--epochs", &more, "--resume"])
+        .arg(&run));
+    assert_eq!(
+        std::fs::read_to_string(run.join("metrics.csv"))
+            .unwrap()
+            .lines()
+            .count(),
+        saved + 3
+    );
+}

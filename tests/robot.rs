@@ -38,6 +38,10 @@ hidden = 16
 epochs = 2
 batch_size = 32
 learning_rate = 0.005
+# Near-uniform answers of a 2-epoch model: some fall below it, so the robots'
+# `unknown` is held to offline infer's too.
+[confidence]
+threshold = 0.4
 "#;
 
 /// A trained tiny model and a short replay file of 2 sequences, 3 robots.
@@ -221,7 +225,7 @@ fn three_robots_answer_as_offline_infer_and_agree() {
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        assert_eq!(status(out)["status"]["dropped_total"], 0);
+        assert_eq!(status(out)["status"]["dropped_total"], 0, "{}", status(out));
         for v in lines(out) {
             let k = key(&v);
             let o = offline
@@ -413,7 +417,7 @@ fn malformed_messages_are_counted_and_ignored() {
         );
         let s = status(out);
         let d = &s["status"]["dropped"];
-        // 5 rounds of 6 kinds, each counted under its reason (a robot whose
+        // 5 rounds of 7 kinds, each counted under its reason (a robot whose
         // link to the injector comes up late misses the first messages).
         for reason in [
             "undecodable",
@@ -422,6 +426,7 @@ fn malformed_messages_are_counted_and_ignored() {
             "model",
             "dimension",
             "unknown_robot",
+            "sender",
         ] {
             let n = d[reason].as_u64().unwrap();
             assert!((1..=5).contains(&n), "{reason}: {s}");
@@ -429,3 +434,128 @@ fn malformed_messages_are_counted_and_ignored() {
         assert!(!lines(out).is_empty());
     }
 }
+
+/// A robot whose fleet never answers says so, at start-up and at the end,
+/// and still answers from its own view.
+#[test]
+fn a_fleet_never_heard_is_warned_about() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = common::tempdir();
+    let (run, replay) = setup(dir.path());
+    let lone = hoi()
+        .args(["robot", "--robot", "r0", "--run"])
+        .arg(&run)
+        .arg("--input")
+        .arg(&replay)
+        .args(["--listen", &format!("tcp/127.0.0.1:{}", free_port())])
+        .args(["--startup-ms", "300", "--timeout-ms", "50"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = finish(lone, Duration::from_secs(60));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("warning: not heard from r1, r2 within --startup-ms 300"),
+        "{err}"
+    );
+    assert!(
+        err.contains("warning: never heard from r1, r2: every answer was made without their views"),
+        "{err}"
+    );
+    assert!(!lines(&out).is_empty(), "no answers: {err}");
+}
+
+/// A hostile process floods the fleet with well-formed embeddings and
+/// predictions for distinct (sample, frame) keys while three robots run: they
+/// answer every frame of their input as offline infer does, their memory stays
+/// bounded, and the window counter accounts for what they did not keep.
+#[test]
+fn a_flood_of_well_formed_messages_keeps_memory_bounded_and_every_answer() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = common::tempdir();
+    let (run, replay) = setup(dir.path());
+    let offline = stdout(&run_ok(
+        hoi()
+            .args(["infer", "--format", "jsonl", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&replay),
+    ));
+    let mut per_robot: HashMap<String, usize> = HashMap::new();
+    for l in offline.lines() {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        *per_robot
+            .entry(v["robot"].as_str().unwrap().to_string())
+            .or_default() += 1;
+    }
+    let (ports, children) = three_robots(&run, &replay, &["--fps", "30", "--timeout-ms", "10000"]);
+    let started = Instant::now();
+    let flood = Command::new(env!("CARGO_BIN_EXE_hoi"))
+        .args([
+            "__robot-inject",
+            "--robot",
+            "r1",
+            "--rounds",
+            "0",
+            "--flood",
+            FLOOD,
+            "--run",
+        ])
+        .arg(&run)
+        .args(
+            ports
+                .iter()
+                .flat_map(|p| ["--connect".to_string(), format!("tcp/127.0.0.1:{p}")]),
+        )
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let outs: Vec<Output> = children
+        .into_iter()
+        .map(|c| finish(c, Duration::from_secs(180)))
+        .collect();
+    let flooded = finish(flood, Duration::from_secs(180));
+    eprintln!("flood of {FLOOD} messages: {:?}", started.elapsed());
+    assert!(
+        flooded.status.success(),
+        "{}",
+        String::from_utf8_lossy(&flooded.stderr)
+    );
+    let mut heard = Vec::new();
+    for out in &outs {
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{err}");
+        let s = status(out);
+        let me = s["robot"].as_str().unwrap().to_string();
+        assert_eq!(
+            lines(out).len(),
+            per_robot[&me],
+            "{me}: every frame answered; {s}"
+        );
+        let rss = s["status"]["peak_rss_mb"].as_f64().unwrap();
+        assert!(rss < PEAK_RSS_MB, "{me}: peak RSS {rss} MB; {s}");
+        eprintln!("{me}: {s}");
+        if me != "r1" {
+            // What reached it is accounted: kept, or dropped for a reason
+            // (r1 takes messages under its own name for its own).
+            let d = &s["status"]["dropped"];
+            let kept = s["status"]["received"].as_u64().unwrap();
+            let total = s["status"]["dropped_total"].as_u64().unwrap();
+            assert!(
+                d["overflow"].as_u64().unwrap() + d["window"].as_u64().unwrap() > 0,
+                "{s}"
+            );
+            heard.push(kept + total);
+        }
+    }
+    let flood: u64 = FLOOD.parse().unwrap();
+    // The injector's own zenoh queue may drop some under congestion; most arrive.
+    assert!(heard.iter().all(|&h| h > flood / 2), "{heard:?} of {flood}");
+}
+
+/// Messages in the flood test (issue 14: a million).
+const FLOOD: &str = "1000000";
+/// The bound on each robot's peak resident memory during the flood, in MB.
+const PEAK_RSS_MB: f64 = 100.0;

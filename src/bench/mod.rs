@@ -29,14 +29,14 @@ pub struct BenchOptions {
     #[arg(long)]
     pub data: Option<PathBuf>,
     /// Training graphs (the rest are the test / inference set).
-    #[arg(long, default_value_t = 4000)]
+    #[arg(long, default_value_t = 4000, value_parser = crate::cli::at_least_one)]
     pub train: usize,
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = crate::cli::at_least_one)]
     pub epochs: usize,
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = crate::cli::at_least_one)]
     pub batch: usize,
     /// Single-graph inference calls to time.
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = 500, value_parser = crate::cli::at_least_one)]
     pub calls: usize,
     #[arg(long, value_enum, default_value = "flex")]
     pub device: Backend,
@@ -48,7 +48,7 @@ pub struct BenchOptions {
     #[arg(long, value_enum, default_value = "ecc")]
     pub case: BenchCase,
     /// Sequences to generate for the gcn-gru case.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, value_parser = crate::cli::at_least_one)]
     pub sequences: usize,
 }
 
@@ -74,16 +74,7 @@ fn read_reference(path: &std::path::Path) -> Result<serde_json::Value> {
 }
 
 pub fn run(opts: &BenchOptions) -> Result<()> {
-    for (flag, value) in [
-        ("--epochs", opts.epochs),
-        ("--batch", opts.batch),
-        ("--calls", opts.calls),
-        ("--train", opts.train),
-    ] {
-        if value == 0 {
-            anyhow::bail!("{flag} 0: expected at least 1");
-        }
-    }
+    // --epochs, --batch, --calls, --train and --sequences are at least 1 (clap).
     let reference = opts.compare.as_deref().map(read_reference).transpose()?;
     match opts.case {
         BenchCase::GcnGru => return gcn_gru(opts),

@@ -259,7 +259,104 @@ pub fn from_bytes(bytes: &[u8], file: &Path) -> Result<Checkpoint> {
             bail!("{}: unexpected tensor {:?}", file.display(), t.name);
         }
     }
+    check_card(&card, &model, &adam).with_context(|| {
+        format!(
+            "{}: the checkpoint card does not fit its tensors",
+            file.display()
+        )
+    })?;
     Ok(Checkpoint { card, model, adam })
+}
+
+/// The card against itself and its tensors, field by field, before anything
+/// trusts it: the checksum covers the tensors, and a card edited by hand (two
+/// labels for a three-class head, `steps: 0`, a best epoch past the history)
+/// would otherwise give wrong answers silently or panic far from here. The
+/// parameter count is checked where a network is built ([`Checkpoint::network`]).
+fn check_card(card: &Card, model: &[NamedTensor], adam: &[NamedTensor]) -> Result<()> {
+    let (classes, vocabulary) = match &card.architecture {
+        Architecture::Ecc(a) => (a.classes, a.vocabulary_size),
+        Architecture::GcnGru(a) => {
+            if a.steps == 0 {
+                bail!("architecture.steps = 0: a window needs at least 1 step");
+            }
+            if a.stride == 0 {
+                bail!("architecture.stride = 0: steps are at least 1 frame apart");
+            }
+            if a.robots.is_empty() {
+                bail!("architecture.robots is empty: the model needs at least one robot");
+            }
+            let unique: std::collections::HashSet<&String> = a.robots.iter().collect();
+            if unique.len() != a.robots.len() {
+                bail!("architecture.robots names a robot twice: {:?}", a.robots);
+            }
+            (a.classes, a.vocabulary_size)
+        }
+    };
+    for (field, names, expected, what) in [
+        ("labels", &card.labels, classes, "the classifier's classes"),
+        ("objects", &card.objects, vocabulary, "the embedding's rows"),
+    ] {
+        if names.len() != expected {
+            bail!(
+                "{field} lists {} names for {expected} {what} (architecture): the card was edited or belongs to other weights",
+                names.len()
+            );
+        }
+        let unique: std::collections::HashSet<&String> = names.names().iter().collect();
+        if unique.len() != names.len() {
+            bail!("{field} names a class twice: {:?}", names.names());
+        }
+    }
+    if card.epoch != card.history.len() {
+        bail!(
+            "epoch = {} but the history holds {} epochs",
+            card.epoch,
+            card.history.len()
+        );
+    }
+    if let Some(best) = card.best_epoch
+        && (best == 0 || best > card.history.len())
+    {
+        bail!(
+            "best_epoch = {best} is not an epoch of the history (1..={})",
+            card.history.len()
+        );
+    }
+    if !(card.temperature.is_finite() && card.temperature > 0.0) {
+        bail!(
+            "temperature = {}: expected a positive number",
+            card.temperature
+        );
+    }
+    card.config
+        .validate()
+        .context("the card's config is invalid")?;
+    // Adam's moments: each the size of the parameter it belongs to.
+    let sizes: std::collections::HashMap<&str, usize> = model
+        .iter()
+        .map(|t| (t.name.as_str(), t.values.len()))
+        .collect();
+    for t in adam {
+        let param = t
+            .name
+            .strip_prefix("m.")
+            .or_else(|| t.name.strip_prefix("v."))
+            .unwrap_or(&t.name);
+        match sizes.get(param) {
+            Some(&n) if n == t.values.len() => {}
+            Some(&n) => bail!(
+                "optimizer state {:?} holds {} values for a parameter of {n}",
+                t.name,
+                t.values.len()
+            ),
+            None => bail!(
+                "optimizer state {:?} belongs to no parameter of the model",
+                t.name
+            ),
+        }
+    }
+    Ok(())
 }
 
 /// Records a fitted temperature in the card of `file` (rewritten atomically).
@@ -433,6 +530,68 @@ mod tests {
         assert!(e.contains("ecc.widths = 1099511627776"), "{e}");
         let e = edit("/architecture/ecc/widths", serde_json::json!([5]));
         assert!(e.contains("parameters, the file holds"), "{e}");
+    }
+
+    /// Card fields a hand edit can break, each refused at load with its name
+    /// (before: two labels for a three-class head printed two probability
+    /// columns above rows of three; `steps: 0` underflowed in the tracker).
+    #[test]
+    fn an_edited_card_is_refused_field_by_field() {
+        let dir = crate::testutil::tempdir();
+        let (file, _) = saved(dir.path());
+        let edit = |path: &str, value: serde_json::Value| {
+            let (tensors, mut meta) =
+                weights::from_safetensors(&std::fs::read(&file).unwrap(), &file).unwrap();
+            let mut card: serde_json::Value = serde_json::from_str(&meta[CARD_KEY]).unwrap();
+            *card.pointer_mut(path).unwrap() = value;
+            meta.insert(CARD_KEY.into(), card.to_string());
+            let edited = dir.path().join("edited.safetensors");
+            std::fs::write(&edited, weights::to_safetensors(&tensors, meta).unwrap()).unwrap();
+            error_of(&edited)
+        };
+        for (path, value, expected) in [
+            (
+                "/labels",
+                serde_json::json!(["eat"]),
+                "labels lists 1 names for 2 the classifier's classes",
+            ),
+            (
+                "/objects",
+                serde_json::json!(["a", "b", "c", "d"]),
+                "objects lists 4 names for 3 the embedding's rows",
+            ),
+            (
+                "/labels",
+                serde_json::json!(["eat", "eat"]),
+                "labels names a class twice",
+            ),
+            (
+                "/best_epoch",
+                serde_json::json!(3),
+                "best_epoch = 3 is not an epoch of the history (1..=0)",
+            ),
+            (
+                "/epoch",
+                serde_json::json!(2),
+                "epoch = 2 but the history holds 0 epochs",
+            ),
+            (
+                "/temperature",
+                serde_json::json!(0.0),
+                "temperature = 0: expected a positive number",
+            ),
+            (
+                "/config/data/test_fraction",
+                serde_json::json!(1.5),
+                "data.test_fraction = 1.5 is out of range",
+            ),
+        ] {
+            let e = edit(path, value);
+            assert!(
+                e.contains("the checkpoint card does not fit its tensors") && e.contains(expected),
+                "{path}: {e}"
+            );
+        }
     }
 
     #[test]

@@ -28,6 +28,9 @@ pub struct Cli {
 enum Command {
     /// Train a model; writes a run directory.
     Train(TrainOptions),
+    /// K-fold cross-validation by the data's split rule: each fold's test
+    /// accuracy and macro-F1, and their mean ± sd (cv.md, cv.csv).
+    Cv(crate::train::cv::CvOptions),
     /// Evaluate a run's model on labelled data: accuracy, per-class scores, confusion matrix.
     Eval(eval::EvalArgs),
     /// Predict the activity of each graph in a file, or of rows streamed on stdin (`-`).
@@ -64,10 +67,31 @@ enum Command {
     ProbeWgpu,
 }
 
+/// A count flag that must be at least 1 (`--epochs 0` would divide by zero or
+/// measure nothing): checked by clap, with the range in the message.
+pub(crate) fn at_least_one(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err(format!(
+            "expected a whole number of at least 1, found {text:?}"
+        )),
+    }
+}
+
+/// As [`at_least_one`], for millisecond and frame counts.
+pub(crate) fn at_least_one_u64(text: &str) -> Result<u64, String> {
+    at_least_one(text).map(|n| n as u64)
+}
+
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Train(opts) => {
+            train::interrupt::install();
             train::run(&opts)?;
+        }
+        Command::Cv(opts) => {
+            train::interrupt::install();
+            crate::train::cv::run(&opts)?;
         }
         Command::Eval(args) => eval::run(args)?,
         Command::Infer(args) => infer::run(args)?,

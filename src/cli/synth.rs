@@ -52,6 +52,14 @@ pub enum SynthKind {
         /// Comma-separated activities: eating, reading, working (Table 1), studying.
         #[arg(long, value_delimiter = ',', default_value = "eating,reading,working")]
         activities: Vec<String>,
+        /// Write the seed's wide format instead: --out is a folder with one
+        /// pattern file per activity, each a recording of --per-scenario scenes
+        /// held for --frames frames (2 Hz), detections jittering frame to frame.
+        #[arg(long)]
+        wide: bool,
+        /// With --wide: frames each scene is held for.
+        #[arg(long, default_value_t = 20, value_parser = crate::cli::at_least_one, requires = "wide")]
+        frames: usize,
     },
 }
 
@@ -62,6 +70,8 @@ pub fn run(kind: SynthKind) -> Result<()> {
             per_scenario,
             seed,
             activities,
+            wide,
+            frames,
         } => {
             if per_scenario == 0 {
                 anyhow::bail!("--per-scenario 0: expected at least 1 graph per scenario");
@@ -73,6 +83,9 @@ pub fn run(kind: SynthKind) -> Result<()> {
                 .find_map(|(i, a)| names[..i].contains(a).then_some(*a))
             {
                 anyhow::bail!("--activities names {twice:?} twice: name each activity once");
+            }
+            if wide {
+                return write_wide(&out, &names, per_scenario, frames, seed);
             }
             let graphs = synth::homecare_of(&names, per_scenario, seed)?;
             let mut bytes = Vec::new();
@@ -117,8 +130,8 @@ pub fn run(kind: SynthKind) -> Result<()> {
                 data::Vocabulary::from_names(graphs.iter().filter_map(|g| g.label.as_deref()));
             eprintln!(
                 "wrote {} seen by {} ({} robot graphs, goals {}) to {}",
-                plural(sequences, "sequence"),
-                plural(robots, "robot"),
+                crate::report::plural(sequences, "sequence"),
+                crate::report::plural(robots, "robot"),
                 graphs.len(),
                 goals.names().join(", "),
                 out.display()
@@ -128,11 +141,52 @@ pub fn run(kind: SynthKind) -> Result<()> {
     Ok(())
 }
 
-/// `1 robot`, `3 robots`.
-fn plural(n: usize, noun: &str) -> String {
-    if n == 1 {
-        format!("1 {noun}")
-    } else {
-        format!("{n} {noun}s")
+/// `synth homecare --wide`: pattern files, `state.csv` and the id map.
+fn write_wide(
+    out: &std::path::Path,
+    activities: &[&str],
+    scenes: usize,
+    frames: usize,
+    seed: u64,
+) -> Result<()> {
+    let recordings = synth::wide_recordings(activities, scenes, frames, seed)?;
+    let names = synth::wide_id_map();
+    std::fs::create_dir_all(out)?;
+    let mut state = String::from("state\n");
+    for (i, r) in recordings.iter().enumerate() {
+        let mut text = String::new();
+        for (t, frame) in r.frames.iter().enumerate() {
+            text.push_str(&format!("{:.3}", 1_700_000_000.0 + 0.5 * t as f64));
+            for (object, p) in frame {
+                let id = names
+                    .iter()
+                    .position(|n| n == object)
+                    .expect("a mapped class");
+                text.push_str(&format!(",{id}.0,{:.4},{:.4},{:.4}", p[0], p[1], p[2]));
+            }
+            text.push('\n');
+        }
+        crate::files::write_data(&out.join(format!("pattern{i}.csv")), text.as_bytes())?;
+        state.push_str(&r.activity);
+        state.push('\n');
     }
+    crate::files::write_data(&out.join("state.csv"), state.as_bytes())?;
+    let map: serde_json::Map<String, serde_json::Value> = names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (i.to_string(), serde_json::Value::from(*n)))
+        .collect();
+    crate::files::write_data(
+        &out.join("names.json"),
+        serde_json::to_string(&map)?.as_bytes(),
+    )?;
+    eprintln!(
+        "wrote {} in the seed's wide format to {}: {} of {} scenes held {} frames each",
+        crate::report::plural(recordings.len(), "recording"),
+        out.display(),
+        crate::report::plural(scenes * frames, "frame"),
+        scenes,
+        frames
+    );
+    Ok(())
 }

@@ -142,11 +142,19 @@ pub fn run(opts: &AugmentOptions) -> Result<()> {
         );
     }
     let mut out = Vec::new();
+    // Each variant keeps its source's recording (the source itself where the
+    // input names none), so that a split keeps a scene's variants together
+    // and, for a wide folder, a pattern file's frames in time order.
+    let mut groups: std::collections::HashMap<String, String> = Default::default();
     for g in &dataset.graphs {
-        out.extend(combinations(g, &config)?);
+        let group = dataset.groups.of(&g.sample).to_string();
+        for v in combinations(g, &config)? {
+            groups.insert(v.sample.clone(), group.clone());
+            out.push(v);
+        }
     }
     let mut bytes = Vec::new();
-    data::write_canonical(&mut bytes, &out)?;
+    data::write_canonical_grouped(&mut bytes, &out, &|g| groups[&g.sample].clone())?;
     crate::files::write_data(&opts.out, &bytes)?;
     eprintln!(
         "wrote {} graphs ({} originals and {} variants) to {}",

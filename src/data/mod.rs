@@ -19,7 +19,12 @@ pub mod camera;
 mod vocabulary;
 pub mod wordvec;
 
-pub use vocabulary::Vocabulary;
+pub use vocabulary::{UnseenObjects, Vocabulary, note_unseen};
+
+/// What an unknown-object error adds: the way out, and that it is decided at
+/// training time (eval and infer use the run's setting).
+pub const UNKNOWN_OBJECT_HINT: &str = "to read unseen objects as a known class, train with data.unknown_object set: \
+     it is a training setting, which eval and infer take from the run";
 
 /// One detected object.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -193,6 +198,33 @@ pub struct Dataset {
     /// Number of `pose_*` / `feat_*` columns (0 when absent).
     pub pose_dim: usize,
     pub feat_dim: usize,
+    /// Which recording each sample comes from, where the input says.
+    pub groups: Grouping,
+}
+
+/// Which recording (session, scene) each sample comes from, where the input
+/// says: a split keeps a recording's samples on one side (`train::split`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub enum Grouping {
+    /// The input names none: every sample stands alone.
+    #[default]
+    None,
+    /// A `group` column: sample → group.
+    Column(HashMap<String, String>),
+    /// A wide folder: each row is a sample `<stem>:<line>`, and the rows of a
+    /// pattern file are consecutive frames of one recording, named by its stem.
+    PatternFiles,
+}
+
+impl Grouping {
+    /// The group of `sample` (the sample itself where the input names none).
+    pub fn of<'a>(&'a self, sample: &'a str) -> &'a str {
+        match self {
+            Grouping::None => sample,
+            Grouping::Column(m) => m.get(sample).map_or(sample, String::as_str),
+            Grouping::PatternFiles => sample.rsplit_once(':').map_or(sample, |(stem, _)| stem),
+        }
+    }
 }
 
 /// What the reader demands of each row.
@@ -234,6 +266,7 @@ pub fn read_canonical(
     // Rows of one graph need not be adjacent in a file: group by key.
     let mut index: HashMap<(String, u64, String), usize> = HashMap::new();
     let mut sample_labels: HashMap<String, (Option<String>, u64)> = HashMap::new();
+    let mut groups: HashMap<String, (String, u64)> = HashMap::new();
     while let Some(row) = reader.next_row()? {
         rows += 1;
         if rows > limits.max_rows {
@@ -268,6 +301,26 @@ pub fn read_canonical(
                 sample_labels.insert(row.sample.clone(), (row.label.clone(), row.node.line));
             }
         }
+        if let Some(group) = &row.group {
+            match groups.get(&row.sample) {
+                Some((first, first_line)) if first != group => {
+                    return Err(err(
+                        path,
+                        row.node.line,
+                        reader.group_column(),
+                        format!(
+                            "group {group:?} of sample {:?} differs from {first:?} on line {first_line}: all rows of a sample share one group",
+                            row.sample
+                        ),
+                    )
+                    .into());
+                }
+                Some(_) => {}
+                None => {
+                    groups.insert(row.sample.clone(), (group.clone(), row.node.line));
+                }
+            }
+        }
         let key = (row.sample.clone(), row.frame, row.robot.clone());
         let slot = *index.entry(key).or_insert_with(|| {
             graphs.push(Graph {
@@ -284,6 +337,24 @@ pub fn read_canonical(
     if graphs.is_empty() {
         return Err(err(path, 0, 0, "no data rows after the header").into());
     }
+    if reader.has_group() && groups.len() < sample_labels.len() {
+        let missing = sample_labels
+            .keys()
+            .find(|s| !groups.contains_key(*s))
+            .expect("a sample without a group");
+        return Err(err(
+            path,
+            0,
+            reader.group_column(),
+            format!("sample {missing:?} has an empty `group` on every row: give each sample its recording, or drop the column"),
+        )
+        .into());
+    }
+    let groups = if reader.has_group() {
+        Grouping::Column(groups.into_iter().map(|(s, (g, _))| (s, g)).collect())
+    } else {
+        Grouping::None
+    };
     Ok(Dataset {
         graphs,
         skipped_rows: 0,
@@ -291,6 +362,7 @@ pub fn read_canonical(
         has_robot: reader.has_robot(),
         pose_dim: reader.pose_dim(),
         feat_dim: reader.feat_dim(),
+        groups,
     })
 }
 
@@ -301,6 +373,8 @@ pub struct Row {
     pub frame: u64,
     pub robot: String,
     pub label: Option<String>,
+    /// The `group` column (a recording or session), when the file has one.
+    pub group: Option<String>,
     pub node: Node,
 }
 
@@ -313,6 +387,7 @@ struct Columns {
     position: Position,
     frame: Option<usize>,
     robot: Option<usize>,
+    group: Option<usize>,
     /// `pose_0` … `pose_K`, in index order.
     pose: Vec<usize>,
     /// `feat_0` … `feat_K`, in index order.
@@ -492,6 +567,7 @@ impl<R: Read> CanonicalReader<R> {
             },
             frame: find("frame"),
             robot: find("robot"),
+            group: find("group"),
             pose: numbered_columns(&header, "pose_", file)?,
             feat: numbered_columns(&header, "feat_", file)?,
         };
@@ -512,6 +588,14 @@ impl<R: Read> CanonicalReader<R> {
 
     pub fn has_robot(&self) -> bool {
         self.columns.robot.is_some()
+    }
+
+    pub fn has_group(&self) -> bool {
+        self.columns.group.is_some()
+    }
+
+    fn group_column(&self) -> usize {
+        self.columns.group.map_or(0, |c| c + 1)
     }
 
     pub fn pose_dim(&self) -> usize {
@@ -660,6 +744,11 @@ impl<R: Read> CanonicalReader<R> {
             Some(i) if !field(i).is_empty() => field(i).to_string(),
             _ => "0".to_string(),
         };
+        let group = c
+            .group
+            .map(field)
+            .filter(|g| !g.is_empty())
+            .map(str::to_string);
         let pose = self.vector(&c.pose, "pose", line)?;
         let feat = self.vector(&c.feat, "feat", line)?;
         Ok(Some(Row {
@@ -667,6 +756,7 @@ impl<R: Read> CanonicalReader<R> {
             frame,
             robot,
             label,
+            group,
             node: Node {
                 object,
                 pos,
@@ -769,6 +859,23 @@ pub const SEED_ID_MAP: [&str; 11] = [
     "cup",
 ];
 
+/// Where a graph's rows came from, for an error message: `file` and `line` for
+/// a canonical file; for a wide folder, the pattern file the graph's sample
+/// (`<stem>:<line>`) was read from, or, for its label, `state.csv`, which gave
+/// the label (line 0: the file as a whole).
+pub fn source_of(file: &Path, g: &Graph, line: u64, about_label: bool) -> (PathBuf, u64) {
+    if file.is_dir()
+        && let Some((stem, _)) = g.sample.rsplit_once(':')
+    {
+        let state = file.join("state.csv");
+        if about_label && state.is_file() {
+            return (state, 0);
+        }
+        return (file.join(format!("{stem}.csv")), line);
+    }
+    (file.to_path_buf(), line)
+}
+
 /// Reads a folder of `pattern*.csv` files (one activity each, no header, rows of
 /// `timestamp, id, x, y, z, id, x, y, z, ...`), with optional `state.csv` (activity
 /// names in pattern order) and one optional `*.json` id-to-name map.
@@ -842,7 +949,10 @@ pub fn load_wide_folder(dir: &Path, limits: Limits) -> Result<Dataset> {
         )
         .into());
     }
-    let mut data = Dataset::default();
+    let mut data = Dataset {
+        groups: Grouping::PatternFiles,
+        ..Dataset::default()
+    };
     for (order, (_, path)) in patterns.iter().enumerate() {
         let stem = path
             .file_stem()
@@ -1053,11 +1163,32 @@ pub fn read_wide(
 /// Writes graphs as canonical CSV (used by `synth`). `frame` and `robot` are
 /// written when some graph has them; `pose_*` / `feat_*` when some node has them.
 pub fn write_canonical<W: std::io::Write>(out: W, graphs: &[Graph]) -> Result<()> {
+    write_rows(out, graphs, None)
+}
+
+/// As [`write_canonical`], with a `group` column: each graph's recording, as
+/// `group_of` names it (augmented variants keep their source's group).
+pub fn write_canonical_grouped<W: std::io::Write>(
+    out: W,
+    graphs: &[Graph],
+    group_of: &dyn Fn(&Graph) -> String,
+) -> Result<()> {
+    write_rows(out, graphs, Some(group_of))
+}
+
+fn write_rows<W: std::io::Write>(
+    out: W,
+    graphs: &[Graph],
+    group_of: Option<&dyn Fn(&Graph) -> String>,
+) -> Result<()> {
     let sequence = graphs.iter().any(|g| g.frame != 0 || g.robot != "0");
     let nodes = || graphs.iter().flat_map(|g| g.nodes.iter());
     let pose_dim = nodes().map(|n| n.pose.len()).max().unwrap_or(0);
     let feat_dim = nodes().map(|n| n.feat.len()).max().unwrap_or(0);
     let mut header: Vec<String> = ["sample", "label"].map(String::from).to_vec();
+    if group_of.is_some() {
+        header.push("group".to_string());
+    }
     if sequence {
         header.extend(["frame".to_string(), "robot".to_string()]);
     }
@@ -1077,6 +1208,9 @@ pub fn write_canonical<W: std::io::Write>(out: W, graphs: &[Graph]) -> Result<()
             record.clear();
             record.push(g.sample.clone());
             record.push(g.label.clone().unwrap_or_default());
+            if let Some(group_of) = group_of {
+                record.push(group_of(g));
+            }
             if sequence {
                 record.push(g.frame.to_string());
                 record.push(g.robot.clone());

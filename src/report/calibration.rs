@@ -63,7 +63,8 @@ pub fn fit_temperature(probs: &[Vec<f32>], truth: &[usize]) -> f64 {
 pub struct CoveragePoint {
     pub threshold: f64,
     pub coverage: f64,
-    pub accuracy: f64,
+    /// `None` when no graph is answered (there is nothing to be right about).
+    pub accuracy: Option<f64>,
 }
 
 pub const COVERAGE_THRESHOLDS: [f64; 10] = [0.0, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99, 0.999];
@@ -82,11 +83,7 @@ pub fn coverage(probs: &[Vec<f32>], truth: &[usize]) -> Vec<CoveragePoint> {
             CoveragePoint {
                 threshold,
                 coverage: answered.len() as f64 / truth.len().max(1) as f64,
-                accuracy: if answered.is_empty() {
-                    1.0
-                } else {
-                    hits as f64 / answered.len() as f64
-                },
+                accuracy: (!answered.is_empty()).then(|| hits as f64 / answered.len() as f64),
             }
         })
         .collect()

@@ -16,6 +16,27 @@ pub mod plot;
 pub use calibration::{CoveragePoint, apply_temperature, coverage, fit_temperature};
 
 /// The index of the largest probability (the first, on a tie).
+/// `1 robot`, `3 robots`: counts in messages read as English.
+pub fn plural(n: usize, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
+    }
+}
+
+/// The answer for class probabilities `p`: the top label, or `unknown` when its
+/// probability is below `threshold` (`confidence.threshold`, 0 = always the
+/// top label). The one rule of `hoi infer` and `hoi robot`.
+pub fn answer<'a>(labels: &'a [String], p: &[f32], threshold: f64) -> &'a str {
+    let best = argmax(p);
+    if f64::from(p[best]) < threshold {
+        "unknown"
+    } else {
+        &labels[best]
+    }
+}
+
 pub fn argmax(p: &[f32]) -> usize {
     p.iter()
         .enumerate()
@@ -139,11 +160,14 @@ impl Report {
         if !self.coverage.is_empty() {
             s += "\nanswering `unknown` below a confidence threshold\nthreshold  coverage  accuracy\n";
             for c in &self.coverage {
+                let accuracy = c
+                    .accuracy
+                    .map_or("–".to_string(), |a| format!("{:.2}%", 100.0 * a));
                 s += &format!(
-                    "{:>9}  {:>7.2}%  {:>7.2}%\n",
+                    "{:>9}  {:>7.2}%  {:>8}\n",
                     c.threshold,
                     100.0 * c.coverage,
-                    100.0 * c.accuracy
+                    accuracy
                 );
             }
         }
@@ -181,14 +205,14 @@ impl Report {
             w.write_record([
                 c.threshold.to_string(),
                 format!("{:.6}", c.coverage),
-                format!("{:.6}", c.accuracy),
+                c.accuracy.map_or(String::new(), |a| format!("{a:.6}")),
             ])?;
         }
         crate::files::write_atomic(&dir.join("coverage.csv"), &w.into_inner()?)?;
         let points = self
             .coverage
             .iter()
-            .map(|c| (100.0 * c.coverage, 100.0 * c.accuracy))
+            .filter_map(|c| Some((100.0 * c.coverage, 100.0 * c.accuracy?)))
             .collect();
         let svg = crate::report::plot::line_chart_svg(
             "accuracy of the answered graphs vs coverage (thresholds 0 … 0.999)",
@@ -278,12 +302,23 @@ mod tests {
         ];
         let truth = [0, 1, 1, 1];
         let c = coverage(&probs, &truth);
-        assert_eq!((c[0].coverage, c[0].accuracy), (1.0, 0.5));
+        assert_eq!((c[0].coverage, c[0].accuracy), (1.0, Some(0.5)));
         assert!(c.windows(2).all(|w| w[1].coverage <= w[0].coverage));
         let at = |t: f64| c.iter().find(|p| p.threshold == t).unwrap();
         // Above 0.6 only the 0.9, 0.7 and 0.97 answers remain: two right of three.
         assert_eq!(at(0.6).coverage, 0.75);
-        assert!((at(0.6).accuracy - 2.0 / 3.0).abs() < 1e-12);
+        assert!((at(0.6).accuracy.unwrap() - 2.0 / 3.0).abs() < 1e-12);
+        // Nothing answered above 0.999: no accuracy, and the table says "–".
+        assert_eq!(at(0.999).coverage, 0.0);
+        assert_eq!(at(0.999).accuracy, None);
+        let labels = Vocabulary::from_names(["a", "b"]);
+        let table = Report::from_probabilities(&labels, &truth, &probs).table();
+        assert!(
+            table
+                .lines()
+                .any(|l| l.trim_start().starts_with("0.999") && l.ends_with('–')),
+            "{table}"
+        );
     }
 
     #[test]

@@ -10,7 +10,9 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use crate::config::Backend;
-use crate::data::{self, CanonicalReader, Graph, GraphStream, LabelPolicy};
+use crate::data::{
+    self, CanonicalReader, Graph, GraphStream, LabelPolicy, UnseenObjects, note_unseen,
+};
 use crate::models::ecc::predict::EccModel;
 use crate::models::gcn_gru::tracker::{GcnGruModel, Prediction, Tracker};
 use crate::models::{self, Trained};
@@ -55,14 +57,33 @@ fn run_graphs(mut predictor: EccModel, opts: &InferOptions, out: &mut dyn Write)
             reader.has_robot(),
             threshold,
         );
-        writer.header(out)?;
+        let mapped_to = predictor.checkpoint.card.config.data.unknown_object.clone();
+        let sequence_like = reader.has_frame() || reader.has_robot();
+        let mut unseen = UnseenObjects::default();
         let mut graphs = GraphStream::new(reader);
+        let mut answered = 0usize;
         while let Some(g) = graphs.next_graph()? {
             predictor.learn_classes(std::slice::from_ref(&g))?;
-            let encoded = predictor.encoder().encode_unlabelled(&g, &file)?;
+            let encoded = predictor
+                .encoder()
+                .encode_unlabelled(&g, &file)
+                .map_err(|e| predictor.input_error(e, sequence_like))?;
+            unseen.count(&g, &predictor.checkpoint.card.objects);
             let p = predictor.predict(std::slice::from_ref(&encoded));
+            // The header waits for the first graph that encodes, so input the
+            // run cannot read fails before anything reaches stdout.
+            if answered == 0 {
+                writer.header(out)?;
+            }
             writer.line(out, &g, &p[0])?;
             out.flush()?;
+            answered += 1;
+        }
+        if answered == 0 {
+            writer.header(out)?;
+        }
+        if let Some(note) = mapped_to.and_then(|to| unseen.note(&to)) {
+            eprintln!("{note}");
         }
     } else {
         let dataset = predictor
@@ -76,7 +97,19 @@ fn run_graphs(mut predictor: EccModel, opts: &InferOptions, out: &mut dyn Write)
             .graphs
             .iter()
             .map(|g| encoder.encode_unlabelled(g, &opts.input))
-            .collect::<Result<Vec<_>, _>>()?;
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| predictor.input_error(e, dataset.has_frame || dataset.has_robot))?;
+        note_unseen(
+            &dataset.graphs,
+            encoder.objects,
+            predictor
+                .checkpoint
+                .card
+                .config
+                .data
+                .unknown_object
+                .as_deref(),
+        );
         let probs = predictor.predict(&encoded);
         let writer = LineWriter::new(
             opts.format,
@@ -139,7 +172,9 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
         header(out)?;
         let mut graphs = GraphStream::new(reader);
         let mut answered = 0usize;
+        let mut unseen = UnseenObjects::default();
         while let Some(g) = graphs.next_graph()? {
+            unseen.count(&g, &card.objects);
             let predictions = tracker.push(g, &file)?;
             answered += predictions.len();
             emit(out, predictions)?;
@@ -150,10 +185,20 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
         if answered == 0 {
             eprintln!("note: {}", no_windows(&file));
         }
+        if let Some(note) =
+            (card.config.data.unknown_object.as_deref()).and_then(|to| unseen.note(to))
+        {
+            eprintln!("{note}");
+        }
     } else {
         // The whole file is answered before the first line is written, so that
         // a file that gives no answer is an error, not a bare header.
         let dataset = card.config.load_data(&opts.input, LabelPolicy::Optional)?;
+        note_unseen(
+            &dataset.graphs,
+            &card.objects,
+            card.config.data.unknown_object.as_deref(),
+        );
         let mut predictions = Vec::new();
         for g in dataset.graphs {
             predictions.extend(tracker.push(g, &opts.input)?);
@@ -175,12 +220,7 @@ fn prediction_line(
     threshold: f64,
     p: &Prediction,
 ) -> Result<()> {
-    let best = report::argmax(&p.probabilities);
-    let label: &str = if f64::from(p.probabilities[best]) < threshold {
-        "unknown"
-    } else {
-        &labels[best]
-    };
+    let label = report::answer(labels, &p.probabilities, threshold);
     match format {
         Format::Csv => {
             let mut cols = vec![
@@ -245,13 +285,7 @@ impl<'a> LineWriter<'a> {
     }
 
     fn line(&self, out: &mut dyn Write, g: &Graph, p: &[f32]) -> Result<()> {
-        let best = report::argmax(p);
-        // Below the confidence threshold the answer is "unknown".
-        let label: &str = if f64::from(p[best]) < self.threshold {
-            "unknown"
-        } else {
-            &self.labels[best]
-        };
+        let label = report::answer(self.labels, p, self.threshold);
         match self.format {
             Format::Csv => {
                 let mut cols = vec![g.sample.clone()];

@@ -7,7 +7,6 @@
 //! from state that a kill could lose. So `--resume` from the `last` checkpoint
 //! replays exactly what the uninterrupted run would have done.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -19,12 +18,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
 
 use crate::checkpoint::weights;
 use crate::checkpoint::{self, Architecture, CardBase, EpochMetrics};
 use crate::config::{Backend, Config, ModelKind};
-use crate::data;
 use crate::data::Vocabulary;
 use crate::models::ecc::learner::{self as ecc_learner, EccBase, EccLearner};
 use crate::models::gcn_gru::learner::GcnGruLearner;
@@ -33,7 +30,12 @@ use crate::report::{self, Report};
 use crate::train::optim::Adam;
 use crate::{device, files};
 
+pub mod cv;
+pub mod interrupt;
 pub mod optim;
+pub mod split;
+
+pub use split::{Split, SplitSamples};
 
 /// What the command line asks for (`hoi train`).
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -50,14 +52,17 @@ pub struct TrainOptions {
     /// Run directory [default: runs/<config name>].
     #[arg(long)]
     pub out: Option<PathBuf>,
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli::at_least_one)]
     pub epochs: Option<usize>,
     #[arg(long, value_enum)]
     pub device: Option<Backend>,
     #[arg(long)]
     pub seed: Option<u64>,
+    /// How to split (data.split): auto, sample, group or time.
+    #[arg(long, value_enum)]
+    pub split: Option<crate::config::SplitRule>,
     /// Continue the run in DIR from its `last` checkpoint.
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "data", "test_data", "out", "seed"])]
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "data", "test_data", "out", "seed", "split"])]
     pub resume: Option<PathBuf>,
     /// Start from the trained run DIR (its config and best weights) and add the
     /// labels and object classes of --data that it has not seen: the classifier
@@ -71,74 +76,6 @@ pub struct TrainOptions {
     /// Print only errors.
     #[arg(long, short)]
     pub quiet: bool,
-}
-
-/// Where each sample went.
-#[derive(Debug, Clone, Serialize)]
-pub struct SplitSamples {
-    pub train: Vec<String>,
-    pub val: Vec<String>,
-    pub test: Vec<String>,
-}
-
-/// Graph indices per split.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Split {
-    pub train: Vec<usize>,
-    pub val: Vec<usize>,
-    pub test: Vec<usize>,
-}
-
-/// Splits by sample, so that no sample has graphs on two sides. Deterministic for
-/// a seed, independent of everything but the order of first appearance.
-pub fn split_by_sample(
-    graphs: &[data::Graph],
-    test_fraction: f64,
-    val_fraction: f64,
-    seed: u64,
-) -> Split {
-    let mut samples: Vec<&str> = Vec::new();
-    let mut seen = HashMap::new();
-    for g in graphs {
-        seen.entry(g.sample.as_str()).or_insert_with(|| {
-            samples.push(g.sample.as_str());
-        });
-    }
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(1);
-    samples.shuffle(&mut rng);
-    let s = samples.len();
-    let n_test = ((s as f64) * test_fraction).round() as usize;
-    let n_val = (((s - n_test) as f64) * val_fraction).round() as usize;
-    let side: HashMap<&str, u8> = samples
-        .iter()
-        .enumerate()
-        .map(|(i, &name)| {
-            (
-                name,
-                if i < n_test {
-                    2
-                } else if i < n_test + n_val {
-                    1
-                } else {
-                    0
-                },
-            )
-        })
-        .collect();
-    let mut split = Split {
-        train: vec![],
-        val: vec![],
-        test: vec![],
-    };
-    for (i, g) in graphs.iter().enumerate() {
-        match side[g.sample.as_str()] {
-            2 => split.test.push(i),
-            1 => split.val.push(i),
-            _ => split.train.push(i),
-        }
-    }
-    split
 }
 
 /// The order of training graphs in `epoch` (0-based).
@@ -214,6 +151,9 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         }
         if let Some(s) = opts.seed {
             config.seed = s;
+        }
+        if let Some(rule) = opts.split {
+            config.data.split = rule;
         }
         // Stored absolute in the run's config.toml, so that `--resume` finds the
         // data from any working folder.
@@ -443,9 +383,18 @@ fn fit<L: Learner>(
         cfg.train.epochs * batches_per_epoch,
         progress.history.len() * batches_per_epoch,
     );
+    let interrupted = |history: &[EpochMetrics]| interrupt::Interrupted {
+        epochs: history.len(),
+        dir: out.to_path_buf(),
+    };
     for epoch in progress.history.len()..cfg.train.epochs {
         let started = Instant::now();
-        let (net, m) = train_epoch(learner, progress.net, &mut progress.adam, epoch, &bar, &ad);
+        let Some((net, m)) =
+            train_epoch(learner, progress.net, &mut progress.adam, epoch, &bar, &ad)
+        else {
+            bar.finish_and_clear();
+            return Err(interrupted(&progress.history).into());
+        };
         progress.net = net;
         let mut m = validate(learner, &progress.net, m, device);
         // An epoch's time includes its validation, as it always has.
@@ -463,6 +412,10 @@ fn fit<L: Learner>(
             bar.suspend(|| eprintln!("{}", epoch_line(&m)));
         }
         save_epoch(out, &base, &mut progress, m)?;
+        if interrupt::requested() && progress.history.len() < cfg.train.epochs {
+            bar.finish_and_clear();
+            return Err(interrupted(&progress.history).into());
+        }
     }
     bar.finish_and_clear();
     final_report(learner, out, &progress.history, device, quiet)
@@ -549,7 +502,9 @@ fn progress_bar(quiet: bool, total: usize, done: usize) -> ProgressBar {
 }
 
 /// One pass over the training split (`epoch` is 0-based): the trained network
-/// and the epoch's metrics on the training examples (no validation, no time).
+/// and the epoch's metrics on the training examples (no validation, no time);
+/// `None` when a stop was asked for ([`interrupt`]): the epoch is abandoned and
+/// the run stays at its last saved one.
 fn train_epoch<L: Learner>(
     learner: &L,
     mut net: L::Net,
@@ -557,7 +512,7 @@ fn train_epoch<L: Learner>(
     epoch: usize,
     bar: &ProgressBar,
     ad: &Device,
-) -> (L::Net, EpochMetrics) {
+) -> Option<(L::Net, EpochMetrics)> {
     let cfg = learner.config();
     // Dropout masks come from the device RNG: seed it per epoch so a resumed run
     // draws the same masks.
@@ -571,6 +526,9 @@ fn train_epoch<L: Learner>(
     let mut augment_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     augment_rng.set_stream(500_000 + epoch as u64);
     for chunk in order.chunks(cfg.train.batch_size) {
+        if interrupt::requested() {
+            return None;
+        }
         let (logits, truth) = learner.logits(&net, chunk, &mut augment_rng, ad);
         let loss = cross_entropy(logits.clone(), targets(&truth, ad));
         let grads = loss.backward();
@@ -600,7 +558,7 @@ fn train_epoch<L: Learner>(
         val_acc: None,
         seconds: None,
     };
-    (net, m)
+    Some((net, m))
 }
 
 /// `m` with the validation loss and accuracy, where there is a validation split.
@@ -664,8 +622,8 @@ fn save_epoch<N: Module>(
     write_metrics(out, &progress.history)
 }
 
-/// Calibrates the best checkpoint on the validation split (never on test
-/// examples) and reports it on the test split.
+/// Calibrates the best and last checkpoints on the validation split (never on
+/// test examples) and reports the best on the test split.
 fn final_report<L: Learner>(
     learner: &L,
     out: &Path,
@@ -677,13 +635,20 @@ fn final_report<L: Learner>(
     let ck = checkpoint::load(&checkpoint::path(out, "best"))?;
     let best_net = learner.finish(learner.load(&ck, device)?);
     let temperature = if cfg.confidence.calibrate {
-        let probs = learner.predict(&best_net, Part::Val, device);
         let truth = learner.truth(Part::Val);
-        let t = report::fit_temperature(&probs, &truth);
+        let t = report::fit_temperature(&learner.predict(&best_net, Part::Val, device), &truth);
         checkpoint::set_temperature(&checkpoint::path(out, "best"), t)?;
+        // `last` gets its own, so `--checkpoint last` answers calibrated too
+        // (and its threshold means what it means for `best`).
+        let last_file = checkpoint::path(out, "last");
+        let last = checkpoint::load(&last_file)?;
+        let last_net = learner.finish(learner.load(&last, device)?);
+        let t_last =
+            report::fit_temperature(&learner.predict(&last_net, Part::Val, device), &truth);
+        checkpoint::set_temperature(&last_file, t_last)?;
         if !quiet {
             eprintln!(
-                "calibrated on {} validation examples: temperature {t:.3}",
+                "calibrated on {} validation examples: temperature {t:.3} (best), {t_last:.3} (last)",
                 truth.len()
             );
         }
@@ -858,11 +823,17 @@ mod tests {
 
     #[test]
     fn split_is_by_sample_seeded_and_sized() {
-        let gs = graphs(100, 3);
-        let s = split_by_sample(&gs, 0.2, 0.1, 7);
+        let data = crate::data::Dataset {
+            graphs: graphs(100, 3),
+            ..Default::default()
+        };
+        let gs = &data.graphs;
+        let cfg = crate::config::DataConfig::default();
+        let s = split::split(&data, &cfg, 0.2, 7).unwrap();
         assert_eq!(s.test.len(), 20 * 3);
         assert_eq!(s.val.len(), 8 * 3);
         assert_eq!(s.train.len(), 72 * 3);
+        assert_eq!(s.rule, "sample: 100 samples at random");
         let side = |idx: &[usize]| {
             idx.iter()
                 .map(|&i| gs[i].sample.clone())
@@ -870,8 +841,8 @@ mod tests {
         };
         assert!(side(&s.train).is_disjoint(&side(&s.test)));
         assert!(side(&s.train).is_disjoint(&side(&s.val)));
-        assert_eq!(s, split_by_sample(&gs, 0.2, 0.1, 7));
-        assert_ne!(s, split_by_sample(&gs, 0.2, 0.1, 8));
+        assert_eq!(s, split::split(&data, &cfg, 0.2, 7).unwrap());
+        assert_ne!(s, split::split(&data, &cfg, 0.2, 8).unwrap());
     }
 
     #[test]

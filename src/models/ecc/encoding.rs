@@ -54,11 +54,14 @@ impl Encoder<'_> {
         file: &std::path::Path,
         with_label: bool,
     ) -> Result<EncodedGraph, DataError> {
-        let fail = |line, message: String| DataError {
-            file: file.to_path_buf(),
-            line,
-            column: 0,
-            message,
+        let fail = |line, message: String| {
+            let (file, line) = crate::data::source_of(file, g, line, false);
+            DataError {
+                file,
+                line,
+                column: 0,
+                message,
+            }
         };
         if g.nodes.len() < self.min_nodes {
             return Err(fail(
@@ -88,28 +91,37 @@ impl Encoder<'_> {
         }
         let mut classes = Vec::with_capacity(g.nodes.len());
         for n in &g.nodes {
-            let c = self.objects.get(&n.object).or(self.unknown_object).ok_or_else(|| {
-                fail(
-                    n.line,
-                    format!(
-                        "unknown object class {:?}: the model knows {} (set data.unknown_object to map unknowns)",
-                        n.object,
-                        self.objects.names().join(", ")
-                    ),
-                )
-            })?;
+            let c = self
+                .objects
+                .get(&n.object)
+                .or(self.unknown_object)
+                .ok_or_else(|| {
+                    fail(
+                        n.line,
+                        format!(
+                            "unknown object class {:?}: the model knows {} ({})",
+                            n.object,
+                            self.objects.names().join(", "),
+                            crate::data::UNKNOWN_OBJECT_HINT
+                        ),
+                    )
+                })?;
             classes.push(c as u32);
         }
         let label = match g.label.as_ref().filter(|_| with_label) {
             Some(l) => Some(self.labels.get(l).ok_or_else(|| {
-                fail(
-                    g.line(),
-                    format!(
-                        "unknown label {:?}: the model knows {}",
+                let (file, line) = crate::data::source_of(file, g, g.line(), true);
+                DataError {
+                    file,
+                    line,
+                    column: 0,
+                    message: format!(
+                        "unknown label {:?} (sample {:?}): the model knows {}",
                         l,
+                        g.sample,
                         self.labels.names().join(", ")
                     ),
-                )
+                }
             })?),
             None => None,
         };

@@ -16,7 +16,8 @@ use crate::data::Vocabulary;
 use crate::models::ecc::encoding::{self, EncodedGraph, Encoder};
 use crate::models::ecc::network::{EccArchitecture, EccNet};
 use crate::models::ecc::predict;
-use crate::train::{Learner, Part, Split, SplitSamples, split_by_sample};
+use crate::train::split::split;
+use crate::train::{Learner, Part, Split, SplitSamples};
 
 /// Everything loaded and checked before a run directory is touched.
 pub(crate) struct Prepared {
@@ -50,6 +51,25 @@ fn extend(base: &Vocabulary, new: &Vocabulary) -> Vocabulary {
     v
 }
 
+/// `--from` teaches a run more classes of the same setting; data that shares
+/// no object class and no label with it is most likely another task, and the
+/// merged model would answer both badly without a word.
+fn warn_if_unrelated(base: &EccBase, objects: &Vocabulary, labels: &Vocabulary) {
+    let shares =
+        |old: &Vocabulary, new: &Vocabulary| new.names().iter().any(|n| old.get(n).is_some());
+    if !shares(&base.objects, objects) && !shares(&base.labels, labels) {
+        eprintln!(
+            "warning: --from: the new data shares no object class and no label with the run \
+             (it knows objects {} and labels {}; the data has objects {} and labels {}); \
+             the model will answer both tasks: train afresh (without --from) if they are unrelated",
+            base.objects.names().join(", "),
+            base.labels.names().join(", "),
+            objects.names().join(", "),
+            labels.names().join(", ")
+        );
+    }
+}
+
 fn prepare(config: Config, base: Option<&EccBase>) -> Result<Prepared> {
     let Some(train_file) = config.data.path.clone() else {
         bail!("no training data: pass --data PATH or set data.path in the config");
@@ -67,6 +87,9 @@ fn prepare(config: Config, base: Option<&EccBase>) -> Result<Prepared> {
             .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
     );
     let labels = Vocabulary::from_names(train.graphs.iter().filter_map(|g| g.label.as_deref()));
+    if let Some(b) = base {
+        warn_if_unrelated(b, &objects, &labels);
+    }
     // Taught from a trained run: its classes keep their indices, new ones follow.
     let (objects, labels) = match base {
         Some(b) => (extend(&b.objects, &objects), extend(&b.labels, &labels)),
@@ -99,22 +122,20 @@ fn prepare(config: Config, base: Option<&EccBase>) -> Result<Prepared> {
             .collect()
     };
     let graphs = encode_all(&train, &train_file)?;
-    let (split, test_graphs) = match &test {
+    let test_fraction = if test.is_some() {
+        0.0
+    } else {
+        config.data.test_fraction
+    };
+    let split = split(&train, &config.data, test_fraction, config.seed)?;
+    let test_graphs = match &test {
         Some(t) => {
             let file = config.data.test_path.clone().expect("test path set");
-            let mut s = split_by_sample(&train.graphs, 0.0, config.data.val_fraction, config.seed);
-            s.test.clear();
-            (s, encode_all(t, &file)?)
+            let encoded = encode_all(t, &file)?;
+            crate::data::note_unseen(&t.graphs, &objects, config.data.unknown_object.as_deref());
+            encoded
         }
-        None => (
-            split_by_sample(
-                &train.graphs,
-                config.data.test_fraction,
-                config.data.val_fraction,
-                config.seed,
-            ),
-            Vec::new(),
-        ),
+        None => Vec::new(),
     };
     let embedding_rows = match &config.ecc.word_vectors {
         Some(path) => {
@@ -133,19 +154,7 @@ fn prepare(config: Config, base: Option<&EccBase>) -> Result<Prepared> {
     if split.train.is_empty() {
         bail!("the split leaves no training graphs: lower data.test_fraction or data.val_fraction");
     }
-    let names = |idx: &[usize], d: &Dataset| {
-        let mut v: Vec<String> = idx.iter().map(|&i| d.graphs[i].sample.clone()).collect();
-        v.dedup();
-        v
-    };
-    let samples = SplitSamples {
-        train: names(&split.train, &train),
-        val: names(&split.val, &train),
-        test: match &test {
-            Some(t) => names(&(0..t.graphs.len()).collect::<Vec<_>>(), t),
-            None => names(&split.test, &train),
-        },
-    };
+    let samples = split.samples(&train.graphs, test.as_ref().map(|t| t.graphs.as_slice()));
     Ok(Prepared {
         test_file: config.data.test_path.clone(),
         config,
@@ -217,7 +226,7 @@ impl Learner for EccLearner {
     fn summary(&self) -> String {
         let p = &self.p;
         format!(
-            "hoi train: {} graphs from {} ({} train / {} val / {} test{}), {} classes, {} object classes, device {:?}",
+            "hoi train: {} graphs from {} ({} train / {} val / {} test{}; split by {}), {} classes, {} object classes, device {:?}",
             p.graphs.len() + p.test_graphs.len(),
             p.train_file.display(),
             p.split.train.len(),
@@ -228,6 +237,7 @@ impl Learner for EccLearner {
             } else {
                 String::new()
             },
+            p.split.rule,
             p.labels.len(),
             p.objects.len(),
             p.config.train.device

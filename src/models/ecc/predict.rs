@@ -102,6 +102,24 @@ impl EccModel {
         Ok(())
     }
 
+    /// An encoding error, with a line on what the run expects when the input
+    /// looks like sequence data (frame or robot columns): a likely mix-up of an
+    /// ecc run with gcn-gru data.
+    pub fn input_error(
+        &self,
+        e: crate::data::DataError,
+        has_frame_or_robot: bool,
+    ) -> anyhow::Error {
+        let e = anyhow::Error::from(e);
+        if !has_frame_or_robot {
+            return e;
+        }
+        e.context(format!(
+            "this run is an ecc model: it answers single scene graphs of {}; the input has frame / robot columns, as the sequence data of gcn-gru runs does",
+            self.checkpoint.card.objects.names().join(", ")
+        ))
+    }
+
     pub fn encoder(&self) -> Encoder<'_> {
         let card = &self.checkpoint.card;
         Encoder {

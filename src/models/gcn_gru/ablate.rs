@@ -13,6 +13,7 @@ use anyhow::{Context, Result, bail};
 use crate::config::{Config, ModelKind};
 use crate::data::{self, LabelPolicy};
 use crate::files;
+use crate::report::plural;
 use crate::synth::factory::{self, FactoryOptions};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -27,23 +28,23 @@ pub struct AblateOptions {
     #[arg(long, default_value = "runs/ablate")]
     pub out: PathBuf,
     /// Generated training sequences (without --data).
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 300, value_parser = crate::cli::at_least_one)]
     pub sequences: usize,
     /// Generated test sequences (another seed, the same floor layout): one
     /// test set for every cell, larger than a split would give.
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 300, value_parser = crate::cli::at_least_one)]
     pub test_sequences: usize,
     /// Keep every k-th generated frame (3 = 10 fps).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = crate::cli::at_least_one_u64)]
     pub frame_step: u64,
     /// Up to this many robots.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = crate::cli::at_least_one)]
     pub robots: usize,
     /// The histories T to compare.
     #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
     pub histories: Vec<usize>,
     /// Epochs per run (default: the config's).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli::at_least_one)]
     pub epochs: Option<usize>,
     #[arg(long, short)]
     pub quiet: bool,
@@ -86,9 +87,10 @@ pub fn run(opts: &AblateOptions) -> Result<()> {
         files::write_data(&file, &bytes)?;
         if !opts.quiet {
             eprintln!(
-                "generated {sequences} sequences seen by {} robots ({} graphs) in {}",
-                opts.robots,
-                graphs.len(),
+                "generated {} seen by {} ({}) in {}",
+                plural(sequences, "sequence"),
+                plural(opts.robots, "robot"),
+                plural(graphs.len(), "graph"),
                 file.display()
             );
         }
@@ -135,9 +137,9 @@ pub fn run(opts: &AblateOptions) -> Result<()> {
     drop(dataset);
     if robots.len() < opts.robots {
         bail!(
-            "{}: {} robot(s) in the data, --robots asks for {}",
+            "{}: {} in the data, --robots asks for {}",
             data_file.display(),
-            robots.len(),
+            plural(robots.len(), "robot"),
             opts.robots
         );
     }

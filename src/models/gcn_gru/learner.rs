@@ -15,7 +15,8 @@ use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture};
 use crate::models::gcn_gru::sequences::{
     SequenceSet, SetOptions, StarEncoder, Window, WindowBatch, robot_vocabulary, view_slots,
 };
-use crate::train::{Learner, Part, SplitSamples, split_by_sample};
+use crate::train::split::split;
+use crate::train::{Learner, Part, SplitSamples};
 
 /// Sequences loaded, checked and cut into windows before a run directory is touched.
 pub(crate) struct GcnGruLearner {
@@ -95,7 +96,13 @@ impl GcnGruLearner {
         let test_set = match &config.data.test_path {
             Some(p) => {
                 let t = config.load_data(p, crate::data::LabelPolicy::Required)?;
-                Some(SequenceSet::build(&t.graphs, p, &opts)?)
+                let set = SequenceSet::build(&t.graphs, p, &opts)?;
+                crate::data::note_unseen(
+                    &t.graphs,
+                    &objects,
+                    config.data.unknown_object.as_deref(),
+                );
+                Some(set)
             }
             None => None,
         };
@@ -116,21 +123,13 @@ impl GcnGruLearner {
         } else {
             config.data.test_fraction
         };
-        let split = split_by_sample(
-            &data.graphs,
-            test_fraction,
-            config.data.val_fraction,
-            config.seed,
+        let split = split(&data, &config.data, test_fraction, config.seed)?;
+        let samples = split.samples(&data.graphs, None);
+        let (train_names, val_names, test_names) = (
+            samples.train.clone(),
+            samples.val.clone(),
+            samples.test.clone(),
         );
-        let names = |idx: &[usize]| -> Vec<String> {
-            let mut v: Vec<String> = idx.iter().map(|&i| data.graphs[i].sample.clone()).collect();
-            v.dedup();
-            let mut seen = HashSet::new();
-            v.retain(|s| seen.insert(s.clone()));
-            v
-        };
-        let (train_names, val_names, test_names) =
-            (names(&split.train), names(&split.val), names(&split.test));
         let windows_of = |set: &SequenceSet, keep: &dyn Fn(&str) -> bool| -> Vec<Window> {
             set.windows(q.history, q.stride, q.every, &views)
                 .into_iter()
@@ -159,9 +158,8 @@ impl GcnGruLearner {
         }
         Ok(Self {
             samples: SplitSamples {
-                train: train_names,
-                val: val_names,
                 test: test_names,
+                ..samples
             },
             config,
             train_file,
@@ -205,19 +203,20 @@ impl Learner for GcnGruLearner {
             .as_ref()
             .map_or(self.samples.test.len(), |t| t.sequences.len());
         format!(
-            "hoi train: {} sequences from {} ({} train / {} val / {} test), windows {} / {} / {} (T = {}, stride {}, every {}), {} robot(s) {}, {} classes, {} object classes, device {:?}",
-            self.set.sequences.len(),
+            "hoi train: {} from {} ({} train / {} val / {} test; split by {}), windows {} / {} / {} (T = {}, stride {}, every {}), {} {}, {} classes, {} object classes, device {:?}",
+            crate::report::plural(self.set.sequences.len(), "sequence"),
             self.train_file.display(),
             self.samples.train.len(),
             self.samples.val.len(),
             test_sequences,
+            self.samples.rule,
             self.train.len(),
             self.val.len(),
             self.test.len(),
             self.config.sequence.history,
             self.config.sequence.stride,
             self.config.sequence.every,
-            self.arch().robots.len(),
+            crate::report::plural(self.arch().robots.len(), "robot"),
             self.arch().robots.join(","),
             self.labels.len(),
             self.objects.len(),

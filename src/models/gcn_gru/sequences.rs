@@ -178,9 +178,10 @@ impl<'a> StarEncoder<'a> {
                     n.line,
                     0,
                     format!(
-                        "unknown object class {:?}: the model knows {} (set data.unknown_object to map unknowns)",
+                        "unknown object class {:?}: the model knows {} ({})",
                         n.object,
-                        self.objects.names().join(", ")
+                        self.objects.names().join(", "),
+                        crate::data::UNKNOWN_OBJECT_HINT
                     ),
                 )),
             }
@@ -348,6 +349,11 @@ pub struct FrameOrder {
 }
 
 impl FrameOrder {
+    /// Forgets a sample (evicted by a bounded tracker).
+    pub fn forget(&mut self, sample: &str) {
+        self.latest.remove(sample);
+    }
+
     pub fn check(
         &mut self,
         sample: &str,

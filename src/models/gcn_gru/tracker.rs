@@ -260,17 +260,60 @@ impl GcnGruModel {
     }
 }
 
+/// Samples followed at once: a stream that names more evicts the one least
+/// recently heard (its pending frame is answered first), so a stream or a peer
+/// cannot grow the tracker without bound.
+pub const MAX_TRACKS: usize = 4096;
+
+/// The frame being collected: one graph per robot (rows of a robot that come
+/// back within the frame join its graph, under `data.max_nodes`), and whether
+/// a robot the model leaves out saw the worker.
+struct Pending {
+    frame: u64,
+    graphs: Vec<Graph>,
+    others_saw: bool,
+}
+
 /// What the tracker keeps of one sample.
 #[derive(Default)]
 struct Track {
-    /// The frame being collected, and its graphs so far.
-    pending: Option<(u64, Vec<Graph>)>,
+    pending: Option<Pending>,
+    /// When the sample was last heard (a push counter), for eviction.
+    heard: u64,
     /// Star graphs of recent frames per robot slot (only a window's span is kept).
     history: BTreeMap<u64, Vec<Option<StarGraph>>>,
     first: Option<u64>,
     /// Robot slots that have sent this sample anything: those of them among the
     /// model's views get answers.
     robots: BTreeSet<usize>,
+}
+
+/// Adds one robot's rows of the pending frame: to that robot's graph if it
+/// has one (rows that alternate between robots within a frame), within
+/// `data.max_nodes`; a robot the model leaves out only says whether it saw
+/// the worker.
+fn join(
+    p: &mut Pending,
+    g: Graph,
+    known: bool,
+    anchor: &str,
+    limits: crate::data::Limits,
+    file: &Path,
+) -> Result<()> {
+    if !known {
+        p.others_saw |= g.nodes.iter().any(|n| n.object == anchor);
+        return Ok(());
+    }
+    match p.graphs.iter_mut().find(|h| h.robot == g.robot) {
+        Some(h) => {
+            for n in g.nodes {
+                crate::data::room_for_a_node(h, limits, file, n.line)?;
+                h.nodes.push(n);
+            }
+        }
+        None => p.graphs.push(g),
+    }
+    Ok(())
 }
 
 /// Follows samples frame by frame (see the module docs).
@@ -280,6 +323,7 @@ pub struct Tracker<'m> {
     /// Sample order of first appearance, so that `finish` is deterministic.
     order: Vec<String>,
     frame_order: FrameOrder,
+    pushes: u64,
 }
 
 impl<'m> Tracker<'m> {
@@ -289,6 +333,7 @@ impl<'m> Tracker<'m> {
             tracks: HashMap::new(),
             order: Vec::new(),
             frame_order: FrameOrder::default(),
+            pushes: 0,
         }
     }
 
@@ -309,25 +354,68 @@ impl<'m> Tracker<'m> {
             }
             .into());
         }
+        let mut out = Vec::new();
         if !self.tracks.contains_key(&g.sample) {
+            if self.tracks.len() >= MAX_TRACKS {
+                out.extend(self.evict_oldest(file)?);
+            }
             self.order.push(g.sample.clone());
         }
-        let track = self.tracks.entry(g.sample.clone()).or_default();
-        let mut out = Vec::new();
         self.frame_order.check(&g.sample, g.frame, g.line(), file)?;
-        match &mut track.pending {
-            Some((frame, graphs)) if g.frame == *frame => {
-                graphs.push(g);
-                return Ok(out);
-            }
-            _ => {}
+        self.pushes += 1;
+        let limits = crate::data::Limits::of(&self.model.checkpoint.card.config.data);
+        let anchor = &self.model.checkpoint.card.config.data.anchor;
+        let track = self.tracks.entry(g.sample.clone()).or_default();
+        track.heard = self.pushes;
+        if let Some(p) = &mut track.pending
+            && p.frame == g.frame
+        {
+            join(p, g, robot.is_some(), anchor, limits, file)?;
+            return Ok(out);
         }
         let sample = g.sample.clone();
-        let next = (g.frame, vec![g]);
-        if let Some((frame, graphs)) = track.pending.replace(next) {
-            out.extend(self.complete(&sample, frame, graphs, file)?);
+        let mut next = Pending {
+            frame: g.frame,
+            graphs: Vec::new(),
+            others_saw: false,
+        };
+        join(&mut next, g, robot.is_some(), anchor, limits, file)?;
+        if let Some(done) = track.pending.replace(next) {
+            out.extend(self.complete(&sample, done, file)?);
         }
         Ok(out)
+    }
+
+    /// Answers and forgets the sample heard least recently.
+    fn evict_oldest(&mut self, file: &Path) -> Result<Vec<Prediction>> {
+        let Some(oldest) = self
+            .tracks
+            .iter()
+            .min_by_key(|(_, t)| t.heard)
+            .map(|(s, _)| s.clone())
+        else {
+            return Ok(Vec::new());
+        };
+        let pending = self.tracks.get_mut(&oldest).and_then(|t| t.pending.take());
+        let out = match pending {
+            Some(p) => self.complete(&oldest, p, file)?,
+            None => Vec::new(),
+        };
+        self.tracks.remove(&oldest);
+        self.order.retain(|s| *s != oldest);
+        self.frame_order.forget(&oldest);
+        Ok(out)
+    }
+
+    /// How many samples and pending graphs the tracker holds (tests).
+    pub fn held(&self) -> (usize, usize) {
+        let graphs = self
+            .tracks
+            .values()
+            .filter_map(|t| t.pending.as_ref())
+            .map(|p| p.graphs.len())
+            .sum();
+        (self.tracks.len(), graphs)
     }
 
     /// Completes every pending frame (the end of the input).
@@ -335,20 +423,19 @@ impl<'m> Tracker<'m> {
         let mut out = Vec::new();
         for sample in self.order.clone() {
             let pending = self.tracks.get_mut(&sample).and_then(|t| t.pending.take());
-            if let Some((frame, graphs)) = pending {
-                out.extend(self.complete(&sample, frame, graphs, file)?);
+            if let Some(p) = pending {
+                out.extend(self.complete(&sample, p, file)?);
             }
         }
         Ok(out)
     }
 
-    fn complete(
-        &mut self,
-        sample: &str,
-        frame: u64,
-        graphs: Vec<Graph>,
-        file: &Path,
-    ) -> Result<Vec<Prediction>> {
+    fn complete(&mut self, sample: &str, pending: Pending, file: &Path) -> Result<Vec<Prediction>> {
+        let Pending {
+            frame,
+            graphs,
+            others_saw,
+        } = pending;
         let model = self.model;
         let encoder = model.encoder();
         let r = model.robots.len();
@@ -362,12 +449,11 @@ impl<'m> Tracker<'m> {
         let mut views: Vec<Option<StarGraph>> = vec![None; r];
         // A robot the model leaves out (`sequence.robots`) that saw the worker
         // makes the frame count, as in training.
-        let mut seen = false;
+        let seen = others_saw;
         for g in &graphs {
-            match model.robots.get(&g.robot) {
+            if let Some(slot) = model.robots.get(&g.robot) {
                 // Without the anchor, the robot did not see the worker: a masked step.
-                Some(slot) => views[slot] = encoder.encode(g, file, false)?,
-                None => seen |= g.nodes.iter().any(|n| n.object == encoder.anchor),
+                views[slot] = encoder.encode(g, file, false)?;
             }
         }
         if !seen && views.iter().all(Option::is_none) {

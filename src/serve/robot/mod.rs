@@ -26,6 +26,8 @@
 
 pub mod consensus;
 #[cfg(feature = "robot")]
+mod inbox;
+#[cfg(feature = "robot")]
 mod runtime;
 pub mod wire;
 

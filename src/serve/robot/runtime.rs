@@ -43,7 +43,7 @@ pub struct RobotOptions {
     #[arg(long, value_name = "ENDPOINT", value_parser = endpoint)]
     pub connect: Vec<String>,
     /// A robot silent for this long is missing (masked) until heard again.
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = 500, value_parser = crate::cli::at_least_one_u64)]
     pub timeout_ms: u64,
     /// Before the first frame, wait up to this long to hear every other robot.
     #[arg(long, default_value_t = 5000)]
@@ -130,9 +130,19 @@ struct Peer {
     reached: HashMap<String, u64>,
 }
 
+/// Samples peers may speak of before this robot ticks them (a fleet replays
+/// one or two at a time): a new one beyond this evicts the one heard least
+/// recently (counted in the status as `evicted_samples`).
+const PEER_SAMPLES: usize = 16;
+
 /// Per sample: the views of recent frames (slot = model robot order) and poses.
 #[derive(Default)]
 struct Track {
+    /// The latest frame this robot ticked: the window of frames it keeps is
+    /// around it.
+    clock: Option<u64>,
+    /// When a peer last spoke of the sample (a message counter), for eviction.
+    heard: u64,
     /// The first frame anyone saw the worker.
     first: Option<u64>,
     /// Whether this robot has had rows of the sample (it answers from then on).
@@ -148,8 +158,9 @@ struct Runtime<'m> {
     me: String,
     slot: usize,
     session: zenoh::Session,
-    subscriber:
-        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    /// Kept alive: dropping it would undeclare the subscription that fills `inbox`.
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+    inbox: std::sync::Arc<super::inbox::Inbox>,
     scene: String,
     timeout: Duration,
     peers: HashMap<String, Peer>,
@@ -163,6 +174,12 @@ struct Runtime<'m> {
     answers: bool,
     /// Frames a robot may be behind and still be waited for.
     max_lag: u64,
+    /// Samples this robot has finished, latest last (at most 1024 names).
+    finished: std::collections::VecDeque<String>,
+    /// Messages admitted so far (the clock of [`Track::heard`]).
+    heard: u64,
+    /// Samples peers spoke of that gave way to newer ones ([`PEER_SAMPLES`]).
+    evicted: u64,
 }
 
 impl<'m> Runtime<'m> {
@@ -175,8 +192,12 @@ impl<'m> Runtime<'m> {
             body,
         };
         let key = format!("hoi/{}/{kind}/{}", self.scene, self.me);
+        // Ahead of ordinary data in zenoh's queues. (Not `Block` under
+        // congestion: two robots blocked in `put` towards each other would
+        // never read their inboxes again.)
         self.session
             .put(key, wire::encode(&m))
+            .priority(zenoh::qos::Priority::InteractiveHigh)
             .wait()
             .map_err(|e| anyhow!("zenoh put: {e}"))?;
         Ok(())
@@ -186,23 +207,24 @@ impl<'m> Runtime<'m> {
     fn receive(&mut self, wait: Duration) -> Result<()> {
         let deadline = Instant::now() + wait;
         loop {
-            let sample = if wait.is_zero() {
-                self.subscriber.try_recv()
-            } else {
-                self.subscriber.recv_deadline(deadline)
+            let mail = self.inbox.take(256, (!wait.is_zero()).then_some(deadline));
+            self.dropped.overflow += mail.overflow;
+            self.dropped.oversized += mail.oversized;
+            let got = !mail.messages.is_empty();
+            for (key, bytes) in mail.messages {
+                self.take(&key, &bytes);
             }
-            .map_err(|e| anyhow!("zenoh receive: {e}"))?;
-            let Some(sample) = sample else {
-                return Ok(());
-            };
-            self.take(&sample.payload().to_bytes());
-            if Instant::now() >= deadline {
+            // An empty read has waited until the deadline already.
+            if !got || Instant::now() >= deadline {
                 return Ok(());
             }
         }
     }
 
-    fn take(&mut self, bytes: &[u8]) {
+    /// One message heard on `key` (`hoi/<scene>/<kind>/<sender>`): the sender
+    /// is the key's last part, and a payload naming another robot is dropped,
+    /// so no peer can speak (or vote) for another.
+    fn take(&mut self, key: &str, bytes: &[u8]) {
         let expect = Expect {
             model: &self.model_id,
             robots: &self.model.arch.robots,
@@ -216,8 +238,16 @@ impl<'m> Runtime<'m> {
                 return;
             }
         };
+        if key.rsplit('/').next() != Some(m.robot.as_str()) {
+            self.dropped.count(wire::Drop::Sender);
+            return;
+        }
         if m.robot == self.me {
             return; // our own publication, delivered locally
+        }
+        if !self.admit(&m.body) {
+            self.dropped.count(wire::Drop::Window);
+            return;
         }
         self.received += 1;
         let peer = self.peers.entry(m.robot.clone()).or_default();
@@ -254,14 +284,106 @@ impl<'m> Runtime<'m> {
                 frame,
                 probabilities,
             } => {
-                self.tracks
+                // One vote per robot and frame: a repeat replaces the first.
+                let votes = self
+                    .tracks
                     .entry(sample)
                     .or_default()
                     .predictions
                     .entry(frame)
-                    .or_default()
-                    .push((m.robot, probabilities));
+                    .or_default();
+                match votes.iter_mut().find(|(r, _)| *r == m.robot) {
+                    Some(vote) => vote.1 = probabilities,
+                    None => votes.push((m.robot, probabilities)),
+                }
             }
+        }
+    }
+
+    /// Whether to keep a message, making room if need be. What a peer can
+    /// make a robot hold is bounded: samples this robot has not ticked yet
+    /// (what peers say ahead of it) take at most [`PEER_SAMPLES`] tracks, the
+    /// one heard least recently giving way to a new one, and each holds at
+    /// most [`Self::frames_ahead`] frames; a ticked sample keeps the frames up
+    /// to that far ahead of its clock (late ones are pruned at the next tick).
+    /// A sample this robot has finished and forgotten stays forgotten.
+    fn admit(&mut self, body: &Body) -> bool {
+        let (sample, frame) = match body {
+            Body::Hello => return true,
+            Body::Done { sample } => (sample, None),
+            Body::Embedding { sample, frame, .. } | Body::Prediction { sample, frame, .. } => {
+                (sample, Some(*frame))
+            }
+        };
+        self.heard += 1;
+        let ahead = self.frames_ahead();
+        match self.tracks.get_mut(sample) {
+            Some(track) => {
+                track.heard = self.heard;
+                match (frame, track.clock) {
+                    (None, _) => true,
+                    (Some(f), Some(clock)) => f <= clock.saturating_add(ahead),
+                    (Some(f), None) => {
+                        let held = track.views.len().max(track.predictions.len()) as u64;
+                        held < ahead || track.views.contains_key(&f)
+                    }
+                }
+            }
+            None if self.finished.contains(sample) => false,
+            None => {
+                let unticked: Vec<(&String, u64)> = self
+                    .tracks
+                    .iter()
+                    .filter(|(_, t)| t.clock.is_none())
+                    .map(|(s, t)| (s, t.heard))
+                    .collect();
+                if unticked.len() >= PEER_SAMPLES {
+                    let oldest = unticked
+                        .iter()
+                        .min_by_key(|(_, h)| *h)
+                        .map(|(s, _)| (*s).clone())
+                        .expect("full");
+                    self.forget(&oldest);
+                    self.evicted += 1;
+                }
+                let track = self.tracks.entry(sample.clone()).or_default();
+                track.heard = self.heard;
+                true
+            }
+        }
+    }
+
+    /// Drops a sample's track and what peers said of their progress in it.
+    fn forget(&mut self, sample: &str) {
+        self.tracks.remove(sample);
+        for peer in self.peers.values_mut() {
+            peer.reached.remove(sample);
+        }
+    }
+
+    /// How far ahead of this robot's clock a peer's frames are kept.
+    fn frames_ahead(&self) -> u64 {
+        let span = (self.model.arch.steps as u64 - 1) * self.model.arch.stride;
+        self.max_lag.saturating_mul(4).saturating_add(span).max(64)
+    }
+
+    /// This robot is done with `sample`. Its track is kept while the next
+    /// sample starts (a peer lagging behind may still speak of it), then
+    /// forgotten, so a long replay holds a few samples, not all of them.
+    fn finish_sample(&mut self, sample: String) {
+        self.finished.push_back(sample);
+        if self.finished.len() > 1024 {
+            self.finished.pop_front();
+        }
+        let n = self.finished.len();
+        let old: Vec<String> = self
+            .finished
+            .iter()
+            .take(n.saturating_sub(2))
+            .cloned()
+            .collect();
+        for sample in old {
+            self.forget(&sample);
         }
     }
 
@@ -331,6 +453,7 @@ impl<'m> Runtime<'m> {
         let sent_us = now_us();
         {
             let track = self.tracks.entry(sample.clone()).or_default();
+            track.clock = Some(track.clock.map_or(frame, |c| c.max(frame)));
             track.appeared |= own.is_some();
             if embedding.is_some() {
                 track.first = Some(track.first.map_or(frame, |f| f.min(frame)));
@@ -423,6 +546,8 @@ impl<'m> Runtime<'m> {
         }
         let (mixed, robots_in) = consensus::consensus(&heard);
         let labels = self.model.labels().names();
+        // The run's `confidence.threshold`, as `hoi infer` applies it.
+        let threshold = self.model.checkpoint.card.config.confidence.threshold;
         let named = |p: &[f32]| -> serde_json::Map<String, serde_json::Value> {
             labels
                 .iter()
@@ -434,11 +559,11 @@ impl<'m> Runtime<'m> {
             "sample": sample,
             "frame": frame,
             "robot": self.me,
-            "label": labels[crate::report::argmax(&probabilities)],
+            "label": crate::report::answer(labels, &probabilities, threshold),
             "probabilities": named(&probabilities),
             "seen_by": seen_by,
             "consensus": {
-                "label": labels[crate::report::argmax(&mixed)],
+                "label": crate::report::answer(labels, &mixed, threshold),
                 "probabilities": named(&mixed),
                 "robots": robots_in,
             },
@@ -506,8 +631,16 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
     let session = zenoh::open(zenoh_config(opts)?)
         .wait()
         .map_err(|e| anyhow!("cannot open a zenoh session: {e}"))?;
+    let inbox = std::sync::Arc::new(super::inbox::Inbox::new(&model.arch.robots));
+    let sink = inbox.clone();
     let subscriber = session
         .declare_subscriber(format!("hoi/{}/**", opts.scene))
+        .callback(move |sample| {
+            sink.put(
+                sample.key_expr().as_str(),
+                sample.payload().to_bytes().into_owned(),
+            )
+        })
         .wait()
         .map_err(|e| anyhow!("zenoh subscribe: {e}"))?;
     let mut rt = Runtime {
@@ -516,7 +649,8 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
         me: opts.robot.clone(),
         slot,
         session,
-        subscriber,
+        _subscriber: subscriber,
+        inbox,
         scene: opts.scene.clone(),
         timeout: Duration::from_millis(opts.timeout_ms),
         peers: HashMap::new(),
@@ -526,6 +660,9 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
         last_hello: Instant::now(),
         answers: model.views().contains(&slot),
         max_lag: opts.max_lag_frames,
+        finished: Default::default(),
+        heard: 0,
+        evicted: 0,
     };
     // Hear every other robot (or give up after --startup-ms) before the first frame.
     let start = Instant::now();
@@ -534,6 +671,29 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
     {
         rt.send("status", Body::Hello)?;
         rt.receive(Duration::from_millis(50))?;
+    }
+    let silent: Vec<String> = rt.others().into_iter().filter(|r| !rt.alive(r)).collect();
+    if !silent.is_empty() {
+        eprintln!(
+            "warning: not heard from {} within --startup-ms {}: answering without {} until {} (check that {} with the same --run and --scene, and that --connect / --listen link the robots)",
+            silent.join(", "),
+            opts.startup_ms,
+            if silent.len() == 1 {
+                "its view"
+            } else {
+                "their views"
+            },
+            if silent.len() == 1 {
+                "it speaks"
+            } else {
+                "they speak"
+            },
+            if silent.len() == 1 {
+                "it runs"
+            } else {
+                "they run"
+            },
+        );
     }
     let file = if opts.input.as_os_str() == "-" {
         PathBuf::from("<stdin>")
@@ -565,15 +725,23 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
             matches!((&tick, &row), (Some((s, f, _)), Some(r)) if *s == r.sample && *f == r.frame);
         if !same && let Some((sample, frame, own)) = tick.take() {
             if let Some(p) = pace {
+                // Listen while waiting for the next frame: a queue drained
+                // between frames is one a flood cannot fill.
                 let now = Instant::now();
                 if next_frame_at > now {
-                    std::thread::sleep(next_frame_at - now);
+                    rt.receive(next_frame_at - now)?;
                 }
                 next_frame_at = Instant::now().max(next_frame_at) + p;
             }
             if samples.last() != Some(&sample) {
                 if let Some(prev) = samples.last().cloned() {
-                    rt.send("status", Body::Done { sample: prev })?;
+                    rt.send(
+                        "status",
+                        Body::Done {
+                            sample: prev.clone(),
+                        },
+                    )?;
+                    rt.finish_sample(prev);
                 }
                 samples.push(sample.clone());
             }
@@ -600,9 +768,25 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
     }
     // Let the last messages reach the others before the session closes.
     rt.receive(Duration::from_millis(100))?;
+    let never: Vec<String> = rt
+        .others()
+        .into_iter()
+        .filter(|r| rt.peers.get(r).is_none_or(|p| p.last_heard.is_none()))
+        .collect();
+    if !never.is_empty() {
+        eprintln!(
+            "warning: never heard from {}: every answer was made without {}",
+            never.join(", "),
+            if never.len() == 1 {
+                "its view"
+            } else {
+                "their views"
+            }
+        );
+    }
     eprintln!(
         "{}",
-        json!({"robot": rt.me, "status": {"received": rt.received, "dropped": rt.dropped, "dropped_total": rt.dropped.total()}})
+        json!({"robot": rt.me, "status": {"received": rt.received, "dropped": rt.dropped, "dropped_total": rt.dropped.total(), "evicted_samples": rt.evicted, "peak_rss_mb": peak_rss_mb()}})
     );
     let Runtime { session, .. } = rt;
     session
@@ -610,6 +794,20 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
         .wait()
         .map_err(|e| anyhow!("zenoh close: {e}"))?;
     Ok(())
+}
+
+/// The process's peak resident memory (Linux: `VmHWM`), for the status line.
+fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kb: f64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some((kb / 1024.0 * 10.0).round() / 10.0)
 }
 
 /// Options of the hidden `hoi __robot-inject` (tests): publish malformed messages.
@@ -628,15 +826,26 @@ pub struct InjectOptions {
     /// How many rounds of the malformed set to send.
     #[arg(long, default_value_t = 1)]
     pub rounds: usize,
+    /// Then this many well-formed embeddings and predictions, as fast as
+    /// zenoh takes them, each for another (sample, frame): a flood.
+    #[arg(long, default_value_t = 0)]
+    pub flood: usize,
 }
 
 /// Sends one message of each malformed kind per round, 300 ms apart: garbage
 /// bytes, an oversized payload, another wire version, another model, a wrong
-/// embedding length and an unknown robot. Six per round.
+/// embedding length, an unknown robot and a robot speaking on another's key.
+/// Seven per round.
 pub fn inject(opts: &InjectOptions) -> Result<()> {
-    let model_id = crate::models::load(&opts.run, "best", Backend::Flex)?
-        .into_gcn_gru("hoi robot")?
-        .id();
+    let model = crate::models::load(&opts.run, "best", Backend::Flex)?.into_gcn_gru("hoi robot")?;
+    let model_id = model.id();
+    let other = model
+        .robots()
+        .names()
+        .iter()
+        .find(|r| **r != opts.robot)
+        .cloned()
+        .unwrap_or_default();
     let mut c = zenoh::Config::default();
     c.insert_json5("scouting/multicast/enabled", "false")
         .map_err(|e| anyhow!("{e}"))?;
@@ -681,6 +890,11 @@ pub fn inject(opts: &InjectOptions) -> Result<()> {
             good(&|m| m.model = "another-model".into()),
             good(&|_| {}), // an embedding of length 1: the wrong dimension
             good(&|m| m.robot = "not-a-robot".into()),
+            // Well formed, from a robot the model knows, on another's key.
+            good(&|m| {
+                m.robot = other.clone();
+                m.body = Body::Hello;
+            }),
         ];
         for p in payloads {
             session
@@ -688,6 +902,46 @@ pub fn inject(opts: &InjectOptions) -> Result<()> {
                 .wait()
                 .map_err(|e| anyhow!("zenoh put: {e}"))?;
         }
+    }
+    // The flood: 1000 samples × frames, alternating embeddings and predictions,
+    // well formed and from a robot of the fleet, on its own key.
+    let width = model.embedding_width();
+    let classes = model.labels().len();
+    let embedding_key = format!("hoi/{}/embedding/{}", opts.scene, opts.robot);
+    let prediction_key = format!("hoi/{}/prediction/{}", opts.scene, opts.robot);
+    for i in 0..opts.flood {
+        let sample = format!("flood{}", i % 1000);
+        let frame = (i / 1000) as u64;
+        let (key, body) = if i % 2 == 0 {
+            (
+                &embedding_key,
+                Body::Embedding {
+                    sample,
+                    frame,
+                    embedding: Some(vec![0.5; width]),
+                },
+            )
+        } else {
+            (
+                &prediction_key,
+                Body::Prediction {
+                    sample,
+                    frame,
+                    probabilities: vec![1.0 / classes as f32; classes],
+                },
+            )
+        };
+        let m = Message {
+            version: WIRE_VERSION,
+            model: model_id.clone(),
+            robot: opts.robot.clone(),
+            timestamp_ms: now_ms(),
+            body,
+        };
+        session
+            .put(key, wire::encode(&m))
+            .wait()
+            .map_err(|e| anyhow!("zenoh put: {e}"))?;
     }
     std::thread::sleep(Duration::from_millis(300));
     session.close().wait().map_err(|e| anyhow!("{e}"))?;

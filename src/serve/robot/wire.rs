@@ -52,6 +52,8 @@ pub enum Drop {
     Model,
     Dimension,
     UnknownRobot,
+    Sender,
+    Window,
 }
 
 /// Counts of dropped messages, by reason (the robot's status).
@@ -63,6 +65,16 @@ pub struct Dropped {
     pub model: u64,
     pub dimension: u64,
     pub unknown_robot: u64,
+    /// The payload's robot is not the one its key expression names (a peer
+    /// speaking for another robot): it would vote twice.
+    pub sender: u64,
+    /// Let go of by a full inbox queue (one per sender: a flood under one
+    /// robot's name fills that robot's queue only).
+    pub overflow: u64,
+    /// About a frame outside the window this robot keeps (too far ahead of
+    /// its clock, or beyond what a sample not yet ticked may hold), or about
+    /// a sample it has finished: what bounds the memory a peer controls.
+    pub window: u64,
 }
 
 impl Dropped {
@@ -74,6 +86,8 @@ impl Dropped {
             Drop::Model => &mut self.model,
             Drop::Dimension => &mut self.dimension,
             Drop::UnknownRobot => &mut self.unknown_robot,
+            Drop::Sender => &mut self.sender,
+            Drop::Window => &mut self.window,
         };
         *c += 1;
     }
@@ -85,6 +99,9 @@ impl Dropped {
             + self.model
             + self.dimension
             + self.unknown_robot
+            + self.sender
+            + self.window
+            + self.overflow
     }
 }
 

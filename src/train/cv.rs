@@ -1,0 +1,239 @@
+//! `hoi cv`: K-fold cross-validation, the figure to report for a small
+//! dataset (the seed's 352 graphs give a test split of 70, whose accuracy
+//! moves by several points with the seed).
+//!
+//! Each fold is an ordinary run directory (`fold-1` … `fold-K`, resumable,
+//! its config naming its fold): the test side is fold k of K by the data's
+//! split rule (scenes, recordings stratified by label, or contiguous blocks of
+//! each recording; see [`super::split`]), the validation side the next fold.
+//! `cv.csv` and `cv.md` hold each fold's test accuracy and macro-F1 and their
+//! mean ± standard deviation.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+
+use crate::config::Config;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct CvOptions {
+    /// Config file (TOML), as for `hoi train`.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Data: a canonical CSV file or a seed wide-format folder.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Number of folds (at least 2).
+    #[arg(long, default_value_t = 5, value_parser = folds)]
+    pub folds: usize,
+    /// Folder for the fold runs and the summary [default: runs/<config name>-cv].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long, value_parser = crate::cli::at_least_one)]
+    pub epochs: Option<usize>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// How to split into folds (data.split): auto, sample, group or time.
+    #[arg(long, value_enum)]
+    pub split: Option<crate::config::SplitRule>,
+    /// Print only errors and the summary.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+fn folds(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(k) if k >= 2 => Ok(k),
+        _ => Err(format!(
+            "expected a whole number of at least 2, found {text:?}"
+        )),
+    }
+}
+
+/// One fold's test figures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FoldResult {
+    pub graphs: usize,
+    pub accuracy: f64,
+    pub macro_f1: f64,
+}
+
+pub fn run(opts: &CvOptions) -> Result<()> {
+    let mut config = match &opts.config {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
+    if let Some(d) = &opts.data {
+        config.data.path = Some(d.clone());
+    }
+    if let Some(e) = opts.epochs {
+        config.train.epochs = e;
+    }
+    if let Some(s) = opts.seed {
+        config.seed = s;
+    }
+    if let Some(rule) = opts.split {
+        config.data.split = rule;
+    }
+    if let Some(path) = &mut config.data.path {
+        *path = std::path::absolute(&*path)
+            .with_context(|| format!("cannot resolve {}", path.display()))?;
+    }
+    config.data.folds = opts.folds;
+    config.data.fold = 0;
+    config.validate()?;
+    let out = opts.out.clone().unwrap_or_else(|| {
+        let stem = opts
+            .config
+            .as_ref()
+            .and_then(|p| p.file_stem())
+            .and_then(|s| s.to_str())
+            .unwrap_or("run");
+        PathBuf::from("runs").join(format!("{stem}-cv"))
+    });
+    let mut results = Vec::new();
+    for fold in 0..opts.folds {
+        let mut c = config.clone();
+        c.data.fold = fold;
+        let dir = out.join(format!("fold-{}", fold + 1));
+        super::train_config(c, &dir, true)?;
+        let r = read_fold(&dir)?;
+        if !opts.quiet {
+            eprintln!(
+                "fold {}/{}: accuracy {:.2} %, macro-F1 {:.2} % on {} test graphs ({})",
+                fold + 1,
+                opts.folds,
+                100.0 * r.accuracy,
+                100.0 * r.macro_f1,
+                r.graphs,
+                dir.display()
+            );
+        }
+        results.push(r);
+    }
+    let rule = std::fs::read_to_string(out.join("fold-1").join("split.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| {
+            v["rule"]
+                .as_str()
+                .map(|r| r.split(';').next().unwrap_or(r).to_string())
+        })
+        .unwrap_or_default();
+    let md = markdown(&results, &rule);
+    crate::files::write_atomic(&out.join("cv.md"), md.as_bytes())?;
+    crate::files::write_atomic(&out.join("cv.csv"), csv_table(&results)?.as_bytes())?;
+    print!("{md}");
+    if !opts.quiet {
+        eprintln!("wrote {}/cv.md and cv.csv", out.display());
+    }
+    Ok(())
+}
+
+/// A fold run's test report (`test/report.json`).
+fn read_fold(dir: &Path) -> Result<FoldResult> {
+    let file = dir.join("test").join("report.json");
+    let text = std::fs::read_to_string(&file).with_context(|| {
+        format!(
+            "{}: the fold has no test report (is its test fold empty?)",
+            file.display()
+        )
+    })?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: unreadable", file.display()))?;
+    let f1: Vec<f64> = v["per_class"]
+        .as_object()
+        .map(|m| m.values().filter_map(|c| c["f1"].as_f64()).collect())
+        .unwrap_or_default();
+    Ok(FoldResult {
+        graphs: v["graphs"].as_u64().unwrap_or(0) as usize,
+        accuracy: v["accuracy"].as_f64().unwrap_or(0.0),
+        macro_f1: f1.iter().sum::<f64>() / f1.len().max(1) as f64,
+    })
+}
+
+/// The mean and the sample standard deviation (n − 1; 0 for one value).
+pub fn mean_sd(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n.max(1.0);
+    if values.len() < 2 {
+        return (mean, 0.0);
+    }
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, var.sqrt())
+}
+
+fn markdown(results: &[FoldResult], rule: &str) -> String {
+    let mut s = format!(
+        "{}-fold cross-validation (split by {rule})\n\n| fold | test graphs | accuracy (%) | macro-F1 (%) |\n|---|---:|---:|---:|\n",
+        results.len()
+    );
+    for (i, r) in results.iter().enumerate() {
+        s.push_str(&format!(
+            "| {} | {} | {:.2} | {:.2} |\n",
+            i + 1,
+            r.graphs,
+            100.0 * r.accuracy,
+            100.0 * r.macro_f1
+        ));
+    }
+    let (acc, acc_sd) = mean_sd(&results.iter().map(|r| r.accuracy).collect::<Vec<_>>());
+    let (f1, f1_sd) = mean_sd(&results.iter().map(|r| r.macro_f1).collect::<Vec<_>>());
+    s.push_str(&format!(
+        "| mean ± sd | {} | {:.2} ± {:.2} | {:.2} ± {:.2} |\n",
+        results.iter().map(|r| r.graphs).sum::<usize>(),
+        100.0 * acc,
+        100.0 * acc_sd,
+        100.0 * f1,
+        100.0 * f1_sd
+    ));
+    s
+}
+
+fn csv_table(results: &[FoldResult]) -> Result<String> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(["fold", "test_graphs", "accuracy", "macro_f1"])?;
+    for (i, r) in results.iter().enumerate() {
+        w.write_record([
+            (i + 1).to_string(),
+            r.graphs.to_string(),
+            format!("{:.6}", r.accuracy),
+            format!("{:.6}", r.macro_f1),
+        ])?;
+    }
+    let (acc, acc_sd) = mean_sd(&results.iter().map(|r| r.accuracy).collect::<Vec<_>>());
+    let (f1, f1_sd) = mean_sd(&results.iter().map(|r| r.macro_f1).collect::<Vec<_>>());
+    let total = results.iter().map(|r| r.graphs).sum::<usize>().to_string();
+    w.write_record(["mean", &total, &format!("{acc:.6}"), &format!("{f1:.6}")])?;
+    w.write_record(["sd", "", &format!("{acc_sd:.6}"), &format!("{f1_sd:.6}")])?;
+    Ok(String::from_utf8(w.into_inner()?)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mean_and_sample_standard_deviation_by_hand() {
+        // 2, 4, 4, 4, 5, 5, 7, 9: mean 5, squared deviations sum to 32, / 7.
+        let (m, sd) = mean_sd(&[2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0]);
+        assert_eq!(m, 5.0);
+        assert!((sd - (32.0f64 / 7.0).sqrt()).abs() < 1e-12);
+        assert_eq!(mean_sd(&[0.5]), (0.5, 0.0));
+    }
+
+    #[test]
+    fn the_table_holds_every_fold_and_the_summary() {
+        let r = |a: f64, f: f64| FoldResult {
+            graphs: 10,
+            accuracy: a,
+            macro_f1: f,
+        };
+        let md = markdown(&[r(0.9, 0.8), r(0.7, 0.6)], "sample: 20 samples at random");
+        assert!(md.contains("| 1 | 10 | 90.00 | 80.00 |"), "{md}");
+        assert!(
+            md.contains("| mean ± sd | 20 | 80.00 ± 14.14 | 70.00 ± 14.14 |"),
+            "{md}"
+        );
+    }
+}

@@ -1,0 +1,675 @@
+//! Train / validation / test splits that respect how the data was recorded.
+//!
+//! Neighbouring frames of one recording are near copies (the seed's wide
+//! files hold one row every half second of a scene held still), and `hoi
+//! augment`'s variants of a scene share all but one object. A split that puts
+//! either on both sides scores the model's memory. So the unit of a split is a
+//! *scene* (a sample with its augmented variants `<sample>~<mask>`), and scenes
+//! are assigned
+//!
+//! - `sample`: at random (the samples are independent episodes);
+//! - `group`: by recording (the `group` column), whole recordings at random,
+//!   stratified by label;
+//! - `time`: within each recording, in contiguous blocks in recording order
+//!   (train, then validation, then test), the first `data.split_gap` scenes
+//!   after each border left out, so no two neighbouring frames sit on two sides.
+//!
+//! `auto` (the default) takes `time` for a wide folder, `group` for a file with
+//! a `group` column when every label has recordings enough for a test share
+//! (`time` otherwise, when each recording is one activity), `sample` otherwise.
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+
+use anyhow::{Result, bail};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::config::{DataConfig, SplitRule};
+use crate::data::{Dataset, Graph, Grouping};
+
+/// Graph indices per side, and the rule that put them there.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Split {
+    pub train: Vec<usize>,
+    pub val: Vec<usize>,
+    pub test: Vec<usize>,
+    /// Graphs on no side: the borders of a `time` split.
+    pub left_out: Vec<usize>,
+    /// What was done, for `split.json` and the first line of `hoi train`.
+    pub rule: String,
+}
+
+/// Where each sample went (`split.json`): each name once, in order of first
+/// appearance.
+#[derive(Debug, Clone, Serialize)]
+pub struct SplitSamples {
+    pub rule: String,
+    pub train: Vec<String>,
+    pub val: Vec<String>,
+    pub test: Vec<String>,
+    pub left_out: Vec<String>,
+}
+
+impl Split {
+    /// The names of the samples on each side; `test_file`, when given, is the
+    /// separate test data (all of it is the test side).
+    pub fn samples(&self, graphs: &[Graph], test_file: Option<&[Graph]>) -> SplitSamples {
+        let names = |idx: &mut dyn Iterator<Item = &Graph>| {
+            let mut seen = HashSet::new();
+            idx.filter(|g| seen.insert(g.sample.as_str()))
+                .map(|g| g.sample.clone())
+                .collect()
+        };
+        let of = |idx: &[usize]| names(&mut idx.iter().map(|&i| &graphs[i]));
+        SplitSamples {
+            rule: self.rule.clone(),
+            train: of(&self.train),
+            val: of(&self.val),
+            test: match test_file {
+                Some(t) => names(&mut t.iter()),
+                None => of(&self.test),
+            },
+            left_out: of(&self.left_out),
+        }
+    }
+}
+
+/// The split of `data` that `cfg.split` asks for; `test_fraction` is 0 when a
+/// separate test file is given. Deterministic for a seed.
+pub fn split(data: &Dataset, cfg: &DataConfig, test_fraction: f64, seed: u64) -> Result<Split> {
+    let scenes = Scenes::of(&data.graphs);
+    let fractions = (test_fraction, cfg.val_fraction);
+    // Whether recordings are enough for strata: for a test fold's share in
+    // cross-validation, for the test fraction otherwise.
+    let strata = match Folds::of(cfg) {
+        Some(f) => (1.0 / f.folds as f64, 0.0),
+        None => fractions,
+    };
+    let rule = match cfg.split {
+        SplitRule::Auto => match &data.groups {
+            Grouping::PatternFiles => SplitRule::Time,
+            Grouping::Column(_) if groups_allow_strata(data, &scenes, strata) => SplitRule::Group,
+            Grouping::Column(_) => SplitRule::Time,
+            Grouping::None => SplitRule::Sample,
+        },
+        rule => rule,
+    };
+    if rule == SplitRule::Sample && data.groups != Grouping::None {
+        eprintln!(
+            "warning: data.split = \"sample\" on data with recordings ({}): neighbouring frames of one recording land on both sides, \
+             so the test accuracy measures memory of near copies and overstates accuracy on a new recording; \
+             leave data.split unset for a split by recording",
+            match data.groups {
+                Grouping::PatternFiles => "the pattern files of a wide folder",
+                _ => "a `group` column",
+            }
+        );
+    }
+    let folds = Folds::of(cfg);
+    let (side, rule_text) = match rule {
+        SplitRule::Sample | SplitRule::Auto => (
+            by_scene(&scenes.order, fractions, folds, seed),
+            describe("sample", &scenes, "at random"),
+        ),
+        SplitRule::Group => {
+            if data.groups == Grouping::None {
+                bail!(
+                    "data.split = \"group\" needs recordings: a `group` column in the CSV (or a wide folder, one recording per pattern file)"
+                );
+            }
+            let (side, groups) = by_group(data, &scenes, fractions, folds, seed);
+            (
+                side,
+                format!(
+                    "group: {groups} recordings at random, stratified by label ({} scenes)",
+                    scenes.order.len()
+                ),
+            )
+        }
+        SplitRule::Time => {
+            let (side, groups) = by_time(data, &scenes, fractions, folds, cfg.split_gap);
+            (
+                side,
+                format!(
+                    "time: contiguous blocks within each of {groups} recording{} (train, val, test in recording order), {} scene{} left out after each border",
+                    if groups == 1 { "" } else { "s" },
+                    cfg.split_gap,
+                    if cfg.split_gap == 1 { "" } else { "s" }
+                ),
+            )
+        }
+    };
+    let rule_text = match folds {
+        Some(f) => format!(
+            "{rule_text}; fold {} of {} tested, fold {} validates",
+            f.fold + 1,
+            f.folds,
+            (f.fold + 1) % f.folds + 1
+        ),
+        None => rule_text,
+    };
+    let mut split = Split {
+        train: vec![],
+        val: vec![],
+        test: vec![],
+        left_out: vec![],
+        rule: rule_text,
+    };
+    for (i, g) in data.graphs.iter().enumerate() {
+        match side[scenes.of[g.sample.as_str()]] {
+            Side::Test => split.test.push(i),
+            Side::Val => split.val.push(i),
+            Side::Train => split.train.push(i),
+            Side::Out => split.left_out.push(i),
+        }
+    }
+    Ok(split)
+}
+
+fn describe(rule: &str, scenes: &Scenes, how: &str) -> String {
+    let variants = scenes.samples - scenes.order.len();
+    if variants == 0 {
+        format!("{rule}: {} samples {how}", scenes.order.len())
+    } else {
+        format!(
+            "{rule}: {} scenes {how}, each with its {variants} augmented variant(s) on its side",
+            scenes.order.len()
+        )
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Side {
+    Train,
+    Val,
+    Test,
+    Out,
+}
+
+/// Samples folded into scenes: `s~5` is a variant of `s` when `s` is a sample
+/// of the same data (`hoi augment` writes the original beside its variants).
+struct Scenes<'a> {
+    /// Scene names in order of first appearance.
+    order: Vec<&'a str>,
+    /// Sample → index into `order`.
+    of: HashMap<&'a str, usize>,
+    samples: usize,
+}
+
+impl<'a> Scenes<'a> {
+    fn of(graphs: &'a [Graph]) -> Self {
+        let names: HashSet<&str> = graphs.iter().map(|g| g.sample.as_str()).collect();
+        let scene_of = |s: &'a str| -> &'a str {
+            match s.rsplit_once('~') {
+                Some((base, mask))
+                    if !mask.is_empty()
+                        && mask.bytes().all(|b| b.is_ascii_digit())
+                        && names.contains(base) =>
+                {
+                    base
+                }
+                _ => s,
+            }
+        };
+        let mut order = Vec::new();
+        let mut index: HashMap<&str, usize> = HashMap::new();
+        let mut of = HashMap::new();
+        for g in graphs {
+            let sample = g.sample.as_str();
+            if of.contains_key(sample) {
+                continue;
+            }
+            let scene = scene_of(sample);
+            let i = *index.entry(scene).or_insert_with(|| {
+                order.push(scene);
+                order.len() - 1
+            });
+            of.insert(sample, i);
+        }
+        let samples = of.len();
+        Self { order, of, samples }
+    }
+}
+
+/// Cross-validation: fold `fold` of `folds` is the test side, the next one
+/// (when validation is asked for) the validation side.
+#[derive(Debug, Clone, Copy)]
+struct Folds {
+    folds: usize,
+    fold: usize,
+    validate: bool,
+}
+
+impl Folds {
+    fn of(cfg: &DataConfig) -> Option<Self> {
+        (cfg.folds >= 2).then_some(Self {
+            folds: cfg.folds,
+            fold: cfg.fold,
+            validate: cfg.val_fraction > 0.0,
+        })
+    }
+
+    fn side(self, fold: usize) -> Side {
+        if fold == self.fold {
+            Side::Test
+        } else if self.validate && fold == (self.fold + 1) % self.folds {
+            Side::Val
+        } else {
+            Side::Train
+        }
+    }
+}
+
+/// The side of the unit at `rank` of `n` (a shuffled order, or a recording's
+/// order for `time`): by the fractions, or by fold.
+fn side_of(
+    rank: usize,
+    n: usize,
+    fractions: (f64, f64),
+    folds: Option<Folds>,
+    contiguous: bool,
+) -> Side {
+    if let Some(f) = folds {
+        // Random orders deal folds round-robin; a recording is cut in blocks.
+        let fold = if contiguous {
+            rank * f.folds / n.max(1)
+        } else {
+            rank % f.folds
+        };
+        return f.side(fold);
+    }
+    let (n_test, n_val) = sizes(n, fractions);
+    let n_train = n - n_test - n_val;
+    if contiguous {
+        // In recording order: train, then validation, then test.
+        if rank < n_train {
+            Side::Train
+        } else if rank < n_train + n_val {
+            Side::Val
+        } else {
+            Side::Test
+        }
+    } else if rank < n_test {
+        Side::Test
+    } else if rank < n_test + n_val {
+        Side::Val
+    } else {
+        Side::Train
+    }
+}
+
+/// How many of `n` units go to test and to validation.
+fn sizes(n: usize, (test_fraction, val_fraction): (f64, f64)) -> (usize, usize) {
+    let n_test = ((n as f64) * test_fraction).round() as usize;
+    let n_val = (((n - n_test) as f64) * val_fraction).round() as usize;
+    (n_test, n_val)
+}
+
+/// Scenes at random. For data without variants this is the split hoi has always
+/// made (samples shuffled in order of first appearance), so seeds keep their
+/// meaning.
+fn by_scene(order: &[&str], fractions: (f64, f64), folds: Option<Folds>, seed: u64) -> Vec<Side> {
+    let mut shuffled: Vec<usize> = (0..order.len()).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(1);
+    shuffled.shuffle(&mut rng);
+    let mut side = vec![Side::Train; order.len()];
+    for (rank, &scene) in shuffled.iter().enumerate() {
+        side[scene] = side_of(rank, order.len(), fractions, folds, false);
+    }
+    side
+}
+
+/// Each scene's recording and label (of its first graph), and the recordings
+/// in order of first appearance.
+fn recordings<'a>(
+    data: &'a Dataset,
+    scenes: &Scenes<'a>,
+) -> (Vec<usize>, Vec<&'a str>, Vec<Option<&'a str>>) {
+    let mut group_of_scene = vec![usize::MAX; scenes.order.len()];
+    let mut label_of_group: Vec<Option<&str>> = Vec::new();
+    let mut names: Vec<&str> = Vec::new();
+    let mut index: HashMap<&str, usize> = HashMap::new();
+    for g in &data.graphs {
+        let scene = scenes.of[g.sample.as_str()];
+        if group_of_scene[scene] != usize::MAX {
+            continue;
+        }
+        let name = data.groups.of(scenes.order[scene]);
+        let k = *index.entry(name).or_insert_with(|| {
+            names.push(name);
+            label_of_group.push(g.label.as_deref());
+            names.len() - 1
+        });
+        group_of_scene[scene] = k;
+    }
+    (group_of_scene, names, label_of_group)
+}
+
+/// Whether a stratified group split gives every label a test share (or, with
+/// a test file, a validation share).
+fn groups_allow_strata(data: &Dataset, scenes: &Scenes, (tf, vf): (f64, f64)) -> bool {
+    let (_, _, labels) = recordings(data, scenes);
+    let mut per_label: BTreeMap<Option<&str>, usize> = BTreeMap::new();
+    for l in labels {
+        *per_label.entry(l).or_default() += 1;
+    }
+    let share = if tf > 0.0 { tf } else { vf };
+    share == 0.0
+        || per_label
+            .values()
+            .all(|&k| ((k as f64) * share).round() >= 1.0)
+}
+
+/// Whole recordings at random within each label (labels in name order, each
+/// label's recordings shuffled by one seeded stream). Returns the sides and
+/// the number of recordings.
+fn by_group(
+    data: &Dataset,
+    scenes: &Scenes,
+    fractions: (f64, f64),
+    folds: Option<Folds>,
+    seed: u64,
+) -> (Vec<Side>, usize) {
+    let (group_of_scene, names, labels) = recordings(data, scenes);
+    let mut per_label: BTreeMap<Option<&str>, Vec<usize>> = BTreeMap::new();
+    for (k, l) in labels.iter().enumerate() {
+        per_label.entry(*l).or_default().push(k);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(2);
+    let mut group_side = vec![Side::Train; names.len()];
+    for groups in per_label.values_mut() {
+        groups.shuffle(&mut rng);
+        for (rank, &k) in groups.iter().enumerate() {
+            group_side[k] = side_of(rank, groups.len(), fractions, folds, false);
+        }
+    }
+    let side = group_of_scene.iter().map(|&k| group_side[k]).collect();
+    (side, names.len())
+}
+
+/// Within each recording, scenes in order: the first for training, then
+/// validation, then test, the first `gap` scenes after each border left out. Returns
+/// the sides and the number of recordings.
+fn by_time(
+    data: &Dataset,
+    scenes: &Scenes,
+    fractions: (f64, f64),
+    folds: Option<Folds>,
+    gap: usize,
+) -> (Vec<Side>, usize) {
+    let (group_of_scene, names, _) = recordings(data, scenes);
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); names.len()];
+    for (scene, &k) in group_of_scene.iter().enumerate() {
+        members[k].push(scene);
+    }
+    let mut side = vec![Side::Train; scenes.order.len()];
+    for list in &members {
+        let n = list.len();
+        let blocks: Vec<Side> = (0..n)
+            .map(|pos| side_of(pos, n, fractions, folds, true))
+            .collect();
+        // Left out: the first `gap` scenes after each border between blocks.
+        let mut since_border = usize::MAX;
+        for (pos, &scene) in list.iter().enumerate() {
+            if pos > 0 && blocks[pos] != blocks[pos - 1] {
+                since_border = 0;
+            }
+            side[scene] = if since_border < gap {
+                Side::Out
+            } else {
+                blocks[pos]
+            };
+            since_border = since_border.saturating_add(1);
+        }
+    }
+    (side, names.len())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::Node;
+
+    fn graph(sample: &str, label: &str) -> Graph {
+        Graph {
+            sample: sample.into(),
+            frame: 0,
+            robot: "0".into(),
+            label: Some(label.into()),
+            nodes: vec![Node {
+                object: "face".into(),
+                pos: [0.0; 3],
+                line: 1,
+                ..Node::default()
+            }],
+        }
+    }
+
+    fn dataset(graphs: Vec<Graph>, groups: Grouping) -> Dataset {
+        Dataset {
+            graphs,
+            groups,
+            ..Dataset::default()
+        }
+    }
+
+    fn config(rule: SplitRule) -> DataConfig {
+        DataConfig {
+            split: rule,
+            ..DataConfig::default()
+        }
+    }
+
+    fn samples(d: &Dataset, idx: &[usize]) -> HashSet<String> {
+        idx.iter().map(|&i| d.graphs[i].sample.clone()).collect()
+    }
+
+    /// Two wide pattern files of 50 consecutive frames each.
+    fn wide() -> Dataset {
+        let graphs = (0..2)
+            .flat_map(|p| {
+                (1..=50).map(move |l| graph(&format!("pattern{p}:{l}"), &format!("a{p}")))
+            })
+            .collect();
+        dataset(graphs, Grouping::PatternFiles)
+    }
+
+    #[test]
+    fn a_wide_folder_splits_in_time_blocks_with_no_neighbours_across() {
+        let d = wide();
+        let s = split(&d, &config(SplitRule::Auto), 0.2, 7).unwrap();
+        assert!(s.rule.starts_with("time:"), "{}", s.rule);
+        let side_of = |sample: &str| {
+            let i = d.graphs.iter().position(|g| g.sample == sample).unwrap();
+            [&s.train, &s.val, &s.test, &s.left_out]
+                .iter()
+                .position(|v| v.contains(&i))
+                .unwrap()
+        };
+        for p in 0..2 {
+            for l in 1..50 {
+                let (a, b) = (
+                    side_of(&format!("pattern{p}:{l}")),
+                    side_of(&format!("pattern{p}:{}", l + 1)),
+                );
+                // Neighbours share a side, or one of them is left out (3).
+                assert!(
+                    a == b || a == 3 || b == 3,
+                    "frames {l}, {} of pattern{p}",
+                    l + 1
+                );
+            }
+        }
+        // Each recording: 10 test frames at its end and 4 val frames, the first
+        // 2 of each block left out.
+        assert_eq!(s.test.len(), 2 * (10 - 2));
+        assert_eq!(s.val.len(), 2 * (4 - 2));
+        assert!(s.test.iter().all(|&i| {
+            let line: usize = d.graphs[i]
+                .sample
+                .rsplit_once(':')
+                .unwrap()
+                .1
+                .parse()
+                .unwrap();
+            line > 40
+        }));
+        assert_eq!(s.left_out.len(), 2 * 4);
+        // And it is deterministic (no randomness at all).
+        assert_eq!(s, split(&d, &config(SplitRule::Auto), 0.2, 8).unwrap());
+    }
+
+    #[test]
+    fn augmented_variants_stay_with_their_scene() {
+        let mut graphs = Vec::new();
+        for s in 0..40 {
+            graphs.push(graph(&format!("s{s}"), "a"));
+            for m in 1..4 {
+                graphs.push(graph(&format!("s{s}~{m}"), "a"));
+            }
+        }
+        // A name with a tilde whose base is not a sample stands alone.
+        graphs.push(graph("x~1", "a"));
+        let d = dataset(graphs, Grouping::None);
+        let s = split(&d, &config(SplitRule::Auto), 0.2, 3).unwrap();
+        let scene = |name: &str| name.split('~').next().unwrap().to_string();
+        let scenes = |idx: &[usize]| -> HashSet<String> {
+            samples(&d, idx).iter().map(|n| scene(n)).collect()
+        };
+        assert!(scenes(&s.train).is_disjoint(&scenes(&s.test)));
+        assert!(scenes(&s.train).is_disjoint(&scenes(&s.val)));
+        assert!(scenes(&s.val).is_disjoint(&scenes(&s.test)));
+        assert_eq!(s.test.len() % 4, 0, "whole scenes of 4 samples, x~1 aside");
+        assert!(s.rule.contains("41 scenes"), "{}", s.rule);
+    }
+
+    #[test]
+    fn groups_go_whole_and_stratified() {
+        // 3 labels × 5 recordings × 6 samples.
+        let mut graphs = Vec::new();
+        let mut groups = HashMap::new();
+        for l in 0..3 {
+            for r in 0..5 {
+                for k in 0..6 {
+                    let name = format!("l{l}r{r}s{k}");
+                    groups.insert(name.clone(), format!("rec{l}-{r}"));
+                    graphs.push(graph(&name, &format!("label{l}")));
+                }
+            }
+        }
+        let d = dataset(graphs, Grouping::Column(groups));
+        let s = split(&d, &config(SplitRule::Auto), 0.2, 5).unwrap();
+        assert!(s.rule.starts_with("group:"), "{}", s.rule);
+        let recs = |idx: &[usize]| -> HashSet<String> {
+            idx.iter()
+                .map(|&i| d.groups.of(&d.graphs[i].sample).to_string())
+                .collect()
+        };
+        assert!(recs(&s.train).is_disjoint(&recs(&s.test)));
+        assert!(recs(&s.train).is_disjoint(&recs(&s.val)));
+        // One recording of each label in test (5 × 0.2).
+        let labels: HashSet<String> = s
+            .test
+            .iter()
+            .map(|&i| d.graphs[i].label.clone().unwrap())
+            .collect();
+        assert_eq!(labels.len(), 3);
+        assert_eq!(recs(&s.test).len(), 3);
+        assert_eq!(s, split(&d, &config(SplitRule::Auto), 0.2, 5).unwrap());
+    }
+
+    #[test]
+    fn one_recording_per_label_falls_back_to_time_blocks() {
+        let mut graphs = Vec::new();
+        let mut groups = HashMap::new();
+        for l in 0..3 {
+            for k in 0..20 {
+                let name = format!("l{l}s{k}");
+                groups.insert(name.clone(), format!("rec{l}"));
+                graphs.push(graph(&name, &format!("label{l}")));
+            }
+        }
+        let d = dataset(graphs, Grouping::Column(groups));
+        let s = split(&d, &config(SplitRule::Auto), 0.2, 5).unwrap();
+        assert!(s.rule.starts_with("time:"), "{}", s.rule);
+        let labels: HashSet<String> = s
+            .test
+            .iter()
+            .map(|&i| d.graphs[i].label.clone().unwrap())
+            .collect();
+        assert_eq!(labels.len(), 3, "every label is tested");
+    }
+
+    /// K folds: every scene is tested exactly once, never beside its own
+    /// recording's neighbours or variants, whatever the rule.
+    #[test]
+    fn each_fold_tests_a_different_part_and_all_parts_once() {
+        let wide = wide();
+        let mut groups = HashMap::new();
+        let mut graphs = Vec::new();
+        for l in 0..2 {
+            for r in 0..6 {
+                for k in 0..3 {
+                    let name = format!("l{l}r{r}s{k}");
+                    groups.insert(name.clone(), format!("rec{l}-{r}"));
+                    graphs.push(graph(&name, &format!("label{l}")));
+                }
+            }
+        }
+        let grouped = dataset(graphs, Grouping::Column(groups));
+        let plain = dataset(
+            (0..30).map(|i| graph(&format!("s{i}"), "a")).collect(),
+            Grouping::None,
+        );
+        for (d, prefix) in [(&wide, "time:"), (&grouped, "group:"), (&plain, "sample:")] {
+            let mut tested: Vec<usize> = Vec::new();
+            for fold in 0..3 {
+                let cfg = DataConfig {
+                    folds: 3,
+                    fold,
+                    ..DataConfig::default()
+                };
+                let s = split(d, &cfg, 0.0, 4).unwrap();
+                assert!(s.rule.starts_with(prefix), "{}", s.rule);
+                assert!(
+                    s.rule.contains(&format!("fold {} of 3 tested", fold + 1)),
+                    "{}",
+                    s.rule
+                );
+                assert!(!s.test.is_empty() && !s.val.is_empty() && !s.train.is_empty());
+                let (tr, te) = (samples(d, &s.train), samples(d, &s.test));
+                assert!(tr.is_disjoint(&te));
+                let recs = |idx: &[usize]| -> HashSet<String> {
+                    idx.iter()
+                        .map(|&i| d.groups.of(&d.graphs[i].sample).to_string())
+                        .collect()
+                };
+                if prefix == "group:" {
+                    assert!(recs(&s.train).is_disjoint(&recs(&s.test)));
+                }
+                tested.extend(&s.test);
+            }
+            tested.sort_unstable();
+            let once = tested.windows(2).all(|w| w[0] != w[1]);
+            assert!(once, "{prefix} a graph tested twice");
+            if prefix != "time:" {
+                assert_eq!(
+                    tested.len(),
+                    d.graphs.len(),
+                    "{prefix} every graph tested once"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn group_without_recordings_is_an_error_naming_the_column() {
+        let d = dataset(vec![graph("a", "x"), graph("b", "y")], Grouping::None);
+        let e = split(&d, &config(SplitRule::Group), 0.2, 1).unwrap_err();
+        assert!(e.to_string().contains("a `group` column"), "{e}");
+    }
+}
