@@ -1,12 +1,13 @@
 //! `hoi eval`'s pipeline: a run's model on labelled data, as a classification
 //! report. Either model; the data is read with the run's own camera and limits.
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 use anyhow::{Result, bail};
 
 use crate::config::Backend;
-use crate::data::{LabelPolicy, note_unseen};
+use crate::data::{Graph, LabelPolicy, note_unseen};
 use crate::models::{self, Trained};
 use crate::report::Report;
 
@@ -106,5 +107,128 @@ fn evaluate_quietly(run: &Path, which: &str, data: &Path, device: Backend) -> Re
                 &probs,
             ))
         }
+    }
+}
+
+/// The object-set baseline: what the *set* of objects in a graph says
+/// without their positions. Each test graph gets the label most training
+/// graphs with the same set had (ties: the label first by name); a set never
+/// seen in training gets the training data's most common label (ties the
+/// same). Deterministic, so its figure can stand in the README. A model that
+/// does not beat it has not learned from positions.
+pub fn object_set_baseline(train: &[Graph], test: &[Graph]) -> f64 {
+    type Votes = BTreeMap<String, usize>;
+    let set =
+        |g: &Graph| -> BTreeSet<String> { g.nodes.iter().map(|n| n.object.clone()).collect() };
+    let mut by_set: BTreeMap<BTreeSet<String>, Votes> = BTreeMap::new();
+    let mut overall = Votes::new();
+    for g in train {
+        let Some(label) = &g.label else { continue };
+        *by_set
+            .entry(set(g))
+            .or_default()
+            .entry(label.clone())
+            .or_default() += 1;
+        *overall.entry(label.clone()).or_default() += 1;
+    }
+    // The most votes; among equals the first by name (BTreeMap order).
+    let winner = |v: &Votes| -> Option<String> {
+        let top = v.values().copied().max()?;
+        v.iter().find(|(_, n)| **n == top).map(|(l, _)| l.clone())
+    };
+    let fallback = winner(&overall);
+    let hits = test
+        .iter()
+        .filter(|g| {
+            let guess = by_set.get(&set(g)).and_then(winner).or(fallback.clone());
+            guess.is_some() && guess == g.label
+        })
+        .count();
+    hits as f64 / test.len().max(1) as f64
+}
+
+/// `hoi baseline`: the object-set baseline on the test side of the split
+/// `hoi train` would make of the same data and config.
+pub fn baseline(config_file: Option<&Path>, data: Option<&Path>) -> Result<String> {
+    let mut config = match config_file {
+        Some(p) => crate::config::Config::load(p)?,
+        None => crate::config::Config::default(),
+    };
+    if let Some(d) = data {
+        config.data.path = Some(d.to_path_buf());
+    }
+    config.validate()?;
+    let Some(path) = config.data.path.clone() else {
+        bail!("no data: pass --data PATH or set data.path in the config");
+    };
+    let dataset = config.load_data(&path, LabelPolicy::Required)?;
+    let (train, test): (Vec<Graph>, Vec<Graph>) = match &config.data.test_path {
+        Some(t) => (
+            dataset.graphs.clone(),
+            config.load_data(t, LabelPolicy::Required)?.graphs,
+        ),
+        None => {
+            let split = crate::train::split::split(
+                &dataset,
+                &config.data,
+                config.data.test_fraction,
+                config.seed,
+            )?;
+            let pick = |idx: &[usize]| idx.iter().map(|&i| dataset.graphs[i].clone()).collect();
+            let mut train: Vec<Graph> = pick(&split.train);
+            train.extend(pick(&split.val));
+            (train, pick(&split.test))
+        }
+    };
+    if test.is_empty() {
+        bail!("the split leaves no test graphs: raise data.test_fraction or give data.test_path");
+    }
+    let acc = object_set_baseline(&train, &test);
+    Ok(format!(
+        "object-set baseline (majority label per set of objects, no positions): {:.2} % on {} test graphs, voted by {} training graphs",
+        100.0 * acc,
+        test.len(),
+        train.len()
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::Node;
+
+    fn g(label: &str, objects: &[&str]) -> Graph {
+        Graph {
+            sample: String::new(),
+            frame: 0,
+            robot: "0".into(),
+            label: Some(label.into()),
+            nodes: objects
+                .iter()
+                .map(|o| Node {
+                    object: o.to_string(),
+                    ..Node::default()
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn the_object_set_baseline_by_hand() {
+        let train = [
+            g("eat", &["face", "cup"]),
+            g("eat", &["face", "cup"]),
+            g("read", &["face", "cup"]),
+            // A tie on {face, book}: "read" < "work" by name.
+            g("work", &["face", "book"]),
+            g("read", &["face", "book"]),
+        ];
+        let test = [
+            g("eat", &["cup", "face"]),   // {cup, face}: eat (2 votes to 1): right
+            g("read", &["face", "book"]), // tie, read first by name: right
+            g("work", &["face", "book"]), // the same guess: wrong
+            g("eat", &["face", "pizza"]), // unseen set: the overall majority, eat (2) vs read (2): eat by name: right
+        ];
+        assert_eq!(object_set_baseline(&train, &test), 0.75);
     }
 }

@@ -145,16 +145,38 @@ fn synth_train_eval_infer_export_end_to_end() {
     );
     let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
     let acc = report["accuracy"].as_f64().unwrap();
-    assert!((0.0..=1.0).contains(&acc));
     assert_eq!(report["per_class"].as_object().unwrap().len(), 3);
-    let total: u64 = report["confusion"]
+    let confusion: Vec<Vec<u64>> = report["confusion"]
         .as_array()
         .unwrap()
         .iter()
-        .flat_map(|r| r.as_array().unwrap())
-        .map(|v| v.as_u64().unwrap())
-        .sum();
+        .map(|r| {
+            r.as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_u64().unwrap())
+                .collect()
+        })
+        .collect();
+    let total: u64 = confusion.iter().flatten().sum();
     assert_eq!(total, 120);
+    // The accuracy is the confusion matrix's diagonal share, and each class's
+    // recall its row's (the report is consistent with itself).
+    let diagonal: u64 = (0..3).map(|i| confusion[i][i]).sum();
+    assert!(
+        (acc - diagonal as f64 / total as f64).abs() < 1e-12,
+        "{report}"
+    );
+    for (i, label) in report["labels"].as_array().unwrap().iter().enumerate() {
+        let row: u64 = confusion[i].iter().sum();
+        let recall = report["per_class"][label.as_str().unwrap()]["recall"]
+            .as_f64()
+            .unwrap();
+        assert!(
+            (recall - confusion[i][i] as f64 / row as f64).abs() < 1e-12,
+            "{label}"
+        );
+    }
     assert!(run.join("eval/homecare/confusion.svg").is_file());
 
     // infer from a file: one line per graph, probabilities summing to 1.
@@ -573,6 +595,34 @@ fn wgpu_is_selectable_and_fails_clearly_without_an_adapter() {
         if line.to_lowercase().contains("llvmpipe") {
             assert!(line.contains("software adapter"), "{line}");
         }
+        // And the GPU answers as the CPU does: the same run's predictions on
+        // wgpu and flex agree to 1e-4 (f32 sums reduced in another order; the
+        // probabilities are O(1), so 1e-4 is far above f32 rounding and far
+        // below any real difference).
+        let infer = |device: &str| -> Vec<serde_json::Value> {
+            let out = run_ok(
+                hoi()
+                    .args(["infer", "--format", "jsonl", "--device", device, "--run"])
+                    .arg(dir.path().join("run"))
+                    .arg("--input")
+                    .arg(&data),
+            );
+            stdout(&out)
+                .lines()
+                .map(|l| serde_json::from_str(l).unwrap())
+                .collect()
+        };
+        let (gpu, cpu) = (infer("wgpu"), infer("flex"));
+        assert_eq!(gpu.len(), cpu.len());
+        for (g, c) in gpu.iter().zip(&cpu) {
+            for (label, p) in c["probabilities"].as_object().unwrap() {
+                let q = g["probabilities"][label].as_f64().unwrap();
+                assert!(
+                    (q - p.as_f64().unwrap()).abs() < 1e-4,
+                    "{label}: {g} vs {c}"
+                );
+            }
+        }
     }
     assert!(cfg!(feature = "wgpu") || !out.status.success());
 }
@@ -758,16 +808,26 @@ fn explain_effects_match_inference_without_each_object() {
     let run = dir.path().join("run");
     run_ok(&mut train(&config, &data, &run, &["--epochs", "2"]));
     let csv = std::fs::read_to_string(&data).unwrap();
-    let first: Vec<&str> = csv
-        .lines()
-        .skip(1)
-        .take_while(|l| l.starts_with("s00000,"))
+    // The first sample of at least 3 nodes: removing any one leaves a graph
+    // that infer answers, so every effect is checked.
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    let sample_of = |l: &str| l.split(',').next().unwrap().to_string();
+    let name = rows
+        .iter()
+        .map(|l| sample_of(l))
+        .find(|s| rows.iter().filter(|l| sample_of(l) == *s).count() >= 3)
+        .expect("a graph of 3 nodes or more");
+    let first: Vec<&str> = rows
+        .iter()
+        .copied()
+        .filter(|l| sample_of(l) == name)
         .collect();
+    assert!(first.len() >= 3);
     let one = dir.path().join("one.csv");
     std::fs::write(&one, format!("{HEADER}{}\n", first.join("\n"))).unwrap();
     let out = run_ok(
         hoi()
-            .args(["explain", "--json", "--image", "s00000", "--run"])
+            .args(["explain", "--json", "--image", &name, "--run"])
             .arg(&run)
             .arg("--input")
             .arg(&one),
@@ -786,11 +846,9 @@ fn explain_effects_match_inference_without_each_object() {
     let label = e["label"].as_str().unwrap();
     // Each "probability without" equals what `hoi infer` says of the graph with
     // that row removed.
+    let mut checked = 0;
     for f in effects {
         let k = f["index"].as_u64().unwrap() as usize;
-        if first.len() - 1 < 2 {
-            continue; // a 1-node graph is below data.min_nodes for infer
-        }
         let rest: Vec<&str> = first
             .iter()
             .enumerate()
@@ -807,8 +865,10 @@ fn explain_effects_match_inference_without_each_object() {
             (p - f["probability_without"].as_f64().unwrap()).abs() < 1e-6,
             "{f}: infer says {p}"
         );
+        checked += 1;
     }
-    let svg = std::fs::read_to_string(run.join("explain/s00000.svg")).unwrap();
+    assert_eq!(checked, first.len(), "every effect checked against infer");
+    let svg = std::fs::read_to_string(run.join(format!("explain/{name}.svg"))).unwrap();
     assert!(svg.contains("<circle") && svg.contains(">face "));
 }
 
@@ -1006,4 +1066,58 @@ fn calibrated_confidence_answers_unknown_below_the_threshold() {
     assert!(
         run.join("eval/homecare/coverage.svg").is_file() && run.join("test/coverage.csv").is_file()
     );
+}
+
+/// On data a correct model separates (each activity has its own object, at
+/// its own place), accuracy on fresh data is near 1: a floor that a broken
+/// encoder, network or report cannot reach.
+#[test]
+fn eval_accuracy_is_high_where_the_classes_are_separable() {
+    let dir = common::tempdir();
+    let write = |name: &str, seed: u64| {
+        // A tiny LCG for the jitter: deterministic, no dependency.
+        let mut state = seed;
+        let mut jitter = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 0.1
+        };
+        let mut text = String::from(HEADER);
+        for i in 0..90 {
+            let (label, object, x) = [
+                ("eating", "salad", -0.3),
+                ("reading", "book", 0.0),
+                ("working", "laptop", 0.3),
+            ][i % 3];
+            text.push_str(&format!(
+                "s{i},{label},face,{:.3},{:.3},1\n",
+                jitter(),
+                jitter()
+            ));
+            text.push_str(&format!(
+                "s{i},{label},{object},{:.3},{:.3},0.7\n",
+                x + jitter(),
+                0.3 + jitter()
+            ));
+        }
+        let path = dir.path().join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    };
+    let (train_file, fresh) = (write("train.csv", 1), write("fresh.csv", 2));
+    let config = dir.path().join("tiny.toml");
+    std::fs::write(&config, TINY).unwrap();
+    let run = dir.path().join("run");
+    run_ok(&mut train(&config, &train_file, &run, &["--epochs", "30"]));
+    let out = run_ok(
+        hoi()
+            .args(["eval", "--json", "--run"])
+            .arg(&run)
+            .arg("--data")
+            .arg(&fresh),
+    );
+    let report: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let acc = report["accuracy"].as_f64().unwrap();
+    assert!(acc >= 0.95, "accuracy {acc} on separable data: {report}");
 }

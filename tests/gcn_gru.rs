@@ -488,3 +488,37 @@ fn infer_says_why_it_gives_no_answer() {
         "{err}"
     );
 }
+
+/// "1 sequences", "1 robots": counts read as English in what train prints.
+#[test]
+fn one_robot_and_one_sequence_read_as_english() {
+    let dir = common::tempdir();
+    let data = dir.path().join("one.csv");
+    let o = run_ok(
+        hoi()
+            .args(["synth", "factory", "--sequences", "8", "--robots", "1"])
+            .args(["--frame-step", "3", "--out"])
+            .arg(&data),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("seen by 1 robot") || err.contains("1 robot"),
+        "{err}"
+    );
+    assert!(!err.contains("1 robots"), "{err}");
+    let config = dir.path().join("c.toml");
+    std::fs::write(&config, TINY).unwrap();
+    let o = run_ok(
+        hoi()
+            .args(["train", "--epochs", "1", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(dir.path().join("run")),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    let summary = err.lines().find(|l| l.starts_with("hoi train:")).unwrap();
+    assert!(summary.contains(", 1 robot r0,"), "{summary}");
+    assert!(summary.contains(" sequences from"), "{summary}");
+}

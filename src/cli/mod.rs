@@ -31,6 +31,14 @@ enum Command {
     /// K-fold cross-validation by the data's split rule: each fold's test
     /// accuracy and macro-F1, and their mean ± sd (cv.md, cv.csv).
     Cv(crate::train::cv::CvOptions),
+    /// The object-set baseline on the test split `hoi train` would make: what
+    /// the objects alone, without positions, say.
+    Baseline {
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
+        #[arg(long)]
+        data: Option<std::path::PathBuf>,
+    },
     /// Evaluate a run's model on labelled data: accuracy, per-class scores, confusion matrix.
     Eval(eval::EvalArgs),
     /// Predict the activity of each graph in a file, or of rows streamed on stdin (`-`).
@@ -92,6 +100,12 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Cv(opts) => {
             train::interrupt::install();
             crate::train::cv::run(&opts)?;
+        }
+        Command::Baseline { config, data } => {
+            println!(
+                "{}",
+                crate::eval::baseline(config.as_deref(), data.as_deref())?
+            );
         }
         Command::Eval(args) => eval::run(args)?,
         Command::Infer(args) => infer::run(args)?,

@@ -88,3 +88,56 @@ pub fn coverage(probs: &[Vec<f32>], truth: &[usize]) -> Vec<CoveragePoint> {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Overconfident softmax outputs (logits scaled by 4) of a 3-class model
+    /// that is right 70 % of the time, from a fixed generator.
+    fn overconfident() -> (Vec<Vec<f32>>, Vec<usize>) {
+        let mut state = 7u64;
+        let mut uniform = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut probs = Vec::new();
+        let mut truth = Vec::new();
+        for i in 0..300 {
+            let t = i % 3;
+            let predicted = if uniform() < 0.7 { t } else { (t + 1) % 3 };
+            let logits: Vec<f64> = (0..3)
+                .map(|c| 4.0 * (if c == predicted { 1.5 } else { 0.0 } + uniform()))
+                .collect();
+            let m = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let z: f64 = logits.iter().map(|l| (l - m).exp()).sum();
+            probs.push(logits.iter().map(|l| ((l - m).exp() / z) as f32).collect());
+            truth.push(t);
+        }
+        (probs, truth)
+    }
+
+    #[test]
+    fn the_fitted_temperature_is_the_brute_force_minimum_and_beats_one() {
+        let (probs, truth) = overconfident();
+        let t = fit_temperature(&probs, &truth);
+        // Brute force over ln T in [−3, 3], steps of 1e-3.
+        let (mut best, mut best_nll) = (1.0, f64::INFINITY);
+        for k in 0..=6000 {
+            let candidate = (-3.0 + k as f64 * 1e-3).exp();
+            let v = nll(&probs, &truth, candidate);
+            if v < best_nll {
+                (best, best_nll) = (candidate, v);
+            }
+        }
+        assert!(
+            (t.ln() - best.ln()).abs() < 1e-3,
+            "fitted {t}, brute force {best}"
+        );
+        assert!(t > 1.0, "overconfident outputs are softened: {t}");
+        assert!(nll(&probs, &truth, t) < nll(&probs, &truth, 1.0) - 1e-3);
+        assert!(nll(&probs, &truth, t) <= best_nll + 1e-9);
+    }
+}

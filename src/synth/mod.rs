@@ -516,36 +516,11 @@ mod tests {
     /// what positions allow.
     #[test]
     fn object_set_alone_does_not_solve_it() {
-        use std::collections::{BTreeSet, HashMap};
         let mut gs = homecare(500, 2);
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         rand::seq::SliceRandom::shuffle(gs.as_mut_slice(), &mut rng);
-        let set = |g: &Graph| {
-            g.nodes
-                .iter()
-                .map(|n| n.object.clone())
-                .collect::<BTreeSet<_>>()
-        };
         let (train, test) = gs.split_at(2000);
-        let mut votes: HashMap<BTreeSet<String>, HashMap<String, usize>> = HashMap::new();
-        for g in train {
-            *votes
-                .entry(set(g))
-                .or_default()
-                .entry(g.label.clone().unwrap())
-                .or_default() += 1;
-        }
-        let hits = test
-            .iter()
-            .filter(|g| {
-                let guess = votes
-                    .get(&set(g))
-                    .and_then(|v| v.iter().max_by_key(|(_, n)| **n))
-                    .map(|(l, _)| l.clone());
-                guess == g.label
-            })
-            .count();
-        let acc = hits as f64 / test.len() as f64;
+        let acc = crate::eval::object_set_baseline(train, test);
         assert!(acc < 0.85, "object-set-only accuracy {acc}");
     }
 }

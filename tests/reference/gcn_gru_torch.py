@@ -57,3 +57,6 @@ for line in open(predictions):
     ours=[p['probabilities'][l] for l in card['labels']]
     worst=max(worst,max(abs(a_-b_) for a_,b_ in zip(ours,probs.tolist())))
 print('max abs diff vs torch GCNConv + nn.GRU:', worst)
+# A release check fails, not only reports: 1e-5 is far above f32 rounding of
+# probabilities and far below any real difference.
+sys.exit(0 if worst <= 1e-5 else 1)
