@@ -728,3 +728,33 @@ fn wide_folder_errors_name_the_pattern_file_or_state_csv() {
         "{err}"
     );
 }
+
+/// `hoi augment` never writes a file `hoi train` could not load: the rows are
+/// counted before the variants are built.
+#[test]
+fn augment_refuses_an_output_beyond_data_max_rows() {
+    let dir = common::tempdir();
+    let data = dir.path().join("d.csv");
+    run_ok(
+        hoi()
+            .args(["synth", "homecare", "--per-scenario", "5", "--out"])
+            .arg(&data),
+    );
+    let config = dir.path().join("c.toml");
+    std::fs::write(&config, "[data]\nmax_rows = 200\n").unwrap();
+    let out = dir.path().join("aug.csv");
+    let err = run_fails(
+        hoi()
+            .args(["augment", "--config"])
+            .arg(&config)
+            .arg("--input")
+            .arg(&data)
+            .arg("--out")
+            .arg(&out),
+    );
+    assert!(
+        err.contains("the augmented file would hold more than 200 rows (data.max_rows)"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}

@@ -5,7 +5,7 @@
 //! the absolute numbers.
 
 use std::path::PathBuf;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use burn::module::Module;
@@ -58,6 +58,9 @@ pub enum BenchCase {
     GcnGru,
     /// 2-5 `hoi robot` processes on loopback: publish-to-consensus latency.
     Robots,
+    /// `hoi infer --input -` through a real pipe: last byte of a graph in →
+    /// its answer out, for each way a graph can end, at 2, 10 and 30 graphs/s.
+    Live,
 }
 
 /// The JSON line a PyTorch reference printed (`--compare`), read before any
@@ -79,6 +82,7 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
     match opts.case {
         BenchCase::GcnGru => return gcn_gru(opts),
         BenchCase::Robots => return robots(opts),
+        BenchCase::Live => return live(),
         BenchCase::Ecc => {}
     }
     let graphs = match &opts.data {
@@ -527,6 +531,128 @@ fn robots(opts: &BenchOptions) -> Result<()> {
                 "publish_to_consensus_ms_p99": round(pct(0.99), 2),
             })
         );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+/// `--case live`: a small ECC run answering a stream written at a steady
+/// rate, one process per (way of ending a graph, rate). The latency of a
+/// graph is from the moment its last byte (and its end mark, if any) was
+/// written to the pipe to the moment its answer line was read back.
+fn live() -> Result<()> {
+    use std::io::{BufRead, Write};
+    let dir = std::env::temp_dir().join(format!(
+        "hoi-bench-live-{}-{}",
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos())
+    ));
+    std::fs::create_dir(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let exe = std::env::current_exe()?;
+    let mut bytes = Vec::new();
+    data::write_canonical(&mut bytes, &crate::synth::homecare(40, 0))?;
+    let train = dir.join("train.csv");
+    crate::files::write_data(&train, &bytes)?;
+    let mut config = crate::config::Config::parse(
+        "[data]\nval_fraction = 0.0\n[ecc]\nembedding_dim = 16\nwidths = [16, 16]\nfc = [16]\n[train]\nepochs = 2\n",
+    )?;
+    config.data.path = Some(train);
+    let run = dir.join("run");
+    crate::train::train_config(config, &run, true)?;
+    // The streamed graphs: canonical rows, one block per graph.
+    let mut text = Vec::new();
+    data::write_canonical(&mut text, &crate::synth::homecare(20, 7))?;
+    let text = String::from_utf8(text)?;
+    let mut lines = text.lines();
+    let header = lines.next().unwrap_or_default().to_string();
+    let mut blocks: Vec<(String, String)> = Vec::new();
+    for l in lines {
+        let sample = l.split(',').next().unwrap_or_default().to_string();
+        match blocks.last_mut() {
+            Some((s, rows)) if *s == sample => {
+                rows.push_str(l);
+                rows.push('\n');
+            }
+            _ => blocks.push((sample, format!("{l}\n"))),
+        }
+    }
+    let ways: [(&str, &[&str], &str); 3] = [
+        ("empty line", &[], "\n"),
+        ("--graph-timeout-ms 20", &["--graph-timeout-ms", "20"], ""),
+        ("the next graph's first row", &[], ""),
+    ];
+    for (way, extra, end) in ways {
+        for rate in [2.0f64, 10.0, 30.0] {
+            let n = ((rate * 4.0) as usize).clamp(10, blocks.len());
+            let mut child = std::process::Command::new(&exe)
+                .args(["infer", "--format", "jsonl", "--input", "-", "--run"])
+                .arg(&run)
+                .args(extra)
+                .stdin(std::process::Stdio::piped())
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::null())
+                .spawn()?;
+            let mut stdin = child.stdin.take().context("a piped stdin")?;
+            let out = std::io::BufReader::new(child.stdout.take().context("a piped stdout")?);
+            let reader = std::thread::spawn(move || {
+                out.lines()
+                    .map_while(Result::ok)
+                    .map(|_| Instant::now())
+                    .collect::<Vec<Instant>>()
+            });
+            writeln!(stdin, "{header}")?;
+            stdin.flush()?;
+            // Let the process load its run first: start-up is not latency.
+            std::thread::sleep(Duration::from_millis(500));
+            let period = Duration::from_secs_f64(1.0 / rate);
+            let mut written = Vec::with_capacity(n);
+            let start = Instant::now();
+            for (k, (_, rows)) in blocks.iter().take(n).enumerate() {
+                let at = start + period * k as u32;
+                if let Some(wait) = at.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(wait);
+                }
+                stdin.write_all(rows.as_bytes())?;
+                stdin.write_all(end.as_bytes())?;
+                stdin.flush()?;
+                written.push(Instant::now());
+            }
+            // The last graph waits a period before the input ends, so that
+            // without a mark it too is answered only by what follows it.
+            std::thread::sleep(period);
+            drop(stdin);
+            let answered = reader
+                .join()
+                .map_err(|_| anyhow::anyhow!("a reader thread"))?;
+            child.wait()?;
+            if answered.len() != n {
+                anyhow::bail!(
+                    "--case live ({way}, {rate}/s): {} answers for {n} graphs",
+                    answered.len()
+                );
+            }
+            let mut ms: Vec<f64> = written
+                .iter()
+                .zip(&answered)
+                .map(|(w, a)| a.saturating_duration_since(*w).as_secs_f64() * 1000.0)
+                .collect();
+            ms.sort_by(f64::total_cmp);
+            let pct = |q: f64| ms[((ms.len() as f64 - 1.0) * q).round() as usize];
+            println!(
+                "{}",
+                json!({
+                    "impl": "hoi",
+                    "case": "live",
+                    "graph_ends_by": way,
+                    "graphs_per_s": rate,
+                    "graphs": n,
+                    "answer_latency_ms_p50": round(pct(0.5), 3),
+                    "answer_latency_ms_p99": round(pct(0.99), 3),
+                })
+            );
+        }
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())

@@ -256,6 +256,7 @@ mod tests {
             best_epoch: None,
             tensors_sha256: String::new(),
             temperature: 1.0,
+            card_sha256: None,
         };
         let out = to_pytorch(&card, &tensors).unwrap();
         let shape = |n: &str| {

@@ -23,8 +23,9 @@ pub mod export;
 pub mod weights;
 
 /// Bumped when a change would make older readers misread a file. Version 2 added
-/// GCN-GRU architectures; version 1 files (ECC only) read as before.
-pub const FORMAT_VERSION: u32 = 2;
+/// GCN-GRU architectures; version 3 a checksum of the card itself
+/// (`card_sha256`, required from 3 on). Older files read as before.
+pub const FORMAT_VERSION: u32 = 3;
 
 /// The shape of a checkpoint's network, whichever model it is.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -93,6 +94,64 @@ pub struct Card {
     /// Softmax temperature fitted on the validation split (1 = none).
     #[serde(default = "one")]
     pub temperature: f64,
+    /// SHA-256 of the card's JSON text as written before this field, which
+    /// closes it (format 3; see [`signed_card`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub card_sha256: Option<String>,
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::{Digest, Sha256};
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// A card's JSON, signed: the text without `card_sha256`, closed by that field
+/// holding the SHA-256 of the text before it. A card edited by hand is then
+/// refused at load instead of giving wrong answers. (The digest is over the
+/// text as written, since a float read back and written again need not give
+/// the same digits; and it lives inside the one metadata value, since
+/// safetensors writes metadata keys in no fixed order.)
+pub fn signed_card(card: &Card) -> Result<String> {
+    let mut unsigned = card.clone();
+    unsigned.card_sha256 = None;
+    let text = serde_json::to_string(&unsigned)?;
+    let body = text.strip_suffix('}').context("a card is a JSON object")?;
+    Ok(format!(
+        "{body},\"card_sha256\":\"{}\"}}",
+        sha256_hex(text.as_bytes())
+    ))
+}
+
+/// Whether `text` is a card as [`signed_card`] writes it, with a digest that
+/// matches what precedes it; `Err` says why not.
+fn check_signature(text: &str, said: &str) -> Result<(), String> {
+    let tail = format!(",\"card_sha256\":\"{said}\"}}");
+    let Some(body) = text.strip_suffix(&tail) else {
+        return Err("the card was rewritten (its checksum no longer closes it)".into());
+    };
+    let expected = sha256_hex(format!("{body}}}").as_bytes());
+    if expected != said {
+        return Err(format!("the card hashes to {expected}, it says {said}"));
+    }
+    Ok(())
+}
+
+/// The metadata of a checkpoint holding `card`.
+fn card_meta(card: &Card) -> Result<BTreeMap<String, String>> {
+    Ok(BTreeMap::from([(CARD_KEY.to_string(), signed_card(card)?)]))
+}
+
+/// A checkpoint's bytes with another card, signed (the card's own checks
+/// aside, it is taken as given): for the fuzzer and the tests that must reach
+/// the field checks behind the checksum.
+pub fn with_card(bytes: &[u8], file: &Path, card_json: &str) -> Result<Vec<u8>> {
+    let (tensors, mut meta) = weights::from_safetensors(bytes, file)?;
+    let card: Card = serde_json::from_str(card_json).context("not a card")?;
+    meta.insert(CARD_KEY.to_string(), signed_card(&card)?);
+    weights::to_safetensors(&tensors, meta)
 }
 
 impl Card {
@@ -197,8 +256,9 @@ pub fn save<M: Module>(
         best_epoch,
         tensors_sha256: weights::digest(&tensors),
         temperature: 1.0,
+        card_sha256: None,
     };
-    let meta = BTreeMap::from([(CARD_KEY.to_string(), serde_json::to_string(&card)?)]);
+    let meta = card_meta(&card)?;
     crate::files::write_atomic(file, &weights::to_safetensors(&tensors, meta)?)
 }
 
@@ -212,13 +272,13 @@ pub fn load(file: &Path) -> Result<Checkpoint> {
 /// [`load`] on bytes already read; `file` names them in errors.
 pub fn from_bytes(bytes: &[u8], file: &Path) -> Result<Checkpoint> {
     let (tensors, meta) = weights::from_safetensors(bytes, file)?;
-    let Some(card) = meta.get(CARD_KEY) else {
+    let Some(text) = meta.get(CARD_KEY) else {
         bail!(
             "{}: a safetensors file, but not a hoi checkpoint (no `{CARD_KEY}` card)",
             file.display()
         );
     };
-    let card: Card = serde_json::from_str(card)
+    let card: Card = serde_json::from_str(text)
         .with_context(|| format!("{}: the checkpoint card is unreadable", file.display()))?;
     if card.format != FORMAT {
         bail!(
@@ -234,6 +294,21 @@ pub fn from_bytes(bytes: &[u8], file: &Path) -> Result<Checkpoint> {
             card.format_version,
             card.hoi_version
         );
+    }
+    if card.format_version >= 3 {
+        let Some(said) = &card.card_sha256 else {
+            bail!(
+                "{}: the checkpoint card has no checksum (card_sha256), which format version {} requires: the card was edited or damaged",
+                file.display(),
+                card.format_version
+            );
+        };
+        if let Err(why) = check_signature(text, said) {
+            bail!(
+                "{}: card checksum mismatch ({why}): the card was edited or damaged; retrain, or restore the file",
+                file.display()
+            );
+        }
     }
     let digest = weights::digest(&tensors);
     if digest != card.tensors_sha256 {
@@ -367,7 +442,7 @@ pub fn set_temperature(file: &Path, temperature: f64) -> Result<()> {
     let mut card: Card = serde_json::from_str(meta.get(CARD_KEY).map_or("", String::as_str))
         .with_context(|| format!("{}: the checkpoint card is unreadable", file.display()))?;
     card.temperature = temperature;
-    meta.insert(CARD_KEY.to_string(), serde_json::to_string(&card)?);
+    meta.extend(card_meta(&card)?);
     crate::files::write_atomic(file, &weights::to_safetensors(&tensors, meta)?)
 }
 
@@ -511,13 +586,16 @@ mod tests {
         let dir = crate::testutil::tempdir();
         let (file, _) = saved(dir.path());
         let edit = |path: &str, value: serde_json::Value| {
-            let (tensors, mut meta) =
-                weights::from_safetensors(&std::fs::read(&file).unwrap(), &file).unwrap();
+            let bytes = std::fs::read(&file).unwrap();
+            let (_, meta) = weights::from_safetensors(&bytes, &file).unwrap();
             let mut card: serde_json::Value = serde_json::from_str(&meta[CARD_KEY]).unwrap();
             *card.pointer_mut(path).unwrap() = value;
-            meta.insert(CARD_KEY.into(), card.to_string());
             let edited = dir.path().join("edited.safetensors");
-            std::fs::write(&edited, weights::to_safetensors(&tensors, meta).unwrap()).unwrap();
+            std::fs::write(
+                &edited,
+                with_card(&bytes, &file, &card.to_string()).unwrap(),
+            )
+            .unwrap();
             let ck = load(&edited).unwrap();
             format!("{:#}", ck.network(&Device::flex()).unwrap_err())
         };
@@ -539,16 +617,34 @@ mod tests {
     fn an_edited_card_is_refused_field_by_field() {
         let dir = crate::testutil::tempdir();
         let (file, _) = saved(dir.path());
+        // Each edit re-signed, as a tool that rewrites cards would: the field
+        // checks behind the checksum are what refuses it.
         let edit = |path: &str, value: serde_json::Value| {
-            let (tensors, mut meta) =
-                weights::from_safetensors(&std::fs::read(&file).unwrap(), &file).unwrap();
+            let bytes = std::fs::read(&file).unwrap();
+            let (_, meta) = weights::from_safetensors(&bytes, &file).unwrap();
             let mut card: serde_json::Value = serde_json::from_str(&meta[CARD_KEY]).unwrap();
             *card.pointer_mut(path).unwrap() = value;
-            meta.insert(CARD_KEY.into(), card.to_string());
             let edited = dir.path().join("edited.safetensors");
-            std::fs::write(&edited, weights::to_safetensors(&tensors, meta).unwrap()).unwrap();
+            std::fs::write(
+                &edited,
+                with_card(&bytes, &file, &card.to_string()).unwrap(),
+            )
+            .unwrap();
             error_of(&edited)
         };
+        // Not re-signed: the checksum refuses it first.
+        let (tensors, mut meta) =
+            weights::from_safetensors(&std::fs::read(&file).unwrap(), &file).unwrap();
+        let mut card: serde_json::Value = serde_json::from_str(&meta[CARD_KEY]).unwrap();
+        card["labels"] = serde_json::json!(["drink", "read"]);
+        meta.insert(CARD_KEY.into(), card.to_string());
+        let unsigned = dir.path().join("unsigned.safetensors");
+        std::fs::write(&unsigned, weights::to_safetensors(&tensors, meta).unwrap()).unwrap();
+        assert!(
+            error_of(&unsigned).contains("card checksum mismatch"),
+            "{}",
+            error_of(&unsigned)
+        );
         for (path, value, expected) in [
             (
                 "/labels",

@@ -21,6 +21,10 @@ pub struct InferArgs {
     checkpoint: String,
     #[arg(long, value_enum, default_value = "flex")]
     device: Backend,
+    /// With `--input -`: answer a graph once no byte has arrived for this
+    /// long, for a source that cannot end its graphs with an empty line.
+    #[arg(long, value_name = "MS", value_parser = crate::cli::at_least_one_u64)]
+    graph_timeout_ms: Option<u64>,
 }
 
 pub fn run(args: InferArgs) -> Result<()> {
@@ -29,6 +33,7 @@ pub fn run(args: InferArgs) -> Result<()> {
         input: args.input,
         format: args.format,
         checkpoint: args.checkpoint,
+        graph_timeout: args.graph_timeout_ms.map(std::time::Duration::from_millis),
     };
     infer::run(&opts, args.device, &mut std::io::stdout().lock())
 }

@@ -62,6 +62,20 @@ pub fn drop_random(
     out
 }
 
+/// Rows of the variants [`combinations`] makes of a graph of `n` nodes, `k`
+/// of them removable: Σ over r removed (keeping `floor`) of C(k, r) · (n − r).
+fn variant_rows(n: usize, k: usize, floor: usize) -> u128 {
+    let mut binomial: u128 = 1; // C(k, r)
+    let mut rows = 0;
+    for r in 0..=k {
+        if n >= r + floor {
+            rows += binomial * (n - r) as u128;
+        }
+        binomial = binomial * (k - r) as u128 / (r as u128 + 1);
+    }
+    rows
+}
+
 /// The graph and every variant with a subset of its removable objects removed,
 /// keeping at least `min_nodes` (and 2) nodes. The original comes first.
 pub fn combinations(g: &Graph, config: &Config) -> Result<Vec<Graph>> {
@@ -146,7 +160,24 @@ pub fn run(opts: &AugmentOptions) -> Result<()> {
     // input names none), so that a split keeps a scene's variants together
     // and, for a wide folder, a pattern file's frames in time order.
     let mut groups: std::collections::HashMap<String, String> = Default::default();
+    // The file must be one `hoi train` can load: its rows are counted before
+    // each graph's variants are built, so memory stays within the limit too.
+    let mut rows: u128 = 0;
+    let floor = config.data.min_nodes.max(2);
     for g in &dataset.graphs {
+        let k = g
+            .nodes
+            .iter()
+            .filter(|n| is_removable(&config, &n.object))
+            .count();
+        rows += variant_rows(g.nodes.len(), k.min(MAX_REMOVABLE), floor);
+        if rows > config.data.max_rows as u128 {
+            bail!(
+                "the augmented file would hold more than {} rows (data.max_rows) by sample {:?}: hoi train could not load it; augment fewer graphs, name fewer augment.removable classes, or raise data.max_rows",
+                config.data.max_rows,
+                g.sample
+            );
+        }
         let group = dataset.groups.of(&g.sample).to_string();
         for v in combinations(g, &config)? {
             groups.insert(v.sample.clone(), group.clone());
@@ -170,6 +201,38 @@ pub fn run(opts: &AugmentOptions) -> Result<()> {
 mod tests {
     use super::*;
     use crate::data::Node;
+
+    #[test]
+    fn variant_rows_count_what_combinations_write() {
+        let config = Config::default();
+        let node = |o: &str| Node {
+            object: o.into(),
+            pos: [0.0; 3],
+            line: 1,
+            ..Node::default()
+        };
+        for extra in 0..6 {
+            let mut nodes = vec![node("face")];
+            nodes.extend((0..extra).map(|_| node("cup")));
+            let g = Graph {
+                sample: "s".into(),
+                frame: 0,
+                robot: "0".into(),
+                label: Some("a".into()),
+                nodes,
+            };
+            let written: usize = combinations(&g, &config)
+                .unwrap()
+                .iter()
+                .map(|v| v.nodes.len())
+                .sum();
+            assert_eq!(
+                variant_rows(extra + 1, extra, 2),
+                written as u128,
+                "{extra} cups"
+            );
+        }
+    }
     use rand::SeedableRng;
 
     fn graph(objects: &[&str]) -> Graph {

@@ -16,6 +16,7 @@ use camera::Camera;
 
 pub mod augment;
 pub mod camera;
+pub mod live;
 mod vocabulary;
 pub mod wordvec;
 
@@ -124,13 +125,27 @@ impl Default for Limits {
 }
 
 /// A reader that fails once a line grows past `max` bytes. It sits under the CSV
-/// parser, which would otherwise buffer a whole line however long it is.
+/// parser, which would otherwise buffer a whole line however long it is. For a
+/// canonical reader it also turns each empty line after the header into an
+/// end-of-graph mark (a one-field record [`GRAPH_END`]), which a live source
+/// writes to have a graph answered at once (`live.rs`); the line count, and so
+/// every error's line number, is unchanged.
 struct LineGuard<R> {
     inner: R,
     max: usize,
     line: u64,
     since_newline: usize,
+    /// Whether empty lines are marks (canonical rows) or nothing (wide rows).
+    marks: bool,
+    /// Whether the current line holds anything but whitespace, and whether a
+    /// line with content (the header) has ended.
+    content: bool,
+    started: bool,
+    scratch: Vec<u8>,
 }
+
+/// The field of the record an empty line becomes (see [`LineGuard`]).
+const GRAPH_END: &str = "\u{1}";
 
 /// The error a [`LineGuard`] returns, found again in [`csv_error`].
 #[derive(Debug)]
@@ -158,12 +173,54 @@ impl<R: Read> LineGuard<R> {
             max,
             line: 1,
             since_newline: 0,
+            marks: false,
+            content: false,
+            started: false,
+            scratch: Vec::new(),
+        }
+    }
+
+    fn with_graph_ends(inner: R, max: usize) -> Self {
+        Self {
+            marks: true,
+            ..Self::new(inner, max)
         }
     }
 }
 
 impl<R: Read> Read for LineGuard<R> {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if !self.marks {
+            return self.check(buf);
+        }
+        // Each input byte gives at most two (a mark before an empty line's end).
+        let want = (buf.len() / 2).max(1);
+        let mut scratch = std::mem::take(&mut self.scratch);
+        scratch.resize(want, 0);
+        let n = self.check(&mut scratch)?;
+        let mut out = 0;
+        for &b in &scratch[..n] {
+            if b == b'\n' {
+                if self.started && !self.content {
+                    buf[out] = GRAPH_END.as_bytes()[0];
+                    out += 1;
+                }
+                self.started |= self.content;
+                self.content = false;
+            } else if !matches!(b, b'\r' | b' ' | b'\t') {
+                self.content = true;
+            }
+            buf[out] = b;
+            out += 1;
+        }
+        self.scratch = scratch;
+        Ok(out)
+    }
+}
+
+impl<R: Read> LineGuard<R> {
+    /// Reads, counting lines and failing on one longer than `max`.
+    fn check(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         let n = self.inner.read(buf)?;
         for &b in &buf[..n] {
             if b == b'\n' {
@@ -366,6 +423,13 @@ pub fn read_canonical(
     })
 }
 
+/// What a stream reader gives: a row, or the end of the graph being read.
+#[derive(Debug, Clone)]
+pub enum Item {
+    Row(Row),
+    GraphEnd,
+}
+
 /// One parsed canonical row.
 #[derive(Debug, Clone)]
 pub struct Row {
@@ -512,7 +576,7 @@ impl<R: Read> CanonicalReader<R> {
             .has_headers(true)
             .flexible(true)
             .trim(csv::Trim::All)
-            .from_reader(LineGuard::new(input, limits.max_line_bytes));
+            .from_reader(LineGuard::with_graph_ends(input, limits.max_line_bytes));
         let header = match csv.headers() {
             Ok(h) => h.clone(),
             Err(e) => return Err(csv_error(file, e)),
@@ -649,11 +713,26 @@ impl<R: Read> CanonicalReader<R> {
     }
 
     /// The next row, or `None` at the end of the input.
+    /// The next row, skipping end-of-graph marks (whole-file readers).
     pub fn next_row(&mut self) -> Result<Option<Row>, DataError> {
+        loop {
+            match self.next_item()? {
+                Some(Item::Row(r)) => return Ok(Some(r)),
+                Some(Item::GraphEnd) => {}
+                None => return Ok(None),
+            }
+        }
+    }
+
+    /// The next row, or an end-of-graph mark (an empty line of the input).
+    pub fn next_item(&mut self) -> Result<Option<Item>, DataError> {
         match self.csv.read_record(&mut self.record) {
             Ok(false) => return Ok(None),
             Ok(true) => {}
             Err(e) => return Err(csv_error(&self.file, e)),
+        }
+        if self.record.len() == 1 && &self.record[0] == GRAPH_END {
+            return Ok(Some(Item::GraphEnd));
         }
         let line = self.record.position().map_or(0, |p| p.line());
         if self.record.len() != self.header_len {
@@ -751,7 +830,7 @@ impl<R: Read> CanonicalReader<R> {
             .map(str::to_string);
         let pose = self.vector(&c.pose, "pose", line)?;
         let feat = self.vector(&c.feat, "feat", line)?;
-        Ok(Some(Row {
+        Ok(Some(Item::Row(Row {
             sample,
             frame,
             robot,
@@ -764,7 +843,7 @@ impl<R: Read> CanonicalReader<R> {
                 pose,
                 feat,
             },
-        }))
+        })))
     }
 }
 
@@ -773,6 +852,9 @@ impl<R: Read> CanonicalReader<R> {
 pub struct GraphStream<R: Read> {
     pub reader: CanonicalReader<R>,
     pending: Option<Graph>,
+    /// Whether the graph last returned was ended by a mark (not by a row of
+    /// the next graph or the end of input).
+    marked: bool,
 }
 
 impl<R: Read> GraphStream<R> {
@@ -780,14 +862,32 @@ impl<R: Read> GraphStream<R> {
         Self {
             reader,
             pending: None,
+            marked: false,
         }
     }
 
-    /// The next complete graph, or `None` at the end of the input.
+    /// Whether the graph last returned ended at a mark: the source said its
+    /// frame is complete (an empty line, or `--graph-timeout-ms`).
+    pub fn ended_by_mark(&self) -> bool {
+        self.marked
+    }
+
+    /// The next complete graph, or `None` at the end of the input. A graph is
+    /// complete when a row of another graph arrives, at an end-of-graph mark,
+    /// or at the end of the input.
     pub fn next_graph(&mut self) -> Result<Option<Graph>, DataError> {
+        self.marked = false;
         loop {
-            let Some(r) = self.reader.next_row()? else {
-                return Ok(self.pending.take());
+            let r = match self.reader.next_item()? {
+                None => return Ok(self.pending.take()),
+                Some(Item::GraphEnd) => match self.pending.take() {
+                    Some(g) => {
+                        self.marked = true;
+                        return Ok(Some(g));
+                    }
+                    None => continue,
+                },
+                Some(Item::Row(r)) => r,
             };
             match &mut self.pending {
                 Some(g) if g.sample == r.sample && g.frame == r.frame && g.robot == r.robot => {
@@ -1343,6 +1443,43 @@ mod tests {
         assert_eq!(d.graphs[0].nodes[1].object, "cup");
         assert_eq!(d.graphs[2].frame, 1);
         assert_eq!(d.graphs[0].nodes[1].line, 4);
+    }
+
+    /// An empty line is nothing to a file and the end of a graph to a stream,
+    /// without shifting any line number.
+    #[test]
+    fn empty_lines_end_graphs_on_a_stream_only() {
+        let text = "\nsample,label,object,x,y,z\na,l,face,0,0,1\n\r\na,l,cup,0,0,1\nb,l,face,0,0,1\n \nb,l,cup,0,zz,1\n";
+        let e = read(text, LabelPolicy::Required).unwrap_err();
+        let e = e.downcast::<DataError>().unwrap();
+        assert_eq!((e.line, e.column), (8, 5), "{e}");
+        let ok = text.replace("zz", "0");
+        let d = read(&ok, LabelPolicy::Required).unwrap();
+        let sizes: Vec<usize> = d.graphs.iter().map(|g| g.nodes.len()).collect();
+        assert_eq!(sizes, [2, 2]);
+        let file = std::path::Path::new("<stdin>");
+        let reader = CanonicalReader::new(
+            ok.as_bytes(),
+            file,
+            LabelPolicy::Required,
+            None,
+            Limits::default(),
+        )
+        .unwrap();
+        let mut stream = GraphStream::new(reader);
+        let mut got = Vec::new();
+        while let Some(g) = stream.next_graph().unwrap() {
+            got.push((g.sample.clone(), g.nodes.len(), stream.ended_by_mark()));
+        }
+        assert_eq!(
+            got,
+            [
+                ("a".to_string(), 1, true),
+                ("a".to_string(), 1, false),
+                ("b".to_string(), 1, true),
+                ("b".to_string(), 1, false),
+            ]
+        );
     }
 
     #[test]

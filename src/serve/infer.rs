@@ -10,6 +10,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use crate::config::Backend;
+use crate::data::live::IdleEnds;
 use crate::data::{
     self, CanonicalReader, Graph, GraphStream, LabelPolicy, UnseenObjects, note_unseen,
 };
@@ -29,6 +30,18 @@ pub struct InferOptions {
     pub input: PathBuf,
     pub format: Format,
     pub checkpoint: String,
+    /// On standard input, end the graph being read after this long without a
+    /// byte (`--graph-timeout-ms`; see `data::live`).
+    pub graph_timeout: Option<std::time::Duration>,
+}
+
+/// Standard input as a stream reader reads it: through [`IdleEnds`] when a
+/// silence should end a graph.
+fn stdin_input(timeout: Option<std::time::Duration>) -> Box<dyn std::io::Read> {
+    match timeout {
+        Some(idle) => Box::new(IdleEnds::new(std::io::stdin(), idle)),
+        None => Box::new(std::io::stdin().lock()),
+    }
 }
 
 pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result<()> {
@@ -44,7 +57,7 @@ fn run_graphs(mut predictor: EccModel, opts: &InferOptions, out: &mut dyn Write)
     let labels: Vec<String> = predictor.checkpoint.card.labels.names().to_vec();
     let threshold = predictor.checkpoint.card.config.confidence.threshold;
     if opts.input.as_os_str() == "-" {
-        let stdin = std::io::stdin().lock();
+        let stdin = stdin_input(opts.graph_timeout);
         let file = PathBuf::from("<stdin>");
         let camera = predictor.checkpoint.card.config.camera()?;
         let limits = data::Limits::of(&predictor.checkpoint.card.config.data);
@@ -164,7 +177,7 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
     };
     if opts.input.as_os_str() == "-" {
         let file = PathBuf::from("<stdin>");
-        let stdin = std::io::stdin().lock();
+        let stdin = stdin_input(opts.graph_timeout);
         let camera = card.config.camera()?;
         let limits = data::Limits::of(&card.config.data);
         let reader =
@@ -175,7 +188,12 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
         let mut unseen = UnseenObjects::default();
         while let Some(g) = graphs.next_graph()? {
             unseen.count(&g, &card.objects);
-            let predictions = tracker.push(g, &file)?;
+            let mut predictions = tracker.push(g, &file)?;
+            // The source says the frame is complete: answer it now rather
+            // than when the next frame's first row arrives.
+            if graphs.ended_by_mark() {
+                predictions.extend(tracker.finish(&file)?);
+            }
             answered += predictions.len();
             emit(out, predictions)?;
         }

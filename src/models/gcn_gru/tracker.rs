@@ -95,6 +95,7 @@ impl GcnGruModel {
             best_epoch: None,
             tensors_sha256: String::new(),
             temperature: 1.0,
+            card_sha256: None,
         };
         Self {
             checkpoint: Checkpoint {

@@ -52,6 +52,10 @@ pub struct RobotOptions {
     /// restarted and replays older frames); it counts again once it catches up.
     #[arg(long, default_value_t = 90)]
     pub max_lag_frames: u64,
+    /// With `--input -`: end the frame being read once no byte has arrived
+    /// for this long, for a source that cannot end frames with an empty line.
+    #[arg(long, value_name = "MS", value_parser = crate::cli::at_least_one_u64)]
+    pub graph_timeout_ms: Option<u64>,
     /// Replay at this many frames per second (0 = as fast as rows come; at most 1000).
     #[arg(long, default_value_t = 0.0, value_parser = frames_per_second)]
     pub fps: f64,
@@ -701,7 +705,13 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
         opts.input.clone()
     };
     let input: Box<dyn std::io::Read> = if opts.input.as_os_str() == "-" {
-        Box::new(std::io::stdin().lock())
+        match opts.graph_timeout_ms {
+            Some(ms) => Box::new(crate::data::live::IdleEnds::new(
+                std::io::stdin(),
+                Duration::from_millis(ms),
+            )),
+            None => Box::new(std::io::stdin().lock()),
+        }
     } else {
         Box::new(
             std::fs::File::open(&opts.input)
@@ -719,10 +729,21 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
     let mut frame_order = crate::models::gcn_gru::sequences::FrameOrder::default();
     let pace = (opts.fps > 0.0).then(|| Duration::from_secs_f64(1.0 / opts.fps));
     let mut next_frame_at = Instant::now();
+    // The frame an end mark closed: its rows may not come back.
+    let mut closed: Option<(String, u64)> = None;
     loop {
-        let row = reader.next_row()?;
-        let same =
-            matches!((&tick, &row), (Some((s, f, _)), Some(r)) if *s == r.sample && *f == r.frame);
+        // An end mark (an empty line, or --graph-timeout-ms of silence) says
+        // the frame is complete: it is published and answered now.
+        let (row, mark) = match reader.next_item()? {
+            Some(crate::data::Item::Row(r)) => (Some(r), false),
+            Some(crate::data::Item::GraphEnd) => (None, true),
+            None => (None, false),
+        };
+        if mark && tick.is_none() {
+            continue;
+        }
+        let same = !mark
+            && matches!((&tick, &row), (Some((s, f, _)), Some(r)) if *s == r.sample && *f == r.frame);
         if !same && let Some((sample, frame, own)) = tick.take() {
             if let Some(p) = pace {
                 // Listen while waiting for the next frame: a queue drained
@@ -746,8 +767,26 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
                 samples.push(sample.clone());
             }
             rt.tick(&sample, frame, own.as_ref(), &mut stdout, &file)?;
+            if mark {
+                closed = Some((sample, frame));
+            }
+        }
+        if mark {
+            continue;
         }
         let Some(r) = row else { break };
+        if closed
+            .as_ref()
+            .is_some_and(|(s, f)| *s == r.sample && *f == r.frame)
+        {
+            anyhow::bail!(
+                "{}:{}: a row of frame {} of sample {:?} after that frame's end (an empty line, or --graph-timeout-ms): a frame's rows come before its end",
+                file.display(),
+                r.node.line,
+                r.frame,
+                r.sample
+            );
+        }
         // Frames never go back within a sample: the clock (and `Done`) rely on it.
         frame_order.check(&r.sample, r.frame, r.node.line, &file)?;
         let t = tick.get_or_insert_with(|| (r.sample.clone(), r.frame, None));
@@ -786,7 +825,7 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
     }
     eprintln!(
         "{}",
-        json!({"robot": rt.me, "status": {"received": rt.received, "dropped": rt.dropped, "dropped_total": rt.dropped.total(), "evicted_samples": rt.evicted, "peak_rss_mb": peak_rss_mb()}})
+        json!({"robot": rt.me, "status": {"received": rt.received, "dropped": rt.dropped, "dropped_total": rt.dropped.total(), "evicted_samples": rt.evicted, "peak_rss_mb": crate::bench::peak_rss_mb().map(round1)}})
     );
     let Runtime { session, .. } = rt;
     session
@@ -796,18 +835,8 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
     Ok(())
 }
 
-/// The process's peak resident memory (Linux: `VmHWM`), for the status line.
-fn peak_rss_mb() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let kb: f64 = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))?
-        .trim()
-        .trim_end_matches("kB")
-        .trim()
-        .parse()
-        .ok()?;
-    Some((kb / 1024.0 * 10.0).round() / 10.0)
+fn round1(v: f64) -> f64 {
+    (v * 10.0).round() / 10.0
 }
 
 /// Options of the hidden `hoi __robot-inject` (tests): publish malformed messages.
