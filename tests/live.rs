@@ -12,7 +12,7 @@ use std::process::{Child, ChildStdin, Stdio};
 use std::sync::mpsc::{Receiver, channel};
 use std::time::Duration;
 
-use support::{hoi, run_ok, stdout};
+use support::{hoi, run_ok, stdout, synth_factory, synth_homecare, train_quietly};
 
 /// `hoi infer --input -` on a run, its stdout lines on a channel.
 fn live(run: &Path, extra: &[&str]) -> (Child, ChildStdin, Receiver<String>) {
@@ -48,34 +48,12 @@ fn answer(rx: &Receiver<String>, what: &str) -> serde_json::Value {
 
 fn ecc_run(dir: &Path) -> (std::path::PathBuf, Vec<(String, Vec<String>)>) {
     let data = dir.join("d.csv");
-    run_ok(
-        hoi()
-            .args([
-                "synth",
-                "homecare",
-                "--per-scenario",
-                "10",
-                "--seed",
-                "3",
-                "--out",
-            ])
-            .arg(&data),
-    );
-    let config = dir.join("c.toml");
-    std::fs::write(
-        &config,
-        "[ecc]\nembedding_dim = 8\nwidths = [8]\nfc = [8]\n[train]\nepochs = 2\n",
-    )
-    .unwrap();
+    synth_homecare(&data, 10, 3);
     let run = dir.join("run");
-    run_ok(
-        hoi()
-            .args(["train", "--quiet", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(&run),
+    train_quietly(
+        "[ecc]\nembedding_dim = 8\nwidths = [8]\nfc = [8]\n[train]\nepochs = 2\n",
+        &data,
+        &run,
     );
     // The file's graphs in order: (sample, rows).
     let text = std::fs::read_to_string(&data).unwrap();
@@ -134,37 +112,17 @@ struct GcnGruCase {
 
 fn gcn_gru_case(dir: &Path) -> GcnGruCase {
     let data = dir.join("f.csv");
-    run_ok(
-        hoi()
-            .args(["synth", "factory", "--sequences", "12", "--robots", "3"])
-            .args(["--frame-step", "3", "--seed", "1", "--out"])
-            .arg(&data),
-    );
-    let config = dir.join("g.toml");
-    std::fs::write(
-        &config,
+    synth_factory(&data, 12, 1);
+    let run = dir.join("run");
+    train_quietly(
         "model = \"gcn-gru\"\n[data]\nanchor = \"person\"\nmin_nodes = 1\nunknown_object = \"box\"\n\
          [sequence]\nhistory = 2\nstride = 3\nevery = 6\n[gcn]\nembedding_dim = 8\nwidths = [16, 16]\n\
          [temporal]\nhidden = 16\n[train]\nepochs = 1\n",
-    )
-    .unwrap();
-    let run = dir.join("run");
-    run_ok(
-        hoi()
-            .args(["train", "--quiet", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(&run),
+        &data,
+        &run,
     );
     let replay = dir.join("replay.csv");
-    run_ok(
-        hoi()
-            .args(["synth", "factory", "--sequences", "1", "--robots", "3"])
-            .args(["--frame-step", "3", "--seed", "9", "--out"])
-            .arg(&replay),
-    );
+    synth_factory(&replay, 1, 9);
     let offline: Vec<serde_json::Value> = stdout(&run_ok(
         hoi()
             .args(["infer", "--format", "jsonl", "--run"])

@@ -410,16 +410,7 @@ fn robots(opts: &BenchOptions) -> Result<()> {
         anyhow::bail!("--case robots needs the `robot` feature (on by default)");
     }
     use crate::synth::factory::{self, FactoryOptions};
-    // A folder of its own (`create_dir` fails on one that exists), so removing
-    // it at the end removes only what this benchmark wrote.
-    let dir = std::env::temp_dir().join(format!(
-        "hoi-bench-robots-{}-{}",
-        std::process::id(),
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos())
-    ));
-    std::fs::create_dir(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let dir = scratch_dir("robots")?;
     let exe = std::env::current_exe()?;
     for n in 2..=5usize {
         let run = dir.join(format!("run{n}"));
@@ -542,14 +533,7 @@ fn robots(opts: &BenchOptions) -> Result<()> {
 /// written to the pipe to the moment its answer line was read back.
 fn live() -> Result<()> {
     use std::io::{BufRead, Write};
-    let dir = std::env::temp_dir().join(format!(
-        "hoi-bench-live-{}-{}",
-        std::process::id(),
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos())
-    ));
-    std::fs::create_dir(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let dir = scratch_dir("live")?;
     let exe = std::env::current_exe()?;
     let mut bytes = Vec::new();
     data::write_canonical(&mut bytes, &crate::synth::homecare(40, 0))?;
@@ -656,6 +640,21 @@ fn live() -> Result<()> {
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
+}
+
+/// A new folder of this benchmark's own under the temp dir (`create_dir`
+/// fails on one that exists), so removing it at the end removes only what
+/// the benchmark wrote.
+fn scratch_dir(case: &str) -> Result<PathBuf> {
+    let dir = std::env::temp_dir().join(format!(
+        "hoi-bench-{case}-{}-{}",
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos())
+    ));
+    std::fs::create_dir(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    Ok(dir)
 }
 
 fn round(v: f64, digits: i32) -> f64 {

@@ -509,6 +509,18 @@ mod tests {
         (file, arch)
     }
 
+    /// `file` with the card's value at `path` replaced and the card re-signed,
+    /// as a tool that rewrites cards would (written beside it).
+    fn resigned(file: &Path, path: &str, value: serde_json::Value) -> PathBuf {
+        let bytes = std::fs::read(file).unwrap();
+        let (_, meta) = weights::from_safetensors(&bytes, file).unwrap();
+        let mut card: serde_json::Value = serde_json::from_str(&meta[CARD_KEY]).unwrap();
+        *card.pointer_mut(path).unwrap() = value;
+        let edited = file.with_file_name("edited.safetensors");
+        std::fs::write(&edited, with_card(&bytes, file, &card.to_string()).unwrap()).unwrap();
+        edited
+    }
+
     fn error_of(file: &Path) -> String {
         format!("{:#}", load(file).err().expect("the load must fail"))
     }
@@ -586,17 +598,7 @@ mod tests {
         let dir = crate::testutil::tempdir();
         let (file, _) = saved(dir.path());
         let edit = |path: &str, value: serde_json::Value| {
-            let bytes = std::fs::read(&file).unwrap();
-            let (_, meta) = weights::from_safetensors(&bytes, &file).unwrap();
-            let mut card: serde_json::Value = serde_json::from_str(&meta[CARD_KEY]).unwrap();
-            *card.pointer_mut(path).unwrap() = value;
-            let edited = dir.path().join("edited.safetensors");
-            std::fs::write(
-                &edited,
-                with_card(&bytes, &file, &card.to_string()).unwrap(),
-            )
-            .unwrap();
-            let ck = load(&edited).unwrap();
+            let ck = load(&resigned(&file, path, value)).unwrap();
             format!("{:#}", ck.network(&Device::flex()).unwrap_err())
         };
         let e = edit("/architecture/ecc/dropout", 5.0.into());
@@ -619,19 +621,7 @@ mod tests {
         let (file, _) = saved(dir.path());
         // Each edit re-signed, as a tool that rewrites cards would: the field
         // checks behind the checksum are what refuses it.
-        let edit = |path: &str, value: serde_json::Value| {
-            let bytes = std::fs::read(&file).unwrap();
-            let (_, meta) = weights::from_safetensors(&bytes, &file).unwrap();
-            let mut card: serde_json::Value = serde_json::from_str(&meta[CARD_KEY]).unwrap();
-            *card.pointer_mut(path).unwrap() = value;
-            let edited = dir.path().join("edited.safetensors");
-            std::fs::write(
-                &edited,
-                with_card(&bytes, &file, &card.to_string()).unwrap(),
-            )
-            .unwrap();
-            error_of(&edited)
-        };
+        let edit = |path: &str, value: serde_json::Value| error_of(&resigned(&file, path, value));
         // Not re-signed: the checksum refuses it first.
         let (tensors, mut meta) =
             weights::from_safetensors(&std::fs::read(&file).unwrap(), &file).unwrap();

@@ -22,6 +22,15 @@ pub mod wordvec;
 
 pub use vocabulary::{UnseenObjects, Vocabulary, note_unseen};
 
+/// The error of a node whose object class the model does not know, for
+/// either model's encoder.
+pub fn unknown_object(object: &str, known: &Vocabulary) -> String {
+    format!(
+        "unknown object class {object:?}: the model knows {} ({UNKNOWN_OBJECT_HINT})",
+        known.names().join(", ")
+    )
+}
+
 /// What an unknown-object error adds: the way out, and that it is decided at
 /// training time (eval and infer use the run's setting).
 pub const UNKNOWN_OBJECT_HINT: &str = "to read unseen objects as a known class, train with data.unknown_object set: \

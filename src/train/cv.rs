@@ -82,15 +82,10 @@ pub fn run(opts: &CvOptions) -> Result<()> {
     config.data.folds = opts.folds;
     config.data.fold = 0;
     config.validate()?;
-    let out = opts.out.clone().unwrap_or_else(|| {
-        let stem = opts
-            .config
-            .as_ref()
-            .and_then(|p| p.file_stem())
-            .and_then(|s| s.to_str())
-            .unwrap_or("run");
-        PathBuf::from("runs").join(format!("{stem}-cv"))
-    });
+    let out = opts
+        .out
+        .clone()
+        .unwrap_or_else(|| super::default_run_dir(opts.config.as_deref(), "-cv"));
     let mut results = Vec::new();
     for fold in 0..opts.folds {
         let mut c = config.clone();

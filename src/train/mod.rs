@@ -127,15 +127,10 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
                 Some(p) => Config::load(p)?,
                 None => Config::default(),
             };
-            let out = opts.out.clone().unwrap_or_else(|| {
-                let stem = opts
-                    .config
-                    .as_ref()
-                    .and_then(|p| p.file_stem())
-                    .and_then(|s| s.to_str())
-                    .unwrap_or("run");
-                PathBuf::from("runs").join(stem)
-            });
+            let out = opts
+                .out
+                .clone()
+                .unwrap_or_else(|| default_run_dir(opts.config.as_deref(), ""));
             (config, out, false)
         }
     };
@@ -186,6 +181,15 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         }
     }
     Ok(out)
+}
+
+/// `runs/<config name><suffix>`: where a run goes without `--out`.
+pub(crate) fn default_run_dir(config: Option<&Path>, suffix: &str) -> PathBuf {
+    let stem = config
+        .and_then(|p| p.file_stem())
+        .and_then(|s| s.to_str())
+        .unwrap_or("run");
+    PathBuf::from("runs").join(format!("{stem}{suffix}"))
 }
 
 /// Which held-out part of the data a prediction is for.

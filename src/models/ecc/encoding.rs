@@ -96,15 +96,7 @@ impl Encoder<'_> {
                 .get(&n.object)
                 .or(self.unknown_object)
                 .ok_or_else(|| {
-                    fail(
-                        n.line,
-                        format!(
-                            "unknown object class {:?}: the model knows {} ({})",
-                            n.object,
-                            self.objects.names().join(", "),
-                            crate::data::UNKNOWN_OBJECT_HINT
-                        ),
-                    )
+                    fail(n.line, crate::data::unknown_object(&n.object, self.objects))
                 })?;
             classes.push(c as u32);
         }

@@ -177,12 +177,7 @@ impl<'a> StarEncoder<'a> {
                 None => Err(error(
                     n.line,
                     0,
-                    format!(
-                        "unknown object class {:?}: the model knows {} ({})",
-                        n.object,
-                        self.objects.names().join(", "),
-                        crate::data::UNKNOWN_OBJECT_HINT
-                    ),
+                    crate::data::unknown_object(&n.object, self.objects),
                 )),
             }
         };
