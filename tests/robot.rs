@@ -559,3 +559,88 @@ fn a_flood_of_well_formed_messages_keeps_memory_bounded_and_every_answer() {
 const FLOOD: &str = "1000000";
 /// The bound on each robot's peak resident memory during the flood, in MB.
 const PEAK_RSS_MB: f64 = 100.0;
+
+/// A slow loris: a process that keeps robot r2 "alive" with a `Hello` every
+/// timeout − 1 ms but never answers a frame. The others wait for it once (one
+/// timeout), then not again until it catches up: they keep their pace.
+#[test]
+fn a_slow_loris_costs_one_timeout_not_one_a_frame() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = common::tempdir();
+    let (run, replay) = setup(dir.path());
+    let text = std::fs::read_to_string(&replay).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let (s, f) = (
+        header.iter().position(|c| *c == "sample").unwrap(),
+        header.iter().position(|c| *c == "frame").unwrap(),
+    );
+    let ticks: std::collections::HashSet<(String, String)> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            (v[s].to_string(), v[f].to_string())
+        })
+        .collect();
+    let timeout_ms = 300u64;
+    let ports: Vec<u16> = (0..2).map(|_| free_port()).collect();
+    // No lag rule to hide behind: a robot far behind would stop being waited
+    // for anyway after --max-lag-frames.
+    let extra = [
+        "--fps",
+        "30",
+        "--timeout-ms",
+        "300",
+        "--max-lag-frames",
+        "1000000",
+    ];
+    let started = Instant::now();
+    let r0 = robot(&run, &replay, "r0", ports[0], &[], &extra);
+    let r1 = robot(&run, &replay, "r1", ports[1], &ports[..1], &extra);
+    let loris = Command::new(env!("CARGO_BIN_EXE_hoi"))
+        .args(["__robot-inject", "--robot", "r2", "--rounds", "0", "--run"])
+        .arg(&run)
+        .args([
+            "--loris-ms",
+            &(timeout_ms - 1).to_string(),
+            "--loris-for-ms",
+            "60000",
+        ])
+        .args(
+            ports
+                .iter()
+                .flat_map(|p| ["--connect".to_string(), format!("tcp/127.0.0.1:{p}")]),
+        )
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let outs: Vec<Output> = [r0, r1]
+        .into_iter()
+        .map(|c| finish(c, Duration::from_secs(120)))
+        .collect();
+    let elapsed = started.elapsed();
+    let mut loris = loris;
+    let _ = loris.kill();
+    let _ = loris.wait();
+    // The replay's pace, plus start-up, one timeout per wait at most once, and
+    // slack for a loaded machine; a timeout a frame would be ticks × 0.3 s.
+    let bound = Duration::from_secs_f64(ticks.len() as f64 / 30.0 + 10.0);
+    assert!(
+        elapsed < bound,
+        "{} ticks took {elapsed:?} (bound {bound:?}): the loris stalled the fleet",
+        ticks.len()
+    );
+    assert!(
+        (ticks.len() as f64) * (timeout_ms as f64) / 1000.0 > bound.as_secs_f64(),
+        "the test can tell a stall from a pace"
+    );
+    for out in &outs {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(!lines(out).is_empty());
+    }
+}

@@ -182,6 +182,9 @@ struct Runtime<'m> {
     finished: std::collections::VecDeque<String>,
     /// Messages admitted so far (the clock of [`Track::heard`]).
     heard: u64,
+    /// Robots that missed a frame's deadline while alive: not waited for
+    /// until they catch up ([`Runtime::wait_for`]).
+    late: std::collections::HashSet<String>,
     /// Samples peers spoke of that gave way to newer ones ([`PEER_SAMPLES`]).
     evicted: u64,
 }
@@ -408,17 +411,34 @@ impl<'m> Runtime<'m> {
             .collect()
     }
 
-    /// Waits until `done(self, robot)` holds for every other robot that is alive,
-    /// for at most the timeout (a robot silent that long is not waited for).
-    fn wait_for(&mut self, done: &dyn Fn(&Self, &str) -> bool) -> Result<()> {
-        let started = Instant::now();
+    /// Waits until `done(self, robot)` holds for every other robot that is
+    /// alive and not late, until `deadline` (the frame's: `--timeout-ms` after
+    /// its tick began, for both waits together). A robot still pending then is
+    /// *late*: it is not waited for again until `done` holds for it, so a peer
+    /// that stays alive but never answers (a message every timeout − 1 ms)
+    /// costs the fleet one timeout, not one a frame.
+    fn wait_for(&mut self, deadline: Instant, done: &dyn Fn(&Self, &str) -> bool) -> Result<()> {
         loop {
             self.receive(Duration::ZERO)?;
-            let pending = self
+            let back: Vec<String> = self
+                .late
+                .iter()
+                .filter(|r| done(self, r))
+                .cloned()
+                .collect();
+            for r in back {
+                self.late.remove(&r);
+            }
+            let pending: Vec<String> = self
                 .others()
                 .into_iter()
-                .any(|r| self.alive(&r) && !done(self, &r));
-            if !pending || started.elapsed() >= self.timeout {
+                .filter(|r| self.alive(r) && !self.late.contains(r) && !done(self, r))
+                .collect();
+            if pending.is_empty() {
+                return Ok(());
+            }
+            if Instant::now() >= deadline {
+                self.late.extend(pending);
                 return Ok(());
             }
             if self.last_hello.elapsed() > self.timeout / 4 {
@@ -452,6 +472,8 @@ impl<'m> Runtime<'m> {
             None => None,
         };
         let embedding = star.as_ref().map(|s| self.model.embed(s));
+        // One deadline for the frame's two waits (embeddings, predictions).
+        let deadline = Instant::now() + self.timeout;
         let robots = self.model.robots().len();
         let sample = sample.to_string();
         let sent_us = now_us();
@@ -481,7 +503,7 @@ impl<'m> Runtime<'m> {
         // Everything the others will say about frames up to this one.
         let s2 = sample.clone();
         let lag = self.max_lag;
-        self.wait_for(&|rt, r| {
+        self.wait_for(deadline, &|rt, r| {
             let at = rt.reached(r, &s2);
             // A robot far behind (restarted, replaying old frames) is not
             // waited for: it has nothing for this frame yet.
@@ -535,7 +557,7 @@ impl<'m> Runtime<'m> {
         )?;
         // The others predict this frame too, or move past it without: wait.
         let s3 = sample.clone();
-        self.wait_for(&|rt, r| {
+        self.wait_for(deadline, &|rt, r| {
             let predicted = rt
                 .tracks
                 .get(&s3)
@@ -667,6 +689,7 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
         finished: Default::default(),
         heard: 0,
         evicted: 0,
+        late: Default::default(),
     };
     // Hear every other robot (or give up after --startup-ms) before the first frame.
     let start = Instant::now();
@@ -859,6 +882,12 @@ pub struct InjectOptions {
     /// zenoh takes them, each for another (sample, frame): a flood.
     #[arg(long, default_value_t = 0)]
     pub flood: usize,
+    /// Then a slow loris: only a `Hello` every this many ms (staying alive,
+    /// never answering a frame), for `--loris-for-ms`.
+    #[arg(long, default_value_t = 0)]
+    pub loris_ms: u64,
+    #[arg(long, default_value_t = 0)]
+    pub loris_for_ms: u64,
 }
 
 /// Sends one message of each malformed kind per round, 300 ms apart: garbage
@@ -971,6 +1000,24 @@ pub fn inject(opts: &InjectOptions) -> Result<()> {
             .put(key, wire::encode(&m))
             .wait()
             .map_err(|e| anyhow!("zenoh put: {e}"))?;
+    }
+    if opts.loris_ms > 0 {
+        let status_key = format!("hoi/{}/status/{}", opts.scene, opts.robot);
+        let hello = wire::encode(&Message {
+            version: WIRE_VERSION,
+            model: model_id.clone(),
+            robot: opts.robot.clone(),
+            timestamp_ms: now_ms(),
+            body: Body::Hello,
+        });
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_millis(opts.loris_for_ms) {
+            session
+                .put(&status_key, hello.clone())
+                .wait()
+                .map_err(|e| anyhow!("zenoh put: {e}"))?;
+            std::thread::sleep(Duration::from_millis(opts.loris_ms));
+        }
     }
     std::thread::sleep(Duration::from_millis(300));
     session.close().wait().map_err(|e| anyhow!("{e}"))?;
