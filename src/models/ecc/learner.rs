@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
@@ -71,22 +71,16 @@ fn warn_if_unrelated(base: &EccBase, objects: &Vocabulary, labels: &Vocabulary) 
 }
 
 fn prepare(config: Config, base: Option<&EccBase>) -> Result<Prepared> {
-    let Some(train_file) = config.data.path.clone() else {
-        bail!("no training data: pass --data PATH or set data.path in the config");
-    };
-    let train = config.load_data(&train_file, crate::data::LabelPolicy::Required)?;
+    let crate::models::TrainingData {
+        file: train_file,
+        data: train,
+        objects,
+        labels,
+    } = crate::models::TrainingData::load(&config)?;
     let test = match &config.data.test_path {
         Some(p) => Some(config.load_data(p, crate::data::LabelPolicy::Required)?),
         None => None,
     };
-    // The vocabulary and label set come from the training data only.
-    let objects = Vocabulary::from_names(
-        train
-            .graphs
-            .iter()
-            .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
-    );
-    let labels = Vocabulary::from_names(train.graphs.iter().filter_map(|g| g.label.as_deref()));
     if let Some(b) = base {
         warn_if_unrelated(b, &objects, &labels);
     }
@@ -95,19 +89,8 @@ fn prepare(config: Config, base: Option<&EccBase>) -> Result<Prepared> {
         Some(b) => (extend(&b.objects, &objects), extend(&b.labels, &labels)),
         None => (objects, labels),
     };
-    if labels.len() < 2 {
-        bail!(
-            "{}: {} label(s) in the training data; a classifier needs at least 2",
-            train_file.display(),
-            labels.len()
-        );
-    }
-    let unknown_object = match &config.data.unknown_object {
-        Some(name) => Some(objects.get(name).with_context(|| {
-            format!("data.unknown_object = {name:?} is not an object class of the training data")
-        })?),
-        None => None,
-    };
+    crate::models::check_labels(&labels, &train_file)?;
+    let unknown_object = crate::models::unknown_object_class(&config, &objects)?;
     let encoder = Encoder {
         objects: &objects,
         labels: &labels,

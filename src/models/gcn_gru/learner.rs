@@ -36,23 +36,13 @@ pub(crate) struct GcnGruLearner {
 
 impl GcnGruLearner {
     pub(crate) fn new(config: Config) -> Result<Self> {
-        let Some(train_file) = config.data.path.clone() else {
-            bail!("no training data: pass --data PATH or set data.path in the config");
-        };
-        let data = config.load_data(&train_file, crate::data::LabelPolicy::Required)?;
-        let objects = Vocabulary::from_names(
-            data.graphs
-                .iter()
-                .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
-        );
-        let labels = Vocabulary::from_names(data.graphs.iter().filter_map(|g| g.label.as_deref()));
-        if labels.len() < 2 {
-            bail!(
-                "{}: {} label(s) in the training data; a classifier needs at least 2",
-                train_file.display(),
-                labels.len()
-            );
-        }
+        let crate::models::TrainingData {
+            file: train_file,
+            data,
+            objects,
+            labels,
+        } = crate::models::TrainingData::load(&config)?;
+        crate::models::check_labels(&labels, &train_file)?;
         if objects.get(&config.data.anchor).is_none() {
             bail!(
                 "{}: no `{}` node in the training data: the star graph's centre is data.anchor",
@@ -77,11 +67,7 @@ impl GcnGruLearner {
         if config.augment.remove_probability > 0.0 {
             bail!("augment.remove_probability applies to the ecc model; set it to 0 for gcn-gru");
         }
-        if let Some(name) = &config.data.unknown_object
-            && objects.get(name).is_none()
-        {
-            bail!("data.unknown_object = {name:?} is not an object class of the training data");
-        }
+        crate::models::unknown_object_class(&config, &objects)?;
         let robots = robot_vocabulary(&data.graphs, config.sequence.robots);
         let views = view_slots(&robots, &config.sequence.views)?;
         let encoder = StarEncoder::new(&config, &objects, data.feat_dim);
