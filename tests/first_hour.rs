@@ -7,7 +7,7 @@ mod support;
 
 use std::path::Path;
 
-use support::{hoi, run_fails, run_ok, stdout};
+use support::{hoi, run_fails, run_ok, stdout, synth_homecare};
 
 const HEADER: &str = "sample,label,object,x,y,z\n";
 
@@ -609,19 +609,7 @@ fn teaching_a_run_unrelated_data_warns() {
     );
     // Data of the same setting: no warning.
     let more = dir.path().join("more.csv");
-    run_ok(
-        hoi()
-            .args([
-                "synth",
-                "homecare",
-                "--per-scenario",
-                "3",
-                "--seed",
-                "9",
-                "--out",
-            ])
-            .arg(&more),
-    );
+    synth_homecare(&more, 3, 9);
     let o = run_ok(
         hoi()
             .args(["train", "--quiet", "--epochs", "1", "--from"])
@@ -663,19 +651,7 @@ fn eval_on_the_runs_own_training_file_warns_and_counts() {
     );
     // Other data: no warning.
     let other = dir.path().join("other.csv");
-    run_ok(
-        hoi()
-            .args([
-                "synth",
-                "homecare",
-                "--per-scenario",
-                "3",
-                "--seed",
-                "9",
-                "--out",
-            ])
-            .arg(&other),
-    );
+    synth_homecare(&other, 3, 9);
     let o = run_ok(
         hoi()
             .args(["eval", "--run"])

@@ -9,7 +9,7 @@ mod support;
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
-use support::{hoi, run_ok, stdout};
+use support::{hoi, run_ok, stdout, synth_homecare};
 
 const SMALL: &str = "[data]\ntest_fraction = 0.2\nval_fraction = 0.1\n\
                      [ecc]\nembedding_dim = 4\nwidths = [4]\nfc = [4]\n[train]\nepochs = 1\n";
@@ -125,19 +125,7 @@ fn a_sample_split_of_recordings_is_allowed_with_a_warning() {
 fn augmented_variants_stay_on_their_scenes_side() {
     let dir = common::tempdir();
     let data = dir.path().join("d.csv");
-    run_ok(
-        hoi()
-            .args([
-                "synth",
-                "homecare",
-                "--per-scenario",
-                "8",
-                "--seed",
-                "2",
-                "--out",
-            ])
-            .arg(&data),
-    );
+    synth_homecare(&data, 8, 2);
     let augmented = dir.path().join("aug.csv");
     let o = run_ok(
         hoi()
@@ -235,19 +223,7 @@ fn a_group_column_keeps_recordings_whole() {
 fn cv_tests_every_part_once_and_summarises() {
     let dir = common::tempdir();
     let data = dir.path().join("d.csv");
-    run_ok(
-        hoi()
-            .args([
-                "synth",
-                "homecare",
-                "--per-scenario",
-                "10",
-                "--seed",
-                "1",
-                "--out",
-            ])
-            .arg(&data),
-    );
+    synth_homecare(&data, 10, 1);
     let config = dir.path().join("c.toml");
     std::fs::write(&config, SMALL).unwrap();
     for (input, name) in [(data.clone(), "cv"), (wide_folder(dir.path()), "wide-cv")] {

@@ -63,22 +63,17 @@ pub fn run(opts: &CvOptions) -> Result<()> {
         Some(p) => Config::load(p)?,
         None => Config::default(),
     };
-    if let Some(d) = &opts.data {
-        config.data.path = Some(d.clone());
-    }
     if let Some(e) = opts.epochs {
         config.train.epochs = e;
     }
-    if let Some(s) = opts.seed {
-        config.seed = s;
+    // As `hoi train` takes them.
+    super::TrainOptions {
+        data: opts.data.clone(),
+        seed: opts.seed,
+        split: opts.split,
+        ..Default::default()
     }
-    if let Some(rule) = opts.split {
-        config.data.split = rule;
-    }
-    if let Some(path) = &mut config.data.path {
-        *path = std::path::absolute(&*path)
-            .with_context(|| format!("cannot resolve {}", path.display()))?;
-    }
+    .override_data(&mut config)?;
     config.data.folds = opts.folds;
     config.data.fold = 0;
     config.validate()?;

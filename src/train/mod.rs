@@ -138,27 +138,7 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         config.train.epochs = e;
     }
     if !resume {
-        if let Some(d) = &opts.data {
-            config.data.path = Some(d.clone());
-        }
-        if let Some(d) = &opts.test_data {
-            config.data.test_path = Some(d.clone());
-        }
-        if let Some(s) = opts.seed {
-            config.seed = s;
-        }
-        if let Some(rule) = opts.split {
-            config.data.split = rule;
-        }
-        // Stored absolute in the run's config.toml, so that `--resume` finds the
-        // data from any working folder.
-        for path in [&mut config.data.path, &mut config.data.test_path]
-            .into_iter()
-            .flatten()
-        {
-            *path = std::path::absolute(&*path)
-                .with_context(|| format!("cannot resolve {}", path.display()))?;
-        }
+        opts.override_data(&mut config)?;
     }
     if let Some(d) = opts.device {
         config.train.device = d;
@@ -181,6 +161,35 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         }
     }
     Ok(out)
+}
+
+impl TrainOptions {
+    /// What the flags say of a new run's data and split (`--data`,
+    /// `--test-data`, `--seed`, `--split`), over the config's; data paths are
+    /// stored absolute in the run's config.toml, so that `--resume` finds the
+    /// data from any working folder.
+    pub(crate) fn override_data(&self, config: &mut Config) -> Result<()> {
+        if let Some(d) = &self.data {
+            config.data.path = Some(d.clone());
+        }
+        if let Some(d) = &self.test_data {
+            config.data.test_path = Some(d.clone());
+        }
+        if let Some(s) = self.seed {
+            config.seed = s;
+        }
+        if let Some(rule) = self.split {
+            config.data.split = rule;
+        }
+        for path in [&mut config.data.path, &mut config.data.test_path]
+            .into_iter()
+            .flatten()
+        {
+            *path = std::path::absolute(&*path)
+                .with_context(|| format!("cannot resolve {}", path.display()))?;
+        }
+        Ok(())
+    }
 }
 
 /// `runs/<config name><suffix>`: where a run goes without `--out`.
