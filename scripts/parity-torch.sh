@@ -49,6 +49,8 @@ widths = [16, 16]
 hidden = 16
 [train]
 epochs = 2
+[confidence]
+calibrate = true   # so that softmax(logits / T) is compared too
 TOML
 "$hoi" train --quiet --config "$dir/gru.toml" --data "$dir/f.csv" --out "$dir/gru"
 "$hoi" export --run "$dir/gru" --format safetensors --out "$dir/gru-export"

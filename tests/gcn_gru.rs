@@ -198,6 +198,10 @@ fn factory_train_eval_infer_export_end_to_end() {
 fn parity_with_independent_reference() {
     let dir = common::tempdir();
     let (data, config) = setup(dir.path());
+    // Calibrated, so that the reference's softmax(logits / T) is checked too.
+    let mut text = std::fs::read_to_string(&config).unwrap();
+    text.push_str("[confidence]\ncalibrate = true\n");
+    std::fs::write(&config, text).unwrap();
     let run = dir.path().join("run");
     train(&config, &data, &run);
     let export = dir.path().join("export");
@@ -240,6 +244,9 @@ fn parity_with_independent_reference() {
         .iter()
         .map(|l| l.as_str().unwrap())
         .collect();
+    let t = card["temperature"].as_f64().unwrap();
+    assert!((t - 1.0).abs() > 1e-3, "a fitted temperature: {t}");
+    assert_eq!(card["architecture"]["robot_slots"], "fixed");
     for (line, r) in lines.iter().zip(&theirs) {
         let h: serde_json::Value = serde_json::from_str(line).unwrap();
         assert_eq!(

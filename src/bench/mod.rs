@@ -161,7 +161,7 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
     epoch_s.sort_by(f64::total_cmp);
     let train_epoch_s = epoch_s[epoch_s.len() / 2];
     let net = net.valid();
-    let probs = predict::predict(&net, test, false, &device);
+    let probs = predict::logits(&net, test, false, &device);
     let test_acc = probs
         .iter()
         .zip(test)
@@ -173,7 +173,8 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
     let mut lat = Vec::new();
     for g in test.iter().cycle().take(opts.calls) {
         let t = Instant::now();
-        let _ = predict::predict(&net, std::slice::from_ref(g), false, &device);
+        let logits = predict::logits(&net, std::slice::from_ref(g), false, &device);
+        let _ = report::softmax(&logits[0], 1.0);
         lat.push(t.elapsed().as_secs_f64() * 1e6);
     }
     lat.sort_by(f64::total_cmp);
@@ -182,7 +183,8 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
     // Batched throughput: the whole test set in one call, 5 times.
     let t = Instant::now();
     for _ in 0..5 {
-        let _ = predict::predict_batched(&net, test, false, &device, test.len());
+        let logits = predict::logits_batched(&net, test, false, &device, test.len());
+        let _: Vec<Vec<f32>> = logits.iter().map(|l| report::softmax(l, 1.0)).collect();
     }
     let gps = 5.0 * test.len() as f64 / t.elapsed().as_secs_f64();
 
@@ -328,6 +330,7 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
         feat_dim: 0,
         gcn: config.gcn.clone(),
         temporal: config.temporal.clone(),
+        robot_slots: crate::models::gcn_gru::network::RobotSlots::Fixed,
     };
     let device = device::select(opts.device)?;
     let ad = device.clone().autodiff();

@@ -162,7 +162,7 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
                 "edges": "every ordered pair (src, dst) with src != dst; messages flow src -> dst",
                 "edge_attr": if card.config.graph.edge_distance { "pos[src] - pos[dst], then |pos[src] - pos[dst]| (metres)" } else { "pos[src] - pos[dst] (metres)" },
                 "edge_dim": a.edge_dim,
-                "output": "logits over `labels`; softmax gives probabilities",
+                "output": "logits over `labels`; softmax(logits / temperature) gives hoi's probabilities",
             }),
         ),
         Architecture::GcnGru(a) => (
@@ -181,6 +181,7 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
                 "stride_frames": a.stride,
                 "pose_dim": a.pose_dim,
                 "fusion": a.temporal.fusion,
+                "robot_slots": a.robot_slots,
                 "gru_hidden": a.temporal.hidden,
                 "step_input_width": a.step_width(),
                 "fc": a.temporal.fc,
@@ -189,9 +190,9 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
             json!({
                 "anchor": card.config.data.anchor,
                 "graph": "per (frame, robot): a star, node 0 = the anchor, an edge anchor <-> each other detection",
-                "step": "own embedding ++ [own seen] ++ (pose ++ [pose seen] if pose_dim > 0) ++ fusion of the other robots: concat = for each other robot in `robots` order, its embedding ++ [seen]; mean = the mean of the seen ones ++ [seen fraction]; a robot that did not see the worker is zeros",
+                "step": "own embedding ++ [own seen] ++ (pose ++ [pose seen] if pose_dim > 0) ++ fusion, when there are 2 robots or more: concat = for every robot in `robots` order its embedding ++ [seen], the own robot's slot zeros (its view came first), then a one-hot of the own robot over `robots`; mean = the mean of the other robots that saw the worker ++ [their count / (robots - 1)]; a robot that did not see the worker is zeros",
                 "sequence": "steps frames end - (steps - 1) * stride_frames, ..., end; the GRU's last hidden state feeds fc",
-                "output": "logits over `labels`; softmax gives probabilities",
+                "output": "logits over `labels`; softmax(logits / temperature) gives hoi's probabilities",
             }),
         ),
     };

@@ -155,12 +155,13 @@ pub fn with_card(bytes: &[u8], file: &Path, card_json: &str) -> Result<Vec<u8>> 
 }
 
 impl Card {
-    /// Applies the run's fitted temperature to class probabilities (the one
-    /// place every model's answers are calibrated).
-    pub fn calibrate(&self, probs: &mut [Vec<f32>]) {
-        for p in probs {
-            crate::report::apply_temperature(p, self.temperature);
-        }
+    /// Class probabilities from a model's logits at the run's fitted
+    /// temperature (the one place every model's answers are calibrated).
+    pub fn probabilities(&self, logits: &[Vec<f32>]) -> Vec<Vec<f32>> {
+        logits
+            .iter()
+            .map(|l| crate::report::softmax(l, self.temperature))
+            .collect()
     }
 }
 
@@ -365,6 +366,7 @@ fn check_card(card: &Card, model: &[NamedTensor], adam: &[NamedTensor]) -> Resul
             if unique.len() != a.robots.len() {
                 bail!("architecture.robots names a robot twice: {:?}", a.robots);
             }
+            a.check_robot_slots()?;
             (a.classes, a.vocabulary_size)
         }
     };

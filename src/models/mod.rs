@@ -15,7 +15,6 @@
 use std::path::Path;
 
 use anyhow::Result;
-use burn::tensor::activation::softmax;
 
 use crate::checkpoint;
 use crate::config::{Backend, ModelKind};
@@ -88,17 +87,15 @@ pub(crate) fn unknown_object_class(
     }
 }
 
-/// Softmax of logits [B, C], one row of probabilities per example.
+/// Logits [B, C] on the host, one row per example (probabilities come from
+/// them through [`crate::checkpoint::Card::probabilities`], at the run's
+/// temperature).
 // Inlined across modules: measured ~10 % on the one-graph tensor path when it
 // was not (after the move out of eval.rs; `hoi bench`, infer_us_p50).
 #[inline]
-pub fn probability_rows(logits: burn::tensor::Tensor<2>) -> Vec<Vec<f32>> {
-    let probs = softmax(logits, 1);
-    let c = probs.dims()[1];
-    let flat = probs
-        .into_data()
-        .try_to_vec::<f32>()
-        .expect("f32 probabilities");
+pub fn logit_rows(logits: burn::tensor::Tensor<2>) -> Vec<Vec<f32>> {
+    let c = logits.dims()[1];
+    let flat = logits.into_data().try_to_vec::<f32>().expect("f32 logits");
     flat.chunks(c).map(<[f32]>::to_vec).collect()
 }
 

@@ -5,40 +5,53 @@ use serde::Serialize;
 
 use super::argmax;
 
-/// Scales probabilities by a softmax temperature: p^(1/T), renormalised, which is
-/// softmax(logits / T).
-pub fn apply_temperature(p: &mut [f32], temperature: f64) {
-    if (temperature - 1.0).abs() < 1e-12 {
-        return;
-    }
-    let logs: Vec<f64> = p
+/// Class probabilities from logits at a softmax temperature, softmax(logits / T):
+/// the one place where a model's outputs become probabilities. In f64, so that
+/// neither a wide logit gap nor a large T rounds a class away before it is
+/// normalised (scaling f32 probabilities instead, as p^(1/T), loses every class
+/// that f32 had already rounded to 0).
+pub fn softmax(logits: &[f32], temperature: f64) -> Vec<f32> {
+    let (m, z) = max_and_partition(logits, temperature);
+    logits
         .iter()
-        .map(|&v| f64::from(v.max(1e-30)).ln() / temperature)
-        .collect();
-    let m = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let z: f64 = logs.iter().map(|l| (l - m).exp()).sum();
-    for (v, l) in p.iter_mut().zip(&logs) {
-        *v = ((l - m).exp() / z) as f32;
-    }
+        .map(|&l| ((f64::from(l) / temperature - m).exp() / z) as f32)
+        .collect()
 }
 
-fn nll(probs: &[Vec<f32>], truth: &[usize], temperature: f64) -> f64 {
-    probs
+/// max(logits / T) and Σ exp(logits / T − max): the stable log-sum-exp parts.
+fn max_and_partition(logits: &[f32], temperature: f64) -> (f64, f64) {
+    let m = logits
+        .iter()
+        .map(|&l| f64::from(l) / temperature)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let z = logits
+        .iter()
+        .map(|&l| (f64::from(l) / temperature - m).exp())
+        .sum();
+    (m, z)
+}
+
+/// ln softmax(logits / T)[class], exact for any logits (no clamped probability).
+pub fn log_probability(logits: &[f32], class: usize, temperature: f64) -> f64 {
+    let (m, z) = max_and_partition(logits, temperature);
+    f64::from(logits[class]) / temperature - m - z.ln()
+}
+
+/// Mean negative log-likelihood of `truth` under softmax(logits / T).
+pub fn nll(logits: &[Vec<f32>], truth: &[usize], temperature: f64) -> f64 {
+    logits
         .iter()
         .zip(truth)
-        .map(|(p, &t)| {
-            let mut q = p.clone();
-            apply_temperature(&mut q, temperature);
-            -f64::from(q[t].max(1e-12)).ln()
-        })
+        .map(|(l, &t)| -log_probability(l, t, temperature))
         .sum::<f64>()
         / truth.len().max(1) as f64
 }
 
 /// The temperature that minimises the negative log-likelihood of `truth`
-/// (temperature scaling, Guo et al. 2017): golden-section search on ln T in [−3, 3].
-pub fn fit_temperature(probs: &[Vec<f32>], truth: &[usize]) -> f64 {
-    let f = |x: f64| nll(probs, truth, x.exp());
+/// under softmax(logits / T) (temperature scaling, Guo et al. 2017):
+/// golden-section search on ln T in [−3, 3].
+pub fn fit_temperature(logits: &[Vec<f32>], truth: &[usize]) -> f64 {
+    let f = |x: f64| nll(logits, truth, x.exp());
     let g = (5f64.sqrt() - 1.0) / 2.0;
     let (mut a, mut b) = (-3.0f64, 3.0f64);
     let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
@@ -93,8 +106,8 @@ pub fn coverage(probs: &[Vec<f32>], truth: &[usize]) -> Vec<CoveragePoint> {
 mod tests {
     use super::*;
 
-    /// Overconfident softmax outputs (logits scaled by 4) of a 3-class model
-    /// that is right 70 % of the time, from a fixed generator.
+    /// Overconfident logits (scaled by 4) of a 3-class model that is right 70 %
+    /// of the time, from a fixed generator.
     fn overconfident() -> (Vec<Vec<f32>>, Vec<usize>) {
         let mut state = 7u64;
         let mut uniform = move || {
@@ -103,31 +116,30 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             (state >> 11) as f64 / (1u64 << 53) as f64
         };
-        let mut probs = Vec::new();
+        let mut logits = Vec::new();
         let mut truth = Vec::new();
         for i in 0..300 {
             let t = i % 3;
             let predicted = if uniform() < 0.7 { t } else { (t + 1) % 3 };
-            let logits: Vec<f64> = (0..3)
-                .map(|c| 4.0 * (if c == predicted { 1.5 } else { 0.0 } + uniform()))
-                .collect();
-            let m = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let z: f64 = logits.iter().map(|l| (l - m).exp()).sum();
-            probs.push(logits.iter().map(|l| ((l - m).exp() / z) as f32).collect());
+            logits.push(
+                (0..3)
+                    .map(|c| (4.0 * (if c == predicted { 1.5 } else { 0.0 } + uniform())) as f32)
+                    .collect(),
+            );
             truth.push(t);
         }
-        (probs, truth)
+        (logits, truth)
     }
 
     #[test]
     fn the_fitted_temperature_is_the_brute_force_minimum_and_beats_one() {
-        let (probs, truth) = overconfident();
-        let t = fit_temperature(&probs, &truth);
+        let (logits, truth) = overconfident();
+        let t = fit_temperature(&logits, &truth);
         // Brute force over ln T in [−3, 3], steps of 1e-3.
         let (mut best, mut best_nll) = (1.0, f64::INFINITY);
         for k in 0..=6000 {
             let candidate = (-3.0 + k as f64 * 1e-3).exp();
-            let v = nll(&probs, &truth, candidate);
+            let v = nll(&logits, &truth, candidate);
             if v < best_nll {
                 (best, best_nll) = (candidate, v);
             }
@@ -137,7 +149,22 @@ mod tests {
             "fitted {t}, brute force {best}"
         );
         assert!(t > 1.0, "overconfident outputs are softened: {t}");
-        assert!(nll(&probs, &truth, t) < nll(&probs, &truth, 1.0) - 1e-3);
-        assert!(nll(&probs, &truth, t) <= best_nll + 1e-9);
+        assert!(nll(&logits, &truth, t) < nll(&logits, &truth, 1.0) - 1e-3);
+        assert!(nll(&logits, &truth, t) <= best_nll + 1e-9);
+    }
+
+    #[test]
+    fn the_temperature_divides_logits_not_rounded_probabilities() {
+        // e^−120 is 0 in f32: scaling probabilities would have lost class 1
+        // (its p^(1/T) comes from a clamp); softmax(l / T) keeps it exactly.
+        let p = softmax(&[0.0, -120.0], 10.0);
+        let want = 1.0 / (1.0 + 12f64.exp());
+        assert!(((f64::from(p[1]) - want) / want).abs() < 1e-6, "{p:?}");
+        assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+        // At T = 1 it is the ordinary softmax, and ln p is exact where p is 0.
+        let q = softmax(&[2.0, 1.0, 0.0], 1.0);
+        let z = 1.0 + 1f64.exp() + 2f64.exp();
+        assert!((f64::from(q[0]) - 2f64.exp() / z).abs() < 1e-7);
+        assert!((log_probability(&[0.0, -120.0], 1, 1.0) + 120.0).abs() < 1e-9);
     }
 }

@@ -13,7 +13,7 @@ use crate::data::Vocabulary;
 pub mod calibration;
 pub mod plot;
 
-pub use calibration::{CoveragePoint, apply_temperature, coverage, fit_temperature};
+pub use calibration::{CoveragePoint, coverage, fit_temperature, log_probability, softmax};
 
 /// The index of the largest probability (the first, on a tie).
 /// `1 robot`, `3 robots`: counts in messages read as English.
@@ -266,13 +266,9 @@ mod tests {
     fn temperature_scaling_recovers_the_temperature() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        let softmax = |l: &[f64], t: f64| -> Vec<f32> {
-            let z: f64 = l.iter().map(|v| (v / t).exp()).sum();
-            l.iter().map(|v| ((v / t).exp() / z) as f32).collect()
-        };
-        let (mut probs, mut truth) = (Vec::new(), Vec::new());
+        let (mut logits, mut truth) = (Vec::new(), Vec::new());
         for _ in 0..4000 {
-            let l: Vec<f64> = (0..3).map(|_| rng.random_range(-4.0..4.0)).collect();
+            let l: Vec<f32> = (0..3).map(|_| rng.random_range(-4.0..4.0)).collect();
             // Labels drawn as if the true temperature were 2: the model is overconfident.
             let p = softmax(&l, 2.0);
             let u: f32 = rng.random();
@@ -283,12 +279,11 @@ mod tests {
             } else {
                 2
             });
-            probs.push(softmax(&l, 1.0));
+            logits.push(l);
         }
-        let t = fit_temperature(&probs, &truth);
+        let t = fit_temperature(&logits, &truth);
         assert!((t - 2.0).abs() < 0.25, "fitted {t}");
-        let mut p = probs[0].clone();
-        apply_temperature(&mut p, t);
+        let p = softmax(&logits[0], t);
         assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-5);
     }
 

@@ -234,8 +234,8 @@ pub(crate) trait Learner {
         rng: &mut ChaCha8Rng,
         device: &Device,
     ) -> (Tensor<2>, Vec<usize>);
-    /// Class probabilities of every example of `part`, in order.
-    fn predict(&self, net: &Self::Net, part: Part, device: &Device) -> Vec<Vec<f32>>;
+    /// Class logits of every example of `part`, in order.
+    fn logits_of(&self, net: &Self::Net, part: Part, device: &Device) -> Vec<Vec<f32>>;
     /// The label of every example of `part`.
     fn truth(&self, part: Part) -> Vec<usize>;
     /// The network of a checkpoint of this run.
@@ -583,8 +583,8 @@ fn validate<L: Learner>(
 ) -> EpochMetrics {
     let truth = learner.truth(Part::Val);
     if !truth.is_empty() {
-        let probs = learner.predict(&net.valid(), Part::Val, device);
-        let (l, a) = loss_and_accuracy(&probs, &truth);
+        let logits = learner.logits_of(&net.valid(), Part::Val, device);
+        let (l, a) = loss_and_accuracy(&logits, &truth);
         (m.val_loss, m.val_acc) = (Some(l), Some(a));
     }
     m
@@ -649,7 +649,7 @@ fn final_report<L: Learner>(
     let best_net = learner.finish(learner.load(&ck, device)?);
     let temperature = if cfg.confidence.calibrate {
         let truth = learner.truth(Part::Val);
-        let t = report::fit_temperature(&learner.predict(&best_net, Part::Val, device), &truth);
+        let t = report::fit_temperature(&learner.logits_of(&best_net, Part::Val, device), &truth);
         checkpoint::set_temperature(&checkpoint::path(out, "best"), t)?;
         // `last` gets its own, so `--checkpoint last` answers calibrated too
         // (and its threshold means what it means for `best`).
@@ -657,7 +657,7 @@ fn final_report<L: Learner>(
         let last = checkpoint::load(&last_file)?;
         let last_net = learner.finish(learner.load(&last, device)?);
         let t_last =
-            report::fit_temperature(&learner.predict(&last_net, Part::Val, device), &truth);
+            report::fit_temperature(&learner.logits_of(&last_net, Part::Val, device), &truth);
         checkpoint::set_temperature(&last_file, t_last)?;
         if !quiet {
             eprintln!(
@@ -686,10 +686,11 @@ fn final_report<L: Learner>(
         }
         return Ok(());
     }
-    let mut probs = learner.predict(&best_net, Part::Test, device);
-    probs
-        .iter_mut()
-        .for_each(|q| report::apply_temperature(q, temperature));
+    let probs: Vec<Vec<f32>> = learner
+        .logits_of(&best_net, Part::Test, device)
+        .iter()
+        .map(|l| report::softmax(l, temperature))
+        .collect();
     let labels = learner.card_base().2;
     let report = Report::from_probabilities(labels, &truth, &probs);
     let best_epoch = ck.card.best_epoch.unwrap_or(0);
@@ -713,15 +714,18 @@ fn final_report<L: Learner>(
 }
 
 /// Mean negative log-likelihood and accuracy of probabilities against labels.
-pub fn loss_and_accuracy(probs: &[Vec<f32>], truth: &[usize]) -> (f64, f64) {
-    let mut loss = 0.0;
-    let mut hits = 0usize;
-    for (p, &t) in probs.iter().zip(truth) {
-        loss -= f64::from(p[t].max(1e-12)).ln();
-        hits += usize::from(report::argmax(p) == t);
-    }
+/// Mean cross-entropy (exact, from logits) and accuracy of `truth`.
+pub fn loss_and_accuracy(logits: &[Vec<f32>], truth: &[usize]) -> (f64, f64) {
+    let hits = logits
+        .iter()
+        .zip(truth)
+        .filter(|(l, t)| report::argmax(l) == **t)
+        .count();
     let n = truth.len().max(1) as f64;
-    (loss / n, hits as f64 / n)
+    (
+        report::calibration::nll(logits, truth, 1.0),
+        hits as f64 / n,
+    )
 }
 
 /// Takes the epoch times of a resumed run back from its `metrics.csv` (they are

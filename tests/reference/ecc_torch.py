@@ -34,7 +34,7 @@ samples = load(data)
 graphs = to_graphs(samples, vocab, labels)
 with torch.no_grad():
     logits = model(next(iter(DataLoader(graphs, batch_size=len(graphs)))))
-probs = torch.softmax(logits, 1).tolist()
+probs = torch.softmax(logits / card['temperature'], 1).tolist()
 ours = [json.loads(l) for l in open(predictions)]
 assert len(ours) == len(probs), f"{len(ours)} predictions for {len(probs)} graphs"
 worst = 0.0

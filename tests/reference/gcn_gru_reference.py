@@ -10,7 +10,10 @@ PyTorch's GRU rather than from hoi's code, and from the model card:
   torch.nn.GRU, gates stacked (r, z, n):
       r = s(W_ir x + b_ir + W_hr h + b_hr)    z = s(W_iz x + b_iz + W_hz h + b_hz)
       n = tanh(W_in x + b_in + r * (W_hn h + b_hn))    h = (1 - z) * n + z * h
-  then fc1 ... on the last hidden state, softmax.
+  step input: own embedding ++ [seen] ++ pose ++ [pose seen] ++ (2+ robots,
+      concat) every robot's embedding ++ [seen] in the card's `robots` order,
+      the own robot's slot zeros, ++ a one-hot of the own robot;
+  then fc1 ... on the last hidden state, softmax(logits / temperature).
 
 usage: gcn_gru_reference.py EXPORT_DIR DATA.csv PREDICTIONS.jsonl
   PREDICTIONS.jsonl is `hoi infer --format jsonl` output; for each of its lines
@@ -119,22 +122,31 @@ def main():
     for line in open(predictions):
         p = json.loads(line)
         sample, frame, own = p["sample"], p["frame"], p["robot"]
-        order = [own] + [r for r in robots if r != own]
         steps = []
         for s in range(a["steps"]):
             f = frame - (a["steps"] - 1 - s) * a["stride_frames"]
-            x = []
-            for slot, robot in enumerate(order):
+
+            def view(robot):
                 v = views.get((sample, f, robot)) if f >= 0 else None
-                seen = v is not None and v[0] and v[0][0][0] == anchor
-                x += gcn_embedding(v[0], a, t, vocab) if seen else [0.0] * E
-                x.append(1.0 if seen else 0.0)
-                if slot == 0 and P > 0:
-                    pose = v[1] if seen else None
-                    x += pose if pose else [0.0] * P
-                    x.append(1.0 if pose else 0.0)
-            if a["fusion"] == "mean":
-                raise SystemExit("this reference implements concat fusion")
+                return v if v is not None and v[0] and v[0][0][0] == anchor else None
+
+            # The own robot's view and pose first.
+            v = view(own)
+            x = gcn_embedding(v[0], a, t, vocab) if v else [0.0] * E
+            x.append(1.0 if v else 0.0)
+            if P > 0:
+                pose = v[1] if v else None
+                x += pose if pose else [0.0] * P
+                x.append(1.0 if pose else 0.0)
+            if len(robots) > 1:
+                if a["fusion"] != "concat" or a["robot_slots"] != "fixed":
+                    raise SystemExit("this reference implements concat fusion with fixed robot slots")
+                # Every robot in its fixed slot, the own one's empty, then who is looking.
+                for robot in robots:
+                    v = view(robot) if robot != own else None
+                    x += gcn_embedding(v[0], a, t, vocab) if v else [0.0] * E
+                    x.append(1.0 if v else 0.0)
+                x += [1.0 if robot == own else 0.0 for robot in robots]
             steps.append(x)
         h = gru(steps, t, a["gru_hidden"])
         k = 1
@@ -143,6 +155,7 @@ def main():
             if "fc%d.weight" % (k + 1) in t:
                 h = relu(h)
             k += 1
+        h = [v / card.get("temperature", 1.0) for v in h]
         m = max(h)
         e = [math.exp(v - m) for v in h]
         s = sum(e)

@@ -42,18 +42,25 @@ def embed(nodes):
     return h[0]
 worst=0
 for line in open(predictions):
-    p=json.loads(line); own=p['robot']; order=[own]+[r for r in a['robots'] if r!=own]
+    p=json.loads(line); own=p['robot']; robots=a['robots']
+    assert a['fusion']=='concat' and a['robot_slots']=='fixed', 'this check implements concat fusion with fixed robot slots'
     steps=[]
     for s in range(a['steps']):
-        f=p['frame']-(a['steps']-1-s)*a['stride_frames']; x=[]
-        for slot,rb in enumerate(order):
-            v=views.get((p['sample'],f,rb)) if f>=0 else None
-            x.append(embed(v[0]) if v else torch.zeros(a['gcn_widths'][-1])); x.append(torch.tensor([1.0 if v else 0.0]))
-            if slot==0:
-                pose=v[1] if v else None
-                x.append(torch.tensor(pose) if pose else torch.zeros(a['pose_dim'])); x.append(torch.tensor([1.0 if pose else 0.0]))
+        f=p['frame']-(a['steps']-1-s)*a['stride_frames']
+        def view(rb): return views.get((p['sample'],f,rb)) if f>=0 else None
+        E=a['gcn_widths'][-1]; v=view(own)
+        x=[embed(v[0]) if v else torch.zeros(E), torch.tensor([1.0 if v else 0.0])]
+        if a['pose_dim']>0:
+            pose=v[1] if v else None
+            x+=[torch.tensor(pose) if pose else torch.zeros(a['pose_dim']), torch.tensor([1.0 if pose else 0.0])]
+        if len(robots)>1:
+            # Robot r in slot r whoever looks (the own robot's slot zeros), then who looks.
+            for rb in robots:
+                v=view(rb) if rb!=own else None
+                x+=[embed(v[0]) if v else torch.zeros(E), torch.tensor([1.0 if v else 0.0])]
+            x.append(torch.tensor([1.0 if rb==own else 0.0 for rb in robots]))
         steps.append(torch.cat(x))
-    out,_=gru(torch.stack(steps).unsqueeze(0)); probs=torch.softmax(fc(out[0,-1]),0)
+    out,_=gru(torch.stack(steps).unsqueeze(0)); probs=torch.softmax(fc(out[0,-1])/card['temperature'],0)
     ours=[p['probabilities'][l] for l in card['labels']]
     worst=max(worst,max(abs(a_-b_) for a_,b_ in zip(ours,probs.tolist())))
 print('max abs diff vs torch GCNConv + nn.GRU:', worst)

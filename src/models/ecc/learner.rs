@@ -284,8 +284,8 @@ impl Learner for EccLearner {
         (logits, truth)
     }
 
-    fn predict(&self, net: &EccNet, part: Part, device: &Device) -> Vec<Vec<f32>> {
-        predict::predict(
+    fn logits_of(&self, net: &EccNet, part: Part, device: &Device) -> Vec<Vec<f32>> {
+        predict::logits(
             net,
             self.part(part),
             self.p.config.graph.edge_distance,

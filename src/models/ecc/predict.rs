@@ -11,7 +11,7 @@ use super::network::EccNet;
 use crate::checkpoint::Checkpoint;
 use crate::config::Backend;
 use crate::data::Graph;
-use crate::models::{EVAL_BATCH, probability_rows};
+use crate::models::{EVAL_BATCH, logit_rows};
 
 /// A trained ECC model ready to answer: the tensor network, and on the CPU the
 /// host fast path.
@@ -133,23 +133,22 @@ impl EccModel {
 
     /// Class probabilities (calibrated, when the run fitted a temperature).
     pub fn predict(&mut self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
-        let mut probs = self.predict_raw(graphs);
-        self.checkpoint.card.calibrate(&mut probs);
-        probs
+        let logits = self.logits(graphs);
+        self.checkpoint.card.probabilities(&logits)
     }
 
-    fn predict_raw(&mut self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
+    fn logits(&mut self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
         if let Some((host, ws)) = &mut self.host {
             return graphs
                 .iter()
                 .map(|g| {
-                    let mut p = vec![0f32; host.classes()];
-                    host.probabilities(g, ws, &mut p);
-                    p
+                    let mut l = vec![0f32; host.classes()];
+                    host.logits(g, ws, &mut l);
+                    l
                 })
                 .collect();
         }
-        predict(
+        logits(
             &self.net,
             graphs,
             self.checkpoint.card.config.graph.edge_distance,
@@ -158,20 +157,20 @@ impl EccModel {
     }
 }
 
-/// Class probabilities for each graph, in order.
+/// Class logits for each graph, in order.
 #[inline]
-pub fn predict(
+pub fn logits(
     net: &EccNet,
     graphs: &[EncodedGraph],
     edge_distance: bool,
     device: &Device,
 ) -> Vec<Vec<f32>> {
-    predict_batched(net, graphs, edge_distance, device, EVAL_BATCH)
+    logits_batched(net, graphs, edge_distance, device, EVAL_BATCH)
 }
 
-/// [`predict`] with a chosen number of graphs per forward pass.
+/// [`logits`] with a chosen number of graphs per forward pass.
 #[inline]
-pub fn predict_batched(
+pub fn logits_batched(
     net: &EccNet,
     graphs: &[EncodedGraph],
     edge_distance: bool,
@@ -182,7 +181,7 @@ pub fn predict_batched(
     for (c, chunk) in graphs.chunks(batch_size.max(1)).enumerate() {
         let refs: Vec<&EncodedGraph> = chunk.iter().collect();
         let (logits, order) = net.forward_by_size(&refs, edge_distance, device);
-        for (i, row) in order.into_iter().zip(probability_rows(logits)) {
+        for (i, row) in order.into_iter().zip(logit_rows(logits)) {
             out[c * batch_size.max(1) + i] = row;
         }
     }

@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::checkpoint::{Architecture, Checkpoint};
 use crate::config::Config;
 use crate::data::Vocabulary;
-use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture};
+use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture, RobotSlots};
 use crate::models::gcn_gru::sequences::{
     SequenceSet, SetOptions, StarEncoder, Window, WindowBatch, robot_vocabulary, view_slots,
 };
@@ -103,6 +103,7 @@ impl GcnGruLearner {
             feat_dim: encoder.feat_dim,
             gcn: config.gcn.clone(),
             temporal: config.temporal.clone(),
+            robot_slots: RobotSlots::Fixed,
         };
         let test_fraction = if test_set.is_some() {
             0.0
@@ -239,9 +240,9 @@ impl Learner for GcnGruLearner {
         (net.forward(&batch, a.layout()), truth)
     }
 
-    fn predict(&self, net: &GcnGru, part: Part, device: &Device) -> Vec<Vec<f32>> {
+    fn logits_of(&self, net: &GcnGru, part: Part, device: &Device) -> Vec<Vec<f32>> {
         let (set, windows) = self.part(part);
-        net.probabilities(self.arch(), set, windows, device)
+        net.logits_of(self.arch(), set, windows, device)
     }
 
     fn truth(&self, part: Part) -> Vec<usize> {

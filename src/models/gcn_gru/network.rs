@@ -6,8 +6,17 @@
 //! ```
 //!
 //! and a GRU reads, for each of the window's T + 1 steps, the own robot's
-//! embedding ⊕ its pose vector ⊕ the other robots' embeddings (concatenated in a
-//! fixed order, or averaged), each with a 0/1 flag saying whether it is there.
+//! embedding ⊕ its pose vector ⊕ the other robots' embeddings, each with a 0/1
+//! flag saying whether it is there, fused one of two ways:
+//!
+//! ```text
+//! concat: ⊕_r∈robots (e_r ⊕ seen_r) ⊕ onehot(own)   robot r in slot r, own slot zeros
+//! mean:   mean_{r≠own, seen} e_r ⊕ |seen others| / (R − 1)
+//! ```
+//!
+//! `concat` keeps each robot in one place whoever is looking, and the one-hot
+//! says who is, so the network can learn what each robot's view is worth from
+//! where it stands; `mean` is the same for every point of view by design.
 //! The last hidden state goes through an FC head to the goal classes.
 //!
 //! Backend-agnostic like `model.rs`: the `Device` decides. Weights are drawn on
@@ -46,9 +55,44 @@ pub struct GcnGruArchitecture {
     pub feat_dim: usize,
     pub gcn: GcnConfig,
     pub temporal: TemporalConfig,
+    /// How `concat` fusion places the robots; a card without the field is
+    /// from before fixed slots.
+    #[serde(default = "RobotSlots::relative")]
+    pub robot_slots: RobotSlots,
+}
+
+/// Where a robot's view sits in the step input of `concat` fusion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RobotSlots {
+    /// Robot r in slot r for every point of view, with a one-hot of the own robot.
+    Fixed,
+    /// The other robots in order after the own one (hoi before December 2026):
+    /// slot k was "the k-th other robot". Read only to refuse it clearly.
+    Relative,
+}
+
+impl RobotSlots {
+    fn relative() -> Self {
+        Self::Relative
+    }
 }
 
 impl GcnGruArchitecture {
+    /// Why this hoi cannot run the architecture as its card describes it, if
+    /// it cannot (a card from before fixed robot slots, with `concat` fusion).
+    pub fn check_robot_slots(&self) -> Result<()> {
+        if self.robot_slots == RobotSlots::Relative
+            && self.temporal.fusion == Fusion::Concat
+            && self.robots.len() > 1
+        {
+            anyhow::bail!(
+                "robot_slots = relative: this checkpoint was trained by an older hoi whose concat fusion placed the other robots relative to the own one; this hoi gives every robot a fixed slot, so the weights do not fit. Train it again with this hoi (hoi train --config …)"
+            );
+        }
+        Ok(())
+    }
+
     /// The number of parameters [`GcnGru::init`] allocates, counted without
     /// allocating, or why `init` could not build this architecture (see
     /// `network::GcnGruArchitecture::parameter_count`).
@@ -114,10 +158,10 @@ impl GcnGruArchitecture {
         } else {
             0
         };
-        let others = self.robots.len().saturating_sub(1);
-        let fused = match (others, self.temporal.fusion) {
-            (0, _) => 0,
-            (k, Fusion::Concat) => k * (e + 1),
+        let fused = match (self.robots.len(), self.temporal.fusion) {
+            (0 | 1, _) => 0,
+            // Every robot's slot and flag, then the one-hot of the own robot.
+            (r, Fusion::Concat) => r * (e + 1) + r,
             (_, Fusion::Mean) => e + 1,
         };
         e + 1 + pose + fused
@@ -237,11 +281,12 @@ impl GcnGru {
     /// or received from other robots) and the steps that pick them.
     pub fn temporal(&self, embeddings: Tensor<2>, steps: &Steps, layout: StepLayout) -> Tensor<2> {
         let (b, s, r) = (steps.windows, layout.steps, layout.robots);
+        let w = r + 1;
         let e = embeddings.dims()[1];
         let device = embeddings.device();
         // The row after the embeddings is the zero vector of a missing view.
         let table = Tensor::cat(vec![embeddings, Tensor::zeros([1, e], &device)], 0);
-        let views = table.select(0, steps.slots.clone()).reshape([b, s, r, e]);
+        let views = table.select(0, steps.slots.clone()).reshape([b, s, w, e]);
         let present = steps.present.clone();
         let own = views
             .clone()
@@ -252,17 +297,18 @@ impl GcnGru {
             parts.push(p.clone());
         }
         if r > 1 {
-            let others = views.slice([0..b, 0..s, 1..r, 0..e]);
-            let seen = present.slice([0..b, 0..s, 1..r]);
+            // Robot r's view in slot 1 + r; the own robot's fixed slot is empty.
+            let fixed = views.slice([0..b, 0..s, 1..w, 0..e]);
+            let seen = present.slice([0..b, 0..s, 1..w]);
             match self.fusion {
                 Fusion::Concat => {
-                    // [view ⊕ flag] per other robot, in slot order.
-                    let flagged = Tensor::cat(vec![others, seen.reshape([b, s, r - 1, 1])], 3);
-                    parts.push(flagged.reshape([b, s, (r - 1) * (e + 1)]));
+                    let flagged = Tensor::cat(vec![fixed, seen.reshape([b, s, r, 1])], 3);
+                    parts.push(flagged.reshape([b, s, r * (e + 1)]));
+                    parts.push(steps.own.clone().reshape([b, 1, r]).expand([b, s, r]));
                 }
                 Fusion::Mean => {
-                    let count = seen.clone().sum_dim(2);
-                    let mean = others.sum_dim(2).reshape([b, s, e]) / count.clone().clamp_min(1.0);
+                    let count = seen.sum_dim(2);
+                    let mean = fixed.sum_dim(2).reshape([b, s, e]) / count.clone().clamp_min(1.0);
                     parts.push(mean);
                     parts.push(count / (r - 1) as f64);
                 }
@@ -283,8 +329,8 @@ impl GcnGru {
 }
 
 impl GcnGru {
-    /// Class probabilities of `windows` of `set`, in batches.
-    pub fn probabilities(
+    /// Class logits of `windows` of `set`, in batches.
+    pub fn logits_of(
         &self,
         arch: &GcnGruArchitecture,
         set: &SequenceSet,
@@ -294,7 +340,7 @@ impl GcnGru {
         let mut out = Vec::with_capacity(windows.len());
         for chunk in windows.chunks(crate::models::EVAL_BATCH) {
             let batch = WindowBatch::new(set, chunk, arch.layout(), arch.extra_inputs(), device);
-            out.extend(crate::models::probability_rows(
+            out.extend(crate::models::logit_rows(
                 self.forward(&batch, arch.layout()),
             ));
         }
@@ -306,7 +352,8 @@ impl GcnGru {
 mod tests {
     use super::*;
     use crate::config::{Config, EdgeWeight};
-    use crate::models::gcn_gru::sequences::{Sequence, StarGraph};
+    use crate::models::gcn_gru::sequences::{Sequence, StarGraph, StepsBuilder};
+    use burn::tensor::TensorData;
 
     fn arch(robots: usize, fusion: Fusion) -> GcnGruArchitecture {
         let c = Config::default();
@@ -329,7 +376,65 @@ mod tests {
                 ..GcnConfig::default()
             },
             temporal,
+            robot_slots: RobotSlots::Fixed,
         }
+    }
+
+    /// A card written before fixed slots has no `robot_slots`: it reads as
+    /// `relative`, and with `concat` over several robots it is refused with a
+    /// line saying why (its weights were trained on another step layout).
+    #[test]
+    fn a_card_from_before_fixed_slots_is_refused_where_it_matters() {
+        let mut json = serde_json::to_value(arch(3, Fusion::Concat)).unwrap();
+        assert_eq!(json["robot_slots"], "fixed");
+        json.as_object_mut().unwrap().remove("robot_slots");
+        let old: GcnGruArchitecture = serde_json::from_value(json).unwrap();
+        assert_eq!(old.robot_slots, RobotSlots::Relative);
+        let e = old.check_robot_slots().unwrap_err().to_string();
+        assert!(
+            e.contains("robot_slots = relative") && e.contains("Train it again"),
+            "{e}"
+        );
+        // Mean fusion and a single robot never depended on slot order.
+        let mut mean = old.clone();
+        mean.temporal.fusion = Fusion::Mean;
+        assert!(mean.check_robot_slots().is_ok());
+        let mut one = old;
+        one.robots.truncate(1);
+        assert!(one.check_robot_slots().is_ok());
+        assert!(arch(3, Fusion::Concat).check_robot_slots().is_ok());
+    }
+
+    /// With fixed slots, robot r's view moves the same input columns whoever
+    /// is looking, and the one-hot tells two points of view apart.
+    #[test]
+    fn concat_slots_are_fixed_and_say_who_is_looking() {
+        let a = arch(3, Fusion::Concat);
+        let e = a.embedding_width();
+        assert_eq!(a.step_width(), e + 1 + 3 + 3 * (e + 1) + 3);
+        let device = Device::flex();
+        let layout = a.layout();
+        let table = |rows: usize| -> Tensor<2> {
+            let v: Vec<f32> = (0..rows * e).map(|i| i as f32 * 0.01).collect();
+            Tensor::from_data(TensorData::new(v, [rows, e]), &device)
+        };
+        // Robot 2 sees (row 0); look from robot 0 and from robot 1.
+        let steps_from = |own: usize| {
+            let mut b = StepsBuilder::new(layout, 1);
+            b.own(0, own);
+            for step in 0..layout.steps {
+                b.view(0, step, 2, own, 0);
+            }
+            b.build(1, &device)
+        };
+        let net = GcnGru::init(&a, 1, &device);
+        let from0 = net.temporal(table(1), &steps_from(0), layout);
+        let from1 = net.temporal(table(1), &steps_from(1), layout);
+        let diff: f32 = (from0 - from1).abs().max().into_scalar();
+        assert!(
+            diff > 1e-6,
+            "the own robot's one-hot changes the answer: {diff}"
+        );
     }
 
     fn star(classes: Vec<u32>, weights: Vec<f32>, pose: Option<Vec<f32>>) -> StarGraph {

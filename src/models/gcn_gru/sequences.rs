@@ -556,15 +556,96 @@ impl StarBatch {
 }
 
 /// What the temporal model reads of a batch of windows, besides the embeddings.
+///
+/// Robot slots are fixed: per step, slot 0 is the own robot's view and slot
+/// 1 + r is robot r's, in the card's `robots` order, with the own robot's
+/// fixed slot left empty (its view is slot 0), so that slot 1 + r means robot
+/// r whoever is looking; `own` says who is (see `GcnGru::temporal`).
 pub struct Steps {
     pub windows: usize,
-    /// [B · S · R] rows of the embedding table, own robot first, then the others
-    /// in robot order (the last row, one past the embeddings, is a missing view).
+    /// [B · S · (R + 1)] rows of the embedding table; the row one past the
+    /// embeddings is a missing view.
     pub slots: Tensor<1, Int>,
-    /// [B, S, R]: 1 where the slot's robot saw the worker.
+    /// [B, S, R + 1]: 1 where the slot's robot saw the worker.
     pub present: Tensor<3>,
+    /// [B, R]: one-hot of the own robot.
+    pub own: Tensor<2>,
     /// [B, S, pose_dim + 1]: the own robot's pose and a 1 when it has one.
     pub pose: Option<Tensor<3>>,
+}
+
+/// Fills [`Steps`] window by window: one way to lay out the step input, for
+/// training batches ([`WindowBatch`]) and for a robot fusing the embeddings
+/// it received (`GcnGruModel::predict_embeddings`).
+pub struct StepsBuilder {
+    layout: StepLayout,
+    windows: usize,
+    rows: Vec<Option<usize>>,
+    present: Vec<f32>,
+    own: Vec<f32>,
+    pose: Vec<f32>,
+}
+
+impl StepsBuilder {
+    pub fn new(layout: StepLayout, windows: usize) -> Self {
+        let (s, r, p) = (layout.steps, layout.robots, layout.pose_dim);
+        Self {
+            layout,
+            windows,
+            rows: vec![None; windows * s * (r + 1)],
+            present: vec![0.0; windows * s * (r + 1)],
+            own: vec![0.0; windows * r],
+            pose: vec![0.0; windows * s * (p + 1)],
+        }
+    }
+
+    /// Window `window` is seen from robot `own`.
+    pub fn own(&mut self, window: usize, own: usize) {
+        self.own[window * self.layout.robots + own] = 1.0;
+    }
+
+    /// Robot `robot` saw the worker at `step` of `window`: its view is row
+    /// `row` of the embedding table. `own` is the window's own robot.
+    pub fn view(&mut self, window: usize, step: usize, robot: usize, own: usize, row: usize) {
+        let slot = if robot == own { 0 } else { 1 + robot };
+        let at = (window * self.layout.steps + step) * (self.layout.robots + 1) + slot;
+        self.rows[at] = Some(row);
+        self.present[at] = 1.0;
+    }
+
+    /// The own robot's pose at `step` of `window`.
+    pub fn pose(&mut self, window: usize, step: usize, pose: &[f32]) {
+        let p = self.layout.pose_dim;
+        if p == 0 {
+            return;
+        }
+        let o = (window * self.layout.steps + step) * (p + 1);
+        self.pose[o..o + p].copy_from_slice(pose);
+        self.pose[o + p] = 1.0;
+    }
+
+    /// The tensors, for an embedding table of `rows` rows.
+    pub fn build(self, rows: usize, device: &Device) -> Steps {
+        let (b, s, r, p) = (
+            self.windows,
+            self.layout.steps,
+            self.layout.robots,
+            self.layout.pose_dim,
+        );
+        let slots: Vec<i64> = self
+            .rows
+            .iter()
+            .map(|row| row.unwrap_or(rows) as i64)
+            .collect();
+        Steps {
+            windows: b,
+            slots: Tensor::from_data(TensorData::new(slots, [b * s * (r + 1)]), device),
+            present: Tensor::from_data(TensorData::new(self.present, [b, s, r + 1]), device),
+            own: Tensor::from_data(TensorData::new(self.own, [b, r]), device),
+            pose: (p > 0)
+                .then(|| Tensor::from_data(TensorData::new(self.pose, [b, s, p + 1]), device)),
+        }
+    }
 }
 
 /// A batch of windows as dense tensors: the distinct star graphs it uses (the
@@ -583,54 +664,37 @@ impl WindowBatch {
         extra_dim: (bool, usize),
         device: &Device,
     ) -> Self {
-        let StepLayout {
-            steps,
-            robots,
-            pose_dim,
-            stride,
-        } = layout;
-        let b = windows.len();
+        let (steps, robots, stride) = (layout.steps, layout.robots, layout.stride);
         // Distinct graphs of the batch, in first-use order.
         let mut local: HashMap<u32, usize> = HashMap::new();
         let mut used: Vec<u32> = Vec::new();
-        let mut present = vec![0f32; b * steps * robots];
-        let mut pose = vec![0f32; b * steps * (pose_dim + 1)];
-        let mut slot_graph = vec![None; b * steps * robots];
+        let mut builder = StepsBuilder::new(layout, windows.len());
         for (wi, w) in windows.iter().enumerate() {
             let s = &set.sequences[w.sequence];
+            builder.own(wi, w.own);
             for step in 0..steps {
                 let back = (steps - 1 - step) as u64 * stride;
-                let frame = w.end.checked_sub(back);
-                // Own robot first, then the others in robot order.
-                let order = std::iter::once(w.own).chain((0..robots).filter(|&r| r != w.own));
-                for (slot, robot) in order.enumerate() {
-                    let Some(g) = frame.and_then(|f| s.graph_at(f, robot)) else {
+                let Some(frame) = w.end.checked_sub(back) else {
+                    continue;
+                };
+                for robot in 0..robots {
+                    let Some(g) = s.graph_at(frame, robot) else {
                         continue;
                     };
-                    let at = (wi * steps + step) * robots + slot;
                     let next = used.len();
                     let li = *local.entry(g).or_insert_with(|| {
                         used.push(g);
                         next
                     });
-                    slot_graph[at] = Some(li);
-                    present[at] = 1.0;
-                    if slot == 0
-                        && pose_dim > 0
+                    builder.view(wi, step, robot, w.own, li);
+                    if robot == w.own
                         && let Some(p) = &set.graphs[g as usize].pose
                     {
-                        let o = (wi * steps + step) * (pose_dim + 1);
-                        pose[o..o + pose_dim].copy_from_slice(p);
-                        pose[o + pose_dim] = 1.0;
+                        builder.pose(wi, step, p);
                     }
                 }
             }
         }
-        let missing = used.len() as i64;
-        let slots: Vec<i64> = slot_graph
-            .iter()
-            .map(|g| g.map_or(missing, |g| g as i64))
-            .collect();
         let stars: Vec<&StarGraph> = used.iter().map(|&g| &set.graphs[g as usize]).collect();
         let targets = windows
             .iter()
@@ -638,15 +702,9 @@ impl WindowBatch {
             .collect::<Option<Vec<i64>>>();
         Self {
             stars: StarBatch::new(&stars, extra_dim, device),
-            steps: Steps {
-                windows: b,
-                slots: Tensor::from_data(TensorData::new(slots, [b * steps * robots]), device),
-                present: Tensor::from_data(TensorData::new(present, [b, steps, robots]), device),
-                pose: (pose_dim > 0).then(|| {
-                    Tensor::from_data(TensorData::new(pose, [b, steps, pose_dim + 1]), device)
-                }),
-            },
-            targets: targets.map(|t| Tensor::from_data(TensorData::new(t, [b]), device)),
+            steps: builder.build(used.len(), device),
+            targets: targets
+                .map(|t| Tensor::from_data(TensorData::new(t, [windows.len()]), device)),
         }
     }
 }
@@ -829,8 +887,11 @@ mod tests {
         };
         let batch = WindowBatch::new(&set, &[w], layout, (false, 0), &device);
         let present = batch.steps.present.into_data().try_to_vec::<f32>().unwrap();
-        // steps 1, 2, 3 × slots (own = robot 1, other = robot 0)
-        assert_eq!(present, vec![0.0, 1.0, 1.0, 1.0, 0.0, 1.0]);
+        // steps 1, 2, 3 × slots (own = robot 1; robot 0; robot 1's fixed slot,
+        // always empty since its view is the own slot)
+        assert_eq!(present, vec![0.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0]);
+        let own = batch.steps.own.into_data().try_to_vec::<f32>().unwrap();
+        assert_eq!(own, vec![0.0, 1.0]);
         let slots = batch
             .steps
             .slots
@@ -839,8 +900,9 @@ mod tests {
             .try_to_vec::<i64>()
             .unwrap();
         let missing = batch.stars.graphs as i64;
-        assert_eq!(slots[0], missing);
-        assert_eq!(slots[4], missing);
+        for empty in [0, 2, 5, 6, 8] {
+            assert_eq!(slots[empty], missing, "slot {empty} of {slots:?}");
+        }
         assert!(
             slots
                 .iter()
@@ -855,6 +917,12 @@ mod tests {
         };
         let batch = WindowBatch::new(&set, &[early], layout, (false, 0), &device);
         let present = batch.steps.present.into_data().try_to_vec::<f32>().unwrap();
-        assert_eq!(present, vec![0.0, 0.0, 1.0, 0.0, 1.0, 0.0]);
+        assert_eq!(
+            present,
+            vec![0.0; 3]
+                .into_iter()
+                .chain([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+                .collect::<Vec<_>>()
+        );
     }
 }

@@ -11,7 +11,6 @@ use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::Path;
 
 use anyhow::Result;
-use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::checkpoint::{self, Checkpoint};
@@ -20,11 +19,12 @@ use crate::data::Vocabulary;
 use crate::data::{DataError, Graph};
 use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture};
 use crate::models::gcn_gru::sequences::{
-    FrameOrder, Sequence, SequenceSet, SetOptions, StarBatch, StarEncoder, StarGraph, Steps, Window,
+    FrameOrder, Sequence, SequenceSet, SetOptions, StarBatch, StarEncoder, StarGraph, StepsBuilder,
+    Window,
 };
 
-/// One step of a window as a robot holds it: each robot slot's shared
-/// embedding (own robot first; `None` = did not see the worker) and the own pose.
+/// One step of a window as a robot holds it: each robot's shared embedding, in
+/// robot order (`None` = did not see the worker), and the own pose.
 pub type StepViews<'a> = (Vec<Option<&'a [f32]>>, Option<&'a [f32]>);
 
 /// A trained GCN-GRU model ready to answer.
@@ -146,11 +146,8 @@ impl GcnGruModel {
 
     /// Probabilities (calibrated when the run fitted a temperature).
     pub fn predict(&self, set: &SequenceSet, windows: &[Window]) -> Vec<Vec<f32>> {
-        let mut probs = self
-            .net
-            .probabilities(&self.arch, set, windows, &self.device);
-        self.checkpoint.card.calibrate(&mut probs);
-        probs
+        let logits = self.net.logits_of(&self.arch, set, windows, &self.device);
+        self.checkpoint.card.probabilities(&logits)
     }
 
     /// The GCN embedding of one robot's view (what a robot shares).
@@ -163,63 +160,36 @@ impl GcnGruModel {
             .expect("f32 embeddings")
     }
 
-    /// Probabilities from embeddings: for each of the window's steps (oldest
-    /// first), each robot slot's embedding (own robot first, then the others in
-    /// robot order; `None` = did not see the worker) and the own pose.
-    pub fn predict_embeddings(&self, steps: &[StepViews<'_>]) -> Vec<f32> {
-        let (s, r, p) = (self.arch.steps, self.robots.len(), self.arch.pose_dim);
-        assert_eq!(steps.len(), s, "one entry per step");
-        let e = *self.arch.gcn.widths.last().expect("a GCN layer");
+    /// Probabilities from embeddings, seen from robot slot `own`: for each of
+    /// the window's steps (oldest first), each robot's embedding in robot
+    /// order (`None` = did not see the worker) and the own pose.
+    pub fn predict_embeddings(&self, own: usize, steps: &[StepViews<'_>]) -> Vec<f32> {
+        assert_eq!(steps.len(), self.arch.steps, "one entry per step");
+        let e = self.embedding_width();
         let mut table: Vec<f32> = Vec::new();
-        let mut slots = Vec::with_capacity(s * r);
-        let mut present = Vec::with_capacity(s * r);
-        let mut pose = vec![0f32; s * (p + 1)];
-        let mut rows = 0i64;
-        for (k, (views, own_pose)) in steps.iter().enumerate() {
-            for v in views {
-                match v {
-                    Some(v) => {
-                        table.extend_from_slice(v);
-                        slots.push(rows);
-                        rows += 1;
-                        present.push(1f32);
-                    }
-                    None => {
-                        slots.push(-1);
-                        present.push(0f32);
-                    }
+        let mut builder = StepsBuilder::new(self.arch.layout(), 1);
+        builder.own(0, own);
+        for (step, (views, own_pose)) in steps.iter().enumerate() {
+            for (robot, view) in views.iter().enumerate() {
+                if let Some(v) = view {
+                    builder.view(0, step, robot, own, table.len() / e);
+                    table.extend_from_slice(v);
                 }
             }
-            if p > 0
-                && let Some(q) = own_pose
-            {
-                pose[k * (p + 1)..k * (p + 1) + p].copy_from_slice(q);
-                pose[k * (p + 1) + p] = 1.0;
+            if let Some(q) = own_pose {
+                builder.pose(0, step, q);
             }
         }
-        // Missing views point at the zero row after the embeddings.
-        let slots: Vec<i64> = slots
-            .iter()
-            .map(|&i| if i < 0 { rows } else { i })
-            .collect();
+        let rows = table.len() / e;
         if rows == 0 {
             table = vec![0f32; e];
         }
         let d = &self.device;
-        let steps = Steps {
-            windows: 1,
-            slots: Tensor::from_data(TensorData::new(slots, [s * r]), d),
-            present: Tensor::from_data(TensorData::new(present, [1, s, r]), d),
-            pose: (p > 0).then(|| Tensor::from_data(TensorData::new(pose, [1, s, p + 1]), d)),
-        };
-        let embeddings = Tensor::from_data(TensorData::new(table, [(rows as usize).max(1), e]), d);
+        let steps = builder.build(rows, d);
+        let embeddings = Tensor::from_data(TensorData::new(table, [rows.max(1), e]), d);
         let logits = self.net.temporal(embeddings, &steps, self.arch.layout());
-        let mut probs = softmax(logits, 1)
-            .into_data()
-            .try_to_vec::<f32>()
-            .expect("f32 probabilities");
-        crate::report::apply_temperature(&mut probs, self.checkpoint.card.temperature);
-        probs
+        let logits = logits.into_data().try_to_vec::<f32>().expect("f32 logits");
+        crate::report::softmax(&logits, self.checkpoint.card.temperature)
     }
 
     /// A short id of the weights: robots drop messages from another model.

@@ -532,21 +532,17 @@ impl<'m> Runtime<'m> {
             .filter(|(_, v)| v.is_some())
             .map(|(slot, _)| self.model.robots().name(slot).to_string())
             .collect();
-        let order: Vec<usize> = std::iter::once(self.slot)
-            .chain((0..robots).filter(|&r| r != self.slot))
-            .collect();
         let mut step_views = Vec::new();
         for k in (0..steps).rev() {
             let f = frame.checked_sub(k * stride);
             let views = f.and_then(|f| track.views.get(&f));
-            let slots: Vec<Option<&[f32]>> = order
-                .iter()
-                .map(|&r| views.and_then(|v| v[r].as_deref()))
+            let slots: Vec<Option<&[f32]>> = (0..robots)
+                .map(|r| views.and_then(|v| v[r].as_deref()))
                 .collect();
             let pose = f.and_then(|f| track.poses.get(&f)).map(Vec::as_slice);
             step_views.push((slots, pose));
         }
-        let probabilities = self.model.predict_embeddings(&step_views);
+        let probabilities = self.model.predict_embeddings(self.slot, &step_views);
         self.send(
             "prediction",
             Body::Prediction {
