@@ -78,7 +78,12 @@ fn evaluate_quietly(run: &Path, which: &str, data: &Path, device: Backend) -> Re
                     model.arch.stride
                 );
             }
-            Ok(Report::from_probabilities(model.labels(), &truth, &probs))
+            Ok(Report::from_probabilities(
+                model.labels(),
+                &truth,
+                &probs,
+                config.confidence.threshold,
+            ))
         }
         Trained::Ecc(mut model) => {
             let config = &model.checkpoint.card.config;
@@ -105,6 +110,7 @@ fn evaluate_quietly(run: &Path, which: &str, data: &Path, device: Backend) -> Re
                 &model.checkpoint.card.labels,
                 &truth,
                 &probs,
+                model.checkpoint.card.config.confidence.threshold,
             ))
         }
     }

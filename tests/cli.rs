@@ -1009,7 +1009,7 @@ fn calibrated_confidence_answers_unknown_below_the_threshold() {
     let config = dir.path().join("conf.toml");
     std::fs::write(
         &config,
-        format!("{TINY}[confidence]\nthreshold = 0.7\ncalibrate = true\n"),
+        format!("{TINY}[confidence]\nthreshold = 0.65\ncalibrate = true\n"),
     )
     .unwrap();
     let run = dir.path().join("run");
@@ -1036,7 +1036,7 @@ fn calibrated_confidence_answers_unknown_below_the_threshold() {
             .values()
             .map(|v| v.as_f64().unwrap())
             .fold(0.0, f64::max);
-        assert_eq!(l["label"] == "unknown", top < 0.7, "{l}");
+        assert_eq!(l["label"] == "unknown", top < 0.65, "{l}");
     }
     let unknown = lines.iter().filter(|l| l["label"] == "unknown").count();
     assert!(
@@ -1056,16 +1056,38 @@ fn calibrated_confidence_answers_unknown_below_the_threshold() {
         .as_array()
         .unwrap()
         .iter()
-        .find(|c| c["threshold"] == 0.7)
+        .find(|c| c["threshold"] == 0.65)
         .unwrap()
         .clone();
     assert!(
         (at["coverage"].as_f64().unwrap() - (1.0 - unknown as f64 / lines.len() as f64)).abs()
             < 1e-9
     );
+    assert_eq!(report["threshold"], 0.65);
     assert!(
         run.join("eval/homecare/coverage.svg").is_file() && run.join("test/coverage.csv").is_file()
     );
+    // explain answers by the same rule, and still explains the top class.
+    let out = run_ok(
+        hoi()
+            .args(["explain", "--json", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&data),
+    );
+    let explained: Vec<serde_json::Value> = stdout(&out)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(explained.len(), lines.len());
+    for (e, l) in explained.iter().zip(&lines) {
+        assert_eq!(
+            (&e["sample"], &e["answer"]),
+            (&l["sample"], &l["label"]),
+            "{e}"
+        );
+        assert_ne!(e["label"], "unknown");
+    }
 }
 
 /// On data a correct model separates (each activity has its own object, at

@@ -3,8 +3,6 @@
 
 use serde::Serialize;
 
-use super::argmax;
-
 /// Class probabilities from logits at a softmax temperature, softmax(logits / T):
 /// the one place where a model's outputs become probabilities. In f64, so that
 /// neither a wide logit gap nor a large T rounds a class away before it is
@@ -82,15 +80,21 @@ pub struct CoveragePoint {
 
 pub const COVERAGE_THRESHOLDS: [f64; 10] = [0.0, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99, 0.999];
 
-pub fn coverage(probs: &[Vec<f32>], truth: &[usize]) -> Vec<CoveragePoint> {
-    COVERAGE_THRESHOLDS
-        .iter()
-        .map(|&threshold| {
+/// The trade-off at [`COVERAGE_THRESHOLDS`] and at `extra` (a model's own
+/// threshold; 0 adds nothing), by the rule of [`super::answered`].
+pub fn coverage(probs: &[Vec<f32>], truth: &[usize], extra: f64) -> Vec<CoveragePoint> {
+    let mut thresholds = COVERAGE_THRESHOLDS.to_vec();
+    if extra > 0.0 && !thresholds.contains(&extra) {
+        thresholds.push(extra);
+        thresholds.sort_by(f64::total_cmp);
+    }
+    thresholds
+        .into_iter()
+        .map(|threshold| {
             let answered: Vec<(usize, usize)> = probs
                 .iter()
                 .zip(truth)
-                .filter(|(p, _)| f64::from(p[argmax(p)]) >= threshold)
-                .map(|(p, &t)| (argmax(p), t))
+                .filter_map(|(p, &t)| super::answered(p, threshold).map(|a| (a, t)))
                 .collect();
             let hits = answered.iter().filter(|(a, t)| a == t).count();
             CoveragePoint {

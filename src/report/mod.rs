@@ -13,7 +13,9 @@ use crate::data::Vocabulary;
 pub mod calibration;
 pub mod plot;
 
-pub use calibration::{CoveragePoint, coverage, fit_temperature, log_probability, softmax};
+pub use calibration::{
+    COVERAGE_THRESHOLDS, CoveragePoint, coverage, fit_temperature, log_probability, softmax,
+};
 
 /// The index of the largest probability (the first, on a tie).
 /// `1 robot`, `3 robots`: counts in messages read as English.
@@ -25,16 +27,18 @@ pub fn plural(n: usize, noun: &str) -> String {
     }
 }
 
-/// The answer for class probabilities `p`: the top label, or `unknown` when its
-/// probability is below `threshold` (`confidence.threshold`, 0 = always the
-/// top label). The one rule of `hoi infer` and `hoi robot`.
-pub fn answer<'a>(labels: &'a [String], p: &[f32], threshold: f64) -> &'a str {
+/// The class answered for probabilities `p`: the top one, or `None` (the
+/// answer `unknown`) when its probability is below `threshold`
+/// (`confidence.threshold`, 0 = always the top class). The one rule of
+/// `hoi infer`, `hoi robot`, `hoi explain` and the coverage of `hoi eval`.
+pub fn answered(p: &[f32], threshold: f64) -> Option<usize> {
     let best = argmax(p);
-    if f64::from(p[best]) < threshold {
-        "unknown"
-    } else {
-        &labels[best]
-    }
+    (f64::from(p[best]) >= threshold).then_some(best)
+}
+
+/// The answer's label for probabilities `p` (see [`answered`]).
+pub fn answer<'a>(labels: &'a [String], p: &[f32], threshold: f64) -> &'a str {
+    answered(p, threshold).map_or("unknown", |best| &labels[best])
 }
 
 pub fn argmax(p: &[f32]) -> usize {
@@ -64,6 +68,9 @@ pub struct Report {
     pub confusion: Vec<Vec<usize>>,
     /// The accuracy / coverage trade-off of answering `unknown` below a threshold.
     pub coverage: Vec<CoveragePoint>,
+    /// The model's own `confidence.threshold` (0 = none): one of the coverage
+    /// rows, so that the report shows what `hoi infer` would answer.
+    pub threshold: f64,
 }
 
 impl Report {
@@ -105,14 +112,22 @@ impl Report {
             per_class,
             confusion,
             coverage: Vec::new(),
+            threshold: 0.0,
         }
     }
 
-    /// The report of `probs` against `truth`, with the coverage trade-off.
-    pub fn from_probabilities(labels: &Vocabulary, truth: &[usize], probs: &[Vec<f32>]) -> Self {
+    /// The report of `probs` against `truth`, with the coverage trade-off at
+    /// the usual thresholds and at the model's own `threshold`.
+    pub fn from_probabilities(
+        labels: &Vocabulary,
+        truth: &[usize],
+        probs: &[Vec<f32>],
+        threshold: f64,
+    ) -> Self {
         let predicted: Vec<usize> = probs.iter().map(|p| argmax(p)).collect();
         let mut r = Self::new(labels, truth, &predicted);
-        r.coverage = coverage(probs, truth);
+        r.coverage = coverage(probs, truth, threshold);
+        r.threshold = threshold;
         r
     }
 
@@ -163,8 +178,13 @@ impl Report {
                 let accuracy = c
                     .accuracy
                     .map_or("–".to_string(), |a| format!("{:.2}%", 100.0 * a));
+                let own = if self.threshold > 0.0 && c.threshold == self.threshold {
+                    "  <- confidence.threshold: what `hoi infer` answers"
+                } else {
+                    ""
+                };
                 s += &format!(
-                    "{:>9}  {:>7.2}%  {:>8}\n",
+                    "{:>9}  {:>7.2}%  {:>8}{own}\n",
                     c.threshold,
                     100.0 * c.coverage,
                     accuracy
@@ -296,7 +316,8 @@ mod tests {
             vec![0.97, 0.03],
         ];
         let truth = [0, 1, 1, 1];
-        let c = coverage(&probs, &truth);
+        let c = coverage(&probs, &truth, 0.0);
+        assert_eq!(c.len(), COVERAGE_THRESHOLDS.len());
         assert_eq!((c[0].coverage, c[0].accuracy), (1.0, Some(0.5)));
         assert!(c.windows(2).all(|w| w[1].coverage <= w[0].coverage));
         let at = |t: f64| c.iter().find(|p| p.threshold == t).unwrap();
@@ -307,12 +328,33 @@ mod tests {
         assert_eq!(at(0.999).coverage, 0.0);
         assert_eq!(at(0.999).accuracy, None);
         let labels = Vocabulary::from_names(["a", "b"]);
-        let table = Report::from_probabilities(&labels, &truth, &probs).table();
+        let table = Report::from_probabilities(&labels, &truth, &probs, 0.0).table();
         assert!(
             table
                 .lines()
                 .any(|l| l.trim_start().starts_with("0.999") && l.ends_with('–')),
             "{table}"
+        );
+        // A model's own threshold is a row of its own, by infer's rule: the
+        // answers `answer` gives are exactly the ones counted as covered.
+        let r = Report::from_probabilities(&labels, &truth, &probs, 0.56);
+        let own = r.coverage.iter().find(|p| p.threshold == 0.56).unwrap();
+        let names = labels.names();
+        let known = probs
+            .iter()
+            .filter(|p| answer(names, p, 0.56) != "unknown")
+            .count();
+        assert_eq!(own.coverage, known as f64 / 4.0);
+        assert_eq!(own.coverage, 0.75);
+        assert!(
+            r.coverage
+                .windows(2)
+                .all(|w| w[0].threshold < w[1].threshold)
+        );
+        assert!(
+            r.table()
+                .lines()
+                .any(|l| l.contains("0.56") && l.contains("confidence.threshold"))
         );
     }
 

@@ -692,7 +692,7 @@ fn final_report<L: Learner>(
         .map(|l| report::softmax(l, temperature))
         .collect();
     let labels = learner.card_base().2;
-    let report = Report::from_probabilities(labels, &truth, &probs);
+    let report = Report::from_probabilities(labels, &truth, &probs, cfg.confidence.threshold);
     let best_epoch = ck.card.best_epoch.unwrap_or(0);
     report.write(
         &out.join("test"),

@@ -31,6 +31,11 @@ pub struct Explanation {
     pub sample: String,
     pub frame: u64,
     pub robot: String,
+    /// What `hoi infer` answers: `label`, or `unknown` when its probability is
+    /// below the run's `confidence.threshold`.
+    pub answer: String,
+    /// The top class, whose probability the effects explain (also under an
+    /// `unknown` answer: what the model leaned to, and why).
     pub label: String,
     pub probability: f64,
     /// Largest effect first.
@@ -68,6 +73,7 @@ pub fn explain(
 ) -> Result<Vec<Explanation>> {
     predictor.learn_classes(graphs)?;
     let labels = predictor.checkpoint.card.labels.clone();
+    let threshold = predictor.checkpoint.card.config.confidence.threshold;
     let mut out = Vec::with_capacity(graphs.len());
     for g in graphs {
         let full = predictor.encoder().encode_unlabelled(g, file)?;
@@ -102,6 +108,7 @@ pub fn explain(
             sample: g.sample.clone(),
             frame: g.frame,
             robot: g.robot.clone(),
+            answer: report::answer(labels.names(), &probs[0], threshold).to_string(),
             label: labels.name(label).to_string(),
             probability: p,
             effects,
@@ -133,9 +140,17 @@ pub fn run(opts: &ExplainOptions) -> Result<()> {
         if opts.json {
             println!("{}", serde_json::to_string(e)?);
         } else {
+            let answer = if e.answer == e.label {
+                format!("{} p = {:.3}", e.label, e.probability)
+            } else {
+                format!(
+                    "{} (top: {} p = {:.3}, below confidence.threshold; its effects follow)",
+                    e.answer, e.label, e.probability
+                )
+            };
             println!(
-                "{} (frame {}, robot {}): {} p = {:.3}",
-                e.sample, e.frame, e.robot, e.label, e.probability
+                "{} (frame {}, robot {}): {answer}",
+                e.sample, e.frame, e.robot
             );
             for f in &e.effects {
                 println!(
