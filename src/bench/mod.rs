@@ -4,23 +4,22 @@
 //! JSON line) it also prints the ratios, which travel between machines better than
 //! the absolute numbers.
 
+use std::fs::File;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use burn::module::Module;
-use burn::tensor::Device;
 use serde_json::json;
 
-use crate::config::{Backend, EccConfig};
-use crate::data::Vocabulary;
+use crate::checkpoint::Architecture;
+use crate::config::{Backend, Config, EccConfig};
 use crate::data::{self, LabelPolicy};
-use crate::models::ecc::encoding::{self, EncodedGraph, Encoder};
-use crate::models::ecc::network::{EccArchitecture, EccNet};
+use crate::models::ecc::learner::EccLearner;
 use crate::models::ecc::predict;
+use crate::models::gcn_gru::learner::GcnGruLearner;
 use crate::report;
-use crate::train::cross_entropy;
-use crate::train::optim::Adam;
+use crate::train::{Learner, Part};
 use crate::{device, synth};
 
 #[derive(clap::Args, Debug, Clone)]
@@ -89,79 +88,58 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
         Some(p) => data::load(p, LabelPolicy::Required, None, data::Limits::default())?.graphs,
         None => synth::homecare(1000, 0),
     };
-    let objects = Vocabulary::from_names(
-        graphs
-            .iter()
-            .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
-    );
-    let labels = Vocabulary::from_names(graphs.iter().filter_map(|g| g.label.as_deref()));
-    let encoder = Encoder {
-        objects: &objects,
-        labels: &labels,
-        min_nodes: 1,
-        max_nodes: 1024,
-        unknown_object: None,
-    };
     let file = opts
         .data
         .clone()
         .unwrap_or_else(|| PathBuf::from("<synth>"));
-    let encoded: Vec<EncodedGraph> = graphs
-        .iter()
-        .map(|g| encoder.encode(g, &file))
-        .collect::<Result<_, _>>()?;
-    if encoded.len() < 2 {
+    if graphs.len() < 2 {
         anyhow::bail!(
             "{}: {} graph(s): the benchmark needs at least 2 (one to train on, one to answer)",
             file.display(),
-            encoded.len()
+            graphs.len()
         );
     }
-    let n_train = opts.train.min(encoded.len() - 1);
-    if n_train < opts.train || encoded.len() - n_train < 100 {
+    let n_train = opts.train.min(graphs.len() - 1);
+    if n_train < opts.train || graphs.len() - n_train < 100 {
         eprintln!(
             "warning: --train {} on {} graphs leaves {} to answer: inference figures from so few graphs are noisy (use more data or a smaller --train)",
             opts.train,
-            encoded.len(),
-            encoded.len() - n_train
+            graphs.len(),
+            graphs.len() - n_train
         );
     }
-    let (train, test) = encoded.split_at(n_train);
-    let arch = EccArchitecture {
-        vocabulary_size: objects.len(),
-        classes: labels.len(),
-        edge_dim: encoding::edge_dim(false),
-        ecc: EccConfig::default(),
+    // The first `n_train` graphs train, the rest answer, through files and
+    // `hoi train`'s own learner and epoch loop (no copy of either here).
+    let dir = scratch_dir("ecc")?;
+    let mut config = Config::default();
+    config.data.path = Some(dir.join("train.csv"));
+    config.data.test_path = Some(dir.join("test.csv"));
+    (config.data.val_fraction, config.data.test_fraction) = (0.0, 0.0);
+    (config.data.min_nodes, config.data.max_nodes) = (1, 1024);
+    config.ecc = EccConfig::default();
+    config.train.batch_size = opts.batch;
+    config.train.learning_rate = 1e-3;
+    let learner = (|| {
+        data::write_canonical(File::create(dir.join("train.csv"))?, &graphs[..n_train])?;
+        data::write_canonical(File::create(dir.join("test.csv"))?, &graphs[n_train..])?;
+        EccLearner::new(config, None)
+    })();
+    let _ = std::fs::remove_dir_all(&dir);
+    let learner = learner?;
+    let Architecture::Ecc(arch) = learner.card_base().0.clone() else {
+        unreachable!("an ECC learner has an ECC architecture")
     };
+    let test = learner.test_graphs();
     let device = device::select(opts.device)?;
     let base_rss = peak_rss_mb();
 
     // Training: seconds per epoch, the median of `epochs`.
     let ad = device.clone().autodiff();
-    let mut net = EccNet::init(&arch, 0, &ad);
-    let mut adam = Adam::new(1e-3, 0.0);
-    let mut epoch_s = Vec::new();
-    for _ in 0..opts.epochs {
-        let t = Instant::now();
-        for chunk in train.chunks(opts.batch) {
-            // As `hoi train` does: one forward pass per graph size.
-            let refs: Vec<&EncodedGraph> = chunk.iter().collect();
-            let (logits, order) = net.forward_by_size(&refs, false, &ad);
-            let truth: Vec<usize> = order
-                .iter()
-                .map(|&i| refs[i].label.context("labelled"))
-                .collect::<Result<_>>()?;
-            let loss = cross_entropy(logits, crate::train::targets(&truth, &ad));
-            let grads = loss.backward();
-            net = adam.step(net, &grads);
-        }
-        sync(&ad);
-        epoch_s.push(t.elapsed().as_secs_f64());
-    }
+    let (net, mut epoch_s) = crate::train::time_epochs(&learner, opts.epochs, &ad)?;
     epoch_s.sort_by(f64::total_cmp);
     let train_epoch_s = epoch_s[epoch_s.len() / 2];
     let net = net.valid();
-    let probs = predict::logits(&net, test, false, &device);
+    let probs = learner.logits_of(&net, Part::Test, &device);
     let test_acc = probs
         .iter()
         .zip(test)
@@ -236,7 +214,7 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
         "impl": "hoi",
         "device": format!("{:?}", opts.device).to_lowercase(),
         "case": "ecc-seed",
-        "train_graphs": train.len(),
+        "train_graphs": learner.train_len(),
         "test_graphs": test.len(),
         "epochs_timed": opts.epochs,
         "batch": opts.batch,
@@ -279,9 +257,6 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
 /// windows per second, and the time to answer a frame from every robot's view as
 /// `hoi infer` does on a stream.
 fn gcn_gru(opts: &BenchOptions) -> Result<()> {
-    use crate::models::gcn_gru::sequences::{
-        SequenceSet, SetOptions, StarEncoder, Window, WindowBatch,
-    };
     use crate::synth::factory::{self, FactoryOptions};
 
     let graphs = match &opts.data {
@@ -295,63 +270,29 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
         .data
         .clone()
         .unwrap_or_else(|| PathBuf::from("<synth>"));
-    let mut config = crate::config::Config::default();
+    // Every window trains, through a file and `hoi train`'s own learner and
+    // epoch loop (no copy of either here).
+    let mut config = Config::default();
     config.model = crate::config::ModelKind::GcnGru;
     config.data.anchor = factory::PERSON.into();
-    let objects = Vocabulary::from_names(
-        graphs
-            .iter()
-            .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
-    );
-    let labels = Vocabulary::from_names(graphs.iter().filter_map(|g| g.label.as_deref()));
-    let robots = crate::models::gcn_gru::sequences::robot_vocabulary(&graphs, 0);
-    let encoder = StarEncoder::new(&config, &objects, 0);
-    let set = SequenceSet::build(
-        &graphs,
-        &file,
-        &SetOptions {
-            encoder: &encoder,
-            robots: &robots,
-            labels: &labels,
-            labelled: true,
-            strict_robots: true,
-        },
-    )?;
-    let q = &config.sequence;
-    let views: Vec<usize> = (0..robots.len()).collect();
-    let windows: Vec<Window> = set.windows(q.history, q.stride, q.every, &views);
-    let arch = crate::models::gcn_gru::network::GcnGruArchitecture {
-        vocabulary_size: objects.len(),
-        classes: labels.len(),
-        robots: robots.names().to_vec(),
-        steps: q.history + 1,
-        stride: q.stride,
-        pose_dim: config.temporal.pose_dim,
-        feat_dim: 0,
-        gcn: config.gcn.clone(),
-        temporal: config.temporal.clone(),
-        robot_slots: crate::models::gcn_gru::network::RobotSlots::Fixed,
+    (config.data.val_fraction, config.data.test_fraction) = (0.0, 0.0);
+    config.train.batch_size = 64;
+    config.train.learning_rate = 1e-3;
+    let dir = scratch_dir("gcn-gru")?;
+    config.data.path = Some(dir.join("sequences.csv"));
+    let learner = (|| {
+        data::write_canonical(File::create(dir.join("sequences.csv"))?, &graphs)?;
+        GcnGruLearner::new(config)
+    })();
+    let _ = std::fs::remove_dir_all(&dir);
+    let learner = learner?;
+    let (architecture, objects, labels) = learner.card_base();
+    let Architecture::GcnGru(arch) = architecture.clone() else {
+        unreachable!("a GCN-GRU learner has a GCN-GRU architecture")
     };
     let device = device::select(opts.device)?;
     let ad = device.clone().autodiff();
-    let mut net = crate::models::gcn_gru::network::GcnGru::init(&arch, 0, &ad);
-    let mut adam = Adam::new(1e-3, 0.0);
-    let batch_size = 64;
-    let mut epoch_s = Vec::new();
-    for _ in 0..opts.epochs {
-        let t = Instant::now();
-        for chunk in windows.chunks(batch_size) {
-            let batch = WindowBatch::new(&set, chunk, arch.layout(), arch.extra_inputs(), &ad);
-            let loss = cross_entropy(
-                net.forward(&batch, arch.layout()),
-                batch.targets.clone().context("labelled")?,
-            );
-            let grads = loss.backward();
-            net = adam.step(net, &grads);
-        }
-        sync(&ad);
-        epoch_s.push(t.elapsed().as_secs_f64());
-    }
+    let (net, mut epoch_s) = crate::train::time_epochs(&learner, opts.epochs, &ad)?;
     epoch_s.sort_by(f64::total_cmp);
     let epoch = epoch_s[epoch_s.len() / 2];
 
@@ -359,7 +300,7 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
     let net = net.valid();
     let mut frame_us = Vec::new();
     let model = crate::models::gcn_gru::tracker::GcnGruModel::from_parts(
-        config.clone(),
+        learner.config().clone(),
         arch.clone(),
         objects.clone(),
         labels.clone(),
@@ -387,13 +328,13 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
         "impl": "hoi",
         "device": format!("{:?}", opts.device).to_lowercase(),
         "case": "gcn-gru-seed",
-        "sequences": set.sequences.len(),
-        "robots": robots.len(),
-        "train_windows": windows.len(),
-        "batch": batch_size,
+        "sequences": learner.samples().train.len(),
+        "robots": arch.robots.len(),
+        "train_windows": learner.train_len(),
+        "batch": learner.config().train.batch_size,
         "epochs_timed": opts.epochs,
         "train_epoch_s": round(epoch, 3),
-        "train_windows_per_s": (windows.len() as f64 / epoch).round(),
+        "train_windows_per_s": (learner.train_len() as f64 / epoch).round(),
         "frames_answered": frame_us.len(),
         "answers_per_frame": round(answers as f64 / frame_us.len().max(1) as f64, 2),
         "frame_us_p50": round(pct(0.5), 1),
@@ -663,10 +604,6 @@ fn scratch_dir(case: &str) -> Result<PathBuf> {
 fn round(v: f64, digits: i32) -> f64 {
     let m = 10f64.powi(digits);
     (v * m).round() / m
-}
-
-fn sync(device: &Device) {
-    let _ = device.sync();
 }
 
 /// Peak resident set size of this process (Linux `VmHWM`), in MB.

@@ -574,6 +574,30 @@ fn train_epoch<L: Learner>(
     Some((net, m))
 }
 
+/// `epochs` epochs of `hoi train`'s loop from the learner's first weights,
+/// without a run directory: the trained network and each epoch's seconds
+/// (what `hoi bench` measures, so that it times the loop users run).
+pub(crate) fn time_epochs<L: Learner>(
+    learner: &L,
+    epochs: usize,
+    ad: &Device,
+) -> Result<(L::Net, Vec<f64>)> {
+    let cfg = learner.config();
+    let mut net = learner.finish(learner.init(ad)?);
+    let mut adam = Adam::new(cfg.train.learning_rate, cfg.train.weight_decay);
+    let bar = ProgressBar::hidden();
+    let mut seconds = Vec::with_capacity(epochs);
+    for epoch in 0..epochs {
+        let t = std::time::Instant::now();
+        let (trained, _) =
+            train_epoch(learner, net, &mut adam, epoch, &bar, ad).context("interrupted")?;
+        net = trained;
+        let _ = ad.sync();
+        seconds.push(t.elapsed().as_secs_f64());
+    }
+    Ok((net, seconds))
+}
+
 /// `m` with the validation loss and accuracy, where there is a validation split.
 fn validate<L: Learner>(
     learner: &L,

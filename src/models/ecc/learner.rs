@@ -187,6 +187,11 @@ impl EccLearner {
         })
     }
 
+    /// The encoded graphs of the test split (or test file).
+    pub(crate) fn test_graphs(&self) -> &[EncodedGraph] {
+        &self.test
+    }
+
     fn part(&self, part: Part) -> &[EncodedGraph] {
         match part {
             Part::Val => &self.val,
