@@ -17,13 +17,9 @@ use crate::data::{
 use crate::models::ecc::predict::EccModel;
 use crate::models::gcn_gru::tracker::{GcnGruModel, Prediction, Tracker};
 use crate::models::{self, Trained};
-use crate::report;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Format {
-    Csv,
-    Jsonl,
-}
+pub use super::output::Format;
+use super::output::{PredictionWriter, Subject};
 
 pub struct InferOptions {
     pub run: PathBuf,
@@ -63,12 +59,12 @@ fn run_graphs(mut predictor: EccModel, opts: &InferOptions, out: &mut dyn Write)
         let limits = data::Limits::of(&predictor.checkpoint.card.config.data);
         let reader =
             CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
-        let writer = LineWriter::new(
+        let writer = PredictionWriter::graphs(
             opts.format,
             &labels,
+            threshold,
             reader.has_frame(),
             reader.has_robot(),
-            threshold,
         );
         let mapped_to = predictor.checkpoint.card.config.data.unknown_object.clone();
         let sequence_like = reader.has_frame() || reader.has_robot();
@@ -88,7 +84,7 @@ fn run_graphs(mut predictor: EccModel, opts: &InferOptions, out: &mut dyn Write)
             if answered == 0 {
                 writer.header(out)?;
             }
-            writer.line(out, &g, &p[0])?;
+            writer.line(out, &subject(&g), &p[0], &[], Vec::new())?;
             out.flush()?;
             answered += 1;
         }
@@ -124,16 +120,16 @@ fn run_graphs(mut predictor: EccModel, opts: &InferOptions, out: &mut dyn Write)
                 .as_deref(),
         );
         let probs = predictor.predict(&encoded);
-        let writer = LineWriter::new(
+        let writer = PredictionWriter::graphs(
             opts.format,
             &labels,
+            threshold,
             dataset.has_frame,
             dataset.has_robot,
-            threshold,
         );
         writer.header(out)?;
         for (g, p) in dataset.graphs.iter().zip(&probs) {
-            writer.line(out, g, p)?;
+            writer.line(out, &subject(g), p, &[], Vec::new())?;
         }
         out.flush()?;
     }
@@ -147,17 +143,8 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
     let labels: Vec<String> = card.labels.names().to_vec();
     let threshold = card.config.confidence.threshold;
     let mut tracker = Tracker::new(model);
-    let header = |out: &mut dyn Write| -> Result<()> {
-        if opts.format == Format::Csv {
-            let mut cols: Vec<String> = ["sample", "frame", "robot", "label"]
-                .map(String::from)
-                .to_vec();
-            cols.extend(labels.iter().map(|l| format!("p_{l}")));
-            cols.push("seen_by".into());
-            csv_line(out, &cols)?;
-        }
-        Ok(())
-    };
+    let writer = PredictionWriter::views(opts.format, &labels, threshold);
+    let header = |out: &mut dyn Write| writer.header(out);
     // Why a file or stream gave no answer at all (a GCN-GRU model answers
     // windows of frames, not single graphs).
     let no_windows = |file: &std::path::Path| {
@@ -170,7 +157,12 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
     };
     let emit = |out: &mut dyn Write, predictions: Vec<Prediction>| -> Result<()> {
         for p in predictions {
-            prediction_line(out, opts.format, &labels, threshold, &p)?;
+            let subject = Subject {
+                sample: &p.sample,
+                frame: p.frame,
+                robot: &p.robot,
+            };
+            writer.line(out, &subject, &p.probabilities, &p.seen_by, Vec::new())?;
         }
         out.flush()?;
         Ok(())
@@ -231,132 +223,11 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
     Ok(())
 }
 
-fn prediction_line(
-    out: &mut dyn Write,
-    format: Format,
-    labels: &[String],
-    threshold: f64,
-    p: &Prediction,
-) -> Result<()> {
-    let label = report::answer(labels, &p.probabilities, threshold);
-    match format {
-        Format::Csv => {
-            let mut cols = vec![
-                p.sample.clone(),
-                p.frame.to_string(),
-                p.robot.clone(),
-                label.to_string(),
-            ];
-            cols.extend(p.probabilities.iter().map(|v| format!("{v:.6}")));
-            cols.push(p.seen_by.join(";"));
-            csv_line(out, &cols)
-        }
-        Format::Jsonl => {
-            let line = json_line(&[
-                ("sample", p.sample.clone().into()),
-                ("frame", p.frame.into()),
-                ("robot", p.robot.clone().into()),
-                ("label", label.into()),
-                ("probabilities", probabilities(labels, &p.probabilities)),
-                ("seen_by", p.seen_by.clone().into()),
-            ]);
-            writeln!(out, "{line}")?;
-            Ok(())
-        }
+/// The columns of a graph's line.
+fn subject(g: &Graph) -> Subject<'_> {
+    Subject {
+        sample: &g.sample,
+        frame: g.frame,
+        robot: &g.robot,
     }
-}
-
-struct LineWriter<'a> {
-    format: Format,
-    labels: &'a [String],
-    frame: bool,
-    robot: bool,
-    /// Below this top probability the answer is `unknown` (config `confidence.threshold`).
-    threshold: f64,
-}
-
-impl<'a> LineWriter<'a> {
-    fn new(format: Format, labels: &'a [String], frame: bool, robot: bool, threshold: f64) -> Self {
-        Self {
-            format,
-            labels,
-            frame,
-            robot,
-            threshold,
-        }
-    }
-
-    fn header(&self, out: &mut dyn Write) -> Result<()> {
-        if self.format == Format::Csv {
-            let mut cols = vec!["sample".to_string()];
-            if self.frame {
-                cols.push("frame".into());
-            }
-            if self.robot {
-                cols.push("robot".into());
-            }
-            cols.push("label".into());
-            cols.extend(self.labels.iter().map(|l| format!("p_{l}")));
-            csv_line(out, &cols)?;
-        }
-        Ok(())
-    }
-
-    fn line(&self, out: &mut dyn Write, g: &Graph, p: &[f32]) -> Result<()> {
-        let label = report::answer(self.labels, p, self.threshold);
-        match self.format {
-            Format::Csv => {
-                let mut cols = vec![g.sample.clone()];
-                if self.frame {
-                    cols.push(g.frame.to_string());
-                }
-                if self.robot {
-                    cols.push(g.robot.clone());
-                }
-                cols.push(label.to_string());
-                cols.extend(p.iter().map(|v| format!("{v:.6}")));
-                csv_line(out, &cols)
-            }
-            Format::Jsonl => {
-                let mut fields = vec![("sample", g.sample.clone().into())];
-                if self.frame {
-                    fields.push(("frame", g.frame.into()));
-                }
-                if self.robot {
-                    fields.push(("robot", g.robot.clone().into()));
-                }
-                fields.push(("label", label.into()));
-                fields.push(("probabilities", probabilities(self.labels, p)));
-                writeln!(out, "{}", json_line(&fields))?;
-                Ok(())
-            }
-        }
-    }
-}
-
-/// One JSON object with its keys in the documented order (`sample` first, as
-/// in the CSV), which serde_json's sorted map would not keep.
-fn json_line(fields: &[(&str, serde_json::Value)]) -> String {
-    let body: Vec<String> = fields
-        .iter()
-        .map(|(k, v)| format!("{}:{v}", serde_json::Value::from(*k)))
-        .collect();
-    format!("{{{}}}", body.join(","))
-}
-
-/// `{label: probability}` (keys sorted, as serde_json's map keeps them).
-fn probabilities(labels: &[String], p: &[f32]) -> serde_json::Value {
-    labels
-        .iter()
-        .zip(p)
-        .map(|(l, v)| (l.clone(), serde_json::Value::from(f64::from(*v))))
-        .collect::<serde_json::Map<_, _>>()
-        .into()
-}
-
-fn csv_line(out: &mut dyn Write, cols: &[String]) -> Result<()> {
-    let mut w = csv::WriterBuilder::new().from_writer(Vec::new());
-    w.write_record(cols)?;
-    out.write_all(&w.into_inner()?)?;
-    Ok(())
 }

@@ -3,4 +3,5 @@
 //! Uses the models' loaders and the report's `unknown` rule; owns no model.
 
 pub mod infer;
+pub mod output;
 pub mod robot;

@@ -15,6 +15,7 @@ use super::wire::{self, Body, Dropped, Expect, Message, WIRE_VERSION};
 use crate::config::Backend;
 use crate::data::{CanonicalReader, Graph, LabelPolicy};
 use crate::models::gcn_gru::tracker::GcnGruModel;
+use crate::serve::output::{Format, PredictionWriter, Subject};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct RobotOptions {
@@ -567,34 +568,30 @@ impl<'m> Runtime<'m> {
             heard.extend(p.iter().cloned());
         }
         let (mixed, robots_in) = consensus::consensus(&heard);
-        let labels = self.model.labels().names();
-        // The run's `confidence.threshold`, as `hoi infer` applies it.
+        // The run's `confidence.threshold`, as `hoi infer` applies it, and
+        // infer's columns, then the consensus.
         let threshold = self.model.checkpoint.card.config.confidence.threshold;
-        let named = |p: &[f32]| -> serde_json::Map<String, serde_json::Value> {
-            labels
-                .iter()
-                .zip(p)
-                .map(|(l, v)| (l.clone(), f64::from(*v).into()))
-                .collect()
+        let writer = PredictionWriter::views(Format::Jsonl, self.model.labels().names(), threshold);
+        let mut consensus = writer.answer_object(&mixed);
+        consensus["robots"] = robots_in.into();
+        let subject = Subject {
+            sample: &sample,
+            frame,
+            robot: &self.me,
         };
-        let line = json!({
-            "sample": sample,
-            "frame": frame,
-            "robot": self.me,
-            "label": crate::report::answer(labels, &probabilities, threshold),
-            "probabilities": named(&probabilities),
-            "seen_by": seen_by,
-            "consensus": {
-                "label": crate::report::answer(labels, &mixed, threshold),
-                "probabilities": named(&mixed),
-                "robots": robots_in,
-            },
-            // When this robot published its view of the frame and when it had
-            // the consensus (Unix µs): `hoi bench --case robots` reads them.
-            "sent_us": sent_us,
-            "answered_us": now_us(),
-        });
-        writeln!(out, "{line}")?;
+        writer.line(
+            out,
+            &subject,
+            &probabilities,
+            &seen_by,
+            vec![
+                ("consensus", consensus),
+                // When this robot published its view of the frame and when it
+                // had the consensus (Unix µs): `hoi bench --case robots` reads them.
+                ("sent_us", sent_us.into()),
+                ("answered_us", now_us().into()),
+            ],
+        )?;
         out.flush()?;
         Ok(())
     }
