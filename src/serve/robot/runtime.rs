@@ -647,74 +647,18 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
     if opts.timeout_ms == 0 {
         bail!("--timeout-ms must be above 0");
     }
-    let session = zenoh::open(zenoh_config(opts)?)
-        .wait()
-        .map_err(|e| anyhow!("cannot open a zenoh session: {e}"))?;
-    let inbox = std::sync::Arc::new(super::inbox::Inbox::new(&model.arch.robots));
-    let sink = inbox.clone();
-    let subscriber = session
-        .declare_subscriber(format!("hoi/{}/**", opts.scene))
-        .callback(move |sample| {
-            sink.put(
-                sample.key_expr().as_str(),
-                sample.payload().to_bytes().into_owned(),
-            )
-        })
-        .wait()
-        .map_err(|e| anyhow!("zenoh subscribe: {e}"))?;
-    let mut rt = Runtime {
-        model_id: model.id(),
-        model: &model,
-        me: opts.robot.clone(),
-        slot,
-        session,
-        _subscriber: subscriber,
-        inbox,
-        scene: opts.scene.clone(),
-        timeout: Duration::from_millis(opts.timeout_ms),
-        peers: HashMap::new(),
-        tracks: HashMap::new(),
-        dropped: Dropped::default(),
-        received: 0,
-        last_hello: Instant::now(),
-        answers: model.views().contains(&slot),
-        max_lag: opts.max_lag_frames,
-        finished: Default::default(),
-        heard: 0,
-        evicted: 0,
-        late: Default::default(),
-    };
-    // Hear every other robot (or give up after --startup-ms) before the first frame.
-    let start = Instant::now();
-    while start.elapsed() < Duration::from_millis(opts.startup_ms)
-        && rt.others().iter().any(|r| !rt.alive(r))
-    {
-        rt.send("status", Body::Hello)?;
-        rt.receive(Duration::from_millis(50))?;
-    }
-    let silent: Vec<String> = rt.others().into_iter().filter(|r| !rt.alive(r)).collect();
-    if !silent.is_empty() {
-        eprintln!(
-            "warning: not heard from {} within --startup-ms {}: answering without {} until {} (check that {} with the same --run and --scene, and that --connect / --listen link the robots)",
-            silent.join(", "),
-            opts.startup_ms,
-            if silent.len() == 1 {
-                "its view"
-            } else {
-                "their views"
-            },
-            if silent.len() == 1 {
-                "it speaks"
-            } else {
-                "they speak"
-            },
-            if silent.len() == 1 {
-                "it runs"
-            } else {
-                "they run"
-            },
-        );
-    }
+    let mut rt = Runtime::connect(&model, slot, opts)?;
+    rt.wait_for_fleet(Duration::from_millis(opts.startup_ms))?;
+    let (file, reader) = open_input(opts, &model)?;
+    let samples = rt.replay(reader, &file, opts)?;
+    rt.close(&samples)
+}
+
+/// Rows from a file or standard input.
+type Frames = CanonicalReader<Box<dyn std::io::Read>>;
+
+/// The frames to replay: a file, or standard input (with end marks).
+fn open_input(opts: &RobotOptions, model: &GcnGruModel) -> Result<(PathBuf, Frames)> {
     let file = if opts.input.as_os_str() == "-" {
         PathBuf::from("<stdin>")
     } else {
@@ -736,119 +680,218 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
     };
     let camera = model.checkpoint.card.config.camera()?;
     let limits = crate::data::Limits::of(&model.checkpoint.card.config.data);
-    let mut reader =
+    let reader =
         CanonicalReader::new(input, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
-    let mut stdout = std::io::stdout().lock();
-    // The tick being read: its (sample, frame) and this robot's rows of it.
-    let mut tick: Option<(String, u64, Option<Graph>)> = None;
-    let mut samples: Vec<String> = Vec::new();
-    let mut frame_order = crate::models::gcn_gru::sequences::FrameOrder::default();
-    let pace = (opts.fps > 0.0).then(|| Duration::from_secs_f64(1.0 / opts.fps));
-    let mut next_frame_at = Instant::now();
-    // The frame an end mark closed: its rows may not come back.
-    let mut closed: Option<(String, u64)> = None;
-    loop {
-        // An end mark (an empty line, or --graph-timeout-ms of silence) says
-        // the frame is complete: it is published and answered now.
-        let (row, mark) = match reader.next_item()? {
-            Some(crate::data::Item::Row(r)) => (Some(r), false),
-            Some(crate::data::Item::GraphEnd) => (None, true),
-            None => (None, false),
-        };
-        if mark && tick.is_none() {
-            continue;
+    Ok((file, reader))
+}
+
+impl<'m> Runtime<'m> {
+    /// Joins the scene's zenoh session as robot `slot` of `model`.
+    fn connect(model: &'m GcnGruModel, slot: usize, opts: &RobotOptions) -> Result<Self> {
+        let session = zenoh::open(zenoh_config(opts)?)
+            .wait()
+            .map_err(|e| anyhow!("cannot open a zenoh session: {e}"))?;
+        let inbox = std::sync::Arc::new(super::inbox::Inbox::new(&model.arch.robots));
+        let sink = inbox.clone();
+        let subscriber = session
+            .declare_subscriber(format!("hoi/{}/**", opts.scene))
+            .callback(move |sample| {
+                sink.put(
+                    sample.key_expr().as_str(),
+                    sample.payload().to_bytes().into_owned(),
+                )
+            })
+            .wait()
+            .map_err(|e| anyhow!("zenoh subscribe: {e}"))?;
+        Ok(Runtime {
+            model_id: model.id(),
+            model,
+            me: opts.robot.clone(),
+            slot,
+            session,
+            _subscriber: subscriber,
+            inbox,
+            scene: opts.scene.clone(),
+            timeout: Duration::from_millis(opts.timeout_ms),
+            peers: HashMap::new(),
+            tracks: HashMap::new(),
+            dropped: Dropped::default(),
+            received: 0,
+            last_hello: Instant::now(),
+            answers: model.views().contains(&slot),
+            max_lag: opts.max_lag_frames,
+            finished: Default::default(),
+            heard: 0,
+            evicted: 0,
+            late: Default::default(),
+        })
+    }
+
+    /// Hears every other robot (or gives up after `startup`) before the first
+    /// frame, and says which stayed silent.
+    fn wait_for_fleet(&mut self, startup: Duration) -> Result<()> {
+        // Hear every other robot (or give up after --startup-ms) before the first frame.
+        let start = Instant::now();
+        while start.elapsed() < startup && self.others().iter().any(|r| !self.alive(r)) {
+            self.send("status", Body::Hello)?;
+            self.receive(Duration::from_millis(50))?;
         }
-        let same = !mark
-            && matches!((&tick, &row), (Some((s, f, _)), Some(r)) if *s == r.sample && *f == r.frame);
-        if !same && let Some((sample, frame, own)) = tick.take() {
-            if let Some(p) = pace {
-                // Listen while waiting for the next frame: a queue drained
-                // between frames is one a flood cannot fill.
-                let now = Instant::now();
-                if next_frame_at > now {
-                    rt.receive(next_frame_at - now)?;
-                }
-                next_frame_at = Instant::now().max(next_frame_at) + p;
-            }
-            if samples.last() != Some(&sample) {
-                if let Some(prev) = samples.last().cloned() {
-                    rt.send(
-                        "status",
-                        Body::Done {
-                            sample: prev.clone(),
-                        },
-                    )?;
-                    rt.finish_sample(prev);
-                }
-                samples.push(sample.clone());
-            }
-            rt.tick(&sample, frame, own.as_ref(), &mut stdout, &file)?;
-            if mark {
-                closed = Some((sample, frame));
-            }
-        }
-        if mark {
-            continue;
-        }
-        let Some(r) = row else { break };
-        if closed
-            .as_ref()
-            .is_some_and(|(s, f)| *s == r.sample && *f == r.frame)
-        {
-            anyhow::bail!(
-                "{}:{}: a row of frame {} of sample {:?} after that frame's end (an empty line, or --graph-timeout-ms): a frame's rows come before its end",
-                file.display(),
-                r.node.line,
-                r.frame,
-                r.sample
+        let silent: Vec<String> = self
+            .others()
+            .into_iter()
+            .filter(|r| !self.alive(r))
+            .collect();
+        if !silent.is_empty() {
+            eprintln!(
+                "warning: not heard from {} within --startup-ms {}: answering without {} until {} (check that {} with the same --run and --scene, and that --connect / --listen link the robots)",
+                silent.join(", "),
+                startup.as_millis(),
+                if silent.len() == 1 {
+                    "its view"
+                } else {
+                    "their views"
+                },
+                if silent.len() == 1 {
+                    "it speaks"
+                } else {
+                    "they speak"
+                },
+                if silent.len() == 1 {
+                    "it runs"
+                } else {
+                    "they run"
+                },
             );
         }
-        // Frames never go back within a sample: the clock (and `Done`) rely on it.
-        frame_order.check(&r.sample, r.frame, r.node.line, &file)?;
-        let t = tick.get_or_insert_with(|| (r.sample.clone(), r.frame, None));
-        if r.robot == opts.robot {
-            let own = t.2.get_or_insert_with(|| Graph {
-                sample: r.sample,
-                frame: r.frame,
-                robot: r.robot,
-                label: None,
-                nodes: Vec::new(),
-            });
-            crate::data::room_for_a_node(own, limits, &file, r.node.line)?;
-            own.nodes.push(r.node);
-        }
+        Ok(())
     }
-    for s in &samples {
-        rt.send("status", Body::Done { sample: s.clone() })?;
-    }
-    // Let the last messages reach the others before the session closes.
-    rt.receive(Duration::from_millis(100))?;
-    let never: Vec<String> = rt
-        .others()
-        .into_iter()
-        .filter(|r| rt.peers.get(r).is_none_or(|p| p.last_heard.is_none()))
-        .collect();
-    if !never.is_empty() {
-        eprintln!(
-            "warning: never heard from {}: every answer was made without {}",
-            never.join(", "),
-            if never.len() == 1 {
-                "its view"
-            } else {
-                "their views"
+
+    /// Reads frames and ticks each as it completes: the samples it saw, in order.
+    fn replay(
+        &mut self,
+        mut reader: Frames,
+        file: &std::path::Path,
+        opts: &RobotOptions,
+    ) -> Result<Vec<String>> {
+        let limits = crate::data::Limits::of(&self.model.checkpoint.card.config.data);
+        let mut stdout = std::io::stdout().lock();
+        // The tick being read: its (sample, frame) and this robot's rows of it.
+        let mut tick: Option<(String, u64, Option<Graph>)> = None;
+        let mut samples: Vec<String> = Vec::new();
+        let mut frame_order = crate::models::gcn_gru::sequences::FrameOrder::default();
+        let pace = (opts.fps > 0.0).then(|| Duration::from_secs_f64(1.0 / opts.fps));
+        let mut next_frame_at = Instant::now();
+        // The frame an end mark closed: its rows may not come back.
+        let mut closed: Option<(String, u64)> = None;
+        loop {
+            // An end mark (an empty line, or --graph-timeout-ms of silence) says
+            // the frame is complete: it is published and answered now.
+            let (row, mark) = match reader.next_item()? {
+                Some(crate::data::Item::Row(r)) => (Some(r), false),
+                Some(crate::data::Item::GraphEnd) => (None, true),
+                None => (None, false),
+            };
+            if mark && tick.is_none() {
+                continue;
             }
-        );
+            let same = !mark
+                && matches!((&tick, &row), (Some((s, f, _)), Some(r)) if *s == r.sample && *f == r.frame);
+            if !same && let Some((sample, frame, own)) = tick.take() {
+                if let Some(p) = pace {
+                    // Listen while waiting for the next frame: a queue drained
+                    // between frames is one a flood cannot fill.
+                    let now = Instant::now();
+                    if next_frame_at > now {
+                        self.receive(next_frame_at - now)?;
+                    }
+                    next_frame_at = Instant::now().max(next_frame_at) + p;
+                }
+                if samples.last() != Some(&sample) {
+                    if let Some(prev) = samples.last().cloned() {
+                        self.send(
+                            "status",
+                            Body::Done {
+                                sample: prev.clone(),
+                            },
+                        )?;
+                        self.finish_sample(prev);
+                    }
+                    samples.push(sample.clone());
+                }
+                self.tick(&sample, frame, own.as_ref(), &mut stdout, file)?;
+                if mark {
+                    closed = Some((sample, frame));
+                }
+            }
+            if mark {
+                continue;
+            }
+            let Some(r) = row else { break };
+            if closed
+                .as_ref()
+                .is_some_and(|(s, f)| *s == r.sample && *f == r.frame)
+            {
+                anyhow::bail!(
+                    "{}:{}: a row of frame {} of sample {:?} after that frame's end (an empty line, or --graph-timeout-ms): a frame's rows come before its end",
+                    file.display(),
+                    r.node.line,
+                    r.frame,
+                    r.sample
+                );
+            }
+            // Frames never go back within a sample: the clock (and `Done`) rely on it.
+            frame_order.check(&r.sample, r.frame, r.node.line, file)?;
+            let t = tick.get_or_insert_with(|| (r.sample.clone(), r.frame, None));
+            if r.robot == opts.robot {
+                let own = t.2.get_or_insert_with(|| Graph {
+                    sample: r.sample,
+                    frame: r.frame,
+                    robot: r.robot,
+                    label: None,
+                    nodes: Vec::new(),
+                });
+                crate::data::room_for_a_node(own, limits, file, r.node.line)?;
+                own.nodes.push(r.node);
+            }
+        }
+        Ok(samples)
     }
-    eprintln!(
-        "{}",
-        json!({"robot": rt.me, "status": {"received": rt.received, "dropped": rt.dropped, "dropped_total": rt.dropped.total(), "evicted_samples": rt.evicted, "peak_rss_mb": crate::bench::peak_rss_mb().map(round1)}})
-    );
-    let Runtime { session, .. } = rt;
-    session
-        .close()
-        .wait()
-        .map_err(|e| anyhow!("zenoh close: {e}"))?;
-    Ok(())
+
+    /// Says `Done` for every sample, warns of robots never heard, prints the
+    /// counters and closes the session.
+    fn close(mut self, samples: &[String]) -> Result<()> {
+        for s in samples {
+            self.send("status", Body::Done { sample: s.clone() })?;
+        }
+        // Let the last messages reach the others before the session closes.
+        self.receive(Duration::from_millis(100))?;
+        let never: Vec<String> = self
+            .others()
+            .into_iter()
+            .filter(|r| self.peers.get(r).is_none_or(|p| p.last_heard.is_none()))
+            .collect();
+        if !never.is_empty() {
+            eprintln!(
+                "warning: never heard from {}: every answer was made without {}",
+                never.join(", "),
+                if never.len() == 1 {
+                    "its view"
+                } else {
+                    "their views"
+                }
+            );
+        }
+        eprintln!(
+            "{}",
+            json!({"robot": self.me, "status": {"received": self.received, "dropped": self.dropped, "dropped_total": self.dropped.total(), "evicted_samples": self.evicted, "peak_rss_mb": crate::bench::peak_rss_mb().map(round1)}})
+        );
+        let Runtime { session, .. } = self;
+        session
+            .close()
+            .wait()
+            .map_err(|e| anyhow!("zenoh close: {e}"))?;
+        Ok(())
+    }
 }
 
 fn round1(v: f64) -> f64 {
