@@ -79,11 +79,103 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
     // --epochs, --batch, --calls, --train and --sequences are at least 1 (clap).
     let reference = opts.compare.as_deref().map(read_reference).transpose()?;
     match opts.case {
-        BenchCase::GcnGru => return gcn_gru(opts),
-        BenchCase::Robots => return robots(opts),
-        BenchCase::Live => return live(),
-        BenchCase::Ecc => {}
+        BenchCase::GcnGru => gcn_gru(opts),
+        BenchCase::Robots => robots(opts),
+        BenchCase::Live => live(),
+        BenchCase::Ecc => ecc(opts, reference),
     }
+}
+
+/// Sorted measurements and their quantiles.
+struct Quantiles(Vec<f64>);
+
+impl Quantiles {
+    fn new(mut values: Vec<f64>) -> Self {
+        values.sort_by(f64::total_cmp);
+        Self(values)
+    }
+
+    /// The `q` quantile (nearest rank), NaN when nothing was measured.
+    fn at(&self, q: f64) -> f64 {
+        let i = ((self.0.len().max(1) as f64 - 1.0) * q).round() as usize;
+        self.0.get(i).copied().unwrap_or(f64::NAN)
+    }
+}
+
+/// The seed's ECC on `synth homecare` data (or `--data`): training, the
+/// tensor path and the host path, as one JSON line.
+fn ecc(opts: &BenchOptions, reference: Option<serde_json::Value>) -> Result<()> {
+    let learner = ecc_learner(opts)?;
+    let test = learner.test_graphs();
+    let device = device::select(opts.device)?;
+    let base_rss = peak_rss_mb();
+
+    // Training: seconds per epoch, the median of `epochs`.
+    let ad = device.clone().autodiff();
+    let (net, epoch_s) = crate::train::time_epochs(&learner, opts.epochs, &ad)?;
+    let train_epoch_s = Quantiles::new(epoch_s).at(0.5);
+    let net = net.valid();
+    let logits = learner.logits_of(&net, Part::Test, &device);
+    let test_acc = logits
+        .iter()
+        .zip(test)
+        .filter(|(p, g)| Some(report::argmax(p)) == g.label)
+        .count() as f64
+        / test.len().max(1) as f64;
+    let (lat, gps) = tensor_path(&net, test, opts.calls, &device);
+    let Architecture::Ecc(arch) = learner.card_base().0 else {
+        unreachable!("an ECC learner has an ECC architecture")
+    };
+    let host = host_path(arch, &net, test, &logits, opts.calls)?;
+
+    let line = json!({
+        "impl": "hoi",
+        "device": format!("{:?}", opts.device).to_lowercase(),
+        "case": "ecc-seed",
+        "train_graphs": learner.train_len(),
+        "test_graphs": test.len(),
+        "epochs_timed": opts.epochs,
+        "batch": opts.batch,
+        "train_epoch_s": round(train_epoch_s, 4),
+        "train_100_epochs_s_est": round(train_epoch_s * 100.0, 1),
+        "test_acc_after_timed_epochs": round(test_acc, 4),
+        "infer_us_p50": round(lat.at(0.5), 1),
+        "infer_us_p99": round(lat.at(0.99), 1),
+        "batched_graphs_per_s": gps.round(),
+        "host_infer_us_p50": round(host.latency.at(0.5), 2),
+        "host_infer_us_p99": round(host.latency.at(0.99), 2),
+        "host_graphs_per_s": host.graphs_per_s.round(),
+        "host_threads": host.threads,
+        "host_agrees_with_tensor_path": round(host.agreement, 4),
+        "peak_rss_mb": peak_rss_mb().map(|v| round(v, 1)),
+        "rss_before_mb": base_rss.map(|v| round(v, 1)),
+    });
+    println!("{line}");
+    if let Some(pyg) = reference {
+        let f = |v: &serde_json::Value, k: &str| v.get(k).and_then(serde_json::Value::as_f64);
+        let pyg_epoch = f(&pyg, "train_s")
+            .zip(f(&pyg, "epochs"))
+            .map(|(s, e)| s / e);
+        let host_p50 = host.latency.at(0.5);
+        println!(
+            "{}",
+            json!({
+                "impl": "ratio hoi vs pyg (>1 = hoi faster)",
+                "train_epoch_speedup": pyg_epoch.map(|p| round(p / train_epoch_s, 2)),
+                "infer_p50_speedup": f(&pyg, "infer_us_p50").map(|p| round(p / lat.at(0.5), 2)),
+                "batched_throughput_ratio": f(&pyg, "batched_graphs_per_s").map(|p| round(gps / p, 2)),
+                "host_infer_p50_speedup": f(&pyg, "infer_us_p50").map(|p| round(p / host_p50, 2)),
+                "host_throughput_ratio": f(&pyg, "batched_graphs_per_s").map(|p| round(host.graphs_per_s / p, 2)),
+            })
+        );
+    }
+    Ok(())
+}
+
+/// The ECC learner of the benchmark: the first `--train` graphs train, the
+/// rest answer, through files and `hoi train`'s own learner (no copy of its
+/// data preparation here).
+fn ecc_learner(opts: &BenchOptions) -> Result<EccLearner> {
     let graphs = match &opts.data {
         Some(p) => data::load(p, LabelPolicy::Required, None, data::Limits::default())?.graphs,
         None => synth::homecare(1000, 0),
@@ -108,8 +200,6 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
             graphs.len() - n_train
         );
     }
-    // The first `n_train` graphs train, the rest answer, through files and
-    // `hoi train`'s own learner and epoch loop (no copy of either here).
     let dir = scratch_dir("ecc")?;
     let mut config = Config::default();
     config.data.path = Some(dir.join("train.csv"));
@@ -125,73 +215,73 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
         EccLearner::new(config, None)
     })();
     let _ = std::fs::remove_dir_all(&dir);
-    let learner = learner?;
-    let Architecture::Ecc(arch) = learner.card_base().0.clone() else {
-        unreachable!("an ECC learner has an ECC architecture")
-    };
-    let test = learner.test_graphs();
-    let device = device::select(opts.device)?;
-    let base_rss = peak_rss_mb();
+    learner
+}
 
-    // Training: seconds per epoch, the median of `epochs`.
-    let ad = device.clone().autodiff();
-    let (net, mut epoch_s) = crate::train::time_epochs(&learner, opts.epochs, &ad)?;
-    epoch_s.sort_by(f64::total_cmp);
-    let train_epoch_s = epoch_s[epoch_s.len() / 2];
-    let net = net.valid();
-    let probs = learner.logits_of(&net, Part::Test, &device);
-    let test_acc = probs
-        .iter()
-        .zip(test)
-        .filter(|(p, g)| Some(report::argmax(p)) == g.label)
-        .count() as f64
-        / test.len().max(1) as f64;
-
-    // Single-graph latency: one graph a call, as a robot calls it.
+/// The tensor path: single-graph latency (µs, one graph a call, as a robot
+/// calls it) and batched throughput (the whole set in one call, 5 times).
+fn tensor_path(
+    net: &crate::models::ecc::network::EccNet,
+    test: &[crate::models::ecc::encoding::EncodedGraph],
+    calls: usize,
+    device: &burn::tensor::Device,
+) -> (Quantiles, f64) {
     let mut lat = Vec::new();
-    for g in test.iter().cycle().take(opts.calls) {
+    for g in test.iter().cycle().take(calls) {
         let t = Instant::now();
-        let logits = predict::logits(&net, std::slice::from_ref(g), false, &device);
+        let logits = predict::logits(net, std::slice::from_ref(g), false, device);
         let _ = report::softmax(&logits[0], 1.0);
         lat.push(t.elapsed().as_secs_f64() * 1e6);
     }
-    lat.sort_by(f64::total_cmp);
-    let pct = |q: f64| lat[((lat.len() as f64 - 1.0) * q).round() as usize];
-
-    // Batched throughput: the whole test set in one call, 5 times.
     let t = Instant::now();
     for _ in 0..5 {
-        let logits = predict::logits_batched(&net, test, false, &device, test.len());
+        let logits = predict::logits_batched(net, test, false, device, test.len());
         let _: Vec<Vec<f32>> = logits.iter().map(|l| report::softmax(l, 1.0)).collect();
     }
     let gps = 5.0 * test.len() as f64 / t.elapsed().as_secs_f64();
+    (Quantiles::new(lat), gps)
+}
 
-    // The host path (`hostinfer.rs`): one graph a call, no allocation.
+/// What the host path (`models::ecc::host`) measured.
+struct HostFigures {
+    /// µs per graph, one graph a call, no allocation.
+    latency: Quantiles,
+    /// On every core, one workspace per thread.
+    graphs_per_s: f64,
+    threads: usize,
+    /// The share of test graphs where its answer is the tensor path's.
+    agreement: f64,
+}
+
+fn host_path(
+    arch: &crate::models::ecc::network::EccArchitecture,
+    net: &crate::models::ecc::network::EccNet,
+    test: &[crate::models::ecc::encoding::EncodedGraph],
+    tensor_logits: &[Vec<f32>],
+    calls: usize,
+) -> Result<HostFigures> {
     let host = crate::models::ecc::host::HostEcc::new(
-        &arch,
+        arch,
         false,
-        &crate::checkpoint::weights::collect(&net),
+        &crate::checkpoint::weights::collect(net),
     )?
     .context("one-Linear edge network")?;
     let mut ws = host.workspace(1024);
     let mut out = vec![0f32; host.classes()];
-    let mut host_lat = Vec::new();
-    for g in test.iter().cycle().take(opts.calls.max(1) * 4) {
+    let mut lat = Vec::new();
+    for g in test.iter().cycle().take(calls.max(1) * 4) {
         let t = Instant::now();
         host.probabilities(g, &mut ws, &mut out);
-        host_lat.push(t.elapsed().as_secs_f64() * 1e6);
+        lat.push(t.elapsed().as_secs_f64() * 1e6);
     }
-    host_lat.sort_by(f64::total_cmp);
-    let host_pct = |q: f64| host_lat[((host_lat.len() as f64 - 1.0) * q).round() as usize];
     let agree = test
         .iter()
-        .zip(&probs)
-        .filter(|(g, p)| {
+        .zip(tensor_logits)
+        .filter(|(g, l)| {
             host.probabilities(g, &mut ws, &mut out);
-            report::argmax(&out) == report::argmax(p)
+            report::argmax(&out) == report::argmax(l)
         })
         .count();
-    // Host throughput on every core, one workspace per thread.
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let t = Instant::now();
     std::thread::scope(|s| {
@@ -208,49 +298,12 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
             });
         }
     });
-    let host_gps = 5.0 * test.len() as f64 / t.elapsed().as_secs_f64();
-
-    let line = json!({
-        "impl": "hoi",
-        "device": format!("{:?}", opts.device).to_lowercase(),
-        "case": "ecc-seed",
-        "train_graphs": learner.train_len(),
-        "test_graphs": test.len(),
-        "epochs_timed": opts.epochs,
-        "batch": opts.batch,
-        "train_epoch_s": round(train_epoch_s, 4),
-        "train_100_epochs_s_est": round(train_epoch_s * 100.0, 1),
-        "test_acc_after_timed_epochs": round(test_acc, 4),
-        "infer_us_p50": round(pct(0.5), 1),
-        "infer_us_p99": round(pct(0.99), 1),
-        "batched_graphs_per_s": gps.round(),
-        "host_infer_us_p50": round(host_pct(0.5), 2),
-        "host_infer_us_p99": round(host_pct(0.99), 2),
-        "host_graphs_per_s": host_gps.round(),
-        "host_threads": threads,
-        "host_agrees_with_tensor_path": round(agree as f64 / test.len().max(1) as f64, 4),
-        "peak_rss_mb": peak_rss_mb().map(|v| round(v, 1)),
-        "rss_before_mb": base_rss.map(|v| round(v, 1)),
-    });
-    println!("{line}");
-    if let Some(pyg) = reference {
-        let f = |v: &serde_json::Value, k: &str| v.get(k).and_then(serde_json::Value::as_f64);
-        let pyg_epoch = f(&pyg, "train_s")
-            .zip(f(&pyg, "epochs"))
-            .map(|(s, e)| s / e);
-        println!(
-            "{}",
-            json!({
-                "impl": "ratio hoi vs pyg (>1 = hoi faster)",
-                "train_epoch_speedup": pyg_epoch.map(|p| round(p / train_epoch_s, 2)),
-                "infer_p50_speedup": f(&pyg, "infer_us_p50").map(|p| round(p / pct(0.5), 2)),
-                "batched_throughput_ratio": f(&pyg, "batched_graphs_per_s").map(|p| round(gps / p, 2)),
-                "host_infer_p50_speedup": f(&pyg, "infer_us_p50").map(|p| round(p / host_pct(0.5), 2)),
-                "host_throughput_ratio": f(&pyg, "batched_graphs_per_s").map(|p| round(host_gps / p, 2)),
-            })
-        );
-    }
-    Ok(())
+    Ok(HostFigures {
+        latency: Quantiles::new(lat),
+        graphs_per_s: 5.0 * test.len() as f64 / t.elapsed().as_secs_f64(),
+        threads,
+        agreement: agree as f64 / test.len().max(1) as f64,
+    })
 }
 
 /// The industrial seed's GCN-GRU (configs/gcn_gru.toml's architecture): training
@@ -292,9 +345,8 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
     };
     let device = device::select(opts.device)?;
     let ad = device.clone().autodiff();
-    let (net, mut epoch_s) = crate::train::time_epochs(&learner, opts.epochs, &ad)?;
-    epoch_s.sort_by(f64::total_cmp);
-    let epoch = epoch_s[epoch_s.len() / 2];
+    let (net, epoch_s) = crate::train::time_epochs(&learner, opts.epochs, &ad)?;
+    let epoch = Quantiles::new(epoch_s).at(0.5);
 
     // Per-frame latency through the tracker, with a checkpoint-free model.
     let net = net.valid();
@@ -317,13 +369,8 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
             answers += out.len();
         }
     }
-    frame_us.sort_by(f64::total_cmp);
-    let pct = |q: f64| {
-        frame_us
-            .get(((frame_us.len().max(1) as f64 - 1.0) * q).round() as usize)
-            .copied()
-            .unwrap_or(f64::NAN)
-    };
+    let frames = frame_us.len();
+    let frame_us = Quantiles::new(frame_us);
     let line = json!({
         "impl": "hoi",
         "device": format!("{:?}", opts.device).to_lowercase(),
@@ -335,10 +382,10 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
         "epochs_timed": opts.epochs,
         "train_epoch_s": round(epoch, 3),
         "train_windows_per_s": (learner.train_len() as f64 / epoch).round(),
-        "frames_answered": frame_us.len(),
-        "answers_per_frame": round(answers as f64 / frame_us.len().max(1) as f64, 2),
-        "frame_us_p50": round(pct(0.5), 1),
-        "frame_us_p99": round(pct(0.99), 1),
+        "frames_answered": frames,
+        "answers_per_frame": round(answers as f64 / frames.max(1) as f64, 2),
+        "frame_us_p50": round(frame_us.at(0.5), 1),
+        "frame_us_p99": round(frame_us.at(0.99), 1),
         "peak_rss_mb": peak_rss_mb().map(|v| round(v, 1)),
     });
     println!("{line}");
@@ -444,23 +491,20 @@ fn robots(opts: &BenchOptions) -> Result<()> {
         // the sequence): first publication to last consensus.
         let shared: Vec<&(u64, u64, usize)> = frames.values().filter(|f| f.2 >= 2).collect();
         let answers = shared.iter().map(|f| f.2).sum::<usize>() as f64 / shared.len().max(1) as f64;
-        let mut lat: Vec<f64> = shared
-            .iter()
-            .map(|f| f.1.saturating_sub(f.0) as f64 / 1000.0)
-            .collect();
-        lat.sort_by(f64::total_cmp);
-        let pct = |q: f64| {
-            lat.get(((lat.len().max(1) as f64 - 1.0) * q).round() as usize)
-                .copied()
-                .unwrap_or(f64::NAN)
-        };
+        let lat = Quantiles::new(
+            shared
+                .iter()
+                .map(|f| f.1.saturating_sub(f.0) as f64 / 1000.0)
+                .collect(),
+        );
+        let pct = |q: f64| lat.at(q);
         println!(
             "{}",
             json!({
                 "impl": "hoi",
                 "case": "robots-loopback",
                 "robots": n,
-                "frames_shared": lat.len(),
+                "frames_shared": shared.len(),
                 "answers_per_frame": round(answers, 2),
                 "publish_to_consensus_ms_p50": round(pct(0.5), 2),
                 "publish_to_consensus_ms_p99": round(pct(0.99), 2),
@@ -561,13 +605,14 @@ fn live() -> Result<()> {
                     answered.len()
                 );
             }
-            let mut ms: Vec<f64> = written
-                .iter()
-                .zip(&answered)
-                .map(|(w, a)| a.saturating_duration_since(*w).as_secs_f64() * 1000.0)
-                .collect();
-            ms.sort_by(f64::total_cmp);
-            let pct = |q: f64| ms[((ms.len() as f64 - 1.0) * q).round() as usize];
+            let ms = Quantiles::new(
+                written
+                    .iter()
+                    .zip(&answered)
+                    .map(|(w, a)| a.saturating_duration_since(*w).as_secs_f64() * 1000.0)
+                    .collect(),
+            );
+            let pct = |q: f64| ms.at(q);
             println!(
                 "{}",
                 json!({
