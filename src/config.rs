@@ -488,73 +488,8 @@ impl Config {
     /// Rejects values no run could use, naming the key.
     pub fn validate(&self) -> Result<()> {
         self.camera()?;
-        let d = &self.data;
-        if !(0.0..1.0).contains(&d.test_fraction) {
-            bail!(
-                "data.test_fraction = {} is out of range: expected 0 <= value < 1",
-                d.test_fraction
-            );
-        }
-        if d.folds == 1 || (d.folds > 0 && d.fold >= d.folds) {
-            bail!(
-                "data.folds = {}, data.fold = {}: expected folds >= 2 and 0 <= fold < folds (or folds = 0)",
-                d.folds,
-                d.fold
-            );
-        }
-        if d.folds > 0 && d.test_path.is_some() {
-            bail!(
-                "data.folds: cross-validation tests on its own folds; leave data.test_path unset"
-            );
-        }
-        if !(0.0..1.0).contains(&d.val_fraction) {
-            bail!(
-                "data.val_fraction = {} is out of range: expected 0 <= value < 1",
-                d.val_fraction
-            );
-        }
-        if d.max_line_bytes < 1 || d.max_rows < 1 {
-            bail!(
-                "data.max_line_bytes = {} and data.max_rows = {}: expected both at least 1",
-                d.max_line_bytes,
-                d.max_rows
-            );
-        }
-        if d.min_nodes < 1 {
-            bail!("data.min_nodes = 0 is out of range: expected at least 1");
-        }
-        if d.max_nodes < d.min_nodes {
-            bail!(
-                "data.max_nodes = {} is below data.min_nodes = {}",
-                d.max_nodes,
-                d.min_nodes
-            );
-        }
-        let e = &self.ecc;
-        if e.embedding_dim == 0 {
-            bail!("ecc.embedding_dim = 0 is out of range: expected at least 1");
-        }
-        if e.widths.is_empty() || e.widths.contains(&0) {
-            bail!(
-                "ecc.widths = {:?}: expected at least one layer, each wider than 0",
-                e.widths
-            );
-        }
-        if e.edge_hidden.contains(&0) {
-            bail!(
-                "ecc.edge_hidden = {:?}: sizes must be above 0",
-                e.edge_hidden
-            );
-        }
-        if e.fc.contains(&0) {
-            bail!("ecc.fc = {:?}: sizes must be above 0", e.fc);
-        }
-        if !(0.0..1.0).contains(&e.dropout) {
-            bail!(
-                "ecc.dropout = {} is out of range: expected 0 <= value < 1",
-                e.dropout
-            );
-        }
+        self.data.validate()?;
+        self.ecc.validate()?;
         if !(0.0..1.0).contains(&self.augment.remove_probability) {
             bail!(
                 "augment.remove_probability = {} is out of range: expected 0 <= value < 1",
@@ -567,62 +502,168 @@ impl Config {
                 self.confidence.threshold
             );
         }
-        let q = &self.sequence;
-        if q.stride == 0 {
+        self.sequence.validate()?;
+        self.gcn.validate()?;
+        self.temporal.validate()?;
+        self.train.validate()
+    }
+}
+
+impl DataConfig {
+    /// The `[data]` ranges and how its split settings fit together.
+    fn validate(&self) -> Result<()> {
+        if !(0.0..1.0).contains(&self.test_fraction) {
+            bail!(
+                "data.test_fraction = {} is out of range: expected 0 <= value < 1",
+                self.test_fraction
+            );
+        }
+        if self.folds == 1 || (self.folds > 0 && self.fold >= self.folds) {
+            bail!(
+                "data.folds = {}, data.fold = {}: expected folds >= 2 and 0 <= fold < folds (or folds = 0)",
+                self.folds,
+                self.fold
+            );
+        }
+        if self.folds > 0 && self.test_path.is_some() {
+            bail!(
+                "data.folds: cross-validation tests on its own folds; leave data.test_path unset"
+            );
+        }
+        if !(0.0..1.0).contains(&self.val_fraction) {
+            bail!(
+                "data.val_fraction = {} is out of range: expected 0 <= value < 1",
+                self.val_fraction
+            );
+        }
+        if self.max_line_bytes < 1 || self.max_rows < 1 {
+            bail!(
+                "data.max_line_bytes = {} and data.max_rows = {}: expected both at least 1",
+                self.max_line_bytes,
+                self.max_rows
+            );
+        }
+        if self.min_nodes < 1 {
+            bail!("data.min_nodes = 0 is out of range: expected at least 1");
+        }
+        if self.max_nodes < self.min_nodes {
+            bail!(
+                "data.max_nodes = {} is below data.min_nodes = {}",
+                self.max_nodes,
+                self.min_nodes
+            );
+        }
+        Ok(())
+    }
+}
+
+impl EccConfig {
+    /// The `[ecc]` sizes and dropout.
+    fn validate(&self) -> Result<()> {
+        if self.embedding_dim == 0 {
+            bail!("ecc.embedding_dim = 0 is out of range: expected at least 1");
+        }
+        if self.widths.is_empty() || self.widths.contains(&0) {
+            bail!(
+                "ecc.widths = {:?}: expected at least one layer, each wider than 0",
+                self.widths
+            );
+        }
+        if self.edge_hidden.contains(&0) {
+            bail!(
+                "ecc.edge_hidden = {:?}: sizes must be above 0",
+                self.edge_hidden
+            );
+        }
+        if self.fc.contains(&0) {
+            bail!("ecc.fc = {:?}: sizes must be above 0", self.fc);
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            bail!(
+                "ecc.dropout = {} is out of range: expected 0 <= value < 1",
+                self.dropout
+            );
+        }
+        Ok(())
+    }
+}
+
+impl SequenceConfig {
+    /// The `[sequence]` frame distances.
+    fn validate(&self) -> Result<()> {
+        if self.stride == 0 {
             bail!("sequence.stride = 0 is out of range: expected at least 1 frame");
         }
-        if q.every == 0 {
+        if self.every == 0 {
             bail!("sequence.every = 0 is out of range: expected at least 1 frame");
         }
-        let g = &self.gcn;
-        if g.embedding_dim == 0 {
+        Ok(())
+    }
+}
+
+impl GcnConfig {
+    /// The `[gcn]` sizes and edge weight.
+    fn validate(&self) -> Result<()> {
+        if self.embedding_dim == 0 {
             bail!("gcn.embedding_dim = 0 is out of range: expected at least 1");
         }
-        if g.widths.is_empty() || g.widths.contains(&0) {
+        if self.widths.is_empty() || self.widths.contains(&0) {
             bail!(
                 "gcn.widths = {:?}: expected at least one layer, each wider than 0",
-                g.widths
+                self.widths
             );
         }
-        if !(g.sigma.is_finite() && g.sigma > 0.0) {
+        if !(self.sigma.is_finite() && self.sigma > 0.0) {
             bail!(
                 "gcn.sigma = {} is out of range: expected a positive number of metres",
-                g.sigma
+                self.sigma
             );
         }
-        let m = &self.temporal;
-        if m.hidden == 0 {
+        Ok(())
+    }
+}
+
+impl TemporalConfig {
+    /// The `[temporal]` sizes, pose and dropout.
+    fn validate(&self) -> Result<()> {
+        if self.hidden == 0 {
             bail!("temporal.hidden = 0 is out of range: expected at least 1");
         }
-        if m.pose && m.pose_dim == 0 {
+        if self.pose && self.pose_dim == 0 {
             bail!("temporal.pose_dim = 0 with temporal.pose = true: expected at least 1");
         }
-        if m.fc.contains(&0) {
-            bail!("temporal.fc = {:?}: sizes must be above 0", m.fc);
+        if self.fc.contains(&0) {
+            bail!("temporal.fc = {:?}: sizes must be above 0", self.fc);
         }
-        if !(0.0..1.0).contains(&m.dropout) {
+        if !(0.0..1.0).contains(&self.dropout) {
             bail!(
                 "temporal.dropout = {} is out of range: expected 0 <= value < 1",
-                m.dropout
+                self.dropout
             );
         }
-        let t = &self.train;
-        if t.epochs == 0 {
+        Ok(())
+    }
+}
+
+impl TrainConfig {
+    /// The `[train]` counts and rates.
+    fn validate(&self) -> Result<()> {
+        if self.epochs == 0 {
             bail!("train.epochs = 0 is out of range: expected at least 1");
         }
-        if t.batch_size == 0 {
+        if self.batch_size == 0 {
             bail!("train.batch_size = 0 is out of range: expected at least 1");
         }
-        if !(t.learning_rate.is_finite() && t.learning_rate > 0.0) {
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
             bail!(
                 "train.learning_rate = {} is out of range: expected a positive number",
-                t.learning_rate
+                self.learning_rate
             );
         }
-        if !(t.weight_decay.is_finite() && t.weight_decay >= 0.0) {
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
             bail!(
                 "train.weight_decay = {} is out of range: expected 0 or more",
-                t.weight_decay
+                self.weight_decay
             );
         }
         Ok(())
