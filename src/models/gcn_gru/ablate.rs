@@ -73,117 +73,41 @@ pub fn run(opts: &AblateOptions) -> Result<()> {
     if opts.robots == 0 || opts.histories.is_empty() {
         bail!("--robots and --histories need at least one value");
     }
-    let generate = |name: &str, sequences: usize, seed: u64| -> Result<PathBuf> {
-        let file = opts.out.join(name);
-        let graphs = factory::factory(&FactoryOptions {
-            sequences,
-            robots: opts.robots,
-            seed,
-            frame_step: opts.frame_step,
-            ..FactoryOptions::default()
-        });
-        let mut bytes = Vec::new();
-        data::write_canonical(&mut bytes, &graphs)?;
-        files::write_data(&file, &bytes)?;
-        if !opts.quiet {
-            eprintln!(
-                "generated {} seen by {} ({}) in {}",
-                plural(sequences, "sequence"),
-                plural(opts.robots, "robot"),
-                plural(graphs.len(), "graph"),
-                file.display()
-            );
-        }
-        Ok(file)
-    };
     let (data_file, test_file) = match &opts.data {
         Some(d) => (d.clone(), None),
         None => (
-            generate("factory.csv", opts.sequences, base.seed)?,
+            generate(opts, "factory.csv", opts.sequences, base.seed)?,
             Some(generate(
+                opts,
                 "factory-test.csv",
                 opts.test_sequences,
                 base.seed.wrapping_add(1),
             )?),
         ),
     };
-    // The first robot id (sorted) is the point of view of every run.
-    let dataset = data::load(
-        &data_file,
-        LabelPolicy::Required,
-        None,
-        data::Limits::default(),
-    )?;
-    let robots = crate::models::gcn_gru::sequences::robot_vocabulary(&dataset.graphs, opts.robots);
-    // Every goal of the test data must be one the training data walks to,
-    // checked before the first of many trainings.
-    if let Some(test) = &test_file {
-        let seen = crate::data::Vocabulary::from_names(
-            dataset.graphs.iter().filter_map(|g| g.label.as_deref()),
-        );
-        let test = data::load(test, LabelPolicy::Required, None, data::Limits::default())?;
-        if let Some(missing) = test
-            .graphs
-            .iter()
-            .filter_map(|g| g.label.as_deref())
-            .find(|l| seen.get(l).is_none())
-        {
-            bail!(
-                "--sequences {}: the generated training sequences never walk to {missing:?}, which the test sequences do: too few to see every goal (use --sequences 40 or more)",
-                opts.sequences
-            );
-        }
-    }
-    drop(dataset);
-    if robots.len() < opts.robots {
-        bail!(
-            "{}: {} in the data, --robots asks for {}",
-            data_file.display(),
-            plural(robots.len(), "robot"),
-            opts.robots
-        );
-    }
-    let view = robots.name(0).to_string();
+    let view = point_of_view(opts, &data_file, test_file.as_deref())?;
     let mut cells = Vec::new();
-    for r in 1..=opts.robots {
-        for &t in &opts.histories {
+    for robots in 1..=opts.robots {
+        for &history in &opts.histories {
             for pose in [true, false] {
                 let mut c = base.clone();
                 c.data.path = Some(data_file.clone());
                 c.data.test_path = test_file.clone();
-                c.sequence.robots = r;
-                c.sequence.history = t;
+                c.sequence.robots = robots;
+                c.sequence.history = history;
                 c.sequence.views = vec![view.clone()];
                 c.temporal.pose = pose;
                 if let Some(e) = opts.epochs {
                     c.train.epochs = e;
                 }
-                let dir = run_dir(&opts.out, r, t, pose);
-                let name = dir
-                    .file_name()
-                    .map_or(String::new(), |n| n.to_string_lossy().into_owned());
-                let started = Instant::now();
-                crate::train::train_config(c, &dir, true)
-                    .with_context(|| format!("ablation run {name}"))?;
-                let seconds = started.elapsed().as_secs_f64();
-                let report: serde_json::Value = serde_json::from_slice(
-                    &std::fs::read(dir.join("test/report.json"))
-                        .with_context(|| format!("{name}: no test report"))?,
-                )?;
-                let cell = Cell {
-                    robots: r,
-                    history: t,
-                    pose,
-                    accuracy: report["accuracy"].as_f64().unwrap_or(f64::NAN),
-                    windows: report["graphs"].as_u64().unwrap_or(0) as usize,
-                    seconds,
-                };
+                let cell = train_cell(c, &run_dir(&opts.out, robots, history, pose))?;
                 if !opts.quiet {
                     eprintln!(
-                        "{name:<14} test accuracy {:>6.2} % on {} windows ({:.1} s)",
+                        "{:<14} test accuracy {:>6.2} % on {} windows ({:.1} s)",
+                        run_dir(Path::new(""), robots, history, pose).display(),
                         100.0 * cell.accuracy,
                         cell.windows,
-                        seconds
+                        cell.seconds
                     );
                 }
                 cells.push(cell);
@@ -200,6 +124,103 @@ pub fn run(opts: &AblateOptions) -> Result<()> {
         opts.out.join("ablation.csv").display()
     );
     Ok(())
+}
+
+/// Writes `sequences` generated sequences to `opts.out/name`.
+fn generate(opts: &AblateOptions, name: &str, sequences: usize, seed: u64) -> Result<PathBuf> {
+    let file = opts.out.join(name);
+    let graphs = factory::factory(&FactoryOptions {
+        sequences,
+        robots: opts.robots,
+        seed,
+        frame_step: opts.frame_step,
+        ..FactoryOptions::default()
+    });
+    let mut bytes = Vec::new();
+    data::write_canonical(&mut bytes, &graphs)?;
+    files::write_data(&file, &bytes)?;
+    if !opts.quiet {
+        eprintln!(
+            "generated {} seen by {} ({}) in {}",
+            plural(sequences, "sequence"),
+            plural(opts.robots, "robot"),
+            plural(graphs.len(), "graph"),
+            file.display()
+        );
+    }
+    Ok(file)
+}
+
+/// The first robot id (sorted), the point of view of every run, once the data
+/// is checked to hold `--robots` robots and every goal of the test data.
+fn point_of_view(
+    opts: &AblateOptions,
+    data_file: &Path,
+    test_file: Option<&Path>,
+) -> Result<String> {
+    let dataset = data::load(
+        data_file,
+        LabelPolicy::Required,
+        None,
+        data::Limits::default(),
+    )?;
+    let robots = crate::models::gcn_gru::sequences::robot_vocabulary(&dataset.graphs, opts.robots);
+    // Every goal of the test data must be one the training data walks to,
+    // checked before the first of many trainings.
+    if let Some(test) = test_file {
+        let seen = crate::data::Vocabulary::from_names(
+            dataset.graphs.iter().filter_map(|g| g.label.as_deref()),
+        );
+        let test = data::load(test, LabelPolicy::Required, None, data::Limits::default())?;
+        if let Some(missing) = test
+            .graphs
+            .iter()
+            .filter_map(|g| g.label.as_deref())
+            .find(|l| seen.get(l).is_none())
+        {
+            bail!(
+                "--sequences {}: the generated training sequences never walk to {missing:?}, which the test sequences do: too few to see every goal (use --sequences 40 or more)",
+                opts.sequences
+            );
+        }
+    }
+    if robots.len() < opts.robots {
+        bail!(
+            "{}: {} in the data, --robots asks for {}",
+            data_file.display(),
+            plural(robots.len(), "robot"),
+            opts.robots
+        );
+    }
+    Ok(robots.name(0).to_string())
+}
+
+/// Trains one cell's config into `dir` and reads its test report.
+fn train_cell(config: Config, dir: &Path) -> Result<Cell> {
+    let name = dir
+        .file_name()
+        .map_or(String::new(), |n| n.to_string_lossy().into_owned());
+    let (robots, history, pose) = (
+        config.sequence.robots,
+        config.sequence.history,
+        config.temporal.pose,
+    );
+    let started = Instant::now();
+    crate::train::train_config(config, dir, true)
+        .with_context(|| format!("ablation run {name}"))?;
+    let seconds = started.elapsed().as_secs_f64();
+    let report: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(dir.join("test/report.json"))
+            .with_context(|| format!("{name}: no test report"))?,
+    )?;
+    Ok(Cell {
+        robots,
+        history,
+        pose,
+        accuracy: report["accuracy"].as_f64().unwrap_or(f64::NAN),
+        windows: report["graphs"].as_u64().unwrap_or(0) as usize,
+        seconds,
+    })
 }
 
 fn find(cells: &[Cell], robots: usize, history: usize, pose: bool) -> Option<&Cell> {
@@ -301,7 +322,6 @@ fn csv(cells: &[Cell]) -> Result<Vec<u8>> {
     Ok(w.into_inner()?)
 }
 
-/// Where `hoi ablate` keeps the run of one cell.
 pub fn run_dir(out: &Path, robots: usize, history: usize, pose: bool) -> PathBuf {
     out.join(format!(
         "r{robots}-t{history}-{}",
