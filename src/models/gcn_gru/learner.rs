@@ -43,30 +43,7 @@ impl GcnGruLearner {
             labels,
         } = crate::models::TrainingData::load(&config)?;
         crate::models::check_labels(&labels, &train_file)?;
-        if objects.get(&config.data.anchor).is_none() {
-            bail!(
-                "{}: no `{}` node in the training data: the star graph's centre is data.anchor",
-                train_file.display(),
-                config.data.anchor
-            );
-        }
-        if config.temporal.pose && data.pose_dim != config.temporal.pose_dim {
-            bail!(
-                "{}:1: {} pose_* column(s), the config expects {} (temporal.pose_dim); set temporal.pose = false to train without a pose",
-                train_file.display(),
-                data.pose_dim,
-                config.temporal.pose_dim
-            );
-        }
-        if config.gcn.node_features && data.feat_dim == 0 {
-            bail!(
-                "{}:1: gcn.node_features = true but the header has no feat_* columns",
-                train_file.display()
-            );
-        }
-        if config.augment.remove_probability > 0.0 {
-            bail!("augment.remove_probability applies to the ecc model; set it to 0 for gcn-gru");
-        }
+        check_fits(&config, &data, &objects, &train_file)?;
         crate::models::unknown_object_class(&config, &objects)?;
         let robots = robot_vocabulary(&data.graphs, config.sequence.robots);
         let views = view_slots(&robots, &config.sequence.views)?;
@@ -112,28 +89,9 @@ impl GcnGruLearner {
         };
         let split = split(&data, &config.data, test_fraction, config.seed)?;
         let samples = split.samples(&data.graphs, None);
-        let (train_names, val_names, test_names) = (
-            samples.train.clone(),
-            samples.val.clone(),
-            samples.test.clone(),
-        );
-        let windows_of = |set: &SequenceSet, keep: &dyn Fn(&str) -> bool| -> Vec<Window> {
-            set.windows(q.history, q.stride, q.every, &views)
-                .into_iter()
-                .filter(|w| keep(&set.sequences[w.sequence].sample))
-                .collect()
-        };
-        let side = |names: &[String]| names.iter().cloned().collect::<HashSet<String>>();
-        let (tr, va, te) = (side(&train_names), side(&val_names), side(&test_names));
-        let train = windows_of(&set, &|s| tr.contains(s));
-        let val = windows_of(&set, &|s| va.contains(s));
-        let (test, test_names) = match &test_set {
-            Some(t) => (
-                windows_of(t, &|_| true),
-                t.sequences.iter().map(|s| s.sample.clone()).collect(),
-            ),
-            None => (windows_of(&set, &|s| te.contains(s)), test_names),
-        };
+        let windows_of = |set: &SequenceSet| set.windows(q.history, q.stride, q.every, &views);
+        let (train, val, test, test_names) =
+            split_windows(&samples, &set, test_set.as_ref(), &windows_of);
         if train.is_empty() {
             bail!(
                 "no training windows: the sequences are shorter than sequence.history × sequence.stride = {} frames, or the split leaves none",
@@ -170,6 +128,68 @@ impl GcnGruLearner {
             Part::Val => (&self.set, &self.val),
             Part::Test => (self.test_set.as_ref().unwrap_or(&self.set), &self.test),
         }
+    }
+}
+
+/// Why `config` cannot train a GCN-GRU on `data` (read from `file`), if it cannot.
+fn check_fits(
+    config: &Config,
+    data: &crate::data::Dataset,
+    objects: &Vocabulary,
+    file: &std::path::Path,
+) -> Result<()> {
+    if objects.get(&config.data.anchor).is_none() {
+        bail!(
+            "{}: no `{}` node in the training data: the star graph's centre is data.anchor",
+            file.display(),
+            config.data.anchor
+        );
+    }
+    if config.temporal.pose && data.pose_dim != config.temporal.pose_dim {
+        bail!(
+            "{}:1: {} pose_* column(s), the config expects {} (temporal.pose_dim); set temporal.pose = false to train without a pose",
+            file.display(),
+            data.pose_dim,
+            config.temporal.pose_dim
+        );
+    }
+    if config.gcn.node_features && data.feat_dim == 0 {
+        bail!(
+            "{}:1: gcn.node_features = true but the header has no feat_* columns",
+            file.display()
+        );
+    }
+    if config.augment.remove_probability > 0.0 {
+        bail!("augment.remove_probability applies to the ecc model; set it to 0 for gcn-gru");
+    }
+    Ok(())
+}
+
+/// The windows (`windows_of` a set) of each side of the split, the test side
+/// from the test file when there is one, and the test side's sample names.
+fn split_windows(
+    samples: &SplitSamples,
+    set: &SequenceSet,
+    test_set: Option<&SequenceSet>,
+    windows_of: &dyn Fn(&SequenceSet) -> Vec<Window>,
+) -> (Vec<Window>, Vec<Window>, Vec<Window>, Vec<String>) {
+    let all = windows_of(set);
+    let side = |names: &[String]| {
+        let names: HashSet<&String> = names.iter().collect();
+        all.iter()
+            .filter(|w| names.contains(&set.sequences[w.sequence].sample))
+            .cloned()
+            .collect::<Vec<Window>>()
+    };
+    let (train, val) = (side(&samples.train), side(&samples.val));
+    match test_set {
+        Some(t) => (
+            train,
+            val,
+            windows_of(t),
+            t.sequences.iter().map(|s| s.sample.clone()).collect(),
+        ),
+        None => (train, val, side(&samples.test), samples.test.clone()),
     }
 }
 
