@@ -468,103 +468,41 @@ impl<'m> Runtime<'m> {
         out: &mut dyn Write,
         file: &std::path::Path,
     ) -> Result<()> {
-        let star = match own {
-            Some(g) => self.model.star(g, file)?,
-            None => None,
-        };
-        let embedding = star.as_ref().map(|s| self.model.embed(s));
         // One deadline for the frame's two waits (embeddings, predictions).
         let deadline = Instant::now() + self.timeout;
-        let robots = self.model.robots().len();
-        let sample = sample.to_string();
         let sent_us = now_us();
-        {
-            let track = self.tracks.entry(sample.clone()).or_default();
-            track.clock = Some(track.clock.map_or(frame, |c| c.max(frame)));
-            track.appeared |= own.is_some();
-            if embedding.is_some() {
-                track.first = Some(track.first.map_or(frame, |f| f.min(frame)));
-            }
-            track
-                .views
-                .entry(frame)
-                .or_insert_with(|| vec![None; robots])[self.slot] = embedding.clone();
-            if let Some(p) = star.as_ref().and_then(|s| s.pose.clone()) {
-                track.poses.insert(frame, p);
-            }
-        }
-        self.send(
-            "embedding",
-            Body::Embedding {
-                sample: sample.clone(),
-                frame,
-                embedding,
-            },
-        )?;
+        self.share_view(sample, frame, own, file)?;
         // Everything the others will say about frames up to this one.
-        let s2 = sample.clone();
         let lag = self.max_lag;
         self.wait_for(deadline, &|rt, r| {
-            let at = rt.reached(r, &s2);
+            let at = rt.reached(r, sample);
             // A robot far behind (restarted, replaying old frames) is not
             // waited for: it has nothing for this frame yet.
             at >= frame || at.saturating_add(lag) < frame
         })?;
-        let (steps, stride) = (self.model.arch.steps as u64, self.model.arch.stride);
-        let span = (steps - 1) * stride;
-        let track = self.tracks.get_mut(&sample).expect("tracked");
-        // Keep what later windows can reach.
-        let keep = frame.saturating_sub(span);
-        track.views = track.views.split_off(&keep);
-        track.poses = track.poses.split_off(&keep);
-        track.predictions = track.predictions.split_off(&keep);
-        // As `hoi infer`: an answer once this robot has appeared in the sample,
-        // someone saw the worker now, and T steps fit since the first sighting.
-        let nobody = track.views[&frame].iter().all(Option::is_none);
-        let Some(first) = track.first else {
+        let Some((probabilities, seen_by)) = self.predict(sample, frame) else {
             return Ok(());
         };
-        if !self.answers || !track.appeared || nobody || frame < first + span {
-            return Ok(());
-        }
-        let seen_by: Vec<String> = track.views[&frame]
-            .iter()
-            .enumerate()
-            .filter(|(_, v)| v.is_some())
-            .map(|(slot, _)| self.model.robots().name(slot).to_string())
-            .collect();
-        let mut step_views = Vec::new();
-        for k in (0..steps).rev() {
-            let f = frame.checked_sub(k * stride);
-            let views = f.and_then(|f| track.views.get(&f));
-            let slots: Vec<Option<&[f32]>> = (0..robots)
-                .map(|r| views.and_then(|v| v[r].as_deref()))
-                .collect();
-            let pose = f.and_then(|f| track.poses.get(&f)).map(Vec::as_slice);
-            step_views.push((slots, pose));
-        }
-        let probabilities = self.model.predict_embeddings(self.slot, &step_views);
         self.send(
             "prediction",
             Body::Prediction {
-                sample: sample.clone(),
+                sample: sample.to_string(),
                 frame,
                 probabilities: probabilities.clone(),
             },
         )?;
         // The others predict this frame too, or move past it without: wait.
-        let s3 = sample.clone();
         self.wait_for(deadline, &|rt, r| {
             let predicted = rt
                 .tracks
-                .get(&s3)
+                .get(sample)
                 .and_then(|t| t.predictions.get(&frame))
                 .is_some_and(|p| p.iter().any(|(q, _)| q == r));
-            let at = rt.reached(r, &s3);
+            let at = rt.reached(r, sample);
             predicted || at > frame || at.saturating_add(lag) < frame
         })?;
         let mut heard = vec![(self.me.clone(), probabilities.clone())];
-        if let Some(p) = self.tracks[&sample].predictions.get(&frame) {
+        if let Some(p) = self.tracks[sample].predictions.get(&frame) {
             heard.extend(p.iter().cloned());
         }
         let (mixed, robots_in) = consensus::consensus(&heard);
@@ -575,7 +513,7 @@ impl<'m> Runtime<'m> {
         let mut consensus = writer.answer_object(&mixed);
         consensus["robots"] = robots_in.into();
         let subject = Subject {
-            sample: &sample,
+            sample,
             frame,
             robot: &self.me,
         };
@@ -594,6 +532,85 @@ impl<'m> Runtime<'m> {
         )?;
         out.flush()?;
         Ok(())
+    }
+
+    /// Embeds this robot's rows of the frame (none: it did not see the
+    /// worker), keeps the view and pose in the sample's track and publishes it.
+    fn share_view(
+        &mut self,
+        sample: &str,
+        frame: u64,
+        own: Option<&Graph>,
+        file: &std::path::Path,
+    ) -> Result<()> {
+        let star = match own {
+            Some(g) => self.model.star(g, file)?,
+            None => None,
+        };
+        let embedding = star.as_ref().map(|s| self.model.embed(s));
+        let robots = self.model.robots().len();
+        let track = self.tracks.entry(sample.to_string()).or_default();
+        track.clock = Some(track.clock.map_or(frame, |c| c.max(frame)));
+        track.appeared |= own.is_some();
+        if embedding.is_some() {
+            track.first = Some(track.first.map_or(frame, |f| f.min(frame)));
+        }
+        track
+            .views
+            .entry(frame)
+            .or_insert_with(|| vec![None; robots])[self.slot] = embedding.clone();
+        if let Some(p) = star.as_ref().and_then(|s| s.pose.clone()) {
+            track.poses.insert(frame, p);
+        }
+        self.send(
+            "embedding",
+            Body::Embedding {
+                sample: sample.to_string(),
+                frame,
+                embedding,
+            },
+        )
+    }
+
+    /// This robot's probabilities for the frame from the views it holds, and
+    /// who saw the worker; `None` where `hoi infer` gives no answer either.
+    /// Forgets the frames no later window can reach.
+    fn predict(&mut self, sample: &str, frame: u64) -> Option<(Vec<f32>, Vec<String>)> {
+        let (steps, stride) = (self.model.arch.steps as u64, self.model.arch.stride);
+        let span = (steps - 1) * stride;
+        let robots = self.model.robots().len();
+        let track = self.tracks.get_mut(sample).expect("tracked");
+        let keep = frame.saturating_sub(span);
+        track.views = track.views.split_off(&keep);
+        track.poses = track.poses.split_off(&keep);
+        track.predictions = track.predictions.split_off(&keep);
+        // As `hoi infer`: an answer once this robot has appeared in the sample,
+        // someone saw the worker now, and T steps fit since the first sighting.
+        let nobody = track.views[&frame].iter().all(Option::is_none);
+        let first = track.first?;
+        if !self.answers || !track.appeared || nobody || frame < first + span {
+            return None;
+        }
+        let seen_by: Vec<String> = track.views[&frame]
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.is_some())
+            .map(|(slot, _)| self.model.robots().name(slot).to_string())
+            .collect();
+        let mut step_views = Vec::new();
+        for k in (0..steps).rev() {
+            let f = frame.checked_sub(k * stride);
+            let views = f.and_then(|f| track.views.get(&f));
+            let slots: Vec<Option<&[f32]>> = (0..robots)
+                .map(|r| views.and_then(|v| v[r].as_deref()))
+                .collect();
+            let pose = f.and_then(|f| track.poses.get(&f)).map(Vec::as_slice);
+            step_views.push((slots, pose));
+        }
+        Some((
+            self.model.predict_embeddings(self.slot, &step_views),
+            seen_by,
+        ))
     }
 }
 
