@@ -1143,3 +1143,46 @@ fn eval_accuracy_is_high_where_the_classes_are_separable() {
     let acc = report["accuracy"].as_f64().unwrap();
     assert!(acc >= 0.95, "accuracy {acc} on separable data: {report}");
 }
+
+/// `--set` overrides a key as the file would (the run stores the resolved
+/// config), `hoi config show` prints the same resolution, and a bad `--set`
+/// fails before any work, naming itself.
+#[test]
+fn set_overrides_reach_the_run_and_config_show() {
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 8);
+    let run = dir.path().join("run");
+    let sets = ["--set", "train.epochs=1", "--set", "ecc.widths=[6, 7]"];
+    run_ok(&mut train(&config, &data, &run, &sets));
+    let stored = hoi::config::Config::load(&run.join("config.toml")).unwrap();
+    assert_eq!(stored.train.epochs, 1);
+    assert_eq!(stored.ecc.widths, vec![6, 7]);
+    assert_eq!(stored.ecc.fc, vec![12], "the file's other keys stay");
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(metrics.lines().count(), 2, "one epoch: {metrics}");
+    let shown = run_ok(
+        hoi()
+            .args(["config", "show", "--config"])
+            .arg(&config)
+            .args(sets),
+    );
+    let shown = hoi::config::Config::parse(&stdout(&shown)).unwrap();
+    assert_eq!((shown.ecc, shown.train), (stored.ecc, stored.train));
+    let bad = hoi()
+        .args(["train", "--config"])
+        .arg(&config)
+        .arg("--data")
+        .arg(&data)
+        .arg("--out")
+        .arg(dir.path().join("bad"))
+        .args(["--set", "ecc.width=[6]"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("--set ecc.width=[6]: unknown key `ecc.width`: did you mean `ecc.widths`?"),
+        "{err}"
+    );
+    assert!(!dir.path().join("bad").exists(), "nothing written");
+}

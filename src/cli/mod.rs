@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 use crate::train::{self, TrainOptions};
 use crate::{bench, device};
 
+mod config;
 mod eval;
 mod export;
 mod infer;
@@ -38,6 +39,12 @@ enum Command {
         config: Option<std::path::PathBuf>,
         #[arg(long)]
         data: Option<std::path::PathBuf>,
+    },
+    /// The resolved config of a file and --set overrides, or every key's
+    /// type, default and meaning.
+    Config {
+        #[command(subcommand)]
+        command: config::ConfigCommand,
     },
     /// Evaluate a run's model on labelled data: accuracy, per-class scores, confusion matrix.
     Eval(eval::EvalArgs),
@@ -107,6 +114,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 crate::eval::baseline(config.as_deref(), data.as_deref())?
             );
         }
+        Command::Config { command } => config::run(command)?,
         Command::Eval(args) => eval::run(args)?,
         Command::Infer(args) => infer::run(args)?,
         Command::Export(args) => export::run(args)?,

@@ -36,6 +36,9 @@ pub struct CvOptions {
     /// How to split into folds (data.split): auto, sample, group or time.
     #[arg(long, value_enum)]
     pub split: Option<crate::config::SplitRule>,
+    /// Override one config key, as for `hoi train` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
     /// Print only errors and the summary.
     #[arg(long, short)]
     pub quiet: bool,
@@ -59,10 +62,7 @@ pub struct FoldResult {
 }
 
 pub fn run(opts: &CvOptions) -> Result<()> {
-    let mut config = match &opts.config {
-        Some(p) => Config::load(p)?,
-        None => Config::default(),
-    };
+    let mut config = Config::resolve(opts.config.as_deref(), &opts.sets)?;
     if let Some(e) = opts.epochs {
         config.train.epochs = e;
     }

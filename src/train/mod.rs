@@ -61,8 +61,13 @@ pub struct TrainOptions {
     /// How to split (data.split): auto, sample, group or time.
     #[arg(long, value_enum)]
     pub split: Option<crate::config::SplitRule>,
+    /// Override one config key, as in the file: `--set train.learning_rate=3e-4
+    /// --set ecc.widths=[32,64]` (repeatable; checked like the file; the run
+    /// stores the resolved config).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
     /// Continue the run in DIR from its `last` checkpoint.
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "data", "test_data", "out", "seed", "split"])]
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "data", "test_data", "out", "seed", "split", "sets"])]
     pub resume: Option<PathBuf>,
     /// Start from the trained run DIR (its config and best weights) and add the
     /// labels and object classes of --data that it has not seen: the classifier
@@ -109,7 +114,7 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         (Some(dir), _) => (Config::load(&dir.join("config.toml"))?, dir.clone(), true),
         (None, Some(from)) => {
             let ck = checkpoint::load(&checkpoint::path(from, "best"))?;
-            let config = ck.card.config.clone();
+            let config = ck.card.config.clone().with_sets(&opts.sets)?;
             base = Some(EccBase {
                 objects: ck.card.objects,
                 labels: ck.card.labels,
@@ -123,10 +128,7 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
             (config, out, false)
         }
         (None, None) => {
-            let config = match &opts.config {
-                Some(p) => Config::load(p)?,
-                None => Config::default(),
-            };
+            let config = Config::resolve(opts.config.as_deref(), &opts.sets)?;
             let out = opts
                 .out
                 .clone()

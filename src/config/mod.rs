@@ -1,8 +1,12 @@
-//! The run configuration: one TOML file, every key documented in the README.
+//! The run configuration: one TOML file, every key documented in
+//! [`schema`] (`hoi config schema`, and the README's reference made from it),
+//! each overridable with `--set section.key=value`.
 //!
 //! Unknown keys are rejected (serde's `deny_unknown_fields` names the key and the
 //! valid ones), and [`Config::validate`] rejects out-of-range values before any
 //! work starts, naming the key.
+
+pub mod schema;
 
 use std::path::{Path, PathBuf};
 
@@ -459,6 +463,60 @@ impl Config {
         Ok(config)
     }
 
+    /// The config of `path` (the defaults without one) with each `--set
+    /// KEY=VALUE` applied, checked like a file (unknown keys with the closest
+    /// one, types, ranges).
+    pub fn resolve(path: Option<&Path>, sets: &[String]) -> Result<Self> {
+        let config = match path {
+            Some(p) => Self::load(p)?,
+            None => Self::default(),
+        };
+        config.with_sets(sets)
+    }
+
+    /// This config with each `KEY=VALUE` of `sets` applied: VALUE is read as
+    /// TOML (`3e-4`, `[32, 64]`, `true`, `"text"`), and as a string where it
+    /// is not TOML (`data.path=datasets/x.csv`).
+    pub fn with_sets(self, sets: &[String]) -> Result<Self> {
+        if sets.is_empty() {
+            return Ok(self);
+        }
+        let mut table = toml::Table::try_from(&self).expect("a Config always serialises");
+        for set in sets {
+            let Some((key, text)) = set.split_once('=') else {
+                bail!(
+                    "--set {set:?}: expected KEY=VALUE, for example --set train.learning_rate=3e-4"
+                );
+            };
+            let key = key.trim();
+            let value = toml::from_str::<toml::Table>(&format!("v = {text}"))
+                .ok()
+                .and_then(|mut t| t.remove("v"))
+                .unwrap_or_else(|| toml::Value::String(text.to_string()));
+            let (section, name) = match key.split_once('.') {
+                Some((section, name)) => (Some(section), name),
+                None => (None, key),
+            };
+            let target = match section {
+                Some(section) => table
+                    .entry(section)
+                    .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                    .as_table_mut()
+                    .with_context(|| format!("--set {set}: `{section}` is not a section"))?,
+                None => &mut table,
+            };
+            target.insert(name.to_string(), value);
+            // Checked one at a time, so that the error names the --set at fault.
+            let text = toml::to_string(&table).expect("a TOML table serialises");
+            Self::parse(&text).map_err(|e| {
+                let message = e.to_string();
+                let message = message.split(" (line ").next().unwrap_or(&message);
+                anyhow::anyhow!("--set {set}: {message}")
+            })?;
+        }
+        Self::parse(&toml::to_string(&table).expect("a TOML table serialises"))
+    }
+
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("a Config always serialises")
     }
@@ -670,30 +728,17 @@ impl TrainConfig {
     }
 }
 
-/// Keys that have no value in the default config (optional ones).
-const OPTIONAL_KEYS: [&str; 11] = [
-    "data.path",
-    "data.test_path",
-    "data.unknown_object",
-    "ecc.word_vectors",
-    "camera",
-    "camera.fx",
-    "camera.fy",
-    "camera.cx",
-    "camera.cy",
-    "camera.translation",
-    "camera.rotation",
-];
-
 /// Rejects an unknown key with its full name and the closest valid one (serde
 /// alone would list every valid key of the table, without a suggestion).
 fn check_keys(value: &toml::Table) -> Result<()> {
-    let defaults = toml::Table::try_from(Config::default()).expect("the default config serialises");
-    let mut known: Vec<String> = OPTIONAL_KEYS.iter().map(|k| k.to_string()).collect();
-    for (k, v) in &defaults {
-        known.push(k.clone());
-        if let toml::Value::Table(t) = v {
-            known.extend(t.keys().map(|sub| format!("{k}.{sub}")));
+    // Every documented key and every section name.
+    let mut known: Vec<String> = Vec::new();
+    for k in schema::KEYS {
+        known.push(k.name.to_string());
+        if let Some((section, _)) = k.name.split_once('.')
+            && !known.iter().any(|s| s == section)
+        {
+            known.push(section.to_string());
         }
     }
     let mut given = Vec::new();
@@ -711,7 +756,9 @@ fn check_keys(value: &toml::Table) -> Result<()> {
             .iter()
             .min_by_key(|k| edit_distance(k, &key))
             .expect("keys");
-        bail!("unknown key `{key}`: did you mean `{closest}`? (the README lists every key)");
+        bail!(
+            "unknown key `{key}`: did you mean `{closest}`? (`hoi config schema` lists every key)"
+        );
     }
     Ok(())
 }
@@ -734,6 +781,40 @@ fn edit_distance(a: &str, b: &str) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn set_overrides_are_read_as_toml_and_checked_like_the_file() {
+        let sets = [
+            "train.learning_rate=3e-4",
+            "ecc.widths=[32, 64]",
+            "data.path=datasets/x.csv",
+            "model=gcn-gru",
+            "confidence.calibrate=true",
+        ]
+        .map(String::from);
+        let c = Config::default().with_sets(&sets).unwrap();
+        assert_eq!(c.train.learning_rate, 3e-4);
+        assert_eq!(c.ecc.widths, vec![32, 64]);
+        assert_eq!(c.data.path, Some(PathBuf::from("datasets/x.csv")));
+        assert_eq!(c.model, ModelKind::GcnGru);
+        assert!(c.confidence.calibrate);
+        let error = |set: &str| {
+            Config::default()
+                .with_sets(&[set.to_string()])
+                .unwrap_err()
+                .to_string()
+        };
+        assert_eq!(
+            error("train.epochs=two"),
+            "--set train.epochs=two: train.epochs: expected a whole number, found string \"two\""
+        );
+        assert_eq!(
+            error("gcn.sigma=-1"),
+            "--set gcn.sigma=-1: gcn.sigma = -1 is out of range: expected a positive number of metres"
+        );
+        assert!(error("train.epoch=3").contains("did you mean `train.epochs`?"));
+        assert!(error("epochs").contains("expected KEY=VALUE"));
+    }
 
     #[test]
     fn a_value_of_the_wrong_type_names_its_key() {

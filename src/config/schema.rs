@@ -1,0 +1,415 @@
+//! Every config key with its type and one line of documentation: what
+//! `hoi config schema` prints, what unknown keys are checked against, and
+//! what the README's config reference is generated from (a test compares
+//! them), so that the code, the help and the README cannot drift apart.
+
+use super::Config;
+
+/// One config key.
+pub struct Key {
+    /// `section.key`, or a top-level key.
+    pub name: &'static str,
+    /// `integer`, `float`, `bool`, `string`, `path` or `list`.
+    pub kind: &'static str,
+    pub doc: &'static str,
+}
+
+/// Every key, in the README's order.
+pub const KEYS: &[Key] = &[
+    Key {
+        name: "model",
+        kind: "string",
+        doc: "the network",
+    },
+    Key {
+        name: "seed",
+        kind: "integer",
+        doc: "split, initial weights, shuffles, dropout",
+    },
+    Key {
+        name: "data.path",
+        kind: "path",
+        doc: "training data (`--data` overrides)",
+    },
+    Key {
+        name: "data.test_path",
+        kind: "path",
+        doc: "separate test data; then `test_fraction` is unused",
+    },
+    Key {
+        name: "data.test_fraction",
+        kind: "float",
+        doc: "share of samples held out for the test report (`ecc.toml`: 0.33333 → 2000 of 6000)",
+    },
+    Key {
+        name: "data.val_fraction",
+        kind: "float",
+        doc: "share of the rest for validation; `best` = best validation accuracy (or the last epoch without validation) (`ecc.toml`: 0)",
+    },
+    Key {
+        name: "data.min_nodes",
+        kind: "integer",
+        doc: "smaller graphs are a data error",
+    },
+    Key {
+        name: "data.max_nodes",
+        kind: "integer",
+        doc: "larger graphs are a limit error (files and streams)",
+    },
+    Key {
+        name: "data.max_line_bytes",
+        kind: "integer",
+        doc: "a longer input line is a limit error (before it is held)",
+    },
+    Key {
+        name: "data.max_rows",
+        kind: "integer",
+        doc: "a loaded file with more rows is a limit error (memory: ~500 B a row of a 2-node graph without pose; a row with `pose_*` / `feat_*` columns also keeps 4 bytes a value, so the bound is `max_rows` rows of at most `max_line_bytes` each)",
+    },
+    Key {
+        name: "data.anchor",
+        kind: "string",
+        doc: "the human's class: never removed by augmentation",
+    },
+    Key {
+        name: "data.unknown_object",
+        kind: "string",
+        doc: "a training setting: map object classes unseen in training to this class at eval / infer (otherwise an error); each use counts and names the mapped objects",
+    },
+    Key {
+        name: "data.split",
+        kind: "string",
+        doc: "`sample`, `group` (whole recordings of the `group` column, stratified by label) or `time` (contiguous blocks of each recording); `auto`: `time` for a wide folder, `group` for a `group` column, `sample` otherwise ([splits](#splits-that-cannot-leak))",
+    },
+    Key {
+        name: "data.split_gap",
+        kind: "integer",
+        doc: "`time` split: samples left out after each border between blocks",
+    },
+    Key {
+        name: "data.folds",
+        kind: "integer",
+        doc: "set by `hoi cv`: the number of folds (0 = no cross-validation)",
+    },
+    Key {
+        name: "data.fold",
+        kind: "integer",
+        doc: "set by `hoi cv`: the fold tested (the next one validates)",
+    },
+    Key {
+        name: "graph.edge_distance",
+        kind: "bool",
+        doc: "append the distance to each edge attribute",
+    },
+    Key {
+        name: "sequence.history",
+        kind: "integer",
+        doc: "GCN-GRU: T, the past steps before the current one",
+    },
+    Key {
+        name: "sequence.stride",
+        kind: "integer",
+        doc: "frames between two steps of a window",
+    },
+    Key {
+        name: "sequence.every",
+        kind: "integer",
+        doc: "frames between the ends of two training / evaluation windows",
+    },
+    Key {
+        name: "sequence.robots",
+        kind: "integer",
+        doc: "use the first N robot ids (sorted) of the data; 0 = all",
+    },
+    Key {
+        name: "sequence.views",
+        kind: "list",
+        doc: "robots whose point of view the model predicts from (`[]` = all)",
+    },
+    Key {
+        name: "gcn.embedding_dim",
+        kind: "integer",
+        doc: "class embedding size",
+    },
+    Key {
+        name: "gcn.widths",
+        kind: "list",
+        doc: "GCN layer widths",
+    },
+    Key {
+        name: "gcn.edge_weight",
+        kind: "string",
+        doc: "`distance` (w = d, the seed), `inverse` (1/max(d, 0.1)) or `gaussian`",
+    },
+    Key {
+        name: "gcn.sigma",
+        kind: "float",
+        doc: "σ of the Gaussian edge weight, metres",
+    },
+    Key {
+        name: "gcn.node_position",
+        kind: "bool",
+        doc: "append each node's position (robot frame) to its input",
+    },
+    Key {
+        name: "gcn.node_features",
+        kind: "bool",
+        doc: "append each node's `feat_*` columns to its input",
+    },
+    Key {
+        name: "gcn.readout",
+        kind: "string",
+        doc: "graph embedding: the centre's output, or `mean` over nodes",
+    },
+    Key {
+        name: "temporal.pose",
+        kind: "bool",
+        doc: "feed the pose vector at every step",
+    },
+    Key {
+        name: "temporal.pose_dim",
+        kind: "integer",
+        doc: "its length (`pose_*` columns)",
+    },
+    Key {
+        name: "temporal.fusion",
+        kind: "string",
+        doc: "`concat` (a fixed slot per robot id, zeros + flag when missing, a one-hot of the own robot) or `mean` (of the others that saw the worker)",
+    },
+    Key {
+        name: "temporal.hidden",
+        kind: "integer",
+        doc: "GRU hidden size",
+    },
+    Key {
+        name: "temporal.fc",
+        kind: "list",
+        doc: "hidden FC sizes after the GRU",
+    },
+    Key {
+        name: "temporal.dropout",
+        kind: "float",
+        doc: "dropout before each FC layer while training",
+    },
+    Key {
+        name: "ecc.embedding_dim",
+        kind: "integer",
+        doc: "node input size",
+    },
+    Key {
+        name: "ecc.word_vectors",
+        kind: "path",
+        doc: "fixed `word v1 … vd` vectors instead of a learned embedding",
+    },
+    Key {
+        name: "ecc.widths",
+        kind: "list",
+        doc: "ECC layer widths",
+    },
+    Key {
+        name: "ecc.edge_hidden",
+        kind: "list",
+        doc: "hidden sizes of the edge network (`[]` = one Linear)",
+    },
+    Key {
+        name: "ecc.aggregation",
+        kind: "string",
+        doc: "`mean`, `sum` or `max`",
+    },
+    Key {
+        name: "ecc.readout",
+        kind: "string",
+        doc: "`max` or `mean`",
+    },
+    Key {
+        name: "ecc.fc",
+        kind: "list",
+        doc: "hidden FC sizes",
+    },
+    Key {
+        name: "ecc.dropout",
+        kind: "float",
+        doc: "dropout before each FC layer while training",
+    },
+    Key {
+        name: "train.epochs",
+        kind: "integer",
+        doc: "passes over the training split",
+    },
+    Key {
+        name: "train.batch_size",
+        kind: "integer",
+        doc: "graphs per step",
+    },
+    Key {
+        name: "train.learning_rate",
+        kind: "float",
+        doc: "Adam",
+    },
+    Key {
+        name: "train.weight_decay",
+        kind: "float",
+        doc: "L2, PyTorch's Adam semantics",
+    },
+    Key {
+        name: "train.shuffle",
+        kind: "bool",
+        doc: "reshuffle every epoch",
+    },
+    Key {
+        name: "train.device",
+        kind: "string",
+        doc: "`--device` overrides",
+    },
+    Key {
+        name: "augment.remove_probability",
+        kind: "float",
+        doc: "drop each removable object of a training graph with this probability, every epoch",
+    },
+    Key {
+        name: "augment.removable",
+        kind: "list",
+        doc: "classes that may be removed (`[]` = all but the anchor)",
+    },
+    Key {
+        name: "confidence.threshold",
+        kind: "float",
+        doc: "`infer` answers `unknown` below this top probability",
+    },
+    Key {
+        name: "confidence.calibrate",
+        kind: "bool",
+        doc: "fit a softmax temperature on the validation split after training",
+    },
+    Key {
+        name: "camera.fx",
+        kind: "float",
+        doc: "focal length along x (pixels) for `u, v, depth` rows",
+    },
+    Key {
+        name: "camera.fy",
+        kind: "float",
+        doc: "focal length along y (pixels)",
+    },
+    Key {
+        name: "camera.cx",
+        kind: "float",
+        doc: "principal point x (pixels)",
+    },
+    Key {
+        name: "camera.cy",
+        kind: "float",
+        doc: "principal point y (pixels)",
+    },
+    Key {
+        name: "camera.translation",
+        kind: "list",
+        doc: "camera-to-world translation (metres); `[0, 0, 0]` when `[camera]` leaves it out",
+    },
+    Key {
+        name: "camera.rotation",
+        kind: "list",
+        doc: "camera-to-world rotation (quaternion x, y, z, w); `[0, 0, 0, 1]` when `[camera]` leaves it out",
+    },
+];
+
+/// The key's default as TOML text, or `None` where the default config has
+/// no value (an optional key).
+pub fn default_of(name: &str) -> Option<String> {
+    let defaults = toml::Table::try_from(Config::default()).expect("the default config serialises");
+    let value = match name.split_once('.') {
+        Some((section, key)) => defaults.get(section)?.as_table()?.get(key)?,
+        None => defaults.get(name)?,
+    };
+    Some(value.to_string())
+}
+
+/// The README's config reference: one row per key.
+pub fn markdown() -> String {
+    let mut s = String::from("| key | type | default | meaning |\n|---|---|---|---|\n");
+    for k in KEYS {
+        let default = default_of(k.name).map_or("—".to_string(), |d| format!("`{d}`"));
+        s += &format!("| `{}` | {} | {default} | {} |\n", k.name, k.kind, k.doc);
+    }
+    s
+}
+
+/// `hoi config schema`: every key with its type, default and doc line.
+pub fn text() -> String {
+    let width = KEYS.iter().map(|k| k.name.len()).max().unwrap_or(0);
+    let mut s = String::new();
+    for k in KEYS {
+        let default = default_of(k.name).unwrap_or_else(|| "—".to_string());
+        s += &format!(
+            "{:<width$}  {:<7}  {default}\n{:<width$}  {}\n",
+            k.name, k.kind, "", k.doc
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every key of the default config is documented, and every documented
+    /// key is one the config reads (optional keys have no default).
+    #[test]
+    fn the_schema_lists_exactly_the_config_keys() {
+        let defaults = toml::Table::try_from(Config::default()).unwrap();
+        let mut keys = Vec::new();
+        for (k, v) in &defaults {
+            match v {
+                toml::Value::Table(t) => keys.extend(t.keys().map(|sub| format!("{k}.{sub}"))),
+                _ => keys.push(k.clone()),
+            }
+        }
+        for k in &keys {
+            assert!(KEYS.iter().any(|d| d.name == k), "{k} is not documented");
+        }
+        for d in KEYS {
+            let kind_of = |v: &toml::Value| match v {
+                toml::Value::Integer(_) => "integer",
+                toml::Value::Float(_) => "float",
+                toml::Value::Boolean(_) => "bool",
+                toml::Value::Array(_) => "list",
+                _ => "string",
+            };
+            match default_of(d.name) {
+                Some(text) => {
+                    let v: toml::Value =
+                        toml::from_str::<toml::Table>(&format!("x = {text}")).unwrap()["x"].clone();
+                    assert_eq!(kind_of(&v), d.kind, "{}", d.name);
+                }
+                // An optional key is one the parser accepts all the same.
+                None => {
+                    let (section, key) = d.name.split_once('.').unwrap();
+                    let mut inner = toml::Table::new();
+                    inner.insert(key.into(), toml::Value::Integer(0));
+                    let mut outer = toml::Table::new();
+                    outer.insert(section.into(), toml::Value::Table(inner));
+                    assert!(super::super::check_keys(&outer).is_ok(), "{}", d.name);
+                }
+            }
+        }
+    }
+
+    /// The README's config reference is this schema, as `hoi config schema
+    /// --markdown` prints it.
+    #[test]
+    fn the_readme_reference_is_generated_from_the_schema() {
+        let readme =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
+        let (start, end) = (
+            "<!-- config-reference: start -->\n",
+            "<!-- config-reference: end -->",
+        );
+        let from = readme.find(start).expect("the start marker") + start.len();
+        let to = readme.find(end).expect("the end marker");
+        assert_eq!(
+            &readme[from..to],
+            markdown(),
+            "README.md's config reference is stale: paste `hoi config schema --markdown` between the markers"
+        );
+    }
+}
