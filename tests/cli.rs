@@ -1186,3 +1186,63 @@ fn set_overrides_reach_the_run_and_config_show() {
     );
     assert!(!dir.path().join("bad").exists(), "nothing written");
 }
+
+/// Shell ergonomics: completions for each shell, a man page, an example at
+/// the end of every subcommand's help, and plain epoch lines off a terminal.
+#[test]
+fn completions_man_page_examples_and_plain_progress() {
+    for (shell, marker) in [
+        ("bash", "_hoi()"),
+        ("zsh", "#compdef hoi"),
+        ("fish", "complete -c hoi"),
+    ] {
+        let out = stdout(&run_ok(hoi().args(["completions", shell])));
+        assert!(
+            out.contains(marker) && out.contains("train"),
+            "{shell}: {out:.200}"
+        );
+    }
+    let man = stdout(&run_ok(hoi().arg("man")));
+    assert!(
+        man.contains(".TH hoi 1") && man.contains("train"),
+        "{man:.200}"
+    );
+    for command in [
+        "train",
+        "cv",
+        "baseline",
+        "config",
+        "eval",
+        "infer",
+        "explain",
+        "augment",
+        "export",
+        "synth",
+        "ablate",
+        "bench",
+        "completions",
+        "man",
+    ] {
+        let help = stdout(&run_ok(hoi().args([command, "--help"])));
+        assert!(
+            help.contains("Example:\n  hoi "),
+            "hoi {command} --help has no example:\n{help}"
+        );
+    }
+    // stderr is a pipe here: no bar, no carriage returns or escapes.
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 8);
+    let out = hoi()
+        .args(["train", "--config"])
+        .arg(&config)
+        .arg("--data")
+        .arg(&data)
+        .arg("--out")
+        .arg(dir.path().join("run"))
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("epoch    1  train_loss"), "{err}");
+    assert!(!err.contains('\r') && !err.contains('\u{1b}'), "{err:?}");
+}

@@ -28,12 +28,15 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Train a model; writes a run directory.
+    #[command(after_help = "Example:\n  hoi train --config configs/ecc.toml --set train.epochs=20")]
     Train(TrainOptions),
     /// K-fold cross-validation by the data's split rule: each fold's test
     /// accuracy and macro-F1, and their mean ± sd (cv.md, cv.csv).
+    #[command(after_help = "Example:\n  hoi cv --config configs/wide.toml --data wide --folds 5")]
     Cv(crate::train::cv::CvOptions),
     /// The object-set baseline on the test split `hoi train` would make: what
     /// the objects alone, without positions, say.
+    #[command(after_help = "Example:\n  hoi baseline --config configs/ecc.toml")]
     Baseline {
         #[arg(long)]
         config: Option<std::path::PathBuf>,
@@ -42,31 +45,52 @@ enum Command {
     },
     /// The resolved config of a file and --set overrides, or every key's
     /// type, default and meaning.
+    #[command(
+        after_help = "Example:\n  hoi config show --config configs/ecc.toml --set ecc.widths=[32,64]"
+    )]
     Config {
         #[command(subcommand)]
         command: config::ConfigCommand,
     },
     /// Evaluate a run's model on labelled data: accuracy, per-class scores, confusion matrix.
+    #[command(
+        after_help = "Example:\n  hoi eval --run runs/ecc --data datasets/homecare-fresh.csv"
+    )]
     Eval(eval::EvalArgs),
     /// Predict the activity of each graph in a file, or of rows streamed on stdin (`-`).
+    #[command(
+        after_help = "Example:\n  hoi infer --run runs/ecc --input datasets/homecare-fresh.csv --format jsonl"
+    )]
     Infer(infer::InferArgs),
     /// Each object's effect on a prediction: the drop in probability when it is removed.
+    #[command(
+        after_help = "Example:\n  hoi explain --run runs/ecc --input datasets/homecare-fresh.csv --image s00000"
+    )]
     Explain(crate::models::ecc::explain::ExplainOptions),
     /// Write every combination of removable objects of each graph (the seed's augmentation).
+    #[command(
+        after_help = "Example:\n  hoi augment --input datasets/homecare.csv --out datasets/homecare-aug.csv"
+    )]
     Augment(crate::data::augment::AugmentOptions),
     /// Export a run's weights under PyTorch names, with a JSON model card.
+    #[command(after_help = "Example:\n  hoi export --run runs/ecc --out exports/ecc")]
     Export(export::ExportArgs),
     /// Generate a dataset.
+    #[command(after_help = "Example:\n  hoi synth homecare --out datasets/homecare.csv")]
     Synth {
         #[command(subcommand)]
         kind: synth::SynthKind,
     },
     /// Table II of the industrial seed on generated data: train and test GCN-GRU
     /// models for robots 1..5 × history T × pose on / off.
+    #[command(after_help = "Example:\n  hoi ablate --config configs/ablate.toml")]
     Ablate(crate::models::gcn_gru::ablate::AblateOptions),
     /// Run one robot of a fleet: share GCN embeddings over Zenoh, fuse, predict,
     /// agree; one JSON line per frame.
     #[cfg(feature = "robot")]
+    #[command(
+        after_help = "Example:\n  hoi robot --run runs/fleet --robot r0 --input datasets/replay.csv --fps 30 --listen tcp/127.0.0.1:17447"
+    )]
     Robot {
         #[command(flatten)]
         opts: crate::serve::robot::RobotOptions,
@@ -77,7 +101,17 @@ enum Command {
     #[command(name = "__robot-inject", hide = true)]
     RobotInject(crate::serve::robot::InjectOptions),
     /// Measure training and inference speed; prints one JSON line per case.
+    #[command(after_help = "Example:\n  hoi bench --case ecc --epochs 3")]
     Bench(bench::BenchOptions),
+    /// Print a shell completion script: `hoi completions bash > ~/.local/share/bash-completion/completions/hoi`.
+    #[command(after_help = "Example:\n  hoi completions zsh > ~/.zfunc/_hoi")]
+    Completions {
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+    /// Print the man page (roff): `hoi man > hoi.1; man ./hoi.1`.
+    #[command(after_help = "Example:\n  hoi man > hoi.1 && man ./hoi.1")]
+    Man,
     #[command(name = device::PROBE_COMMAND, hide = true)]
     ProbeWgpu,
 }
@@ -127,6 +161,14 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::RobotInject(opts) => crate::serve::robot::inject(&opts)?,
         Command::Augment(opts) => crate::data::augment::run(&opts)?,
         Command::Explain(opts) => crate::models::ecc::explain::run(&opts)?,
+        Command::Completions { shell } => {
+            use clap::CommandFactory;
+            clap_complete::generate(shell, &mut Cli::command(), "hoi", &mut std::io::stdout());
+        }
+        Command::Man => {
+            use clap::CommandFactory;
+            clap_mangen::Man::new(Cli::command()).render(&mut std::io::stdout())?;
+        }
         Command::ProbeWgpu => device::probe_wgpu()?,
     }
     Ok(())

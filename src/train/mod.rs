@@ -502,7 +502,10 @@ fn initial_progress<L: Learner>(
 }
 
 fn progress_bar(quiet: bool, total: usize, done: usize) -> ProgressBar {
-    let bar = if quiet {
+    // Off a terminal (a pipe, a CI log) the epoch lines say it all: a bar
+    // would be control characters in a file. The bar has no colours, so
+    // NO_COLOR has nothing to turn off.
+    let bar = if quiet || !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         ProgressBar::hidden()
     } else {
         ProgressBar::new(total as u64)
