@@ -96,7 +96,12 @@ fn metrics_without_seconds(run: &Path) -> Vec<String> {
     std::fs::read_to_string(run.join("metrics.csv"))
         .unwrap()
         .lines()
-        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .map(|l| {
+            // Every column but `seconds` (the sixth), which is a measurement.
+            let mut cols: Vec<&str> = l.split(',').collect();
+            cols.remove(5);
+            cols.join(",")
+        })
         .collect()
 }
 
@@ -126,7 +131,7 @@ fn synth_train_eval_infer_export_end_to_end() {
     let lines: Vec<&str> = metrics.lines().collect();
     assert_eq!(
         lines[0],
-        "epoch,train_loss,train_acc,val_loss,val_acc,seconds"
+        "epoch,train_loss,train_acc,val_loss,val_acc,seconds,learning_rate,val_macro_f1"
     );
     assert_eq!(lines.len(), 4, "{metrics}");
 
@@ -1245,4 +1250,55 @@ fn completions_man_page_examples_and_plain_progress() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("epoch    1  train_loss"), "{err}");
     assert!(!err.contains('\r') && !err.contains('\u{1b}'), "{err:?}");
+}
+
+/// Early stopping ends the run `patience` epochs after the last improvement
+/// (here none can count: min_delta is above any change of accuracy), says so,
+/// and a resumed stopped run trains no further.
+#[test]
+fn early_stopping_stops_and_stays_stopped() {
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 8);
+    let run = dir.path().join("run");
+    let sets = [
+        "--set",
+        "train.epochs=30",
+        "--set",
+        "train.patience=2",
+        "--set",
+        "train.min_delta=1.0",
+        "--set",
+        "train.schedule=\"cosine\"",
+    ];
+    let out = hoi()
+        .args(["train", "--config"])
+        .arg(&config)
+        .arg("--data")
+        .arg(&data)
+        .arg("--out")
+        .arg(&run)
+        .args(sets)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("early stopping after epoch 3: val_acc has not improved by more than 1 for 2 epochs (best: epoch"),
+        "{err}"
+    );
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(metrics.lines().count(), 1 + 3, "{metrics}");
+    // The cosine schedule's rates over 30 epochs, as metrics.csv records them.
+    let lr: Vec<f64> = metrics
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(6).unwrap().parse().unwrap())
+        .collect();
+    for (e, got) in lr.iter().enumerate() {
+        let want = 0.5 * 0.005 * (1.0 + (std::f64::consts::PI * e as f64 / 30.0).cos());
+        assert!((got - want).abs() < 1e-12, "{lr:?}");
+    }
+    run_ok(hoi().args(["train", "--quiet", "--resume"]).arg(&run));
+    let again = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(again.lines().count(), 4, "{again}");
 }

@@ -34,6 +34,16 @@ dropout = 0.2
 epochs = 12
 batch_size = 16
 learning_rate = 0.01
+# Every training control, so that exact resume is held for each of them.
+optimizer = "adamw"
+weight_decay = 0.01
+schedule = "cosine"
+warmup_epochs = 2
+min_learning_rate = 0.001
+gradient_clip_norm = 1.0
+class_weights = "balanced"
+monitor = "val_macro_f1"
+patience = 6
 "#;
 
 fn setup(dir: &Path) {
@@ -67,7 +77,12 @@ fn metrics(run: &Path) -> String {
     std::fs::read_to_string(run.join("metrics.csv"))
         .unwrap()
         .lines()
-        .map(|l| l.rsplit_once(',').unwrap().0.to_string() + "\n")
+        .map(|l| {
+            // Every column but `seconds` (the sixth), which is a measurement.
+            let mut cols: Vec<&str> = l.split(',').collect();
+            cols.remove(5);
+            cols.join(",") + "\n"
+        })
         .collect()
 }
 

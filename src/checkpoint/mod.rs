@@ -68,6 +68,12 @@ pub struct EpochMetrics {
     /// `None` when the run has no validation split.
     pub val_loss: Option<f64>,
     pub val_acc: Option<f64>,
+    /// Mean of the classes' F1 on the validation split (cards before it: `None`).
+    #[serde(default)]
+    pub val_macro_f1: Option<f64>,
+    /// The epoch's learning rate (the schedule's; cards before it: `None`).
+    #[serde(default)]
+    pub learning_rate: Option<f64>,
     /// Wall time of the epoch. Not saved in checkpoints, so that the same seed gives
     /// the same checkpoint bytes; `metrics.csv` keeps it (`None` = not known).
     #[serde(skip)]

@@ -262,6 +262,61 @@ pub const KEYS: &[Key] = &[
         doc: "`--device` overrides",
     },
     Key {
+        name: "train.optimizer",
+        kind: "string",
+        doc: "`adam` (weight decay added to the gradient, PyTorch's `Adam`) or `adamw` (decoupled: θ ← θ (1 − lr λ) each step)",
+    },
+    Key {
+        name: "train.schedule",
+        kind: "string",
+        doc: "the learning rate over epochs: `constant`, `step` (× `step_gamma` every `step_epochs`) or `cosine` (down to `min_learning_rate` at the last epoch)",
+    },
+    Key {
+        name: "train.warmup_epochs",
+        kind: "integer",
+        doc: "epochs of linear warm-up (lr · 1/w, 2/w, …) before the schedule",
+    },
+    Key {
+        name: "train.step_epochs",
+        kind: "integer",
+        doc: "`step` schedule: epochs between two decays",
+    },
+    Key {
+        name: "train.step_gamma",
+        kind: "float",
+        doc: "`step` schedule: the factor of each decay",
+    },
+    Key {
+        name: "train.min_learning_rate",
+        kind: "float",
+        doc: "`cosine` schedule: the rate it ends at",
+    },
+    Key {
+        name: "train.gradient_clip_norm",
+        kind: "float",
+        doc: "scale the gradient down to this global L2 norm when above it (`clip_grad_norm_`; 0 = off)",
+    },
+    Key {
+        name: "train.monitor",
+        kind: "string",
+        doc: "what picks `best` and what early stopping watches: `val_acc`, `val_loss` or `val_macro_f1`",
+    },
+    Key {
+        name: "train.patience",
+        kind: "integer",
+        doc: "stop after this many epochs without an improvement of `monitor` by more than `min_delta` (0 = never; needs a validation split)",
+    },
+    Key {
+        name: "train.min_delta",
+        kind: "float",
+        doc: "the smallest change of `monitor` that counts as an improvement for early stopping",
+    },
+    Key {
+        name: "train.class_weights",
+        kind: "string",
+        doc: "loss weight per class: `none`, `balanced` (n / (classes × n_class) on the training split) or a table `{ label = weight }` (others weigh 1)",
+    },
+    Key {
         name: "augment.remove_probability",
         kind: "float",
         doc: "drop each removable object of a training graph with this probability, every epoch",

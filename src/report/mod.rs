@@ -131,6 +131,11 @@ impl Report {
         r
     }
 
+    /// The mean of the classes' F1 (every class of `labels` counts).
+    pub fn macro_f1(&self) -> f64 {
+        self.per_class.values().map(|c| c.f1).sum::<f64>() / self.per_class.len().max(1) as f64
+    }
+
     /// A human-readable summary for the terminal.
     pub fn table(&self) -> String {
         let w = self

@@ -30,6 +30,7 @@ use crate::report::{self, Report};
 use crate::train::optim::Adam;
 use crate::{device, files};
 
+pub mod controls;
 pub mod cv;
 pub mod interrupt;
 pub mod optim;
@@ -105,6 +106,21 @@ pub fn cross_entropy(logits: Tensor<2>, targets: Tensor<1, Int>) -> Tensor<1> {
     let b = targets.dims()[0];
     let picked = log_softmax(logits, 1).gather(1, targets.reshape([b, 1]));
     picked.mean().neg()
+}
+
+/// Cross-entropy with a weight per class, PyTorch's weighted mean:
+/// Σ w_y · (−ln p_y) / Σ w_y over the batch.
+pub fn weighted_cross_entropy(
+    logits: Tensor<2>,
+    targets: Tensor<1, Int>,
+    weights: Tensor<1>,
+) -> Tensor<1> {
+    let [b, _] = logits.dims();
+    let picked = log_softmax(logits, 1)
+        .gather(1, targets.clone().reshape([b, 1]))
+        .reshape([b]);
+    let w = weights.select(0, targets);
+    (picked * w.clone()).sum().neg() / w.sum()
 }
 
 /// Runs `hoi train`; returns the run directory.
@@ -240,6 +256,8 @@ pub(crate) trait Learner {
     fn logits_of(&self, net: &Self::Net, part: Part, device: &Device) -> Vec<Vec<f32>>;
     /// The label of every example of `part`.
     fn truth(&self, part: Part) -> Vec<usize>;
+    /// The label of every training example (class weights).
+    fn train_truth(&self) -> Vec<usize>;
     /// The network of a checkpoint of this run.
     fn load(&self, ck: &checkpoint::Checkpoint, device: &Device) -> Result<Self::Net>;
 }
@@ -271,6 +289,16 @@ fn start<L: Learner>(
     taught_from: Option<Vec<crate::checkpoint::weights::NamedTensor>>,
 ) -> Result<()> {
     let device = device::select(learner.config().train.device)?;
+    let cfg = learner.config();
+    // Checked before the run directory is touched (a table may name a label
+    // the data does not have).
+    controls::class_weights(&cfg.train, learner.card_base().2, &learner.train_truth())?;
+    if cfg.train.patience > 0 && learner.truth(Part::Val).is_empty() {
+        bail!(
+            "train.patience = {}: early stopping watches the validation split; set data.val_fraction above 0",
+            cfg.train.patience
+        );
+    }
     if !resume {
         prepare_run_dir(out, force, learner.config())?;
         files::write_atomic(
@@ -402,7 +430,27 @@ fn fit<L: Learner>(
         epochs: history.len(),
         dir: out.to_path_buf(),
     };
+    let stopped_early = |history: &[EpochMetrics]| {
+        let stop = controls::should_stop(history, &cfg.train);
+        if stop && !quiet {
+            let best = progress_best_epoch(history, cfg.train.monitor);
+            bar.suspend(|| {
+                eprintln!(
+                    "early stopping after epoch {}: {} has not improved by more than {} for {} epochs (best: epoch {best})",
+                    history.len(),
+                    cfg.train.monitor.name(),
+                    cfg.train.min_delta,
+                    cfg.train.patience
+                )
+            });
+        }
+        stop
+    };
+    let resumed_stopped = stopped_early(&progress.history);
     for epoch in progress.history.len()..cfg.train.epochs {
+        if resumed_stopped {
+            break;
+        }
         let started = Instant::now();
         let Some((net, m)) =
             train_epoch(learner, progress.net, &mut progress.adam, epoch, &bar, &ad)
@@ -426,7 +474,10 @@ fn fit<L: Learner>(
             // `println` on a hidden bar (stderr not a terminal) prints nothing.
             bar.suspend(|| eprintln!("{}", epoch_line(&m)));
         }
-        save_epoch(out, &base, &mut progress, m)?;
+        save_epoch(out, &base, &mut progress, m, cfg.train.monitor)?;
+        if stopped_early(&progress.history) {
+            break;
+        }
         if interrupt::requested() && progress.history.len() < cfg.train.epochs {
             bar.finish_and_clear();
             return Err(interrupted(&progress.history).into());
@@ -453,7 +504,7 @@ fn initial_progress<L: Learner>(
     }
     let mut progress = Progress {
         net,
-        adam: Adam::new(cfg.train.learning_rate, cfg.train.weight_decay),
+        adam: Adam::for_config(&cfg.train),
         history: Vec::new(),
         best: None,
     };
@@ -484,10 +535,8 @@ fn initial_progress<L: Learner>(
         // epoch behind the checkpoint: rewrite it from the checkpoint's history.
         write_metrics(out, &progress.history)?;
         progress.best = ck.card.best_epoch.map(|e| {
-            (
-                e,
-                progress.history[e - 1].val_acc.unwrap_or(f64::NEG_INFINITY),
-            )
+            let score = controls::score(&progress.history[e - 1], cfg.train.monitor);
+            (e, score.unwrap_or(f64::INFINITY))
         });
     }
     if resume && progress.history.len() >= cfg.train.epochs {
@@ -536,7 +585,13 @@ fn train_epoch<L: Learner>(
     // draws the same masks.
     ad.seed(cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64));
     bar.set_prefix(format!("{}/{}", epoch + 1, cfg.train.epochs));
-    let classes = learner.card_base().2.len();
+    // The schedule's rate for this epoch, from the epoch alone (exact resume).
+    adam.learning_rate = controls::learning_rate(&cfg.train, epoch);
+    let labels = learner.card_base().2;
+    let weights = controls::class_weights(&cfg.train, labels, &learner.train_truth())
+        .expect("class weights checked when the run started")
+        .map(|w| Tensor::<1>::from_data(TensorData::new(w.clone(), [w.len()]), ad));
+    let classes = labels.len();
     let (mut loss_sum, mut correct, mut seen) = (0.0f64, 0usize, 0usize);
     let positions: Vec<usize> = (0..learner.train_len()).collect();
     let order = epoch_order(&positions, cfg.seed, epoch, cfg.train.shuffle);
@@ -548,7 +603,10 @@ fn train_epoch<L: Learner>(
             return None;
         }
         let (logits, truth) = learner.logits(&net, chunk, &mut augment_rng, ad);
-        let loss = cross_entropy(logits.clone(), targets(&truth, ad));
+        let loss = match &weights {
+            Some(w) => weighted_cross_entropy(logits.clone(), targets(&truth, ad), w.clone()),
+            None => cross_entropy(logits.clone(), targets(&truth, ad)),
+        };
         let grads = loss.backward();
         net = adam.step(net, &grads);
         let loss_value = loss.into_data().try_to_vec::<f32>().expect("f32 loss")[0] as f64;
@@ -574,6 +632,8 @@ fn train_epoch<L: Learner>(
         train_acc: correct as f64 / n,
         val_loss: None,
         val_acc: None,
+        val_macro_f1: None,
+        learning_rate: Some(adam.learning_rate),
         seconds: None,
     };
     Some((net, m))
@@ -589,7 +649,7 @@ pub(crate) fn time_epochs<L: Learner>(
 ) -> Result<(L::Net, Vec<f64>)> {
     let cfg = learner.config();
     let mut net = learner.finish(learner.init(ad)?);
-    let mut adam = Adam::new(cfg.train.learning_rate, cfg.train.weight_decay);
+    let mut adam = Adam::for_config(&cfg.train);
     let bar = ProgressBar::hidden();
     let mut seconds = Vec::with_capacity(epochs);
     for epoch in 0..epochs {
@@ -614,7 +674,9 @@ fn validate<L: Learner>(
     if !truth.is_empty() {
         let logits = learner.logits_of(&net.valid(), Part::Val, device);
         let (l, a) = loss_and_accuracy(&logits, &truth);
-        (m.val_loss, m.val_acc) = (Some(l), Some(a));
+        let predicted: Vec<usize> = logits.iter().map(|l| report::argmax(l)).collect();
+        let f1 = Report::new(learner.card_base().2, &truth, &predicted).macro_f1();
+        (m.val_loss, m.val_acc, m.val_macro_f1) = (Some(l), Some(a), Some(f1));
     }
     m
 }
@@ -631,6 +693,18 @@ fn epoch_line(m: &EpochMetrics) -> String {
     )
 }
 
+/// The epoch with the best monitored score (1-based), the last without one.
+fn progress_best_epoch(history: &[EpochMetrics], monitor: crate::config::Monitor) -> usize {
+    history
+        .iter()
+        .filter_map(|m| controls::score(m, monitor).map(|s| (m.epoch, s)))
+        .fold(None, |best: Option<(usize, f64)>, (e, s)| match best {
+            Some((_, b)) if b >= s => best,
+            _ => Some((e, s)),
+        })
+        .map_or(history.len(), |(e, _)| e)
+}
+
 /// Records epoch `m`: `best` when validation accuracy improved (without a
 /// validation split, every epoch is the best so far), `last` always, then
 /// `metrics.csv` and the curves.
@@ -639,12 +713,15 @@ fn save_epoch<N: Module>(
     base: &CardBase,
     progress: &mut Progress<N>,
     m: EpochMetrics,
+    monitor: crate::config::Monitor,
 ) -> Result<()> {
     let epoch = m.epoch;
-    let score = m.val_acc.unwrap_or(f64::INFINITY);
+    // Without a validation split every epoch is the best so far.
+    let score = controls::score(&m, monitor);
     let improved = progress
         .best
-        .is_none_or(|(_, b)| score > b || m.val_acc.is_none());
+        .is_none_or(|(_, b)| score.is_none_or(|s| s > b));
+    let score = score.unwrap_or(f64::INFINITY);
     progress.history.push(m);
     let save = |which: &str, best: Option<usize>| {
         checkpoint::save(
@@ -784,6 +861,8 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
         "val_loss",
         "val_acc",
         "seconds",
+        "learning_rate",
+        "val_macro_f1",
     ])?;
     let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
     for m in history {
@@ -794,6 +873,8 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
             opt(m.val_loss),
             opt(m.val_acc),
             m.seconds.map_or(String::new(), |s| format!("{s:.3}")),
+            m.learning_rate.map_or(String::new(), |v| format!("{v:e}")),
+            opt(m.val_macro_f1),
         ])?;
     }
     files::write_atomic(&out.join("metrics.csv"), &w.into_inner()?)?;

@@ -1,5 +1,8 @@
-//! Adam (Kingma & Ba), with PyTorch's semantics (L2 weight decay added to the
-//! gradient), and its state addressed by parameter *path*.
+//! Adam (Kingma & Ba) with PyTorch's semantics (L2 weight decay added to the
+//! gradient) or AdamW's (Loshchilov & Hutter: decay decoupled, θ ← θ (1 − lr λ)
+//! before the update), optional clipping of the global gradient norm
+//! (`torch.nn.utils.clip_grad_norm_`: g ← g · min(1, c / (‖g‖ + 1e-6))), and
+//! its state addressed by parameter *path*.
 //!
 //! Why not `burn::optim::Adam`: its state is keyed by `ParamId`, which a model
 //! rebuilt from a checkpoint does not keep, and its record loader rebuilds state on
@@ -9,7 +12,7 @@
 
 use std::collections::BTreeMap;
 
-use burn::module::{Module, ModuleMapper, Param};
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::tensor::{Device, Gradients, Tensor, TensorData};
 
 use crate::checkpoint::weights::{NamedTensor, PathStack};
@@ -21,6 +24,10 @@ pub struct Adam {
     pub beta1: f64,
     pub beta2: f64,
     pub epsilon: f64,
+    /// AdamW: weight decay decoupled from the gradient.
+    pub decoupled: bool,
+    /// Clip the global gradient norm to this (0 = off).
+    pub clip_norm: f64,
     /// Steps taken so far (bias correction uses it).
     pub step: u64,
     /// First and second moments, flattened, by parameter path.
@@ -35,17 +42,35 @@ impl Adam {
             beta1: 0.9,
             beta2: 0.999,
             epsilon: 1e-8,
+            decoupled: false,
+            clip_norm: 0.0,
             step: 0,
             moments: BTreeMap::new(),
+        }
+    }
+
+    /// The optimiser `[train]` asks for (the schedule sets the rate per epoch).
+    pub fn for_config(t: &crate::config::TrainConfig) -> Self {
+        Self {
+            decoupled: t.optimizer == crate::config::Optimizer::Adamw,
+            clip_norm: t.gradient_clip_norm,
+            ..Self::new(t.learning_rate, t.weight_decay)
         }
     }
 
     /// One update of every parameter that has a gradient.
     pub fn step<M: Module>(&mut self, model: M, grads: &Gradients) -> M {
         self.step += 1;
+        let scale = if self.clip_norm > 0.0 {
+            let norm = gradient_norm(&model, grads);
+            (self.clip_norm / (norm + 1e-6)).min(1.0)
+        } else {
+            1.0
+        };
         let mut mapper = AdamMapper {
             adam: self,
             grads,
+            scale,
             path: PathStack::default(),
         };
         model.map(&mut mapper)
@@ -102,9 +127,30 @@ impl Adam {
     }
 }
 
+/// The global L2 norm of every parameter's gradient, √Σ‖g‖².
+pub fn gradient_norm<M: Module>(model: &M, grads: &Gradients) -> f64 {
+    struct SquaredNorm<'a> {
+        grads: &'a Gradients,
+        sum: f64,
+    }
+    impl ModuleVisitor for SquaredNorm<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if let Some(g) = param.val().grad(self.grads) {
+                let s: f32 = (g.clone() * g).sum().into_scalar();
+                self.sum += f64::from(s);
+            }
+        }
+    }
+    let mut v = SquaredNorm { grads, sum: 0.0 };
+    model.visit(&mut v);
+    v.sum.sqrt()
+}
+
 struct AdamMapper<'a> {
     adam: &'a mut Adam,
     grads: &'a Gradients,
+    /// The clipping factor of this step's gradients (1 = not clipped).
+    scale: f64,
     path: PathStack,
 }
 
@@ -125,10 +171,17 @@ impl ModuleMapper for AdamMapper<'_> {
         let a = &mut *self.adam;
         let shape = tensor.dims();
         let n = shape.iter().product::<usize>();
-        let theta = tensor.inner().reshape([n]);
+        let mut theta = tensor.inner().reshape([n]);
         let mut g = grad.inner().reshape([n]);
+        if self.scale < 1.0 {
+            g = g * self.scale;
+        }
         if a.weight_decay > 0.0 {
-            g = g + theta.clone() * a.weight_decay;
+            if a.decoupled {
+                theta = theta * (1.0 - a.learning_rate * a.weight_decay);
+            } else {
+                g = g + theta.clone() * a.weight_decay;
+            }
         }
         let key = self.path.current();
         let (m, v) = match a.moments.remove(&key) {
@@ -193,5 +246,70 @@ mod tests {
         let grads = lin.forward(x).sum().backward();
         let b = weights::collect(&again.step(lin, &grads))[0].values.clone();
         assert_eq!(a, b);
+    }
+
+    /// Clipping: the gradient (3, −4) has norm 5; clipped to 1 it is
+    /// (0.6, −0.8), and Adam's first step is lr · sign(g) either way, so the
+    /// second step (whose moments carry the clipped first) tells them apart.
+    #[test]
+    fn gradient_norm_and_clipping_by_hand() {
+        let device = Device::flex().autodiff();
+        let lin = linear(vec![0.0, 0.0], &device);
+        let x = Tensor::<2>::from_data(TensorData::new(vec![3.0f32, -4.0], [1, 2]), &device);
+        let grads = lin.forward(x.clone()).sum().backward();
+        assert!((gradient_norm(&lin, &grads) - 5.0).abs() < 1e-6);
+        // Two steps with the same gradient g: m₂ = (0.9·0.1 + 0.1)·g·s = 0.19 g s,
+        // v₂ = (0.999·0.001 + 0.001)·g²s² = 0.001999 g² s², bias-corrected by
+        // 1 − 0.9² = 0.19 and 1 − 0.999² = 0.001999: the update is sign(g) again
+        // whatever s; so compare the moments, which do carry the scale s.
+        let mut clipped = Adam {
+            clip_norm: 1.0,
+            ..Adam::new(0.1, 0.0)
+        };
+        let _ = clipped.step(lin.clone(), &grads);
+        let m = clipped.state()[0].values.clone();
+        // m₁ = 0.1 · g · s with s = 1 / (5 + 1e-6).
+        let s = 1.0 / (5.0 + 1e-6);
+        for (got, g) in m.iter().zip([3.0f64, -4.0]) {
+            assert!((f64::from(*got) - 0.1 * g * s).abs() < 1e-6, "{m:?}");
+        }
+        // Under the threshold nothing changes: m₁ = 0.1 · g.
+        let mut loose = Adam {
+            clip_norm: 10.0,
+            ..Adam::new(0.1, 0.0)
+        };
+        let _ = loose.step(lin, &grads);
+        let m = loose.state()[0].values.clone();
+        assert!(
+            (m[0] - 0.3).abs() < 1e-6 && (m[1] + 0.4).abs() < 1e-6,
+            "{m:?}"
+        );
+    }
+
+    /// AdamW shrinks the weight by lr · λ before the update; Adam adds λ·θ to
+    /// the gradient instead (here it flips the sign of a small gradient).
+    #[test]
+    fn adamw_decouples_the_weight_decay() {
+        let device = Device::flex().autodiff();
+        let lin = linear(vec![2.0, 2.0], &device);
+        // Gradient (0.1, 0.1); λ = 0.5: Adam's gradient becomes 0.1 + 1 = 1.1.
+        let x = Tensor::<2>::from_data(TensorData::new(vec![0.1f32, 0.1], [1, 2]), &device);
+        let grads = lin.forward(x).sum().backward();
+        let mut adamw = Adam {
+            decoupled: true,
+            ..Adam::new(0.1, 0.5)
+        };
+        let w = weights::collect(&adamw.step(lin.clone(), &grads))[0]
+            .values
+            .clone();
+        // θ (1 − 0.1 · 0.5) − 0.1 · sign(g) = 2 · 0.95 − 0.1 = 1.8.
+        assert!((w[0] - 1.8).abs() < 1e-5, "{w:?}");
+        let m = adamw.state()[0].values.clone();
+        assert!((m[0] - 0.01).abs() < 1e-7, "the moment sees g alone: {m:?}");
+        let mut adam = Adam::new(0.1, 0.5);
+        let w = weights::collect(&adam.step(lin, &grads))[0].values.clone();
+        assert!((w[0] - 1.9).abs() < 1e-5, "{w:?}");
+        let m = adam.state()[0].values.clone();
+        assert!((m[0] - 0.11).abs() < 1e-6, "the moment sees g + λθ: {m:?}");
     }
 }

@@ -305,6 +305,15 @@ impl Learner for EccLearner {
             .collect()
     }
 
+    fn train_truth(&self) -> Vec<usize> {
+        self.p
+            .split
+            .train
+            .iter()
+            .map(|&i| self.p.graphs[i].label.expect("labelled"))
+            .collect()
+    }
+
     fn load(&self, ck: &Checkpoint, device: &Device) -> Result<EccNet> {
         ck.network(device)
     }

@@ -273,6 +273,13 @@ impl Learner for GcnGruLearner {
             .collect()
     }
 
+    fn train_truth(&self) -> Vec<usize> {
+        self.train
+            .iter()
+            .map(|w| self.set.sequences[w.sequence].label.expect("labelled"))
+            .collect()
+    }
+
     fn load(&self, ck: &Checkpoint, device: &Device) -> Result<GcnGru> {
         ck.gcn_gru(device)
     }
