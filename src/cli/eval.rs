@@ -21,6 +21,9 @@ pub struct EvalArgs {
     /// Which checkpoint: best, last, or a checkpoint file.
     #[arg(long, default_value = "best", value_name = "best|last|FILE")]
     checkpoint: String,
+    /// Also write report.html: one self-contained page of the evaluation.
+    #[arg(long)]
+    html: bool,
     #[arg(long, value_enum, default_value = "flex")]
     device: Backend,
 }
@@ -32,6 +35,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         json,
         out,
         checkpoint,
+        html,
         device,
     } = args;
     let report = crate::eval::evaluate(&run, &checkpoint, &data, device)?;
@@ -42,6 +46,13 @@ pub fn run(args: EvalArgs) -> Result<()> {
         .to_string();
     let dir = out.unwrap_or_else(|| run.join("eval").join(&stem));
     report.write(&dir, &format!("{stem} ({} graphs)", report.graphs))?;
+    if html {
+        let title = format!("hoi eval: {} on {}", run.display(), data.display());
+        let sections = crate::report::html::report_sections(&report, &stem);
+        let page = crate::report::html::page(&title, &sections);
+        crate::files::write_atomic(&dir.join("report.html"), page.as_bytes())?;
+        eprintln!("wrote {}", dir.join("report.html").display());
+    }
     if json {
         println!("{}", serde_json::to_string(&report)?);
     } else {

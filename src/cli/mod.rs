@@ -52,6 +52,18 @@ enum Command {
         #[command(subcommand)]
         command: config::ConfigCommand,
     },
+    /// One self-contained HTML page of a run: config, data, curves, the test
+    /// report, explained graphs or accuracy by robot.
+    #[command(after_help = "Example:\n  hoi report --run runs/ecc   # writes runs/ecc/report.html")]
+    Report {
+        #[arg(long)]
+        run: std::path::PathBuf,
+        /// Where the page goes [default: RUN/report.html].
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        #[arg(long, value_enum, default_value = "flex")]
+        device: crate::config::Backend,
+    },
     /// Evaluate a run's model on labelled data: accuracy, per-class scores, confusion matrix.
     #[command(
         after_help = "Example:\n  hoi eval --run runs/ecc --data datasets/homecare-fresh.csv"
@@ -150,6 +162,12 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Config { command } => config::run(command)?,
         Command::Eval(args) => eval::run(args)?,
+        Command::Report { run, out, device } => {
+            let page = crate::report::html::run_page(&run, device)?;
+            let out = out.unwrap_or_else(|| run.join("report.html"));
+            crate::files::write_atomic(&out, page.as_bytes())?;
+            eprintln!("wrote {}", out.display());
+        }
         Command::Infer(args) => infer::run(args)?,
         Command::Export(args) => export::run(args)?,
         Command::Synth { kind } => synth::run(kind)?,

@@ -70,7 +70,7 @@ pub fn fit_temperature(logits: &[Vec<f32>], truth: &[usize]) -> f64 {
 
 /// Accuracy on the graphs answered, and the share answered, when graphs whose
 /// top probability is below `threshold` are answered `unknown`.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct CoveragePoint {
     pub threshold: f64,
     pub coverage: f64,

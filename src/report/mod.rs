@@ -11,6 +11,7 @@ use serde::Serialize;
 use crate::data::Vocabulary;
 
 pub mod calibration;
+pub mod html;
 pub mod plot;
 
 pub use calibration::{
@@ -50,7 +51,7 @@ pub fn argmax(p: &[f32]) -> usize {
         .0
 }
 
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct ClassScores {
     pub precision: f64,
     pub recall: f64,
@@ -58,7 +59,7 @@ pub struct ClassScores {
     pub support: usize,
 }
 
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct Report {
     pub graphs: usize,
     pub accuracy: f64,
@@ -70,6 +71,7 @@ pub struct Report {
     pub coverage: Vec<CoveragePoint>,
     /// The model's own `confidence.threshold` (0 = none): one of the coverage
     /// rows, so that the report shows what `hoi infer` would answer.
+    #[serde(default)]
     pub threshold: f64,
 }
 

@@ -125,13 +125,23 @@ pub fn line_chart_svg(title: &str, y_label: &str, x_label: &str, series: &[Serie
         "<line x1=\"{l}\" y1=\"{t}\" x2=\"{l}\" y2=\"{}\" stroke=\"black\"/>",
         h - b
     );
+    // Small ranges (a learning rate) in scientific notation, so that the
+    // ticks do not all read 0.001.
+    let tick = |y: f64| {
+        if (y1 - y0) < 0.01 {
+            format!("{y:.2e}")
+        } else {
+            format!("{y:.3}")
+        }
+    };
     for i in 0..=4 {
         let y = y0 + (y1 - y0) * i as f64 / 4.0;
         let _ = writeln!(
             s,
-            "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">{y:.3}</text>",
+            "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">{}</text>",
             l - 6.0,
-            py(y) + 4.0
+            py(y) + 4.0,
+            tick(y)
         );
         let x = x0 + (x1 - x0) * i as f64 / 4.0;
         let _ = writeln!(
