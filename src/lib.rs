@@ -6,14 +6,14 @@
 //! | module | concept |
 //! |---|---|
 //! | [`cli`] | argument parsing and dispatch to the subcommands |
-//! | [`config`] | the TOML config and its validation |
+//! | [`config`] | the TOML config, its validation, `--set` overrides and the key schema |
 //! | [`data`] | the positional CSV contract, the seed's wide format, camera lifting, augmentation, vocabularies, word vectors |
 //! | [`models`] | the networks, one folder each: [`models::ecc`] (homecare), [`models::gcn_gru`] (industrial), and what they share |
 //! | [`eval`] | a run's model on labelled data, as a report (`hoi eval`) |
-//! | [`train`] | splits that cannot leak, the one training loop, cross-validation, Ctrl-C, run directories, Adam |
+//! | [`train`] | splits that cannot leak, the one training loop, schedules and early stopping, cross-validation, Ctrl-C, run directories, Adam / AdamW |
 //! | [`checkpoint`] | safetensors checkpoints with a card and checksum, PyTorch-named export |
-//! | [`report`] | the classification report, calibration, SVG charts |
-//! | [`serve`] | answering graphs from files or a stream (`hoi infer`), robots over Zenoh (`hoi robot`) |
+//! | [`report`] | the classification report, calibration, SVG charts, the HTML page |
+//! | [`serve`] | answering graphs from files or a stream (`hoi infer`), the prediction lines, robots over Zenoh (`hoi robot`) |
 //! | [`synth`] | generated datasets: homecare scenes, the factory floor |
 //! | [`bench`] | speed measurements |
 //! | [`device`] | backend selection |
