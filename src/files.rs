@@ -260,6 +260,27 @@ fn remove_below(dir: &Path, keep: &[PathBuf], is_sub: bool) -> Result<()> {
     Ok(())
 }
 
+/// Removes one run file hoi wrote (its manifest names it, as [`Role::Run`]);
+/// anything else at `path` stays, and saying so is an error.
+pub fn remove_own(path: &Path) -> Result<()> {
+    let (dir, name) = split(path)?;
+    let _guard = MANIFEST_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let mut own = manifest(dir);
+    if own.get(&name) != Some(&Role::Run) {
+        bail!(
+            "{}: not a file hoi wrote for a run; it stays",
+            path.display()
+        );
+    }
+    match std::fs::remove_file(path) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e).with_context(|| format!("cannot remove {}", path.display())),
+    }
+    own.remove(&name);
+    write_manifest(dir, &own)
+}
+
 /// Removes the temporaries [`write_atomic`] leaves when killed mid-write, in `dir`
 /// and its subfolders.
 pub fn remove_temporaries(dir: &Path) -> Result<()> {
@@ -290,6 +311,29 @@ mod tests {
             .collect();
         v.sort();
         v
+    }
+
+    /// `remove_own` removes a run file hoi wrote, and nothing else: not a
+    /// file of the user's beside it, not a dataset hoi generated.
+    #[test]
+    fn remove_own_removes_only_run_files_hoi_wrote() {
+        let dir = crate::testutil::tempdir();
+        let (mine, theirs, data) = (
+            dir.path().join("epoch-0001.safetensors"),
+            dir.path().join("notes.txt"),
+            dir.path().join("generated.csv"),
+        );
+        write_atomic(&mine, b"x").unwrap();
+        write_data(&data, b"a,b\n").unwrap();
+        std::fs::write(&theirs, b"mine").unwrap();
+        remove_own(&mine).unwrap();
+        assert!(!mine.exists());
+        for other in [&theirs, &data] {
+            let e = remove_own(other).unwrap_err().to_string();
+            assert!(e.contains("not a file hoi wrote for a run"), "{e}");
+            assert!(other.exists());
+        }
+        assert_eq!(names(dir.path()), [MANIFEST, "generated.csv", "notes.txt"]);
     }
 
     #[test]

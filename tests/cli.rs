@@ -1302,3 +1302,49 @@ fn early_stopping_stops_and_stays_stopped() {
     let again = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
     assert_eq!(again.lines().count(), 4, "{again}");
 }
+
+/// `save_top_k` keeps the checkpoints of the k best epochs by the monitored
+/// metric, as metrics.csv ranks them (ties to the earlier epoch), and each
+/// one evaluates like `best`.
+#[test]
+fn the_top_k_epochs_keep_their_checkpoints() {
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 10);
+    let run = dir.path().join("run");
+    let sets = ["--set", "train.epochs=7", "--set", "train.save_top_k=3"];
+    run_ok(&mut train(&config, &data, &run, &sets));
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let mut ranked: Vec<(usize, f64)> = metrics
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            (c[0].parse().unwrap(), c[4].parse().unwrap())
+        })
+        .collect();
+    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let mut want: Vec<String> = ranked[..3]
+        .iter()
+        .map(|(e, _)| format!("epoch-{e:04}.safetensors"))
+        .collect();
+    want.sort();
+    let mut kept: Vec<String> = std::fs::read_dir(run.join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("epoch-"))
+        .collect();
+    kept.sort();
+    assert_eq!(kept, want, "{metrics}");
+    let best = hoi::checkpoint::load(&hoi::checkpoint::path(&run, "best")).unwrap();
+    assert_eq!(best.card.best_epoch, Some(ranked[0].0));
+    let top = run.join("checkpoints").join(&want[0]);
+    run_ok(
+        hoi()
+            .args(["eval", "--json", "--run"])
+            .arg(&run)
+            .arg("--data")
+            .arg(&data)
+            .arg("--checkpoint")
+            .arg(&top),
+    );
+}

@@ -44,6 +44,7 @@ gradient_clip_norm = 1.0
 class_weights = "balanced"
 monitor = "val_macro_f1"
 patience = 6
+save_top_k = 3
 "#;
 
 fn setup(dir: &Path) {

@@ -366,6 +366,10 @@ pub struct TrainConfig {
     /// Weights of the classes in the loss: `none`, `balanced` (n / (classes ×
     /// n_class) on the training split) or a table `{ label = weight }`.
     pub class_weights: ClassWeights,
+    /// Keep the checkpoints of the k best epochs by `monitor`
+    /// (`checkpoints/epoch-NNNN.safetensors`) besides `best` and `last`
+    /// (1 = `best` only).
+    pub save_top_k: usize,
 }
 
 impl Default for TrainConfig {
@@ -388,6 +392,7 @@ impl Default for TrainConfig {
             patience: 0,
             min_delta: 0.0,
             class_weights: ClassWeights::default(),
+            save_top_k: 1,
         }
     }
 }
@@ -825,6 +830,9 @@ impl TrainConfig {
         }
         if self.step_epochs == 0 {
             bail!("train.step_epochs = 0 is out of range: expected at least 1");
+        }
+        if self.save_top_k == 0 {
+            bail!("train.save_top_k = 0 is out of range: expected at least 1 (1 = best only)");
         }
         if !(self.step_gamma.is_finite() && self.step_gamma > 0.0 && self.step_gamma <= 1.0) {
             bail!(

@@ -317,6 +317,11 @@ pub const KEYS: &[Key] = &[
         doc: "loss weight per class: `none`, `balanced` (n / (classes × n_class) on the training split) or a table `{ label = weight }` (others weigh 1)",
     },
     Key {
+        name: "train.save_top_k",
+        kind: "integer",
+        doc: "keep the checkpoints of the k best epochs by `monitor` as `checkpoints/epoch-NNNN.safetensors` (1 = `best` only; `best` is always the top one)",
+    },
+    Key {
         name: "augment.remove_probability",
         kind: "float",
         doc: "drop each removable object of a training graph with this probability, every epoch",

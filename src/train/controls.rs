@@ -74,6 +74,18 @@ pub fn should_stop(history: &[EpochMetrics], t: &TrainConfig) -> bool {
     waited >= t.patience
 }
 
+/// The k best epochs (1-based) by `monitor`, best first; ties go to the
+/// earlier epoch, as `best` does. Without a validation split every epoch is
+/// the best so far: the last k.
+pub fn top_epochs(history: &[EpochMetrics], monitor: Monitor, k: usize) -> Vec<usize> {
+    let mut scored: Vec<(usize, f64)> = history
+        .iter()
+        .map(|m| (m.epoch, score(m, monitor).unwrap_or(m.epoch as f64)))
+        .collect();
+    scored.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    scored.into_iter().take(k).map(|(e, _)| e).collect()
+}
+
 /// The loss weight of each class, `None` for equal weights. `balanced` is
 /// n / (classes × n_class) over the training examples' labels `truth`.
 pub fn class_weights(
@@ -197,6 +209,16 @@ mod tests {
         // The loss (1 - acc) is lower-is-better: the same stops.
         (t.monitor, t.min_delta) = (Monitor::ValLoss, 0.0);
         assert_eq!(stop_after(&t), Some(9));
+    }
+
+    #[test]
+    fn top_epochs_by_hand() {
+        let curve = [0.50, 0.60, 0.65, 0.64, 0.655, 0.66, 0.62, 0.65];
+        let h = history(&curve);
+        // 0.66 (6), 0.655 (5), then 0.65 twice: epoch 3 before epoch 8.
+        assert_eq!(top_epochs(&h, Monitor::ValAcc, 4), vec![6, 5, 3, 8]);
+        assert_eq!(top_epochs(&h, Monitor::ValLoss, 2), vec![6, 5]);
+        assert_eq!(top_epochs(&h[..2], Monitor::ValAcc, 5), vec![2, 1]);
     }
 
     #[test]

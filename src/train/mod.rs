@@ -474,7 +474,14 @@ fn fit<L: Learner>(
             // `println` on a hidden bar (stderr not a terminal) prints nothing.
             bar.suspend(|| eprintln!("{}", epoch_line(&m)));
         }
-        save_epoch(out, &base, &mut progress, m, cfg.train.monitor)?;
+        save_epoch(
+            out,
+            &base,
+            &mut progress,
+            m,
+            cfg.train.monitor,
+            cfg.train.save_top_k,
+        )?;
         if stopped_early(&progress.history) {
             break;
         }
@@ -693,6 +700,11 @@ fn epoch_line(m: &EpochMetrics) -> String {
     )
 }
 
+/// The checkpoint name of one of the top-k epochs.
+fn epoch_name(epoch: usize) -> String {
+    format!("epoch-{epoch:04}")
+}
+
 /// The epoch with the best monitored score (1-based), the last without one.
 fn progress_best_epoch(history: &[EpochMetrics], monitor: crate::config::Monitor) -> usize {
     history
@@ -714,6 +726,7 @@ fn save_epoch<N: Module>(
     progress: &mut Progress<N>,
     m: EpochMetrics,
     monitor: crate::config::Monitor,
+    top_k: usize,
 ) -> Result<()> {
     let epoch = m.epoch;
     // Without a validation split every epoch is the best so far.
@@ -738,6 +751,20 @@ fn save_epoch<N: Module>(
         progress.best = Some((epoch, score));
     }
     save("last", progress.best.map(|b| b.0))?;
+    if top_k > 1 {
+        // The new one first, then the one it pushed out: a kill in between
+        // leaves one file too many, which the next epoch removes.
+        let top = controls::top_epochs(&progress.history, monitor, top_k);
+        if top.contains(&epoch) {
+            save(&epoch_name(epoch), progress.best.map(|b| b.0))?;
+        }
+        for e in 1..=epoch {
+            let file = checkpoint::path(out, &epoch_name(e));
+            if !top.contains(&e) && file.exists() {
+                files::remove_own(&file)?;
+            }
+        }
+    }
     write_metrics(out, &progress.history)
 }
 
