@@ -359,6 +359,9 @@ pub struct TrainConfig {
     pub gradient_clip_norm: f64,
     /// What picks `best` and what early stopping watches.
     pub monitor: Monitor,
+    /// Whether `monitor` is better higher or lower (`auto`: lower for the
+    /// loss, higher for the others).
+    pub mode: MonitorMode,
     /// Stop after this many epochs without an improvement of the monitored
     /// metric by more than `min_delta` (0 = never stop early).
     pub patience: usize,
@@ -389,6 +392,7 @@ impl Default for TrainConfig {
             min_learning_rate: 0.0,
             gradient_clip_norm: 0.0,
             monitor: Monitor::ValAcc,
+            mode: MonitorMode::Auto,
             patience: 0,
             min_delta: 0.0,
             class_weights: ClassWeights::default(),
@@ -419,6 +423,14 @@ pub enum Monitor {
     ValLoss,
     ValAcc,
     ValMacroF1,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MonitorMode {
+    Auto,
+    Min,
+    Max,
 }
 
 impl Monitor {

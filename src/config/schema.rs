@@ -302,6 +302,11 @@ pub const KEYS: &[Key] = &[
         doc: "what picks `best` and what early stopping watches: `val_acc`, `val_loss` or `val_macro_f1`",
     },
     Key {
+        name: "train.mode",
+        kind: "string",
+        doc: "whether `monitor` is better `min` or `max`; `auto`: lower for `val_loss`, higher for the others",
+    },
+    Key {
         name: "train.patience",
         kind: "integer",
         doc: "stop after this many epochs without an improvement of `monitor` by more than `min_delta` (0 = never; needs a validation split)",

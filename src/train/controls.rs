@@ -17,7 +17,7 @@
 use anyhow::{Result, bail};
 
 use crate::checkpoint::EpochMetrics;
-use crate::config::{ClassWeights, Monitor, Schedule, TrainConfig, WeightRule};
+use crate::config::{ClassWeights, Monitor, MonitorMode, Schedule, TrainConfig, WeightRule};
 use crate::data::Vocabulary;
 
 /// The learning rate of 0-based epoch `epoch`.
@@ -40,14 +40,20 @@ pub fn learning_rate(t: &TrainConfig, epoch: usize) -> f64 {
     }
 }
 
-/// The monitored metric of an epoch as a score where higher is better (the
-/// loss negated), or `None` without a validation split.
-pub fn score(m: &EpochMetrics, monitor: Monitor) -> Option<f64> {
-    match monitor {
-        Monitor::ValLoss => m.val_loss.map(|l| -l),
+/// The monitored metric of an epoch as a score where higher is better (negated
+/// where `mode` says lower is better), or `None` without a validation split.
+pub fn score(m: &EpochMetrics, monitor: Monitor, mode: MonitorMode) -> Option<f64> {
+    let value = match monitor {
+        Monitor::ValLoss => m.val_loss,
         Monitor::ValAcc => m.val_acc,
         Monitor::ValMacroF1 => m.val_macro_f1,
-    }
+    }?;
+    let lower_is_better = match mode {
+        MonitorMode::Auto => monitor == Monitor::ValLoss,
+        MonitorMode::Min => true,
+        MonitorMode::Max => false,
+    };
+    Some(if lower_is_better { -value } else { value })
 }
 
 /// Whether early stopping ends the run after the last epoch of `history`:
@@ -61,7 +67,7 @@ pub fn should_stop(history: &[EpochMetrics], t: &TrainConfig) -> bool {
     let mut best: Option<f64> = None;
     let mut waited = 0;
     for m in history {
-        let Some(s) = score(m, t.monitor) else {
+        let Some(s) = score(m, t.monitor, t.mode) else {
             return false;
         };
         if best.is_none_or(|b| s > b + t.min_delta) {
@@ -74,16 +80,25 @@ pub fn should_stop(history: &[EpochMetrics], t: &TrainConfig) -> bool {
     waited >= t.patience
 }
 
-/// The k best epochs (1-based) by `monitor`, best first; ties go to the
+/// The `save_top_k` best epochs (1-based) by `monitor`, best first; ties go to the
 /// earlier epoch, as `best` does. Without a validation split every epoch is
 /// the best so far: the last k.
-pub fn top_epochs(history: &[EpochMetrics], monitor: Monitor, k: usize) -> Vec<usize> {
+pub fn top_epochs(history: &[EpochMetrics], t: &TrainConfig) -> Vec<usize> {
     let mut scored: Vec<(usize, f64)> = history
         .iter()
-        .map(|m| (m.epoch, score(m, monitor).unwrap_or(m.epoch as f64)))
+        .map(|m| {
+            (
+                m.epoch,
+                score(m, t.monitor, t.mode).unwrap_or(m.epoch as f64),
+            )
+        })
         .collect();
     scored.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-    scored.into_iter().take(k).map(|(e, _)| e).collect()
+    scored
+        .into_iter()
+        .take(t.save_top_k)
+        .map(|(e, _)| e)
+        .collect()
 }
 
 /// The loss weight of each class, `None` for equal weights. `balanced` is
@@ -215,10 +230,17 @@ mod tests {
     fn top_epochs_by_hand() {
         let curve = [0.50, 0.60, 0.65, 0.64, 0.655, 0.66, 0.62, 0.65];
         let h = history(&curve);
+        let mut t = cfg();
+        t.save_top_k = 4;
         // 0.66 (6), 0.655 (5), then 0.65 twice: epoch 3 before epoch 8.
-        assert_eq!(top_epochs(&h, Monitor::ValAcc, 4), vec![6, 5, 3, 8]);
-        assert_eq!(top_epochs(&h, Monitor::ValLoss, 2), vec![6, 5]);
-        assert_eq!(top_epochs(&h[..2], Monitor::ValAcc, 5), vec![2, 1]);
+        assert_eq!(top_epochs(&h, &t), vec![6, 5, 3, 8]);
+        (t.monitor, t.save_top_k) = (Monitor::ValLoss, 2);
+        assert_eq!(top_epochs(&h, &t), vec![6, 5]);
+        // `max` on the loss picks the worst accuracies.
+        t.mode = MonitorMode::Max;
+        assert_eq!(top_epochs(&h, &t), vec![1, 2]);
+        (t.monitor, t.mode, t.save_top_k) = (Monitor::ValAcc, MonitorMode::Auto, 5);
+        assert_eq!(top_epochs(&h[..2], &t), vec![2, 1]);
     }
 
     #[test]

@@ -433,7 +433,7 @@ fn fit<L: Learner>(
     let stopped_early = |history: &[EpochMetrics]| {
         let stop = controls::should_stop(history, &cfg.train);
         if stop && !quiet {
-            let best = progress_best_epoch(history, cfg.train.monitor);
+            let best = progress_best_epoch(history, &cfg.train);
             bar.suspend(|| {
                 eprintln!(
                     "early stopping after epoch {}: {} has not improved by more than {} for {} epochs (best: epoch {best})",
@@ -474,14 +474,7 @@ fn fit<L: Learner>(
             // `println` on a hidden bar (stderr not a terminal) prints nothing.
             bar.suspend(|| eprintln!("{}", epoch_line(&m)));
         }
-        save_epoch(
-            out,
-            &base,
-            &mut progress,
-            m,
-            cfg.train.monitor,
-            cfg.train.save_top_k,
-        )?;
+        save_epoch(out, &base, &mut progress, m, &cfg.train)?;
         if stopped_early(&progress.history) {
             break;
         }
@@ -542,7 +535,8 @@ fn initial_progress<L: Learner>(
         // epoch behind the checkpoint: rewrite it from the checkpoint's history.
         write_metrics(out, &progress.history)?;
         progress.best = ck.card.best_epoch.map(|e| {
-            let score = controls::score(&progress.history[e - 1], cfg.train.monitor);
+            let score =
+                controls::score(&progress.history[e - 1], cfg.train.monitor, cfg.train.mode);
             (e, score.unwrap_or(f64::INFINITY))
         });
     }
@@ -706,10 +700,10 @@ fn epoch_name(epoch: usize) -> String {
 }
 
 /// The epoch with the best monitored score (1-based), the last without one.
-fn progress_best_epoch(history: &[EpochMetrics], monitor: crate::config::Monitor) -> usize {
+fn progress_best_epoch(history: &[EpochMetrics], train: &crate::config::TrainConfig) -> usize {
     history
         .iter()
-        .filter_map(|m| controls::score(m, monitor).map(|s| (m.epoch, s)))
+        .filter_map(|m| controls::score(m, train.monitor, train.mode).map(|s| (m.epoch, s)))
         .fold(None, |best: Option<(usize, f64)>, (e, s)| match best {
             Some((_, b)) if b >= s => best,
             _ => Some((e, s)),
@@ -725,12 +719,11 @@ fn save_epoch<N: Module>(
     base: &CardBase,
     progress: &mut Progress<N>,
     m: EpochMetrics,
-    monitor: crate::config::Monitor,
-    top_k: usize,
+    train: &crate::config::TrainConfig,
 ) -> Result<()> {
     let epoch = m.epoch;
     // Without a validation split every epoch is the best so far.
-    let score = controls::score(&m, monitor);
+    let score = controls::score(&m, train.monitor, train.mode);
     let improved = progress
         .best
         .is_none_or(|(_, b)| score.is_none_or(|s| s > b));
@@ -751,10 +744,10 @@ fn save_epoch<N: Module>(
         progress.best = Some((epoch, score));
     }
     save("last", progress.best.map(|b| b.0))?;
-    if top_k > 1 {
+    if train.save_top_k > 1 {
         // The new one first, then the one it pushed out: a kill in between
         // leaves one file too many, which the next epoch removes.
-        let top = controls::top_epochs(&progress.history, monitor, top_k);
+        let top = controls::top_epochs(&progress.history, train);
         if top.contains(&epoch) {
             save(&epoch_name(epoch), progress.best.map(|b| b.0))?;
         }
