@@ -7,7 +7,7 @@
 //! |---|---|
 //! | [`cli`] | argument parsing and dispatch to the subcommands |
 //! | [`config`] | the TOML config, its validation, `--set` overrides and the key schema |
-//! | [`data`] | the positional CSV contract, the seed's wide format, camera lifting, augmentation, vocabularies, word vectors |
+//! | [`data`] | the positional CSV contract, the seed's wide format, camera lifting, augmentation, ROS 2 bags, vocabularies, word vectors |
 //! | [`models`] | the networks, one folder each: [`models::ecc`] (homecare), [`models::gcn_gru`] (industrial), and what they share |
 //! | [`eval`] | a run's model on labelled data, as a report (`hoi eval`) |
 //! | [`train`] | splits that cannot leak, the one training loop, schedules and early stopping, cross-validation, Ctrl-C, run directories, Adam / AdamW |

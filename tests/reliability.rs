@@ -252,8 +252,10 @@ fn sigint_stops_with_a_note_and_the_run_resumes() {
     let dir = common::tempdir();
     setup(dir.path());
     let run = dir.path().join("run");
+    // A constant rate: the cosine's length is its epochs, which --resume
+    // --epochs below must not change.
     let child = train(dir.path(), "run")
-        .args(["--epochs", "100000"])
+        .args(["--epochs", "100000", "--set", "train.schedule=\"constant\""])
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();

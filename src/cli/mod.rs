@@ -87,6 +87,11 @@ enum Command {
     /// Export a run's weights under PyTorch names, with a JSON model card.
     #[command(after_help = "Example:\n  hoi export --run runs/ecc --out exports/ecc")]
     Export(export::ExportArgs),
+    /// Convert a recording to canonical rows.
+    Import {
+        #[command(subcommand)]
+        kind: ImportKind,
+    },
     /// Generate a dataset.
     #[command(after_help = "Example:\n  hoi synth homecare --out datasets/homecare.csv")]
     Synth {
@@ -126,6 +131,16 @@ enum Command {
     Man,
     #[command(name = device::PROBE_COMMAND, hide = true)]
     ProbeWgpu,
+}
+
+#[derive(Subcommand, Debug)]
+enum ImportKind {
+    /// A ROS 2 bag (rosbag2, MCAP storage): one graph per
+    /// vision_msgs/Detection3DArray message, labels from a std_msgs/String topic.
+    #[command(
+        after_help = "Example:\n  hoi import rosbag recordings/kitchen --label-topic /activity --out datasets/kitchen.csv"
+    )]
+    Rosbag(crate::data::rosbag::ImportOptions),
 }
 
 /// A count flag that must be at least 1 (`--epochs 0` would divide by zero or
@@ -171,6 +186,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Infer(args) => infer::run(args)?,
         Command::Export(args) => export::run(args)?,
         Command::Synth { kind } => synth::run(kind)?,
+        Command::Import {
+            kind: ImportKind::Rosbag(opts),
+        } => crate::data::rosbag::run(&opts)?,
         Command::Bench(opts) => bench::run(&opts)?,
         Command::Ablate(opts) => crate::models::gcn_gru::ablate::run(&opts)?,
         #[cfg(feature = "robot")]

@@ -565,11 +565,16 @@ impl Config {
     }
 
     pub fn parse(text: &str) -> Result<Self> {
-        let value: toml::Table = toml::from_str(text).map_err(|e| anyhow::anyhow!("{e}"))?;
-        check_keys(&value)?;
-        let config: Config = toml::from_str(text).map_err(|e| type_error(text, &e))?;
+        let config = Self::parse_unvalidated(text)?;
         config.validate()?;
         Ok(config)
+    }
+
+    /// Keys and types, without the ranges.
+    fn parse_unvalidated(text: &str) -> Result<Self> {
+        let value: toml::Table = toml::from_str(text).map_err(|e| anyhow::anyhow!("{e}"))?;
+        check_keys(&value)?;
+        toml::from_str(text).map_err(|e| type_error(text, &e))
     }
 
     /// The config of `path` (the defaults without one) with each `--set
@@ -615,15 +620,18 @@ impl Config {
                 None => &mut table,
             };
             target.insert(name.to_string(), value);
-            // Checked one at a time, so that the error names the --set at fault.
+            // Keys and types one at a time, so that the error names the --set at
+            // fault; the ranges once at the end, as a file's (a rule between two
+            // keys must not depend on the order of the flags).
             let text = toml::to_string(&table).expect("a TOML table serialises");
-            Self::parse(&text).map_err(|e| {
+            Self::parse_unvalidated(&text).map_err(|e| {
                 let message = e.to_string();
                 let message = message.split(" (line ").next().unwrap_or(&message);
                 anyhow::anyhow!("--set {set}: {message}")
             })?;
         }
         Self::parse(&toml::to_string(&table).expect("a TOML table serialises"))
+            .map_err(|e| anyhow::anyhow!("with --set {}: {e}", sets.join(" --set ")))
     }
 
     pub fn to_toml(&self) -> String {
@@ -959,9 +967,13 @@ mod tests {
         );
         assert_eq!(
             error("gcn.sigma=-1"),
-            "--set gcn.sigma=-1: gcn.sigma = -1 is out of range: expected a positive number of metres"
+            "with --set gcn.sigma=-1: gcn.sigma = -1 is out of range: expected a positive number of metres"
         );
         assert!(error("train.epoch=3").contains("did you mean `train.epochs`?"));
+        // Rules between keys are checked once all the flags are applied.
+        let both = ["data.min_nodes=100", "data.max_nodes=200"].map(String::from);
+        let c = Config::default().with_sets(&both).unwrap();
+        assert_eq!((c.data.min_nodes, c.data.max_nodes), (100, 200));
         assert!(error("epochs").contains("expected KEY=VALUE"));
     }
 

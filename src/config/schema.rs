@@ -44,7 +44,7 @@ pub const KEYS: &[Key] = &[
     Key {
         name: "data.val_fraction",
         kind: "float",
-        doc: "share of the rest for validation; `best` = best validation accuracy (or the last epoch without validation) (`ecc.toml`: 0)",
+        doc: "share of the rest for validation; `best` = the best epoch by `train.monitor` (without validation: the last epoch) (`ecc.toml`: 0)",
     },
     Key {
         name: "data.min_nodes",
@@ -269,7 +269,7 @@ pub const KEYS: &[Key] = &[
     Key {
         name: "train.schedule",
         kind: "string",
-        doc: "the learning rate over epochs: `constant`, `step` (× `step_gamma` every `step_epochs`) or `cosine` (down to `min_learning_rate` at the last epoch)",
+        doc: "the learning rate over epochs: `constant`, `step` (× `step_gamma` every `step_epochs`) or `cosine` (PyTorch's `CosineAnnealingLR` towards `min_learning_rate`, which it would reach one epoch after the last)",
     },
     Key {
         name: "train.warmup_epochs",
@@ -289,7 +289,7 @@ pub const KEYS: &[Key] = &[
     Key {
         name: "train.min_learning_rate",
         kind: "float",
-        doc: "`cosine` schedule: the rate it ends at",
+        doc: "`cosine` schedule: the rate it heads for",
     },
     Key {
         name: "train.gradient_clip_norm",

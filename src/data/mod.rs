@@ -17,6 +17,7 @@ use camera::Camera;
 pub mod augment;
 pub mod camera;
 pub mod live;
+pub mod rosbag;
 mod vocabulary;
 pub mod wordvec;
 

@@ -329,22 +329,39 @@ fn curves(run: &Path) -> Result<Vec<Section>> {
 /// What the model says of the test split: a few explained graphs (ECC), or
 /// accuracy by robot and by time since the sequence started (GCN-GRU).
 fn model_section(run: &Path, config: &Config, backend: Backend) -> Result<Option<Section>> {
-    let Some(path) = config.data.path.as_deref().filter(|p| p.exists()) else {
+    // The test side: a separate test file whole, or the test split's samples
+    // of the training file (names alone would match across two files).
+    let (path, keep): (&Path, Option<std::collections::HashSet<String>>) =
+        match config.data.test_path.as_deref() {
+            Some(test) => (test, None),
+            None => {
+                let split: serde_json::Value = match std::fs::read_to_string(run.join("split.json"))
+                {
+                    Ok(t) => serde_json::from_str(&t)?,
+                    Err(_) => return Ok(None),
+                };
+                let names = split["test"]
+                    .as_array()
+                    .map(|a| {
+                        a.iter()
+                            .filter_map(|v| v.as_str().map(String::from))
+                            .collect()
+                    })
+                    .unwrap_or_default();
+                match config.data.path.as_deref() {
+                    Some(p) => (p, Some(names)),
+                    None => return Ok(None),
+                }
+            }
+        };
+    if !path.exists() {
         return Ok(None);
-    };
-    let split: serde_json::Value = match std::fs::read_to_string(run.join("split.json")) {
-        Ok(t) => serde_json::from_str(&t)?,
-        Err(_) => return Ok(None),
-    };
-    let test: std::collections::HashSet<&str> = split["test"]
-        .as_array()
-        .map(|a| a.iter().filter_map(|v| v.as_str()).collect())
-        .unwrap_or_default();
+    }
     let data = config.load_data(path, LabelPolicy::Optional)?;
     let graphs: Vec<crate::data::Graph> = data
         .graphs
         .into_iter()
-        .filter(|g| test.contains(g.sample.as_str()))
+        .filter(|g| keep.as_ref().is_none_or(|k| k.contains(&g.sample)))
         .collect();
     if graphs.is_empty() {
         return Ok(None);

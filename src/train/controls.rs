@@ -13,6 +13,9 @@
 //! step:             lr · γ^⌊(e − w) / step_epochs⌋
 //! cosine:           lr_min + ½ (lr − lr_min) (1 + cos(π (e − w) / (epochs − w)))
 //! ```
+//!
+//! The cosine is PyTorch's `CosineAnnealingLR` with `T_max = epochs − w`: it
+//! heads for `lr_min`, which it would reach one epoch after the last.
 
 use anyhow::{Result, bail};
 
@@ -53,7 +56,13 @@ pub fn score(m: &EpochMetrics, monitor: Monitor, mode: MonitorMode) -> Option<f6
         MonitorMode::Min => true,
         MonitorMode::Max => false,
     };
-    Some(if lower_is_better { -value } else { value })
+    let value = if lower_is_better { -value } else { value };
+    // A diverged epoch (NaN, ±inf loss) is never better than any other.
+    Some(if value.is_finite() {
+        value
+    } else {
+        f64::NEG_INFINITY
+    })
 }
 
 /// Whether early stopping ends the run after the last epoch of `history`:

@@ -153,6 +153,18 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         }
     };
     if let Some(e) = opts.epochs {
+        // The cosine's length is the run's epochs: changed mid-run, the rate
+        // would jump back up and a later resume would compute another one.
+        if resume
+            && config.train.schedule == crate::config::Schedule::Cosine
+            && e != config.train.epochs
+        {
+            bail!(
+                "--resume --epochs {e}: this run's cosine schedule spans its {} epochs; a longer run is a new run (hoi train --config {}/config.toml --out NEW)",
+                config.train.epochs,
+                out.display()
+            );
+        }
         config.train.epochs = e;
     }
     if !resume {
@@ -420,6 +432,9 @@ fn fit<L: Learner>(
     };
     let ad = device.clone().autodiff();
     let mut progress = initial_progress(learner, out, resume, taught_from, &ad)?;
+    if resume {
+        remove_pushed_out(out, &progress.history, &cfg.train)?;
+    }
     let batches_per_epoch = learner.train_len().div_ceil(cfg.train.batch_size);
     let bar = progress_bar(
         quiet,
@@ -694,6 +709,26 @@ fn epoch_line(m: &EpochMetrics) -> String {
     )
 }
 
+/// Removes the top-k files of epochs no longer among the k best (also those a
+/// kill left between writing a new one and removing the old).
+fn remove_pushed_out(
+    out: &Path,
+    history: &[EpochMetrics],
+    train: &crate::config::TrainConfig,
+) -> Result<()> {
+    if train.save_top_k <= 1 {
+        return Ok(());
+    }
+    let top = controls::top_epochs(history, train);
+    for e in 1..=history.len() {
+        let file = checkpoint::path(out, &epoch_name(e));
+        if !top.contains(&e) && file.exists() {
+            files::remove_own(&file)?;
+        }
+    }
+    Ok(())
+}
+
 /// The checkpoint name of one of the top-k epochs.
 fn epoch_name(epoch: usize) -> String {
     format!("epoch-{epoch:04}")
@@ -711,9 +746,9 @@ fn progress_best_epoch(history: &[EpochMetrics], train: &crate::config::TrainCon
         .map_or(history.len(), |(e, _)| e)
 }
 
-/// Records epoch `m`: `best` when validation accuracy improved (without a
-/// validation split, every epoch is the best so far), `last` always, then
-/// `metrics.csv` and the curves.
+/// Records epoch `m`: its top-k file when it is among the k best, `best` when
+/// the monitored metric improved (without a validation split, every epoch is
+/// the best so far), `last` always, then `metrics.csv` and the curves.
 fn save_epoch<N: Module>(
     out: &Path,
     base: &CardBase,
@@ -739,25 +774,22 @@ fn save_epoch<N: Module>(
             best,
         )
     };
+    let best_after = if improved {
+        Some(epoch)
+    } else {
+        progress.best.map(|b| b.0)
+    };
+    // The top-k file before `last`: a kill after `last` is saved must not
+    // leave an epoch the resumed run will not write again without its file.
+    if train.save_top_k > 1 && controls::top_epochs(&progress.history, train).contains(&epoch) {
+        save(&epoch_name(epoch), best_after)?;
+    }
     if improved {
         save("best", Some(epoch))?;
         progress.best = Some((epoch, score));
     }
     save("last", progress.best.map(|b| b.0))?;
-    if train.save_top_k > 1 {
-        // The new one first, then the one it pushed out: a kill in between
-        // leaves one file too many, which the next epoch removes.
-        let top = controls::top_epochs(&progress.history, train);
-        if top.contains(&epoch) {
-            save(&epoch_name(epoch), progress.best.map(|b| b.0))?;
-        }
-        for e in 1..=epoch {
-            let file = checkpoint::path(out, &epoch_name(e));
-            if !top.contains(&e) && file.exists() {
-                files::remove_own(&file)?;
-            }
-        }
-    }
+    remove_pushed_out(out, &progress.history, train)?;
     write_metrics(out, &progress.history)
 }
 
@@ -839,7 +871,6 @@ fn final_report<L: Learner>(
     Ok(())
 }
 
-/// Mean negative log-likelihood and accuracy of probabilities against labels.
 /// Mean cross-entropy (exact, from logits) and accuracy of `truth`.
 pub fn loss_and_accuracy(logits: &[Vec<f32>], truth: &[usize]) -> (f64, f64) {
     let hits = logits
