@@ -1348,3 +1348,37 @@ fn the_top_k_epochs_keep_their_checkpoints() {
             .arg(&top),
     );
 }
+
+/// A run with a separate test file reports on that file: the explained
+/// graphs are its samples, not same-named samples of the training file.
+#[test]
+fn the_report_explains_the_test_file_of_a_run_that_has_one() {
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 8);
+    let test = dir.path().join("test.csv");
+    std::fs::write(
+        &test,
+        format!("{HEADER}only-in-test,eating,face,0,0,1\nonly-in-test,eating,soup,0.1,0.1,0.8\nonly-in-test,eating,salad,0,0.2,0.7\n"),
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    run_ok(&mut train(
+        &config,
+        &data,
+        &run,
+        &["--test-data", test.to_str().unwrap()],
+    ));
+    run_ok(hoi().args(["report", "--run"]).arg(&run));
+    let html = std::fs::read_to_string(run.join("report.html")).unwrap();
+    let explained = &html[html
+        .find("<section id=\"explained\">")
+        .expect("explained graphs")..];
+    assert!(
+        explained.contains("<h3>only-in-test (true: eating)"),
+        "{explained:.400}"
+    );
+    assert!(
+        !explained.contains("<h3>s0"),
+        "a training sample under the test heading"
+    );
+}
