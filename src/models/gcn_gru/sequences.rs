@@ -120,63 +120,15 @@ impl<'a> StarEncoder<'a> {
         file: &Path,
         anchor_required: bool,
     ) -> Result<Option<StarGraph>, DataError> {
-        let error = |line: u64, column: usize, message: String| DataError {
-            file: file.to_path_buf(),
-            line,
-            column,
-            message,
-        };
-        let where_ = || {
-            format!(
-                "graph (sample {:?}, frame {}, robot {:?})",
-                g.sample, g.frame, g.robot
-            )
-        };
-        let mut anchors = g.nodes.iter().filter(|n| n.object == self.anchor);
-        let Some(centre) = anchors.next() else {
-            if anchor_required {
-                return Err(error(
-                    g.line(),
-                    0,
-                    format!(
-                        "{} has no `{}` node: a star graph needs the anchor at its centre (data.anchor); leave out the frames where the robot did not see the worker",
-                        where_(),
-                        self.anchor
-                    ),
-                ));
-            }
+        let error = |line: u64, message: String| data_error(file, line, message);
+        let Some(centre) = self.centre(g, file, anchor_required)? else {
             return Ok(None);
         };
-        if let Some(second) = anchors.next() {
-            return Err(error(
-                second.line,
-                0,
-                format!(
-                    "{} has a second `{}` node (the first is on line {}): a star graph has one centre",
-                    where_(),
-                    self.anchor,
-                    centre.line
-                ),
-            ));
-        }
-        if g.nodes.len() > self.max_nodes {
-            return Err(error(
-                g.line(),
-                0,
-                format!(
-                    "{} has {} nodes, above the limit of {} (raise data.max_nodes)",
-                    where_(),
-                    g.nodes.len(),
-                    self.max_nodes
-                ),
-            ));
-        }
         let class_of = |n: &crate::data::Node| -> Result<u32, DataError> {
             match self.objects.get(&n.object).or(self.unknown_object) {
                 Some(c) => Ok(c as u32),
                 None => Err(error(
                     n.line,
-                    0,
                     crate::data::unknown_object(&n.object, self.objects),
                 )),
             }
@@ -186,7 +138,6 @@ impl<'a> StarEncoder<'a> {
         } else if centre.pose.len() != self.pose_dim {
             return Err(error(
                 centre.line,
-                0,
                 format!(
                     "pose vector of the wrong length: {} values, the model expects {} (temporal.pose_dim)",
                     centre.pose.len(),
@@ -212,7 +163,6 @@ impl<'a> StarEncoder<'a> {
                 if n.feat.len() != self.feat_dim {
                     return Err(error(
                         n.line,
-                        0,
                         format!(
                             "{} feature values (feat_*), the model expects {}",
                             n.feat.len(),
@@ -232,6 +182,63 @@ impl<'a> StarEncoder<'a> {
                 .push(edge_weight(self.edge_weight, self.sigma, d));
         }
         Ok(Some(star))
+    }
+
+    /// The graph's one anchor node (the star's centre), `None` for a view
+    /// without the worker where that is allowed; a second anchor or too many
+    /// nodes is an error.
+    fn centre<'g>(
+        &self,
+        g: &'g Graph,
+        file: &Path,
+        anchor_required: bool,
+    ) -> Result<Option<&'g crate::data::Node>, DataError> {
+        let where_ = || {
+            format!(
+                "graph (sample {:?}, frame {}, robot {:?})",
+                g.sample, g.frame, g.robot
+            )
+        };
+        let mut anchors = g.nodes.iter().filter(|n| n.object == self.anchor);
+        let Some(centre) = anchors.next() else {
+            if anchor_required {
+                return Err(data_error(
+                    file,
+                    g.line(),
+                    format!(
+                        "{} has no `{}` node: a star graph needs the anchor at its centre (data.anchor); leave out the frames where the robot did not see the worker",
+                        where_(),
+                        self.anchor
+                    ),
+                ));
+            }
+            return Ok(None);
+        };
+        if let Some(second) = anchors.next() {
+            return Err(data_error(
+                file,
+                second.line,
+                format!(
+                    "{} has a second `{}` node (the first is on line {}): a star graph has one centre",
+                    where_(),
+                    self.anchor,
+                    centre.line
+                ),
+            ));
+        }
+        if g.nodes.len() > self.max_nodes {
+            return Err(data_error(
+                file,
+                g.line(),
+                format!(
+                    "{} has {} nodes, above the limit of {} (raise data.max_nodes)",
+                    where_(),
+                    g.nodes.len(),
+                    self.max_nodes
+                ),
+            ));
+        }
+        Ok(Some(centre))
     }
 }
 
@@ -302,6 +309,16 @@ pub struct Window {
     pub sequence: usize,
     pub end: u64,
     pub own: usize,
+}
+
+/// A data error at `file:line` (column 0: the whole row).
+fn data_error(file: &Path, line: u64, message: String) -> DataError {
+    DataError {
+        file: file.to_path_buf(),
+        line,
+        column: 0,
+        message,
+    }
 }
 
 /// The robot ids of a model: those of the training data, sorted, cut to the
