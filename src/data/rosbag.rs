@@ -256,21 +256,7 @@ pub fn import(opts: &ImportOptions) -> Result<Imported> {
         }
         let bytes =
             std::fs::read(&file).with_context(|| format!("cannot read {}", file.display()))?;
-        if !bytes.starts_with(b"\x89MCAP0\r\n") {
-            bail!(
-                "{}: not an MCAP file (no MCAP magic at its start)",
-                file.display()
-            );
-        }
-        // Messages in log time order: a label applies to the detections after it.
-        let mut messages = Vec::new();
-        for m in mcap::MessageStream::new(&bytes)
-            .with_context(|| format!("{}: not an MCAP file", file.display()))?
-        {
-            let m = m.with_context(|| format!("{}: a damaged MCAP record", file.display()))?;
-            messages.push(m);
-        }
-        messages.sort_by_key(|m| m.log_time);
+        let messages = read_messages(&bytes, &file)?;
         let mut label: Option<String> = None;
         for m in &messages {
             let ch = &m.channel;
@@ -317,31 +303,7 @@ pub fn import(opts: &ImportOptions) -> Result<Imported> {
                 *out.skipped.entry("before the first label").or_default() += 1;
                 continue;
             }
-            let mut nodes = Vec::new();
-            for Detection {
-                hypotheses,
-                centre: pos,
-            } in &d.detections
-            {
-                let Some((class, _)) = hypotheses.iter().max_by(|a, b| a.1.total_cmp(&b.1)) else {
-                    *out.skipped
-                        .entry("detections without a hypothesis")
-                        .or_default() += 1;
-                    continue;
-                };
-                if pos.iter().any(|v| !v.is_finite()) {
-                    *out.skipped
-                        .entry("detections at a non-finite position")
-                        .or_default() += 1;
-                    continue;
-                }
-                nodes.push(Node {
-                    object: names.get(class).cloned().unwrap_or_else(|| class.clone()),
-                    pos: pos.map(|v| v as f32),
-                    line: 0,
-                    ..Node::default()
-                });
-            }
+            let nodes = nodes_of(&d, &names, &mut out.skipped);
             if nodes.is_empty() {
                 *out.skipped.entry("no usable detection").or_default() += 1;
                 continue;
@@ -370,6 +332,56 @@ pub fn import(opts: &ImportOptions) -> Result<Imported> {
         );
     }
     Ok(out)
+}
+
+/// The messages of one MCAP file, in log time order (a label applies to the
+/// detections after it).
+fn read_messages<'a>(bytes: &'a [u8], file: &Path) -> Result<Vec<mcap::Message<'a>>> {
+    if !bytes.starts_with(b"\x89MCAP0\r\n") {
+        bail!(
+            "{}: not an MCAP file (no MCAP magic at its start)",
+            file.display()
+        );
+    }
+    let mut messages = Vec::new();
+    for m in mcap::MessageStream::new(bytes)
+        .with_context(|| format!("{}: not an MCAP file", file.display()))?
+    {
+        messages.push(m.with_context(|| format!("{}: a damaged MCAP record", file.display()))?);
+    }
+    messages.sort_by_key(|m| m.log_time);
+    Ok(messages)
+}
+
+/// The nodes of one message: each detection's top hypothesis (renamed by
+/// `names`) at its box centre; detections that cannot be a node are counted.
+fn nodes_of(
+    d: &Detections,
+    names: &BTreeMap<String, String>,
+    skipped: &mut BTreeMap<&'static str, usize>,
+) -> Vec<Node> {
+    let mut nodes = Vec::new();
+    for Detection { hypotheses, centre } in &d.detections {
+        let Some((class, _)) = hypotheses.iter().max_by(|a, b| a.1.total_cmp(&b.1)) else {
+            *skipped
+                .entry("detections without a hypothesis")
+                .or_default() += 1;
+            continue;
+        };
+        if centre.iter().any(|v| !v.is_finite()) {
+            *skipped
+                .entry("detections at a non-finite position")
+                .or_default() += 1;
+            continue;
+        }
+        nodes.push(Node {
+            object: names.get(class).cloned().unwrap_or_else(|| class.clone()),
+            pos: centre.map(|v| v as f32),
+            line: 0,
+            ..Node::default()
+        });
+    }
+    nodes
 }
 
 /// `hoi import rosbag`: imports and writes the canonical file, and says what

@@ -367,101 +367,115 @@ fn model_section(run: &Path, config: &Config, backend: Backend) -> Result<Option
         return Ok(None);
     }
     Ok(Some(match models::load(run, "best", backend)? {
-        Trained::Ecc(mut model) => {
-            let few: Vec<crate::data::Graph> = graphs.into_iter().take(3).collect();
-            let explained = crate::models::ecc::explain::explain(&mut model, &few, path)?;
-            let mut body = String::from(
-                "<p>Each object removed in turn: red supported the answer, blue spoke against it (<code>hoi explain</code>).</p>",
-            );
-            for e in &explained {
-                let _ = write!(
-                    body,
-                    "<h3>{} (true: {}): {} p = {:.3}</h3>{}",
-                    escape(&e.sample),
-                    escape(
-                        few.iter()
-                            .find(|g| g.sample == e.sample)
-                            .and_then(|g| g.label.as_deref())
-                            .unwrap_or("?")
-                    ),
-                    escape(&e.answer),
-                    e.probability,
-                    inline_svg(&crate::models::ecc::explain::importance_svg(e))
-                );
-            }
-            Section {
-                id: "explained",
-                heading: "explained test graphs".into(),
-                body,
-            }
-        }
-        Trained::GcnGru(model) => {
-            let labels = model.labels().clone();
-            let label_of: BTreeMap<String, Option<usize>> = graphs
-                .iter()
-                .map(|g| {
-                    (
-                        g.sample.clone(),
-                        g.label.as_deref().and_then(|l| labels.get(l)),
-                    )
-                })
-                .collect();
-            let first: BTreeMap<String, u64> = graphs.iter().fold(BTreeMap::new(), |mut m, g| {
-                m.entry(g.sample.clone()).or_insert(g.frame);
-                m
-            });
-            let mut tracker = crate::models::gcn_gru::tracker::Tracker::new(&model);
-            let mut predictions = Vec::new();
-            for g in graphs {
-                predictions.extend(tracker.push(g, path)?);
-            }
-            predictions.extend(tracker.finish(path)?);
-            // (right, all) by robot and by second since the sequence's first frame.
-            let mut by_robot: BTreeMap<String, (usize, usize)> = BTreeMap::new();
-            let mut by_time: BTreeMap<u64, (usize, usize)> = BTreeMap::new();
-            for p in &predictions {
-                let Some(Some(truth)) = label_of.get(&p.sample) else {
-                    continue;
-                };
-                let right = usize::from(super::argmax(&p.probabilities) == *truth);
-                let r = by_robot.entry(p.robot.clone()).or_default();
-                (r.0, r.1) = (r.0 + right, r.1 + 1);
-                let second = ((p.frame - first[&p.sample]) / 30).min(9);
-                let t = by_time.entry(second).or_default();
-                (t.0, t.1) = (t.0 + right, t.1 + 1);
-            }
-            let pct = |(right, all): (usize, usize)| {
-                format!("{:.2} %", 100.0 * right as f64 / all.max(1) as f64)
-            };
-            Section {
-                id: "by-robot",
-                heading: "test sequences: accuracy by robot and by time since the start".into(),
-                body: format!(
-                    "<p>Every frame `hoi infer` answers on the test sequences ({} answers; frames at 30 per second).</p>{}{}",
-                    predictions.len(),
-                    table(
-                        &["robot", "answers", "accuracy"].map(String::from),
-                        &by_robot
-                            .iter()
-                            .map(|(r, &v)| vec![escape(r), v.1.to_string(), pct(v)])
-                            .collect::<Vec<_>>()
-                    ),
-                    table(
-                        &["seconds since the start", "answers", "accuracy"].map(String::from),
-                        &by_time
-                            .iter()
-                            .map(|(&s, &v)| {
-                                let span = if s == 9 {
-                                    "9 or more".to_string()
-                                } else {
-                                    format!("{s}–{}", s + 1)
-                                };
-                                vec![span, v.1.to_string(), pct(v)]
-                            })
-                            .collect::<Vec<_>>()
-                    )
-                ),
-            }
-        }
+        Trained::Ecc(mut model) => explained_section(&mut model, graphs, path)?,
+        Trained::GcnGru(model) => by_robot_section(&model, graphs, path)?,
     }))
+}
+
+/// A few test graphs as `hoi explain` draws them.
+fn explained_section(
+    model: &mut crate::models::ecc::predict::EccModel,
+    graphs: Vec<crate::data::Graph>,
+    path: &Path,
+) -> Result<Section> {
+    let few: Vec<crate::data::Graph> = graphs.into_iter().take(3).collect();
+    let explained = crate::models::ecc::explain::explain(model, &few, path)?;
+    let mut body = String::from(
+        "<p>Each object removed in turn: red supported the answer, blue spoke against it (<code>hoi explain</code>).</p>",
+    );
+    for e in &explained {
+        let _ = write!(
+            body,
+            "<h3>{} (true: {}): {} p = {:.3}</h3>{}",
+            escape(&e.sample),
+            escape(
+                few.iter()
+                    .find(|g| g.sample == e.sample)
+                    .and_then(|g| g.label.as_deref())
+                    .unwrap_or("?")
+            ),
+            escape(&e.answer),
+            e.probability,
+            inline_svg(&crate::models::ecc::explain::importance_svg(e))
+        );
+    }
+    Ok(Section {
+        id: "explained",
+        heading: "explained test graphs".into(),
+        body,
+    })
+}
+
+/// Accuracy of every frame `hoi infer` answers on the test sequences, by
+/// robot and by seconds since the sequence started.
+fn by_robot_section(
+    model: &crate::models::gcn_gru::tracker::GcnGruModel,
+    graphs: Vec<crate::data::Graph>,
+    path: &Path,
+) -> Result<Section> {
+    let labels = model.labels().clone();
+    let label_of: BTreeMap<String, Option<usize>> = graphs
+        .iter()
+        .map(|g| {
+            (
+                g.sample.clone(),
+                g.label.as_deref().and_then(|l| labels.get(l)),
+            )
+        })
+        .collect();
+    let first: BTreeMap<String, u64> = graphs.iter().fold(BTreeMap::new(), |mut m, g| {
+        m.entry(g.sample.clone()).or_insert(g.frame);
+        m
+    });
+    let mut tracker = crate::models::gcn_gru::tracker::Tracker::new(model);
+    let mut predictions = Vec::new();
+    for g in graphs {
+        predictions.extend(tracker.push(g, path)?);
+    }
+    predictions.extend(tracker.finish(path)?);
+    // (right, all) by robot and by second since the sequence's first frame.
+    let mut by_robot: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+    let mut by_time: BTreeMap<u64, (usize, usize)> = BTreeMap::new();
+    for p in &predictions {
+        let Some(Some(truth)) = label_of.get(&p.sample) else {
+            continue;
+        };
+        let right = usize::from(super::argmax(&p.probabilities) == *truth);
+        let r = by_robot.entry(p.robot.clone()).or_default();
+        (r.0, r.1) = (r.0 + right, r.1 + 1);
+        let second = ((p.frame - first[&p.sample]) / 30).min(9);
+        let t = by_time.entry(second).or_default();
+        (t.0, t.1) = (t.0 + right, t.1 + 1);
+    }
+    let pct =
+        |(right, all): (usize, usize)| format!("{:.2} %", 100.0 * right as f64 / all.max(1) as f64);
+    Ok(Section {
+        id: "by-robot",
+        heading: "test sequences: accuracy by robot and by time since the start".into(),
+        body: format!(
+            "<p>Every frame `hoi infer` answers on the test sequences ({} answers; frames at 30 per second).</p>{}{}",
+            predictions.len(),
+            table(
+                &["robot", "answers", "accuracy"].map(String::from),
+                &by_robot
+                    .iter()
+                    .map(|(r, &v)| vec![escape(r), v.1.to_string(), pct(v)])
+                    .collect::<Vec<_>>()
+            ),
+            table(
+                &["seconds since the start", "answers", "accuracy"].map(String::from),
+                &by_time
+                    .iter()
+                    .map(|(&s, &v)| {
+                        let span = if s == 9 {
+                            "9 or more".to_string()
+                        } else {
+                            format!("{s}–{}", s + 1)
+                        };
+                        vec![span, v.1.to_string(), pct(v)]
+                    })
+                    .collect::<Vec<_>>()
+            )
+        ),
+    })
 }
