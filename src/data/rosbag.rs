@@ -259,62 +259,7 @@ pub fn import(opts: &ImportOptions) -> Result<Imported> {
         let messages = read_messages(&bytes, &file)?;
         let mut label: Option<String> = None;
         for m in &messages {
-            let ch = &m.channel;
-            let schema = ch.schema.as_ref().map_or("", |s| s.name.as_str());
-            if opts.label_topic.as_deref() == Some(ch.topic.as_str()) {
-                if schema != STRING {
-                    *out.skipped
-                        .entry("a label message that is not std_msgs/String")
-                        .or_default() += 1;
-                    continue;
-                }
-                match decode_string(&m.data) {
-                    Ok(l) => label = Some(l),
-                    Err(_) => {
-                        *out.skipped
-                            .entry("an undecodable label message")
-                            .or_default() += 1
-                    }
-                }
-                continue;
-            }
-            let wanted = match &opts.topic {
-                Some(t) => t == &ch.topic,
-                None => schema == DETECTIONS,
-            };
-            if !wanted {
-                continue;
-            }
-            topics_seen += 1;
-            if schema != DETECTIONS || ch.message_encoding != "cdr" {
-                *out.skipped
-                    .entry("not a CDR vision_msgs/Detection3DArray")
-                    .or_default() += 1;
-                continue;
-            }
-            let d = match decode_detections(&m.data) {
-                Ok(d) => d,
-                Err(_) => {
-                    *out.skipped.entry("undecodable").or_default() += 1;
-                    continue;
-                }
-            };
-            if opts.label_topic.is_some() && label.is_none() {
-                *out.skipped.entry("before the first label").or_default() += 1;
-                continue;
-            }
-            let nodes = nodes_of(&d, &names, &mut out.skipped);
-            if nodes.is_empty() {
-                *out.skipped.entry("no usable detection").or_default() += 1;
-                continue;
-            }
-            out.graphs.push(Graph {
-                sample: format!("{group}:{}.{:09}", d.stamp.0, d.stamp.1),
-                frame: 0,
-                robot: "0".into(),
-                label: label.clone(),
-                nodes,
-            });
+            topics_seen += usize::from(take(m, opts, &names, &mut label, &mut out));
         }
     }
     if topics_seen == 0 {
@@ -332,6 +277,74 @@ pub fn import(opts: &ImportOptions) -> Result<Imported> {
         );
     }
     Ok(out)
+}
+
+/// Takes one message into `out`: a label, or a graph from a detections
+/// message, or a count of why not. Whether it was a detections message the
+/// import asked for.
+fn take(
+    m: &mcap::Message<'_>,
+    opts: &ImportOptions,
+    names: &BTreeMap<String, String>,
+    label: &mut Option<String>,
+    out: &mut Imported,
+) -> bool {
+    let ch = &m.channel;
+    let schema = ch.schema.as_ref().map_or("", |s| s.name.as_str());
+    if opts.label_topic.as_deref() == Some(ch.topic.as_str()) {
+        if schema != STRING {
+            *out.skipped
+                .entry("a label message that is not std_msgs/String")
+                .or_default() += 1;
+            return false;
+        }
+        match decode_string(&m.data) {
+            Ok(l) => *label = Some(l),
+            Err(_) => {
+                *out.skipped
+                    .entry("an undecodable label message")
+                    .or_default() += 1
+            }
+        }
+        return false;
+    }
+    let wanted = match &opts.topic {
+        Some(t) => t == &ch.topic,
+        None => schema == DETECTIONS,
+    };
+    if !wanted {
+        return false;
+    }
+    if schema != DETECTIONS || ch.message_encoding != "cdr" {
+        *out.skipped
+            .entry("not a CDR vision_msgs/Detection3DArray")
+            .or_default() += 1;
+        return true;
+    }
+    let d = match decode_detections(&m.data) {
+        Ok(d) => d,
+        Err(_) => {
+            *out.skipped.entry("undecodable").or_default() += 1;
+            return true;
+        }
+    };
+    if opts.label_topic.is_some() && label.is_none() {
+        *out.skipped.entry("before the first label").or_default() += 1;
+        return true;
+    }
+    let nodes = nodes_of(&d, names, &mut out.skipped);
+    if nodes.is_empty() {
+        *out.skipped.entry("no usable detection").or_default() += 1;
+        return true;
+    }
+    out.graphs.push(Graph {
+        sample: format!("{}:{}.{:09}", out.group, d.stamp.0, d.stamp.1),
+        frame: 0,
+        robot: "0".into(),
+        label: label.clone(),
+        nodes,
+    });
+    true
 }
 
 /// The messages of one MCAP file, in log time order (a label applies to the

@@ -92,6 +92,14 @@ fn inline_svg(svg: &str) -> String {
 /// The sections of a classification report: the confusion matrix as counts and
 /// row-normalised, per-class scores and the coverage curve.
 pub fn report_sections(report: &Report, what: &str) -> Vec<Section> {
+    let mut out = confusion_and_scores(report, what);
+    out.extend(coverage_section(report));
+    out
+}
+
+/// The confusion matrix (counts, and the share of each true class) and the
+/// per-class scores.
+fn confusion_and_scores(report: &Report, what: &str) -> Vec<Section> {
     let labels: Vec<String> = report.labels.iter().map(|l| escape(l)).collect();
     let header: Vec<String> = std::iter::once("true \\ predicted".to_string())
         .chain(labels.iter().cloned())
@@ -134,7 +142,7 @@ pub fn report_sections(report: &Report, what: &str) -> Vec<Section> {
             ]
         })
         .collect();
-    let mut out = vec![
+    vec![
         Section {
             id: "confusion",
             heading: format!(
@@ -156,44 +164,48 @@ pub fn report_sections(report: &Report, what: &str) -> Vec<Section> {
                 &scores,
             ),
         },
-    ];
-    if !report.coverage.is_empty() {
-        let points: Vec<(f64, f64)> = report
-            .coverage
-            .iter()
-            .filter_map(|c| Some((100.0 * c.coverage, 100.0 * c.accuracy?)))
-            .collect();
-        let rows: Vec<Vec<String>> = report
-            .coverage
-            .iter()
-            .map(|c| {
-                vec![
-                    c.threshold.to_string(),
-                    format!("{:.2} %", 100.0 * c.coverage),
-                    c.accuracy
-                        .map_or("–".into(), |a| format!("{:.2} %", 100.0 * a)),
-                ]
-            })
-            .collect();
-        out.push(Section {
-            id: "coverage",
-            heading: "answering `unknown` below a confidence threshold".into(),
-            body: line_chart_svg(
-                "accuracy of the answered graphs vs coverage",
-                "accuracy %",
-                "coverage %",
-                &[Series {
-                    name: "answered",
-                    color: "#2ca02c",
-                    points,
-                }],
-            ) + &table(
-                &["threshold", "coverage", "accuracy"].map(String::from),
-                &rows,
-            ),
-        });
+    ]
+}
+
+/// The coverage curve and its table, where the report has one.
+fn coverage_section(report: &Report) -> Option<Section> {
+    if report.coverage.is_empty() {
+        return None;
     }
-    out
+    let points: Vec<(f64, f64)> = report
+        .coverage
+        .iter()
+        .filter_map(|c| Some((100.0 * c.coverage, 100.0 * c.accuracy?)))
+        .collect();
+    let rows: Vec<Vec<String>> = report
+        .coverage
+        .iter()
+        .map(|c| {
+            vec![
+                c.threshold.to_string(),
+                format!("{:.2} %", 100.0 * c.coverage),
+                c.accuracy
+                    .map_or("–".into(), |a| format!("{:.2} %", 100.0 * a)),
+            ]
+        })
+        .collect();
+    Some(Section {
+        id: "coverage",
+        heading: "answering `unknown` below a confidence threshold".into(),
+        body: line_chart_svg(
+            "accuracy of the answered graphs vs coverage",
+            "accuracy %",
+            "coverage %",
+            &[Series {
+                name: "answered",
+                color: "#2ca02c",
+                points,
+            }],
+        ) + &table(
+            &["threshold", "coverage", "accuracy"].map(String::from),
+            &rows,
+        ),
+    })
 }
 
 /// The page of a run directory (`hoi report`).
