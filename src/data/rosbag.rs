@@ -237,12 +237,11 @@ pub fn import(opts: &ImportOptions) -> Result<Imported> {
                 })
         })
         .collect::<Result<_>>()?;
-    let group = opts
-        .bag
-        .file_stem()
-        .map_or("bag".into(), |s| s.to_string_lossy().into_owned());
     let mut out = Imported {
-        group: group.clone(),
+        group: opts
+            .bag
+            .file_stem()
+            .map_or("bag".into(), |s| s.to_string_lossy().into_owned()),
         ..Imported::default()
     };
     let mut topics_seen = 0usize;

@@ -108,6 +108,12 @@ pub fn cross_entropy(logits: Tensor<2>, targets: Tensor<1, Int>) -> Tensor<1> {
     picked.mean().neg()
 }
 
+/// The class weights of [`controls::class_weights`] on the device.
+fn weight_tensor(w: Vec<f32>, device: &Device) -> Tensor<1> {
+    let n = w.len();
+    Tensor::from_data(TensorData::new(w, [n]), device)
+}
+
 /// Cross-entropy with a weight per class, PyTorch's weighted mean:
 /// Σ w_y · (−ln p_y) / Σ w_y over the batch.
 pub fn weighted_cross_entropy(
@@ -302,9 +308,10 @@ fn start<L: Learner>(
 ) -> Result<()> {
     let device = device::select(learner.config().train.device)?;
     let cfg = learner.config();
-    // Checked before the run directory is touched (a table may name a label
-    // the data does not have).
-    controls::class_weights(&cfg.train, learner.card_base().2, &learner.train_truth())?;
+    // Before the run directory is touched: a table may name a label the data
+    // does not have.
+    let weights =
+        controls::class_weights(&cfg.train, learner.card_base().2, &learner.train_truth())?;
     if cfg.train.patience > 0 && learner.truth(Part::Val).is_empty() {
         bail!(
             "train.patience = {}: early stopping watches the validation split; set data.val_fraction above 0",
@@ -330,7 +337,7 @@ fn start<L: Learner>(
     if !quiet {
         eprintln!("{}", learner.summary());
     }
-    fit(learner, out, resume, taught_from, &device, quiet)
+    fit(learner, out, resume, taught_from, weights, &device, quiet)
 }
 
 /// Makes `out` ready for a new run without touching a file hoi did not write:
@@ -419,6 +426,7 @@ fn fit<L: Learner>(
     out: &Path,
     resume: bool,
     taught_from: Option<Vec<crate::checkpoint::weights::NamedTensor>>,
+    class_weights: Option<Vec<f32>>,
     device: &Device,
     quiet: bool,
 ) -> Result<()> {
@@ -431,6 +439,7 @@ fn fit<L: Learner>(
         labels,
     };
     let ad = device.clone().autodiff();
+    let weights = class_weights.map(|w| weight_tensor(w, &ad));
     let mut progress = initial_progress(learner, out, resume, taught_from, &ad)?;
     if resume {
         remove_pushed_out(out, &progress.history, &cfg.train)?;
@@ -467,9 +476,15 @@ fn fit<L: Learner>(
             break;
         }
         let started = Instant::now();
-        let Some((net, m)) =
-            train_epoch(learner, progress.net, &mut progress.adam, epoch, &bar, &ad)
-        else {
+        let Some((net, m)) = train_epoch(
+            learner,
+            progress.net,
+            &mut progress.adam,
+            weights.as_ref(),
+            epoch,
+            &bar,
+            &ad,
+        ) else {
             bar.finish_and_clear();
             return Err(interrupted(&progress.history).into());
         };
@@ -592,6 +607,7 @@ fn train_epoch<L: Learner>(
     learner: &L,
     mut net: L::Net,
     adam: &mut Adam,
+    class_weights: Option<&Tensor<1>>,
     epoch: usize,
     bar: &ProgressBar,
     ad: &Device,
@@ -603,11 +619,7 @@ fn train_epoch<L: Learner>(
     bar.set_prefix(format!("{}/{}", epoch + 1, cfg.train.epochs));
     // The schedule's rate for this epoch, from the epoch alone (exact resume).
     adam.learning_rate = controls::learning_rate(&cfg.train, epoch);
-    let labels = learner.card_base().2;
-    let weights = controls::class_weights(&cfg.train, labels, &learner.train_truth())
-        .expect("class weights checked when the run started")
-        .map(|w| Tensor::<1>::from_data(TensorData::new(w.clone(), [w.len()]), ad));
-    let classes = labels.len();
+    let classes = learner.card_base().2.len();
     let (mut loss_sum, mut correct, mut seen) = (0.0f64, 0usize, 0usize);
     let positions: Vec<usize> = (0..learner.train_len()).collect();
     let order = epoch_order(&positions, cfg.seed, epoch, cfg.train.shuffle);
@@ -619,7 +631,7 @@ fn train_epoch<L: Learner>(
             return None;
         }
         let (logits, truth) = learner.logits(&net, chunk, &mut augment_rng, ad);
-        let loss = match &weights {
+        let loss = match class_weights {
             Some(w) => weighted_cross_entropy(logits.clone(), targets(&truth, ad), w.clone()),
             None => cross_entropy(logits.clone(), targets(&truth, ad)),
         };
@@ -666,12 +678,15 @@ pub(crate) fn time_epochs<L: Learner>(
     let cfg = learner.config();
     let mut net = learner.finish(learner.init(ad)?);
     let mut adam = Adam::for_config(&cfg.train);
+    let weights =
+        controls::class_weights(&cfg.train, learner.card_base().2, &learner.train_truth())?
+            .map(|w| weight_tensor(w, ad));
     let bar = ProgressBar::hidden();
     let mut seconds = Vec::with_capacity(epochs);
     for epoch in 0..epochs {
         let t = std::time::Instant::now();
-        let (trained, _) =
-            train_epoch(learner, net, &mut adam, epoch, &bar, ad).context("interrupted")?;
+        let (trained, _) = train_epoch(learner, net, &mut adam, weights.as_ref(), epoch, &bar, ad)
+            .context("interrupted")?;
         net = trained;
         let _ = ad.sync();
         seconds.push(t.elapsed().as_secs_f64());
