@@ -5,7 +5,7 @@
 //! the absolute numbers.
 
 use std::fs::File;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
@@ -400,95 +400,13 @@ fn robots(opts: &BenchOptions) -> Result<()> {
     if !cfg!(feature = "robot") {
         anyhow::bail!("--case robots needs the `robot` feature (on by default)");
     }
-    use crate::synth::factory::{self, FactoryOptions};
     let dir = scratch_dir("robots")?;
-    let exe = std::env::current_exe()?;
     for n in 2..=5usize {
-        let run = dir.join(format!("run{n}"));
-        let write = |name: &str, sequences: usize, seed: u64| -> Result<PathBuf> {
-            let graphs = factory::factory(&FactoryOptions {
-                sequences,
-                robots: n,
-                seed,
-                frame_step: 3,
-                ..FactoryOptions::default()
-            });
-            let mut bytes = Vec::new();
-            data::write_canonical(&mut bytes, &graphs)?;
-            let file = dir.join(format!("{name}{n}.csv"));
-            crate::files::write_data(&file, &bytes)?;
-            Ok(file)
-        };
-        let train = write("train", 16, 0)?;
-        let replay = write("replay", 2, 9)?;
-        let mut config = crate::config::Config::parse(
-            "model = \"gcn-gru\"\n[data]\nanchor = \"person\"\nmin_nodes = 1\ntest_fraction = 0.0\nval_fraction = 0.0\n[sequence]\nhistory = 3\nstride = 3\n[train]\nepochs = 1\nbatch_size = 64\n",
-        )?;
-        config.data.path = Some(train);
-        config.train.device = opts.device;
-        crate::train::train_config(config, &run, true)?;
-        let ports: Vec<u16> = (0..n)
-            .map(|_| {
-                std::net::TcpListener::bind("127.0.0.1:0")
-                    .and_then(|l| l.local_addr())
-                    .map(|a| a.port())
-            })
-            .collect::<std::io::Result<_>>()?;
-        let children: Vec<std::process::Child> = (0..n)
-            .map(|i| {
-                let mut c = std::process::Command::new(&exe);
-                c.arg("robot")
-                    .arg("--run")
-                    .arg(&run)
-                    .args(["--robot", &factory::robot_id(i), "--input"])
-                    .arg(&replay)
-                    .args([
-                        "--fps",
-                        "30",
-                        "--listen",
-                        &format!("tcp/127.0.0.1:{}", ports[i]),
-                    ]);
-                for p in &ports[..i] {
-                    c.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
-                }
-                c.stdout(std::process::Stdio::piped())
-                    .stderr(std::process::Stdio::null())
-                    .spawn()
-            })
-            .collect::<std::io::Result<_>>()?;
-        let mut frames: std::collections::HashMap<(String, u64), (u64, u64, usize)> =
-            std::collections::HashMap::new();
-        // Drain every robot at once: a full pipe would stall a robot the others wait for.
-        let outputs: Vec<std::io::Result<std::process::Output>> = children
-            .into_iter()
-            .map(|c| std::thread::spawn(move || c.wait_with_output()))
-            .collect::<Vec<_>>()
-            .into_iter()
-            .map(|h| h.join().expect("a waiting thread"))
-            .collect();
-        for out in outputs {
-            let out = out?;
-            if !out.status.success() {
-                anyhow::bail!("a robot process failed in the {n}-robot bench");
-            }
-            for line in String::from_utf8_lossy(&out.stdout).lines() {
-                let v: serde_json::Value = serde_json::from_str(line)?;
-                let k = (
-                    v["sample"].as_str().unwrap_or("").to_string(),
-                    v["frame"].as_u64().unwrap_or(0),
-                );
-                let (sent, answered) = (
-                    v["sent_us"].as_u64().unwrap_or(0),
-                    v["answered_us"].as_u64().unwrap_or(0),
-                );
-                let e = frames.entry(k).or_insert((u64::MAX, 0, 0));
-                e.0 = e.0.min(sent);
-                e.1 = e.1.max(answered);
-                e.2 += 1;
-            }
-        }
+        let (run, replay) = fleet_run(&dir, n, opts.device)?;
+        let outputs = run_fleet(&run, &replay, n)?;
         // Frames two or more robots answered (a robot answers once it has seen
         // the sequence): first publication to last consensus.
+        let frames = frames_answered(&outputs, n)?;
         let shared: Vec<&(u64, u64, usize)> = frames.values().filter(|f| f.2 >= 2).collect();
         let answers = shared.iter().map(|f| f.2).sum::<usize>() as f64 / shared.len().max(1) as f64;
         let lat = Quantiles::new(
@@ -497,7 +415,6 @@ fn robots(opts: &BenchOptions) -> Result<()> {
                 .map(|f| f.1.saturating_sub(f.0) as f64 / 1000.0)
                 .collect(),
         );
-        let pct = |q: f64| lat.at(q);
         println!(
             "{}",
             json!({
@@ -506,13 +423,115 @@ fn robots(opts: &BenchOptions) -> Result<()> {
                 "robots": n,
                 "frames_shared": shared.len(),
                 "answers_per_frame": round(answers, 2),
-                "publish_to_consensus_ms_p50": round(pct(0.5), 2),
-                "publish_to_consensus_ms_p99": round(pct(0.99), 2),
+                "publish_to_consensus_ms_p50": round(lat.at(0.5), 2),
+                "publish_to_consensus_ms_p99": round(lat.at(0.99), 2),
             })
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
+}
+
+/// A one-epoch `n`-robot run trained in `dir`, and a short replay for it.
+fn fleet_run(dir: &Path, n: usize, device: Backend) -> Result<(PathBuf, PathBuf)> {
+    use crate::synth::factory::{self, FactoryOptions};
+    let write = |name: &str, sequences: usize, seed: u64| -> Result<PathBuf> {
+        let graphs = factory::factory(&FactoryOptions {
+            sequences,
+            robots: n,
+            seed,
+            frame_step: 3,
+            ..FactoryOptions::default()
+        });
+        let mut bytes = Vec::new();
+        data::write_canonical(&mut bytes, &graphs)?;
+        let file = dir.join(format!("{name}{n}.csv"));
+        crate::files::write_data(&file, &bytes)?;
+        Ok(file)
+    };
+    let train = write("train", 16, 0)?;
+    let replay = write("replay", 2, 9)?;
+    let mut config = crate::config::Config::parse(
+        "model = \"gcn-gru\"\n[data]\nanchor = \"person\"\nmin_nodes = 1\ntest_fraction = 0.0\nval_fraction = 0.0\n[sequence]\nhistory = 3\nstride = 3\n[train]\nepochs = 1\nbatch_size = 64\n",
+    )?;
+    config.data.path = Some(train);
+    config.train.device = device;
+    let run = dir.join(format!("run{n}"));
+    crate::train::train_config(config, &run, true)?;
+    Ok((run, replay))
+}
+
+/// `n` robot processes on loopback, each connected to the ones before it,
+/// replaying at 30 fps; their outputs once all have finished.
+fn run_fleet(run: &Path, replay: &Path, n: usize) -> Result<Vec<std::process::Output>> {
+    let exe = std::env::current_exe()?;
+    let ports: Vec<u16> = (0..n)
+        .map(|_| {
+            std::net::TcpListener::bind("127.0.0.1:0")
+                .and_then(|l| l.local_addr())
+                .map(|a| a.port())
+        })
+        .collect::<std::io::Result<_>>()?;
+    let children: Vec<std::process::Child> = (0..n)
+        .map(|i| {
+            let mut c = std::process::Command::new(&exe);
+            c.arg("robot")
+                .arg("--run")
+                .arg(run)
+                .args(["--robot", &crate::synth::factory::robot_id(i), "--input"])
+                .arg(replay)
+                .args([
+                    "--fps",
+                    "30",
+                    "--listen",
+                    &format!("tcp/127.0.0.1:{}", ports[i]),
+                ]);
+            for p in &ports[..i] {
+                c.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
+            }
+            c.stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::null())
+                .spawn()
+        })
+        .collect::<std::io::Result<_>>()?;
+    // Drain every robot at once: a full pipe would stall a robot the others wait for.
+    children
+        .into_iter()
+        .map(|c| std::thread::spawn(move || c.wait_with_output()))
+        .collect::<Vec<_>>()
+        .into_iter()
+        .map(|h| Ok(h.join().expect("a waiting thread")?))
+        .collect()
+}
+
+/// For each (sample, frame): its first publication and last answer (µs),
+/// and how many robots answered it.
+type FramesAnswered = std::collections::HashMap<(String, u64), (u64, u64, usize)>;
+
+/// The fleet's outputs as [`FramesAnswered`].
+fn frames_answered(outputs: &[std::process::Output], n: usize) -> Result<FramesAnswered> {
+    let mut frames = std::collections::HashMap::new();
+    for out in outputs {
+        if !out.status.success() {
+            anyhow::bail!("a robot process failed in the {n}-robot bench");
+        }
+        for line in String::from_utf8_lossy(&out.stdout).lines() {
+            let v: serde_json::Value = serde_json::from_str(line)?;
+            let k = (
+                v["sample"].as_str().unwrap_or("").to_string(),
+                v["frame"].as_u64().unwrap_or(0),
+            );
+            let (sent, answered) = (
+                v["sent_us"].as_u64().unwrap_or(0),
+                v["answered_us"].as_u64().unwrap_or(0),
+            );
+            let e = frames.entry(k).or_insert((u64::MAX, 0, 0));
+            e.0 = e.0.min(sent);
+            e.1 = e.1.max(answered);
+            e.2 += 1;
+        }
+    }
+    Ok(frames)
 }
 
 /// `--case live`: a small ECC run answering a stream written at a steady

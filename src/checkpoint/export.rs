@@ -141,7 +141,35 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect();
-    let (model, architecture, input) = match &card.architecture {
+    let (model, architecture, input) = describe(card);
+    let model_card = json!({
+        "format": "hoi-model-card",
+        "format_version": 1,
+        "hoi_version": env!("CARGO_PKG_VERSION"),
+        "model": model,
+        "weights": "model.safetensors",
+        "weights_sha256": sha,
+        "architecture": architecture,
+        "objects": card.objects.names(),
+        "labels": card.labels.names(),
+        "input": input,
+        "trained": {"epochs": card.epoch, "best_epoch": card.best_epoch, "seed": card.config.seed},
+        "temperature": card.temperature,
+        "unknown_threshold": card.config.confidence.threshold,
+        "tensors": tensors.iter().map(|t| (t.name.clone(), t.shape.clone())).collect::<BTreeMap<_, _>>(),
+    });
+    crate::files::write_atomic(&out.join("model.safetensors"), &bytes)?;
+    crate::files::write_atomic(
+        &out.join("model_card.json"),
+        serde_json::to_string_pretty(&model_card)?.as_bytes(),
+    )?;
+    Ok(())
+}
+
+/// The model's name, its architecture and what it takes as input, as the
+/// model card says them to a PyTorch user.
+fn describe(card: &Card) -> (&'static str, serde_json::Value, serde_json::Value) {
+    match &card.architecture {
         Architecture::Ecc(a) => (
             "ecc",
             json!({
@@ -195,29 +223,7 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
                 "output": "logits over `labels`; softmax(logits / temperature) gives hoi's probabilities",
             }),
         ),
-    };
-    let model_card = json!({
-        "format": "hoi-model-card",
-        "format_version": 1,
-        "hoi_version": env!("CARGO_PKG_VERSION"),
-        "model": model,
-        "weights": "model.safetensors",
-        "weights_sha256": sha,
-        "architecture": architecture,
-        "objects": card.objects.names(),
-        "labels": card.labels.names(),
-        "input": input,
-        "trained": {"epochs": card.epoch, "best_epoch": card.best_epoch, "seed": card.config.seed},
-        "temperature": card.temperature,
-        "unknown_threshold": card.config.confidence.threshold,
-        "tensors": tensors.iter().map(|t| (t.name.clone(), t.shape.clone())).collect::<BTreeMap<_, _>>(),
-    });
-    crate::files::write_atomic(&out.join("model.safetensors"), &bytes)?;
-    crate::files::write_atomic(
-        &out.join("model_card.json"),
-        serde_json::to_string_pretty(&model_card)?.as_bytes(),
-    )?;
-    Ok(())
+    }
 }
 
 #[cfg(test)]

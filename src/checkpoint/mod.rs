@@ -350,13 +350,9 @@ pub fn from_bytes(bytes: &[u8], file: &Path) -> Result<Checkpoint> {
     Ok(Checkpoint { card, model, adam })
 }
 
-/// The card against itself and its tensors, field by field, before anything
-/// trusts it: the checksum covers the tensors, and a card edited by hand (two
-/// labels for a three-class head, `steps: 0`, a best epoch past the history)
-/// would otherwise give wrong answers silently or panic far from here. The
-/// parameter count is checked where a network is built ([`Checkpoint::network`]).
-fn check_card(card: &Card, model: &[NamedTensor], adam: &[NamedTensor]) -> Result<()> {
-    let (classes, vocabulary) = match &card.architecture {
+/// The architecture's own sizes and names; its class and vocabulary counts.
+fn check_architecture(architecture: &Architecture) -> Result<(usize, usize)> {
+    Ok(match architecture {
         Architecture::Ecc(a) => (a.classes, a.vocabulary_size),
         Architecture::GcnGru(a) => {
             if a.steps == 0 {
@@ -375,7 +371,16 @@ fn check_card(card: &Card, model: &[NamedTensor], adam: &[NamedTensor]) -> Resul
             a.check_robot_slots()?;
             (a.classes, a.vocabulary_size)
         }
-    };
+    })
+}
+
+/// The card against itself and its tensors, field by field, before anything
+/// trusts it: the checksum covers the tensors, and a card edited by hand (two
+/// labels for a three-class head, `steps: 0`, a best epoch past the history)
+/// would otherwise give wrong answers silently or panic far from here. The
+/// parameter count is checked where a network is built ([`Checkpoint::network`]).
+fn check_card(card: &Card, model: &[NamedTensor], adam: &[NamedTensor]) -> Result<()> {
+    let (classes, vocabulary) = check_architecture(&card.architecture)?;
     for (field, names, expected, what) in [
         ("labels", &card.labels, classes, "the classifier's classes"),
         ("objects", &card.objects, vocabulary, "the embedding's rows"),
@@ -415,7 +420,11 @@ fn check_card(card: &Card, model: &[NamedTensor], adam: &[NamedTensor]) -> Resul
     card.config
         .validate()
         .context("the card's config is invalid")?;
-    // Adam's moments: each the size of the parameter it belongs to.
+    check_optimizer_state(model, adam)
+}
+
+/// Adam's moments: each the size of the parameter it belongs to.
+fn check_optimizer_state(model: &[NamedTensor], adam: &[NamedTensor]) -> Result<()> {
     let sizes: std::collections::HashMap<&str, usize> = model
         .iter()
         .map(|t| (t.name.as_str(), t.values.len()))

@@ -85,23 +85,7 @@ pub struct Series<'a> {
 /// Line chart of one or more series over epochs.
 pub fn line_chart_svg(title: &str, y_label: &str, x_label: &str, series: &[Series]) -> String {
     let (w, h, l, r, t, b) = (640.0, 400.0, 70.0, 20.0, 40.0, 50.0);
-    let pts = series.iter().flat_map(|s| s.points.iter());
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for &(x, y) in pts {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
-    if x0 > x1 {
-        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
-    }
-    if (x1 - x0).abs() < 1e-12 {
-        x1 = x0 + 1.0;
-    }
-    if (y1 - y0).abs() < 1e-12 {
-        y1 = y0 + 1.0;
-    }
+    let (x0, x1, y0, y1) = extent(series);
     let px = |x: f64| l + (x - x0) / (x1 - x0) * (w - l - r);
     let py = |y: f64| h - b - (y - y0) / (y1 - y0) * (h - t - b);
     let mut s = format!(
@@ -165,38 +149,69 @@ pub fn line_chart_svg(title: &str, y_label: &str, x_label: &str, series: &[Serie
         (t + h - b) / 2.0,
         escape(y_label)
     );
-    for (
-        k,
-        Series {
-            name,
-            color,
-            points,
-        },
-    ) in series.iter().enumerate()
-    {
-        let path: Vec<String> = points
-            .iter()
-            .map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y)))
-            .collect();
-        if !path.is_empty() {
-            let _ = writeln!(
-                s,
-                "<polyline fill=\"none\" stroke=\"{color}\" stroke-width=\"2\" points=\"{}\"/>",
-                path.join(" ")
-            );
-        }
+    for (k, one) in series.iter().enumerate() {
         // The legend sits on the title line, right-aligned, clear of the data.
-        let lx = w - r - 110.0 * (series.len() - k) as f64;
-        let _ = writeln!(
-            s,
-            "<rect x=\"{lx}\" y=\"16\" width=\"14\" height=\"4\" fill=\"{color}\"/>"
-        );
-        let _ = writeln!(
-            s,
-            "<text x=\"{}\" y=\"22\">{}</text>",
-            lx + 20.0,
-            escape(name)
-        );
+        let legend_x = w - r - 110.0 * (series.len() - k) as f64;
+        draw_series(&mut s, one, legend_x, &|(x, y)| (px(x), py(y)));
     }
     s + "</svg>\n"
+}
+
+/// The data's ranges (x0, x1, y0, y1), never empty.
+fn extent(series: &[Series]) -> (f64, f64, f64, f64) {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(x, y) in series.iter().flat_map(|s| s.points.iter()) {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if x0 > x1 {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    if (x1 - x0).abs() < 1e-12 {
+        x1 = x0 + 1.0;
+    }
+    if (y1 - y0).abs() < 1e-12 {
+        y1 = y0 + 1.0;
+    }
+    (x0, x1, y0, y1)
+}
+
+/// One series' line (through `to_px`) and its legend entry at `legend_x`.
+fn draw_series(
+    s: &mut String,
+    series: &Series,
+    legend_x: f64,
+    to_px: &dyn Fn((f64, f64)) -> (f64, f64),
+) {
+    let Series {
+        name,
+        color,
+        points,
+    } = series;
+    let path: Vec<String> = points
+        .iter()
+        .map(|&p| {
+            let (x, y) = to_px(p);
+            format!("{x:.1},{y:.1}")
+        })
+        .collect();
+    if !path.is_empty() {
+        let _ = writeln!(
+            s,
+            "<polyline fill=\"none\" stroke=\"{color}\" stroke-width=\"2\" points=\"{}\"/>",
+            path.join(" ")
+        );
+    }
+    let _ = writeln!(
+        s,
+        "<rect x=\"{legend_x}\" y=\"16\" width=\"14\" height=\"4\" fill=\"{color}\"/>"
+    );
+    let _ = writeln!(
+        s,
+        "<text x=\"{}\" y=\"22\">{}</text>",
+        legend_x + 20.0,
+        escape(name)
+    );
 }

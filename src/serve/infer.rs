@@ -50,89 +50,96 @@ pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result
 /// `hoi infer` with an ECC model: one line per graph, from a file in batches
 /// or as rows arrive on standard input.
 fn run_graphs(mut predictor: EccModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
+    if opts.input.as_os_str() == "-" {
+        answer_stream(&mut predictor, opts, out)
+    } else {
+        answer_file(&mut predictor, opts, out)
+    }
+}
+
+/// Graphs from standard input, each answered (and flushed) as soon as it is
+/// complete.
+fn answer_stream(predictor: &mut EccModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
     let labels: Vec<String> = predictor.checkpoint.card.labels.names().to_vec();
     let threshold = predictor.checkpoint.card.config.confidence.threshold;
-    if opts.input.as_os_str() == "-" {
-        let stdin = stdin_input(opts.graph_timeout);
-        let file = PathBuf::from("<stdin>");
-        let camera = predictor.checkpoint.card.config.camera()?;
-        let limits = data::Limits::of(&predictor.checkpoint.card.config.data);
-        let reader =
-            CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
-        let writer = PredictionWriter::graphs(
-            opts.format,
-            &labels,
-            threshold,
-            reader.has_frame(),
-            reader.has_robot(),
-        );
-        let mapped_to = predictor.checkpoint.card.config.data.unknown_object.clone();
-        let sequence_like = reader.has_frame() || reader.has_robot();
-        let mut unseen = UnseenObjects::default();
-        let mut graphs = GraphStream::new(reader);
-        let mut answered = 0usize;
-        while let Some(g) = graphs.next_graph()? {
-            predictor.learn_classes(std::slice::from_ref(&g))?;
-            let encoded = predictor
-                .encoder()
-                .encode_unlabelled(&g, &file)
-                .map_err(|e| predictor.input_error(e, sequence_like))?;
-            unseen.count(&g, &predictor.checkpoint.card.objects);
-            let p = predictor.predict(std::slice::from_ref(&encoded));
-            // The header waits for the first graph that encodes, so input the
-            // run cannot read fails before anything reaches stdout.
-            if answered == 0 {
-                writer.header(out)?;
-            }
-            writer.line(out, &subject(&g), &p[0], &[], Vec::new())?;
-            out.flush()?;
-            answered += 1;
-        }
+    let stdin = stdin_input(opts.graph_timeout);
+    let file = PathBuf::from("<stdin>");
+    let camera = predictor.checkpoint.card.config.camera()?;
+    let limits = data::Limits::of(&predictor.checkpoint.card.config.data);
+    let reader =
+        CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
+    let writer = PredictionWriter::graphs(
+        opts.format,
+        &labels,
+        threshold,
+        reader.has_frame(),
+        reader.has_robot(),
+    );
+    let mapped_to = predictor.checkpoint.card.config.data.unknown_object.clone();
+    let sequence_like = reader.has_frame() || reader.has_robot();
+    let mut unseen = UnseenObjects::default();
+    let mut graphs = GraphStream::new(reader);
+    let mut answered = 0usize;
+    while let Some(g) = graphs.next_graph()? {
+        predictor.learn_classes(std::slice::from_ref(&g))?;
+        let encoded = predictor
+            .encoder()
+            .encode_unlabelled(&g, &file)
+            .map_err(|e| predictor.input_error(e, sequence_like))?;
+        unseen.count(&g, &predictor.checkpoint.card.objects);
+        let p = predictor.predict(std::slice::from_ref(&encoded));
+        // The header waits for the first graph that encodes, so input the
+        // run cannot read fails before anything reaches stdout.
         if answered == 0 {
             writer.header(out)?;
         }
-        if let Some(note) = mapped_to.and_then(|to| unseen.note(&to)) {
-            eprintln!("{note}");
-        }
-    } else {
-        let dataset = predictor
-            .checkpoint
-            .card
-            .config
-            .load_data(&opts.input, LabelPolicy::Optional)?;
-        predictor.learn_classes(&dataset.graphs)?;
-        let encoder = predictor.encoder();
-        let encoded = dataset
-            .graphs
-            .iter()
-            .map(|g| encoder.encode_unlabelled(g, &opts.input))
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| predictor.input_error(e, dataset.has_frame || dataset.has_robot))?;
-        note_unseen(
-            &dataset.graphs,
-            encoder.objects,
-            predictor
-                .checkpoint
-                .card
-                .config
-                .data
-                .unknown_object
-                .as_deref(),
-        );
-        let probs = predictor.predict(&encoded);
-        let writer = PredictionWriter::graphs(
-            opts.format,
-            &labels,
-            threshold,
-            dataset.has_frame,
-            dataset.has_robot,
-        );
-        writer.header(out)?;
-        for (g, p) in dataset.graphs.iter().zip(&probs) {
-            writer.line(out, &subject(g), p, &[], Vec::new())?;
-        }
+        writer.line(out, &subject(&g), &p[0], &[], Vec::new())?;
         out.flush()?;
+        answered += 1;
     }
+    if answered == 0 {
+        writer.header(out)?;
+    }
+    if let Some(note) = mapped_to.and_then(|to| unseen.note(&to)) {
+        eprintln!("{note}");
+    }
+    Ok(())
+}
+
+/// A file's graphs, encoded and answered in batches; nothing is printed
+/// unless every graph encodes.
+fn answer_file(predictor: &mut EccModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
+    let card = &predictor.checkpoint.card;
+    let dataset = card.config.load_data(&opts.input, LabelPolicy::Optional)?;
+    predictor.learn_classes(&dataset.graphs)?;
+    let encoder = predictor.encoder();
+    let encoded = dataset
+        .graphs
+        .iter()
+        .map(|g| encoder.encode_unlabelled(g, &opts.input))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| predictor.input_error(e, dataset.has_frame || dataset.has_robot))?;
+    let card = &predictor.checkpoint.card;
+    note_unseen(
+        &dataset.graphs,
+        &card.objects,
+        card.config.data.unknown_object.as_deref(),
+    );
+    let labels: Vec<String> = card.labels.names().to_vec();
+    let threshold = card.config.confidence.threshold;
+    let probs = predictor.predict(&encoded);
+    let writer = PredictionWriter::graphs(
+        opts.format,
+        &labels,
+        threshold,
+        dataset.has_frame,
+        dataset.has_robot,
+    );
+    writer.header(out)?;
+    for (g, p) in dataset.graphs.iter().zip(&probs) {
+        writer.line(out, &subject(g), p, &[], Vec::new())?;
+    }
+    out.flush()?;
     Ok(())
 }
 
@@ -141,85 +148,113 @@ fn run_graphs(mut predictor: EccModel, opts: &InferOptions, out: &mut dyn Write)
 fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
     let card = &model.checkpoint.card;
     let labels: Vec<String> = card.labels.names().to_vec();
-    let threshold = card.config.confidence.threshold;
+    let writer = PredictionWriter::views(opts.format, &labels, card.config.confidence.threshold);
     let mut tracker = Tracker::new(model);
-    let writer = PredictionWriter::views(opts.format, &labels, threshold);
-    let header = |out: &mut dyn Write| writer.header(out);
-    // Why a file or stream gave no answer at all (a GCN-GRU model answers
-    // windows of frames, not single graphs).
-    let no_windows = |file: &std::path::Path| {
-        format!(
-            "{}: 0 answers: this run is a gcn-gru model, which answers a robot's view once its sequence has {} frames {} apart; no sequence here is that long (single-frame data is for ecc runs)",
-            file.display(),
-            model.arch.steps,
-            model.arch.stride
-        )
-    };
-    let emit = |out: &mut dyn Write, predictions: Vec<Prediction>| -> Result<()> {
-        for p in predictions {
-            let subject = Subject {
-                sample: &p.sample,
-                frame: p.frame,
-                robot: &p.robot,
-            };
-            writer.line(out, &subject, &p.probabilities, &p.seen_by, Vec::new())?;
-        }
-        out.flush()?;
-        Ok(())
-    };
     if opts.input.as_os_str() == "-" {
-        let file = PathBuf::from("<stdin>");
-        let stdin = stdin_input(opts.graph_timeout);
-        let camera = card.config.camera()?;
-        let limits = data::Limits::of(&card.config.data);
-        let reader =
-            CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
-        header(out)?;
-        let mut graphs = GraphStream::new(reader);
-        let mut answered = 0usize;
-        let mut unseen = UnseenObjects::default();
-        while let Some(g) = graphs.next_graph()? {
-            unseen.count(&g, &card.objects);
-            let mut predictions = tracker.push(g, &file)?;
-            // The source says the frame is complete: answer it now rather
-            // than when the next frame's first row arrives.
-            if graphs.ended_by_mark() {
-                predictions.extend(tracker.finish(&file)?);
-            }
-            answered += predictions.len();
-            emit(out, predictions)?;
-        }
-        let predictions = tracker.finish(&file)?;
-        answered += predictions.len();
-        emit(out, predictions)?;
-        if answered == 0 {
-            eprintln!("note: {}", no_windows(&file));
-        }
-        if let Some(note) =
-            (card.config.data.unknown_object.as_deref()).and_then(|to| unseen.note(to))
-        {
-            eprintln!("{note}");
-        }
+        track_stream(model, &mut tracker, &writer, opts, out)
     } else {
-        // The whole file is answered before the first line is written, so that
-        // a file that gives no answer is an error, not a bare header.
-        let dataset = card.config.load_data(&opts.input, LabelPolicy::Optional)?;
-        note_unseen(
-            &dataset.graphs,
-            &card.objects,
-            card.config.data.unknown_object.as_deref(),
-        );
-        let mut predictions = Vec::new();
-        for g in dataset.graphs {
-            predictions.extend(tracker.push(g, &opts.input)?);
-        }
-        predictions.extend(tracker.finish(&opts.input)?);
-        if predictions.is_empty() {
-            anyhow::bail!(no_windows(&opts.input));
-        }
-        header(out)?;
-        emit(out, predictions)?;
+        track_file(model, &mut tracker, &writer, opts, out)
     }
+}
+
+/// Frames from standard input; each view answered once its window is full.
+fn track_stream(
+    model: &GcnGruModel,
+    tracker: &mut Tracker<'_>,
+    writer: &PredictionWriter<'_>,
+    opts: &InferOptions,
+    out: &mut dyn Write,
+) -> Result<()> {
+    let card = &model.checkpoint.card;
+    let file = PathBuf::from("<stdin>");
+    let stdin = stdin_input(opts.graph_timeout);
+    let camera = card.config.camera()?;
+    let limits = data::Limits::of(&card.config.data);
+    let reader =
+        CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
+    writer.header(out)?;
+    let mut graphs = GraphStream::new(reader);
+    let mut answered = 0usize;
+    let mut unseen = UnseenObjects::default();
+    while let Some(g) = graphs.next_graph()? {
+        unseen.count(&g, &card.objects);
+        let mut predictions = tracker.push(g, &file)?;
+        // The source says the frame is complete: answer it now rather
+        // than when the next frame's first row arrives.
+        if graphs.ended_by_mark() {
+            predictions.extend(tracker.finish(&file)?);
+        }
+        answered += predictions.len();
+        emit(writer, out, predictions)?;
+    }
+    let predictions = tracker.finish(&file)?;
+    answered += predictions.len();
+    emit(writer, out, predictions)?;
+    if answered == 0 {
+        eprintln!("note: {}", no_windows(model, &file));
+    }
+    if let Some(note) = (card.config.data.unknown_object.as_deref()).and_then(|to| unseen.note(to))
+    {
+        eprintln!("{note}");
+    }
+    Ok(())
+}
+
+/// A file's frames. The whole file is answered before the first line is
+/// written, so that a file that gives no answer is an error, not a bare
+/// header.
+fn track_file(
+    model: &GcnGruModel,
+    tracker: &mut Tracker<'_>,
+    writer: &PredictionWriter<'_>,
+    opts: &InferOptions,
+    out: &mut dyn Write,
+) -> Result<()> {
+    let card = &model.checkpoint.card;
+    let dataset = card.config.load_data(&opts.input, LabelPolicy::Optional)?;
+    note_unseen(
+        &dataset.graphs,
+        &card.objects,
+        card.config.data.unknown_object.as_deref(),
+    );
+    let mut predictions = Vec::new();
+    for g in dataset.graphs {
+        predictions.extend(tracker.push(g, &opts.input)?);
+    }
+    predictions.extend(tracker.finish(&opts.input)?);
+    if predictions.is_empty() {
+        anyhow::bail!(no_windows(model, &opts.input));
+    }
+    writer.header(out)?;
+    emit(writer, out, predictions)
+}
+
+/// Why a file or stream gave no answer at all (a GCN-GRU model answers
+/// windows of frames, not single graphs).
+fn no_windows(model: &GcnGruModel, file: &std::path::Path) -> String {
+    format!(
+        "{}: 0 answers: this run is a gcn-gru model, which answers a robot's view once its sequence has {} frames {} apart; no sequence here is that long (single-frame data is for ecc runs)",
+        file.display(),
+        model.arch.steps,
+        model.arch.stride
+    )
+}
+
+/// One line per prediction, flushed.
+fn emit(
+    writer: &PredictionWriter<'_>,
+    out: &mut dyn Write,
+    predictions: Vec<Prediction>,
+) -> Result<()> {
+    for p in predictions {
+        let subject = Subject {
+            sample: &p.sample,
+            frame: p.frame,
+            robot: &p.robot,
+        };
+        writer.line(out, &subject, &p.probabilities, &p.seen_by, Vec::new())?;
+    }
+    out.flush()?;
     Ok(())
 }
 

@@ -457,16 +457,7 @@ fn fit<L: Learner>(
     let stopped_early = |history: &[EpochMetrics]| {
         let stop = controls::should_stop(history, &cfg.train);
         if stop && !quiet {
-            let best = progress_best_epoch(history, &cfg.train);
-            bar.suspend(|| {
-                eprintln!(
-                    "early stopping after epoch {}: {} has not improved by more than {} for {} epochs (best: epoch {best})",
-                    history.len(),
-                    cfg.train.monitor.name(),
-                    cfg.train.min_delta,
-                    cfg.train.patience
-                )
-            });
+            bar.suspend(|| eprintln!("{}", early_stop_line(history, &cfg.train)));
         }
         stop
     };
@@ -492,18 +483,7 @@ fn fit<L: Learner>(
         let mut m = validate(learner, &progress.net, m, device);
         // An epoch's time includes its validation, as it always has.
         m.seconds = Some(started.elapsed().as_secs_f64());
-        bar.set_message(format!(
-            "loss {:.4} acc {:.3}{}",
-            m.train_loss,
-            m.train_acc,
-            m.val_acc
-                .map_or(String::new(), |a| format!(" val_acc {a:.3}"))
-        ));
-        let stride = (cfg.train.epochs / 10).max(1);
-        if !quiet && (m.epoch.is_multiple_of(stride) || m.epoch == cfg.train.epochs) {
-            // `println` on a hidden bar (stderr not a terminal) prints nothing.
-            bar.suspend(|| eprintln!("{}", epoch_line(&m)));
-        }
+        show_epoch(&bar, &m, cfg.train.epochs, quiet);
         save_epoch(out, &base, &mut progress, m, &cfg.train)?;
         if stopped_early(&progress.history) {
             break;
@@ -515,6 +495,34 @@ fn fit<L: Learner>(
     }
     bar.finish_and_clear();
     final_report(learner, out, &progress.history, device, quiet)
+}
+
+/// An epoch on the progress bar, and every tenth (and the last) as a line.
+fn show_epoch(bar: &ProgressBar, m: &EpochMetrics, epochs: usize, quiet: bool) {
+    bar.set_message(format!(
+        "loss {:.4} acc {:.3}{}",
+        m.train_loss,
+        m.train_acc,
+        m.val_acc
+            .map_or(String::new(), |a| format!(" val_acc {a:.3}"))
+    ));
+    let stride = (epochs / 10).max(1);
+    if !quiet && (m.epoch.is_multiple_of(stride) || m.epoch == epochs) {
+        // `println` on a hidden bar (stderr not a terminal) prints nothing.
+        bar.suspend(|| eprintln!("{}", epoch_line(m)));
+    }
+}
+
+/// Why training stopped before its last epoch.
+fn early_stop_line(history: &[EpochMetrics], train: &crate::config::TrainConfig) -> String {
+    format!(
+        "early stopping after epoch {}: {} has not improved by more than {} for {} epochs (best: epoch {})",
+        history.len(),
+        train.monitor.name(),
+        train.min_delta,
+        train.patience,
+        progress_best_epoch(history, train)
+    )
 }
 
 /// A fresh network (grown from a taught run's weights, if any), or, resuming,

@@ -81,66 +81,9 @@ impl Split {
 pub fn split(data: &Dataset, cfg: &DataConfig, test_fraction: f64, seed: u64) -> Result<Split> {
     let scenes = Scenes::of(&data.graphs);
     let fractions = (test_fraction, cfg.val_fraction);
-    // Whether recordings are enough for strata: for a test fold's share in
-    // cross-validation, for the test fraction otherwise.
-    let strata = match Folds::of(cfg) {
-        Some(f) => (1.0 / f.folds as f64, 0.0),
-        None => fractions,
-    };
-    let rule = match cfg.split {
-        SplitRule::Auto => match &data.groups {
-            Grouping::PatternFiles => SplitRule::Time,
-            Grouping::Column(_) if groups_allow_strata(data, &scenes, strata) => SplitRule::Group,
-            Grouping::Column(_) => SplitRule::Time,
-            Grouping::None => SplitRule::Sample,
-        },
-        rule => rule,
-    };
-    if rule == SplitRule::Sample && data.groups != Grouping::None {
-        eprintln!(
-            "warning: data.split = \"sample\" on data with recordings ({}): neighbouring frames of one recording land on both sides, \
-             so the test accuracy measures memory of near copies and overstates accuracy on a new recording; \
-             leave data.split unset for a split by recording",
-            match data.groups {
-                Grouping::PatternFiles => "the pattern files of a wide folder",
-                _ => "a `group` column",
-            }
-        );
-    }
+    let rule = choose_rule(data, cfg, &scenes, fractions);
     let folds = Folds::of(cfg);
-    let (side, rule_text) = match rule {
-        SplitRule::Sample | SplitRule::Auto => (
-            by_scene(&scenes.order, fractions, folds, seed),
-            describe("sample", &scenes, "at random"),
-        ),
-        SplitRule::Group => {
-            if data.groups == Grouping::None {
-                bail!(
-                    "data.split = \"group\" needs recordings: a `group` column in the CSV (or a wide folder, one recording per pattern file)"
-                );
-            }
-            let (side, groups) = by_group(data, &scenes, fractions, folds, seed);
-            (
-                side,
-                format!(
-                    "group: {groups} recordings at random, stratified by label ({} scenes)",
-                    scenes.order.len()
-                ),
-            )
-        }
-        SplitRule::Time => {
-            let (side, groups) = by_time(data, &scenes, fractions, folds, cfg.split_gap);
-            (
-                side,
-                format!(
-                    "time: contiguous blocks within each of {groups} recording{} (train, val, test in recording order), {} scene{} left out after each border",
-                    if groups == 1 { "" } else { "s" },
-                    cfg.split_gap,
-                    if cfg.split_gap == 1 { "" } else { "s" }
-                ),
-            )
-        }
-    };
+    let (side, rule_text) = sides(rule, data, cfg, &scenes, fractions, seed)?;
     let rule_text = match folds {
         Some(f) => format!(
             "{rule_text}; fold {} of {} tested, fold {} validates",
@@ -166,6 +109,89 @@ pub fn split(data: &Dataset, cfg: &DataConfig, test_fraction: f64, seed: u64) ->
         }
     }
     Ok(split)
+}
+
+/// The rule `data.split` names, with `auto` made concrete by the data's
+/// recordings; warns when a split by sample would scatter recordings.
+fn choose_rule(
+    data: &Dataset,
+    cfg: &DataConfig,
+    scenes: &Scenes,
+    fractions: (f64, f64),
+) -> SplitRule {
+    // Whether recordings are enough for strata: for a test fold's share in
+    // cross-validation, for the test fraction otherwise.
+    let strata = match Folds::of(cfg) {
+        Some(f) => (1.0 / f.folds as f64, 0.0),
+        None => fractions,
+    };
+    let rule = match cfg.split {
+        SplitRule::Auto => match &data.groups {
+            Grouping::PatternFiles => SplitRule::Time,
+            Grouping::Column(_) if groups_allow_strata(data, scenes, strata) => SplitRule::Group,
+            Grouping::Column(_) => SplitRule::Time,
+            Grouping::None => SplitRule::Sample,
+        },
+        rule => rule,
+    };
+    if rule == SplitRule::Sample && data.groups != Grouping::None {
+        eprintln!(
+            "warning: data.split = \"sample\" on data with recordings ({}): neighbouring frames of one recording land on both sides, \
+             so the test accuracy measures memory of near copies and overstates accuracy on a new recording; \
+             leave data.split unset for a split by recording",
+            match data.groups {
+                Grouping::PatternFiles => "the pattern files of a wide folder",
+                _ => "a `group` column",
+            }
+        );
+    }
+    rule
+}
+
+/// Each scene's side under `rule`, and the rule in words for the run's
+/// split note.
+fn sides(
+    rule: SplitRule,
+    data: &Dataset,
+    cfg: &DataConfig,
+    scenes: &Scenes,
+    fractions: (f64, f64),
+    seed: u64,
+) -> Result<(Vec<Side>, String)> {
+    let folds = Folds::of(cfg);
+    Ok(match rule {
+        SplitRule::Sample | SplitRule::Auto => (
+            by_scene(&scenes.order, fractions, folds, seed),
+            describe("sample", scenes, "at random"),
+        ),
+        SplitRule::Group => {
+            if data.groups == Grouping::None {
+                bail!(
+                    "data.split = \"group\" needs recordings: a `group` column in the CSV (or a wide folder, one recording per pattern file)"
+                );
+            }
+            let (side, groups) = by_group(data, scenes, fractions, folds, seed);
+            (
+                side,
+                format!(
+                    "group: {groups} recordings at random, stratified by label ({} scenes)",
+                    scenes.order.len()
+                ),
+            )
+        }
+        SplitRule::Time => {
+            let (side, groups) = by_time(data, scenes, fractions, folds, cfg.split_gap);
+            (
+                side,
+                format!(
+                    "time: contiguous blocks within each of {groups} recording{} (train, val, test in recording order), {} scene{} left out after each border",
+                    if groups == 1 { "" } else { "s" },
+                    cfg.split_gap,
+                    if cfg.split_gap == 1 { "" } else { "s" }
+                ),
+            )
+        }
+    })
 }
 
 fn describe(rule: &str, scenes: &Scenes, how: &str) -> String {

@@ -439,24 +439,7 @@ impl<'m> Tracker<'m> {
         if frame < first + span {
             return Ok(Vec::new());
         }
-        // A one-sequence set of the steps of the window that ends here.
-        let mut set = SequenceSet::default();
-        let mut seq = Sequence::new(sample.to_string(), None, 0);
-        for k in (0..model.arch.steps as u64).rev() {
-            let Some(f) = frame.checked_sub(k * model.arch.stride) else {
-                continue;
-            };
-            if let Some(views) = track.history.get(&f) {
-                for (slot, v) in views.iter().enumerate() {
-                    if let Some(star) = v {
-                        seq.observe(f, slot, r, set.graphs.len() as u32);
-                        set.graphs.push(star.clone());
-                    }
-                }
-            }
-        }
-        seq.tick(frame, r);
-        set.sequences.push(seq);
+        let set = window_ending(&track.history, sample, frame, &model.arch, r);
         let seen_by: Vec<String> = track.history[&frame]
             .iter()
             .enumerate()
@@ -490,4 +473,33 @@ impl<'m> Tracker<'m> {
             })
             .collect())
     }
+}
+
+/// A one-sequence set of the steps of the window that ends at `frame`: the
+/// views of every `stride`-th frame back to `steps` of them.
+fn window_ending(
+    history: &BTreeMap<u64, Vec<Option<StarGraph>>>,
+    sample: &str,
+    frame: u64,
+    arch: &GcnGruArchitecture,
+    robots: usize,
+) -> SequenceSet {
+    let mut set = SequenceSet::default();
+    let mut seq = Sequence::new(sample.to_string(), None, 0);
+    for k in (0..arch.steps as u64).rev() {
+        let Some(f) = frame.checked_sub(k * arch.stride) else {
+            continue;
+        };
+        if let Some(views) = history.get(&f) {
+            for (slot, v) in views.iter().enumerate() {
+                if let Some(star) = v {
+                    seq.observe(f, slot, robots, set.graphs.len() as u32);
+                    set.graphs.push(star.clone());
+                }
+            }
+        }
+    }
+    seq.tick(frame, robots);
+    set.sequences.push(seq);
+    set
 }

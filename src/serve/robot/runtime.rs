@@ -949,7 +949,6 @@ pub struct InjectOptions {
 /// Seven per round.
 pub fn inject(opts: &InjectOptions) -> Result<()> {
     let model = crate::models::load(&opts.run, "best", Backend::Flex)?.into_gcn_gru("hoi robot")?;
-    let model_id = model.id();
     let other = model
         .robots()
         .names()
@@ -957,75 +956,30 @@ pub fn inject(opts: &InjectOptions) -> Result<()> {
         .find(|r| **r != opts.robot)
         .cloned()
         .unwrap_or_default();
-    let mut c = zenoh::Config::default();
-    c.insert_json5("scouting/multicast/enabled", "false")
-        .map_err(|e| anyhow!("{e}"))?;
-    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]")
-        .map_err(|e| anyhow!("{e}"))?;
-    c.insert_json5("connect/endpoints", &serde_json::to_string(&opts.connect)?)
-        .map_err(|e| anyhow!("{e}"))?;
-    let session = zenoh::open(c).wait().map_err(|e| anyhow!("{e}"))?;
-    // Wait (up to 10 s) until connected to every endpoint, then a moment for
-    // the robots' subscriptions to reach this session.
-    let start = Instant::now();
-    while session.info().peers_zid().wait().count() < opts.connect.len()
-        && start.elapsed() < Duration::from_secs(10)
-    {
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    std::thread::sleep(Duration::from_millis(300));
-    let key = format!("hoi/{}/embedding/{}", opts.scene, opts.robot);
-    let good = |f: &dyn Fn(&mut Message)| {
-        let mut m = Message {
-            version: WIRE_VERSION,
-            model: model_id.clone(),
-            robot: opts.robot.clone(),
-            timestamp_ms: now_ms(),
-            body: Body::Embedding {
-                sample: "injected".into(),
-                frame: 0,
-                embedding: Some(vec![0.0; 1]),
-            },
-        };
-        f(&mut m);
-        wire::encode(&m)
+    let injector = Injector {
+        session: inject_session(&opts.connect)?,
+        model_id: model.id(),
+        robot: opts.robot.clone(),
     };
+    let key = format!("hoi/{}/embedding/{}", opts.scene, opts.robot);
     for round in 0..opts.rounds {
         if round > 0 {
             std::thread::sleep(Duration::from_millis(300));
         }
-        let payloads: Vec<Vec<u8>> = vec![
-            b"\xff\xfe not cbor at all".to_vec(),
-            vec![0u8; wire::MAX_PAYLOAD + 1],
-            good(&|m| m.version = WIRE_VERSION + 1),
-            good(&|m| m.model = "another-model".into()),
-            good(&|_| {}), // an embedding of length 1: the wrong dimension
-            good(&|m| m.robot = "not-a-robot".into()),
-            // Well formed, from a robot the model knows, on another's key.
-            good(&|m| {
-                m.robot = other.clone();
-                m.body = Body::Hello;
-            }),
-        ];
-        for p in payloads {
-            session
-                .put(&key, p)
-                .wait()
-                .map_err(|e| anyhow!("zenoh put: {e}"))?;
+        for p in injector.malformed(&other) {
+            injector.put(&key, p)?;
         }
     }
     // The flood: 1000 samples × frames, alternating embeddings and predictions,
     // well formed and from a robot of the fleet, on its own key.
-    let width = model.embedding_width();
-    let classes = model.labels().len();
-    let embedding_key = format!("hoi/{}/embedding/{}", opts.scene, opts.robot);
+    let (width, classes) = (model.embedding_width(), model.labels().len());
     let prediction_key = format!("hoi/{}/prediction/{}", opts.scene, opts.robot);
     for i in 0..opts.flood {
         let sample = format!("flood{}", i % 1000);
         let frame = (i / 1000) as u64;
         let (key, body) = if i % 2 == 0 {
             (
-                &embedding_key,
+                &key,
                 Body::Embedding {
                     sample,
                     frame,
@@ -1042,37 +996,98 @@ pub fn inject(opts: &InjectOptions) -> Result<()> {
                 },
             )
         };
-        let m = Message {
-            version: WIRE_VERSION,
-            model: model_id.clone(),
-            robot: opts.robot.clone(),
-            timestamp_ms: now_ms(),
-            body,
-        };
-        session
-            .put(key, wire::encode(&m))
-            .wait()
-            .map_err(|e| anyhow!("zenoh put: {e}"))?;
+        injector.put(key, wire::encode(&injector.message(body)))?;
     }
     if opts.loris_ms > 0 {
         let status_key = format!("hoi/{}/status/{}", opts.scene, opts.robot);
-        let hello = wire::encode(&Message {
-            version: WIRE_VERSION,
-            model: model_id.clone(),
-            robot: opts.robot.clone(),
-            timestamp_ms: now_ms(),
-            body: Body::Hello,
-        });
+        let hello = wire::encode(&injector.message(Body::Hello));
         let start = Instant::now();
         while start.elapsed() < Duration::from_millis(opts.loris_for_ms) {
-            session
-                .put(&status_key, hello.clone())
-                .wait()
-                .map_err(|e| anyhow!("zenoh put: {e}"))?;
+            injector.put(&status_key, hello.clone())?;
             std::thread::sleep(Duration::from_millis(opts.loris_ms));
         }
     }
     std::thread::sleep(Duration::from_millis(300));
-    session.close().wait().map_err(|e| anyhow!("{e}"))?;
+    injector
+        .session
+        .close()
+        .wait()
+        .map_err(|e| anyhow!("{e}"))?;
     Ok(())
+}
+
+/// A zenoh session on loopback connected to `connect`, once every endpoint
+/// answered (up to 10 s) and the robots' subscriptions had a moment to
+/// reach it.
+fn inject_session(connect: &[String]) -> Result<zenoh::Session> {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .map_err(|e| anyhow!("{e}"))?;
+    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]")
+        .map_err(|e| anyhow!("{e}"))?;
+    c.insert_json5("connect/endpoints", &serde_json::to_string(connect)?)
+        .map_err(|e| anyhow!("{e}"))?;
+    let session = zenoh::open(c).wait().map_err(|e| anyhow!("{e}"))?;
+    let start = Instant::now();
+    while session.info().peers_zid().wait().count() < connect.len()
+        && start.elapsed() < Duration::from_secs(10)
+    {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    Ok(session)
+}
+
+/// Puts messages as one robot of a model would.
+struct Injector {
+    session: zenoh::Session,
+    model_id: String,
+    robot: String,
+}
+
+impl Injector {
+    fn message(&self, body: Body) -> Message {
+        Message {
+            version: WIRE_VERSION,
+            model: self.model_id.clone(),
+            robot: self.robot.clone(),
+            timestamp_ms: now_ms(),
+            body,
+        }
+    }
+
+    fn put(&self, key: &str, payload: Vec<u8>) -> Result<()> {
+        self.session
+            .put(key, payload)
+            .wait()
+            .map_err(|e| anyhow!("zenoh put: {e}"))
+    }
+
+    /// One of each message a robot must refuse: not CBOR, too large, another
+    /// wire version or model, the wrong embedding width, an unknown robot,
+    /// and a known robot (`other`) on this robot's key.
+    fn malformed(&self, other: &str) -> Vec<Vec<u8>> {
+        let good = |f: &dyn Fn(&mut Message)| {
+            let mut m = self.message(Body::Embedding {
+                sample: "injected".into(),
+                frame: 0,
+                embedding: Some(vec![0.0; 1]),
+            });
+            f(&mut m);
+            wire::encode(&m)
+        };
+        vec![
+            b"\xff\xfe not cbor at all".to_vec(),
+            vec![0u8; wire::MAX_PAYLOAD + 1],
+            good(&|m| m.version = WIRE_VERSION + 1),
+            good(&|m| m.model = "another-model".into()),
+            good(&|_| {}), // an embedding of length 1: the wrong dimension
+            good(&|m| m.robot = "not-a-robot".into()),
+            // Well formed, from a robot the model knows, on another's key.
+            good(&|m| {
+                m.robot = other.to_string();
+                m.body = Body::Hello;
+            }),
+        ]
+    }
 }
