@@ -52,6 +52,31 @@ pub fn write_data(path: &Path, bytes: &[u8]) -> Result<()> {
     write_owned(path, bytes, Role::Data)
 }
 
+/// A dataset hoi grows row by row (`hoi record`): created and named in its
+/// folder's manifest, or, when hoi wrote it before, opened to append after its
+/// last byte (a resumed recording). A file hoi did not write is refused.
+/// Whether it was resumed comes with it.
+pub fn append_data(path: &Path) -> Result<(std::fs::File, bool)> {
+    let (dir, name) = split(path)?;
+    let exists = std::fs::symlink_metadata(path).is_ok();
+    if exists && !is_hoi_file(path) {
+        bail!(
+            "{} exists and was not written by hoi, which never appends to a file it did not create: move it away or choose another output path",
+            path.display()
+        );
+    }
+    if !exists {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        record(dir, &name, Role::Data)?;
+    }
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    Ok((file, exists))
+}
+
 /// Writes `bytes` to a temporary file beside `path`, syncs it, and renames it
 /// over `path`, once `path` is recorded in its folder's manifest.
 fn write_owned(path: &Path, bytes: &[u8], role: Role) -> Result<()> {

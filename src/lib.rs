@@ -7,13 +7,14 @@
 //! |---|---|
 //! | [`cli`] | argument parsing and dispatch to the subcommands |
 //! | [`config`] | the TOML config, its validation, `--set` overrides and the key schema |
-//! | [`data`] | the positional CSV contract, the seed's wide format, camera lifting, augmentation, ROS 2 bags, vocabularies, word vectors |
+//! | [`data`] | the positional CSV contract, the seed's wide format, camera lifting, augmentation, vocabularies, word vectors |
 //! | [`models`] | the networks, one folder each: [`models::ecc`] (homecare), [`models::gcn_gru`] (industrial), and what they share |
 //! | [`eval`] | a run's model on labelled data, as a report (`hoi eval`) |
 //! | [`train`] | splits that cannot leak, the one training loop, schedules and early stopping, cross-validation, Ctrl-C, run directories, Adam / AdamW |
 //! | [`checkpoint`] | safetensors checkpoints with a card and checksum, PyTorch-named export |
 //! | [`report`] | the classification report, calibration, SVG charts, the HTML page |
 //! | [`serve`] | answering graphs from files or a stream (`hoi infer`), the prediction lines, robots over Zenoh (`hoi robot`) |
+//! | [`ros2`] | ROS 2 with no ROS install: vision_msgs in CDR, bag import, the DDS node (`hoi ros2`) and recorder (`hoi record`) |
 //! | [`synth`] | generated datasets: homecare scenes, the factory floor |
 //! | [`bench`] | speed measurements |
 //! | [`device`] | backend selection |
@@ -30,6 +31,7 @@ pub mod eval;
 pub mod files;
 pub mod models;
 pub mod report;
+pub mod ros2;
 pub mod serve;
 pub mod synth;
 pub mod train;

@@ -114,6 +114,19 @@ enum Command {
         #[arg(long, value_enum, default_value = "flex")]
         device: crate::config::Backend,
     },
+    /// A ROS 2 node: answers each vision_msgs/Detection3DArray with a
+    /// vision_msgs/Classification and a JSON line (ecc runs).
+    #[cfg(feature = "ros2")]
+    #[command(
+        after_help = "Example:\n  ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST hoi ros2 --run runs/ecc --detections-topic /detections --answer-topic /activity"
+    )]
+    Ros2(crate::ros2::classify::Ros2Options),
+    /// Record ROS 2 detections (and labels) as canonical rows, resumably.
+    #[cfg(feature = "ros2")]
+    #[command(
+        after_help = "Example:\n  hoi record --out datasets/kitchen.csv --detections-topic /detections --label-topic /activity"
+    )]
+    Record(crate::ros2::record::RecordOptions),
     #[cfg(feature = "robot")]
     #[command(name = "__robot-inject", hide = true)]
     RobotInject(crate::serve::robot::InjectOptions),
@@ -140,7 +153,7 @@ enum ImportKind {
     #[command(
         after_help = "Example:\n  hoi import rosbag recordings/kitchen --label-topic /activity --out datasets/kitchen.csv"
     )]
-    Rosbag(crate::data::rosbag::ImportOptions),
+    Rosbag(crate::ros2::bag::ImportOptions),
 }
 
 /// A count flag that must be at least 1 (`--epochs 0` would divide by zero or
@@ -188,13 +201,17 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Synth { kind } => synth::run(kind)?,
         Command::Import {
             kind: ImportKind::Rosbag(opts),
-        } => crate::data::rosbag::run(&opts)?,
+        } => crate::ros2::bag::run(&opts)?,
         Command::Bench(opts) => bench::run(&opts)?,
         Command::Ablate(opts) => crate::models::gcn_gru::ablate::run(&opts)?,
         #[cfg(feature = "robot")]
         Command::Robot { opts, device } => crate::serve::robot::run(&opts, device)?,
         #[cfg(feature = "robot")]
         Command::RobotInject(opts) => crate::serve::robot::inject(&opts)?,
+        #[cfg(feature = "ros2")]
+        Command::Ros2(opts) => crate::ros2::classify::run(&opts)?,
+        #[cfg(feature = "ros2")]
+        Command::Record(opts) => crate::ros2::record::run(&opts)?,
         Command::Augment(opts) => crate::data::augment::run(&opts)?,
         Command::Explain(opts) => crate::models::ecc::explain::run(&opts)?,
         Command::Completions { shell } => {

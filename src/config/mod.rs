@@ -139,6 +139,9 @@ pub struct Config {
     /// `u, v, depth`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<CameraConfig>,
+    /// Topics, QoS, class names and frame of the ROS 2 commands.
+    #[serde(default)]
+    pub ros2: crate::ros2::Ros2Config,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -508,6 +511,7 @@ impl Default for Config {
             augment: AugmentConfig::default(),
             confidence: ConfidenceConfig::default(),
             camera: None,
+            ros2: crate::ros2::Ros2Config::default(),
         }
     }
 }
@@ -680,6 +684,7 @@ impl Config {
         self.sequence.validate()?;
         self.gcn.validate()?;
         self.temporal.validate()?;
+        self.ros2.validate()?;
         self.train.validate()
     }
 }

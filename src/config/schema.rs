@@ -9,7 +9,7 @@ use super::Config;
 pub struct Key {
     /// `section.key`, or a top-level key.
     pub name: &'static str,
-    /// `integer`, `float`, `bool`, `string`, `path` or `list`.
+    /// `integer`, `float`, `bool`, `string`, `path`, `list` or `table`.
     pub kind: &'static str,
     pub doc: &'static str,
 }
@@ -376,6 +376,56 @@ pub const KEYS: &[Key] = &[
         kind: "list",
         doc: "camera-to-world rotation (quaternion x, y, z, w); `[0, 0, 0, 1]` when `[camera]` leaves it out",
     },
+    Key {
+        name: "ros2.node",
+        kind: "string",
+        doc: "the ROS 2 node's name (`hoi ros2`, `hoi record`; `--node`)",
+    },
+    Key {
+        name: "ros2.detections_topic",
+        kind: "string",
+        doc: "`vision_msgs/Detection3DArray` topic read, one graph per message",
+    },
+    Key {
+        name: "ros2.label_topic",
+        kind: "string",
+        doc: "`std_msgs/String` topic whose latest message labels what follows (`hoi record`, `hoi import rosbag`)",
+    },
+    Key {
+        name: "ros2.answer_topic",
+        kind: "string",
+        doc: "`vision_msgs/Classification` topic `hoi ros2` publishes",
+    },
+    Key {
+        name: "ros2.domain_id",
+        kind: "integer",
+        doc: "DDS domain, 0 to 232; unset: `ROS_DOMAIN_ID`, else 0",
+    },
+    Key {
+        name: "ros2.reliability",
+        kind: "string",
+        doc: "QoS `reliable` (ROS 2's default) or `best_effort` (matches every publisher)",
+    },
+    Key {
+        name: "ros2.depth",
+        kind: "integer",
+        doc: "QoS history depth (keep-last) of each reader and writer, 1 to 10000",
+    },
+    Key {
+        name: "ros2.classes",
+        kind: "table",
+        doc: "class id → object name (`{ \"47\" = \"cup\" }`); ids without a name keep their id",
+    },
+    Key {
+        name: "ros2.translation",
+        kind: "list",
+        doc: "header-frame-to-world translation of detections (metres)",
+    },
+    Key {
+        name: "ros2.rotation",
+        kind: "list",
+        doc: "header-frame-to-world rotation (quaternion x, y, z, w)",
+    },
 ];
 
 /// The key's default as TOML text, or `None` where the default config has
@@ -438,6 +488,7 @@ mod tests {
                 toml::Value::Float(_) => "float",
                 toml::Value::Boolean(_) => "bool",
                 toml::Value::Array(_) => "list",
+                toml::Value::Table(_) => "table",
                 _ => "string",
             };
             match default_of(d.name) {

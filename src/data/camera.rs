@@ -25,7 +25,7 @@ pub struct CameraConfig {
     pub rotation: [f64; 4],
 }
 
-fn identity() -> [f64; 4] {
+pub(crate) fn identity() -> [f64; 4] {
     [0.0, 0.0, 0.0, 1.0]
 }
 
@@ -51,30 +51,12 @@ impl Camera {
                 bail!("{key} = {v}: expected a finite principal point in pixels");
             }
         }
-        if c.translation.iter().any(|v| !v.is_finite()) {
-            bail!(
-                "camera.translation = {:?}: expected three finite numbers",
-                c.translation
-            );
-        }
-        let [x, y, z, w] = c.rotation;
-        let q = Quaternion::new(w, x, y, z);
-        if !(q.norm().is_finite() && q.norm() > 1e-9) {
-            bail!(
-                "camera.rotation = {:?}: expected a non-zero quaternion [x, y, z, w]",
-                c.rotation
-            );
-        }
-        let [tx, ty, tz] = c.translation;
         Ok(Self {
             fx: c.fx,
             fy: c.fy,
             cx: c.cx,
             cy: c.cy,
-            to_world: Isometry3::from_parts(
-                Translation3::new(tx, ty, tz),
-                UnitQuaternion::from_quaternion(q),
-            ),
+            to_world: rigid("camera", c.translation, c.rotation)?,
         })
     }
 
@@ -88,6 +70,25 @@ impl Camera {
         let w = self.to_world * p;
         [w.x as f32, w.y as f32, w.z as f32]
     }
+}
+
+/// The rigid transform of a `translation` (metres) and a `rotation`
+/// (quaternion x, y, z, w, as tf2 publishes it; normalised here), checked and
+/// named by the config `section` they come from.
+pub fn rigid(section: &str, translation: [f64; 3], rotation: [f64; 4]) -> Result<Isometry3<f64>> {
+    if translation.iter().any(|v| !v.is_finite()) {
+        bail!("{section}.translation = {translation:?}: expected three finite numbers");
+    }
+    let [x, y, z, w] = rotation;
+    let q = Quaternion::new(w, x, y, z);
+    if !(q.norm().is_finite() && q.norm() > 1e-9) {
+        bail!("{section}.rotation = {rotation:?}: expected a non-zero quaternion [x, y, z, w]");
+    }
+    let [tx, ty, tz] = translation;
+    Ok(Isometry3::from_parts(
+        Translation3::new(tx, ty, tz),
+        UnitQuaternion::from_quaternion(q),
+    ))
 }
 
 #[cfg(test)]

@@ -17,7 +17,6 @@ use camera::Camera;
 pub mod augment;
 pub mod camera;
 pub mod live;
-pub mod rosbag;
 mod vocabulary;
 pub mod wordvec;
 
@@ -332,8 +331,8 @@ pub fn read_canonical(
     let mut rows = 0usize;
     // Rows of one graph need not be adjacent in a file: group by key.
     let mut index: HashMap<(String, u64, String), usize> = HashMap::new();
-    let mut sample_labels: HashMap<String, (Option<String>, u64)> = HashMap::new();
-    let mut groups: HashMap<String, (String, u64)> = HashMap::new();
+    let mut sample_labels = PerSample::new("label");
+    let mut groups = PerSample::new("group");
     while let Some(row) = reader.next_row()? {
         rows += 1;
         if rows > limits.max_rows {
@@ -348,45 +347,21 @@ pub fn read_canonical(
             )
             .into());
         }
-        match sample_labels.get(&row.sample) {
-            Some((label, first_line)) if *label != row.label => {
-                return Err(err(
-                    path,
-                    row.node.line,
-                    reader.label_column(),
-                    format!(
-                        "label {:?} of sample {:?} differs from {:?} on line {first_line}: all rows of a sample share one label",
-                        row.label.as_deref().unwrap_or(""),
-                        row.sample,
-                        label.as_deref().unwrap_or("")
-                    ),
-                )
-                .into());
-            }
-            Some(_) => {}
-            None => {
-                sample_labels.insert(row.sample.clone(), (row.label.clone(), row.node.line));
-            }
-        }
-        if let Some(group) = &row.group {
-            match groups.get(&row.sample) {
-                Some((first, first_line)) if first != group => {
-                    return Err(err(
-                        path,
-                        row.node.line,
-                        reader.group_column(),
-                        format!(
-                            "group {group:?} of sample {:?} differs from {first:?} on line {first_line}: all rows of a sample share one group",
-                            row.sample
-                        ),
-                    )
-                    .into());
-                }
-                Some(_) => {}
-                None => {
-                    groups.insert(row.sample.clone(), (group.clone(), row.node.line));
-                }
-            }
+        sample_labels.check(
+            &row.sample,
+            &row.label,
+            row.node.line,
+            reader.label_column(),
+            path,
+        )?;
+        if row.group.is_some() {
+            groups.check(
+                &row.sample,
+                &row.group,
+                row.node.line,
+                reader.group_column(),
+                path,
+            )?;
         }
         let key = (row.sample.clone(), row.frame, row.robot.clone());
         let slot = *index.entry(key).or_insert_with(|| {
@@ -404,10 +379,11 @@ pub fn read_canonical(
     if graphs.is_empty() {
         return Err(err(path, 0, 0, "no data rows after the header").into());
     }
-    if reader.has_group() && groups.len() < sample_labels.len() {
+    if reader.has_group() && groups.first.len() < sample_labels.first.len() {
         let missing = sample_labels
+            .first
             .keys()
-            .find(|s| !groups.contains_key(*s))
+            .find(|s| !groups.first.contains_key(*s))
             .expect("a sample without a group");
         return Err(err(
             path,
@@ -418,7 +394,11 @@ pub fn read_canonical(
         .into());
     }
     let groups = if reader.has_group() {
-        Grouping::Column(groups.into_iter().map(|(s, (g, _))| (s, g)).collect())
+        Grouping::Column(
+            (groups.first.into_iter())
+                .filter_map(|(s, (g, _))| Some((s, g?)))
+                .collect(),
+        )
     } else {
         Grouping::None
     };
@@ -431,6 +411,51 @@ pub fn read_canonical(
         feat_dim: reader.feat_dim(),
         groups,
     })
+}
+
+/// A value every row of a sample shares (its label, its group): the first
+/// row's value and line are kept, and a row that differs is an error naming
+/// both lines.
+struct PerSample {
+    what: &'static str,
+    first: HashMap<String, (Option<String>, u64)>,
+}
+
+impl PerSample {
+    fn new(what: &'static str) -> Self {
+        Self {
+            what,
+            first: HashMap::new(),
+        }
+    }
+
+    fn check(
+        &mut self,
+        sample: &str,
+        value: &Option<String>,
+        line: u64,
+        column: usize,
+        path: &Path,
+    ) -> Result<(), DataError> {
+        match self.first.get(sample) {
+            Some((first, first_line)) if first != value => Err(err(
+                path,
+                line,
+                column,
+                format!(
+                    "{what} {:?} of sample {sample:?} differs from {:?} on line {first_line}: all rows of a sample share one {what}",
+                    value.as_deref().unwrap_or(""),
+                    first.as_deref().unwrap_or(""),
+                    what = self.what,
+                ),
+            )),
+            Some(_) => Ok(()),
+            None => {
+                self.first.insert(sample.to_string(), (value.clone(), line));
+                Ok(())
+            }
+        }
+    }
 }
 
 /// What a stream reader gives: a row, or the end of the graph being read.
@@ -779,42 +804,7 @@ impl<R: Read> CanonicalReader<R> {
             Some(i) if !field(i).is_empty() => Some(field(i).to_string()),
             _ => None,
         };
-        let (columns, names) = match &c.position {
-            Position::Xyz(cols) => (cols, ["x", "y", "z"]),
-            Position::Pixel(cols, _) => (cols, ["u", "v", "depth"]),
-        };
-        let mut raw = [0f64; 3];
-        for (axis, (&i, name)) in columns.iter().zip(names).enumerate() {
-            let v = field(i);
-            raw[axis] = match v.parse::<f64>() {
-                Ok(x) if x.is_finite() && (name != "depth" || x > 0.0) => x,
-                _ => {
-                    let what = if name == "depth" {
-                        "a positive number of metres"
-                    } else {
-                        "a finite number"
-                    };
-                    return Err(err(
-                        &self.file,
-                        line,
-                        i + 1,
-                        format!("column `{name}`: expected {what}, found {v:?}"),
-                    ));
-                }
-            };
-        }
-        let pos = match &c.position {
-            Position::Xyz(_) => raw.map(|v| v as f32),
-            Position::Pixel(_, cam) => cam.lift(raw[0], raw[1], raw[2]),
-        };
-        if pos.iter().any(|v| !v.is_finite()) {
-            return Err(err(
-                &self.file,
-                line,
-                0,
-                "the position is beyond the range of f32",
-            ));
-        }
+        let pos = self.position(line)?;
         let frame = match c.frame {
             Some(i) if !field(i).is_empty() => field(i).parse::<u64>().map_err(|_| {
                 err(
@@ -854,6 +844,47 @@ impl<R: Read> CanonicalReader<R> {
                 feat,
             },
         })))
+    }
+
+    /// The row's position: `x, y, z`, or `u, v, depth` lifted by the camera.
+    fn position(&self, line: u64) -> Result<[f32; 3], DataError> {
+        let (columns, names) = match &self.columns.position {
+            Position::Xyz(cols) => (cols, ["x", "y", "z"]),
+            Position::Pixel(cols, _) => (cols, ["u", "v", "depth"]),
+        };
+        let mut raw = [0f64; 3];
+        for (axis, (&i, name)) in columns.iter().zip(names).enumerate() {
+            let v = self.record.get(i).unwrap_or("");
+            raw[axis] = match v.parse::<f64>() {
+                Ok(x) if x.is_finite() && (name != "depth" || x > 0.0) => x,
+                _ => {
+                    let what = if name == "depth" {
+                        "a positive number of metres"
+                    } else {
+                        "a finite number"
+                    };
+                    return Err(err(
+                        &self.file,
+                        line,
+                        i + 1,
+                        format!("column `{name}`: expected {what}, found {v:?}"),
+                    ));
+                }
+            };
+        }
+        let pos = match &self.columns.position {
+            Position::Xyz(_) => raw.map(|v| v as f32),
+            Position::Pixel(_, cam) => cam.lift(raw[0], raw[1], raw[2]),
+        };
+        if pos.iter().any(|v| !v.is_finite()) {
+            return Err(err(
+                &self.file,
+                line,
+                0,
+                "the position is beyond the range of f32",
+            ));
+        }
+        Ok(pos)
     }
 }
 
@@ -990,59 +1021,8 @@ pub fn source_of(file: &Path, g: &Graph, line: u64, about_label: bool) -> (PathB
 /// `timestamp, id, x, y, z, id, x, y, z, ...`), with optional `state.csv` (activity
 /// names in pattern order) and one optional `*.json` id-to-name map.
 pub fn load_wide_folder(dir: &Path, limits: Limits) -> Result<Dataset> {
-    let mut patterns: Vec<(u64, PathBuf)> = Vec::new();
-    let mut maps: Vec<PathBuf> = Vec::new();
-    for entry in
-        std::fs::read_dir(dir).with_context(|| format!("cannot read folder {}", dir.display()))?
-    {
-        let path = entry?.path();
-        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
-        if let Some(rest) = name
-            .strip_prefix("pattern")
-            .and_then(|r| r.strip_suffix(".csv"))
-        {
-            let digits = rest.trim_start_matches('_');
-            if let Ok(n) = digits.parse::<u64>() {
-                patterns.push((n, path));
-            }
-        } else if name.ends_with(".json") {
-            maps.push(path);
-        }
-    }
-    if patterns.is_empty() {
-        return Err(err(
-            dir,
-            0,
-            0,
-            "no pattern*.csv files: expected a canonical CSV file or a folder in the seed's wide format",
-        )
-        .into());
-    }
-    patterns.sort();
-    let names = match maps.as_slice() {
-        [] => SEED_ID_MAP
-            .iter()
-            .enumerate()
-            .map(|(i, s)| (i as u64, s.to_string()))
-            .collect(),
-        [one] => read_id_map(one)?,
-        many => {
-            return Err(err(
-                dir,
-                0,
-                0,
-                format!(
-                    "{} id-to-name JSON files ({}): expected at most one",
-                    many.len(),
-                    many.iter()
-                        .map(|p| p.display().to_string())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ),
-            )
-            .into());
-        }
-    };
+    let (patterns, maps) = wide_folder_files(dir)?;
+    let names = id_map(dir, &maps)?;
     let states = read_states(&dir.join("state.csv"))?;
     if let Some(states) = &states
         && states.len() < patterns.len()
@@ -1090,6 +1070,71 @@ pub fn load_wide_folder(dir: &Path, limits: Limits) -> Result<Dataset> {
         .into());
     }
     Ok(data)
+}
+
+/// A pattern file and its number (`pattern_12.csv`: 12).
+type NumberedFile = (u64, PathBuf);
+
+/// A wide folder's pattern files (sorted by number) and its JSON id maps.
+fn wide_folder_files(dir: &Path) -> Result<(Vec<NumberedFile>, Vec<PathBuf>)> {
+    let mut patterns: Vec<NumberedFile> = Vec::new();
+    let mut maps: Vec<PathBuf> = Vec::new();
+    for entry in
+        std::fs::read_dir(dir).with_context(|| format!("cannot read folder {}", dir.display()))?
+    {
+        let path = entry?.path();
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if let Some(rest) = name
+            .strip_prefix("pattern")
+            .and_then(|r| r.strip_suffix(".csv"))
+        {
+            let digits = rest.trim_start_matches('_');
+            if let Ok(n) = digits.parse::<u64>() {
+                patterns.push((n, path));
+            }
+        } else if name.ends_with(".json") {
+            maps.push(path);
+        }
+    }
+    if patterns.is_empty() {
+        return Err(err(
+            dir,
+            0,
+            0,
+            "no pattern*.csv files: expected a canonical CSV file or a folder in the seed's wide format",
+        )
+        .into());
+    }
+    patterns.sort();
+    Ok((patterns, maps))
+}
+
+/// The folder's id-to-name map: its one JSON file, or the seed's map.
+fn id_map(dir: &Path, maps: &[PathBuf]) -> Result<HashMap<u64, String>> {
+    Ok(match maps {
+        [] => SEED_ID_MAP
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (i as u64, s.to_string()))
+            .collect(),
+        [one] => read_id_map(one)?,
+        many => {
+            return Err(err(
+                dir,
+                0,
+                0,
+                format!(
+                    "{} id-to-name JSON files ({}): expected at most one",
+                    many.len(),
+                    many.iter()
+                        .map(|p| p.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            )
+            .into());
+        }
+    })
 }
 
 fn read_id_map(path: &Path) -> Result<HashMap<u64, String>> {
@@ -1189,51 +1234,7 @@ pub fn read_wide(
             data.skipped_rows += 1;
             continue;
         }
-        let mut nodes = Vec::new();
-        for (g, group) in fields[1..].chunks(4).enumerate() {
-            let col = 2 + g * 4;
-            let id = group[0]
-                .parse::<f64>()
-                .ok()
-                .filter(|v| v.fract() == 0.0 && *v >= 0.0)
-                .ok_or_else(|| {
-                    err(
-                        path,
-                        line,
-                        col,
-                        format!("expected an integer object id, found {:?}", group[0]),
-                    )
-                })?;
-            let object = names.get(&(id as u64)).ok_or_else(|| {
-                err(
-                    path,
-                    line,
-                    col,
-                    format!("object id {id} is not in the id-to-name map"),
-                )
-            })?;
-            let mut pos = [0f32; 3];
-            for a in 0..3 {
-                pos[a] = group[1 + a]
-                    .parse::<f32>()
-                    .ok()
-                    .filter(|v| v.is_finite())
-                    .ok_or_else(|| {
-                        err(
-                            path,
-                            line,
-                            col + 1 + a,
-                            format!("expected a finite number, found {:?}", group[1 + a]),
-                        )
-                    })?;
-            }
-            nodes.push(Node {
-                object: object.clone(),
-                pos,
-                line,
-                ..Node::default()
-            });
-        }
+        let nodes = wide_nodes(&fields[1..], names, path, line)?;
         if nodes.len() < 2 {
             data.skipped_rows += 1;
             continue;
@@ -1268,6 +1269,62 @@ pub fn read_wide(
         .into());
     }
     Ok(())
+}
+
+/// The nodes of one wide row's `id, x, y, z` groups (after the timestamp),
+/// named by the id-to-name map.
+fn wide_nodes(
+    groups: &[&str],
+    names: &HashMap<u64, String>,
+    path: &Path,
+    line: u64,
+) -> Result<Vec<Node>, DataError> {
+    let mut nodes = Vec::new();
+    for (g, group) in groups.chunks(4).enumerate() {
+        let col = 2 + g * 4;
+        let id = group[0]
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.fract() == 0.0 && *v >= 0.0)
+            .ok_or_else(|| {
+                err(
+                    path,
+                    line,
+                    col,
+                    format!("expected an integer object id, found {:?}", group[0]),
+                )
+            })?;
+        let object = names.get(&(id as u64)).ok_or_else(|| {
+            err(
+                path,
+                line,
+                col,
+                format!("object id {id} is not in the id-to-name map"),
+            )
+        })?;
+        let mut pos = [0f32; 3];
+        for a in 0..3 {
+            pos[a] = group[1 + a]
+                .parse::<f32>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| {
+                    err(
+                        path,
+                        line,
+                        col + 1 + a,
+                        format!("expected a finite number, found {:?}", group[1 + a]),
+                    )
+                })?;
+        }
+        nodes.push(Node {
+            object: object.clone(),
+            pos,
+            line,
+            ..Node::default()
+        });
+    }
+    Ok(nodes)
 }
 
 /// Writes graphs as canonical CSV (used by `synth`). `frame` and `robot` are

@@ -1,0 +1,275 @@
+//! `hoi ros2`: a node that answers every `vision_msgs/Detection3DArray` on the
+//! detections topic with a `vision_msgs/Classification` on the answer topic
+//! (the header copied, so a subscriber can match answer to question) and the
+//! JSON line `hoi infer --format jsonl` prints for the same graph.
+//!
+//! The Classification's `results` hold one hypothesis per label with its
+//! probability, highest first; when the run answers `unknown` (its top
+//! probability is below `confidence.threshold`) an `unknown` hypothesis with
+//! score 0 comes first, so `results[0].class_id` is always the answer.
+//!
+//! A message hoi cannot use (undecodable CDR, no usable detection, an object
+//! the model does not know) is counted, its first occurrence said on stderr,
+//! and the node goes on; the counts are printed when it stops (SIGINT /
+//! SIGTERM or `--max-messages`).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::Result;
+
+use super::mapping::{Mapping, Skipped};
+use super::msgs::{CLASSIFICATION, Classification, DETECTIONS, Detection3DArray, ObjectHypothesis};
+use super::node::{self, NodeArgs, RosNode};
+use crate::config::Backend;
+use crate::data::{Graph, UnseenObjects};
+use crate::models::ecc::predict::EccModel;
+use crate::report;
+use crate::serve::output::{Format, PredictionWriter, Subject};
+
+#[derive(clap::Args, Debug)]
+pub struct Ros2Options {
+    /// The run whose model answers (an ecc run).
+    #[arg(long)]
+    pub run: PathBuf,
+    #[command(flatten)]
+    pub node: NodeArgs,
+    /// vision_msgs/Classification topic [config: ros2.answer_topic].
+    #[arg(long)]
+    pub answer_topic: Option<String>,
+    /// Name a class id (`--class 47=cup`) over the run's `[ros2] classes`.
+    #[arg(long = "class", value_name = "ID=NAME")]
+    pub classes: Vec<String>,
+    /// Which checkpoint: best, last, or a checkpoint file.
+    #[arg(long, default_value = "best", value_name = "best|last|FILE")]
+    pub checkpoint: String,
+    #[arg(long, value_enum, default_value = "flex")]
+    pub device: Backend,
+    /// Stop after this many detections messages [default: until SIGINT / SIGTERM].
+    #[arg(long, value_parser = crate::cli::at_least_one_u64)]
+    pub max_messages: Option<u64>,
+}
+
+/// The file name answers' errors point at.
+const SOURCE: &str = "<ros2>";
+
+pub fn run(opts: &Ros2Options) -> Result<()> {
+    let model =
+        crate::models::load(&opts.run, &opts.checkpoint, opts.device)?.into_ecc("hoi ros2")?;
+    let mut config = opts.node.over(&model.checkpoint.card.config.ros2)?;
+    if let Some(t) = &opts.answer_topic {
+        config.answer_topic = t.clone();
+        config
+            .validate()
+            .map_err(|e| anyhow::anyhow!("--answer-topic: {e}"))?;
+    }
+    let mapping = Mapping::new(&config, &opts.classes)?;
+    let stop = node::stop_flag()?;
+    let mut ros = RosNode::start(config, opts.node.localhost_only())?;
+    let (detections, answers) = (
+        ros.config.detections_topic.clone(),
+        ros.config.answer_topic.clone(),
+    );
+    let mut subscription = ros.subscribe::<Detection3DArray>(&detections, DETECTIONS)?;
+    let publisher = ros.publish_on::<Classification>(&answers, CLASSIFICATION)?;
+    let mut poll = mio::Poll::new()?;
+    poll.registry()
+        .register(&mut subscription, mio::Token(0), mio::Interest::READABLE)?;
+    let mut events = mio::Events::with_capacity(8);
+    eprintln!(
+        "hoi ros2: node /{} answering {detections} on {answers} (run {}, domain {})",
+        ros.config.node,
+        opts.run.display(),
+        ros.node.domain_id()
+    );
+    let mut answerer = Answerer::new(model, mapping);
+    let out = &mut std::io::stdout().lock();
+    while !node::stopped(&stop) && opts.max_messages.is_none_or(|m| answerer.received < m) {
+        node::wait(&mut poll, &mut events, Duration::from_millis(200))?;
+        loop {
+            let message = match subscription.take() {
+                Ok(None) => break,
+                Ok(Some((m, _))) => Ok(m),
+                Err(e) => Err(e),
+            };
+            if let Some(answer) = answerer.answer(message, out)?
+                && let Err(e) = publisher.publish(answer)
+            {
+                answerer.skip("answers that could not be published", &format!("{e:?}"));
+            }
+            if opts.max_messages.is_some_and(|m| answerer.received >= m) {
+                break;
+            }
+        }
+    }
+    answerer.summary();
+    Ok(())
+}
+
+/// The model and what it has counted.
+struct Answerer {
+    model: EccModel,
+    mapping: Mapping,
+    labels: Vec<String>,
+    threshold: f64,
+    received: u64,
+    answered: u64,
+    skipped: Skipped,
+    unseen: UnseenObjects,
+}
+
+impl Answerer {
+    fn new(model: EccModel, mapping: Mapping) -> Self {
+        let card = &model.checkpoint.card;
+        Self {
+            labels: card.labels.names().to_vec(),
+            threshold: card.config.confidence.threshold,
+            model,
+            mapping,
+            received: 0,
+            answered: 0,
+            skipped: Skipped::new(),
+            unseen: UnseenObjects::default(),
+        }
+    }
+
+    /// Counts a message not answered; says the first of each kind.
+    fn skip(&mut self, why: &'static str, detail: &str) {
+        let n = self.skipped.entry(why).or_default();
+        *n += 1;
+        if *n == 1 {
+            eprintln!("hoi ros2: skipped {why}: {detail} (further ones are counted)");
+        }
+    }
+
+    /// The answer to one message (and its JSON line on `out`), or `None` when
+    /// the message cannot be answered (counted).
+    fn answer<E: std::fmt::Debug>(
+        &mut self,
+        message: Result<Detection3DArray, E>,
+        out: &mut dyn Write,
+    ) -> Result<Option<Classification>> {
+        self.received += 1;
+        let msg = match message {
+            Ok(m) => m,
+            Err(e) => {
+                self.skip("undecodable messages", &format!("{e:?}"));
+                return Ok(None);
+            }
+        };
+        let mut skipped = Skipped::new();
+        let graph = self
+            .mapping
+            .graph(&msg, msg.header.stamp.label(), None, &mut skipped);
+        for (why, n) in skipped {
+            self.skip(
+                why,
+                &format!("message stamped {}", msg.header.stamp.label()),
+            );
+            *self.skipped.entry(why).or_default() += n - 1;
+        }
+        let Some(graph) = graph else {
+            return Ok(None);
+        };
+        let Some(p) = self.probabilities(&graph) else {
+            return Ok(None);
+        };
+        let writer =
+            PredictionWriter::graphs(Format::Jsonl, &self.labels, self.threshold, false, false);
+        let subject = Subject {
+            sample: &graph.sample,
+            frame: graph.frame,
+            robot: &graph.robot,
+        };
+        writer.line(out, &subject, &p, &[], Vec::new())?;
+        out.flush()?;
+        self.answered += 1;
+        Ok(Some(Classification {
+            header: msg.header,
+            results: hypotheses(&self.labels, &p, self.threshold),
+        }))
+    }
+
+    fn probabilities(&mut self, graph: &Graph) -> Option<Vec<f32>> {
+        if let Err(e) = self.model.learn_classes(std::slice::from_ref(graph)) {
+            self.skip("graphs whose objects have no word vector", &e.to_string());
+            return None;
+        }
+        let encoded = match self
+            .model
+            .encoder()
+            .encode_unlabelled(graph, Path::new(SOURCE))
+        {
+            Ok(e) => e,
+            Err(e) => {
+                self.skip("graphs the model cannot read", &e.message);
+                return None;
+            }
+        };
+        self.unseen
+            .count(graph, &self.model.checkpoint.card.objects);
+        self.model
+            .predict(std::slice::from_ref(&encoded))
+            .into_iter()
+            .next()
+    }
+
+    fn summary(&self) {
+        eprintln!(
+            "hoi ros2: {} received, {} answered",
+            report::plural(self.received as usize, "message"),
+            self.answered
+        );
+        for (why, n) in &self.skipped {
+            eprintln!("skipped {n}: {why}");
+        }
+        let mapped_to = &self.model.checkpoint.card.config.data.unknown_object;
+        if let Some(note) = mapped_to.as_deref().and_then(|to| self.unseen.note(to)) {
+            eprintln!("{note}");
+        }
+    }
+}
+
+/// One hypothesis per label, highest first, behind `unknown` when the run's
+/// threshold says so (see the module documentation).
+fn hypotheses(labels: &[String], p: &[f32], threshold: f64) -> Vec<ObjectHypothesis> {
+    let mut results: Vec<ObjectHypothesis> = labels
+        .iter()
+        .zip(p)
+        .map(|(l, &v)| ObjectHypothesis {
+            class_id: l.clone(),
+            score: f64::from(v),
+        })
+        .collect();
+    results.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let answer = report::answer(labels, p, threshold);
+    if results.first().is_none_or(|r| r.class_id != answer) {
+        results.insert(
+            0,
+            ObjectHypothesis {
+                class_id: answer.to_string(),
+                score: 0.0,
+            },
+        );
+    }
+    results
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_first_hypothesis_is_the_answer() {
+        let labels = vec!["eat".to_string(), "read".to_string()];
+        let sure = hypotheses(&labels, &[0.2, 0.8], 0.5);
+        assert_eq!(sure.len(), 2);
+        assert_eq!(sure[0].class_id, "read");
+        assert!((sure[0].score - 0.8).abs() < 1e-7);
+        let unsure = hypotheses(&labels, &[0.45, 0.55], 0.6);
+        assert_eq!(unsure[0].class_id, "unknown");
+        assert_eq!(unsure[0].score, 0.0);
+        assert_eq!(unsure.len(), 3);
+    }
+}

@@ -1,0 +1,166 @@
+//! How a `vision_msgs/Detection3DArray` becomes a graph, the same way for a
+//! bag, a recording and the live node: each detection is a node named by its
+//! top hypothesis's class id (or the name `[ros2] classes` / `--class` give
+//! it), at `bbox.center.position` moved from the header's frame by the
+//! `[ros2]` transform. The anchor (the person or face) is a detection like any
+//! other. Detections that cannot be a node are counted by reason.
+
+use std::collections::BTreeMap;
+
+use anyhow::{Context, Result};
+use nalgebra::{Isometry3, Point3};
+
+use super::Ros2Config;
+use super::msgs::Detection3DArray;
+use crate::data::{Graph, Node};
+
+/// Why messages or detections were not used, with how many.
+pub type Skipped = BTreeMap<&'static str, usize>;
+
+/// Class names and the frame transform, checked once.
+#[derive(Debug, Clone)]
+pub struct Mapping {
+    names: BTreeMap<String, String>,
+    to_world: Isometry3<f64>,
+}
+
+impl Mapping {
+    /// The config's mapping, with `--class ID=NAME` flags over its
+    /// `classes`.
+    pub fn new(config: &Ros2Config, class_flags: &[String]) -> Result<Self> {
+        let mut names = config.classes.clone();
+        for c in class_flags {
+            let (id, name) = c.split_once('=').with_context(|| {
+                format!("--class {c:?}: expected ID=NAME, for example --class 47=cup")
+            })?;
+            names.insert(id.trim().to_string(), name.trim().to_string());
+        }
+        Ok(Self {
+            names,
+            to_world: crate::data::camera::rigid("ros2", config.translation, config.rotation)?,
+        })
+    }
+
+    /// The graph of one message, or `None` (counted) when no detection can
+    /// be a node.
+    pub fn graph(
+        &self,
+        msg: &Detection3DArray,
+        sample: String,
+        label: Option<String>,
+        skipped: &mut Skipped,
+    ) -> Option<Graph> {
+        let nodes = self.nodes(msg, skipped);
+        if nodes.is_empty() {
+            *skipped.entry("no usable detection").or_default() += 1;
+            return None;
+        }
+        Some(Graph {
+            sample,
+            frame: 0,
+            robot: "0".into(),
+            label,
+            nodes,
+        })
+    }
+
+    fn nodes(&self, msg: &Detection3DArray, skipped: &mut Skipped) -> Vec<Node> {
+        let mut nodes = Vec::new();
+        for d in &msg.detections {
+            let Some(top) = d
+                .results
+                .iter()
+                .max_by(|a, b| a.hypothesis.score.total_cmp(&b.hypothesis.score))
+            else {
+                *skipped
+                    .entry("detections without a hypothesis")
+                    .or_default() += 1;
+                continue;
+            };
+            let p = d.bbox.center.position;
+            let world = self.to_world * Point3::new(p.x, p.y, p.z);
+            if ![world.x, world.y, world.z]
+                .iter()
+                .all(|v| v.is_finite() && v.abs() < f32::MAX as f64)
+            {
+                *skipped
+                    .entry("detections at a non-finite position")
+                    .or_default() += 1;
+                continue;
+            }
+            let class = &top.hypothesis.class_id;
+            nodes.push(Node {
+                object: self.names.get(class).unwrap_or(class).clone(),
+                pos: [world.x as f32, world.y as f32, world.z as f32],
+                line: 0,
+                ..Node::default()
+            });
+        }
+        nodes
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ros2::msgs::*;
+
+    fn detection(class: &str, score: f64, x: f64) -> Detection3D {
+        let mut d = Detection3D::default();
+        d.results.push(ObjectHypothesisWithPose {
+            hypothesis: ObjectHypothesis {
+                class_id: class.into(),
+                score,
+            },
+            ..Default::default()
+        });
+        d.bbox.center.position.x = x;
+        d
+    }
+
+    #[test]
+    fn top_hypothesis_names_and_transform() {
+        let config = Ros2Config {
+            classes: [("47".to_string(), "cup".to_string())].into(),
+            translation: [0.0, 0.0, 1.0],
+            // 90° about z: x becomes y.
+            rotation: [
+                0.0,
+                0.0,
+                std::f64::consts::FRAC_1_SQRT_2,
+                std::f64::consts::FRAC_1_SQRT_2,
+            ],
+            ..Ros2Config::default()
+        };
+        let m = Mapping::new(&config, &["9=face".into()]).unwrap();
+        let mut two = detection("47", 0.2, 2.0);
+        two.results.push(ObjectHypothesisWithPose {
+            hypothesis: ObjectHypothesis {
+                class_id: "9".into(),
+                score: 0.9,
+            },
+            ..Default::default()
+        });
+        let msg = Detection3DArray {
+            detections: vec![
+                detection("47", 0.5, 1.0),
+                two,
+                Detection3D::default(),
+                detection("book", 1.0, f64::NAN),
+            ],
+            ..Default::default()
+        };
+        let mut skipped = Skipped::new();
+        let g = m.graph(&msg, "s".into(), None, &mut skipped).unwrap();
+        let names: Vec<&str> = g.nodes.iter().map(|n| n.object.as_str()).collect();
+        assert_eq!(names, ["cup", "face"]);
+        let p = g.nodes[0].pos;
+        assert!(p[0].abs() < 1e-6 && (p[1] - 1.0).abs() < 1e-6 && (p[2] - 1.0).abs() < 1e-6);
+        assert_eq!(skipped["detections without a hypothesis"], 1);
+        assert_eq!(skipped["detections at a non-finite position"], 1);
+        assert!(Mapping::new(&config, &["nine".into()]).is_err());
+        let empty = Detection3DArray::default();
+        assert!(m.graph(&empty, "s".into(), None, &mut skipped).is_none());
+        assert_eq!(skipped["no usable detection"], 1);
+    }
+}

@@ -1,0 +1,212 @@
+//! A ROS 2 node over DDS, with no ROS installation: `ros2-client` on RustDDS
+//! (pure Rust), which speaks the RTPS wire protocol and ROS 2's topic and type
+//! name mangling (`rt/<topic>`, `vision_msgs::msg::dds_::Detection3DArray_`),
+//! so stock ROS 2 nodes with the default RMW (Fast DDS or Cyclone DDS) see it
+//! as one of their own.
+//!
+//! Discovery stays on this machine when ROS 2's own switches say so
+//! (`ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`, or `ROS_LOCALHOST_ONLY=1` of
+//! Humble) or `--localhost-only` does: the participant then advertises and
+//! multicasts on the loopback interface only, and finds peers by unicast at
+//! 127.0.0.1.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context as _, Result, bail};
+use ros2_client::dds::rustdds::{DomainParticipantBuilder, Topic};
+use ros2_client::qos::{self, History, WhenFull};
+use ros2_client::{
+    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
+    Subscription,
+};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use super::{Reliability, Ros2Config};
+
+/// The flags every ROS 2 command shares; each overrides its `[ros2]` key.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct NodeArgs {
+    /// The node's name [config: ros2.node].
+    #[arg(long)]
+    pub node: Option<String>,
+    /// vision_msgs/Detection3DArray topic [config: ros2.detections_topic].
+    #[arg(long)]
+    pub detections_topic: Option<String>,
+    /// DDS domain [config: ros2.domain_id; else ROS_DOMAIN_ID; else 0].
+    #[arg(long)]
+    pub domain_id: Option<u16>,
+    /// QoS reliability [config: ros2.reliability].
+    #[arg(long, value_enum)]
+    pub reliability: Option<Reliability>,
+    /// QoS history depth [config: ros2.depth].
+    #[arg(long)]
+    pub depth: Option<usize>,
+    /// Discover peers on this machine only, as
+    /// ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (or ROS_LOCALHOST_ONLY=1) does.
+    #[arg(long)]
+    pub localhost_only: bool,
+}
+
+impl NodeArgs {
+    /// `config` with these flags over it, validated.
+    pub fn over(&self, config: &Ros2Config) -> Result<Ros2Config> {
+        let mut c = config.clone();
+        if let Some(v) = &self.node {
+            c.node = v.clone();
+        }
+        if let Some(v) = &self.detections_topic {
+            c.detections_topic = v.clone();
+        }
+        if self.domain_id.is_some() {
+            c.domain_id = self.domain_id;
+        }
+        if let Some(v) = self.reliability {
+            c.reliability = v;
+        }
+        if let Some(v) = self.depth {
+            c.depth = v;
+        }
+        c.validate()
+            .map_err(|e| anyhow::anyhow!("{}", e.to_string().replacen("ros2.", "--", 1)))?;
+        Ok(c)
+    }
+
+    /// Whether discovery stays on this machine: the flag, or ROS 2's own
+    /// environment switches.
+    pub fn localhost_only(&self) -> bool {
+        self.localhost_only
+            || std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE").is_ok_and(|v| v == "LOCALHOST")
+            || std::env::var("ROS_LOCALHOST_ONLY").is_ok_and(|v| v == "1")
+    }
+}
+
+/// The domain: the config's, else `ROS_DOMAIN_ID`, else 0.
+fn domain(config: &Ros2Config) -> Result<u16> {
+    if let Some(id) = config.domain_id {
+        return Ok(id);
+    }
+    match std::env::var("ROS_DOMAIN_ID") {
+        Ok(v) if !v.trim().is_empty() => match v.trim().parse::<u16>() {
+            Ok(id) if id <= 232 => Ok(id),
+            _ => bail!("ROS_DOMAIN_ID = {v:?}: expected a domain from 0 to 232"),
+        },
+        _ => Ok(0),
+    }
+}
+
+/// A running node: its DDS participant and the ROS graph bookkeeping
+/// (`ros2 node list` shows it), spun on a thread of its own.
+pub struct RosNode {
+    pub node: Node,
+    pub config: Ros2Config,
+    reliability: Reliability,
+}
+
+impl RosNode {
+    pub fn start(config: Ros2Config, localhost_only: bool) -> Result<Self> {
+        let domain = domain(&config)?;
+        let mut participant = DomainParticipantBuilder::new(domain);
+        if localhost_only {
+            participant = participant
+                .with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])])
+                .same_host_loopback(true);
+        }
+        let participant = participant
+            .build()
+            .with_context(|| format!("cannot join DDS domain {domain}"))?;
+        let context = Context::from_domain_participant(participant)
+            .context("cannot start the ROS 2 context")?;
+        let name = NodeName::new("/", &config.node)
+            .map_err(|e| anyhow::anyhow!("node name {:?}: {e:?}", config.node))?;
+        let mut node = context
+            .new_node(name, NodeOptions::new().enable_rosout(false))
+            .map_err(|e| anyhow::anyhow!("cannot create the ROS 2 node: {e:?}"))?;
+        let spinner = node
+            .spinner()
+            .map_err(|e| anyhow::anyhow!("cannot spin the ROS 2 node: {e:?}"))?;
+        std::thread::spawn(move || futures::executor::block_on(spinner.spin()));
+        Ok(Self {
+            node,
+            reliability: config.reliability,
+            config,
+        })
+    }
+
+    /// Keep-last `depth`, volatile, with the configured reliability; a
+    /// reliable writer waits up to 100 ms for a full reader queue.
+    fn qos(&self) -> QosProfile {
+        let q = QosProfile::subscription_default().history(History::KeepLast {
+            depth: self.config.depth,
+        });
+        match self.reliability {
+            Reliability::Reliable => q.reliability(qos::Reliability::Reliable {
+                when_full: WhenFull::DEFAULT,
+            }),
+            Reliability::BestEffort => q.reliability(qos::Reliability::BestEffort),
+        }
+    }
+
+    fn topic(&mut self, topic: &str, ros_type: &str) -> Result<Topic> {
+        let name =
+            Name::parse(topic).map_err(|e| anyhow::anyhow!("topic name {topic:?}: {e:?}"))?;
+        let (package, kind) = type_name(ros_type);
+        self.node
+            .create_topic(&name, MessageTypeName::new(package, kind), &self.qos())
+            .with_context(|| format!("cannot create the topic {topic}"))
+    }
+
+    pub fn subscribe<M: 'static + DeserializeOwned>(
+        &mut self,
+        topic: &str,
+        ros_type: &str,
+    ) -> Result<Subscription<M>> {
+        let t = self.topic(topic, ros_type)?;
+        let qos = self.qos();
+        self.node
+            .create_subscription(&t, Some(qos))
+            .with_context(|| format!("cannot subscribe to {topic}"))
+    }
+
+    pub fn publish_on<M: Serialize>(
+        &mut self,
+        topic: &str,
+        ros_type: &str,
+    ) -> Result<Publisher<M>> {
+        let t = self.topic(topic, ros_type)?;
+        let qos = self.qos();
+        self.node
+            .create_publisher(&t, Some(qos))
+            .with_context(|| format!("cannot publish on {topic}"))
+    }
+}
+
+/// `vision_msgs/msg/Detection3DArray` → (`vision_msgs`, `Detection3DArray`).
+fn type_name(ros_type: &str) -> (&str, &str) {
+    let package = ros_type.split('/').next().unwrap_or_default();
+    (package, ros_type.rsplit('/').next().unwrap_or_default())
+}
+
+/// Set by SIGINT / SIGTERM: the loops finish the message in hand, print what
+/// they counted and return, so a node stops cleanly (its peers are told).
+pub fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&flag))?;
+    }
+    Ok(flag)
+}
+
+pub fn stopped(flag: &AtomicBool) -> bool {
+    flag.load(Ordering::Relaxed)
+}
+
+/// Waits for the registered subscriptions to have data, or `timeout`.
+pub fn wait(poll: &mut mio::Poll, events: &mut mio::Events, timeout: Duration) -> Result<()> {
+    match poll.poll(events, Some(timeout)) {
+        Err(e) if e.kind() != std::io::ErrorKind::Interrupted => Err(e.into()),
+        _ => Ok(()),
+    }
+}

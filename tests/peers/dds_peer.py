@@ -1,0 +1,269 @@
+#!/usr/bin/env python3
+"""A ROS 2 peer hoi did not write: Eclipse Cyclone DDS (the DDS of ROS 2's
+rmw_cyclonedds_cpp), from PyPI's `cyclonedds`, speaking ROS 2's names and
+types without ROS: topics `rt/<name>`, types
+`vision_msgs::msg::dds_::Detection3DArray_`, plain CDR (XCDR1).
+
+    dds_peer.py publish --domain D --graphs FILE.json [--topic /detections]
+                        [--answers /hoi/activity] [--expect N] [--malformed K]
+                        [--burst N] [--deadline S]
+
+Publishes each graph of FILE.json (a list of {"sec", "nanosec", "nodes":
+[{"class_id", "x", "y", "z"}]}) as a Detection3DArray once hoi's reader and
+writer are matched, prints every Classification that comes back as a JSON
+line {"sec", "nanosec", "results": [[class_id, score], ...]}, and exits 0
+once every graph not marked "skip" was answered (or --expect N answers
+came), 1 at the deadline.
+--malformed K first sends K messages of the same type name whose detections
+count promises a million detections that are not there; --burst N sends N
+copies of the first graph as fast as the writer takes them before the rest.
+
+    dds_peer.py labels --domain D --topic /activity --text eat [--deadline S]
+
+publishes one std_msgs/String once a reader matched, and leaves once it was
+acknowledged (`hoi record`'s labels).
+
+Loopback only: CYCLONEDDS_URI pins Cyclone to 127.0.0.1, multicast off,
+unicast discovery of peers at 127.0.0.1.
+"""
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+LOOPBACK = """<CycloneDDS><Domain id="any"><General>
+<Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>
+<AllowMulticast>false</AllowMulticast></General>
+<Discovery><ParticipantIndex>auto</ParticipantIndex>
+<MaxAutoParticipantIndex>30</MaxAutoParticipantIndex>
+<Peers><Peer address="127.0.0.1"/></Peers></Discovery></Domain></CycloneDDS>"""
+os.environ["CYCLONEDDS_URI"] = LOOPBACK
+
+from cyclonedds.core import Policy, Qos  # noqa: E402
+from cyclonedds.domain import DomainParticipant  # noqa: E402
+from cyclonedds.idl import IdlStruct  # noqa: E402
+from cyclonedds.idl.types import array, float64, int32, sequence, uint32  # noqa: E402
+from cyclonedds.pub import DataWriter  # noqa: E402
+from cyclonedds.sub import DataReader  # noqa: E402
+from cyclonedds.topic import Topic  # noqa: E402
+from cyclonedds.util import duration  # noqa: E402
+
+
+def ros(package, name):
+    return f"{package}::msg::dds_::{name}_"
+
+
+@dataclass
+class Time(IdlStruct, typename=ros("builtin_interfaces", "Time")):
+    sec: int32
+    nanosec: uint32
+
+
+@dataclass
+class Header(IdlStruct, typename=ros("std_msgs", "Header")):
+    stamp: Time
+    frame_id: str
+
+
+@dataclass
+class Point(IdlStruct, typename=ros("geometry_msgs", "Point")):
+    x: float64
+    y: float64
+    z: float64
+
+
+@dataclass
+class Vector3(IdlStruct, typename=ros("geometry_msgs", "Vector3")):
+    x: float64
+    y: float64
+    z: float64
+
+
+@dataclass
+class Quaternion(IdlStruct, typename=ros("geometry_msgs", "Quaternion")):
+    x: float64
+    y: float64
+    z: float64
+    w: float64
+
+
+@dataclass
+class Pose(IdlStruct, typename=ros("geometry_msgs", "Pose")):
+    position: Point
+    orientation: Quaternion
+
+
+@dataclass
+class PoseWithCovariance(IdlStruct, typename=ros("geometry_msgs", "PoseWithCovariance")):
+    pose: Pose
+    covariance: array[float64, 36]
+
+
+@dataclass
+class ObjectHypothesis(IdlStruct, typename=ros("vision_msgs", "ObjectHypothesis")):
+    class_id: str
+    score: float64
+
+
+@dataclass
+class ObjectHypothesisWithPose(IdlStruct, typename=ros("vision_msgs", "ObjectHypothesisWithPose")):
+    hypothesis: ObjectHypothesis
+    pose: PoseWithCovariance
+
+
+@dataclass
+class BoundingBox3D(IdlStruct, typename=ros("vision_msgs", "BoundingBox3D")):
+    center: Pose
+    size: Vector3
+
+
+@dataclass
+class Detection3D(IdlStruct, typename=ros("vision_msgs", "Detection3D")):
+    header: Header
+    results: sequence[ObjectHypothesisWithPose]
+    bbox: BoundingBox3D
+    id: str
+
+
+@dataclass
+class Detection3DArray(IdlStruct, typename=ros("vision_msgs", "Detection3DArray")):
+    header: Header
+    detections: sequence[Detection3D]
+
+
+@dataclass
+class Lying(IdlStruct, typename=ros("vision_msgs", "Detection3DArray")):
+    """The same type name with a detections count and nothing after it."""
+    header: Header
+    count: uint32
+
+
+@dataclass
+class Classification(IdlStruct, typename=ros("vision_msgs", "Classification")):
+    header: Header
+    results: sequence[ObjectHypothesis]
+
+
+@dataclass
+class String(IdlStruct, typename=ros("std_msgs", "String")):
+    data: str
+
+
+def qos(depth):
+    return Qos(
+        Policy.Reliability.Reliable(max_blocking_time=duration(seconds=1)),
+        Policy.History.KeepLast(depth),
+        Policy.DataRepresentation(use_cdrv0_representation=True),
+    )
+
+
+def dds(topic):
+    return "rt" + topic
+
+
+def message(g, frame="camera"):
+    stamp = Time(sec=g["sec"], nanosec=g["nanosec"])
+    detections = []
+    for n in g["nodes"]:
+        centre = Pose(Point(n["x"], n["y"], n["z"]), Quaternion(0.0, 0.0, 0.0, 1.0))
+        hyp = ObjectHypothesisWithPose(
+            ObjectHypothesis(n["class_id"], n.get("score", 0.9)),
+            PoseWithCovariance(Pose(Point(0.0, 0.0, 0.0), Quaternion(0.0, 0.0, 0.0, 1.0)), [0.0] * 36),
+        )
+        detections.append(
+            Detection3D(Header(stamp, frame), [hyp], BoundingBox3D(centre, Vector3(0.1, 0.1, 0.1)), "")
+        )
+    return Detection3DArray(Header(stamp, frame), detections)
+
+
+def wait_matched(entities, deadline):
+    while time.monotonic() < deadline:
+        if all(count() > 0 for count in entities):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def publish(args):
+    graphs = json.load(open(args.graphs))
+    dp = DomainParticipant(args.domain)
+    writer = DataWriter(dp, Topic(dp, dds(args.topic), Detection3DArray), qos=qos(args.depth))
+    reader = DataReader(dp, Topic(dp, dds(args.answers), Classification), qos=qos(1000))
+    deadline = time.monotonic() + args.deadline
+    # With --expect 0 (feeding `hoi record`) nobody answers.
+    matched = [lambda: len(writer.get_matched_subscriptions())]
+    if args.expect != 0:
+        matched.append(lambda: len(reader.get_matched_publications()))
+    if not wait_matched(matched, deadline):
+        print("peer: hoi's reader (or answer writer) never matched", file=sys.stderr)
+        return 1
+    if args.malformed:
+        lying = DataWriter(dp, Topic(dp, dds(args.topic), Lying), qos=qos(args.depth))
+        wait_matched([lambda: len(lying.get_matched_subscriptions())], deadline)
+        for i in range(args.malformed):
+            lying.write(Lying(Header(Time(sec=0, nanosec=i), "camera"), 1_000_000))
+    for i in range(args.burst):
+        g = dict(graphs[0], sec=10_000 + i // 1000, nanosec=i % 1000)
+        writer.write(message(g))
+    for g in graphs:
+        writer.write(message(g))
+    writer.wait_for_acks(duration(seconds=10))
+    # Done when every graph not marked "skip" was answered (burst copies
+    # may be answered too, or dropped by a full queue), or --expect answers.
+    want = {(g["sec"], g["nanosec"]) for g in graphs if not g.get("skip")}
+    seen, got = set(), 0
+
+    def done():
+        return got >= args.expect if args.expect is not None else want <= seen
+
+    while not done() and time.monotonic() < deadline:
+        for a in reader.take(N=100):
+            got += 1
+            seen.add((a.header.stamp.sec, a.header.stamp.nanosec))
+            results = [[h.class_id, h.score] for h in a.results]
+            print(json.dumps({"sec": a.header.stamp.sec, "nanosec": a.header.stamp.nanosec, "results": results}), flush=True)
+        time.sleep(0.01)
+    if not done():
+        print(f"peer: {len(want - seen)} graphs unanswered by the deadline", file=sys.stderr)
+        return 1
+    return 0
+
+
+def labels(args):
+    dp = DomainParticipant(args.domain)
+    writer = DataWriter(dp, Topic(dp, dds(args.topic), String), qos=qos(10))
+    deadline = time.monotonic() + args.deadline
+    if not wait_matched([lambda: len(writer.get_matched_subscriptions())], deadline):
+        print("peer: no reader matched the label topic", file=sys.stderr)
+        return 1
+    writer.write(String(args.text))
+    # Stay until the reader acknowledged it (reliable), then leave.
+    writer.wait_for_acks(duration(seconds=10))
+    return 0
+
+
+def main():
+    p = argparse.ArgumentParser()
+    sub = p.add_subparsers(dest="command", required=True)
+    pub = sub.add_parser("publish")
+    pub.add_argument("--graphs", required=True)
+    pub.add_argument("--topic", default="/detections")
+    pub.add_argument("--answers", default="/hoi/activity")
+    pub.add_argument("--expect", type=int)
+    pub.add_argument("--malformed", type=int, default=0)
+    pub.add_argument("--burst", type=int, default=0)
+    lab = sub.add_parser("labels")
+    lab.add_argument("--topic", default="/activity")
+    lab.add_argument("--text", required=True)
+    for s in (pub, lab):
+        s.add_argument("--domain", type=int, required=True)
+        s.add_argument("--depth", type=int, default=10)
+        s.add_argument("--deadline", type=float, default=60.0)
+    args = p.parse_args()
+    return publish(args) if args.command == "publish" else labels(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,439 @@
+//! `hoi ros2` and `hoi record` against a ROS 2 peer hoi did not write:
+//! Eclipse Cyclone DDS from PyPI (`tests/peers/dds_peer.py`), which publishes
+//! `vision_msgs/Detection3DArray` under ROS 2's DDS names and reads hoi's
+//! `vision_msgs/Classification` back. Everything stays on loopback: the peer
+//! is pinned to 127.0.0.1 with multicast off, and hoi is told so by ROS 2's
+//! own switch (`ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`) or
+//! `--localhost-only`. Each test uses DDS domains of its own, and every peer
+//! and node runs under a deadline.
+#![cfg(feature = "ros2")]
+
+#[path = "../src/testutil.rs"]
+mod common;
+mod support;
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use hoi::data::{Graph, LabelPolicy};
+use support::{hoi, run_fails, run_ok, stdout, synth_homecare, train_quietly};
+
+/// Two domains per test process, apart from other processes' (0 is left to
+/// whatever else runs here).
+fn domain(which: u16) -> u16 {
+    10 + (std::process::id() % 100) as u16 * 2 + which
+}
+
+fn peer() -> Command {
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/peers/dds_peer.py");
+    let mut c = Command::new("timeout");
+    c.args(["120", "python3"]).arg(script);
+    c
+}
+
+/// Runs the peer; its stdout lines.
+fn run_peer(args: &[&str]) -> Vec<String> {
+    let out = peer().args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "the DDS peer failed (pip install cyclonedds): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout(&out).lines().map(String::from).collect()
+}
+
+/// A hoi process whose output is collected as it comes; killed when dropped.
+struct Running {
+    child: Child,
+    lines: mpsc::Receiver<String>,
+    stderr: Arc<Mutex<String>>,
+}
+
+impl Running {
+    fn start(cmd: &mut Command) -> Self {
+        let mut child = cmd
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let (tx, lines) = mpsc::channel();
+        let out = child.stdout.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(out).lines().map_while(Result::ok) {
+                let _ = tx.send(line);
+            }
+        });
+        let stderr = Arc::new(Mutex::new(String::new()));
+        let mut err = child.stderr.take().unwrap();
+        let sink = Arc::clone(&stderr);
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = err.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                sink.lock()
+                    .unwrap()
+                    .push_str(&String::from_utf8_lossy(&buf[..n]));
+            }
+        });
+        let running = Self {
+            child,
+            lines,
+            stderr,
+        };
+        running.wait_for_stderr("hoi ", Duration::from_secs(30));
+        running
+    }
+
+    fn stderr(&self) -> String {
+        self.stderr.lock().unwrap().clone()
+    }
+
+    fn wait_for_stderr(&self, text: &str, within: Duration) {
+        let end = Instant::now() + within;
+        while !self.stderr().contains(text) {
+            assert!(
+                Instant::now() < end,
+                "no {text:?} on stderr: {}",
+                self.stderr()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// The next `n` stdout lines, within `within`.
+    fn lines(&self, n: usize, within: Duration) -> Vec<String> {
+        let end = Instant::now() + within;
+        (0..n)
+            .map(|i| {
+                let left = end.saturating_duration_since(Instant::now());
+                self.lines.recv_timeout(left).unwrap_or_else(|_| {
+                    panic!(
+                        "{i} of {n} lines by the deadline; stderr: {}",
+                        self.stderr()
+                    )
+                })
+            })
+            .collect()
+    }
+
+    /// SIGTERM, then the exit status and stderr.
+    fn stop(mut self) -> (std::process::ExitStatus, String) {
+        let pid = self.child.id().to_string();
+        Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+        let end = Instant::now() + Duration::from_secs(20);
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                std::thread::sleep(Duration::from_millis(100));
+                return (status, self.stderr());
+            }
+            assert!(Instant::now() < end, "no exit after SIGTERM");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Peak resident memory, from /proc.
+    fn peak_rss_kib(&self) -> u64 {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).unwrap();
+        let line = status.lines().find(|l| l.starts_with("VmHWM:")).unwrap();
+        line.split_whitespace().nth(1).unwrap().parse().unwrap()
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A small trained ecc run and some graphs it can answer.
+fn trained(dir: &Path) -> (PathBuf, Vec<Graph>) {
+    let data = dir.join("homecare.csv");
+    synth_homecare(&data, 30, 5);
+    let run = dir.join("run");
+    train_quietly(
+        "model = \"ecc\"\nseed = 1\n[ecc]\nembedding_dim = 8\nwidths = [8]\nfc = [8]\n[train]\nepochs = 2\n",
+        &data,
+        &run,
+    );
+    let graphs = hoi::config::Config::default()
+        .load_data(&data, LabelPolicy::Optional)
+        .unwrap()
+        .graphs;
+    (run, graphs.into_iter().take(12).collect())
+}
+
+/// The peer's JSON: each graph stamped `sec = 100 + i`; `skip` marks graphs
+/// hoi is expected not to answer.
+fn graphs_json(graphs: &[Graph], extra: Option<&str>) -> serde_json::Value {
+    let mut out: Vec<serde_json::Value> = graphs
+        .iter()
+        .enumerate()
+        .map(|(i, g)| {
+            let nodes: Vec<_> = g
+                .nodes
+                .iter()
+                .map(|n| {
+                    serde_json::json!({"class_id": n.object, "x": n.pos[0], "y": n.pos[1], "z": n.pos[2]})
+                })
+                .collect();
+            serde_json::json!({"sec": 100 + i, "nanosec": 0, "nodes": nodes})
+        })
+        .collect();
+    if let Some(class) = extra {
+        let mut nodes = out[0]["nodes"].clone();
+        nodes[1]["class_id"] = class.into();
+        out.push(serde_json::json!({"sec": 999, "nanosec": 0, "skip": true, "nodes": nodes}));
+    }
+    serde_json::Value::Array(out)
+}
+
+/// `hoi infer --format jsonl` on the same graphs, by sample.
+fn infer_answers(dir: &Path, run: &Path, graphs: &[Graph]) -> BTreeMap<String, serde_json::Value> {
+    let mut csv = String::from("sample,object,x,y,z\n");
+    for (i, g) in graphs.iter().enumerate() {
+        for n in &g.nodes {
+            let [x, y, z] = n.pos;
+            csv += &format!("{}.000000000,{},{x},{y},{z}\n", 100 + i, n.object);
+        }
+    }
+    let file = dir.join("same-graphs.csv");
+    std::fs::write(&file, csv).unwrap();
+    let out = run_ok(
+        hoi()
+            .args(["infer", "--format", "jsonl", "--run"])
+            .arg(run)
+            .arg("--input")
+            .arg(&file),
+    );
+    stdout(&out)
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            (v["sample"].as_str().unwrap().to_string(), v)
+        })
+        .collect()
+}
+
+/// Every peer answer about the graphs (not the burst) equals infer's to 1e-5,
+/// with the answer first; returns how many there were.
+fn check_answers(peer_lines: &[String], infer: &BTreeMap<String, serde_json::Value>) -> usize {
+    let mut checked = 0;
+    for line in peer_lines {
+        let a: serde_json::Value = serde_json::from_str(line).unwrap();
+        let sample = format!("{}.{:09}", a["sec"], a["nanosec"].as_u64().unwrap());
+        if a["sec"].as_u64().unwrap() >= 10_000 {
+            continue; // a burst copy
+        }
+        let want = infer
+            .get(&sample)
+            .unwrap_or_else(|| panic!("an answer to {sample}, which hoi should have skipped"));
+        let results = a["results"].as_array().unwrap();
+        assert_eq!(results[0][0], want["label"], "{sample}");
+        let probabilities = want["probabilities"].as_object().unwrap();
+        assert_eq!(results.len(), probabilities.len(), "{line}");
+        for r in results {
+            let p = probabilities[r[0].as_str().unwrap()].as_f64().unwrap();
+            assert!(
+                (r[1].as_f64().unwrap() - p).abs() < 1e-5,
+                "{sample}: {r} vs {p}"
+            );
+        }
+        checked += 1;
+    }
+    checked
+}
+
+#[test]
+fn the_node_answers_an_independent_dds_peer_as_infer_does() {
+    let dir = common::tempdir();
+    let (run, graphs) = trained(dir.path());
+    let infer = infer_answers(dir.path(), &run, &graphs);
+    let spec = dir.path().join("graphs.json");
+    std::fs::write(&spec, graphs_json(&graphs, Some("spaceship")).to_string()).unwrap();
+    let d = domain(0).to_string();
+    let node = Running::start(
+        hoi()
+            .args(["ros2", "--domain-id", &d, "--run"])
+            .arg(&run)
+            .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+    );
+    let spec = spec.to_str().unwrap();
+    // Two malformed messages, an unknown class, then the graphs.
+    let first = run_peer(&[
+        "publish",
+        "--domain",
+        &d,
+        "--graphs",
+        spec,
+        "--malformed",
+        "2",
+    ]);
+    assert_eq!(check_answers(&first, &infer), graphs.len());
+    // hoi's own lines are infer's lines for the same graphs.
+    let lines = node.lines(graphs.len(), Duration::from_secs(10));
+    for l in &lines {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        let want = &infer[v["sample"].as_str().unwrap()];
+        assert_eq!(v["label"], want["label"]);
+        for (k, p) in want["probabilities"].as_object().unwrap() {
+            assert!((v["probabilities"][k].as_f64().unwrap() - p.as_f64().unwrap()).abs() < 1e-5);
+        }
+    }
+    // The peer went away; a new one comes, with a burst of 10 000 messages
+    // before the graphs: the node keeps up or drops the oldest (its queue is
+    // the QoS depth), and answers the graphs at the end.
+    let second = run_peer(&[
+        "publish", "--domain", &d, "--graphs", spec, "--burst", "10000",
+    ]);
+    assert_eq!(check_answers(&second, &infer), graphs.len());
+    let peak = node.peak_rss_kib();
+    assert!(peak < 400 * 1024, "peak RSS {peak} KiB after the burst");
+    let (status, err) = node.stop();
+    assert!(status.success(), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(err.contains("skipped 2: undecodable messages"), "{err}");
+    assert!(
+        err.contains("skipped 2: graphs the model cannot read"),
+        "{err}"
+    );
+    assert!(
+        err.contains("spaceship"),
+        "the first unknown object is named: {err}"
+    );
+}
+
+#[test]
+fn the_recorder_survives_a_kill_and_resumes() {
+    let dir = common::tempdir();
+    let (_, graphs) = trained(dir.path());
+    let d = domain(1).to_string();
+    let out = dir.path().join("kitchen.csv");
+    let record = || {
+        let mut c = hoi();
+        c.args(["record", "--localhost-only", "--label-topic", "/activity"])
+            .args(["--domain-id", &d, "--out"])
+            .arg(&out);
+        Running::start(&mut c)
+    };
+    let spec = dir.path().join("first.json");
+    std::fs::write(&spec, graphs_json(&graphs[..6], None).to_string()).unwrap();
+    let recorder = record();
+    recorder.wait_for_stderr("recording to", Duration::from_secs(20));
+    run_peer(&[
+        "labels",
+        "--domain",
+        &d,
+        "--topic",
+        "/activity",
+        "--text",
+        "eating",
+    ]);
+    let spec = spec.to_str().unwrap();
+    run_peer(&["publish", "--domain", &d, "--graphs", spec, "--expect", "0"]);
+    let said = recorder.lines(6, Duration::from_secs(20));
+    assert!(
+        said[0].starts_with("recorded kitchen:100.000000000 ("),
+        "{said:?}"
+    );
+    // kill -9: every graph announced is in the file, whole.
+    let pid = recorder.child.id().to_string();
+    Command::new("kill").args(["-KILL", &pid]).status().unwrap();
+    drop(recorder);
+    let load = || {
+        hoi::config::Config::default()
+            .load_data(&out, LabelPolicy::Required)
+            .unwrap()
+            .graphs
+    };
+    let before = load();
+    assert_eq!(before.len(), 6);
+    for (g, want) in before.iter().zip(&graphs) {
+        assert_eq!(g.label.as_deref(), Some("eating"));
+        let objects: Vec<_> = want.nodes.iter().map(|n| n.object.as_str()).collect();
+        assert_eq!(
+            g.nodes
+                .iter()
+                .map(|n| n.object.as_str())
+                .collect::<Vec<_>>(),
+            objects
+        );
+        for (a, b) in g.nodes.iter().zip(&want.nodes) {
+            for k in 0..3 {
+                assert!(
+                    (a.pos[k] - b.pos[k]).abs() <= 5e-5,
+                    "{:?} {:?}",
+                    a.pos,
+                    b.pos
+                );
+            }
+        }
+    }
+    // A row torn by a kill mid-write is cut off when the recording resumes.
+    let mut text = std::fs::read_to_string(&out).unwrap();
+    text += "kitchen:999.0,eat";
+    std::fs::write(&out, &text).unwrap();
+    let spec = dir.path().join("more.json");
+    let more: Vec<Graph> = graphs[6..9].to_vec();
+    let mut json = graphs_json(&more, None);
+    for (i, g) in json.as_array_mut().unwrap().iter_mut().enumerate() {
+        g["sec"] = (200 + i).into();
+    }
+    std::fs::write(&spec, json.to_string()).unwrap();
+    let recorder = record();
+    recorder.wait_for_stderr("resuming", Duration::from_secs(20));
+    assert!(
+        recorder.stderr().contains("cut off a torn last row"),
+        "{}",
+        recorder.stderr()
+    );
+    run_peer(&[
+        "labels",
+        "--domain",
+        &d,
+        "--topic",
+        "/activity",
+        "--text",
+        "reading",
+    ]);
+    run_peer(&[
+        "publish",
+        "--domain",
+        &d,
+        "--graphs",
+        spec.to_str().unwrap(),
+        "--expect",
+        "0",
+    ]);
+    recorder.lines(3, Duration::from_secs(20));
+    let (status, err) = recorder.stop();
+    assert!(status.success(), "{err}");
+    let after = load();
+    assert_eq!(after.len(), 9);
+    assert_eq!(&after[..6], &before[..]);
+    assert!(
+        after[6..]
+            .iter()
+            .all(|g| g.label.as_deref() == Some("reading"))
+    );
+    // A file hoi did not write is never appended to.
+    let foreign = dir.path().join("mine.csv");
+    std::fs::write(&foreign, "sample,label,group,object,x,y,z\n").unwrap();
+    let e = run_fails(
+        hoi()
+            .args(["record", "--localhost-only", "--domain-id", &d, "--out"])
+            .arg(&foreign),
+    );
+    assert!(e.contains("not written by hoi"), "{e}");
+    assert_eq!(
+        std::fs::read_to_string(&foreign).unwrap(),
+        "sample,label,group,object,x,y,z\n"
+    );
+}
