@@ -22,7 +22,7 @@ cd "$(dirname "$0")/../fuzz"
 seconds=${1:-30}
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(canonical_csv wide_csv config checkpoint checkpoint_card wire)
+[ ${#targets[@]} -gt 0 ] || targets=(canonical_csv wide_csv config checkpoint checkpoint_card wire ros2_cdr)
 command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked --version 0.13.2
 opts=(-s none --codegen-units 16)
 cargo fuzz build "${opts[@]}"

@@ -23,10 +23,11 @@ use std::time::{Duration, Instant};
 use hoi::data::{Graph, LabelPolicy};
 use support::{hoi, run_fails, run_ok, stdout, synth_homecare, train_quietly};
 
-/// Two domains per test process, apart from other processes' (0 is left to
-/// whatever else runs here).
+/// A DDS domain for each test (`which`: 0, 1, 2) of this process, apart from
+/// other processes' (0 and those below 10 are left to whatever else runs
+/// here; ROS 2 domains end at 232).
 fn domain(which: u16) -> u16 {
-    10 + (std::process::id() % 100) as u16 * 2 + which
+    10 + (std::process::id() % 70) as u16 * 3 + which
 }
 
 fn peer() -> Command {
@@ -436,4 +437,114 @@ fn the_recorder_survives_a_kill_and_resumes() {
         std::fs::read_to_string(&foreign).unwrap(),
         "sample,label,group,object,x,y,z\n"
     );
+}
+
+/// `hoi robot --ros2`: a fleet robot takes its own view from ROS 2 topics
+/// (detections, and the pose as std_msgs/Float32MultiArray) and answers each
+/// frame as it does reading the same frames from a file.
+#[cfg(feature = "robot")]
+#[test]
+fn a_robot_takes_its_view_from_ros2_topics() {
+    let dir = common::tempdir();
+    let data = dir.path().join("factory.csv");
+    run_ok(
+        hoi()
+            .args(["synth", "factory", "--sequences", "30", "--robots", "2"])
+            .args(["--frame-step", "3", "--out"])
+            .arg(&data),
+    );
+    let run = dir.path().join("fleet");
+    train_quietly(
+        "model = \"gcn-gru\"\nseed = 2\n[data]\ntest_fraction = 0.0\nval_fraction = 0.0\nanchor = \"person\"\nmin_nodes = 1\nunknown_object = \"box\"\n[sequence]\nhistory = 2\nstride = 3\nevery = 6\n[gcn]\nembedding_dim = 8\nwidths = [8]\n[temporal]\nhidden = 8\n[train]\nepochs = 1\nbatch_size = 32\n",
+        &data,
+        &run,
+    );
+    let replay = dir.path().join("replay.csv");
+    run_ok(
+        hoi()
+            .args(["synth", "factory", "--sequences", "1", "--robots", "2"])
+            .args(["--frame-step", "3", "--seed", "4", "--out"])
+            .arg(&replay),
+    );
+    // Robot r0's frames only, as a file and as the peer's frames.
+    let own: Vec<Graph> = hoi::config::Config::default()
+        .load_data(&replay, LabelPolicy::Optional)
+        .unwrap()
+        .graphs
+        .into_iter()
+        .filter(|g| g.robot == "r0")
+        .take(30)
+        .collect();
+    assert!(own.len() >= 10);
+    let sample = own[0].sample.clone();
+    let own_file = dir.path().join("r0.csv");
+    let mut bytes = Vec::new();
+    hoi::data::write_canonical(&mut bytes, &own).unwrap();
+    std::fs::write(&own_file, bytes).unwrap();
+    let frames: Vec<serde_json::Value> = own
+        .iter()
+        .map(|g| {
+            let nodes: Vec<_> = g
+                .nodes
+                .iter()
+                .map(|n| serde_json::json!({"class_id": n.object, "x": n.pos[0], "y": n.pos[1], "z": n.pos[2]}))
+                .collect();
+            let pose = g.nodes.iter().find(|n| !n.pose.is_empty()).map(|n| n.pose.clone());
+            // frame / 30 s, so that stamp × 30 is the frame again.
+            let (sec, k) = (g.frame / 30, g.frame % 30);
+            serde_json::json!({"sec": sec, "nanosec": (k as f64 * 1e9 / 30.0).round() as u64,
+                "nodes": nodes, "pose": pose})
+        })
+        .collect();
+    // Frames with and without a pose: each pose pairs with its own frame.
+    let posed = frames.iter().filter(|f| !f["pose"].is_null()).count();
+    assert!(
+        posed > 0 && posed < frames.len(),
+        "{posed} of {} frames posed",
+        frames.len()
+    );
+    let spec = dir.path().join("frames.json");
+    std::fs::write(&spec, serde_json::Value::Array(frames).to_string()).unwrap();
+    let answers = |text: &str| -> BTreeMap<u64, serde_json::Value> {
+        text.lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+            .map(|v| (v["frame"].as_u64().unwrap(), v["probabilities"].clone()))
+            .collect()
+    };
+    let from_file = run_ok(
+        hoi()
+            .args(["robot", "--robot", "r0", "--startup-ms", "100", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&own_file),
+    );
+    let want = answers(&stdout(&from_file));
+    assert!(!want.is_empty());
+    let d = domain(2).to_string();
+    let robot = Running::start(
+        hoi()
+            .args(["robot", "--robot", "r0", "--startup-ms", "100", "--run"])
+            .arg(&run)
+            .args(["--ros2", "--localhost-only", "--domain-id", &d])
+            .args(["--sample", &sample, "--frame-rate", "30"]),
+    );
+    robot.wait_for_stderr("from ROS 2", Duration::from_secs(20));
+    run_peer(&["frames", "--domain", &d, "--frames", spec.to_str().unwrap()]);
+    let lines = robot.lines(want.len(), Duration::from_secs(20));
+    let (status, err) = robot.stop();
+    assert!(status.success(), "{err}");
+    let got = answers(&lines.join("\n"));
+    assert_eq!(
+        got.keys().collect::<Vec<_>>(),
+        want.keys().collect::<Vec<_>>()
+    );
+    for (frame, p) in &want {
+        for (label, v) in p.as_object().unwrap() {
+            let g = got[frame][label].as_f64().unwrap();
+            assert!(
+                (g - v.as_f64().unwrap()).abs() < 1e-5,
+                "frame {frame} {label}: {g} vs {v}"
+            );
+        }
+    }
 }

@@ -539,9 +539,57 @@ fn frames_answered(outputs: &[std::process::Output], n: usize) -> Result<FramesA
 /// graph is from the moment its last byte (and its end mark, if any) was
 /// written to the pipe to the moment its answer line was read back.
 fn live() -> Result<()> {
-    use std::io::{BufRead, Write};
     let dir = scratch_dir("live")?;
-    let exe = std::env::current_exe()?;
+    let run = live_run(&dir)?;
+    let (header, blocks) = streamed_graphs()?;
+    let ways: [(&str, &[&str], &str); 3] = [
+        ("empty line", &[], "\n"),
+        ("--graph-timeout-ms 20", &["--graph-timeout-ms", "20"], ""),
+        ("the next graph's first row", &[], ""),
+    ];
+    for (way, extra, end) in ways {
+        for rate in [2.0f64, 10.0, 30.0] {
+            let n = ((rate * 4.0) as usize).clamp(10, blocks.len());
+            let stream = Stream {
+                header: &header,
+                blocks: &blocks[..n],
+                end,
+                rate,
+            };
+            let (written, answered) = stream_to_infer(&run, extra, &stream)?;
+            if answered.len() != n {
+                anyhow::bail!(
+                    "--case live ({way}, {rate}/s): {} answers for {n} graphs",
+                    answered.len()
+                );
+            }
+            let ms = Quantiles::new(
+                written
+                    .iter()
+                    .zip(&answered)
+                    .map(|(w, a)| a.saturating_duration_since(*w).as_secs_f64() * 1000.0)
+                    .collect(),
+            );
+            println!(
+                "{}",
+                json!({
+                    "impl": "hoi",
+                    "case": "live",
+                    "graph_ends_by": way,
+                    "graphs_per_s": rate,
+                    "graphs": n,
+                    "answer_latency_ms_p50": round(ms.at(0.5), 3),
+                    "answer_latency_ms_p99": round(ms.at(0.99), 3),
+                })
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+/// A small two-epoch ECC run in `dir`.
+fn live_run(dir: &Path) -> Result<PathBuf> {
     let mut bytes = Vec::new();
     data::write_canonical(&mut bytes, &crate::synth::homecare(40, 0))?;
     let train = dir.join("train.csv");
@@ -552,7 +600,12 @@ fn live() -> Result<()> {
     config.data.path = Some(train);
     let run = dir.join("run");
     crate::train::train_config(config, &run, true)?;
-    // The streamed graphs: canonical rows, one block per graph.
+    Ok(run)
+}
+
+/// The streamed graphs: the canonical header, and each graph's rows as one
+/// block (sample, rows).
+fn streamed_graphs() -> Result<(String, Vec<(String, String)>)> {
     let mut text = Vec::new();
     data::write_canonical(&mut text, &crate::synth::homecare(20, 7))?;
     let text = String::from_utf8(text)?;
@@ -569,85 +622,67 @@ fn live() -> Result<()> {
             _ => blocks.push((sample, format!("{l}\n"))),
         }
     }
-    let ways: [(&str, &[&str], &str); 3] = [
-        ("empty line", &[], "\n"),
-        ("--graph-timeout-ms 20", &["--graph-timeout-ms", "20"], ""),
-        ("the next graph's first row", &[], ""),
-    ];
-    for (way, extra, end) in ways {
-        for rate in [2.0f64, 10.0, 30.0] {
-            let n = ((rate * 4.0) as usize).clamp(10, blocks.len());
-            let mut child = std::process::Command::new(&exe)
-                .args(["infer", "--format", "jsonl", "--input", "-", "--run"])
-                .arg(&run)
-                .args(extra)
-                .stdin(std::process::Stdio::piped())
-                .stdout(std::process::Stdio::piped())
-                .stderr(std::process::Stdio::null())
-                .spawn()?;
-            let mut stdin = child.stdin.take().context("a piped stdin")?;
-            let out = std::io::BufReader::new(child.stdout.take().context("a piped stdout")?);
-            let reader = std::thread::spawn(move || {
-                out.lines()
-                    .map_while(Result::ok)
-                    .map(|_| Instant::now())
-                    .collect::<Vec<Instant>>()
-            });
-            writeln!(stdin, "{header}")?;
-            stdin.flush()?;
-            // Let the process load its run first: start-up is not latency.
-            std::thread::sleep(Duration::from_millis(500));
-            let period = Duration::from_secs_f64(1.0 / rate);
-            let mut written = Vec::with_capacity(n);
-            let start = Instant::now();
-            for (k, (_, rows)) in blocks.iter().take(n).enumerate() {
-                let at = start + period * k as u32;
-                if let Some(wait) = at.checked_duration_since(Instant::now()) {
-                    std::thread::sleep(wait);
-                }
-                stdin.write_all(rows.as_bytes())?;
-                stdin.write_all(end.as_bytes())?;
-                stdin.flush()?;
-                written.push(Instant::now());
-            }
-            // The last graph waits a period before the input ends, so that
-            // without a mark it too is answered only by what follows it.
-            std::thread::sleep(period);
-            drop(stdin);
-            let answered = reader
-                .join()
-                .map_err(|_| anyhow::anyhow!("a reader thread"))?;
-            child.wait()?;
-            if answered.len() != n {
-                anyhow::bail!(
-                    "--case live ({way}, {rate}/s): {} answers for {n} graphs",
-                    answered.len()
-                );
-            }
-            let ms = Quantiles::new(
-                written
-                    .iter()
-                    .zip(&answered)
-                    .map(|(w, a)| a.saturating_duration_since(*w).as_secs_f64() * 1000.0)
-                    .collect(),
-            );
-            let pct = |q: f64| ms.at(q);
-            println!(
-                "{}",
-                json!({
-                    "impl": "hoi",
-                    "case": "live",
-                    "graph_ends_by": way,
-                    "graphs_per_s": rate,
-                    "graphs": n,
-                    "answer_latency_ms_p50": round(pct(0.5), 3),
-                    "answer_latency_ms_p99": round(pct(0.99), 3),
-                })
-            );
+    Ok((header, blocks))
+}
+
+/// Graphs written at a steady rate, each followed by `end`.
+struct Stream<'a> {
+    header: &'a str,
+    blocks: &'a [(String, String)],
+    end: &'a str,
+    rate: f64,
+}
+
+/// `hoi infer --input -` fed `stream`: when each graph was written and when
+/// each answer arrived.
+fn stream_to_infer(
+    run: &Path,
+    extra: &[&str],
+    stream: &Stream<'_>,
+) -> Result<(Vec<Instant>, Vec<Instant>)> {
+    use std::io::{BufRead, Write};
+    let mut child = std::process::Command::new(std::env::current_exe()?)
+        .args(["infer", "--format", "jsonl", "--input", "-", "--run"])
+        .arg(run)
+        .args(extra)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()?;
+    let mut stdin = child.stdin.take().context("a piped stdin")?;
+    let out = std::io::BufReader::new(child.stdout.take().context("a piped stdout")?);
+    let reader = std::thread::spawn(move || {
+        out.lines()
+            .map_while(Result::ok)
+            .map(|_| Instant::now())
+            .collect::<Vec<Instant>>()
+    });
+    writeln!(stdin, "{}", stream.header)?;
+    stdin.flush()?;
+    // Let the process load its run first: start-up is not latency.
+    std::thread::sleep(Duration::from_millis(500));
+    let period = Duration::from_secs_f64(1.0 / stream.rate);
+    let mut written = Vec::with_capacity(stream.blocks.len());
+    let start = Instant::now();
+    for (k, (_, rows)) in stream.blocks.iter().enumerate() {
+        let at = start + period * k as u32;
+        if let Some(wait) = at.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
         }
+        stdin.write_all(rows.as_bytes())?;
+        stdin.write_all(stream.end.as_bytes())?;
+        stdin.flush()?;
+        written.push(Instant::now());
     }
-    let _ = std::fs::remove_dir_all(&dir);
-    Ok(())
+    // The last graph waits a period before the input ends, so that
+    // without a mark it too is answered only by what follows it.
+    std::thread::sleep(period);
+    drop(stdin);
+    let answered = reader
+        .join()
+        .map_err(|_| anyhow::anyhow!("a reader thread"))?;
+    child.wait()?;
+    Ok((written, answered))
 }
 
 /// A new folder of this benchmark's own under the temp dir (`create_dir`

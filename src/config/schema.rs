@@ -397,6 +397,11 @@ pub const KEYS: &[Key] = &[
         doc: "`vision_msgs/Classification` topic `hoi ros2` publishes",
     },
     Key {
+        name: "ros2.pose_topic",
+        kind: "string",
+        doc: "`std_msgs/Float32MultiArray` topic of the worker's pose (`hoi robot --ros2`)",
+    },
+    Key {
         name: "ros2.domain_id",
         kind: "integer",
         doc: "DDS domain, 0 to 232; unset: `ROS_DOMAIN_ID`, else 0",

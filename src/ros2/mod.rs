@@ -3,7 +3,8 @@
 //! ([`mapping`]), rosbag2 recordings (`hoi import rosbag`, [`bag`]), and, with
 //! the `ros2` feature, a DDS node ([`node`]) that answers detections as they
 //! arrive (`hoi ros2`, [`classify`]) or records them with their labels
-//! (`hoi record`, [`record`]). docs/ros2.md has the mapping and a session.
+//! (`hoi record`, [`record`]), and gives `hoi robot` its own view from
+//! topics ([`view`]). docs/ros2.md has the mapping and a session.
 //!
 //! Uses the data model ([`crate::data::Graph`]), the models' loaders and the
 //! prediction writer of [`crate::serve`]; owns no model.
@@ -17,6 +18,8 @@ pub mod msgs;
 pub mod node;
 #[cfg(feature = "ros2")]
 pub mod record;
+#[cfg(all(feature = "ros2", feature = "robot"))]
+pub mod view;
 
 use std::collections::BTreeMap;
 
@@ -37,6 +40,8 @@ pub struct Ros2Config {
     pub label_topic: Option<String>,
     /// `vision_msgs/Classification` out (`hoi ros2`).
     pub answer_topic: String,
+    /// `std_msgs/Float32MultiArray`: the worker's pose (`hoi robot --ros2`).
+    pub pose_topic: String,
     /// The DDS domain; unset: `ROS_DOMAIN_ID`, else 0.
     pub domain_id: Option<u16>,
     pub reliability: Reliability,
@@ -71,6 +76,7 @@ impl Default for Ros2Config {
             detections_topic: "/detections".into(),
             label_topic: None,
             answer_topic: "/hoi/activity".into(),
+            pose_topic: "/pose".into(),
             domain_id: None,
             reliability: Reliability::Reliable,
             depth: 10,
@@ -99,6 +105,7 @@ impl Ros2Config {
             ("ros2.detections_topic", Some(&self.detections_topic)),
             ("ros2.label_topic", self.label_topic.as_ref()),
             ("ros2.answer_topic", Some(&self.answer_topic)),
+            ("ros2.pose_topic", Some(&self.pose_topic)),
         ] {
             if let Some(t) = topic {
                 check_topic(key, t)?;

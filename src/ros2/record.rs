@@ -63,7 +63,7 @@ pub fn run(opts: &RecordOptions) -> Result<()> {
         .out
         .file_stem()
         .map_or("recording".into(), |s| s.to_string_lossy().into_owned());
-    let (mut file, resumed) = open(&opts.out)?;
+    let (file, resumed) = open(&opts.out)?;
     let stop = node::stop_flag()?;
     let mut ros = RosNode::start(config, opts.node.localhost_only())?;
     let topic = ros.config.detections_topic.clone();
@@ -88,73 +88,113 @@ pub fn run(opts: &RecordOptions) -> Result<()> {
         label_topic.map_or(String::new(), |t| format!(", labels from {t}")),
         ros.node.domain_id()
     );
-    let mut label: Option<String> = None;
-    let mut recorded = 0u64;
-    let mut skipped = Skipped::new();
+    let mut recorder = Recorder {
+        file,
+        out: &opts.out,
+        group,
+        mapping,
+        labelled: labels.is_some(),
+        label: None,
+        recorded: 0,
+        skipped: Skipped::new(),
+    };
     let done = |recorded: u64| opts.max_graphs.is_some_and(|m| recorded >= m);
-    while !node::stopped(&stop) && !done(recorded) {
+    while !node::stopped(&stop) && !done(recorder.recorded) {
         node::wait(&mut poll, &mut events, Duration::from_millis(200))?;
         // Labels first: a label and the detections after it may arrive in
         // the same wake-up.
         if let Some(l) = &labels {
-            loop {
-                match l.take() {
-                    Ok(None) => break,
-                    Ok(Some((text, _))) => label = Some(text),
-                    Err(_) => *skipped.entry("undecodable label messages").or_default() += 1,
-                }
-            }
+            recorder.take_labels(l);
         }
-        loop {
-            let msg = match detections.take() {
+        while !done(recorder.recorded) {
+            match detections.take() {
                 Ok(None) => break,
-                Ok(Some((m, _))) => m,
-                Err(_) => {
-                    *skipped.entry("undecodable messages").or_default() += 1;
-                    continue;
-                }
-            };
-            if labels.is_some() && label.is_none() {
-                *skipped.entry("before the first label").or_default() += 1;
-                continue;
-            }
-            let sample = format!("{group}:{}", msg.header.stamp.label());
-            let Some(g) = mapping.graph(&msg, sample, label.clone(), &mut skipped) else {
-                continue;
-            };
-            let mut rows = Vec::new();
-            crate::data::write_canonical_grouped(&mut rows, std::slice::from_ref(&g), &|_| {
-                group.clone()
-            })?;
-            // The rows without their header line: one write, then flushed.
-            let Some(body) = rows.strip_prefix(HEADER.as_bytes()) else {
-                bail!("a recorded graph's columns differ from {HEADER:?}");
-            };
-            file.write_all(body)
-                .and_then(|()| file.flush())
-                .with_context(|| format!("cannot write {}", opts.out.display()))?;
-            recorded += 1;
-            println!(
-                "recorded {} ({} objects{})",
-                g.sample,
-                g.nodes.len(),
-                g.label.as_ref().map_or(String::new(), |l| format!(", {l}"))
-            );
-            if done(recorded) {
-                break;
+                Ok(Some((m, _))) => recorder.record(&m)?,
+                Err(_) => *recorder.skipped.entry("undecodable messages").or_default() += 1,
             }
         }
     }
-    file.sync_data()?;
-    eprintln!(
-        "hoi record: {} to {}",
-        crate::report::plural(recorded as usize, "graph"),
-        opts.out.display()
-    );
-    for (why, n) in &skipped {
-        eprintln!("skipped {n}: {why}");
+    recorder.finish()
+}
+
+/// The recording being written and what it has counted.
+struct Recorder<'a> {
+    file: std::fs::File,
+    out: &'a std::path::Path,
+    group: String,
+    mapping: Mapping,
+    /// Whether a label topic is read (then graphs before the first label
+    /// are skipped).
+    labelled: bool,
+    label: Option<String>,
+    recorded: u64,
+    skipped: Skipped,
+}
+
+impl Recorder<'_> {
+    fn take_labels(&mut self, labels: &ros2_client::Subscription<String>) {
+        loop {
+            match labels.take() {
+                Ok(None) => break,
+                Ok(Some((text, _))) => self.label = Some(text),
+                Err(_) => {
+                    *self
+                        .skipped
+                        .entry("undecodable label messages")
+                        .or_default() += 1
+                }
+            }
+        }
     }
-    Ok(())
+
+    /// One message's graph appended (one write, flushed) and announced.
+    fn record(&mut self, msg: &Detection3DArray) -> Result<()> {
+        if self.labelled && self.label.is_none() {
+            *self.skipped.entry("before the first label").or_default() += 1;
+            return Ok(());
+        }
+        let sample = format!("{}:{}", self.group, msg.header.stamp.label());
+        let Some(g) = self
+            .mapping
+            .graph(msg, sample, self.label.clone(), &mut self.skipped)
+        else {
+            return Ok(());
+        };
+        let mut rows = Vec::new();
+        let group = self.group.clone();
+        crate::data::write_canonical_grouped(&mut rows, std::slice::from_ref(&g), &|_| {
+            group.clone()
+        })?;
+        // The rows without their header line: one write, then flushed.
+        let Some(body) = rows.strip_prefix(HEADER.as_bytes()) else {
+            bail!("a recorded graph's columns differ from {HEADER:?}");
+        };
+        self.file
+            .write_all(body)
+            .and_then(|()| self.file.flush())
+            .with_context(|| format!("cannot write {}", self.out.display()))?;
+        self.recorded += 1;
+        println!(
+            "recorded {} ({} objects{})",
+            g.sample,
+            g.nodes.len(),
+            g.label.as_ref().map_or(String::new(), |l| format!(", {l}"))
+        );
+        Ok(())
+    }
+
+    fn finish(self) -> Result<()> {
+        self.file.sync_data()?;
+        eprintln!(
+            "hoi record: {} to {}",
+            crate::report::plural(self.recorded as usize, "graph"),
+            self.out.display()
+        );
+        for (why, n) in &self.skipped {
+            eprintln!("skipped {n}: {why}");
+        }
+        Ok(())
+    }
 }
 
 /// The recording, positioned after its last complete row: created with its

@@ -18,6 +18,12 @@ came), 1 at the deadline.
 count promises a million detections that are not there; --burst N sends N
 copies of the first graph as fast as the writer takes them before the rest.
 
+    dds_peer.py frames --domain D --frames FILE.json [--topic /detections]
+                       [--pose-topic /pose] [--period S]
+
+publishes a robot's view frame by frame (each {"sec", "nanosec", "nodes",
+"pose": [...] or null}), the pose acknowledged before the frame's detections.
+
     dds_peer.py labels --domain D --topic /activity --text eat [--deadline S]
 
 publishes one std_msgs/String once a reader matched, and leaves once it was
@@ -44,7 +50,7 @@ os.environ["CYCLONEDDS_URI"] = LOOPBACK
 from cyclonedds.core import Policy, Qos  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.idl import IdlStruct  # noqa: E402
-from cyclonedds.idl.types import array, float64, int32, sequence, uint32  # noqa: E402
+from cyclonedds.idl.types import array, float32, float64, int32, sequence, uint32  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
@@ -151,6 +157,25 @@ class String(IdlStruct, typename=ros("std_msgs", "String")):
     data: str
 
 
+@dataclass
+class MultiArrayDimension(IdlStruct, typename=ros("std_msgs", "MultiArrayDimension")):
+    label: str
+    size: uint32
+    stride: uint32
+
+
+@dataclass
+class MultiArrayLayout(IdlStruct, typename=ros("std_msgs", "MultiArrayLayout")):
+    dim: sequence[MultiArrayDimension]
+    data_offset: uint32
+
+
+@dataclass
+class Float32MultiArray(IdlStruct, typename=ros("std_msgs", "Float32MultiArray")):
+    layout: MultiArrayLayout
+    data: sequence[float32]
+
+
 def qos(depth):
     return Qos(
         Policy.Reliability.Reliable(max_blocking_time=duration(seconds=1)),
@@ -244,6 +269,31 @@ def labels(args):
     return 0
 
 
+def frames(args):
+    """A robot's view, frame by frame: its pose (when given), acknowledged by
+    hoi's reader before the frame's detections are written, so they pair up."""
+    frames = json.load(open(args.frames))
+    dp = DomainParticipant(args.domain)
+    writer = DataWriter(dp, Topic(dp, dds(args.topic), Detection3DArray), qos=qos(args.depth))
+    poses = DataWriter(dp, Topic(dp, dds(args.pose_topic), Float32MultiArray), qos=qos(args.depth))
+    deadline = time.monotonic() + args.deadline
+    entities = [lambda: len(writer.get_matched_subscriptions())]
+    if any(f.get("pose") for f in frames):
+        entities.append(lambda: len(poses.get_matched_subscriptions()))
+    if not wait_matched(entities, deadline):
+        print("peer: hoi's readers never matched", file=sys.stderr)
+        return 1
+    for f in frames:
+        if f.get("pose"):
+            layout = MultiArrayLayout([MultiArrayDimension("pose", len(f["pose"]), len(f["pose"]))], 0)
+            poses.write(Float32MultiArray(layout, f["pose"]))
+            poses.wait_for_acks(duration(seconds=10))
+        writer.write(message(f))
+        writer.wait_for_acks(duration(seconds=10))
+        time.sleep(args.period)
+    return 0
+
+
 def main():
     p = argparse.ArgumentParser()
     sub = p.add_subparsers(dest="command", required=True)
@@ -254,15 +304,20 @@ def main():
     pub.add_argument("--expect", type=int)
     pub.add_argument("--malformed", type=int, default=0)
     pub.add_argument("--burst", type=int, default=0)
+    fr = sub.add_parser("frames")
+    fr.add_argument("--frames", required=True)
+    fr.add_argument("--topic", default="/detections")
+    fr.add_argument("--pose-topic", default="/pose")
+    fr.add_argument("--period", type=float, default=0.02)
     lab = sub.add_parser("labels")
     lab.add_argument("--topic", default="/activity")
     lab.add_argument("--text", required=True)
-    for s in (pub, lab):
+    for s in (pub, fr, lab):
         s.add_argument("--domain", type=int, required=True)
         s.add_argument("--depth", type=int, default=10)
         s.add_argument("--deadline", type=float, default=60.0)
     args = p.parse_args()
-    return publish(args) if args.command == "publish" else labels(args)
+    return {"publish": publish, "frames": frames, "labels": labels}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -26,8 +26,13 @@ pub struct RobotOptions {
     #[arg(long)]
     pub robot: String,
     /// Canonical rows (a file, or `-` for standard input); rows of other robots are skipped.
-    #[arg(long)]
-    pub input: PathBuf,
+    #[cfg_attr(feature = "ros2", arg(long, required_unless_present = "ros2"))]
+    #[cfg_attr(not(feature = "ros2"), arg(long, required = true))]
+    pub input: Option<PathBuf>,
+    /// Or this robot's view from ROS 2 topics (see docs/ros2.md).
+    #[cfg(feature = "ros2")]
+    #[command(flatten)]
+    pub ros2: crate::ros2::view::ViewArgs,
     /// The key space shared by one fleet: `hoi/<scene>/...`.
     #[arg(long, default_value = "factory")]
     pub scene: String,
@@ -674,32 +679,51 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
 /// Rows from a file or standard input.
 type Frames = CanonicalReader<Box<dyn std::io::Read>>;
 
-/// The frames to replay: a file, or standard input (with end marks).
+/// The frames to replay: a file, standard input (with end marks), or ROS 2
+/// topics.
 fn open_input(opts: &RobotOptions, model: &GcnGruModel) -> Result<(PathBuf, Frames)> {
-    let file = if opts.input.as_os_str() == "-" {
-        PathBuf::from("<stdin>")
-    } else {
-        opts.input.clone()
-    };
-    let input: Box<dyn std::io::Read> = if opts.input.as_os_str() == "-" {
-        match opts.graph_timeout_ms {
-            Some(ms) => Box::new(crate::data::live::IdleEnds::new(
-                std::io::stdin(),
-                Duration::from_millis(ms),
-            )),
-            None => Box::new(std::io::stdin().lock()),
+    let (file, input) = match &opts.input {
+        Some(path) if path.as_os_str() == "-" => {
+            let stdin: Box<dyn std::io::Read> = match opts.graph_timeout_ms {
+                Some(ms) => Box::new(crate::data::live::IdleEnds::new(
+                    std::io::stdin(),
+                    Duration::from_millis(ms),
+                )),
+                None => Box::new(std::io::stdin().lock()),
+            };
+            (PathBuf::from("<stdin>"), stdin)
         }
-    } else {
-        Box::new(
-            std::fs::File::open(&opts.input)
-                .with_context(|| format!("cannot open {}", opts.input.display()))?,
-        )
+        Some(path) => {
+            let f = std::fs::File::open(path)
+                .with_context(|| format!("cannot open {}", path.display()))?;
+            (path.clone(), Box::new(f) as Box<dyn std::io::Read>)
+        }
+        None => (PathBuf::from("<ros2>"), ros2_view(opts, model)?),
     };
     let camera = model.checkpoint.card.config.camera()?;
     let limits = crate::data::Limits::of(&model.checkpoint.card.config.data);
     let reader =
         CanonicalReader::new(input, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
     Ok((file, reader))
+}
+
+/// This robot's view from ROS 2 topics.
+#[cfg(feature = "ros2")]
+fn ros2_view(opts: &RobotOptions, model: &GcnGruModel) -> Result<Box<dyn std::io::Read>> {
+    let card = &model.checkpoint.card;
+    let view = crate::ros2::view::Model {
+        robot: &opts.robot,
+        anchor: &card.config.data.anchor,
+        pose_dim: model.arch.pose_dim,
+        config: &card.config.ros2,
+    };
+    let (rows, _stop) = crate::ros2::view::rows(&opts.ros2, &view)?;
+    Ok(Box::new(rows))
+}
+
+#[cfg(not(feature = "ros2"))]
+fn ros2_view(_: &RobotOptions, _: &GcnGruModel) -> Result<Box<dyn std::io::Read>> {
+    bail!("--input is required (this build has no ROS 2 input: the `ros2` feature)")
 }
 
 impl<'m> Runtime<'m> {

@@ -1,0 +1,332 @@
+//! A robot's own view from ROS 2 topics, for `hoi robot --ros2`: each
+//! `vision_msgs/Detection3DArray` is one frame of this robot's view, and a
+//! `std_msgs/Float32MultiArray` on the pose topic, published before it, the
+//! worker's pose in that frame (on the anchor's row). Float32MultiArray has no
+//! stamp, so a pose is paired by order: it belongs to the next detections
+//! message only, and a frame with no pose before it has none. Both become the
+//! canonical rows, with an end mark after each frame, that `hoi robot` reads
+//! from a file or standard input, so the fleet's sharing, consensus and clock
+//! run unchanged.
+//!
+//! A frame's number is its header stamp times `--frame-rate` (the rate the
+//! model's frames were counted at), so robots that stamp the same moment alike
+//! agree on the frame. A message stamped at or before the previous frame is
+//! counted and skipped: frames of a sequence never go back.
+
+use std::io::Read;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::time::Duration;
+
+use anyhow::Result;
+use serde::{Deserialize, Serialize};
+
+use super::Ros2Config;
+use super::mapping::{Mapping, Skipped};
+use super::msgs::{DETECTIONS, Detection3DArray};
+use super::node::{self, NodeArgs, RosNode};
+
+pub const FLOAT32_MULTI_ARRAY: &str = "std_msgs/msg/Float32MultiArray";
+
+/// std_msgs/MultiArrayDimension.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MultiArrayDimension {
+    pub label: String,
+    pub size: u32,
+    pub stride: u32,
+}
+
+/// std_msgs/MultiArrayLayout.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MultiArrayLayout {
+    pub dim: Vec<MultiArrayDimension>,
+    pub data_offset: u32,
+}
+
+/// std_msgs/Float32MultiArray: the pose, `pose_dim` values from `data_offset`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Float32MultiArray {
+    pub layout: MultiArrayLayout,
+    pub data: Vec<f32>,
+}
+
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct ViewArgs {
+    /// Take this robot's view from ROS 2 topics instead of --input: detections
+    /// on --detections-topic, the pose on --pose-topic.
+    #[arg(long = "ros2", id = "ros2", conflicts_with = "input")]
+    pub enabled: bool,
+    #[command(flatten)]
+    pub node: NodeArgs,
+    /// std_msgs/Float32MultiArray pose topic [config: ros2.pose_topic].
+    #[arg(long)]
+    pub pose_topic: Option<String>,
+    /// The sample (sequence) name the frames are answered under.
+    #[arg(long, default_value = "ros2")]
+    pub sample: String,
+    /// Frames per second of the model's frame numbers: frame = stamp × rate.
+    #[arg(long, default_value_t = 30.0, value_parser = positive_rate)]
+    pub frame_rate: f64,
+}
+
+fn positive_rate(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(r) if r.is_finite() && r > 0.0 && r <= 10_000.0 => Ok(r),
+        _ => Err(format!(
+            "expected frames per second above 0 (at most 10000), found {text:?}"
+        )),
+    }
+}
+
+/// What the rows need of the model.
+pub struct Model<'a> {
+    pub robot: &'a str,
+    pub anchor: &'a str,
+    pub pose_dim: usize,
+    pub config: &'a Ros2Config,
+}
+
+/// Frames queued between the node and the robot runtime: a runtime that falls
+/// behind holds the node back, and DDS's keep-last queue drops the oldest.
+const QUEUED_FRAMES: usize = 64;
+
+/// The view as canonical text: a reader that ends when the node stops
+/// (SIGINT / SIGTERM), and the node's thread.
+pub fn rows(args: &ViewArgs, model: &Model<'_>) -> Result<(ChannelReader, Arc<AtomicBool>)> {
+    let mut config = args.node.over(model.config)?;
+    if let Some(t) = &args.pose_topic {
+        config.pose_topic = t.clone();
+        config
+            .validate()
+            .map_err(|e| anyhow::anyhow!("--pose-topic: {e}"))?;
+    }
+    let mapping = Mapping::new(&config, &[])?;
+    let stop = node::stop_flag()?;
+    let mut ros = RosNode::start(config, args.node.localhost_only())?;
+    let detections_topic = ros.config.detections_topic.clone();
+    let mut detections = ros.subscribe::<Detection3DArray>(&detections_topic, DETECTIONS)?;
+    let mut poses = if model.pose_dim > 0 {
+        let topic = ros.config.pose_topic.clone();
+        Some(ros.subscribe::<Float32MultiArray>(&topic, FLOAT32_MULTI_ARRAY)?)
+    } else {
+        None
+    };
+    eprintln!(
+        "hoi robot: view of {} from ROS 2 {detections_topic}{} (domain {})",
+        model.robot,
+        poses.as_ref().map_or(String::new(), |_| format!(
+            ", pose from {}",
+            ros.config.pose_topic
+        )),
+        ros.node.domain_id()
+    );
+    let (tx, rx) = sync_channel::<Chunk>(QUEUED_FRAMES);
+    let mut frames = Frames {
+        sample: args.sample.clone(),
+        robot: model.robot.to_string(),
+        anchor: model.anchor.to_string(),
+        pose_dim: model.pose_dim,
+        rate: args.frame_rate,
+        mapping,
+        pose: None,
+        last_frame: None,
+        skipped: Skipped::new(),
+    };
+    tx.send(Ok(frames.header().into_bytes()))?;
+    let flag = Arc::clone(&stop);
+    std::thread::spawn(move || -> Result<()> {
+        // The node lives (and is spun) as long as this thread.
+        let _ros = ros;
+        let mut poll = mio::Poll::new()?;
+        poll.registry()
+            .register(&mut detections, mio::Token(0), mio::Interest::READABLE)?;
+        if let Some(p) = &mut poses {
+            poll.registry()
+                .register(p, mio::Token(1), mio::Interest::READABLE)?;
+        }
+        let mut events = mio::Events::with_capacity(8);
+        let result = frames.pump(
+            &flag,
+            &mut poll,
+            &mut events,
+            &detections,
+            poses.as_ref(),
+            &tx,
+        );
+        for (why, n) in &frames.skipped {
+            eprintln!("hoi robot: skipped {n}: {why}");
+        }
+        if let Err(e) = &result {
+            // The runtime reads it as a failed input, not as the end of one.
+            let _ = tx.send(Err(format!("the ROS 2 view stopped: {e:#}")));
+        }
+        result
+    });
+    Ok((
+        ChannelReader {
+            rx,
+            buf: Vec::new(),
+            pos: 0,
+        },
+        stop,
+    ))
+}
+
+/// Turns messages into frames of rows.
+struct Frames {
+    sample: String,
+    robot: String,
+    anchor: String,
+    pose_dim: usize,
+    rate: f64,
+    mapping: Mapping,
+    /// The pose received since the last frame, `pose_dim` values.
+    pose: Option<Vec<f32>>,
+    last_frame: Option<u64>,
+    skipped: Skipped,
+}
+
+impl Frames {
+    fn header(&self) -> String {
+        let mut h = String::from("sample,frame,robot,object,x,y,z");
+        for k in 0..self.pose_dim {
+            h += &format!(",pose_{k}");
+        }
+        h + "\n"
+    }
+
+    /// Until stopped (or the runtime is gone): poses first, so a pose and
+    /// the detections after it that arrive in one wake-up pair up.
+    fn pump(
+        &mut self,
+        stop: &AtomicBool,
+        poll: &mut mio::Poll,
+        events: &mut mio::Events,
+        detections: &ros2_client::Subscription<Detection3DArray>,
+        poses: Option<&ros2_client::Subscription<Float32MultiArray>>,
+        tx: &SyncSender<Chunk>,
+    ) -> Result<()> {
+        while !node::stopped(stop) {
+            node::wait(poll, events, Duration::from_millis(200))?;
+            if let Some(p) = poses {
+                loop {
+                    match p.take() {
+                        Ok(None) => break,
+                        Ok(Some((m, _))) => self.take_pose(&m),
+                        Err(_) => {
+                            *self.skipped.entry("undecodable pose messages").or_default() += 1
+                        }
+                    }
+                }
+            }
+            loop {
+                let rows = match detections.take() {
+                    Ok(None) => break,
+                    Ok(Some((m, _))) => self.frame(&m),
+                    Err(_) => {
+                        *self.skipped.entry("undecodable messages").or_default() += 1;
+                        None
+                    }
+                };
+                if let Some(rows) = rows
+                    && tx.send(Ok(rows)).is_err()
+                {
+                    return Ok(());
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn take_pose(&mut self, m: &Float32MultiArray) {
+        let from = m.layout.data_offset as usize;
+        match m.data.get(from..from + self.pose_dim) {
+            Some(v) if v.iter().all(|x| x.is_finite()) => self.pose = Some(v.to_vec()),
+            _ => {
+                *self
+                    .skipped
+                    .entry("pose messages without pose_dim finite values")
+                    .or_default() += 1
+            }
+        }
+    }
+
+    /// One message as a frame's rows and its end mark, or `None` (counted).
+    fn frame(&mut self, msg: &Detection3DArray) -> Option<Vec<u8>> {
+        let t = msg.header.stamp;
+        let seconds = f64::from(t.sec) + f64::from(t.nanosec) * 1e-9;
+        let frame = (seconds * self.rate).round();
+        if !(0.0..1e15).contains(&frame) {
+            *self
+                .skipped
+                .entry("messages stamped before 1970")
+                .or_default() += 1;
+            return None;
+        }
+        let frame = frame as u64;
+        if self.last_frame.is_some_and(|last| frame <= last) {
+            *self
+                .skipped
+                .entry("messages stamped at or before the previous frame")
+                .or_default() += 1;
+            return None;
+        }
+        let g = self
+            .mapping
+            .graph(msg, self.sample.clone(), None, &mut self.skipped)?;
+        self.last_frame = Some(frame);
+        // A pose is for the next frame only: a frame with no pose of its own
+        // has none (a masked pose), as in a file.
+        let pose = self.pose.take();
+        let mut w = csv::Writer::from_writer(Vec::new());
+        for n in &g.nodes {
+            let mut record = vec![
+                self.sample.clone(),
+                frame.to_string(),
+                self.robot.clone(),
+                n.object.clone(),
+            ];
+            record.extend(n.pos.iter().map(f32::to_string));
+            let pose = pose.as_ref().filter(|_| n.object == self.anchor);
+            record.extend(
+                (0..self.pose_dim).map(|k| pose.map_or(String::new(), |p| p[k].to_string())),
+            );
+            w.write_record(&record).ok()?;
+        }
+        let mut rows = w.into_inner().ok()?;
+        // An empty line: the frame is complete, answer it now.
+        rows.push(b'\n');
+        Some(rows)
+    }
+}
+
+/// Rows from the node's thread, or why it stopped.
+type Chunk = Result<Vec<u8>, String>;
+
+/// Text from the node's thread, as a `Read`: the end of input once the node
+/// has stopped, an error if it failed.
+pub struct ChannelReader {
+    rx: Receiver<Chunk>,
+    buf: Vec<u8>,
+    pos: usize,
+}
+
+impl Read for ChannelReader {
+    fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+        while self.pos == self.buf.len() {
+            match self.rx.recv() {
+                Ok(Ok(next)) => {
+                    self.buf = next;
+                    self.pos = 0;
+                }
+                Ok(Err(why)) => return Err(std::io::Error::other(why)),
+                Err(_) => return Ok(0),
+            }
+        }
+        let n = out.len().min(self.buf.len() - self.pos);
+        out[..n].copy_from_slice(&self.buf[self.pos..self.pos + n]);
+        self.pos += n;
+        Ok(n)
+    }
+}
