@@ -18,7 +18,8 @@ fuzz_target!(|bytes: &[u8]| {
     if let Some(g) = mapping.graph(&msg, "s".into(), None, &mut skipped) {
         assert!(g.nodes.iter().all(|n| n.pos.iter().all(|v| v.is_finite())));
     }
-    let again: Detection3DArray = msgs::from_cdr(&msgs::to_cdr(&msg).expect("encodes")).expect("decodes");
+    let again: Detection3DArray =
+        msgs::from_cdr(&msgs::to_cdr(&msg).expect("encodes")).expect("decodes");
     // NaN positions compare unequal; their bits do not.
     assert_eq!(format!("{again:?}"), format!("{msg:?}"));
 });
