@@ -2,8 +2,9 @@
 # The tests, on a fresh machine: installs what they need and is missing, then
 # runs `cargo test --release --locked` (extra arguments go to cargo test).
 #   - python3: the independent references in tests/reference/;
-#   - PyPI's mcap + mcap-ros2-support: the ROS 2 bag writer tests/rosbag.rs reads;
-#   - PyPI's cyclonedds (Eclipse Cyclone DDS): the ROS 2 peer of tests/ros2.rs;
+#   - PyPI's mcap + mcap-ros2-support (the ROS 2 bag writer tests/rosbag.rs
+#     reads) and cyclonedds (Eclipse Cyclone DDS, the ROS 2 peer of
+#     tests/ros2.rs), in a virtual environment under target/peers;
 #   - Debian's chromium: the browser that tests/report_html.rs opens reports in.
 # System packages need root (or sudo) and apt-get; without them the script says
 # what to install and stops.
@@ -21,11 +22,16 @@ apt_install() {
   fi
 }
 command -v python3 >/dev/null || apt_install python3 python3-pip
-python3 -c "import mcap_ros2" 2>/dev/null ||
-  python3 -m pip install -q mcap mcap-ros2-support 2>/dev/null ||
-  python3 -m pip install -q --user mcap mcap-ros2-support
-python3 -c "import cyclonedds" 2>/dev/null ||
-  python3 -m pip install -q cyclonedds 2>/dev/null ||
-  python3 -m pip install -q --user cyclonedds
+# The Python peers go into a virtual environment of their own (target/peers),
+# which the tests find first on PATH; no system package is touched.
+peers="$PWD/target/peers"
+if ! "$peers/bin/python3" -m pip --version >/dev/null 2>&1; then
+  # (A venv made without Debian's python3-venv has no pip: made again.)
+  rm -rf "$peers"
+  python3 -m venv "$peers" 2>/dev/null || { rm -rf "$peers"; apt_install python3-venv; python3 -m venv "$peers"; }
+fi
+"$peers/bin/python3" -c "import mcap_ros2, cyclonedds" 2>/dev/null ||
+  "$peers/bin/python3" -m pip install -q mcap mcap-ros2-support cyclonedds
+export PATH="$peers/bin:$PATH"
 command -v chromium >/dev/null || apt_install chromium
 cargo test --release --locked "$@"

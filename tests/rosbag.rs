@@ -72,6 +72,18 @@ fn a_ros2_bag_becomes_canonical_rows_with_labels_and_counts() {
                 "data.split=\"sample\"",
             ]),
     );
+    // … and evaluated, as the README's commands do (on the imported rows
+    // themselves: this checks the path, not a metric).
+    let eval = run_ok(
+        hoi()
+            .args(["eval", "--json", "--run"])
+            .arg(&run_dir)
+            .arg("--data")
+            .arg(&csv),
+    );
+    let report: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    assert_eq!(report["graphs"], 3, "{report}");
+    assert_eq!(report["labels"], serde_json::json!(["eating", "reading"]));
     // A topic that is not there, and a bag that is not a bag, say so.
     let e = run_fails(
         hoi()
