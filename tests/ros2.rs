@@ -48,6 +48,19 @@ fn run_peer(args: &[&str]) -> Vec<String> {
     stdout(&out).lines().map(String::from).collect()
 }
 
+/// One std_msgs/String on /activity, once a reader matched.
+fn send_label(domain: &str, text: &str) {
+    run_peer(&[
+        "labels",
+        "--domain",
+        domain,
+        "--topic",
+        "/activity",
+        "--text",
+        text,
+    ]);
+}
+
 /// A hoi process whose output is collected as it comes; killed when dropped.
 struct Running {
     child: Child,
@@ -328,15 +341,7 @@ fn the_recorder_survives_a_kill_and_resumes() {
     std::fs::write(&spec, graphs_json(&graphs[..6], None).to_string()).unwrap();
     let recorder = record();
     recorder.wait_for_stderr("recording to", Duration::from_secs(20));
-    run_peer(&[
-        "labels",
-        "--domain",
-        &d,
-        "--topic",
-        "/activity",
-        "--text",
-        "eating",
-    ]);
+    send_label(&d, "eating");
     let spec = spec.to_str().unwrap();
     run_peer(&["publish", "--domain", &d, "--graphs", spec, "--expect", "0"]);
     let said = recorder.lines(6, Duration::from_secs(20));
@@ -395,15 +400,7 @@ fn the_recorder_survives_a_kill_and_resumes() {
         "{}",
         recorder.stderr()
     );
-    run_peer(&[
-        "labels",
-        "--domain",
-        &d,
-        "--topic",
-        "/activity",
-        "--text",
-        "reading",
-    ]);
+    send_label(&d, "reading");
     run_peer(&[
         "publish",
         "--domain",

@@ -39,9 +39,10 @@ pub struct BenchOptions {
     pub calls: usize,
     #[arg(long, value_enum, default_value = "flex")]
     pub device: Backend,
-    /// A JSON line printed by `pyg_ecc.py`, to print hoi/PyG ratios.
+    /// A JSON line printed by a PyTorch reference (`pyg_ecc.py`,
+    /// `torch_fact_ecc.py`), to print hoi's ratios to it; once per reference.
     #[arg(long)]
-    pub compare: Option<PathBuf>,
+    pub compare: Vec<PathBuf>,
     /// `ecc` (the homecare seed's model) or `gcn-gru` (the industrial seed's, on
     /// `synth factory` data with 5 robots unless --data is given).
     #[arg(long, value_enum, default_value = "ecc")]
@@ -49,6 +50,30 @@ pub struct BenchOptions {
     /// Sequences to generate for the gcn-gru case.
     #[arg(long, default_value_t = 200, value_parser = crate::cli::at_least_one)]
     pub sequences: usize,
+    /// Fleet sizes of the robots case.
+    #[arg(long, value_delimiter = ',', default_value = "2,3,4,5", value_parser = fleet_size)]
+    pub fleet: Vec<usize>,
+    /// How the robots case's fleet connects: `peer` (every robot to every
+    /// other) or `router` (robot 0's session routes, the others are its
+    /// clients).
+    #[arg(long, value_enum, default_value = "peer")]
+    pub fleet_mode: FleetMode,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FleetMode {
+    Peer,
+    Router,
+}
+
+/// 2 to 32 robots: a fleet of one shares nothing.
+fn fleet_size(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(n) if (2..=32).contains(&n) => Ok(n),
+        _ => Err(format!(
+            "expected a fleet of 2 to 32 robots, found {text:?}"
+        )),
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -77,12 +102,16 @@ fn read_reference(path: &std::path::Path) -> Result<serde_json::Value> {
 
 pub fn run(opts: &BenchOptions) -> Result<()> {
     // --epochs, --batch, --calls, --train and --sequences are at least 1 (clap).
-    let reference = opts.compare.as_deref().map(read_reference).transpose()?;
+    let references = opts
+        .compare
+        .iter()
+        .map(|p| read_reference(p))
+        .collect::<Result<Vec<_>>>()?;
     match opts.case {
         BenchCase::GcnGru => gcn_gru(opts),
         BenchCase::Robots => robots(opts),
         BenchCase::Live => live(),
-        BenchCase::Ecc => ecc(opts, reference),
+        BenchCase::Ecc => ecc(opts, &references),
     }
 }
 
@@ -104,7 +133,7 @@ impl Quantiles {
 
 /// The seed's ECC on `synth homecare` data (or `--data`): training, the
 /// tensor path and the host path, as one JSON line.
-fn ecc(opts: &BenchOptions, reference: Option<serde_json::Value>) -> Result<()> {
+fn ecc(opts: &BenchOptions, references: &[serde_json::Value]) -> Result<()> {
     let learner = ecc_learner(opts)?;
     let test = learner.test_graphs();
     let device = device::select(opts.device)?;
@@ -151,21 +180,21 @@ fn ecc(opts: &BenchOptions, reference: Option<serde_json::Value>) -> Result<()> 
         "rss_before_mb": base_rss.map(|v| round(v, 1)),
     });
     println!("{line}");
-    if let Some(pyg) = reference {
-        let f = |v: &serde_json::Value, k: &str| v.get(k).and_then(serde_json::Value::as_f64);
-        let pyg_epoch = f(&pyg, "train_s")
-            .zip(f(&pyg, "epochs"))
-            .map(|(s, e)| s / e);
+    for reference in references {
+        let f = |k: &str| reference.get(k).and_then(serde_json::Value::as_f64);
+        let epoch = f("train_s").zip(f("epochs")).map(|(s, e)| s / e);
+        let name = reference["impl"].as_str().unwrap_or("the reference");
         let host_p50 = host.latency.at(0.5);
         println!(
             "{}",
             json!({
-                "impl": "ratio hoi vs pyg (>1 = hoi faster)",
-                "train_epoch_speedup": pyg_epoch.map(|p| round(p / train_epoch_s, 2)),
-                "infer_p50_speedup": f(&pyg, "infer_us_p50").map(|p| round(p / lat.at(0.5), 2)),
-                "batched_throughput_ratio": f(&pyg, "batched_graphs_per_s").map(|p| round(gps / p, 2)),
-                "host_infer_p50_speedup": f(&pyg, "infer_us_p50").map(|p| round(p / host_p50, 2)),
-                "host_throughput_ratio": f(&pyg, "batched_graphs_per_s").map(|p| round(host.graphs_per_s / p, 2)),
+                "impl": format!("ratio hoi vs {name} (>1 = hoi faster)"),
+                "train_epoch_speedup": epoch.map(|p| round(p / train_epoch_s, 2)),
+                "infer_p50_speedup": f("infer_us_p50").map(|p| round(p / lat.at(0.5), 2)),
+                "batched_throughput_ratio": f("batched_graphs_per_s").map(|p| round(gps / p, 2)),
+                "host_infer_p50_speedup": f("infer_us_p50").map(|p| round(p / host_p50, 2)),
+                "host_throughput_ratio": f("batched_graphs_per_s").map(|p| round(host.graphs_per_s / p, 2)),
+                "peak_rss_ratio": f("peak_rss_mb").zip(peak_rss_mb()).map(|(p, h)| round(p / h, 2)),
             })
         );
     }
@@ -401,9 +430,9 @@ fn robots(opts: &BenchOptions) -> Result<()> {
         anyhow::bail!("--case robots needs the `robot` feature (on by default)");
     }
     let dir = scratch_dir("robots")?;
-    for n in 2..=5usize {
+    for &n in &opts.fleet {
         let (run, replay) = fleet_run(&dir, n, opts.device)?;
-        let outputs = run_fleet(&run, &replay, n)?;
+        let outputs = run_fleet(&run, &replay, n, opts.fleet_mode)?;
         // Frames two or more robots answered (a robot answers once it has seen
         // the sequence): first publication to last consensus.
         let frames = frames_answered(&outputs, n)?;
@@ -421,6 +450,7 @@ fn robots(opts: &BenchOptions) -> Result<()> {
                 "impl": "hoi",
                 "case": "robots-loopback",
                 "robots": n,
+                "fleet_mode": format!("{:?}", opts.fleet_mode).to_lowercase(),
                 "frames_shared": shared.len(),
                 "answers_per_frame": round(answers, 2),
                 "publish_to_consensus_ms_p50": round(lat.at(0.5), 2),
@@ -461,9 +491,15 @@ fn fleet_run(dir: &Path, n: usize, device: Backend) -> Result<(PathBuf, PathBuf)
     Ok((run, replay))
 }
 
-/// `n` robot processes on loopback, each connected to the ones before it,
-/// replaying at 30 fps; their outputs once all have finished.
-fn run_fleet(run: &Path, replay: &Path, n: usize) -> Result<Vec<std::process::Output>> {
+/// `n` robot processes on loopback replaying at 30 fps, each connected to the
+/// ones before it (peer), or robot 0 a router and the others its clients;
+/// their outputs once all have finished.
+fn run_fleet(
+    run: &Path,
+    replay: &Path,
+    n: usize,
+    mode: FleetMode,
+) -> Result<Vec<std::process::Output>> {
     let exe = std::env::current_exe()?;
     let ports: Vec<u16> = (0..n)
         .map(|_| {
@@ -483,11 +519,21 @@ fn run_fleet(run: &Path, replay: &Path, n: usize) -> Result<Vec<std::process::Ou
                 .args([
                     "--fps",
                     "30",
+                    "--startup-ms",
+                    "20000",
                     "--listen",
                     &format!("tcp/127.0.0.1:{}", ports[i]),
                 ]);
-            for p in &ports[..i] {
+            let connect: &[u16] = match mode {
+                FleetMode::Peer => &ports[..i],
+                FleetMode::Router if i == 0 => &[],
+                FleetMode::Router => &ports[..1],
+            };
+            for p in connect {
                 c.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
+            }
+            if mode == FleetMode::Router {
+                c.args(["--mode", if i == 0 { "router" } else { "client" }]);
             }
             c.stdout(std::process::Stdio::piped())
                 .stderr(std::process::Stdio::null())

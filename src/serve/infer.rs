@@ -40,6 +40,25 @@ fn stdin_input(timeout: Option<std::time::Duration>) -> Box<dyn std::io::Read> {
     }
 }
 
+/// Standard input as the run's config reads rows: its camera lifts pixel
+/// rows and its `[data]` limits bound what is held.
+fn stdin_reader(
+    config: &crate::config::Config,
+    opts: &InferOptions,
+) -> Result<(PathBuf, CanonicalReader<Box<dyn std::io::Read>>)> {
+    let file = PathBuf::from("<stdin>");
+    let camera = config.camera()?;
+    let limits = data::Limits::of(&config.data);
+    let reader = CanonicalReader::new(
+        stdin_input(opts.graph_timeout),
+        &file,
+        LabelPolicy::Optional,
+        camera.as_ref(),
+        limits,
+    )?;
+    Ok((file, reader))
+}
+
 pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result<()> {
     match models::load(&opts.run, &opts.checkpoint, backend)? {
         Trained::Ecc(model) => run_graphs(*model, opts, out),
@@ -62,12 +81,7 @@ fn run_graphs(mut predictor: EccModel, opts: &InferOptions, out: &mut dyn Write)
 fn answer_stream(predictor: &mut EccModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
     let labels: Vec<String> = predictor.checkpoint.card.labels.names().to_vec();
     let threshold = predictor.checkpoint.card.config.confidence.threshold;
-    let stdin = stdin_input(opts.graph_timeout);
-    let file = PathBuf::from("<stdin>");
-    let camera = predictor.checkpoint.card.config.camera()?;
-    let limits = data::Limits::of(&predictor.checkpoint.card.config.data);
-    let reader =
-        CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
+    let (file, reader) = stdin_reader(&predictor.checkpoint.card.config, opts)?;
     let writer = PredictionWriter::graphs(
         opts.format,
         &labels,
@@ -166,12 +180,7 @@ fn track_stream(
     out: &mut dyn Write,
 ) -> Result<()> {
     let card = &model.checkpoint.card;
-    let file = PathBuf::from("<stdin>");
-    let stdin = stdin_input(opts.graph_timeout);
-    let camera = card.config.camera()?;
-    let limits = data::Limits::of(&card.config.data);
-    let reader =
-        CanonicalReader::new(stdin, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
+    let (file, reader) = stdin_reader(&card.config, opts)?;
     writer.header(out)?;
     let mut graphs = GraphStream::new(reader);
     let mut answered = 0usize;
