@@ -31,7 +31,7 @@ if ! "$peers/bin/python3" -m pip --version >/dev/null 2>&1; then
   python3 -m venv "$peers" 2>/dev/null || { rm -rf "$peers"; apt_install python3-venv; python3 -m venv "$peers"; }
 fi
 "$peers/bin/python3" -c "import mcap_ros2, cyclonedds" 2>/dev/null ||
-  "$peers/bin/python3" -m pip install -q mcap mcap-ros2-support cyclonedds
+  "$peers/bin/python3" -m pip install -q mcap==1.6.0 mcap-ros2-support==0.6.0 cyclonedds==11.0.1
 export PATH="$peers/bin:$PATH"
 command -v chromium >/dev/null || apt_install chromium
 cargo test --release --locked "$@"

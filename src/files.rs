@@ -58,23 +58,31 @@ pub fn write_data(path: &Path, bytes: &[u8]) -> Result<()> {
 /// Whether it was resumed comes with it.
 pub fn append_data(path: &Path) -> Result<(std::fs::File, bool)> {
     let (dir, name) = split(path)?;
-    let exists = std::fs::symlink_metadata(path).is_ok();
-    if exists && !is_hoi_file(path) {
+    let existing = std::fs::symlink_metadata(path).ok();
+    if existing.is_some() && !is_hoi_file(path) {
         bail!(
             "{} exists and was not written by hoi, which never appends to a file it did not create: move it away or choose another output path",
             path.display()
         );
     }
-    if !exists {
+    // A link (or anything but a plain file) where hoi's file was would lead
+    // the appends to a file hoi did not create.
+    if existing.as_ref().is_some_and(|m| !m.file_type().is_file()) {
+        bail!(
+            "{} is not a plain file (a link?): hoi appends only to the file it wrote",
+            path.display()
+        );
+    }
+    if existing.is_none() {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         record(dir, &name, Role::Data)?;
     }
     let file = std::fs::OpenOptions::new()
-        .create(true)
         .append(true)
+        .create_new(existing.is_none())
         .open(path)
         .with_context(|| format!("cannot open {}", path.display()))?;
-    Ok((file, exists))
+    Ok((file, existing.is_some()))
 }
 
 /// Writes `bytes` to a temporary file beside `path`, syncs it, and renames it

@@ -24,10 +24,11 @@ use hoi::data::{Graph, LabelPolicy};
 use support::{hoi, run_fails, run_ok, stdout, synth_homecare, train_quietly};
 
 /// A DDS domain for each test (`which`: 0, 1, 2) of this process, apart from
-/// other processes' (0 and those below 10 are left to whatever else runs
-/// here; ROS 2 domains end at 232).
+/// other processes' (those below 10 are left to whatever else runs here).
+/// At most 101: the ports of higher domains fall in Linux's ephemeral range,
+/// where another test's TCP port could take them.
 fn domain(which: u16) -> u16 {
-    10 + (std::process::id() % 70) as u16 * 3 + which
+    10 + (std::process::id() % 30) as u16 * 3 + which
 }
 
 fn peer() -> Command {
@@ -275,7 +276,7 @@ fn the_node_answers_an_independent_dds_peer_as_infer_does() {
     let d = domain(0).to_string();
     let node = Running::start(
         hoi()
-            .args(["ros2", "--domain-id", &d, "--run"])
+            .args(["ros2", "--domain-id", &d, "--depth", "64", "--run"])
             .arg(&run)
             .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
     );
@@ -302,8 +303,9 @@ fn the_node_answers_an_independent_dds_peer_as_infer_does() {
         }
     }
     // The peer went away; a new one comes, with a burst of 10 000 messages
-    // before the graphs: the node keeps up or drops the oldest (its queue is
-    // the QoS depth), and answers the graphs at the end.
+    // before the graphs: the node keeps up or drops the oldest (its queue
+    // holds the QoS depth, 64, more than the 13 that follow the burst), and
+    // answers the graphs at the end.
     let second = run_peer(&[
         "publish", "--domain", &d, "--graphs", spec, "--burst", "10000",
     ]);
@@ -392,6 +394,9 @@ fn the_recorder_survives_a_kill_and_resumes() {
     for (i, g) in json.as_array_mut().unwrap().iter_mut().enumerate() {
         g["sec"] = (200 + i).into();
     }
+    // And one stamped as a graph of the first run: it would merge into it.
+    let again = graphs_json(&graphs[..1], None)[0].clone();
+    json.as_array_mut().unwrap().push(again);
     std::fs::write(&spec, json.to_string()).unwrap();
     let recorder = record();
     recorder.wait_for_stderr("resuming", Duration::from_secs(20));
@@ -413,6 +418,10 @@ fn the_recorder_survives_a_kill_and_resumes() {
     recorder.lines(3, Duration::from_secs(20));
     let (status, err) = recorder.stop();
     assert!(status.success(), "{err}");
+    assert!(
+        err.contains("skipped 1: messages stamped as an earlier one"),
+        "{err}"
+    );
     let after = load();
     assert_eq!(after.len(), 9);
     assert_eq!(&after[..6], &before[..]);
@@ -517,6 +526,16 @@ fn a_robot_takes_its_view_from_ros2_topics() {
     );
     let want = answers(&stdout(&from_file));
     assert!(!want.is_empty());
+    // A ROS 2 flag without --ros2 would do nothing: refused.
+    let e = run_fails(
+        hoi()
+            .args(["robot", "--robot", "r0", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&own_file)
+            .args(["--sample", "x"]),
+    );
+    assert!(e.contains("--sample is a flag of --ros2"), "{e}");
     let d = domain(2).to_string();
     let robot = Running::start(
         hoi()

@@ -38,7 +38,7 @@ fn a_ros2_bag_becomes_canonical_rows_with_labels_and_counts() {
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(err.contains("wrote 3 graphs (7 detections)"), "{err}");
     for line in [
-        "skipped 1: before the first label",
+        "skipped 1: before the first usable label",
         "skipped 1: detections without a hypothesis",
         "skipped 1: no usable detection",
     ] {

@@ -13,7 +13,7 @@ fuzz_target!(|bytes: &[u8]| {
     let Ok(msg) = msgs::from_cdr::<Detection3DArray>(bytes) else {
         return;
     };
-    let mapping = Mapping::new(&Ros2Config::default(), &[]).expect("the default mapping");
+    let mapping = Mapping::new(&Ros2Config::default(), &[], 64).expect("the default mapping");
     let mut skipped = Skipped::new();
     if let Some(g) = mapping.graph(&msg, "s".into(), None, &mut skipped) {
         assert!(g.nodes.iter().all(|n| n.pos.iter().all(|v| v.is_finite())));

@@ -540,14 +540,16 @@ fn run_fleet(
                 .spawn()
         })
         .collect::<std::io::Result<_>>()?;
-    // Drain every robot at once: a full pipe would stall a robot the others wait for.
-    children
+    // Drain every robot at once: a full pipe would stall a robot the others
+    // wait for. Every robot is waited for before an error is returned.
+    let outputs: Vec<std::io::Result<std::process::Output>> = children
         .into_iter()
         .map(|c| std::thread::spawn(move || c.wait_with_output()))
         .collect::<Vec<_>>()
         .into_iter()
-        .map(|h| Ok(h.join().expect("a waiting thread")?))
-        .collect()
+        .map(|h| h.join().expect("a waiting thread"))
+        .collect();
+    Ok(outputs.into_iter().collect::<std::io::Result<_>>()?)
 }
 
 /// For each (sample, frame): its first publication and last answer (µs),

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
-use super::mapping::{Mapping, Skipped};
+use super::mapping::{Mapping, Skipped, usable_name};
 use super::msgs::{self, DETECTIONS, Detection3DArray, STRING};
 use crate::data::Graph;
 
@@ -86,11 +86,12 @@ fn mcap_files(bag: &Path) -> Result<Vec<PathBuf>> {
 
 /// Reads a bag into graphs (see the module documentation).
 pub fn import(opts: &ImportOptions) -> Result<Imported> {
-    let config = match &opts.config {
-        Some(path) => crate::config::Config::load(path)?.ros2,
-        None => super::Ros2Config::default(),
+    let full = match &opts.config {
+        Some(path) => crate::config::Config::load(path)?,
+        None => crate::config::Config::default(),
     };
-    let mapping = Mapping::new(&config, &opts.classes)?;
+    let config = full.ros2;
+    let mapping = Mapping::new(&config, &opts.classes, full.data.max_nodes)?;
     let label_topic = opts.label_topic.clone().or(config.label_topic);
     let mut out = Imported {
         group: opts
@@ -100,6 +101,10 @@ pub fn import(opts: &ImportOptions) -> Result<Imported> {
         ..Imported::default()
     };
     let mut topics_seen = 0usize;
+    // A bag split into several files is one recording: its label and its
+    // samples carry from file to file.
+    let mut label: Option<String> = None;
+    let mut samples = std::collections::HashSet::new();
     for file in mcap_files(&opts.bag)? {
         let size = std::fs::metadata(&file)?.len();
         if size > MAX_BAG_BYTES {
@@ -111,14 +116,13 @@ pub fn import(opts: &ImportOptions) -> Result<Imported> {
         let bytes =
             std::fs::read(&file).with_context(|| format!("cannot read {}", file.display()))?;
         let messages = read_messages(&bytes, &file)?;
-        let mut label: Option<String> = None;
         for m in &messages {
             topics_seen += usize::from(take(
                 m,
                 opts.topic.as_deref(),
                 label_topic.as_deref(),
                 &mapping,
-                &mut label,
+                (&mut label, &mut samples),
                 &mut out,
             ));
         }
@@ -148,7 +152,7 @@ fn take(
     topic: Option<&str>,
     label_topic: Option<&str>,
     mapping: &Mapping,
-    label: &mut Option<String>,
+    (label, samples): (&mut Option<String>, &mut std::collections::HashSet<String>),
     out: &mut Imported,
 ) -> bool {
     let ch = &m.channel;
@@ -160,8 +164,15 @@ fn take(
                 .or_default() += 1;
             return false;
         }
+        // An unreadable label labels nothing after it.
+        *label = None;
         match msgs::from_cdr::<String>(&m.data) {
-            Ok(l) => *label = Some(l),
+            Ok(l) if usable_name(&l) => *label = Some(l),
+            Ok(_) => {
+                *out.skipped
+                    .entry("a label that is empty, over 256 bytes or has control characters")
+                    .or_default() += 1
+            }
             Err(_) => {
                 *out.skipped
                     .entry("an undecodable label message")
@@ -188,11 +199,22 @@ fn take(
         return true;
     };
     if label_topic.is_some() && label.is_none() {
-        *out.skipped.entry("before the first label").or_default() += 1;
+        *out.skipped
+            .entry("before the first usable label")
+            .or_default() += 1;
         return true;
     }
     let sample = format!("{}:{}", out.group, d.header.stamp.label());
+    // Rows of one sample are one graph: a second message with the same stamp
+    // would merge into the first.
+    if samples.contains(&sample) {
+        *out.skipped
+            .entry("messages stamped as an earlier one")
+            .or_default() += 1;
+        return true;
+    }
     if let Some(g) = mapping.graph(&d, sample, label.clone(), &mut out.skipped) {
+        samples.insert(g.sample.clone());
         out.graphs.push(g);
     }
     true

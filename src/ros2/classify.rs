@@ -33,6 +33,10 @@ pub struct Ros2Options {
     /// The run whose model answers (an ecc run).
     #[arg(long)]
     pub run: PathBuf,
+    /// Take the `[ros2]` section from this config instead of the run's (the
+    /// one it was trained with): another camera mount, other topics.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     #[command(flatten)]
     pub node: NodeArgs,
     /// vision_msgs/Classification topic [config: ros2.answer_topic].
@@ -57,16 +61,24 @@ const SOURCE: &str = "<ros2>";
 pub fn run(opts: &Ros2Options) -> Result<()> {
     let model =
         crate::models::load(&opts.run, &opts.checkpoint, opts.device)?.into_ecc("hoi ros2")?;
-    let mut config = opts.node.over(&model.checkpoint.card.config.ros2)?;
+    let section = match &opts.config {
+        Some(path) => crate::config::Config::load(path)?.ros2,
+        None => model.checkpoint.card.config.ros2.clone(),
+    };
+    let mut config = opts.node.over(&section)?;
     if let Some(t) = &opts.answer_topic {
         config.answer_topic = t.clone();
         config
             .validate()
-            .map_err(|e| anyhow::anyhow!("--answer-topic: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("{}", super::node::as_flag(&e.to_string())))?;
     }
-    let mapping = Mapping::new(&config, &opts.classes)?;
+    let mapping = Mapping::new(
+        &config,
+        &opts.classes,
+        model.checkpoint.card.config.data.max_nodes,
+    )?;
     let stop = node::stop_flag()?;
-    let mut ros = RosNode::start(config, opts.node.localhost_only())?;
+    let mut ros = RosNode::start(config, opts.node.localhost_only()?)?;
     let (detections, answers) = (
         ros.config.detections_topic.clone(),
         ros.config.answer_topic.clone(),
@@ -172,7 +184,7 @@ impl Answerer {
         let Some(graph) = graph else {
             return Ok(None);
         };
-        let Some(p) = self.probabilities(&graph) else {
+        let Some(p) = self.probabilities(&graph)? else {
             return Ok(None);
         };
         let writer =
@@ -191,11 +203,10 @@ impl Answerer {
         }))
     }
 
-    fn probabilities(&mut self, graph: &Graph) -> Option<Vec<f32>> {
-        if let Err(e) = self.model.learn_classes(std::slice::from_ref(graph)) {
-            self.skip("graphs whose objects have no word vector", &e.to_string());
-            return None;
-        }
+    /// The graph's probabilities, or `None` when the model cannot read it
+    /// (counted). A word-vector file that cannot be read is an error.
+    fn probabilities(&mut self, graph: &Graph) -> Result<Option<Vec<f32>>> {
+        self.model.learn_classes(std::slice::from_ref(graph))?;
         let encoded = match self
             .model
             .encoder()
@@ -204,15 +215,16 @@ impl Answerer {
             Ok(e) => e,
             Err(e) => {
                 self.skip("graphs the model cannot read", &e.message);
-                return None;
+                return Ok(None);
             }
         };
         self.unseen
             .count(graph, &self.model.checkpoint.card.objects);
-        self.model
+        Ok(self
+            .model
             .predict(std::slice::from_ref(&encoded))
             .into_iter()
-            .next()
+            .next())
     }
 
     fn summary(&self) {

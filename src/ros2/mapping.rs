@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use nalgebra::{Isometry3, Point3};
 
 use super::Ros2Config;
@@ -22,22 +22,48 @@ pub type Skipped = BTreeMap<&'static str, usize>;
 pub struct Mapping {
     names: BTreeMap<String, String>,
     to_world: Isometry3<f64>,
+    /// Messages with more detections are skipped (`data.max_nodes`): hoi's
+    /// readers would refuse the graph.
+    max_nodes: usize,
+}
+
+/// Longest class id or label hoi takes from a message.
+pub const MAX_NAME_BYTES: usize = 256;
+
+/// A name a canonical row can carry and hoi read back: not empty, not
+/// over-long, no control characters (a newline would end the row).
+pub fn usable_name(name: &str) -> bool {
+    !name.is_empty() && name.len() <= MAX_NAME_BYTES && !name.chars().any(char::is_control)
 }
 
 impl Mapping {
     /// The config's mapping, with `--class ID=NAME` flags over its
-    /// `classes`.
-    pub fn new(config: &Ros2Config, class_flags: &[String]) -> Result<Self> {
+    /// `classes`; graphs of at most `max_nodes` nodes.
+    pub fn new(config: &Ros2Config, class_flags: &[String], max_nodes: usize) -> Result<Self> {
         let mut names = config.classes.clone();
+        for (id, name) in &names {
+            if !usable_name(id) || !usable_name(name) {
+                bail!(
+                    "ros2.classes: {id:?} = {name:?}: a class id and its name are 1 to {MAX_NAME_BYTES} bytes without control characters"
+                );
+            }
+        }
         for c in class_flags {
             let (id, name) = c.split_once('=').with_context(|| {
                 format!("--class {c:?}: expected ID=NAME, for example --class 47=cup")
             })?;
-            names.insert(id.trim().to_string(), name.trim().to_string());
+            let (id, name) = (id.trim(), name.trim());
+            if !usable_name(id) || !usable_name(name) {
+                bail!(
+                    "--class {c:?}: the id and the name are 1 to {MAX_NAME_BYTES} bytes without control characters"
+                );
+            }
+            names.insert(id.to_string(), name.to_string());
         }
         Ok(Self {
             names,
             to_world: crate::data::camera::rigid("ros2", config.translation, config.rotation)?,
+            max_nodes,
         })
     }
 
@@ -53,6 +79,12 @@ impl Mapping {
         let nodes = self.nodes(msg, skipped);
         if nodes.is_empty() {
             *skipped.entry("no usable detection").or_default() += 1;
+            return None;
+        }
+        if nodes.len() > self.max_nodes {
+            *skipped
+                .entry("more detections than data.max_nodes")
+                .or_default() += 1;
             return None;
         }
         Some(Graph {
@@ -89,6 +121,12 @@ impl Mapping {
                 continue;
             }
             let class = &top.hypothesis.class_id;
+            if !usable_name(class) {
+                *skipped
+                    .entry("detections whose class id is empty, over 256 bytes or has control characters")
+                    .or_default() += 1;
+                continue;
+            }
             nodes.push(Node {
                 object: self.names.get(class).unwrap_or(class).clone(),
                 pos: [world.x as f32, world.y as f32, world.z as f32],
@@ -132,7 +170,7 @@ mod tests {
             ],
             ..Ros2Config::default()
         };
-        let m = Mapping::new(&config, &["9=face".into()]).unwrap();
+        let m = Mapping::new(&config, &["9=face".into()], 64).unwrap();
         let mut two = detection("47", 0.2, 2.0);
         two.results.push(ObjectHypothesisWithPose {
             hypothesis: ObjectHypothesis {
@@ -158,7 +196,18 @@ mod tests {
         assert!(p[0].abs() < 1e-6 && (p[1] - 1.0).abs() < 1e-6 && (p[2] - 1.0).abs() < 1e-6);
         assert_eq!(skipped["detections without a hypothesis"], 1);
         assert_eq!(skipped["detections at a non-finite position"], 1);
-        assert!(Mapping::new(&config, &["nine".into()]).is_err());
+        assert!(Mapping::new(&config, &["nine".into()], 64).is_err());
+        assert!(Mapping::new(&config, &["9=".into()], 64).is_err());
+        assert!(Mapping::new(&config, &["9=a\nb".into()], 64).is_err());
+        let mut bad = msg.clone();
+        bad.detections[0].results[0].hypothesis.class_id = "cup\n".into();
+        let mut skips = Skipped::new();
+        let g = m.graph(&bad, "s".into(), None, &mut skips).unwrap();
+        assert_eq!(g.nodes.len(), 1);
+        assert_eq!(skips.values().sum::<usize>(), 3, "{skips:?}");
+        let small = Mapping::new(&config, &[], 1).unwrap();
+        assert!(small.graph(&msg, "s".into(), None, &mut skips).is_none());
+        assert_eq!(skips["more detections than data.max_nodes"], 1);
         let empty = Detection3DArray::default();
         assert!(m.graph(&empty, "s".into(), None, &mut skipped).is_none());
         assert_eq!(skipped["no usable detection"], 1);

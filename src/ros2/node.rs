@@ -8,7 +8,9 @@
 //! (`ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`, or `ROS_LOCALHOST_ONLY=1` of
 //! Humble) or `--localhost-only` does: the participant then advertises and
 //! multicasts on the loopback interface only, and finds peers by unicast at
-//! 127.0.0.1.
+//! 127.0.0.1. That is discovery, not a firewall: RustDDS still binds its
+//! unicast sockets on every interface, so a participant elsewhere that knows
+//! the port can reach it.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -53,6 +55,7 @@ pub struct NodeArgs {
 impl NodeArgs {
     /// `config` with these flags over it, validated.
     pub fn over(&self, config: &Ros2Config) -> Result<Ros2Config> {
+        config.validate()?;
         let mut c = config.clone();
         if let Some(v) = &self.node {
             c.node = v.clone();
@@ -69,17 +72,46 @@ impl NodeArgs {
         if let Some(v) = self.depth {
             c.depth = v;
         }
+        // The config's own values were checked where it was read; what fails
+        // now came from a flag, so the message names the flag.
         c.validate()
-            .map_err(|e| anyhow::anyhow!("{}", e.to_string().replacen("ros2.", "--", 1)))?;
+            .map_err(|e| anyhow::anyhow!("{}", as_flag(&e.to_string())))?;
         Ok(c)
     }
 
     /// Whether discovery stays on this machine: the flag, or ROS 2's own
-    /// environment switches.
-    pub fn localhost_only(&self) -> bool {
-        self.localhost_only
-            || std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE").is_ok_and(|v| v == "LOCALHOST")
-            || std::env::var("ROS_LOCALHOST_ONLY").is_ok_and(|v| v == "1")
+    /// environment switches. The switches hoi cannot honour are refused
+    /// rather than ignored: `OFF` (no automatic discovery) and static peers.
+    pub fn localhost_only(&self) -> Result<bool> {
+        let range = std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE").unwrap_or_default();
+        match range.as_str() {
+            "" | "SYSTEM_DEFAULT" | "SUBNET" | "LOCALHOST" => {}
+            "OFF" => bail!(
+                "ROS_AUTOMATIC_DISCOVERY_RANGE=OFF: hoi's DDS node always discovers; use LOCALHOST to stay on this machine"
+            ),
+            other => bail!(
+                "ROS_AUTOMATIC_DISCOVERY_RANGE={other:?}: expected SUBNET, LOCALHOST, OFF or SYSTEM_DEFAULT"
+            ),
+        }
+        if std::env::var("ROS_STATIC_PEERS").is_ok_and(|v| !v.trim().is_empty()) {
+            bail!(
+                "ROS_STATIC_PEERS is set: hoi's DDS node does not take static peers; unset it (peers on this machine are found with --localhost-only)"
+            );
+        }
+        Ok(self.localhost_only
+            || range == "LOCALHOST"
+            || std::env::var("ROS_LOCALHOST_ONLY").is_ok_and(|v| v == "1"))
+    }
+}
+
+/// `ros2.detections_topic = …` as `--detections-topic = …`.
+pub(crate) fn as_flag(message: &str) -> String {
+    match message.strip_prefix("ros2.") {
+        Some(rest) => {
+            let (key, tail) = rest.split_at(rest.find(' ').unwrap_or(rest.len()));
+            format!("--{}{tail}", key.replace('_', "-"))
+        }
+        None => message.to_string(),
     }
 }
 
@@ -201,6 +233,53 @@ pub fn stop_flag() -> Result<Arc<AtomicBool>> {
 
 pub fn stopped(flag: &AtomicBool) -> bool {
     flag.load(Ordering::Relaxed)
+}
+
+/// One message taken from one of two subscriptions, or an undecodable one.
+pub enum Taken<A, B> {
+    First(A),
+    Second(B),
+    BadFirst,
+    BadSecond,
+}
+
+/// Everything two subscriptions hold now, in the order the publishers stamped
+/// it (source timestamp, else when it was received), so that a label or a pose
+/// and the detections after it pair up even when both arrive in one wake-up.
+/// Undecodable messages, which carry no stamp, come first.
+pub fn take_both<A, B>(
+    first: &Subscription<A>,
+    second: Option<&Subscription<B>>,
+) -> Vec<Taken<A, B>>
+where
+    A: 'static + DeserializeOwned,
+    B: 'static + DeserializeOwned,
+{
+    let stamp = |info: &ros2_client::MessageInfo| {
+        info.source_timestamp()
+            .or(info.received_timestamp())
+            .map_or(i64::MAX, |t| t.to_nanos())
+    };
+    let mut taken: Vec<(i64, Taken<A, B>)> = Vec::new();
+    loop {
+        match first.take() {
+            Ok(None) => break,
+            Ok(Some((m, info))) => taken.push((stamp(&info), Taken::First(m))),
+            Err(_) => taken.push((i64::MIN, Taken::BadFirst)),
+        }
+    }
+    if let Some(second) = second {
+        loop {
+            match second.take() {
+                Ok(None) => break,
+                Ok(Some((m, info))) => taken.push((stamp(&info), Taken::Second(m))),
+                Err(_) => taken.push((i64::MIN, Taken::BadSecond)),
+            }
+        }
+    }
+    // Stable: one publisher's messages keep their order on equal stamps.
+    taken.sort_by_key(|(t, _)| *t);
+    taken.into_iter().map(|(_, m)| m).collect()
 }
 
 /// Waits for the registered subscriptions to have data, or `timeout`.

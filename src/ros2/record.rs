@@ -9,16 +9,16 @@
 //! row (a row torn by a kill mid-write is cut off, and said). A file hoi did
 //! not create is never appended to.
 
-use std::io::{Read, Seek, Write};
-use std::path::PathBuf;
+use std::collections::HashSet;
+use std::io::{BufRead, Seek, Write};
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 
-use super::Ros2Config;
-use super::mapping::{Mapping, Skipped};
+use super::mapping::{Mapping, Skipped, usable_name};
 use super::msgs::{DETECTIONS, Detection3DArray, STRING};
-use super::node::{self, NodeArgs, RosNode};
+use super::node::{self, NodeArgs, RosNode, Taken};
 
 #[derive(clap::Args, Debug)]
 pub struct RecordOptions {
@@ -47,25 +47,24 @@ pub struct RecordOptions {
 const HEADER: &str = "sample,label,group,object,x,y,z\n";
 
 pub fn run(opts: &RecordOptions) -> Result<()> {
-    let file_config = match &opts.config {
-        Some(path) => crate::config::Config::load(path)?.ros2,
-        None => Ros2Config::default(),
+    let full = match &opts.config {
+        Some(path) => crate::config::Config::load(path)?,
+        None => crate::config::Config::default(),
     };
-    let mut config = opts.node.over(&file_config)?;
+    let mut config = opts.node.over(&full.ros2)?;
     if opts.label_topic.is_some() {
         config.label_topic = opts.label_topic.clone();
         config
             .validate()
-            .map_err(|e| anyhow::anyhow!("--label-topic: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("{}", super::node::as_flag(&e.to_string())))?;
     }
-    let mapping = Mapping::new(&config, &opts.classes)?;
+    let mapping = Mapping::new(&config, &opts.classes, full.data.max_nodes)?;
     let group = opts
         .out
         .file_stem()
         .map_or("recording".into(), |s| s.to_string_lossy().into_owned());
-    let (file, resumed) = open(&opts.out)?;
     let stop = node::stop_flag()?;
-    let mut ros = RosNode::start(config, opts.node.localhost_only())?;
+    let mut ros = RosNode::start(config, opts.node.localhost_only()?)?;
     let topic = ros.config.detections_topic.clone();
     let mut detections = ros.subscribe::<Detection3DArray>(&topic, DETECTIONS)?;
     let label_topic = ros.config.label_topic.clone();
@@ -81,9 +80,15 @@ pub fn run(opts: &RecordOptions) -> Result<()> {
             .register(l, mio::Token(1), mio::Interest::READABLE)?;
     }
     let mut events = mio::Events::with_capacity(8);
+    // Opened once the node is up, so a node that cannot start leaves no file.
+    let (file, samples) = open(&opts.out)?;
     eprintln!(
         "hoi record: {} {} from {topic}{} (domain {})",
-        if resumed { "resuming" } else { "recording to" },
+        if samples.is_empty() {
+            "recording to".to_string()
+        } else {
+            format!("resuming ({} graphs) in", samples.len())
+        },
         opts.out.display(),
         label_topic.map_or(String::new(), |t| format!(", labels from {t}")),
         ros.node.domain_id()
@@ -95,23 +100,36 @@ pub fn run(opts: &RecordOptions) -> Result<()> {
         mapping,
         labelled: labels.is_some(),
         label: None,
+        samples,
         recorded: 0,
         skipped: Skipped::new(),
     };
     let done = |recorded: u64| opts.max_graphs.is_some_and(|m| recorded >= m);
-    while !node::stopped(&stop) && !done(recorder.recorded) {
-        node::wait(&mut poll, &mut events, Duration::from_millis(200))?;
-        // Labels first: a label and the detections after it may arrive in
-        // the same wake-up.
-        if let Some(l) = &labels {
-            recorder.take_labels(l);
+    let stdout = &mut std::io::stdout().lock();
+    loop {
+        let stopping = node::stopped(&stop);
+        if !stopping {
+            node::wait(&mut poll, &mut events, Duration::from_millis(200))?;
         }
-        while !done(recorder.recorded) {
-            match detections.take() {
-                Ok(None) => break,
-                Ok(Some((m, _))) => recorder.record(&m)?,
-                Err(_) => *recorder.skipped.entry("undecodable messages").or_default() += 1,
+        // Stopping, what has arrived is still recorded: a peer that saw its
+        // messages acknowledged finds them in the file.
+        for taken in node::take_both(&detections, labels.as_ref()) {
+            if done(recorder.recorded) {
+                break;
             }
+            match taken {
+                Taken::First(m) => recorder.record(&m, stdout)?,
+                Taken::Second(text) => recorder.take_label(text),
+                Taken::BadFirst => recorder.skip("undecodable messages"),
+                Taken::BadSecond => {
+                    // The label it replaced no longer holds.
+                    recorder.label = None;
+                    recorder.skip("undecodable label messages");
+                }
+            }
+        }
+        if stopping || done(recorder.recorded) {
+            break;
         }
     }
     recorder.finish()
@@ -120,40 +138,46 @@ pub fn run(opts: &RecordOptions) -> Result<()> {
 /// The recording being written and what it has counted.
 struct Recorder<'a> {
     file: std::fs::File,
-    out: &'a std::path::Path,
+    out: &'a Path,
     group: String,
     mapping: Mapping,
     /// Whether a label topic is read (then graphs before the first label
     /// are skipped).
     labelled: bool,
     label: Option<String>,
+    /// The samples in the file: a message stamped as one of them would merge
+    /// into its graph, so it is skipped.
+    samples: HashSet<String>,
     recorded: u64,
     skipped: Skipped,
 }
 
 impl Recorder<'_> {
-    fn take_labels(&mut self, labels: &ros2_client::Subscription<String>) {
-        loop {
-            match labels.take() {
-                Ok(None) => break,
-                Ok(Some((text, _))) => self.label = Some(text),
-                Err(_) => {
-                    *self
-                        .skipped
-                        .entry("undecodable label messages")
-                        .or_default() += 1
-                }
-            }
+    fn skip(&mut self, why: &'static str) {
+        *self.skipped.entry(why).or_default() += 1;
+    }
+
+    fn take_label(&mut self, text: String) {
+        if usable_name(&text) {
+            self.label = Some(text);
+        } else {
+            // An empty or unreadable label labels nothing after it.
+            self.label = None;
+            self.skip("labels that are empty, over 256 bytes or have control characters");
         }
     }
 
     /// One message's graph appended (one write, flushed) and announced.
-    fn record(&mut self, msg: &Detection3DArray) -> Result<()> {
+    fn record(&mut self, msg: &Detection3DArray, stdout: &mut dyn Write) -> Result<()> {
         if self.labelled && self.label.is_none() {
-            *self.skipped.entry("before the first label").or_default() += 1;
+            self.skip("before the first usable label");
             return Ok(());
         }
         let sample = format!("{}:{}", self.group, msg.header.stamp.label());
+        if self.samples.contains(&sample) {
+            self.skip("messages stamped as an earlier one");
+            return Ok(());
+        }
         let Some(g) = self
             .mapping
             .graph(msg, sample, self.label.clone(), &mut self.skipped)
@@ -174,17 +198,22 @@ impl Recorder<'_> {
             .and_then(|()| self.file.flush())
             .with_context(|| format!("cannot write {}", self.out.display()))?;
         self.recorded += 1;
-        println!(
+        writeln!(
+            stdout,
             "recorded {} ({} objects{})",
             g.sample,
             g.nodes.len(),
             g.label.as_ref().map_or(String::new(), |l| format!(", {l}"))
-        );
+        )
+        .context("standard output is closed")?;
+        self.samples.insert(g.sample);
         Ok(())
     }
 
     fn finish(self) -> Result<()> {
-        self.file.sync_data()?;
+        self.file
+            .sync_data()
+            .with_context(|| format!("cannot sync {}", self.out.display()))?;
         eprintln!(
             "hoi record: {} to {}",
             crate::report::plural(self.recorded as usize, "graph"),
@@ -197,35 +226,72 @@ impl Recorder<'_> {
     }
 }
 
-/// The recording, positioned after its last complete row: created with its
-/// header, or resumed (a torn last row cut off). Whether it was resumed.
-fn open(path: &std::path::Path) -> Result<(std::fs::File, bool)> {
-    let (mut file, existed) = crate::files::append_data(path)?;
-    let mut text = Vec::new();
-    std::fs::File::open(path)?.read_to_end(&mut text)?;
-    if text.is_empty() {
-        file.write_all(HEADER.as_bytes())?;
-        file.flush()?;
-        return Ok((file, existed));
+/// The recording, locked for this process and positioned after its last
+/// complete row: created with its header, or resumed (a torn last row cut
+/// off and shown). The samples it holds come with it.
+fn open(path: &Path) -> Result<(std::fs::File, HashSet<String>)> {
+    let (mut file, _) = crate::files::append_data(path)?;
+    let named = |what: &str| format!("{what} {}", path.display());
+    file.try_lock().map_err(|_| {
+        anyhow::anyhow!(
+            "{}: another process (a second hoi record?) holds it: one recorder a file",
+            path.display()
+        )
+    })?;
+    let len = file.metadata().with_context(|| named("cannot read"))?.len();
+    if len == 0 {
+        file.write_all(HEADER.as_bytes())
+            .and_then(|()| file.flush())
+            .with_context(|| named("cannot write"))?;
+        return Ok((file, HashSet::new()));
     }
-    if !text.starts_with(HEADER.as_bytes()) {
+    // Read line by line: what is held is the set of samples, not the file.
+    let mut reader =
+        std::io::BufReader::new(std::fs::File::open(path).with_context(|| named("cannot read"))?);
+    let mut line = Vec::new();
+    reader
+        .read_until(b'\n', &mut line)
+        .with_context(|| named("cannot read"))?;
+    if line != HEADER.as_bytes() {
         bail!(
             "{}: not a recording of hoi record (its first line is not {:?}): choose another --out",
             path.display(),
             HEADER.trim_end()
         );
     }
-    let complete = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-    if complete < text.len() {
-        eprintln!(
-            "hoi record: {}: cut off a torn last row ({} bytes) left by an interrupted write",
-            path.display(),
-            text.len() - complete
-        );
-        let f = std::fs::OpenOptions::new().write(true).open(path)?;
-        f.set_len(complete as u64)?;
-        f.sync_data()?;
-        file.seek(std::io::SeekFrom::End(0))?;
+    let mut samples = HashSet::new();
+    let mut complete = line.len() as u64;
+    loop {
+        line.clear();
+        let n = reader
+            .read_until(b'\n', &mut line)
+            .with_context(|| named("cannot read"))?;
+        if n == 0 || !line.ends_with(b"\n") {
+            break;
+        }
+        complete += n as u64;
+        // The sample is the first field, quoted where it holds a comma.
+        let mut row = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .from_reader(line.as_slice());
+        if let Some(Ok(record)) = row.records().next()
+            && let Some(sample) = record.get(0)
+        {
+            samples.insert(sample.to_string());
+        }
     }
-    Ok((file, true))
+    if complete < len {
+        eprintln!(
+            "hoi record: {}: cut off a torn last row left by an interrupted write ({} bytes): {:?}",
+            path.display(),
+            line.len(),
+            String::from_utf8_lossy(&line[..line.len().min(200)])
+        );
+        file.set_len(complete)
+            .with_context(|| named("cannot cut"))?;
+        file.sync_data().with_context(|| named("cannot sync"))?;
+    }
+    file.seek(std::io::SeekFrom::End(0))
+        .with_context(|| named("cannot seek in"))?;
+    Ok((file, samples))
 }

@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 use super::Ros2Config;
 use super::mapping::{Mapping, Skipped};
 use super::msgs::{DETECTIONS, Detection3DArray};
-use super::node::{self, NodeArgs, RosNode};
+use super::node::{self, NodeArgs, RosNode, Taken};
 
 pub const FLOAT32_MULTI_ARRAY: &str = "std_msgs/msg/Float32MultiArray";
 
@@ -70,6 +70,30 @@ pub struct ViewArgs {
     pub frame_rate: f64,
 }
 
+impl ViewArgs {
+    /// The ROS 2 flags given without `--ros2`, which would do nothing.
+    pub fn stray_flags(&self) -> Vec<&'static str> {
+        if self.enabled {
+            return Vec::new();
+        }
+        let n = &self.node;
+        [
+            ("--node", n.node.is_some()),
+            ("--detections-topic", n.detections_topic.is_some()),
+            ("--domain-id", n.domain_id.is_some()),
+            ("--reliability", n.reliability.is_some()),
+            ("--depth", n.depth.is_some()),
+            ("--localhost-only", n.localhost_only),
+            ("--pose-topic", self.pose_topic.is_some()),
+            ("--sample", self.sample != "ros2"),
+            ("--frame-rate", self.frame_rate != 30.0),
+        ]
+        .into_iter()
+        .filter_map(|(flag, set)| set.then_some(flag))
+        .collect()
+    }
+}
+
 fn positive_rate(text: &str) -> Result<f64, String> {
     match text.parse::<f64>() {
         Ok(r) if r.is_finite() && r > 0.0 && r <= 10_000.0 => Ok(r),
@@ -84,6 +108,8 @@ pub struct Model<'a> {
     pub robot: &'a str,
     pub anchor: &'a str,
     pub pose_dim: usize,
+    /// `data.max_nodes`: a frame with more detections is skipped (counted).
+    pub max_nodes: usize,
     pub config: &'a Ros2Config,
 }
 
@@ -99,11 +125,11 @@ pub fn rows(args: &ViewArgs, model: &Model<'_>) -> Result<(ChannelReader, Arc<At
         config.pose_topic = t.clone();
         config
             .validate()
-            .map_err(|e| anyhow::anyhow!("--pose-topic: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("{}", super::node::as_flag(&e.to_string())))?;
     }
-    let mapping = Mapping::new(&config, &[])?;
+    let mapping = Mapping::new(&config, &[], model.max_nodes)?;
     let stop = node::stop_flag()?;
-    let mut ros = RosNode::start(config, args.node.localhost_only())?;
+    let mut ros = RosNode::start(config, args.node.localhost_only()?)?;
     let detections_topic = ros.config.detections_topic.clone();
     let mut detections = ros.subscribe::<Detection3DArray>(&detections_topic, DETECTIONS)?;
     let mut poses = if model.pose_dim > 0 {
@@ -196,8 +222,9 @@ impl Frames {
         h + "\n"
     }
 
-    /// Until stopped (or the runtime is gone): poses first, so a pose and
-    /// the detections after it that arrive in one wake-up pair up.
+    /// Until stopped (or the runtime is gone), the messages of each wake-up
+    /// in the order they were stamped, so a pose pairs with the detections
+    /// published after it.
     fn pump(
         &mut self,
         stop: &AtomicBool,
@@ -209,23 +236,22 @@ impl Frames {
     ) -> Result<()> {
         while !node::stopped(stop) {
             node::wait(poll, events, Duration::from_millis(200))?;
-            if let Some(p) = poses {
-                loop {
-                    match p.take() {
-                        Ok(None) => break,
-                        Ok(Some((m, _))) => self.take_pose(&m),
-                        Err(_) => {
-                            *self.skipped.entry("undecodable pose messages").or_default() += 1
-                        }
+            for taken in node::take_both(detections, poses) {
+                let rows = match taken {
+                    Taken::First(m) => self.frame(&m),
+                    Taken::Second(p) => {
+                        self.take_pose(&p);
+                        None
                     }
-                }
-            }
-            loop {
-                let rows = match detections.take() {
-                    Ok(None) => break,
-                    Ok(Some((m, _))) => self.frame(&m),
-                    Err(_) => {
-                        *self.skipped.entry("undecodable messages").or_default() += 1;
+                    Taken::BadFirst => {
+                        // Its pose goes with it.
+                        self.pose = None;
+                        self.skip("undecodable messages");
+                        None
+                    }
+                    Taken::BadSecond => {
+                        self.pose = None;
+                        self.skip("undecodable pose messages");
                         None
                     }
                 };
@@ -239,21 +265,29 @@ impl Frames {
         Ok(())
     }
 
+    fn skip(&mut self, why: &'static str) {
+        *self.skipped.entry(why).or_default() += 1;
+    }
+
     fn take_pose(&mut self, m: &Float32MultiArray) {
         let from = m.layout.data_offset as usize;
-        match m.data.get(from..from + self.pose_dim) {
+        let values = from
+            .checked_add(self.pose_dim)
+            .and_then(|to| m.data.get(from..to));
+        match values {
             Some(v) if v.iter().all(|x| x.is_finite()) => self.pose = Some(v.to_vec()),
             _ => {
-                *self
-                    .skipped
-                    .entry("pose messages without pose_dim finite values")
-                    .or_default() += 1
+                self.pose = None;
+                self.skip("pose messages without pose_dim finite values");
             }
         }
     }
 
     /// One message as a frame's rows and its end mark, or `None` (counted).
     fn frame(&mut self, msg: &Detection3DArray) -> Option<Vec<u8>> {
+        // A pose is for the next detections message only, used or skipped: a
+        // frame with no pose of its own has none (a masked pose), as in a file.
+        let pose = self.pose.take();
         let t = msg.header.stamp;
         let seconds = f64::from(t.sec) + f64::from(t.nanosec) * 1e-9;
         let frame = (seconds * self.rate).round();
@@ -276,9 +310,6 @@ impl Frames {
             .mapping
             .graph(msg, self.sample.clone(), None, &mut self.skipped)?;
         self.last_frame = Some(frame);
-        // A pose is for the next frame only: a frame with no pose of its own
-        // has none (a masked pose), as in a file.
-        let pose = self.pose.take();
         let mut w = csv::Writer::from_writer(Vec::new());
         for n in &g.nodes {
             let mut record = vec![

@@ -203,6 +203,14 @@ def message(g, frame="camera"):
     return Detection3DArray(Header(stamp, frame), detections)
 
 
+def acked(writer):
+    """Whether every reader acknowledged what `writer` wrote, within 10 s."""
+    if writer.wait_for_acks(duration(seconds=10)):
+        return True
+    print("peer: a write was not acknowledged within 10 s", file=sys.stderr)
+    return False
+
+
 def wait_matched(entities, deadline):
     while time.monotonic() < deadline:
         if all(count() > 0 for count in entities):
@@ -226,15 +234,20 @@ def publish(args):
         return 1
     if args.malformed:
         lying = DataWriter(dp, Topic(dp, dds(args.topic), Lying), qos=qos(args.depth))
-        wait_matched([lambda: len(lying.get_matched_subscriptions())], deadline)
+        if not wait_matched([lambda: len(lying.get_matched_subscriptions())], deadline):
+            print("peer: hoi's reader never matched the malformed writer", file=sys.stderr)
+            return 1
         for i in range(args.malformed):
             lying.write(Lying(Header(Time(sec=0, nanosec=i), "camera"), 1_000_000))
+        if not acked(lying):
+            return 1
     for i in range(args.burst):
         g = dict(graphs[0], sec=10_000 + i // 1000, nanosec=i % 1000)
         writer.write(message(g))
     for g in graphs:
         writer.write(message(g))
-    writer.wait_for_acks(duration(seconds=10))
+    if not acked(writer):
+        return 1
     # Done when every graph not marked "skip" was answered (burst copies
     # may be answered too, or dropped by a full queue), or --expect answers.
     want = {(g["sec"], g["nanosec"]) for g in graphs if not g.get("skip")}
@@ -265,8 +278,7 @@ def labels(args):
         return 1
     writer.write(String(args.text))
     # Stay until the reader acknowledged it (reliable), then leave.
-    writer.wait_for_acks(duration(seconds=10))
-    return 0
+    return 0 if acked(writer) else 1
 
 
 def frames(args):
@@ -287,9 +299,11 @@ def frames(args):
         if f.get("pose"):
             layout = MultiArrayLayout([MultiArrayDimension("pose", len(f["pose"]), len(f["pose"]))], 0)
             poses.write(Float32MultiArray(layout, f["pose"]))
-            poses.wait_for_acks(duration(seconds=10))
+            if not acked(poses):
+                return 1
         writer.write(message(f))
-        writer.wait_for_acks(duration(seconds=10))
+        if not acked(writer):
+            return 1
         time.sleep(args.period)
     return 0
 

@@ -24,6 +24,9 @@ pub struct EccModel {
     /// faster than a tensor forward pass, see BENCHMARKS.md); the tensor network
     /// is kept for the architectures the host path does not cover.
     host: Option<(HostEcc, Workspace)>,
+    /// Names the word-vector file was searched for and lacks: not searched
+    /// again (a stream that keeps sending one would re-read the file each time).
+    no_vector: std::collections::BTreeSet<String>,
 }
 
 impl EccModel {
@@ -45,6 +48,7 @@ impl EccModel {
             device,
             unknown_object,
             host: None,
+            no_vector: Default::default(),
         };
         if backend != Backend::Wgpu {
             predictor.build_host()?;
@@ -77,7 +81,7 @@ impl EccModel {
         let mut new: Vec<&str> = graphs
             .iter()
             .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str()))
-            .filter(|o| card.objects.get(o).is_none())
+            .filter(|o| card.objects.get(o).is_none() && !self.no_vector.contains(*o))
             .collect();
         new.sort_unstable();
         new.dedup();
@@ -91,6 +95,8 @@ impl EccModel {
             if let Some(v) = vectors.get(name) {
                 rows.extend_from_slice(v);
                 self.checkpoint.card.objects.push(name);
+            } else {
+                self.no_vector.insert(name.to_string());
             }
         }
         if !rows.is_empty() {

@@ -669,6 +669,12 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
     if opts.timeout_ms == 0 {
         bail!("--timeout-ms must be above 0");
     }
+    #[cfg(feature = "ros2")]
+    if let Some(flag) = opts.ros2.stray_flags().first() {
+        bail!(
+            "{flag} is a flag of --ros2 (a view from ROS 2 topics); without --ros2 it does nothing"
+        );
+    }
     let mut rt = Runtime::connect(&model, slot, opts)?;
     rt.wait_for_fleet(Duration::from_millis(opts.startup_ms))?;
     let (file, reader) = open_input(opts, &model)?;
@@ -710,11 +716,23 @@ fn open_input(opts: &RobotOptions, model: &GcnGruModel) -> Result<(PathBuf, Fram
 /// This robot's view from ROS 2 topics.
 #[cfg(feature = "ros2")]
 fn ros2_view(opts: &RobotOptions, model: &GcnGruModel) -> Result<Box<dyn std::io::Read>> {
+    if opts.fps > 0.0 || opts.graph_timeout_ms.is_some() {
+        bail!(
+            "--fps and --graph-timeout-ms pace a replay; with --ros2 frames come as they are published and each message is a whole frame"
+        );
+    }
+    if model.arch.feat_dim > 0 {
+        bail!(
+            "this run's nodes carry {} feature values (feat_*), which a Detection3DArray does not: --ros2 needs a run trained without node features",
+            model.arch.feat_dim
+        );
+    }
     let card = &model.checkpoint.card;
     let view = crate::ros2::view::Model {
         robot: &opts.robot,
         anchor: &card.config.data.anchor,
         pose_dim: model.arch.pose_dim,
+        max_nodes: card.config.data.max_nodes,
         config: &card.config.ros2,
     };
     let (rows, _stop) = crate::ros2::view::rows(&opts.ros2, &view)?;
