@@ -379,26 +379,8 @@ pub fn read_canonical(
     if graphs.is_empty() {
         return Err(err(path, 0, 0, "no data rows after the header").into());
     }
-    if reader.has_group() && groups.first.len() < sample_labels.first.len() {
-        let missing = sample_labels
-            .first
-            .keys()
-            .find(|s| !groups.first.contains_key(*s))
-            .expect("a sample without a group");
-        return Err(err(
-            path,
-            0,
-            reader.group_column(),
-            format!("sample {missing:?} has an empty `group` on every row: give each sample its recording, or drop the column"),
-        )
-        .into());
-    }
     let groups = if reader.has_group() {
-        Grouping::Column(
-            (groups.first.into_iter())
-                .filter_map(|(s, (g, _))| Some((s, g?)))
-                .collect(),
-        )
+        Grouping::Column(groups.every_sample(&sample_labels, path, reader.group_column())?)
     } else {
         Grouping::None
     };
@@ -455,6 +437,31 @@ impl PerSample {
                 Ok(())
             }
         }
+    }
+}
+
+impl PerSample {
+    /// The group of every sample `all` has seen: a sample whose every row
+    /// left the group empty is an error.
+    fn every_sample(
+        self,
+        all: &PerSample,
+        path: &Path,
+        column: usize,
+    ) -> Result<HashMap<String, String>, DataError> {
+        if let Some(missing) = all.first.keys().find(|s| !self.first.contains_key(*s)) {
+            return Err(err(
+                path,
+                0,
+                column,
+                format!(
+                    "sample {missing:?} has an empty `group` on every row: give each sample its recording, or drop the column"
+                ),
+            ));
+        }
+        Ok((self.first.into_iter())
+            .filter_map(|(s, (g, _))| Some((s, g?)))
+            .collect())
     }
 }
 

@@ -19,6 +19,7 @@ use anyhow::{Context, Result, bail};
 use super::mapping::{Mapping, Skipped, usable_name};
 use super::msgs::{DETECTIONS, Detection3DArray, STRING};
 use super::node::{self, NodeArgs, RosNode, Taken};
+use ros2_client::Subscription;
 
 #[derive(clap::Args, Debug)]
 pub struct RecordOptions {
@@ -66,19 +67,8 @@ pub fn run(opts: &RecordOptions) -> Result<()> {
     let stop = node::stop_flag()?;
     let mut ros = RosNode::start(config, opts.node.localhost_only()?)?;
     let topic = ros.config.detections_topic.clone();
-    let mut detections = ros.subscribe::<Detection3DArray>(&topic, DETECTIONS)?;
     let label_topic = ros.config.label_topic.clone();
-    let mut labels = match &label_topic {
-        Some(t) => Some(ros.subscribe::<String>(t, STRING)?),
-        None => None,
-    };
-    let mut poll = mio::Poll::new()?;
-    poll.registry()
-        .register(&mut detections, mio::Token(0), mio::Interest::READABLE)?;
-    if let Some(l) = &mut labels {
-        poll.registry()
-            .register(l, mio::Token(1), mio::Interest::READABLE)?;
-    }
+    let (detections, labels, mut poll) = subscribe(&mut ros, &topic, label_topic.as_deref())?;
     let mut events = mio::Events::with_capacity(8);
     // Opened once the node is up, so a node that cannot start leaves no file.
     let (file, samples) = open(&opts.out)?;
@@ -133,6 +123,32 @@ pub fn run(opts: &RecordOptions) -> Result<()> {
         }
     }
     recorder.finish()
+}
+
+/// The detections and (optional) label subscriptions, and a poll that wakes
+/// when either has messages.
+fn subscribe(
+    ros: &mut RosNode,
+    topic: &str,
+    label_topic: Option<&str>,
+) -> Result<(
+    Subscription<Detection3DArray>,
+    Option<Subscription<String>>,
+    mio::Poll,
+)> {
+    let mut detections = ros.subscribe::<Detection3DArray>(topic, DETECTIONS)?;
+    let mut labels = match label_topic {
+        Some(t) => Some(ros.subscribe::<String>(t, STRING)?),
+        None => None,
+    };
+    let poll = mio::Poll::new()?;
+    poll.registry()
+        .register(&mut detections, mio::Token(0), mio::Interest::READABLE)?;
+    if let Some(l) = &mut labels {
+        poll.registry()
+            .register(l, mio::Token(1), mio::Interest::READABLE)?;
+    }
+    Ok((detections, labels, poll))
 }
 
 /// The recording being written and what it has counted.

@@ -95,33 +95,12 @@ impl HostEcc {
                     root.shape
                 );
             }
-            let cols = (k + 2) * dout;
-            let mut w = vec![0f32; din * cols];
-            for c in 0..din {
-                for o in 0..dout {
-                    for kk in 0..k {
-                        w[c * cols + kk * dout + o] = ew.values[kk * din * dout + c * dout + o];
-                    }
-                    w[c * cols + k * dout + o] = eb.values[c * dout + o];
-                    w[c * cols + (k + 1) * dout + o] = root.values[c * dout + o];
-                }
-            }
-            let folded = (0..=FOLDED_MAX)
-                .map(|n| {
-                    if n < 3 || !linear_messages(edge_distance, arch.ecc.aggregation) {
-                        return Vec::new();
-                    }
-                    let scale = sum_scale(arch.ecc.aggregation, n);
-                    let mut m = vec![0f32; din * dout];
-                    for c in 0..din {
-                        for o in 0..dout {
-                            m[c * dout + o] = w[c * cols + (k + 1) * dout + o]
-                                - scale * w[c * cols + k * dout + o];
-                        }
-                    }
-                    m
-                })
-                .collect();
+            let (w, folded) = laid_out(
+                [&ew.values, &eb.values, &root.values],
+                (din, dout, k),
+                edge_distance,
+                arch.ecc.aggregation,
+            );
             layers.push(Layer {
                 din,
                 dout,
@@ -203,83 +182,95 @@ impl HostEcc {
     /// Class logits of one graph into `logits` (length [`HostEcc::classes`]).
     pub fn logits(&self, g: &EncodedGraph, ws: &mut Workspace, logits: &mut [f32]) {
         let n = g.classes.len();
-        let k = self.k;
         for (l, layer) in self.layers.iter().enumerate() {
             // Layer 1 is a table lookup either way; from three nodes on, sums
             // per graph cost fewer multiply-adds than messages per node.
             if l > 0 && n >= 3 && linear_messages(self.edge_distance, self.aggregation) {
                 self.layer_by_sums(layer, &g.pos, ws, n);
-                continue;
-            }
-            let (dout, cols) = (layer.dout, (k + 2) * layer.dout);
-            let y = &mut ws.y[..n * cols];
-            if l == 0 {
-                for (i, &c) in g.classes.iter().enumerate() {
-                    y[i * cols..(i + 1) * cols]
-                        .copy_from_slice(&self.table[c as usize * cols..(c as usize + 1) * cols]);
-                }
             } else {
-                y.fill(0.0);
-                matmul_acc(&ws.x[..n * layer.din], layer.din, &layer.w, cols, y);
+                self.layer_by_messages(l, layer, g, ws);
             }
-            let h = &mut ws.h[..n * dout];
-            for i in 0..n {
-                let out = &mut h[i * dout..(i + 1) * dout];
-                let init = if self.aggregation == Aggregation::Max {
-                    f32::NEG_INFINITY
-                } else {
-                    0.0
-                };
-                out.fill(init);
-                let mut attr = [0f32; 5];
-                for j in 0..n {
-                    if i == j {
-                        continue;
-                    }
-                    let d = [
-                        g.pos[j][0] - g.pos[i][0],
-                        g.pos[j][1] - g.pos[i][1],
-                        g.pos[j][2] - g.pos[i][2],
-                    ];
-                    attr[..3].copy_from_slice(&d);
-                    if self.edge_distance {
-                        attr[3] = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-                    }
-                    attr[k] = 1.0;
-                    let yj = &y[j * cols..(j + 1) * cols];
-                    match self.aggregation {
-                        Aggregation::Max => {
-                            for o in 0..dout {
-                                let mut m = 0.0;
-                                for (kk, a) in attr[..=k].iter().enumerate() {
-                                    m += a * yj[kk * dout + o];
-                                }
-                                out[o] = out[o].max(m);
-                            }
-                        }
-                        _ => {
-                            for (kk, a) in attr[..=k].iter().enumerate() {
-                                for (acc, v) in out.iter_mut().zip(&yj[kk * dout..(kk + 1) * dout])
-                                {
-                                    *acc += a * v;
-                                }
-                            }
-                        }
-                    }
-                }
-                if n == 1 {
-                    out.fill(0.0);
-                } else if self.aggregation == Aggregation::Mean {
-                    let s = 1.0 / (n - 1) as f32;
-                    out.iter_mut().for_each(|v| *v *= s);
-                }
-                let root = &y[i * cols + (k + 1) * dout..(i + 1) * cols];
-                for o in 0..dout {
-                    out[o] = (out[o] + root[o] + layer.bias[o]).max(0.0);
-                }
-            }
-            ws.x[..n * dout].copy_from_slice(h);
         }
+        self.pool(ws, n);
+        self.head(ws, logits);
+    }
+
+    /// One layer from each node's messages: x·[A_1 … A_K | B | W_root] per
+    /// node (layer 1: the table row of its class), mixed per edge by its
+    /// attributes, aggregated, plus the root term and bias, ReLU.
+    fn layer_by_messages(&self, l: usize, layer: &Layer, g: &EncodedGraph, ws: &mut Workspace) {
+        let (n, k) = (g.classes.len(), self.k);
+        let (dout, cols) = (layer.dout, (k + 2) * layer.dout);
+        let y = &mut ws.y[..n * cols];
+        if l == 0 {
+            for (i, &c) in g.classes.iter().enumerate() {
+                y[i * cols..(i + 1) * cols]
+                    .copy_from_slice(&self.table[c as usize * cols..(c as usize + 1) * cols]);
+            }
+        } else {
+            y.fill(0.0);
+            matmul_acc(&ws.x[..n * layer.din], layer.din, &layer.w, cols, y);
+        }
+        let h = &mut ws.h[..n * dout];
+        for i in 0..n {
+            let out = &mut h[i * dout..(i + 1) * dout];
+            let init = if self.aggregation == Aggregation::Max {
+                f32::NEG_INFINITY
+            } else {
+                0.0
+            };
+            out.fill(init);
+            let mut attr = [0f32; 5];
+            for j in 0..n {
+                if i == j {
+                    continue;
+                }
+                let d = [
+                    g.pos[j][0] - g.pos[i][0],
+                    g.pos[j][1] - g.pos[i][1],
+                    g.pos[j][2] - g.pos[i][2],
+                ];
+                attr[..3].copy_from_slice(&d);
+                if self.edge_distance {
+                    attr[3] = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                }
+                attr[k] = 1.0;
+                let yj = &y[j * cols..(j + 1) * cols];
+                match self.aggregation {
+                    Aggregation::Max => {
+                        for o in 0..dout {
+                            let mut m = 0.0;
+                            for (kk, a) in attr[..=k].iter().enumerate() {
+                                m += a * yj[kk * dout + o];
+                            }
+                            out[o] = out[o].max(m);
+                        }
+                    }
+                    _ => {
+                        for (kk, a) in attr[..=k].iter().enumerate() {
+                            for (acc, v) in out.iter_mut().zip(&yj[kk * dout..(kk + 1) * dout]) {
+                                *acc += a * v;
+                            }
+                        }
+                    }
+                }
+            }
+            if n == 1 {
+                out.fill(0.0);
+            } else if self.aggregation == Aggregation::Mean {
+                let s = 1.0 / (n - 1) as f32;
+                out.iter_mut().for_each(|v| *v *= s);
+            }
+            let root = &y[i * cols + (k + 1) * dout..(i + 1) * cols];
+            for o in 0..dout {
+                out[o] = (out[o] + root[o] + layer.bias[o]).max(0.0);
+            }
+        }
+        ws.x[..n * dout].copy_from_slice(h);
+    }
+
+    /// The readout of the last layer's node vectors into `ws.a`.
+    fn pool(&self, ws: &mut Workspace, n: usize) {
         let d = self.layers.last().map_or(0, |l| l.dout);
         let pooled = &mut ws.a[..d];
         match self.readout {
@@ -300,6 +291,10 @@ impl HostEcc {
                 }
             }
         }
+    }
+
+    /// The fully connected head from `ws.a`, ReLU between its layers.
+    fn head(&self, ws: &mut Workspace, logits: &mut [f32]) {
         let (mut cur, mut next) = (&mut ws.a, &mut ws.b);
         for (i, dense) in self.head.iter().enumerate() {
             let out = &mut next[..dense.dout];
@@ -481,6 +476,46 @@ fn matvec_acc(x: &[f32], w: &[f32], cols: usize, out: &mut [f32]) {
             *o += xc * wv;
         }
     }
+}
+
+/// One layer's weights laid out for the loops: [din, (K+2)·dout] rows of
+/// A_1 … A_K | B | W_root (from the edge network's weight and bias and the
+/// root weight), and W_root − s·B per graph size for
+/// [`HostEcc::layer_by_sums`].
+fn laid_out(
+    [ew, eb, root]: [&[f32]; 3],
+    (din, dout, k): (usize, usize, usize),
+    edge_distance: bool,
+    aggregation: Aggregation,
+) -> (Vec<f32>, Vec<Vec<f32>>) {
+    let cols = (k + 2) * dout;
+    let mut w = vec![0f32; din * cols];
+    for c in 0..din {
+        for o in 0..dout {
+            for kk in 0..k {
+                w[c * cols + kk * dout + o] = ew[kk * din * dout + c * dout + o];
+            }
+            w[c * cols + k * dout + o] = eb[c * dout + o];
+            w[c * cols + (k + 1) * dout + o] = root[c * dout + o];
+        }
+    }
+    let folded = (0..=FOLDED_MAX)
+        .map(|n| {
+            if n < 3 || !linear_messages(edge_distance, aggregation) {
+                return Vec::new();
+            }
+            let scale = sum_scale(aggregation, n);
+            let mut m = vec![0f32; din * dout];
+            for c in 0..din {
+                for o in 0..dout {
+                    m[c * dout + o] =
+                        w[c * cols + (k + 1) * dout + o] - scale * w[c * cols + k * dout + o];
+                }
+            }
+            m
+        })
+        .collect();
+    (w, folded)
 }
 
 #[cfg(test)]
