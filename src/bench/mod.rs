@@ -510,6 +510,11 @@ fn run_fleet(
         .collect::<std::io::Result<_>>()?;
     let children: Vec<std::process::Child> = (0..n)
         .map(|i| {
+            // A zenoh client gives up at once on a router that is not
+            // listening yet: the router is up before the first client starts.
+            if mode == FleetMode::Router && i == 1 {
+                wait_for_port(ports[0], Duration::from_secs(20));
+            }
             let mut c = std::process::Command::new(&exe);
             c.arg("robot")
                 .arg("--run")
@@ -550,6 +555,14 @@ fn run_fleet(
         .map(|h| h.join().expect("a waiting thread"))
         .collect();
     Ok(outputs.into_iter().collect::<std::io::Result<_>>()?)
+}
+
+/// Until something listens on 127.0.0.1:`port`, or `limit`.
+fn wait_for_port(port: u16, limit: Duration) {
+    let start = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() && start.elapsed() < limit {
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }
 
 /// For each (sample, frame): its first publication and last answer (µs),
