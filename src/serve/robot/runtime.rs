@@ -639,6 +639,16 @@ fn zenoh_config(opts: &RobotOptions) -> Result<zenoh::Config> {
             .map_err(|e| anyhow!("zenoh option {key} = {value}: {e}"))
     };
     set(&mut config, "mode", format!("{:?}", opts.mode.zenoh_name()))?;
+    // A zenoh client gives up at once on a router that is not up yet; a
+    // robot started before its router keeps trying for its start-up wait,
+    // as a peer does (unless a zenoh config file says otherwise).
+    if opts.mode == Mode::Client && opts.zenoh_config.is_none() {
+        set(
+            &mut config,
+            "connect/timeout_ms",
+            opts.startup_ms.max(1).to_string(),
+        )?;
+    }
     if !opts.listen.is_empty() {
         set(
             &mut config,
