@@ -644,3 +644,42 @@ fn a_slow_loris_costs_one_timeout_not_one_a_frame() {
         assert!(!lines(out).is_empty());
     }
 }
+
+/// A client robot started before its router waits for it (zenoh's client
+/// default would give up at once) and the two then share their views.
+#[test]
+fn a_client_started_before_its_router_waits_for_it() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = common::tempdir();
+    let (run, replay) = setup(dir.path());
+    let (router_port, client_port) = (free_port(), free_port());
+    let client = robot(
+        &run,
+        &replay,
+        "r1",
+        client_port,
+        &[router_port],
+        &["--mode", "client"],
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    let router = robot(&run, &replay, "r0", router_port, &[], &["--mode", "router"]);
+    let client = finish(client, Duration::from_secs(60));
+    let router = finish(router, Duration::from_secs(60));
+    for (name, out) in [("client", &client), ("router", &router)] {
+        assert!(
+            out.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    // Each heard the other (the third robot of the model never runs).
+    for (out, other) in [(&client, "r0"), (&router, "r1")] {
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            status(out)["status"]["received"].as_u64().unwrap() > 0,
+            "{err}"
+        );
+        assert!(!err.contains(&format!("never heard from {other}")), "{err}");
+        assert!(!lines(out).is_empty(), "{err}");
+    }
+}
