@@ -146,13 +146,17 @@ impl Answerer {
         }
     }
 
-    /// Counts a message not answered; says the first of each kind.
-    fn skip(&mut self, why: &'static str, detail: &str) {
-        let n = self.skipped.entry(why).or_default();
-        *n += 1;
-        if *n == 1 {
+    /// Counts `n` of what was not answered; says the first of each kind.
+    fn count(&mut self, why: &'static str, n: usize, detail: &str) {
+        let seen = self.skipped.entry(why).or_default();
+        if *seen == 0 {
             eprintln!("hoi ros2: skipped {why}: {detail} (further ones are counted)");
         }
+        *seen += n;
+    }
+
+    fn skip(&mut self, why: &'static str, detail: &str) {
+        self.count(why, 1, detail);
     }
 
     /// The answer to one message (and its JSON line on `out`), or `None` when
@@ -175,11 +179,8 @@ impl Answerer {
             .mapping
             .graph(&msg, msg.header.stamp.label(), None, &mut skipped);
         for (why, n) in skipped {
-            self.skip(
-                why,
-                &format!("message stamped {}", msg.header.stamp.label()),
-            );
-            *self.skipped.entry(why).or_default() += n - 1;
+            let stamp = format!("message stamped {}", msg.header.stamp.label());
+            self.count(why, n, &stamp);
         }
         let Some(graph) = graph else {
             return Ok(None);
@@ -189,12 +190,7 @@ impl Answerer {
         };
         let writer =
             PredictionWriter::graphs(Format::Jsonl, &self.labels, self.threshold, false, false);
-        let subject = Subject {
-            sample: &graph.sample,
-            frame: graph.frame,
-            robot: &graph.robot,
-        };
-        writer.line(out, &subject, &p, &[], Vec::new())?;
+        writer.line(out, &Subject::of(&graph), &p, &[], Vec::new())?;
         out.flush()?;
         self.answered += 1;
         Ok(Some(Classification {

@@ -134,7 +134,6 @@ fn domain(config: &Ros2Config) -> Result<u16> {
 pub struct RosNode {
     pub node: Node,
     pub config: Ros2Config,
-    reliability: Reliability,
 }
 
 impl RosNode {
@@ -160,11 +159,7 @@ impl RosNode {
             .spinner()
             .map_err(|e| anyhow::anyhow!("cannot spin the ROS 2 node: {e:?}"))?;
         std::thread::spawn(move || futures::executor::block_on(spinner.spin()));
-        Ok(Self {
-            node,
-            reliability: config.reliability,
-            config,
-        })
+        Ok(Self { node, config })
     }
 
     /// Keep-last `depth`, volatile, with the configured reliability; a
@@ -173,7 +168,7 @@ impl RosNode {
         let q = QosProfile::subscription_default().history(History::KeepLast {
             depth: self.config.depth,
         });
-        match self.reliability {
+        match self.config.reliability {
             Reliability::Reliable => q.reliability(qos::Reliability::Reliable {
                 when_full: WhenFull::DEFAULT,
             }),
@@ -255,31 +250,37 @@ where
     A: 'static + DeserializeOwned,
     B: 'static + DeserializeOwned,
 {
+    let mut taken: Vec<(i64, Taken<A, B>)> = Vec::new();
+    drain(first, Taken::First, || Taken::BadFirst, &mut taken);
+    if let Some(second) = second {
+        drain(second, Taken::Second, || Taken::BadSecond, &mut taken);
+    }
+    // Stable: one publisher's messages keep their order on equal stamps.
+    taken.sort_by_key(|(t, _)| *t);
+    taken.into_iter().map(|(_, m)| m).collect()
+}
+
+/// Everything `subscription` holds, each with its stamp (see [`take_both`]).
+fn drain<M, T>(
+    subscription: &Subscription<M>,
+    wrap: impl Fn(M) -> T,
+    bad: impl Fn() -> T,
+    into: &mut Vec<(i64, T)>,
+) where
+    M: 'static + DeserializeOwned,
+{
     let stamp = |info: &ros2_client::MessageInfo| {
         info.source_timestamp()
             .or(info.received_timestamp())
             .map_or(i64::MAX, |t| t.to_nanos())
     };
-    let mut taken: Vec<(i64, Taken<A, B>)> = Vec::new();
     loop {
-        match first.take() {
+        match subscription.take() {
             Ok(None) => break,
-            Ok(Some((m, info))) => taken.push((stamp(&info), Taken::First(m))),
-            Err(_) => taken.push((i64::MIN, Taken::BadFirst)),
+            Ok(Some((m, info))) => into.push((stamp(&info), wrap(m))),
+            Err(_) => into.push((i64::MIN, bad())),
         }
     }
-    if let Some(second) = second {
-        loop {
-            match second.take() {
-                Ok(None) => break,
-                Ok(Some((m, info))) => taken.push((stamp(&info), Taken::Second(m))),
-                Err(_) => taken.push((i64::MIN, Taken::BadSecond)),
-            }
-        }
-    }
-    // Stable: one publisher's messages keep their order on equal stamps.
-    taken.sort_by_key(|(t, _)| *t);
-    taken.into_iter().map(|(_, m)| m).collect()
 }
 
 /// Waits for the registered subscriptions to have data, or `timeout`.

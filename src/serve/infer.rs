@@ -11,9 +11,7 @@ use anyhow::Result;
 
 use crate::config::Backend;
 use crate::data::live::IdleEnds;
-use crate::data::{
-    self, CanonicalReader, Graph, GraphStream, LabelPolicy, UnseenObjects, note_unseen,
-};
+use crate::data::{self, CanonicalReader, GraphStream, LabelPolicy, UnseenObjects, note_unseen};
 use crate::models::ecc::predict::EccModel;
 use crate::models::gcn_gru::tracker::{GcnGruModel, Prediction, Tracker};
 use crate::models::{self, Trained};
@@ -107,7 +105,7 @@ fn answer_stream(predictor: &mut EccModel, opts: &InferOptions, out: &mut dyn Wr
         if answered == 0 {
             writer.header(out)?;
         }
-        writer.line(out, &subject(&g), &p[0], &[], Vec::new())?;
+        writer.line(out, &Subject::of(&g), &p[0], &[], Vec::new())?;
         out.flush()?;
         answered += 1;
     }
@@ -151,7 +149,7 @@ fn answer_file(predictor: &mut EccModel, opts: &InferOptions, out: &mut dyn Writ
     );
     writer.header(out)?;
     for (g, p) in dataset.graphs.iter().zip(&probs) {
-        writer.line(out, &subject(g), p, &[], Vec::new())?;
+        writer.line(out, &Subject::of(g), p, &[], Vec::new())?;
     }
     out.flush()?;
     Ok(())
@@ -265,13 +263,4 @@ fn emit(
     }
     out.flush()?;
     Ok(())
-}
-
-/// The columns of a graph's line.
-fn subject(g: &Graph) -> Subject<'_> {
-    Subject {
-        sample: &g.sample,
-        frame: g.frame,
-        robot: &g.robot,
-    }
 }

@@ -24,6 +24,17 @@ pub struct Subject<'a> {
     pub robot: &'a str,
 }
 
+impl<'a> Subject<'a> {
+    /// The columns of a graph's line.
+    pub fn of(g: &'a crate::data::Graph) -> Self {
+        Self {
+            sample: &g.sample,
+            frame: g.frame,
+            robot: &g.robot,
+        }
+    }
+}
+
 /// Writes one line per answer in a fixed column order: sample, [frame],
 /// [robot], label, one probability per class, [seen_by], then any extra
 /// JSON fields (the robot's consensus and timestamps).
