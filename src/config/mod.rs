@@ -376,6 +376,10 @@ pub struct TrainConfig {
     /// (`checkpoints/epoch-NNNN.safetensors`) besides `best` and `last`
     /// (1 = `best` only).
     pub save_top_k: usize,
+    /// Train the ECC network with its hand-written forward and backward pass
+    /// on the CPU where the architecture allows (`models::ecc::fused`);
+    /// false: burn's autodiff, as on the GPU.
+    pub fused: bool,
 }
 
 impl Default for TrainConfig {
@@ -400,6 +404,7 @@ impl Default for TrainConfig {
             min_delta: 0.0,
             class_weights: ClassWeights::default(),
             save_top_k: 1,
+            fused: true,
         }
     }
 }

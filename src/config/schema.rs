@@ -327,6 +327,11 @@ pub const KEYS: &[Key] = &[
         doc: "keep the checkpoints of the k best epochs by `monitor` as `checkpoints/epoch-NNNN.safetensors` (1 = `best` only; `best` is always the top one)",
     },
     Key {
+        name: "train.fused",
+        kind: "bool",
+        doc: "ECC on the CPU: train with the hand-written forward and backward pass (several times faster, gradients held to burn's autodiff by tests) where the architecture allows (one-Linear edge network, mean or sum aggregation, no `graph.edge_distance`, no dropout); `false`: burn's autodiff",
+    },
+    Key {
         name: "augment.remove_probability",
         kind: "float",
         doc: "drop each removable object of a training graph with this probability, every epoch",

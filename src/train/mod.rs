@@ -108,10 +108,32 @@ pub fn cross_entropy(logits: Tensor<2>, targets: Tensor<1, Int>) -> Tensor<1> {
     picked.mean().neg()
 }
 
-/// The class weights of [`controls::class_weights`] on the device.
-fn weight_tensor(w: Vec<f32>, device: &Device) -> Tensor<1> {
-    let n = w.len();
-    Tensor::from_data(TensorData::new(w, [n]), device)
+/// The class weights of [`controls::class_weights`], on the host (for a
+/// fused step) and on the device (for autodiff).
+pub(crate) struct LossWeights {
+    host: Vec<f32>,
+    tensor: Tensor<1>,
+}
+
+impl LossWeights {
+    fn new(w: Vec<f32>, device: &Device) -> Self {
+        let n = w.len();
+        Self {
+            tensor: Tensor::from_data(TensorData::new(w.clone(), [n]), device),
+            host: w,
+        }
+    }
+}
+
+/// A training step computed without autodiff (see [`Learner::fused_step`]).
+pub(crate) struct FusedStep {
+    /// The batch's (class-weighted) mean cross-entropy.
+    pub loss: f64,
+    /// Logits, one row per example, in the order of `truth`.
+    pub logits: Vec<f32>,
+    pub truth: Vec<usize>,
+    /// Every trained parameter's gradient, by parameter path, flattened.
+    pub gradients: std::collections::HashMap<String, Vec<f32>>,
 }
 
 /// Cross-entropy with a weight per class, PyTorch's weighted mean:
@@ -270,6 +292,19 @@ pub(crate) trait Learner {
         rng: &mut ChaCha8Rng,
         device: &Device,
     ) -> (Tensor<2>, Vec<usize>);
+    /// The step of [`Learner::logits`] with its loss and gradients computed
+    /// by a hand-written backward pass, where the model has one for this
+    /// configuration and device (`class_weights` by class); `None`: the
+    /// loop uses burn's autodiff. It must draw from `rng` as `logits` does.
+    fn fused_step(
+        &self,
+        _net: &Self::Net,
+        _positions: &[usize],
+        _rng: &mut ChaCha8Rng,
+        _class_weights: Option<&[f32]>,
+    ) -> Option<FusedStep> {
+        None
+    }
     /// Class logits of every example of `part`, in order.
     fn logits_of(&self, net: &Self::Net, part: Part, device: &Device) -> Vec<Vec<f32>>;
     /// The label of every example of `part`.
@@ -439,7 +474,7 @@ fn fit<L: Learner>(
         labels,
     };
     let ad = device.clone().autodiff();
-    let weights = class_weights.map(|w| weight_tensor(w, &ad));
+    let weights = class_weights.map(|w| LossWeights::new(w, &ad));
     let mut progress = initial_progress(learner, out, resume, taught_from, &ad)?;
     if resume {
         remove_pushed_out(out, &progress.history, &cfg.train)?;
@@ -615,7 +650,7 @@ fn train_epoch<L: Learner>(
     learner: &L,
     mut net: L::Net,
     adam: &mut Adam,
-    class_weights: Option<&Tensor<1>>,
+    class_weights: Option<&LossWeights>,
     epoch: usize,
     bar: &ProgressBar,
     ad: &Device,
@@ -638,15 +673,31 @@ fn train_epoch<L: Learner>(
         if interrupt::requested() {
             return None;
         }
-        let (logits, truth) = learner.logits(&net, chunk, &mut augment_rng, ad);
-        let loss = match class_weights {
-            Some(w) => weighted_cross_entropy(logits.clone(), targets(&truth, ad), w.clone()),
-            None => cross_entropy(logits.clone(), targets(&truth, ad)),
-        };
-        let grads = loss.backward();
-        net = adam.step(net, &grads);
-        let loss_value = loss.into_data().try_to_vec::<f32>().expect("f32 loss")[0] as f64;
-        let flat = logits.into_data().try_to_vec::<f32>().expect("f32 logits");
+        let host_weights = class_weights.map(|w| w.host.as_slice());
+        let (loss_value, flat, truth) =
+            match learner.fused_step(&net, chunk, &mut augment_rng, host_weights) {
+                Some(step) => {
+                    net = adam.step_host(net, &step.gradients);
+                    (step.loss, step.logits, step.truth)
+                }
+                None => {
+                    let (logits, truth) = learner.logits(&net, chunk, &mut augment_rng, ad);
+                    let loss = match class_weights {
+                        Some(w) => weighted_cross_entropy(
+                            logits.clone(),
+                            targets(&truth, ad),
+                            w.tensor.clone(),
+                        ),
+                        None => cross_entropy(logits.clone(), targets(&truth, ad)),
+                    };
+                    let grads = loss.backward();
+                    net = adam.step(net, &grads);
+                    let loss_value =
+                        loss.into_data().try_to_vec::<f32>().expect("f32 loss")[0] as f64;
+                    let flat = logits.into_data().try_to_vec::<f32>().expect("f32 logits");
+                    (loss_value, flat, truth)
+                }
+            };
         correct += flat
             .chunks(classes)
             .zip(&truth)
@@ -688,7 +739,7 @@ pub(crate) fn time_epochs<L: Learner>(
     let mut adam = Adam::for_config(&cfg.train);
     let weights =
         controls::class_weights(&cfg.train, learner.card_base().2, &learner.train_truth())?
-            .map(|w| weight_tensor(w, ad));
+            .map(|w| LossWeights::new(w, ad));
     let bar = ProgressBar::hidden();
     let mut seconds = Vec::with_capacity(epochs);
     for epoch in 0..epochs {

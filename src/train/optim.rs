@@ -10,7 +10,7 @@
 //! state live in the same safetensors checkpoint as the weights, so `--resume`
 //! continues exactly where an uninterrupted run would be.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::tensor::{Device, Gradients, Tensor, TensorData};
@@ -60,9 +60,27 @@ impl Adam {
 
     /// One update of every parameter that has a gradient.
     pub fn step<M: Module>(&mut self, model: M, grads: &Gradients) -> M {
+        self.step_with(model, StepGradients::Autodiff(grads))
+    }
+
+    /// One update from gradients computed without autodiff (by parameter
+    /// path, flattened), as [`crate::models::ecc::fused`] returns them.
+    pub fn step_host<M: Module>(&mut self, model: M, grads: &HashMap<String, Vec<f32>>) -> M {
+        self.step_with(model, StepGradients::Host(grads))
+    }
+
+    fn step_with<M: Module>(&mut self, model: M, grads: StepGradients) -> M {
         self.step += 1;
         let scale = if self.clip_norm > 0.0 {
-            let norm = gradient_norm(&model, grads);
+            let norm = match grads {
+                StepGradients::Autodiff(g) => gradient_norm(&model, g),
+                StepGradients::Host(g) => g
+                    .values()
+                    .flat_map(|v| v.iter())
+                    .map(|&x| f64::from(x) * f64::from(x))
+                    .sum::<f64>()
+                    .sqrt(),
+            };
             (self.clip_norm / (norm + 1e-6)).min(1.0)
         } else {
             1.0
@@ -146,9 +164,16 @@ pub fn gradient_norm<M: Module>(model: &M, grads: &Gradients) -> f64 {
     v.sum.sqrt()
 }
 
+/// Where a step's gradients come from.
+#[derive(Clone, Copy)]
+enum StepGradients<'a> {
+    Autodiff(&'a Gradients),
+    Host(&'a HashMap<String, Vec<f32>>),
+}
+
 struct AdamMapper<'a> {
     adam: &'a mut Adam,
-    grads: &'a Gradients,
+    grads: StepGradients<'a>,
     /// The clipping factor of this step's gradients (1 = not clipped).
     scale: f64,
     path: PathStack,
@@ -165,14 +190,28 @@ impl ModuleMapper for AdamMapper<'_> {
 
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
         let (id, tensor, mapper) = param.consume();
-        let Some(grad) = tensor.grad(self.grads) else {
+        let shape = tensor.dims();
+        let n = shape.iter().product::<usize>();
+        let key = self.path.current();
+        let grad = match self.grads {
+            StepGradients::Autodiff(g) => tensor.grad(g).map(|g| g.inner().reshape([n])),
+            StepGradients::Host(g) => g.get(&key).map(|v| {
+                assert_eq!(
+                    v.len(),
+                    n,
+                    "a host gradient for {key} of its parameter's size"
+                );
+                Tensor::from_data(
+                    TensorData::new(v.clone(), [n]),
+                    &tensor.clone().inner().device(),
+                )
+            }),
+        };
+        let Some(mut g) = grad else {
             return Param::from_mapped_value(id, tensor, mapper);
         };
         let a = &mut *self.adam;
-        let shape = tensor.dims();
-        let n = shape.iter().product::<usize>();
         let mut theta = tensor.inner().reshape([n]);
-        let mut g = grad.inner().reshape([n]);
         if self.scale < 1.0 {
             g = g * self.scale;
         }
@@ -183,7 +222,6 @@ impl ModuleMapper for AdamMapper<'_> {
                 g = g + theta.clone() * a.weight_decay;
             }
         }
-        let key = self.path.current();
         let (m, v) = match a.moments.remove(&key) {
             Some((m, v)) => (
                 m * a.beta1 + g.clone() * (1.0 - a.beta1),

@@ -1,6 +1,7 @@
 //! The ECC model's side of training: scene graphs, split by sample, optional
 //! augmentation, word vectors, and growing a trained network (`--from`).
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
@@ -10,14 +11,15 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::checkpoint::weights;
 use crate::checkpoint::{Architecture, Checkpoint};
-use crate::config::Config;
+use crate::config::{Backend, Config};
 use crate::data::Dataset;
 use crate::data::Vocabulary;
 use crate::models::ecc::encoding::{self, EncodedGraph, Encoder};
+use crate::models::ecc::fused::{self, FusedEcc};
 use crate::models::ecc::network::{EccArchitecture, EccNet};
 use crate::models::ecc::predict;
 use crate::train::split::split;
-use crate::train::{Learner, Part, Split, SplitSamples};
+use crate::train::{FusedStep, Learner, Part, Split, SplitSamples};
 
 /// Everything loaded and checked before a run directory is touched.
 pub(crate) struct Prepared {
@@ -153,10 +155,23 @@ fn prepare(config: Config, base: Option<&EccBase>) -> Result<Prepared> {
     })
 }
 
+/// The labels of `graphs` in `order`.
+fn truth_of(graphs: &[&EncodedGraph], order: &[usize]) -> Vec<usize> {
+    order
+        .iter()
+        .map(|&i| graphs[i].label.expect("training graphs are labelled"))
+        .collect()
+}
+
 /// The ECC network on scene graphs.
 pub(crate) struct EccLearner {
     p: Prepared,
     architecture: Architecture,
+    /// Whether training steps take the fused path (`train.fused`, a CPU
+    /// device and an architecture it covers).
+    fused: bool,
+    /// Why not, when `train.fused` asked for it (said in the summary).
+    not_fused: Option<&'static str>,
     removable: Vec<bool>,
     val: Vec<EncodedGraph>,
     test: Vec<EncodedGraph>,
@@ -178,7 +193,14 @@ impl EccLearner {
         } else {
             p.split.test.iter().map(|&i| p.graphs[i].clone()).collect()
         };
+        let not_fused = match (p.config.train.fused, p.config.train.device) {
+            (false, _) => None,
+            (true, Backend::Wgpu) => Some("the GPU"),
+            (true, _) => fused::unsupported(architecture.ecc()?, p.config.graph.edge_distance),
+        };
         Ok(Self {
+            fused: p.config.train.fused && not_fused.is_none(),
+            not_fused,
             p,
             architecture,
             removable,
@@ -190,6 +212,32 @@ impl EccLearner {
     /// The encoded graphs of the test split (or test file).
     pub(crate) fn test_graphs(&self) -> &[EncodedGraph] {
         &self.test
+    }
+
+    /// The training graphs at `positions`, with objects removed where
+    /// `[augment]` asks (drawn from `rng`, the epoch's augmentation RNG).
+    fn batch<'a>(
+        &'a self,
+        positions: &[usize],
+        rng: &mut ChaCha8Rng,
+    ) -> Vec<Cow<'a, EncodedGraph>> {
+        let (p, cfg) = (&self.p, &self.p.config);
+        let picked = positions.iter().map(|&k| &p.graphs[p.split.train[k]]);
+        if cfg.augment.remove_probability > 0.0 {
+            picked
+                .map(|g| {
+                    Cow::Owned(crate::data::augment::drop_random(
+                        g,
+                        &self.removable,
+                        cfg.augment.remove_probability,
+                        cfg.data.min_nodes,
+                        rng,
+                    ))
+                })
+                .collect()
+        } else {
+            picked.map(Cow::Borrowed).collect()
+        }
     }
 
     fn part(&self, part: Part) -> &[EncodedGraph] {
@@ -214,7 +262,7 @@ impl Learner for EccLearner {
     fn summary(&self) -> String {
         let p = &self.p;
         format!(
-            "hoi train: {} graphs from {} ({} train / {} val / {} test{}; split by {}), {} classes, {} object classes, device {:?}",
+            "hoi train: {} graphs from {} ({} train / {} val / {} test{}; split by {}), {} classes, {} object classes, device {:?}{}",
             p.graphs.len() + p.test_graphs.len(),
             p.train_file.display(),
             p.split.train.len(),
@@ -228,7 +276,12 @@ impl Learner for EccLearner {
             p.split.rule,
             p.labels.len(),
             p.objects.len(),
-            p.config.train.device
+            p.config.train.device,
+            match (self.fused, self.not_fused) {
+                (true, _) => ", fused training step".to_string(),
+                (false, Some(why)) => format!(", autodiff (train.fused does not cover {why})"),
+                (false, None) => ", autodiff".to_string(),
+            }
         )
     }
 
@@ -262,31 +315,43 @@ impl Learner for EccLearner {
         rng: &mut ChaCha8Rng,
         device: &Device,
     ) -> (Tensor<2>, Vec<usize>) {
-        let (p, cfg) = (&self.p, &self.p.config);
-        let picked = positions.iter().map(|&k| &p.graphs[p.split.train[k]]);
-        let augmented: Vec<EncodedGraph>;
-        let refs: Vec<&EncodedGraph> = if cfg.augment.remove_probability > 0.0 {
-            augmented = picked
-                .map(|g| {
-                    crate::data::augment::drop_random(
-                        g,
-                        &self.removable,
-                        cfg.augment.remove_probability,
-                        cfg.data.min_nodes,
-                        rng,
-                    )
-                })
-                .collect();
-            augmented.iter().collect()
-        } else {
-            picked.collect()
-        };
-        let (logits, order) = net.forward_by_size(&refs, cfg.graph.edge_distance, device);
-        let truth = order
-            .iter()
-            .map(|&i| refs[i].label.expect("training graphs are labelled"))
-            .collect();
-        (logits, truth)
+        let graphs = self.batch(positions, rng);
+        let refs: Vec<&EncodedGraph> = graphs.iter().map(|g| g.as_ref()).collect();
+        let edge_distance = self.p.config.graph.edge_distance;
+        let (logits, order) = net.forward_by_size(&refs, edge_distance, device);
+        (logits, truth_of(&refs, &order))
+    }
+
+    fn fused_step(
+        &self,
+        net: &EccNet,
+        positions: &[usize],
+        rng: &mut ChaCha8Rng,
+        class_weights: Option<&[f32]>,
+    ) -> Option<FusedStep> {
+        if !self.fused {
+            return None;
+        }
+        let graphs = self.batch(positions, rng);
+        let refs: Vec<&EncodedGraph> = graphs.iter().map(|g| g.as_ref()).collect();
+        let arch = self
+            .architecture
+            .ecc()
+            .expect("an ECC learner's architecture");
+        let weights = FusedEcc::new(
+            arch,
+            &weights::collect(net),
+            self.p.embedding_rows.is_none(),
+        )
+        .expect("the network's own tensors");
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let step = weights.step(&refs, class_weights, threads);
+        Some(FusedStep {
+            loss: step.loss,
+            truth: truth_of(&refs, &step.order),
+            logits: step.logits,
+            gradients: step.gradients,
+        })
     }
 
     fn logits_of(&self, net: &EccNet, part: Part, device: &Device) -> Vec<Vec<f32>> {

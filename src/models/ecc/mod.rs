@@ -4,6 +4,7 @@
 //!
 //! * [`encoding`]: graphs with names resolved to indices, and padded batches.
 //! * [`network`]: the burn network (fast factorised and exact per-edge paths).
+//! * [`fused`]: the training step with a hand-written backward on the CPU.
 //! * [`host`]: allocation-free single-graph inference on the CPU.
 //! * [`predict`]: class probabilities for many graphs.
 //! * [`learner`]: this model's side of the training loop.
@@ -11,6 +12,7 @@
 
 pub mod encoding;
 pub mod explain;
+pub mod fused;
 pub mod host;
 pub mod learner;
 pub mod network;

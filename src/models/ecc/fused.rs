@@ -1,0 +1,1052 @@
+//! One training step of the ECC network on the CPU with a hand-written
+//! backward pass: the loss, the logits and every parameter's gradient, with
+//! no tensor runtime and no autodiff tape. `tests` hold the gradients to
+//! burn's autodiff on random graphs.
+//!
+//! It covers the seed's architecture: a one-Linear edge network Θ(L) =
+//! Σ_k L_k·A_k + B on L_ji = p_j − p_i (no edge distance), mean or sum
+//! aggregation, max or mean readout, no dropout. For graphs of n nodes
+//! (s = 1/(n − 1) for the mean, 1 for the sum, 0 for a lone node):
+//!
+//! ```text
+//! z_i = s·( Σ_{j≠i} Σ_k (p_jk − p_ik)·x_j·A_k + x_j·B ) + x_i·W_root + b
+//!     = s·( u − Σ_k p_ik·t_k ) + x_i·(W_root − s·B) + b
+//! u   = Σ_k P_k·A_k + X·B,   t_k = X·A_k,   P_k = Σ_j p_jk·x_j,   X = Σ_j x_j
+//! ```
+//!
+//! so a graph costs (7 + n)·in·out multiply-adds per layer instead of the
+//! 5n·in·out of the per-node factorised form (`network.rs`, PyTorch's
+//! `torch_fact_ecc.py`), and its backward 2·(7 + n)·in·out. The per-graph
+//! sums of one size bucket stack into matrices, so every product is one
+//! matrix multiplication over the bucket (matrixmultiply, through ndarray:
+//! SIMD chosen at run time, AVX-512 / FMA where the CPU has it). Layer 1's
+//! input is a class embedding E, so its products are computed once per step
+//! for the V classes (E·A_k, E·B, E·W_root) and looked up per node, and its
+//! weight gradients are Eᵀ times the per-class sums of the node gradients.
+//!
+//! Graphs are cut into chunks of one size, each chunk's gradients computed on
+//! its own thread, and the chunks summed in a fixed order: the result does not
+//! depend on the number of threads, so a seed gives the same weights anywhere.
+
+// The kernels walk a graph's nodes and channels by index, each index reading
+// several arrays (positions, rows, sums) at once.
+#![allow(clippy::needless_range_loop)]
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use ndarray::linalg::general_mat_mul;
+use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis, Slice};
+
+use crate::checkpoint::weights::NamedTensor;
+use crate::config::{Aggregation, Readout};
+use crate::models::ecc::encoding::EncodedGraph;
+use crate::models::ecc::network::EccArchitecture;
+
+/// Graphs per chunk: large enough that a chunk's products run at the
+/// multiplication kernel's speed, small enough that two threads share a
+/// batch of 1 000 graphs in 2-9 size buckets evenly.
+const CHUNK: usize = 128;
+
+/// The edge attribute's size: the relative position.
+const K: usize = 3;
+
+struct Layer {
+    din: usize,
+    dout: usize,
+    /// [A_0; A_1; A_2; B], [4·din, dout]: the edge network's weight rows and
+    /// bias, as burn stores them (`edge_net.0.weight` [3, din·dout] then
+    /// `edge_net.0.bias` [din·dout]).
+    wq: Array2<f32>,
+    /// W_root [din, dout].
+    root: Array2<f32>,
+    bias: Vec<f32>,
+}
+
+struct Dense {
+    /// [din, dout].
+    w: Array2<f32>,
+    bias: Vec<f32>,
+}
+
+/// The network's weights, laid out for the step.
+pub struct FusedEcc {
+    aggregation: Aggregation,
+    readout: Readout,
+    /// [vocabulary, embedding_dim].
+    embedding: Array2<f32>,
+    /// False for fixed word vectors: no gradient is returned for them.
+    train_embedding: bool,
+    layers: Vec<Layer>,
+    head: Vec<Dense>,
+}
+
+/// What one step computed.
+pub struct Step {
+    /// The batch's mean (or class-weighted mean) cross-entropy.
+    pub loss: f64,
+    /// Logits, one row per graph, in `order`.
+    pub logits: Vec<f32>,
+    /// Indices into the step's graphs, in the rows' order.
+    pub order: Vec<usize>,
+    /// The loss's gradient for every trained parameter, by parameter path
+    /// (`layers.0.root`, …), flattened as the parameter is.
+    pub gradients: HashMap<String, Vec<f32>>,
+}
+
+/// Why the step does not cover an architecture (then burn's autodiff trains it).
+pub fn unsupported(arch: &EccArchitecture, edge_distance: bool) -> Option<&'static str> {
+    let e = &arch.ecc;
+    if !e.edge_hidden.is_empty() {
+        Some("an MLP edge network (ecc.edge_hidden)")
+    } else if e.aggregation == Aggregation::Max {
+        Some("max aggregation")
+    } else if edge_distance {
+        Some("graph.edge_distance")
+    } else if e.dropout > 0.0 {
+        Some("dropout")
+    } else {
+        None
+    }
+}
+
+// ndarray's `s!` macro expands to code that allows `unsafe`, which hoi forbids:
+// slices go through `slice_axis` instead.
+fn rows(a: &Array2<f32>, r: impl Into<Slice>) -> ArrayView2<'_, f32> {
+    a.slice_axis(Axis(0), r.into())
+}
+
+fn rows_mut(a: &mut Array2<f32>, r: impl Into<Slice>) -> ArrayViewMut2<'_, f32> {
+    a.slice_axis_mut(Axis(0), r.into())
+}
+
+fn cols(a: &Array2<f32>, c: impl Into<Slice>) -> ArrayView2<'_, f32> {
+    a.slice_axis(Axis(1), c.into())
+}
+
+fn cols_mut(a: &mut Array2<f32>, c: impl Into<Slice>) -> ArrayViewMut2<'_, f32> {
+    a.slice_axis_mut(Axis(1), c.into())
+}
+
+/// c ← α·a·b + β·c.
+fn mm(alpha: f32, a: ArrayView2<f32>, b: ArrayView2<f32>, beta: f32, mut c: ArrayViewMut2<f32>) {
+    general_mat_mul(alpha, &a, &b, beta, &mut c);
+}
+
+impl FusedEcc {
+    /// The weights of `tensors` (a network's [`crate::checkpoint::weights::collect`]).
+    pub fn new(
+        arch: &EccArchitecture,
+        tensors: &[NamedTensor],
+        train_embedding: bool,
+    ) -> anyhow::Result<Self> {
+        let by_name: HashMap<&str, &NamedTensor> =
+            tensors.iter().map(|t| (t.name.as_str(), t)).collect();
+        let get = |name: &str, rows: usize, cols: usize| -> anyhow::Result<Array2<f32>> {
+            let t = by_name
+                .get(name)
+                .ok_or_else(|| anyhow::anyhow!("tensor {name:?} missing"))?;
+            Array2::from_shape_vec((rows, cols), t.values.clone())
+                .map_err(|_| anyhow::anyhow!("tensor {name:?} is {:?}", t.shape))
+        };
+        let e = &arch.ecc;
+        let embedding = get("embedding", arch.vocabulary_size, e.embedding_dim)?;
+        let mut layers = Vec::new();
+        let mut din = e.embedding_dim;
+        for (l, &dout) in e.widths.iter().enumerate() {
+            let a = get(&format!("layers.{l}.edge_net.0.weight"), K * din, dout)?;
+            let b = get(&format!("layers.{l}.edge_net.0.bias"), din, dout)?;
+            let wq = ndarray::concatenate(Axis(0), &[a.view(), b.view()])?;
+            layers.push(Layer {
+                din,
+                dout,
+                wq,
+                root: get(&format!("layers.{l}.root"), din, dout)?,
+                bias: get(&format!("layers.{l}.bias"), 1, dout)?
+                    .into_raw_vec_and_offset()
+                    .0,
+            });
+            din = dout;
+        }
+        let mut head = Vec::new();
+        for (i, &dout) in e.fc.iter().chain([&arch.classes]).enumerate() {
+            head.push(Dense {
+                w: get(&format!("head.{i}.weight"), din, dout)?,
+                bias: get(&format!("head.{i}.bias"), 1, dout)?
+                    .into_raw_vec_and_offset()
+                    .0,
+            });
+            din = dout;
+        }
+        Ok(Self {
+            aggregation: e.aggregation,
+            readout: e.readout,
+            embedding,
+            train_embedding,
+            layers,
+            head,
+        })
+    }
+
+    /// The loss of `graphs` against their labels (weighted by
+    /// `class_weights[label]` when given, PyTorch's weighted mean), its
+    /// gradients and the logits, on up to `threads` threads.
+    pub fn step(
+        &self,
+        graphs: &[&EncodedGraph],
+        class_weights: Option<&[f32]>,
+        threads: usize,
+    ) -> Step {
+        let mut order: Vec<usize> = (0..graphs.len()).collect();
+        order.sort_by_key(|&i| graphs[i].classes.len());
+        let chunks: Vec<&[usize]> = order
+            .chunk_by(|&a, &b| graphs[a].classes.len() == graphs[b].classes.len())
+            .flat_map(|same| same.chunks(CHUNK))
+            .collect();
+        let weight = |g: &EncodedGraph| {
+            let y = g.label.expect("training graphs are labelled");
+            class_weights.map_or(1.0, |w| w[y])
+        };
+        let total: f32 = graphs.iter().map(|g| weight(g)).sum();
+        let table = self.first_layer_table();
+        let next = AtomicUsize::new(0);
+        let done: Mutex<Vec<Option<ChunkOut>>> =
+            Mutex::new((0..chunks.len()).map(|_| None).collect());
+        let work = || {
+            loop {
+                let c = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&idx) = chunks.get(c) else { break };
+                let picked: Vec<&EncodedGraph> = idx.iter().map(|&i| graphs[i]).collect();
+                let weights: Vec<f32> = picked.iter().map(|g| weight(g) / total).collect();
+                let out = self.chunk(&table, &picked, &weights);
+                done.lock().expect("no worker panicked")[c] = Some(out);
+            }
+        };
+        let workers = threads.clamp(1, chunks.len().max(1));
+        std::thread::scope(|scope| {
+            for _ in 1..workers {
+                scope.spawn(work);
+            }
+            work();
+        });
+        let outs: Vec<ChunkOut> = done
+            .into_inner()
+            .expect("no worker panicked")
+            .into_iter()
+            .map(|o| o.expect("every chunk computed"))
+            .collect();
+        self.reduce(outs, order)
+    }
+
+    /// [V, 5·d1]: E·A_0, E·A_1, E·A_2, E·B, E·W_root of layer 1, side by side.
+    fn first_layer_table(&self) -> Array2<f32> {
+        let l = &self.layers[0];
+        let (v, d) = (self.embedding.nrows(), l.dout);
+        let mut t = Array2::zeros((v, 5 * d));
+        for blk in 0..4 {
+            let w = rows(&l.wq, blk * l.din..(blk + 1) * l.din);
+            mm(
+                1.0,
+                self.embedding.view(),
+                w,
+                0.0,
+                cols_mut(&mut t, blk * d..(blk + 1) * d),
+            );
+        }
+        mm(
+            1.0,
+            self.embedding.view(),
+            l.root.view(),
+            0.0,
+            cols_mut(&mut t, 4 * d..),
+        );
+        t
+    }
+
+    fn scale(&self, n: usize) -> f32 {
+        match (self.aggregation, n) {
+            (_, 0 | 1) => 0.0,
+            (Aggregation::Mean, n) => 1.0 / (n - 1) as f32,
+            _ => 1.0,
+        }
+    }
+
+    /// Forward and backward of one chunk of equal-sized graphs; `weights` is
+    /// each graph's share of the loss.
+    fn chunk(&self, table: &Array2<f32>, graphs: &[&EncodedGraph], weights: &[f32]) -> ChunkOut {
+        let (g, n) = (graphs.len(), graphs[0].classes.len());
+        let s = self.scale(n);
+        let pos: Vec<[f32; 3]> = graphs
+            .iter()
+            .flat_map(|gr| gr.pos.iter().copied())
+            .collect();
+        let classes: Vec<usize> = graphs
+            .iter()
+            .flat_map(|gr| gr.classes.iter().map(|&c| c as usize))
+            .collect();
+        // Forward: each layer's output h (after the ReLU) and, for layers
+        // 2.., the stacked sums Q = [P_0 P_1 P_2 X] of its input.
+        let mut hs = vec![first_layer(table, &classes, &pos, g, n, s, &self.layers[0])];
+        let mut qs = Vec::new();
+        for l in &self.layers[1..] {
+            let (h, q) = layer_forward(l, hs.last().expect("layer 1 ran"), &pos, g, n, s);
+            hs.push(h);
+            qs.push(q);
+        }
+        let last = hs.last().expect("at least one layer");
+        let (pooled, argmax) = readout(self.readout, last, g, n);
+        let mut xs = vec![pooled];
+        for (i, d) in self.head.iter().enumerate() {
+            let x = xs.last().expect("head input");
+            let mut a = Array2::zeros((g, d.w.ncols()));
+            for mut row in a.rows_mut() {
+                row.assign(&ndarray::ArrayView1::from(&d.bias));
+            }
+            mm(1.0, x.view(), d.w.view(), 1.0, a.view_mut());
+            if i + 1 < self.head.len() {
+                a.mapv_inplace(|v| v.max(0.0));
+            }
+            xs.push(a);
+        }
+        let logits = xs.pop().expect("logits");
+        // Loss and its gradient at the logits: w_g·(softmax − onehot).
+        let mut loss = 0f64;
+        let mut da = logits.clone();
+        for (r, mut row) in da.rows_mut().into_iter().enumerate() {
+            let y = graphs[r].label.expect("labelled");
+            // Shifted by the largest logit before anything is subtracted, as
+            // log_softmax does: 1 − p_y of a confident graph is small, and
+            // lse − l_y computed from large logits would lose it.
+            let max = row.fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+            row.mapv_inplace(|v| v - max);
+            let log_sum = row.iter().map(|&v| v.exp()).sum::<f32>().ln();
+            loss += f64::from(weights[r]) * f64::from(log_sum - row[y]);
+            row.mapv_inplace(|v| (v - log_sum).exp() * weights[r]);
+            row[y] -= weights[r];
+        }
+        // Head backward.
+        let mut head_grads = Vec::with_capacity(self.head.len());
+        for (i, d) in self.head.iter().enumerate().rev() {
+            let x = &xs[i];
+            let mut dw = Array2::zeros(d.w.dim());
+            mm(1.0, x.t(), da.view(), 0.0, dw.view_mut());
+            let db = da.sum_axis(Axis(0)).to_vec();
+            let mut dx = Array2::zeros(x.dim());
+            mm(1.0, da.view(), d.w.t(), 0.0, dx.view_mut());
+            if i > 0 {
+                // Through the ReLU of the hidden layer that made x.
+                ndarray::Zip::from(&mut dx).and(x).for_each(|g, &v| {
+                    if v <= 0.0 {
+                        *g = 0.0;
+                    }
+                });
+            }
+            head_grads.push((dw, db));
+            da = dx;
+        }
+        head_grads.reverse();
+        // Readout backward, then the layers in reverse.
+        let mut dh = unpool(self.readout, &da, &argmax, last.ncols(), g, n);
+        let mut layer_grads = Vec::with_capacity(self.layers.len() - 1);
+        for li in (1..self.layers.len()).rev() {
+            let (grads, dx) = layer_backward(
+                &self.layers[li],
+                &hs[li],
+                &mut dh,
+                &hs[li - 1],
+                &qs[li - 1],
+                &pos,
+                g,
+                n,
+                s,
+            );
+            layer_grads.push(grads);
+            dh = dx;
+        }
+        layer_grads.reverse();
+        let (table_grad, bias1) =
+            first_layer_backward(&hs[0], &mut dh, &classes, &pos, table, g, n, s);
+        ChunkOut {
+            loss,
+            logits,
+            table_grad,
+            bias1,
+            layers: layer_grads,
+            head: head_grads,
+        }
+    }
+
+    /// Sums the chunks' gradients in chunk order and turns layer 1's per-class
+    /// gradients into its weights' (and the embedding's).
+    fn reduce(&self, outs: Vec<ChunkOut>, order: Vec<usize>) -> Step {
+        let mut it = outs.into_iter();
+        let mut acc = it.next().expect("at least one graph");
+        let mut logits: Vec<f32> = acc.logits.iter().copied().collect();
+        for o in it {
+            acc.loss += o.loss;
+            logits.extend(o.logits.iter());
+            acc.table_grad += &o.table_grad;
+            add(&mut acc.bias1, &o.bias1);
+            for (a, b) in acc.layers.iter_mut().zip(&o.layers) {
+                a.wq += &b.wq;
+                a.root += &b.root;
+                add(&mut a.bias, &b.bias);
+            }
+            for (a, b) in acc.head.iter_mut().zip(&o.head) {
+                a.0 += &b.0;
+                add(&mut a.1, &b.1);
+            }
+        }
+        let mut gradients = HashMap::new();
+        let flat = |a: Array2<f32>| a.as_standard_layout().iter().copied().collect::<Vec<f32>>();
+        // Layer 1: table = E·[A_0 A_1 A_2 B W_root], so its blocks' gradients are
+        // Eᵀ·dT_blk and the embedding's Σ_blk dT_blk·W_blkᵀ.
+        let l = &self.layers[0];
+        let d = l.dout;
+        let dt = &acc.table_grad;
+        let mut dwq = Array2::zeros(l.wq.dim());
+        for blk in 0..4 {
+            mm(
+                1.0,
+                self.embedding.t(),
+                cols(dt, blk * d..(blk + 1) * d),
+                0.0,
+                rows_mut(&mut dwq, blk * l.din..(blk + 1) * l.din),
+            );
+        }
+        let mut droot = Array2::zeros(l.root.dim());
+        mm(
+            1.0,
+            self.embedding.t(),
+            cols(dt, 4 * d..),
+            0.0,
+            droot.view_mut(),
+        );
+        if self.train_embedding {
+            let mut de = Array2::zeros(self.embedding.dim());
+            for blk in 0..4 {
+                let w = rows(&l.wq, blk * l.din..(blk + 1) * l.din);
+                mm(
+                    1.0,
+                    cols(dt, blk * d..(blk + 1) * d),
+                    w.t(),
+                    1.0,
+                    de.view_mut(),
+                );
+            }
+            mm(1.0, cols(dt, 4 * d..), l.root.t(), 1.0, de.view_mut());
+            gradients.insert("embedding".to_string(), flat(de));
+        }
+        let mut layer_grads = vec![LayerGrads {
+            wq: dwq,
+            root: droot,
+            bias: acc.bias1,
+        }];
+        layer_grads.extend(acc.layers);
+        for (i, (lg, layer)) in layer_grads.into_iter().zip(&self.layers).enumerate() {
+            let split = K * layer.din;
+            let wq = flat(lg.wq);
+            gradients.insert(
+                format!("layers.{i}.edge_net.0.weight"),
+                wq[..split * layer.dout].to_vec(),
+            );
+            gradients.insert(
+                format!("layers.{i}.edge_net.0.bias"),
+                wq[split * layer.dout..].to_vec(),
+            );
+            gradients.insert(format!("layers.{i}.root"), flat(lg.root));
+            gradients.insert(format!("layers.{i}.bias"), lg.bias);
+        }
+        for (i, (dw, db)) in acc.head.into_iter().enumerate() {
+            gradients.insert(format!("head.{i}.weight"), flat(dw));
+            gradients.insert(format!("head.{i}.bias"), db);
+        }
+        Step {
+            loss: acc.loss,
+            logits,
+            order,
+            gradients,
+        }
+    }
+}
+
+fn add(a: &mut [f32], b: &[f32]) {
+    for (x, y) in a.iter_mut().zip(b) {
+        *x += y;
+    }
+}
+
+struct LayerGrads {
+    wq: Array2<f32>,
+    root: Array2<f32>,
+    bias: Vec<f32>,
+}
+
+struct ChunkOut {
+    loss: f64,
+    logits: Array2<f32>,
+    /// Layer 1's gradient per class, [V, 5·d1] like the table.
+    table_grad: Array2<f32>,
+    bias1: Vec<f32>,
+    /// Layers 2...
+    layers: Vec<LayerGrads>,
+    head: Vec<(Array2<f32>, Vec<f32>)>,
+}
+
+/// Layer 1 from the table: h_i = ReLU(s·(u − Σ_k p_ik·t_k − y_B,i) + y_root,i + b)
+/// with u = Σ_j (Σ_k p_jk·y_k,j + y_B,j) and t_k = Σ_j y_k,j.
+fn first_layer(
+    table: &Array2<f32>,
+    classes: &[usize],
+    pos: &[[f32; 3]],
+    g: usize,
+    n: usize,
+    s: f32,
+    l: &Layer,
+) -> Array2<f32> {
+    let d = l.dout;
+    let mut h = Array2::zeros((g * n, d));
+    let (mut u, mut t) = (vec![0f32; d], vec![0f32; K * d]);
+    for gi in 0..g {
+        u.fill(0.0);
+        t.fill(0.0);
+        for j in gi * n..(gi + 1) * n {
+            let y = table.row(classes[j]);
+            let y = y.as_slice().expect("table rows are contiguous");
+            for k in 0..K {
+                let p = pos[j][k];
+                for c in 0..d {
+                    t[k * d + c] += y[k * d + c];
+                    u[c] += p * y[k * d + c];
+                }
+            }
+            for c in 0..d {
+                u[c] += y[3 * d + c];
+            }
+        }
+        for i in gi * n..(gi + 1) * n {
+            let y = table.row(classes[i]);
+            let y = y.as_slice().expect("table rows are contiguous");
+            let mut out = h.row_mut(i);
+            for c in 0..d {
+                let mut m = u[c] - y[3 * d + c];
+                for k in 0..K {
+                    m -= pos[i][k] * t[k * d + c];
+                }
+                out[c] = (s * m + y[4 * d + c] + l.bias[c]).max(0.0);
+            }
+        }
+    }
+    h
+}
+
+/// A layer on input x [g·n, din]: its output h and the stacked sums
+/// Q = [P_0 P_1 P_2 X] [g, 4·din] (kept for the backward).
+fn layer_forward(
+    l: &Layer,
+    x: &Array2<f32>,
+    pos: &[[f32; 3]],
+    g: usize,
+    n: usize,
+    s: f32,
+) -> (Array2<f32>, Array2<f32>) {
+    let (din, dout) = (l.din, l.dout);
+    let mut q = Array2::<f32>::zeros((g, 4 * din));
+    for gi in 0..g {
+        let mut row = q.row_mut(gi);
+        let row = row.as_slice_mut().expect("fresh rows are contiguous");
+        for j in gi * n..(gi + 1) * n {
+            let xj = x.row(j);
+            let xj = xj.as_slice().expect("rows are contiguous");
+            let p = pos[j];
+            for r in 0..din {
+                let v = xj[r];
+                row[r] += p[0] * v;
+                row[din + r] += p[1] * v;
+                row[2 * din + r] += p[2] * v;
+                row[3 * din + r] += v;
+            }
+        }
+    }
+    let mut u = Array2::zeros((g, dout));
+    mm(1.0, q.view(), l.wq.view(), 0.0, u.view_mut());
+    let xs = cols(&q, 3 * din..);
+    let mut t = Array2::zeros((g, K * dout));
+    for k in 0..K {
+        let a = rows(&l.wq, k * din..(k + 1) * din);
+        mm(1.0, xs, a, 0.0, cols_mut(&mut t, k * dout..(k + 1) * dout));
+    }
+    let folded = folded_root(l, s);
+    let mut h = Array2::zeros((g * n, dout));
+    mm(1.0, x.view(), folded.view(), 0.0, h.view_mut());
+    for gi in 0..g {
+        let (ug, tg) = (u.row(gi), t.row(gi));
+        for i in gi * n..(gi + 1) * n {
+            let p = pos[i];
+            let mut out = h.row_mut(i);
+            for c in 0..dout {
+                let m = ug[c] - p[0] * tg[c] - p[1] * tg[dout + c] - p[2] * tg[2 * dout + c];
+                out[c] = (out[c] + s * m + l.bias[c]).max(0.0);
+            }
+        }
+    }
+    (h, q)
+}
+
+/// W_root − s·B.
+fn folded_root(l: &Layer, s: f32) -> Array2<f32> {
+    let b = rows(&l.wq, K * l.din..);
+    &l.root - &(&b * s)
+}
+
+/// The gradients of layer l ≥ 2 and the gradient at its input, from the
+/// gradient `dh` at its output h (turned into the one at z in place).
+#[allow(clippy::too_many_arguments)]
+fn layer_backward(
+    l: &Layer,
+    h: &Array2<f32>,
+    dh: &mut Array2<f32>,
+    x: &Array2<f32>,
+    q: &Array2<f32>,
+    pos: &[[f32; 3]],
+    g: usize,
+    n: usize,
+    s: f32,
+) -> (LayerGrads, Array2<f32>) {
+    let (din, dout) = (l.din, l.dout);
+    relu_back(dh, h);
+    let dz = &*dh;
+    let bias = dz.sum_axis(Axis(0)).to_vec();
+    // Root path: z gets x·(W_root − s·B).
+    let folded = folded_root(l, s);
+    let mut droot = Array2::zeros((din, dout));
+    mm(1.0, x.t(), dz.view(), 0.0, droot.view_mut());
+    let mut dwq = Array2::zeros((4 * din, dout));
+    rows_mut(&mut dwq, K * din..).scaled_add(-s, &droot);
+    let mut dx = Array2::zeros((g * n, din));
+    mm(1.0, dz.view(), folded.t(), 0.0, dx.view_mut());
+    // Message path: z_i gets s·(u − Σ_k p_ik·t_k).
+    let mut du = Array2::<f32>::zeros((g, dout));
+    let mut dt = Array2::<f32>::zeros((g, K * dout));
+    for gi in 0..g {
+        let (mut dug, mut dtg) = (du.row_mut(gi), dt.row_mut(gi));
+        for i in gi * n..(gi + 1) * n {
+            let p = pos[i];
+            let dzi = dz.row(i);
+            for c in 0..dout {
+                let v = s * dzi[c];
+                dug[c] += v;
+                dtg[c] -= p[0] * v;
+                dtg[dout + c] -= p[1] * v;
+                dtg[2 * dout + c] -= p[2] * v;
+            }
+        }
+    }
+    mm(1.0, q.t(), du.view(), 1.0, dwq.view_mut());
+    let mut dq = Array2::zeros((g, 4 * din));
+    mm(1.0, du.view(), l.wq.t(), 0.0, dq.view_mut());
+    let xs = cols(q, 3 * din..);
+    for k in 0..K {
+        let dtk = cols(&dt, k * dout..(k + 1) * dout);
+        mm(
+            1.0,
+            xs.t(),
+            dtk,
+            1.0,
+            rows_mut(&mut dwq, k * din..(k + 1) * din),
+        );
+        let a = rows(&l.wq, k * din..(k + 1) * din);
+        mm(1.0, dtk, a.t(), 1.0, cols_mut(&mut dq, 3 * din..));
+    }
+    // Q's rows are sums over the graph's nodes: each node gets its graph's row.
+    for gi in 0..g {
+        let dqg = dq.row(gi);
+        let dqg = dqg.as_slice().expect("fresh rows are contiguous");
+        for j in gi * n..(gi + 1) * n {
+            let p = pos[j];
+            let mut row = dx.row_mut(j);
+            for r in 0..din {
+                row[r] += dqg[3 * din + r]
+                    + p[0] * dqg[r]
+                    + p[1] * dqg[din + r]
+                    + p[2] * dqg[2 * din + r];
+            }
+        }
+    }
+    (
+        LayerGrads {
+            wq: dwq,
+            root: droot,
+            bias,
+        },
+        dx,
+    )
+}
+
+/// Layer 1's gradients as per-class sums [V, 5·d1] over the table's blocks,
+/// and its bias's.
+#[allow(clippy::too_many_arguments)]
+fn first_layer_backward(
+    h: &Array2<f32>,
+    dh: &mut Array2<f32>,
+    classes: &[usize],
+    pos: &[[f32; 3]],
+    table: &Array2<f32>,
+    g: usize,
+    n: usize,
+    s: f32,
+) -> (Array2<f32>, Vec<f32>) {
+    relu_back(dh, h);
+    let dz = &*dh;
+    let d = h.ncols();
+    let bias = dz.sum_axis(Axis(0)).to_vec();
+    let mut dtab = Array2::<f32>::zeros(table.dim());
+    let (mut du, mut dt) = (vec![0f32; d], vec![0f32; K * d]);
+    for gi in 0..g {
+        du.fill(0.0);
+        dt.fill(0.0);
+        for i in gi * n..(gi + 1) * n {
+            let dzi = dz.row(i);
+            let mut row = dtab.row_mut(classes[i]);
+            for c in 0..d {
+                let v = s * dzi[c];
+                du[c] += v;
+                for k in 0..K {
+                    dt[k * d + c] -= pos[i][k] * v;
+                }
+                row[3 * d + c] -= v;
+                row[4 * d + c] += dzi[c];
+            }
+        }
+        for j in gi * n..(gi + 1) * n {
+            let mut row = dtab.row_mut(classes[j]);
+            for c in 0..d {
+                for k in 0..K {
+                    row[k * d + c] += pos[j][k] * du[c] + dt[k * d + c];
+                }
+                row[3 * d + c] += du[c];
+            }
+        }
+    }
+    (dtab, bias)
+}
+
+/// dz = dh where h > 0 (the ReLU's gradient), in place.
+fn relu_back(dh: &mut Array2<f32>, h: &Array2<f32>) {
+    ndarray::Zip::from(dh).and(h).for_each(|d, &v| {
+        if v <= 0.0 {
+            *d = 0.0;
+        }
+    });
+}
+
+/// The graph readout [g, d] and, for max, the node each value came from.
+fn readout(kind: Readout, h: &Array2<f32>, g: usize, n: usize) -> (Array2<f32>, Vec<usize>) {
+    let d = h.ncols();
+    let mut out = Array2::zeros((g, d));
+    let mut argmax = Vec::new();
+    match kind {
+        Readout::Max => {
+            argmax = vec![0usize; g * d];
+            for gi in 0..g {
+                for c in 0..d {
+                    let mut best = gi * n;
+                    for i in gi * n + 1..(gi + 1) * n {
+                        if h[(i, c)] > h[(best, c)] {
+                            best = i;
+                        }
+                    }
+                    out[(gi, c)] = h[(best, c)];
+                    argmax[gi * d + c] = best;
+                }
+            }
+        }
+        Readout::Mean => {
+            for gi in 0..g {
+                let sum = rows(h, gi * n..(gi + 1) * n).sum_axis(Axis(0));
+                out.row_mut(gi).assign(&(sum / n as f32));
+            }
+        }
+    }
+    (out, argmax)
+}
+
+/// The gradient at the last layer's nodes from the one at the readout.
+fn unpool(
+    kind: Readout,
+    dr: &Array2<f32>,
+    argmax: &[usize],
+    d: usize,
+    g: usize,
+    n: usize,
+) -> Array2<f32> {
+    let mut dh = Array2::zeros((g * n, d));
+    for gi in 0..g {
+        for c in 0..d {
+            match kind {
+                Readout::Max => dh[(argmax[gi * d + c], c)] += dr[(gi, c)],
+                Readout::Mean => {
+                    for i in gi * n..(gi + 1) * n {
+                        dh[(i, c)] = dr[(gi, c)] / n as f32;
+                    }
+                }
+            }
+        }
+    }
+    dh
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::checkpoint::weights::{self, PathStack};
+    use crate::config::EccConfig;
+    use crate::models::ecc::network::EccNet;
+    use burn::module::{Module, ModuleVisitor, Param};
+    use burn::tensor::{Device, Gradients, Tensor};
+    use proptest::prelude::*;
+
+    /// Every parameter's gradient by path, from burn's autodiff.
+    fn autodiff_gradients<M: Module>(net: &M, grads: &Gradients) -> HashMap<String, Vec<f32>> {
+        struct Reader<'a> {
+            path: PathStack,
+            grads: &'a Gradients,
+            out: HashMap<String, Vec<f32>>,
+        }
+        impl ModuleVisitor for Reader<'_> {
+            fn enter_module(&mut self, name: &str, _: &str) {
+                self.path.enter(name);
+            }
+            fn exit_module(&mut self, _: &str, _: &str) {
+                self.path.exit();
+            }
+            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+                if let Some(g) = param.val().grad(self.grads) {
+                    let v = g.into_data().try_to_vec::<f32>().expect("f32 gradient");
+                    self.out.insert(self.path.current(), v);
+                }
+            }
+        }
+        let mut r = Reader {
+            path: PathStack::default(),
+            grads,
+            out: HashMap::new(),
+        };
+        net.visit(&mut r);
+        r.out
+    }
+
+    fn arch(aggregation: Aggregation, readout: Readout, fc: Vec<usize>) -> EccArchitecture {
+        EccArchitecture {
+            vocabulary_size: 6,
+            classes: 3,
+            edge_dim: 3,
+            ecc: EccConfig {
+                embedding_dim: 7,
+                widths: vec![5, 6, 4],
+                fc,
+                aggregation,
+                readout,
+                ..EccConfig::default()
+            },
+        }
+    }
+
+    /// Loss, logits (in the step's order) and gradients through burn.
+    fn through_burn(
+        net: &EccNet,
+        graphs: &[&EncodedGraph],
+        class_weights: Option<&[f32]>,
+        device: &Device,
+    ) -> (f32, Vec<f32>, Vec<usize>, HashMap<String, Vec<f32>>) {
+        let (logits, order) = net.forward_by_size(graphs, false, device);
+        let truth: Vec<usize> = order.iter().map(|&i| graphs[i].label.unwrap()).collect();
+        let targets = crate::train::targets(&truth, device);
+        let loss = match class_weights {
+            Some(w) => crate::train::weighted_cross_entropy(
+                logits.clone(),
+                targets,
+                Tensor::from_data(burn::tensor::TensorData::new(w.to_vec(), [w.len()]), device),
+            ),
+            None => crate::train::cross_entropy(logits.clone(), targets),
+        };
+        let grads = loss.backward();
+        let l = loss.into_data().try_to_vec::<f32>().unwrap()[0];
+        let flat = logits.into_data().try_to_vec::<f32>().unwrap();
+        (l, flat, order, autodiff_gradients(net, &grads))
+    }
+
+    /// Equal to f32 rounding at the scale of the tensor: each value is a sum
+    /// of at most a few hundred products here, each rounded at 2^-24 of the
+    /// largest magnitudes in the sum, which the tensor's largest value bounds
+    /// (`tol` is relative to that scale). See [`tolerance`] for `tol`.
+    fn close(a: &[f32], b: &[f32], tol: f32) -> bool {
+        let scale = a.iter().chain(b).fold(0f32, |m, v| m.max(v.abs()));
+        a.len() == b.len()
+            && a.iter()
+                .zip(b)
+                .all(|(x, y)| (x - y).abs() <= tol * (1.0 + scale))
+    }
+
+    /// 1e-5, times two growths of f32 rounding that the inputs cause:
+    /// * a logit's rounding is 2^-24 of the magnitudes summed into it, and it
+    ///   reaches every gradient through the softmax, so the error grows with
+    ///   the logits' magnitude L: × (1 + L);
+    /// * sum aggregation adds a node's n − 1 messages undivided, so through
+    ///   the layers the intermediate values, and their rounding, grow up to
+    ///   (n − 1)-fold beside the result: × (n_max − 1).
+    ///
+    /// Measured over 6 000 cases (graphs of up to 6 nodes): the worst error
+    /// was 1.2e-6 of the scale with the mean, and 1.5e-5 × (1 + L) with the
+    /// sum. Not covered: a ReLU input or a max-readout pair within rounding
+    /// of a tie, where the two sides may route the gradient differently (a
+    /// kink, not an error); that happened in 1 case of 80 000 here, so about
+    /// 1 run in 1 000 of this test outside CI (where its seed is fixed).
+    fn tolerance(aggregation: Aggregation, graphs: &[EncodedGraph], logits: &[f32]) -> f32 {
+        let l = logits.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let n_max = graphs.iter().map(|g| g.classes.len()).max().unwrap_or(1);
+        let growth = match aggregation {
+            Aggregation::Sum => n_max.saturating_sub(1).max(1) as f32,
+            _ => 1.0,
+        };
+        1e-5 * (1.0 + l) * growth
+    }
+
+    fn check(
+        arch: &EccArchitecture,
+        graphs: &[EncodedGraph],
+        seed: u64,
+        class_weights: Option<&[f32]>,
+        threads: usize,
+    ) -> Result<(), TestCaseError> {
+        let device = Device::flex().autodiff();
+        let net = EccNet::init(arch, seed, &device);
+        let refs: Vec<&EncodedGraph> = graphs.iter().collect();
+        let (loss, logits, order, expected) = through_burn(&net, &refs, class_weights, &device);
+        let tol = tolerance(arch.ecc.aggregation, graphs, &logits);
+        let fused = FusedEcc::new(arch, &weights::collect(&net), true).unwrap();
+        let step = fused.step(&refs, class_weights, threads);
+        prop_assert_eq!(&step.order, &order);
+        prop_assert!(
+            (step.loss as f32 - loss).abs() <= 1e-5 * (1.0 + loss.abs()),
+            "loss {} vs {}",
+            step.loss,
+            loss
+        );
+        prop_assert!(
+            close(&step.logits, &logits, tol),
+            "logits {:?} vs {:?}",
+            step.logits,
+            logits
+        );
+        let mut names: Vec<&String> = expected.keys().collect();
+        names.sort();
+        let mut got: Vec<&String> = step.gradients.keys().collect();
+        got.sort();
+        prop_assert_eq!(&got, &names);
+        for name in names {
+            let (a, b) = (&step.gradients[name], &expected[name]);
+            prop_assert!(close(a, b, tol), "{}: {:?} vs {:?}", name, a, b);
+        }
+        Ok(())
+    }
+
+    fn labelled_graph() -> impl Strategy<Value = EncodedGraph> {
+        (1usize..7).prop_flat_map(|n| {
+            (
+                proptest::collection::vec(0u32..6, n),
+                proptest::collection::vec(proptest::array::uniform3(-2.0f32..2.0), n),
+                0usize..3,
+            )
+                .prop_map(|(classes, pos, label)| EncodedGraph {
+                    classes,
+                    pos,
+                    label: Some(label),
+                })
+        })
+    }
+
+    proptest! {
+        #![proptest_config(crate::testutil::proptest_config(64))]
+
+        /// The hand-written gradients are burn autodiff's, for both
+        /// aggregations and readouts, with and without a hidden FC layer and
+        /// class weights, on graphs of 1-6 nodes in one or more chunks.
+        #[test]
+        fn gradients_equal_burn_autodiff(
+            graphs in proptest::collection::vec(labelled_graph(), 1..12),
+            mean in any::<bool>(),
+            max_readout in any::<bool>(),
+            hidden in any::<bool>(),
+            weighted in any::<bool>(),
+            threads in 1usize..4,
+            seed in 0u64..1000,
+        ) {
+            let a = arch(
+                if mean { Aggregation::Mean } else { Aggregation::Sum },
+                if max_readout { Readout::Max } else { Readout::Mean },
+                if hidden { vec![5] } else { vec![] },
+            );
+            let w = [0.5f32, 2.0, 1.25];
+            check(&a, &graphs, seed, weighted.then_some(&w[..]), threads)?;
+        }
+    }
+
+    /// More graphs of one size than a chunk holds: the chunks' sums add up.
+    #[test]
+    fn many_chunks_add_up() {
+        let graphs: Vec<EncodedGraph> = (0..3 * CHUNK + 5)
+            .map(|i| EncodedGraph {
+                classes: vec![(i % 6) as u32, ((i + 1) % 6) as u32, 2, 4],
+                pos: (0..4)
+                    .map(|j| {
+                        let x = (i * 7 + j * 3) as f32;
+                        [(x * 0.37).sin(), (x * 0.11).cos(), 1.0 + 0.1 * j as f32]
+                    })
+                    .collect(),
+                label: Some(i % 3),
+            })
+            .collect();
+        let a = arch(Aggregation::Mean, Readout::Max, vec![5]);
+        check(&a, &graphs, 7, None, 2).unwrap();
+    }
+
+    /// The thread count never changes a bit of the result.
+    #[test]
+    fn threads_do_not_change_the_result() {
+        let graphs: Vec<EncodedGraph> = (0..2 * CHUNK + 3)
+            .map(|i| EncodedGraph {
+                classes: (0..2 + i % 5).map(|j| ((i + j) % 6) as u32).collect(),
+                pos: (0..2 + i % 5)
+                    .map(|j| [j as f32 * 0.3, (i as f32 * 0.7).sin(), 0.9])
+                    .collect(),
+                label: Some(i % 3),
+            })
+            .collect();
+        let a = arch(Aggregation::Mean, Readout::Max, vec![5]);
+        let net = EccNet::init(&a, 3, &Device::flex());
+        let fused = FusedEcc::new(&a, &weights::collect(&net), true).unwrap();
+        let refs: Vec<&EncodedGraph> = graphs.iter().collect();
+        let one = fused.step(&refs, None, 1);
+        let three = fused.step(&refs, None, 3);
+        assert_eq!(one.loss, three.loss);
+        assert_eq!(one.logits, three.logits);
+        assert_eq!(one.gradients, three.gradients);
+    }
+
+    #[test]
+    fn fixed_embedding_gets_no_gradient() {
+        let a = arch(Aggregation::Mean, Readout::Max, vec![]);
+        let net = EccNet::init(&a, 3, &Device::flex());
+        let fused = FusedEcc::new(&a, &weights::collect(&net), false).unwrap();
+        let g = EncodedGraph {
+            classes: vec![0, 1],
+            pos: vec![[0.0; 3], [1.0, 0.0, 0.0]],
+            label: Some(1),
+        };
+        let step = fused.step(&[&g], None, 1);
+        assert!(!step.gradients.contains_key("embedding"));
+        assert!(step.gradients.contains_key("layers.0.root"));
+    }
+}
