@@ -468,9 +468,16 @@ fn a_fleet_never_heard_is_warned_about() {
 }
 
 /// A hostile process floods the fleet with well-formed embeddings and
-/// predictions for distinct (sample, frame) keys while three robots run: they
-/// answer every frame of their input as offline infer does, their memory stays
-/// bounded, and the window counter accounts for what they did not keep.
+/// predictions for distinct (sample, frame) keys while three robots run: each
+/// answers every frame it saw itself as offline infer does and nothing infer
+/// does not, their memory stays bounded, and the window counter accounts for
+/// what they did not keep.
+///
+/// The flood speaks as r1, so it shares r1's queue in the others' inboxes,
+/// and a full queue drops its oldest: r1's own messages overflow with it
+/// whenever a robot falls 1024 messages (a few ms of flood) behind. A frame
+/// only r1 saw then goes unanswered by the others, and waits end by timeout:
+/// how many depends on scheduling, so only a robot's own view is held to it.
 #[test]
 fn a_flood_of_well_formed_messages_keeps_memory_bounded_and_every_answer() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -483,12 +490,16 @@ fn a_flood_of_well_formed_messages_keeps_memory_bounded_and_every_answer() {
             .arg("--input")
             .arg(&replay),
     ));
-    let mut per_robot: HashMap<String, usize> = HashMap::new();
+    // Per robot, the frames offline infer answers, and whether it saw them itself.
+    let mut per_robot: HashMap<String, HashMap<Key, bool>> = HashMap::new();
     for l in offline.lines() {
         let v: serde_json::Value = serde_json::from_str(l).unwrap();
-        *per_robot
-            .entry(v["robot"].as_str().unwrap().to_string())
-            .or_default() += 1;
+        let me = v["robot"].as_str().unwrap();
+        let own = v["seen_by"].as_array().unwrap().iter().any(|r| r == me);
+        per_robot
+            .entry(me.to_string())
+            .or_default()
+            .insert(key(&v), own);
     }
     let (ports, children) = three_robots(&run, &replay, &["--fps", "30", "--timeout-ms", "10000"]);
     let started = Instant::now();
@@ -529,10 +540,30 @@ fn a_flood_of_well_formed_messages_keeps_memory_bounded_and_every_answer() {
         assert!(out.status.success(), "{err}");
         let s = status(out);
         let me = s["robot"].as_str().unwrap().to_string();
+        let offline = &per_robot[&me];
+        let answered: std::collections::HashSet<Key> = lines(out).iter().map(key).collect();
         assert_eq!(
+            answered.len(),
             lines(out).len(),
-            per_robot[&me],
-            "{me}: every frame answered; {s}"
+            "{me}: a frame answered twice"
+        );
+        let extra: Vec<&Key> = answered
+            .iter()
+            .filter(|k| !offline.contains_key(*k))
+            .collect();
+        assert!(
+            extra.is_empty(),
+            "{me}: answers infer does not give: {extra:?}; {s}"
+        );
+        let mut unanswered: Vec<&Key> = offline
+            .iter()
+            .filter(|(k, own)| **own && !answered.contains(*k))
+            .map(|(k, _)| k)
+            .collect();
+        unanswered.sort();
+        assert!(
+            unanswered.is_empty(),
+            "{me}: frames it saw itself unanswered: {unanswered:?}; {s}"
         );
         let rss = s["status"]["peak_rss_mb"].as_f64().unwrap();
         assert!(rss < PEAK_RSS_MB, "{me}: peak RSS {rss} MB; {s}");

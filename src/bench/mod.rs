@@ -156,6 +156,7 @@ fn ecc(opts: &BenchOptions, references: &[serde_json::Value]) -> Result<()> {
         unreachable!("an ECC learner has an ECC architecture")
     };
     let host = host_path(arch, &net, test, &logits, opts.calls)?;
+    let fused = fused_path(arch, &net, test, &logits)?;
 
     let line = json!({
         "impl": "hoi",
@@ -176,6 +177,8 @@ fn ecc(opts: &BenchOptions, references: &[serde_json::Value]) -> Result<()> {
         "host_graphs_per_s": host.graphs_per_s.round(),
         "host_threads": host.threads,
         "host_agrees_with_tensor_path": round(host.agreement, 4),
+        "fused_graphs_per_s": fused.graphs_per_s.round(),
+        "fused_agrees_with_tensor_path": round(fused.agreement, 4),
         "peak_rss_mb": peak_rss_mb().map(|v| round(v, 1)),
         "rss_before_mb": base_rss.map(|v| round(v, 1)),
     });
@@ -194,6 +197,7 @@ fn ecc(opts: &BenchOptions, references: &[serde_json::Value]) -> Result<()> {
                 "batched_throughput_ratio": f("batched_graphs_per_s").map(|p| round(gps / p, 2)),
                 "host_infer_p50_speedup": f("infer_us_p50").map(|p| round(p / host_p50, 2)),
                 "host_throughput_ratio": f("batched_graphs_per_s").map(|p| round(host.graphs_per_s / p, 2)),
+                "fused_throughput_ratio": f("batched_graphs_per_s").map(|p| round(fused.graphs_per_s / p, 2)),
                 "peak_rss_ratio": f("peak_rss_mb").zip(peak_rss_mb()).map(|(p, h)| round(p / h, 2)),
             })
         );
@@ -331,6 +335,43 @@ fn host_path(
         latency: Quantiles::new(lat),
         graphs_per_s: 5.0 * test.len() as f64 / t.elapsed().as_secs_f64(),
         threads,
+        agreement: agree as f64 / test.len().max(1) as f64,
+    })
+}
+
+/// What the fused pass (`models::ecc::fused`) measured on the whole test set
+/// at once, on every core: what `hoi eval` and a batch through `hoi infer`
+/// run on the CPU.
+struct FusedFigures {
+    graphs_per_s: f64,
+    /// The share of test graphs where its answer is the tensor path's.
+    agreement: f64,
+}
+
+fn fused_path(
+    arch: &crate::models::ecc::network::EccArchitecture,
+    net: &crate::models::ecc::network::EccNet,
+    test: &[crate::models::ecc::encoding::EncodedGraph],
+    tensor_logits: &[Vec<f32>],
+) -> Result<FusedFigures> {
+    let weights = crate::models::ecc::fused::FusedEcc::new(
+        arch,
+        &crate::checkpoint::weights::collect(net),
+        false,
+    )?;
+    let logits = predict::fused_logits(&weights, test);
+    let agree = logits
+        .iter()
+        .zip(tensor_logits)
+        .filter(|(a, b)| report::argmax(a) == report::argmax(b))
+        .count();
+    let t = Instant::now();
+    for _ in 0..5 {
+        let logits = predict::fused_logits(&weights, test);
+        let _: Vec<Vec<f32>> = logits.iter().map(|l| report::softmax(l, 1.0)).collect();
+    }
+    Ok(FusedFigures {
+        graphs_per_s: 5.0 * test.len() as f64 / t.elapsed().as_secs_f64(),
         agreement: agree as f64 / test.len().max(1) as f64,
     })
 }

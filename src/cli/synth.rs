@@ -60,6 +60,11 @@ pub enum SynthKind {
         /// With --wide: frames each scene is held for.
         #[arg(long, default_value_t = 20, value_parser = crate::cli::at_least_one, requires = "wide")]
         frames: usize,
+        /// Add this many objects to every scene, of classes no activity uses
+        /// (`clutter-0` … `clutter-7`), anywhere in view: larger graphs of the
+        /// same activities, for measuring how cost grows with graph size.
+        #[arg(long, default_value_t = 0, conflicts_with = "wide")]
+        extra_objects: usize,
     },
 }
 
@@ -72,6 +77,7 @@ pub fn run(kind: SynthKind) -> Result<()> {
             activities,
             wide,
             frames,
+            extra_objects,
         } => {
             if per_scenario == 0 {
                 anyhow::bail!("--per-scenario 0: expected at least 1 graph per scenario");
@@ -87,7 +93,8 @@ pub fn run(kind: SynthKind) -> Result<()> {
             if wide {
                 return write_wide(&out, &names, per_scenario, frames, seed);
             }
-            let graphs = synth::homecare_of(&names, per_scenario, seed)?;
+            let mut graphs = synth::homecare_of(&names, per_scenario, seed)?;
+            synth::add_clutter(&mut graphs, extra_objects, seed);
             let mut bytes = Vec::new();
             data::write_canonical(&mut bytes, &graphs)?;
             crate::files::write_data(&out, &bytes)?;

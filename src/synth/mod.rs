@@ -446,6 +446,45 @@ fn scene(rng: &mut ChaCha8Rng, scenario: &Scenario) -> Graph {
 }
 
 /// A detection: depth noise grows with distance.
+/// Object classes that no activity uses, for [`add_clutter`].
+const CLUTTER: [&str; 8] = [
+    "clutter-0",
+    "clutter-1",
+    "clutter-2",
+    "clutter-3",
+    "clutter-4",
+    "clutter-5",
+    "clutter-6",
+    "clutter-7",
+];
+
+/// Adds `extra` objects to every graph, of classes no activity uses, anywhere
+/// in the camera's view (0.6-2.5 m away): larger graphs with the same
+/// activities, for measuring how cost grows with graph size (`hoi synth
+/// homecare --extra-objects`). Drawn from their own stream of `seed`, so the
+/// scenes themselves are those of `extra = 0`.
+pub fn add_clutter(graphs: &mut [Graph], extra: usize, seed: u64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(7);
+    for g in graphs {
+        for _ in 0..extra {
+            let z = rng.random_range(0.6f32..2.5);
+            let at = Vector3::new(
+                rng.random_range(-0.8f32..0.8) * z,
+                rng.random_range(-0.5f32..0.6) * z,
+                z,
+            );
+            let name = CLUTTER[rng.random_range(0..CLUTTER.len())];
+            let (object, pos) = observe(&mut rng, name, at);
+            g.nodes.push(Node {
+                object,
+                pos,
+                ..Node::default()
+            });
+        }
+    }
+}
+
 fn observe(rng: &mut ChaCha8Rng, name: &str, at: Vector3<f32>) -> (String, [f32; 3]) {
     let sigma = 0.01 + 0.015 * at.z.max(0.0);
     let noisy = at + Vector3::new(gaussian(rng), gaussian(rng), gaussian(rng)) * sigma;
@@ -455,6 +494,22 @@ fn observe(rng: &mut ChaCha8Rng, name: &str, at: Vector3<f32>) -> (String, [f32;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn clutter_adds_objects_and_keeps_the_scenes() {
+        let plain = homecare(20, 3);
+        let mut more = plain.clone();
+        add_clutter(&mut more, 4, 3);
+        for (a, b) in plain.iter().zip(&more) {
+            assert_eq!(b.nodes.len(), a.nodes.len() + 4);
+            assert_eq!(b.nodes[..a.nodes.len()], a.nodes[..]);
+            assert!(
+                b.nodes[a.nodes.len()..]
+                    .iter()
+                    .all(|n| n.object.starts_with("clutter-"))
+            );
+        }
+    }
 
     #[test]
     fn deterministic_for_a_seed() {

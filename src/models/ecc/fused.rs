@@ -95,8 +95,13 @@ pub struct Step {
     pub gradients: HashMap<String, Vec<f32>>,
 }
 
-/// Why the step does not cover an architecture (then burn's autodiff trains it).
-pub fn unsupported(arch: &EccArchitecture, edge_distance: bool) -> Option<&'static str> {
+/// Why the fused pass does not cover an architecture (then burn's forward
+/// pass and autodiff run it); `training`: the step, which has no dropout.
+pub fn unsupported(
+    arch: &EccArchitecture,
+    edge_distance: bool,
+    training: bool,
+) -> Option<&'static str> {
     let e = &arch.ecc;
     if !e.edge_hidden.is_empty() {
         Some("an MLP edge network (ecc.edge_hidden)")
@@ -104,7 +109,7 @@ pub fn unsupported(arch: &EccArchitecture, edge_distance: bool) -> Option<&'stat
         Some("max aggregation")
     } else if edge_distance {
         Some("graph.edge_distance")
-    } else if e.dropout > 0.0 {
+    } else if training && e.dropout > 0.0 {
         Some("dropout")
     } else {
         None
@@ -198,45 +203,28 @@ impl FusedEcc {
         class_weights: Option<&[f32]>,
         threads: usize,
     ) -> Step {
-        let mut order: Vec<usize> = (0..graphs.len()).collect();
-        order.sort_by_key(|&i| graphs[i].classes.len());
-        let chunks: Vec<&[usize]> = order
-            .chunk_by(|&a, &b| graphs[a].classes.len() == graphs[b].classes.len())
-            .flat_map(|same| same.chunks(CHUNK))
-            .collect();
         let weight = |g: &EncodedGraph| {
             let y = g.label.expect("training graphs are labelled");
             class_weights.map_or(1.0, |w| w[y])
         };
         let total: f32 = graphs.iter().map(|g| weight(g)).sum();
         let table = self.first_layer_table();
-        let next = AtomicUsize::new(0);
-        let done: Mutex<Vec<Option<ChunkOut>>> =
-            Mutex::new((0..chunks.len()).map(|_| None).collect());
-        let work = || {
-            loop {
-                let c = next.fetch_add(1, Ordering::Relaxed);
-                let Some(&idx) = chunks.get(c) else { break };
-                let picked: Vec<&EncodedGraph> = idx.iter().map(|&i| graphs[i]).collect();
-                let weights: Vec<f32> = picked.iter().map(|g| weight(g) / total).collect();
-                let out = self.chunk(&table, &picked, &weights);
-                done.lock().expect("no worker panicked")[c] = Some(out);
-            }
-        };
-        let workers = threads.clamp(1, chunks.len().max(1));
-        std::thread::scope(|scope| {
-            for _ in 1..workers {
-                scope.spawn(work);
-            }
-            work();
+        let (outs, order) = by_chunks(graphs, threads, |picked| {
+            let weights: Vec<f32> = picked.iter().map(|g| weight(g) / total).collect();
+            let forward = self.forward(&table, picked);
+            self.backward(forward, &table, picked, &weights)
         });
-        let outs: Vec<ChunkOut> = done
-            .into_inner()
-            .expect("no worker panicked")
-            .into_iter()
-            .map(|o| o.expect("every chunk computed"))
-            .collect();
         self.reduce(outs, order)
+    }
+
+    /// Class logits of `graphs` (no gradients), one row each, in the
+    /// returned order (indices into `graphs`), on up to `threads` threads.
+    pub fn logits(&self, graphs: &[&EncodedGraph], threads: usize) -> (Vec<f32>, Vec<usize>) {
+        let table = self.first_layer_table();
+        let (outs, order) = by_chunks(graphs, threads, |picked| {
+            self.forward(&table, picked).logits
+        });
+        (outs.iter().flat_map(|l| l.iter().copied()).collect(), order)
     }
 
     /// [V, 5·d1]: E·A_0, E·A_1, E·A_2, E·B, E·W_root of layer 1, side by side.
@@ -272,9 +260,9 @@ impl FusedEcc {
         }
     }
 
-    /// Forward and backward of one chunk of equal-sized graphs; `weights` is
-    /// each graph's share of the loss.
-    fn chunk(&self, table: &Array2<f32>, graphs: &[&EncodedGraph], weights: &[f32]) -> ChunkOut {
+    /// One chunk of equal-sized graphs through the network, keeping what the
+    /// backward pass needs.
+    fn forward(&self, table: &Array2<f32>, graphs: &[&EncodedGraph]) -> Forward {
         let (g, n) = (graphs.len(), graphs[0].classes.len());
         let s = self.scale(n);
         let pos: Vec<[f32; 3]> = graphs
@@ -285,8 +273,8 @@ impl FusedEcc {
             .iter()
             .flat_map(|gr| gr.classes.iter().map(|&c| c as usize))
             .collect();
-        // Forward: each layer's output h (after the ReLU) and, for layers
-        // 2.., the stacked sums Q = [P_0 P_1 P_2 X] of its input.
+        // Each layer's output h (after the ReLU) and, for layers 2.., the
+        // stacked sums Q = [P_0 P_1 P_2 X] of its input.
         let mut hs = vec![first_layer(table, &classes, &pos, g, n, s, &self.layers[0])];
         let mut qs = Vec::new();
         for l in &self.layers[1..] {
@@ -310,6 +298,41 @@ impl FusedEcc {
             xs.push(a);
         }
         let logits = xs.pop().expect("logits");
+        Forward {
+            n,
+            s,
+            pos,
+            classes,
+            hs,
+            qs,
+            argmax,
+            xs,
+            logits,
+        }
+    }
+
+    /// The loss and gradients of a chunk from its forward pass; `weights`
+    /// is each graph's share of the loss.
+    fn backward(
+        &self,
+        f: Forward,
+        table: &Array2<f32>,
+        graphs: &[&EncodedGraph],
+        weights: &[f32],
+    ) -> ChunkOut {
+        let Forward {
+            n,
+            s,
+            pos,
+            classes,
+            hs,
+            qs,
+            argmax,
+            xs,
+            logits,
+        } = f;
+        let g = graphs.len();
+        let last = hs.last().expect("at least one layer");
         // Loss and its gradient at the logits: w_g·(softmax − onehot).
         let mut loss = 0f64;
         let mut da = logits.clone();
@@ -481,6 +504,64 @@ struct LayerGrads {
     wq: Array2<f32>,
     root: Array2<f32>,
     bias: Vec<f32>,
+}
+
+/// A chunk's forward pass: what its backward pass reads.
+struct Forward {
+    n: usize,
+    s: f32,
+    pos: Vec<[f32; 3]>,
+    classes: Vec<usize>,
+    /// Each layer's output (after the ReLU).
+    hs: Vec<Array2<f32>>,
+    /// Layers 2..: the stacked sums Q of their input.
+    qs: Vec<Array2<f32>>,
+    /// Max readout: the node each pooled value came from.
+    argmax: Vec<usize>,
+    /// The head's inputs: the pooled graph vectors, then each hidden layer's output.
+    xs: Vec<Array2<f32>>,
+    logits: Array2<f32>,
+}
+
+/// `work` on the chunks of `graphs` (equal-sized, up to [`CHUNK`] each), on up
+/// to `threads` threads; the results in chunk order, and the graphs' order
+/// (indices into `graphs`) the chunks follow.
+fn by_chunks<T: Send>(
+    graphs: &[&EncodedGraph],
+    threads: usize,
+    work: impl Fn(&[&EncodedGraph]) -> T + Sync,
+) -> (Vec<T>, Vec<usize>) {
+    let mut order: Vec<usize> = (0..graphs.len()).collect();
+    order.sort_by_key(|&i| graphs[i].classes.len());
+    let chunks: Vec<&[usize]> = order
+        .chunk_by(|&a, &b| graphs[a].classes.len() == graphs[b].classes.len())
+        .flat_map(|same| same.chunks(CHUNK))
+        .collect();
+    let next = AtomicUsize::new(0);
+    let done: Mutex<Vec<Option<T>>> = Mutex::new((0..chunks.len()).map(|_| None).collect());
+    let worker = || {
+        loop {
+            let c = next.fetch_add(1, Ordering::Relaxed);
+            let Some(&idx) = chunks.get(c) else { break };
+            let picked: Vec<&EncodedGraph> = idx.iter().map(|&i| graphs[i]).collect();
+            let out = work(&picked);
+            done.lock().expect("no worker panicked")[c] = Some(out);
+        }
+    };
+    let workers = threads.clamp(1, chunks.len().max(1));
+    std::thread::scope(|scope| {
+        for _ in 1..workers {
+            scope.spawn(worker);
+        }
+        worker();
+    });
+    let outs = done
+        .into_inner()
+        .expect("no worker panicked")
+        .into_iter()
+        .map(|o| o.expect("every chunk computed"))
+        .collect();
+    (outs, order)
 }
 
 struct ChunkOut {
@@ -1033,6 +1114,40 @@ mod tests {
         assert_eq!(one.loss, three.loss);
         assert_eq!(one.logits, three.logits);
         assert_eq!(one.gradients, three.gradients);
+    }
+
+    /// Inference alone (`logits`) is the step's forward pass and burn's.
+    #[test]
+    fn logits_equal_the_burn_forward() {
+        let graphs: Vec<EncodedGraph> = (0..CHUNK + 40)
+            .map(|i| EncodedGraph {
+                classes: (0..1 + i % 7).map(|j| ((i * 3 + j) % 6) as u32).collect(),
+                pos: (0..1 + i % 7)
+                    .map(|j| [(j as f32 * 0.9).cos(), (i as f32 * 0.3).sin(), 1.2])
+                    .collect(),
+                label: Some(i % 3),
+            })
+            .collect();
+        let refs: Vec<&EncodedGraph> = graphs.iter().collect();
+        for (agg, readout) in [
+            (Aggregation::Mean, Readout::Max),
+            (Aggregation::Sum, Readout::Mean),
+        ] {
+            let a = arch(agg, readout, vec![5]);
+            let device = Device::flex();
+            let net = EccNet::init(&a, 11, &device);
+            let fused = FusedEcc::new(&a, &weights::collect(&net), false).unwrap();
+            let (logits, order) = fused.logits(&refs, 2);
+            let (expected, expected_order) = net.forward_by_size(&refs, false, &device);
+            let expected = expected.into_data().try_to_vec::<f32>().unwrap();
+            assert_eq!(order, expected_order);
+            assert!(close(
+                &logits,
+                &expected,
+                tolerance(agg, &graphs, &expected)
+            ));
+            assert_eq!(logits, fused.step(&refs, None, 1).logits);
+        }
     }
 
     #[test]

@@ -196,7 +196,9 @@ impl EccLearner {
         let not_fused = match (p.config.train.fused, p.config.train.device) {
             (false, _) => None,
             (true, Backend::Wgpu) => Some("the GPU"),
-            (true, _) => fused::unsupported(architecture.ecc()?, p.config.graph.edge_distance),
+            (true, _) => {
+                fused::unsupported(architecture.ecc()?, p.config.graph.edge_distance, true)
+            }
         };
         Ok(Self {
             fused: p.config.train.fused && not_fused.is_none(),
@@ -355,12 +357,22 @@ impl Learner for EccLearner {
     }
 
     fn logits_of(&self, net: &EccNet, part: Part, device: &Device) -> Vec<Vec<f32>> {
-        predict::logits(
-            net,
-            self.part(part),
-            self.p.config.graph.edge_distance,
-            device,
-        )
+        let graphs = self.part(part);
+        let arch = self
+            .architecture
+            .ecc()
+            .expect("an ECC learner's architecture");
+        let cpu = self.p.config.train.device != Backend::Wgpu;
+        let edge_distance = self.p.config.graph.edge_distance;
+        if self.p.config.train.fused
+            && cpu
+            && fused::unsupported(arch, edge_distance, false).is_none()
+        {
+            let weights = FusedEcc::new(arch, &weights::collect(net), false)
+                .expect("the network's own tensors");
+            return predict::fused_logits(&weights, graphs);
+        }
+        predict::logits(net, graphs, edge_distance, device)
     }
 
     fn truth(&self, part: Part) -> Vec<usize> {

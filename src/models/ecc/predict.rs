@@ -6,12 +6,18 @@ use anyhow::{Context, Result};
 use burn::tensor::Device;
 
 use super::encoding::{EncodedGraph, Encoder};
+use super::fused::{self, FusedEcc};
 use super::host::{HostEcc, Workspace};
 use super::network::EccNet;
 use crate::checkpoint::Checkpoint;
 use crate::config::Backend;
 use crate::data::Graph;
 use crate::models::{EVAL_BATCH, logit_rows};
+
+/// From this many graphs in one call, the fused pass answers instead of the
+/// host path's graph-at-a-time loop (which allocates nothing, for a robot
+/// answering one graph at a time).
+const FUSED_FROM: usize = 16;
 
 /// A trained ECC model ready to answer: the tensor network, and on the CPU the
 /// host fast path.
@@ -24,6 +30,9 @@ pub struct EccModel {
     /// faster than a tensor forward pass, see BENCHMARKS.md); the tensor network
     /// is kept for the architectures the host path does not cover.
     host: Option<(HostEcc, Workspace)>,
+    /// On the CPU, many graphs at once go through the fused pass: one matrix
+    /// product per layer and graph size, on every core.
+    fused: Option<FusedEcc>,
     /// Names the word-vector file was searched for and lacks: not searched
     /// again (a stream that keeps sending one would re-read the file each time).
     no_vector: std::collections::BTreeSet<String>,
@@ -48,6 +57,7 @@ impl EccModel {
             device,
             unknown_object,
             host: None,
+            fused: None,
             no_vector: Default::default(),
         };
         if backend != Backend::Wgpu {
@@ -68,6 +78,11 @@ impl EccModel {
             let ws = h.workspace(card.config.data.max_nodes);
             (h, ws)
         });
+        let arch = card.architecture.ecc()?;
+        self.fused = match fused::unsupported(arch, card.config.graph.edge_distance, false) {
+            None => Some(FusedEcc::new(arch, &tensors, false)?),
+            Some(_) => None,
+        };
         Ok(())
     }
 
@@ -144,6 +159,9 @@ impl EccModel {
     }
 
     fn logits(&mut self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
+        if let (Some(weights), true) = (&self.fused, graphs.len() >= FUSED_FROM) {
+            return fused_logits(weights, graphs);
+        }
         if let Some((host, ws)) = &mut self.host {
             return graphs
                 .iter()
@@ -161,6 +179,19 @@ impl EccModel {
             &self.device,
         )
     }
+}
+
+/// Class logits for each graph, in order, through the fused pass on every core.
+pub fn fused_logits(weights: &FusedEcc, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
+    let refs: Vec<&EncodedGraph> = graphs.iter().collect();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let (flat, order) = weights.logits(&refs, threads);
+    let classes = flat.len() / graphs.len().max(1);
+    let mut out = vec![Vec::new(); graphs.len()];
+    for (i, row) in order.into_iter().zip(flat.chunks(classes.max(1))) {
+        out[i] = row.to_vec();
+    }
+    out
 }
 
 /// Class logits for each graph, in order.
