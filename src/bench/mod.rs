@@ -365,13 +365,16 @@ fn fused_path(
         .zip(tensor_logits)
         .filter(|(a, b)| report::argmax(a) == report::argmax(b))
         .count();
+    // 25 passes (about 0.2 s on the seed's 2000 test graphs): 5 were too
+    // short to hold still on a shared 2-core machine.
+    const PASSES: usize = 25;
     let t = Instant::now();
-    for _ in 0..5 {
+    for _ in 0..PASSES {
         let logits = predict::fused_logits(&weights, test);
         let _: Vec<Vec<f32>> = logits.iter().map(|l| report::softmax(l, 1.0)).collect();
     }
     Ok(FusedFigures {
-        graphs_per_s: 5.0 * test.len() as f64 / t.elapsed().as_secs_f64(),
+        graphs_per_s: (PASSES * test.len()) as f64 / t.elapsed().as_secs_f64(),
         agreement: agree as f64 / test.len().max(1) as f64,
     })
 }

@@ -1,7 +1,8 @@
-//! One training step of the ECC network on the CPU with a hand-written
-//! backward pass: the loss, the logits and every parameter's gradient, with
-//! no tensor runtime and no autodiff tape. `tests` hold the gradients to
-//! burn's autodiff on random graphs.
+//! The ECC network on the CPU without a tensor runtime: one training step
+//! with a hand-written backward pass (the loss, the logits and every
+//! parameter's gradient, no autodiff tape), and the forward pass alone for
+//! batched inference. `tests` hold the gradients to burn's autodiff and the
+//! logits to burn's forward pass on random graphs.
 //!
 //! It covers the seed's architecture: a one-Linear edge network Θ(L) =
 //! Σ_k L_k·A_k + B on L_ji = p_j − p_i (no edge distance), mean or sum
@@ -26,7 +27,8 @@
 //!
 //! Graphs are cut into chunks of one size, each chunk's gradients computed on
 //! its own thread, and the chunks summed in a fixed order: the result does not
-//! depend on the number of threads, so a seed gives the same weights anywhere.
+//! depend on the number of threads, so a seed gives the same weights on any
+//! number of cores (another CPU's kernel may round differently).
 
 // The kernels walk a graph's nodes and channels by index, each index reading
 // several arrays (positions, rows, sums) at once.
@@ -156,7 +158,10 @@ impl FusedEcc {
                 .map_err(|_| anyhow::anyhow!("tensor {name:?} is {:?}", t.shape))
         };
         let e = &arch.ecc;
-        let embedding = get("embedding", arch.vocabulary_size, e.embedding_dim)?;
+        // Its rows from the tensor: word vectors may have added classes after
+        // training (`EccModel::learn_classes`).
+        let rows = by_name.get("embedding").map_or(0, |t| t.shape[0]);
+        let embedding = get("embedding", rows, e.embedding_dim)?;
         let mut layers = Vec::new();
         let mut din = e.embedding_dim;
         for (l, &dout) in e.widths.iter().enumerate() {
