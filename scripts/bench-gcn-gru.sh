@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# GCN-GRU training speed, hoi against the same network written the fast way in
+# PyTorch (scripts/torch_gcn_gru.py: dense batched star graphs, torch.nn.GRU),
+# on the same windows of the same file, 2 threads, batch 64 (BENCHMARKS.md).
+# The PyTorch model loads hoi's export and must give `hoi infer`'s
+# probabilities on every window to 1e-5 before it is timed.
+# usage: scripts/bench-gcn-gru.sh [EPOCHS] [SEQUENCES]   (needs torch)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+epochs=${1:-3}
+sequences=${2:-100}
+hoi=target/release/hoi
+dir=target/bench-gcn-gru
+rm -rf "$dir" && mkdir -p "$dir"
+cargo build --release --locked -q
+"$hoi" synth factory --sequences "$sequences" --out "$dir/f.csv" 2>/dev/null
+# hoi: every window trains, through hoi train's learner and loop.
+"$hoi" bench --case gcn-gru --data "$dir/f.csv" --epochs "$epochs" | tee "$dir/hoi.json"
+# The weights PyTorch starts from: a run of configs/gcn_gru.toml's architecture.
+"$hoi" train --quiet --config configs/gcn_gru.toml --data "$dir/f.csv" --epochs 1 --out "$dir/run"
+"$hoi" export --run "$dir/run" --format safetensors --out "$dir/export" >/dev/null
+"$hoi" infer --format jsonl --run "$dir/run" --input "$dir/f.csv" >"$dir/windows.jsonl"
+python3 scripts/torch_gcn_gru.py "$dir/export" "$dir/f.csv" "$dir/windows.jsonl" \
+    --epochs "$epochs" --threads 2 2>/dev/null | tee "$dir/torch.json"
+python3 - "$dir/hoi.json" "$dir/torch.json" <<'PY'
+import json, sys
+h, t = (json.loads(open(p).readline()) for p in sys.argv[1:3])
+print(json.dumps({"impl": "ratio hoi vs torch-dense-gcn-gru (>1 = hoi faster)",
+                  "train_windows_per_s_ratio": round(h["train_windows_per_s"] / t["train_windows_per_s"], 2)}))
+PY

@@ -1,0 +1,197 @@
+#!/usr/bin/env python3
+"""The GCN-GRU of a `hoi export` written the fast way in PyTorch, for `scripts/bench-gcn-gru.sh`:
+the star graphs of a batch's views in one dense batched GCN (a view's normalised adjacency
+is a (m+1) × (m+1) matrix, so every layer is one `bmm`; the last layer computes the centre
+row only, as the readout needs nothing else), each distinct view embedded once per batch and
+gathered into the windows' step inputs, `torch.nn.GRU` over the steps, one Linear.
+
+It loads the export (weights and card), checks that its probabilities equal
+`hoi infer --format jsonl` on every window infer answers to 1e-5, then trains from those
+weights with Adam (lr 1e-3), batch 64, on the windows `hoi train` trains on (per sequence,
+ends f ≥ first + (steps − 1)·stride with (f − first − (steps − 1)·stride) a multiple of
+`--every`, once per robot; `Sequences::windows`), and prints one JSON line: windows/s and
+seconds per epoch. Concat fusion with fixed robot slots, `distance` edge weights, centre
+readout and node positions (configs/gcn_gru.toml) only.
+
+usage: torch_gcn_gru.py EXPORT_DIR DATA.csv WINDOWS.jsonl [--epochs 3] [--batch 64] [--threads 2]
+"""
+import argparse
+import csv
+import json
+import os
+import random
+import sys
+import time
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "reference"))
+from ecc_reference import read_safetensors  # noqa: E402
+
+
+class DenseGcnGru(nn.Module):
+    def __init__(self, t, a, classes):
+        super().__init__()
+        self.emb = nn.Embedding.from_pretrained(t["emb.weight"].clone(), freeze=False)
+        self.convs = nn.ModuleList()
+        for l, w in enumerate(a["gcn_widths"]):
+            lin = nn.Linear(t[f"convs.{l}.lin.weight"].shape[1], w)
+            lin.weight.data = t[f"convs.{l}.lin.weight"].clone()
+            lin.bias.data = t[f"convs.{l}.bias"].clone()
+            self.convs.append(lin)
+        self.gru = nn.GRU(a["step_input_width"], a["gru_hidden"], batch_first=True)
+        self.gru.load_state_dict({k[4:]: v.clone() for k, v in t.items() if k.startswith("gru.")})
+        self.fc = nn.Linear(*t["fc1.weight"].shape[::-1])
+        self.fc.weight.data, self.fc.bias.data = t["fc1.weight"].clone(), t["fc1.bias"].clone()
+        self.robots, self.pose_dim, self.classes = len(a["robots"]), a["pose_dim"], classes
+
+    def embed(self, ids, pos, w, mask):
+        """Views [V, M+1] (centre first; mask marks real nodes), edge weights w [V, M] → [V, E]."""
+        x = torch.cat([self.emb(ids), pos], 2) * mask[..., None]
+        w = w * mask[:, 1:]
+        d0 = 1.0 + w.sum(1, keepdim=True)                       # the centre's degree (self loop 1)
+        dj = 1.0 + w                                             # each leaf's
+        c = w / torch.sqrt(d0 * dj)                              # centre ↔ leaf, both ways
+        for i, lin in enumerate(self.convs):
+            y = F.linear(x, lin.weight)                          # x W; the bias after the sum, as GCNConv
+            centre = y[:, 0] / d0 + torch.einsum("vj,vjo->vo", c, y[:, 1:])
+            if i + 1 == len(self.convs):
+                return F.relu(centre + lin.bias)
+            leaves = y[:, 1:] / dj[..., None] + c[..., None] * y[:, :1]
+            x = F.relu(torch.cat([centre[:, None], leaves], 1) + lin.bias) * mask[..., None]
+
+    def forward(self, views, idx, pose, pose_flag, onehot):
+        """idx [B, T, 1+R]: view rows (-1 = none) for the own view and each robot slot."""
+        used, inverse = torch.unique(idx[idx >= 0], return_inverse=True)
+        e = self.embed(*(v[used] for v in views))
+        E = e.shape[1]
+        table = torch.cat([torch.zeros(1, E), e])                 # row 0: no view
+        slot = torch.zeros_like(idx)
+        slot[idx >= 0] = inverse + 1
+        g = table[slot]                                           # [B, T, 1+R, E]
+        seen = (idx >= 0).float()[..., None]
+        parts = [g[:, :, 0], seen[:, :, 0]]
+        if self.pose_dim > 0:
+            parts += [pose, pose_flag[..., None]]
+        if self.robots > 1:
+            for r in range(self.robots):
+                parts += [g[:, :, 1 + r], seen[:, :, 1 + r]]
+            parts.append(onehot[:, None].expand(-1, idx.shape[1], -1))
+        out, _ = self.gru(torch.cat(parts, 2))
+        return self.fc(out[:, -1])
+
+
+def load_views(data, card, a):
+    vocab = {o: i for i, o in enumerate(card["objects"])}
+    anchor = card["input"]["anchor"]
+    raw, labels = {}, {}
+    for r in csv.DictReader(open(data)):
+        labels[r["sample"]] = r["label"]
+        nodes, pose = raw.setdefault((r["sample"], int(r["frame"]), r["robot"]), ([], [None]))
+        node = (vocab[r["object"]], [float(r["x"]), float(r["y"]), float(r["z"])])
+        if r["object"] == anchor:
+            nodes.insert(0, node)
+            if r.get("pose_0"):
+                pose[0] = [float(r[f"pose_{i}"]) for i in range(a["pose_dim"])]
+        else:
+            nodes.append(node)
+    keys = list(raw)
+    m = max(len(raw[k][0]) for k in keys)
+    ids, pos, w, mask = (torch.zeros(len(keys), m, dtype=torch.long), torch.zeros(len(keys), m, 3),
+                         torch.zeros(len(keys), m - 1), torch.zeros(len(keys), m))
+    for i, k in enumerate(keys):
+        nodes = raw[k][0]
+        ids[i, : len(nodes)] = torch.tensor([c for c, _ in nodes])
+        p = torch.tensor([q for _, q in nodes])
+        pos[i, : len(nodes)] = p
+        w[i, : len(nodes) - 1] = torch.linalg.norm(p[1:] - p[0], dim=1)
+        mask[i, : len(nodes)] = 1
+    rows = {k: i for i, k in enumerate(keys)}
+    poses = {k: raw[k][1][0] for k in keys}
+    return (ids, pos, w, mask), rows, poses, labels
+
+
+def windows(lines, a, rows, poses, card):
+    robots, steps, stride = a["robots"], a["steps"], a["stride_frames"]
+    idx = torch.full((len(lines), steps, 1 + len(robots)), -1, dtype=torch.long)
+    pose = torch.zeros(len(lines), steps, max(a["pose_dim"], 1))[:, :, : a["pose_dim"]]
+    flag = torch.zeros(len(lines), steps)
+    onehot = torch.zeros(len(lines), len(robots))
+    for b, p in enumerate(lines):
+        onehot[b, robots.index(p["robot"])] = 1
+        for s in range(steps):
+            f = p["frame"] - (steps - 1 - s) * stride
+            if f < 0:
+                continue
+            own = (p["sample"], f, p["robot"])
+            if own in rows:
+                idx[b, s, 0] = rows[own]
+                if a["pose_dim"] > 0 and poses[own] is not None:
+                    pose[b, s], flag[b, s] = torch.tensor(poses[own]), 1
+            for r, rb in enumerate(robots):
+                k = (p["sample"], f, rb)
+                if rb != p["robot"] and k in rows:
+                    idx[b, s, 1 + r] = rows[k]
+    return idx, pose, flag, onehot
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("export")
+    ap.add_argument("data")
+    ap.add_argument("windows")
+    ap.add_argument("--epochs", type=int, default=3)
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--every", type=int, default=10, help="sequence.every of the run")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    random.seed(0)
+    card = json.load(open(os.path.join(args.export, "model_card.json")))
+    a = card["architecture"]
+    assert a["fusion"] == "concat" and a["robot_slots"] == "fixed", "concat fusion with fixed robot slots only"
+    t = {k: torch.tensor(v[1]).reshape(v[0]) for k, v in read_safetensors(os.path.join(args.export, "model.safetensors")).items()}
+    net = DenseGcnGru(t, a, card["labels"])
+    views, rows, poses, labels = load_views(args.data, card, a)
+    lines = [json.loads(l) for l in open(args.windows)]
+    idx, pose, flag, onehot = windows(lines, a, rows, poses, card)
+    with torch.no_grad():
+        probs = torch.softmax(net(views, idx, pose, flag, onehot) / card["temperature"], 1)
+    ours = torch.tensor([[p["probabilities"][l] for l in card["labels"]] for p in lines])
+    worst = float((probs - ours).abs().max())
+    assert worst <= 1e-5, f"not the exported network: max abs diff {worst} vs hoi infer"
+    span = (a["steps"] - 1) * a["stride_frames"]
+    frames = {}
+    for sample, f, _ in rows:
+        frames.setdefault(sample, set()).add(f)
+    train = [{"sample": q, "frame": f, "robot": rb}
+             for q, fs in frames.items() for f in sorted(fs)
+             if f >= min(fs) + span and (f - min(fs) - span) % args.every == 0
+             for rb in a["robots"]]
+    idx, pose, flag, onehot = windows(train, a, rows, poses, card)
+    lines = train
+    y = torch.tensor([card["labels"].index(labels[p["sample"]]) for p in lines])
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    order = list(range(len(lines)))
+    t0 = time.perf_counter()
+    for _ in range(args.epochs):
+        random.shuffle(order)
+        for i in range(0, len(order), args.batch):
+            b = torch.tensor(order[i : i + args.batch])
+            opt.zero_grad()
+            loss = F.cross_entropy(net(views, idx[b], pose[b], flag[b], onehot[b]), y[b])
+            loss.backward()
+            opt.step()
+    train_s = time.perf_counter() - t0
+    print(json.dumps({"impl": "torch-dense-gcn-gru", "torch": torch.__version__, "windows": len(lines),
+                      "epochs": args.epochs, "batch": args.batch, "threads": args.threads,
+                      "parity_max_abs_diff": worst, "train_s": round(train_s, 3),
+                      "train_epoch_s": round(train_s / args.epochs, 3),
+                      "train_windows_per_s": round(len(lines) * args.epochs / train_s)}))
+
+
+if __name__ == "__main__":
+    main()
