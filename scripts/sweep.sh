@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # How training and inference cost grows with graph size and dataset size, for
 # hoi and both PyTorch references (BENCHMARKS.md, "How cost grows"):
-#   graph size:   `hoi synth homecare --extra-objects K`, K = 0, 5, 15, 35
-#                 (5.1, 10.1, 20.1 and 40.1 nodes a graph), 4000 train / 2000 test;
+#   graph size:   3 nodes (the first 6000 graphs of exactly 3 nodes of a larger
+#                 `synth homecare` file), then `hoi synth homecare --extra-objects K`,
+#                 K = 0, 5, 15, 35 (5.1, 10.1, 20.1 and 40.1 nodes a graph);
+#                 4000 train / 2000 test;
 #   dataset size: 1 000, 10 000 and 100 000 graphs of plain scenes, 2/3 train.
 # Each point: `torch_fact_ecc.py` and `hoi bench` for EPOCHS epochs, and the PyG
 # reference for one epoch where its per-edge weights fit in memory (NNConv
@@ -35,6 +37,23 @@ point() { # axis value data train pyg?
     echo "measured $axis = $value" >&2
 }
 
+data="$out/nodes-3.csv"
+"$hoi" synth homecare --out "$out/many.csv" --per-scenario 12000 2>/dev/null
+python3 - "$out/many.csv" "$data" <<'PY'
+import csv, sys
+from collections import defaultdict
+rows = defaultdict(list)
+reader = csv.DictReader(open(sys.argv[1]))
+for r in reader:
+    rows[r["sample"]].append(r)
+keep = [s for s, rs in rows.items() if len(rs) == 3][:6000]
+assert len(keep) == 6000, f"only {len(keep)} graphs of 3 nodes"
+w = csv.DictWriter(open(sys.argv[2], "w", newline=""), reader.fieldnames, lineterminator="\n")
+w.writeheader()
+for s in keep:
+    w.writerows(rows[s])
+PY
+point nodes 3 "$data" 4000 yes
 for k in 0 5 15 35; do
     data="$out/nodes-$k.csv"
     "$hoi" synth homecare --out "$data" --extra-objects "$k" 2>/dev/null

@@ -160,7 +160,10 @@ impl FusedEcc {
         let e = &arch.ecc;
         // Its rows from the tensor: word vectors may have added classes after
         // training (`EccModel::learn_classes`).
-        let rows = by_name.get("embedding").map_or(0, |t| t.shape[0]);
+        let rows = by_name
+            .get("embedding")
+            .and_then(|t| t.shape.first().copied())
+            .unwrap_or(0);
         let embedding = get("embedding", rows, e.embedding_dim)?;
         let mut layers = Vec::new();
         let mut din = e.embedding_dim;
