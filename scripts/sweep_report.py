@@ -54,7 +54,7 @@ def table(points, axis, label):
 
 
 def panel(points, x0, title, xlabel):
-    """One log-log panel of s/epoch, 360 × 260 at x0, as SVG elements."""
+    """One log-log panel of s/epoch (a 300 × 200 plot area) at x0, as SVG elements."""
     w, h, left, top = 300, 200, x0 + 50, 30
     xs = sorted(points)
     ys = [epoch_s(r) for p in points.values() for r in p.values()]

@@ -113,7 +113,7 @@ def load_views(data, card, a):
     return (ids, pos, w, mask), rows, poses, labels
 
 
-def windows(lines, a, rows, poses, card):
+def windows(lines, a, rows, poses):
     robots, steps, stride = a["robots"], a["steps"], a["stride_frames"]
     idx = torch.full((len(lines), steps, 1 + len(robots)), -1, dtype=torch.long)
     pose = torch.zeros(len(lines), steps, max(a["pose_dim"], 1))[:, :, : a["pose_dim"]]
@@ -157,7 +157,7 @@ def main():
     net = DenseGcnGru(t, a, card["labels"])
     views, rows, poses, labels = load_views(args.data, card, a)
     lines = [json.loads(l) for l in open(args.windows)]
-    idx, pose, flag, onehot = windows(lines, a, rows, poses, card)
+    idx, pose, flag, onehot = windows(lines, a, rows, poses)
     with torch.no_grad():
         probs = torch.softmax(net(views, idx, pose, flag, onehot) / card["temperature"], 1)
     ours = torch.tensor([[p["probabilities"][l] for l in card["labels"]] for p in lines])
@@ -171,11 +171,10 @@ def main():
              for q, fs in frames.items() for f in sorted(fs)
              if f >= min(fs) + span and (f - min(fs) - span) % args.every == 0
              for rb in a["robots"]]
-    idx, pose, flag, onehot = windows(train, a, rows, poses, card)
-    lines = train
-    y = torch.tensor([card["labels"].index(labels[p["sample"]]) for p in lines])
+    idx, pose, flag, onehot = windows(train, a, rows, poses)
+    y = torch.tensor([card["labels"].index(labels[p["sample"]]) for p in train])
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
-    order = list(range(len(lines)))
+    order = list(range(len(train)))
     t0 = time.perf_counter()
     for _ in range(args.epochs):
         random.shuffle(order)
@@ -186,11 +185,11 @@ def main():
             loss.backward()
             opt.step()
     train_s = time.perf_counter() - t0
-    print(json.dumps({"impl": "torch-dense-gcn-gru", "torch": torch.__version__, "windows": len(lines),
+    print(json.dumps({"impl": "torch-dense-gcn-gru", "torch": torch.__version__, "windows": len(train),
                       "epochs": args.epochs, "batch": args.batch, "threads": args.threads,
                       "parity_max_abs_diff": worst, "train_s": round(train_s, 3),
                       "train_epoch_s": round(train_s / args.epochs, 3),
-                      "train_windows_per_s": round(len(lines) * args.epochs / train_s)}))
+                      "train_windows_per_s": round(len(train) * args.epochs / train_s)}))
 
 
 if __name__ == "__main__":

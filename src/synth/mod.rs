@@ -445,7 +445,6 @@ fn scene(rng: &mut ChaCha8Rng, scenario: &Scenario) -> Graph {
     }
 }
 
-/// A detection: depth noise grows with distance.
 /// Object classes that no activity uses, for [`add_clutter`].
 const CLUTTER: [&str; 8] = [
     "clutter-0",
@@ -485,6 +484,7 @@ pub fn add_clutter(graphs: &mut [Graph], extra: usize, seed: u64) {
     }
 }
 
+/// A detection: depth noise grows with distance.
 fn observe(rng: &mut ChaCha8Rng, name: &str, at: Vector3<f32>) -> (String, [f32; 3]) {
     let sigma = 0.01 + 0.015 * at.z.max(0.0);
     let noisy = at + Vector3::new(gaussian(rng), gaussian(rng), gaussian(rng)) * sigma;

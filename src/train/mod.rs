@@ -133,7 +133,7 @@ pub(crate) struct FusedStep {
     pub logits: Vec<f32>,
     pub truth: Vec<usize>,
     /// Every trained parameter's gradient, by parameter path, flattened.
-    pub gradients: std::collections::HashMap<String, Vec<f32>>,
+    pub gradients: std::collections::BTreeMap<String, Vec<f32>>,
 }
 
 /// Cross-entropy with a weight per class, PyTorch's weighted mean:

@@ -10,7 +10,7 @@
 //! state live in the same safetensors checkpoint as the weights, so `--resume`
 //! continues exactly where an uninterrupted run would be.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::tensor::{Device, Gradients, Tensor, TensorData};
@@ -65,7 +65,7 @@ impl Adam {
 
     /// One update from gradients computed without autodiff (by parameter
     /// path, flattened), as [`crate::models::ecc::fused`] returns them.
-    pub fn step_host<M: Module>(&mut self, model: M, grads: &HashMap<String, Vec<f32>>) -> M {
+    pub fn step_host<M: Module>(&mut self, model: M, grads: &BTreeMap<String, Vec<f32>>) -> M {
         self.step_with(model, StepGradients::Host(grads))
     }
 
@@ -168,7 +168,7 @@ pub fn gradient_norm<M: Module>(model: &M, grads: &Gradients) -> f64 {
 #[derive(Clone, Copy)]
 enum StepGradients<'a> {
     Autodiff(&'a Gradients),
-    Host(&'a HashMap<String, Vec<f32>>),
+    Host(&'a BTreeMap<String, Vec<f32>>),
 }
 
 struct AdamMapper<'a> {

@@ -34,7 +34,7 @@
 // several arrays (positions, rows, sums) at once.
 #![allow(clippy::needless_range_loop)]
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -82,6 +82,8 @@ pub struct FusedEcc {
     train_embedding: bool,
     layers: Vec<Layer>,
     head: Vec<Dense>,
+    /// [V, 5·d1]: E·A_0, E·A_1, E·A_2, E·B, E·W_root of layer 1, side by side.
+    table: Array2<f32>,
 }
 
 /// What one step computed.
@@ -94,7 +96,7 @@ pub struct Step {
     pub order: Vec<usize>,
     /// The loss's gradient for every trained parameter, by parameter path
     /// (`layers.0.root`, …), flattened as the parameter is.
-    pub gradients: HashMap<String, Vec<f32>>,
+    pub gradients: BTreeMap<String, Vec<f32>>,
 }
 
 /// Why the fused pass does not cover an architecture (then burn's forward
@@ -192,6 +194,7 @@ impl FusedEcc {
             });
             din = dout;
         }
+        let table = first_layer_table(&embedding, &layers[0]);
         Ok(Self {
             aggregation: e.aggregation,
             readout: e.readout,
@@ -199,6 +202,7 @@ impl FusedEcc {
             train_embedding,
             layers,
             head,
+            table,
         })
     }
 
@@ -216,11 +220,9 @@ impl FusedEcc {
             class_weights.map_or(1.0, |w| w[y])
         };
         let total: f32 = graphs.iter().map(|g| weight(g)).sum();
-        let table = self.first_layer_table();
         let (outs, order) = by_chunks(graphs, threads, |picked| {
             let weights: Vec<f32> = picked.iter().map(|g| weight(g) / total).collect();
-            let forward = self.forward(&table, picked);
-            self.backward(forward, &table, picked, &weights)
+            self.backward(self.forward(picked), picked, &weights)
         });
         self.reduce(outs, order)
     }
@@ -228,36 +230,8 @@ impl FusedEcc {
     /// Class logits of `graphs` (no gradients), one row each, in the
     /// returned order (indices into `graphs`), on up to `threads` threads.
     pub fn logits(&self, graphs: &[&EncodedGraph], threads: usize) -> (Vec<f32>, Vec<usize>) {
-        let table = self.first_layer_table();
-        let (outs, order) = by_chunks(graphs, threads, |picked| {
-            self.forward(&table, picked).logits
-        });
+        let (outs, order) = by_chunks(graphs, threads, |picked| self.forward(picked).logits);
         (outs.iter().flat_map(|l| l.iter().copied()).collect(), order)
-    }
-
-    /// [V, 5·d1]: E·A_0, E·A_1, E·A_2, E·B, E·W_root of layer 1, side by side.
-    fn first_layer_table(&self) -> Array2<f32> {
-        let l = &self.layers[0];
-        let (v, d) = (self.embedding.nrows(), l.dout);
-        let mut t = Array2::zeros((v, 5 * d));
-        for blk in 0..4 {
-            let w = rows(&l.wq, blk * l.din..(blk + 1) * l.din);
-            mm(
-                1.0,
-                self.embedding.view(),
-                w,
-                0.0,
-                cols_mut(&mut t, blk * d..(blk + 1) * d),
-            );
-        }
-        mm(
-            1.0,
-            self.embedding.view(),
-            l.root.view(),
-            0.0,
-            cols_mut(&mut t, 4 * d..),
-        );
-        t
     }
 
     fn scale(&self, n: usize) -> f32 {
@@ -270,7 +244,7 @@ impl FusedEcc {
 
     /// One chunk of equal-sized graphs through the network, keeping what the
     /// backward pass needs.
-    fn forward(&self, table: &Array2<f32>, graphs: &[&EncodedGraph]) -> Forward {
+    fn forward(&self, graphs: &[&EncodedGraph]) -> Forward {
         let (g, n) = (graphs.len(), graphs[0].classes.len());
         let s = self.scale(n);
         let pos: Vec<[f32; 3]> = graphs
@@ -281,13 +255,24 @@ impl FusedEcc {
             .iter()
             .flat_map(|gr| gr.classes.iter().map(|&c| c as usize))
             .collect();
-        // Each layer's output h (after the ReLU) and, for layers 2.., the
-        // stacked sums Q = [P_0 P_1 P_2 X] of its input.
-        let mut hs = vec![first_layer(table, &classes, &pos, g, n, s, &self.layers[0])];
-        let mut qs = Vec::new();
+        // Each layer's output h (after the ReLU) and, for layers 2.., its
+        // W_root − s·B and the stacked sums Q = [P_0 P_1 P_2 X] of its input.
+        let mut hs = vec![first_layer(
+            &self.table,
+            &classes,
+            &pos,
+            g,
+            n,
+            s,
+            &self.layers[0],
+        )];
+        let (mut folds, mut qs) = (Vec::new(), Vec::new());
         for l in &self.layers[1..] {
-            let (h, q) = layer_forward(l, hs.last().expect("layer 1 ran"), &pos, g, n, s);
+            let folded = folded_root(l, s);
+            let x = hs.last().expect("layer 1 ran");
+            let (h, q) = layer_forward(l, &folded, x, &pos, g, n, s);
             hs.push(h);
+            folds.push(folded);
             qs.push(q);
         }
         let last = hs.last().expect("at least one layer");
@@ -312,6 +297,7 @@ impl FusedEcc {
             pos,
             classes,
             hs,
+            folds,
             qs,
             argmax,
             xs,
@@ -321,19 +307,14 @@ impl FusedEcc {
 
     /// The loss and gradients of a chunk from its forward pass; `weights`
     /// is each graph's share of the loss.
-    fn backward(
-        &self,
-        f: Forward,
-        table: &Array2<f32>,
-        graphs: &[&EncodedGraph],
-        weights: &[f32],
-    ) -> ChunkOut {
+    fn backward(&self, f: Forward, graphs: &[&EncodedGraph], weights: &[f32]) -> ChunkOut {
         let Forward {
             n,
             s,
             pos,
             classes,
             hs,
+            folds,
             qs,
             argmax,
             xs,
@@ -386,6 +367,7 @@ impl FusedEcc {
                 &hs[li],
                 &mut dh,
                 &hs[li - 1],
+                &folds[li - 1],
                 &qs[li - 1],
                 &pos,
                 g,
@@ -397,7 +379,7 @@ impl FusedEcc {
         }
         layer_grads.reverse();
         let (table_grad, bias1) =
-            first_layer_backward(&hs[0], &mut dh, &classes, &pos, table, g, n, s);
+            first_layer_backward(&hs[0], &mut dh, &classes, &pos, self.table.nrows(), g, n, s);
         ChunkOut {
             loss,
             logits,
@@ -429,7 +411,7 @@ impl FusedEcc {
                 add(&mut a.1, &b.1);
             }
         }
-        let mut gradients = HashMap::new();
+        let mut gradients = BTreeMap::new();
         let flat = |a: Array2<f32>| a.as_standard_layout().iter().copied().collect::<Vec<f32>>();
         // Layer 1: table = E·[A_0 A_1 A_2 B W_root], so its blocks' gradients are
         // Eᵀ·dT_blk and the embedding's Σ_blk dT_blk·W_blkᵀ.
@@ -502,6 +484,30 @@ impl FusedEcc {
     }
 }
 
+/// [V, 5·d1]: E·A_0, E·A_1, E·A_2, E·B, E·W_root of layer 1 `l`, side by side.
+fn first_layer_table(embedding: &Array2<f32>, l: &Layer) -> Array2<f32> {
+    let (v, d) = (embedding.nrows(), l.dout);
+    let mut t = Array2::zeros((v, 5 * d));
+    for blk in 0..4 {
+        let w = rows(&l.wq, blk * l.din..(blk + 1) * l.din);
+        mm(
+            1.0,
+            embedding.view(),
+            w,
+            0.0,
+            cols_mut(&mut t, blk * d..(blk + 1) * d),
+        );
+    }
+    mm(
+        1.0,
+        embedding.view(),
+        l.root.view(),
+        0.0,
+        cols_mut(&mut t, 4 * d..),
+    );
+    t
+}
+
 fn add(a: &mut [f32], b: &[f32]) {
     for (x, y) in a.iter_mut().zip(b) {
         *x += y;
@@ -522,6 +528,8 @@ struct Forward {
     classes: Vec<usize>,
     /// Each layer's output (after the ReLU).
     hs: Vec<Array2<f32>>,
+    /// Layers 2..: W_root − s·B.
+    folds: Vec<Array2<f32>>,
     /// Layers 2..: the stacked sums Q of their input.
     qs: Vec<Array2<f32>>,
     /// Max readout: the node each pooled value came from.
@@ -634,6 +642,7 @@ fn first_layer(
 /// Q = [P_0 P_1 P_2 X] [g, 4·din] (kept for the backward).
 fn layer_forward(
     l: &Layer,
+    folded: &Array2<f32>,
     x: &Array2<f32>,
     pos: &[[f32; 3]],
     g: usize,
@@ -666,7 +675,6 @@ fn layer_forward(
         let a = rows(&l.wq, k * din..(k + 1) * din);
         mm(1.0, xs, a, 0.0, cols_mut(&mut t, k * dout..(k + 1) * dout));
     }
-    let folded = folded_root(l, s);
     let mut h = Array2::zeros((g * n, dout));
     mm(1.0, x.view(), folded.view(), 0.0, h.view_mut());
     for gi in 0..g {
@@ -697,6 +705,7 @@ fn layer_backward(
     h: &Array2<f32>,
     dh: &mut Array2<f32>,
     x: &Array2<f32>,
+    folded: &Array2<f32>,
     q: &Array2<f32>,
     pos: &[[f32; 3]],
     g: usize,
@@ -708,7 +717,6 @@ fn layer_backward(
     let dz = &*dh;
     let bias = dz.sum_axis(Axis(0)).to_vec();
     // Root path: z gets x·(W_root − s·B).
-    let folded = folded_root(l, s);
     let mut droot = Array2::zeros((din, dout));
     mm(1.0, x.t(), dz.view(), 0.0, droot.view_mut());
     let mut dwq = Array2::zeros((4 * din, dout));
@@ -781,7 +789,7 @@ fn first_layer_backward(
     dh: &mut Array2<f32>,
     classes: &[usize],
     pos: &[[f32; 3]],
-    table: &Array2<f32>,
+    vocabulary: usize,
     g: usize,
     n: usize,
     s: f32,
@@ -790,7 +798,7 @@ fn first_layer_backward(
     let dz = &*dh;
     let d = h.ncols();
     let bias = dz.sum_axis(Axis(0)).to_vec();
-    let mut dtab = Array2::<f32>::zeros(table.dim());
+    let mut dtab = Array2::<f32>::zeros((vocabulary, 5 * d));
     let (mut du, mut dt) = (vec![0f32; d], vec![0f32; K * d]);
     for gi in 0..g {
         du.fill(0.0);

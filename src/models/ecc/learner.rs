@@ -167,11 +167,6 @@ fn truth_of(graphs: &[&EncodedGraph], order: &[usize]) -> Vec<usize> {
 pub(crate) struct EccLearner {
     p: Prepared,
     architecture: Architecture,
-    /// Whether training steps take the fused path (`train.fused`, a CPU
-    /// device and an architecture it covers).
-    fused: bool,
-    /// Why not, when `train.fused` asked for it (said in the summary).
-    not_fused: Option<&'static str>,
     removable: Vec<bool>,
     val: Vec<EncodedGraph>,
     test: Vec<EncodedGraph>,
@@ -193,16 +188,7 @@ impl EccLearner {
         } else {
             p.split.test.iter().map(|&i| p.graphs[i].clone()).collect()
         };
-        let not_fused = match (p.config.train.fused, p.config.train.device) {
-            (false, _) => None,
-            (true, Backend::Wgpu) => Some("the GPU"),
-            (true, _) => {
-                fused::unsupported(architecture.ecc()?, p.config.graph.edge_distance, true)
-            }
-        };
         Ok(Self {
-            fused: p.config.train.fused && not_fused.is_none(),
-            not_fused,
             p,
             architecture,
             removable,
@@ -214,6 +200,37 @@ impl EccLearner {
     /// The encoded graphs of the test split (or test file).
     pub(crate) fn test_graphs(&self) -> &[EncodedGraph] {
         &self.test
+    }
+
+    /// Why the fused pass (`models::ecc::fused`) cannot run this network on
+    /// this device (`training`: the step, not only the forward pass).
+    fn not_fused(&self, training: bool) -> Option<&'static str> {
+        let cfg = &self.p.config;
+        if cfg.train.device == Backend::Wgpu {
+            return Some("the GPU");
+        }
+        let arch = self
+            .architecture
+            .ecc()
+            .expect("an ECC learner's architecture");
+        fused::unsupported(arch, cfg.graph.edge_distance, training)
+    }
+
+    /// `net`'s weights laid out for the fused pass, where `train.fused` asks
+    /// for it and it covers the network.
+    fn fused(&self, net: &EccNet, training: bool) -> Option<FusedEcc> {
+        if !self.p.config.train.fused || self.not_fused(training).is_some() {
+            return None;
+        }
+        let arch = self
+            .architecture
+            .ecc()
+            .expect("an ECC learner's architecture");
+        let trained_embedding = training && self.p.embedding_rows.is_none();
+        Some(
+            FusedEcc::new(arch, &weights::collect(net), trained_embedding)
+                .expect("the network's own tensors"),
+        )
     }
 
     /// The training graphs at `positions`, with objects removed where
@@ -279,10 +296,10 @@ impl Learner for EccLearner {
             p.labels.len(),
             p.objects.len(),
             p.config.train.device,
-            match (self.fused, self.not_fused) {
-                (true, _) => ", fused training step".to_string(),
-                (false, Some(why)) => format!(", autodiff (train.fused does not cover {why})"),
-                (false, None) => ", autodiff".to_string(),
+            match (p.config.train.fused, self.not_fused(true)) {
+                (false, _) => ", autodiff".to_string(),
+                (true, None) => ", fused training step".to_string(),
+                (true, Some(why)) => format!(", autodiff (train.fused does not cover {why})"),
             }
         )
     }
@@ -331,21 +348,9 @@ impl Learner for EccLearner {
         rng: &mut ChaCha8Rng,
         class_weights: Option<&[f32]>,
     ) -> Option<FusedStep> {
-        if !self.fused {
-            return None;
-        }
+        let weights = self.fused(net, true)?;
         let graphs = self.batch(positions, rng);
         let refs: Vec<&EncodedGraph> = graphs.iter().map(|g| g.as_ref()).collect();
-        let arch = self
-            .architecture
-            .ecc()
-            .expect("an ECC learner's architecture");
-        let weights = FusedEcc::new(
-            arch,
-            &weights::collect(net),
-            self.p.embedding_rows.is_none(),
-        )
-        .expect("the network's own tensors");
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         let step = weights.step(&refs, class_weights, threads);
         Some(FusedStep {
@@ -358,21 +363,10 @@ impl Learner for EccLearner {
 
     fn logits_of(&self, net: &EccNet, part: Part, device: &Device) -> Vec<Vec<f32>> {
         let graphs = self.part(part);
-        let arch = self
-            .architecture
-            .ecc()
-            .expect("an ECC learner's architecture");
-        let cpu = self.p.config.train.device != Backend::Wgpu;
-        let edge_distance = self.p.config.graph.edge_distance;
-        if self.p.config.train.fused
-            && cpu
-            && fused::unsupported(arch, edge_distance, false).is_none()
-        {
-            let weights = FusedEcc::new(arch, &weights::collect(net), false)
-                .expect("the network's own tensors");
-            return predict::fused_logits(&weights, graphs);
+        match self.fused(net, false) {
+            Some(weights) => predict::fused_logits(&weights, graphs),
+            None => predict::logits(net, graphs, self.p.config.graph.edge_distance, device),
         }
-        predict::logits(net, graphs, edge_distance, device)
     }
 
     fn truth(&self, part: Part) -> Vec<usize> {
