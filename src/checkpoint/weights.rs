@@ -55,7 +55,7 @@ pub fn collect<M: Module>(module: &M) -> Vec<NamedTensor> {
             self.out.push(NamedTensor {
                 name: self.path.current(),
                 shape: t.dims().to_vec(),
-                values: t.into_data().try_to_vec::<f32>().expect("f32 parameters"),
+                values: t.into_data().try_into_vec::<f32>().expect("f32 parameters"),
             });
         }
     }

@@ -376,9 +376,9 @@ pub struct TrainConfig {
     /// (`checkpoints/epoch-NNNN.safetensors`) besides `best` and `last`
     /// (1 = `best` only).
     pub save_top_k: usize,
-    /// Train the ECC network with its hand-written forward and backward pass
-    /// on the CPU where the architecture allows (`models::ecc::fused`);
-    /// false: burn's autodiff, as on the GPU.
+    /// Train with the model's hand-written forward and backward pass on the
+    /// CPU where the architecture allows (`models::ecc::fused`,
+    /// `models::gcn_gru::fused`); false: burn's autodiff, as on the GPU.
     pub fused: bool,
 }
 

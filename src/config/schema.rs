@@ -329,7 +329,7 @@ pub const KEYS: &[Key] = &[
     Key {
         name: "train.fused",
         kind: "bool",
-        doc: "ECC on the CPU: train with the hand-written forward and backward pass (several times faster, gradients held to burn's autodiff by tests) where the architecture allows (one-Linear edge network, mean or sum aggregation, no `graph.edge_distance`, no dropout); `false`: burn's autodiff",
+        doc: "on the CPU, train with the model's hand-written forward and backward pass (several times faster, gradients held to burn's autodiff by tests) where the architecture allows: for `ecc` a one-Linear edge network, mean or sum aggregation, no `graph.edge_distance`, no dropout; for `gcn-gru` no `temporal.dropout`. Validation and evaluation use the same forward pass. `false`: burn's autodiff",
     },
     Key {
         name: "augment.remove_probability",

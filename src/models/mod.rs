@@ -20,6 +20,7 @@ use crate::checkpoint;
 use crate::config::{Backend, ModelKind};
 
 pub mod ecc;
+pub(crate) mod fused_ops;
 pub mod gcn_gru;
 pub mod init;
 

@@ -31,7 +31,44 @@ pub struct Adam {
     /// Steps taken so far (bias correction uses it).
     pub step: u64,
     /// First and second moments, flattened, by parameter path.
-    moments: BTreeMap<String, (Tensor<1>, Tensor<1>)>,
+    moments: BTreeMap<String, Moments>,
+}
+
+/// A parameter's first and second moments, where its gradients are: on the
+/// device for autodiff steps, on the host for fused ones (so that a fused
+/// step reads and writes each value once, in one loop, instead of a dozen
+/// tensor operations each allocating a parameter-sized buffer).
+#[derive(Debug, Clone)]
+enum Moments {
+    /// Boxed: a tensor handle is large beside a vector.
+    Device(Box<(Tensor<1>, Tensor<1>)>),
+    Host(Vec<f32>, Vec<f32>),
+}
+
+impl Moments {
+    fn on_device(self, device: &Device) -> (Tensor<1>, Tensor<1>) {
+        match self {
+            Moments::Device(mv) => *mv,
+            Moments::Host(m, v) => {
+                let n = m.len();
+                (
+                    Tensor::from_data(TensorData::new(m, [n]), device),
+                    Tensor::from_data(TensorData::new(v, [n]), device),
+                )
+            }
+        }
+    }
+
+    fn on_host(self) -> (Vec<f32>, Vec<f32>) {
+        match self {
+            Moments::Host(m, v) => (m, v),
+            Moments::Device(mv) => (host(mv.0), host(mv.1)),
+        }
+    }
+}
+
+fn host(t: Tensor<1>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().expect("f32 values")
 }
 
 impl Adam {
@@ -64,7 +101,7 @@ impl Adam {
     }
 
     /// One update from gradients computed without autodiff (by parameter
-    /// path, flattened), as [`crate::models::ecc::fused`] returns them.
+    /// path, flattened), as the fused passes (`models::ecc::fused`, `models::gcn_gru::fused`) return them.
     pub fn step_host<M: Module>(&mut self, model: M, grads: &BTreeMap<String, Vec<f32>>) -> M {
         self.step_with(model, StepGradients::Host(grads))
     }
@@ -97,16 +134,13 @@ impl Adam {
     /// The moments as named tensors (`m.<path>`, `v.<path>`), for checkpoints.
     pub fn state(&self) -> Vec<NamedTensor> {
         let mut out = Vec::new();
-        for (path, (m, v)) in &self.moments {
-            for (prefix, t) in [("m", m), ("v", v)] {
+        for (path, moments) in &self.moments {
+            let (m, v) = moments.clone().on_host();
+            for (prefix, values) in [("m", m), ("v", v)] {
                 out.push(NamedTensor {
                     name: format!("{prefix}.{path}"),
-                    shape: t.dims().to_vec(),
-                    values: t
-                        .clone()
-                        .into_data()
-                        .try_to_vec::<f32>()
-                        .expect("f32 moments"),
+                    shape: vec![values.len()],
+                    values,
                 });
             }
         }
@@ -138,7 +172,8 @@ impl Adam {
             let vt = v
                 .remove(&path)
                 .ok_or_else(|| anyhow::anyhow!("optimizer state has m.{path} but no v.{path}"))?;
-            self.moments.insert(path, (mt, vt));
+            self.moments
+                .insert(path, Moments::Device(Box::new((mt, vt))));
         }
         self.step = step;
         Ok(())
@@ -179,6 +214,45 @@ struct AdamMapper<'a> {
     path: PathStack,
 }
 
+impl AdamMapper<'_> {
+    /// The Adam update of the parameter `key` (flattened `theta`) from a host
+    /// gradient: the tensor path's arithmetic, in f32 and in the same order,
+    /// in one loop.
+    fn host_update(&mut self, key: String, theta: Tensor<1>, grad: &[f32]) -> Tensor<1> {
+        let a = &mut *self.adam;
+        let device = theta.device();
+        let mut theta = host(theta);
+        let n = theta.len();
+        let (mut m, mut v) = a
+            .moments
+            .remove(&key)
+            .map_or_else(|| (vec![0.0; n], vec![0.0; n]), Moments::on_host);
+        let t = a.step as i32;
+        let f = |x: f64| x as f32;
+        let (b1, b2, lr, eps) = (f(a.beta1), f(a.beta2), f(a.learning_rate), f(a.epsilon));
+        let (bias1, bias2) = (f(1.0 - a.beta1.powi(t)), f(1.0 - a.beta2.powi(t)));
+        let (one_b1, one_b2) = (f(1.0 - a.beta1), f(1.0 - a.beta2));
+        // The options as factors that are exact no-ops when off (x·1 and
+        // x + 0 round to x), so the loop has no branch and vectorises.
+        let scale = if self.scale < 1.0 { f(self.scale) } else { 1.0 };
+        let (decay, shrink) = match (a.weight_decay > 0.0, a.decoupled) {
+            (false, _) => (0.0, 1.0),
+            (true, false) => (f(a.weight_decay), 1.0),
+            (true, true) => (0.0, f(1.0 - a.learning_rate * a.weight_decay)),
+        };
+        for (((theta, m), v), &g) in theta.iter_mut().zip(&mut m).zip(&mut v).zip(grad) {
+            *theta *= shrink;
+            let g = g * scale + *theta * decay;
+            *m = *m * b1 + g * one_b1;
+            *v = *v * b2 + g * g * one_b2;
+            let update = (*m / bias1) / ((*v / bias2).sqrt() + eps);
+            *theta -= update * lr;
+        }
+        a.moments.insert(key, Moments::Host(m, v));
+        Tensor::from_data(TensorData::new(theta, [n]), &device)
+    }
+}
+
 impl ModuleMapper for AdamMapper<'_> {
     fn enter_module(&mut self, name: &str, _container_type: &str) {
         self.path.enter(name);
@@ -195,17 +269,22 @@ impl ModuleMapper for AdamMapper<'_> {
         let key = self.path.current();
         let grad = match self.grads {
             StepGradients::Autodiff(g) => tensor.grad(g).map(|g| g.inner().reshape([n])),
-            StepGradients::Host(g) => g.get(&key).map(|v| {
+            StepGradients::Host(g) => {
+                let Some(grad) = g.get(&key) else {
+                    return Param::from_mapped_value(id, tensor, mapper);
+                };
                 assert_eq!(
-                    v.len(),
+                    grad.len(),
                     n,
                     "a host gradient for {key} of its parameter's size"
                 );
-                Tensor::from_data(
-                    TensorData::new(v.clone(), [n]),
-                    &tensor.clone().inner().device(),
-                )
-            }),
+                let theta = self.host_update(key, tensor.clone().inner().reshape([n]), grad);
+                return Param::from_mapped_value(
+                    id,
+                    Tensor::from_inner(theta.reshape(shape)).require_grad(),
+                    mapper,
+                );
+            }
         };
         let Some(mut g) = grad else {
             return Param::from_mapped_value(id, tensor, mapper);
@@ -222,7 +301,8 @@ impl ModuleMapper for AdamMapper<'_> {
                 g = g + theta.clone() * a.weight_decay;
             }
         }
-        let (m, v) = match a.moments.remove(&key) {
+        let device = theta.device();
+        let (m, v) = match a.moments.remove(&key).map(|m| m.on_device(&device)) {
             Some((m, v)) => (
                 m * a.beta1 + g.clone() * (1.0 - a.beta1),
                 v * a.beta2 + g.clone() * g * (1.0 - a.beta2),
@@ -234,7 +314,7 @@ impl ModuleMapper for AdamMapper<'_> {
         let bias2 = 1.0 - a.beta2.powi(t);
         let update = (m.clone() / bias1) / ((v.clone() / bias2).sqrt() + a.epsilon);
         let theta = theta - update * a.learning_rate;
-        a.moments.insert(key, (m, v));
+        a.moments.insert(key, Moments::Device(Box::new((m, v))));
         let theta = Tensor::from_inner(theta.reshape(shape)).require_grad();
         Param::from_mapped_value(id, theta, mapper)
     }
@@ -349,5 +429,56 @@ mod tests {
         assert!((w[0] - 1.9).abs() < 1e-5, "{w:?}");
         let m = adam.state()[0].values.clone();
         assert!((m[0] - 0.11).abs() < 1e-6, "the moment sees g + λθ: {m:?}");
+    }
+
+    /// A fused step's update (host gradients, one loop) is the tensor path's:
+    /// the same weights and moments over three steps, with each option on.
+    #[test]
+    fn host_steps_equal_tensor_steps() {
+        let device = Device::flex().autodiff();
+        let x = Tensor::<2>::from_data(TensorData::new(vec![3.0f32, -4.0], [1, 2]), &device);
+        for (decay, decoupled, clip) in [(0.0, false, 0.0), (0.1, false, 1.0), (0.1, true, 0.0)] {
+            let new = || Adam {
+                decoupled,
+                clip_norm: clip,
+                ..Adam::new(0.05, decay)
+            };
+            let (mut tensor, mut host) = (new(), new());
+            let (mut a, mut b) = (
+                linear(vec![1.0, -2.0], &device),
+                linear(vec![1.0, -2.0], &device),
+            );
+            for _ in 0..3 {
+                let grads = a.forward(x.clone()).sum().backward();
+                a = tensor.step(a, &grads);
+                let g = b.forward(x.clone()).sum().backward();
+                let g = b
+                    .weight
+                    .val()
+                    .grad(&g)
+                    .unwrap()
+                    .into_data()
+                    .try_to_vec::<f32>()
+                    .unwrap();
+                b = host.step_host(b, &BTreeMap::from([("weight".to_string(), g)]));
+            }
+            let (wa, wb) = (weights::collect(&a), weights::collect(&b));
+            for (p, q) in wa[0].values.iter().zip(&wb[0].values) {
+                assert!(
+                    (p - q).abs() <= 1e-6 * p.abs().max(1.0),
+                    "{decay} {decoupled} {clip}: {p} vs {q}"
+                );
+            }
+            for (p, q) in tensor.state().iter().zip(host.state()) {
+                assert_eq!(p.name, q.name);
+                for (u, v) in p.values.iter().zip(&q.values) {
+                    assert!(
+                        (u - v).abs() <= 1e-6 * u.abs().max(1e-3),
+                        "{}: {u} vs {v}",
+                        p.name
+                    );
+                }
+            }
+        }
     }
 }

@@ -34,17 +34,18 @@
 // several arrays (positions, rows, sums) at once.
 #![allow(clippy::needless_range_loop)]
 
-use std::collections::{BTreeMap, HashMap};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::collections::BTreeMap;
 
-use ndarray::linalg::general_mat_mul;
-use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis, Slice};
+use ndarray::{Array2, Axis};
 
 use crate::checkpoint::weights::NamedTensor;
 use crate::config::{Aggregation, Readout};
 use crate::models::ecc::encoding::EncodedGraph;
 use crate::models::ecc::network::EccArchitecture;
+use crate::models::fused_ops::{
+    Dense, LinearGrads, Tensors, add, cols, cols_mut, cross_entropy, head_backward, head_forward,
+    load_head, mm, on_threads, relu_back, rows, rows_mut,
+};
 
 /// Graphs per chunk: large enough that a chunk's products run at the
 /// multiplication kernel's speed, small enough that two threads share a
@@ -63,12 +64,6 @@ struct Layer {
     wq: Array2<f32>,
     /// W_root [din, dout].
     root: Array2<f32>,
-    bias: Vec<f32>,
-}
-
-struct Dense {
-    /// [din, dout].
-    w: Array2<f32>,
     bias: Vec<f32>,
 }
 
@@ -120,29 +115,6 @@ pub fn unsupported(
     }
 }
 
-// ndarray's `s!` macro expands to code that allows `unsafe`, which hoi forbids:
-// slices go through `slice_axis` instead.
-fn rows(a: &Array2<f32>, r: impl Into<Slice>) -> ArrayView2<'_, f32> {
-    a.slice_axis(Axis(0), r.into())
-}
-
-fn rows_mut(a: &mut Array2<f32>, r: impl Into<Slice>) -> ArrayViewMut2<'_, f32> {
-    a.slice_axis_mut(Axis(0), r.into())
-}
-
-fn cols(a: &Array2<f32>, c: impl Into<Slice>) -> ArrayView2<'_, f32> {
-    a.slice_axis(Axis(1), c.into())
-}
-
-fn cols_mut(a: &mut Array2<f32>, c: impl Into<Slice>) -> ArrayViewMut2<'_, f32> {
-    a.slice_axis_mut(Axis(1), c.into())
-}
-
-/// c ← α·a·b + β·c.
-fn mm(alpha: f32, a: ArrayView2<f32>, b: ArrayView2<f32>, beta: f32, mut c: ArrayViewMut2<f32>) {
-    general_mat_mul(alpha, &a, &b, beta, &mut c);
-}
-
 impl FusedEcc {
     /// The weights of `tensors` (a network's [`crate::checkpoint::weights::collect`]).
     pub fn new(
@@ -150,50 +122,27 @@ impl FusedEcc {
         tensors: &[NamedTensor],
         train_embedding: bool,
     ) -> anyhow::Result<Self> {
-        let by_name: HashMap<&str, &NamedTensor> =
-            tensors.iter().map(|t| (t.name.as_str(), t)).collect();
-        let get = |name: &str, rows: usize, cols: usize| -> anyhow::Result<Array2<f32>> {
-            let t = by_name
-                .get(name)
-                .ok_or_else(|| anyhow::anyhow!("tensor {name:?} missing"))?;
-            Array2::from_shape_vec((rows, cols), t.values.clone())
-                .map_err(|_| anyhow::anyhow!("tensor {name:?} is {:?}", t.shape))
-        };
+        let t = Tensors::new(tensors);
         let e = &arch.ecc;
         // Its rows from the tensor: word vectors may have added classes after
         // training (`EccModel::learn_classes`).
-        let rows = by_name
-            .get("embedding")
-            .and_then(|t| t.shape.first().copied())
-            .unwrap_or(0);
-        let embedding = get("embedding", rows, e.embedding_dim)?;
+        let embedding = t.matrix("embedding", t.rows_of("embedding"), e.embedding_dim)?;
         let mut layers = Vec::new();
         let mut din = e.embedding_dim;
         for (l, &dout) in e.widths.iter().enumerate() {
-            let a = get(&format!("layers.{l}.edge_net.0.weight"), K * din, dout)?;
-            let b = get(&format!("layers.{l}.edge_net.0.bias"), din, dout)?;
+            let a = t.matrix(&format!("layers.{l}.edge_net.0.weight"), K * din, dout)?;
+            let b = t.matrix(&format!("layers.{l}.edge_net.0.bias"), din, dout)?;
             let wq = ndarray::concatenate(Axis(0), &[a.view(), b.view()])?;
             layers.push(Layer {
                 din,
                 dout,
                 wq,
-                root: get(&format!("layers.{l}.root"), din, dout)?,
-                bias: get(&format!("layers.{l}.bias"), 1, dout)?
-                    .into_raw_vec_and_offset()
-                    .0,
+                root: t.matrix(&format!("layers.{l}.root"), din, dout)?,
+                bias: t.vector(&format!("layers.{l}.bias"), dout)?,
             });
             din = dout;
         }
-        let mut head = Vec::new();
-        for (i, &dout) in e.fc.iter().chain([&arch.classes]).enumerate() {
-            head.push(Dense {
-                w: get(&format!("head.{i}.weight"), din, dout)?,
-                bias: get(&format!("head.{i}.bias"), 1, dout)?
-                    .into_raw_vec_and_offset()
-                    .0,
-            });
-            din = dout;
-        }
+        let head = load_head(&t, "head", din, e.fc.iter().copied().chain([arch.classes]))?;
         let table = first_layer_table(&embedding, &layers[0]);
         Ok(Self {
             aggregation: e.aggregation,
@@ -277,20 +226,7 @@ impl FusedEcc {
         }
         let last = hs.last().expect("at least one layer");
         let (pooled, argmax) = readout(self.readout, last, g, n);
-        let mut xs = vec![pooled];
-        for (i, d) in self.head.iter().enumerate() {
-            let x = xs.last().expect("head input");
-            let mut a = Array2::zeros((g, d.w.ncols()));
-            for mut row in a.rows_mut() {
-                row.assign(&ndarray::ArrayView1::from(&d.bias));
-            }
-            mm(1.0, x.view(), d.w.view(), 1.0, a.view_mut());
-            if i + 1 < self.head.len() {
-                a.mapv_inplace(|v| v.max(0.0));
-            }
-            xs.push(a);
-        }
-        let logits = xs.pop().expect("logits");
+        let (xs, logits) = head_forward(&self.head, pooled);
         Forward {
             n,
             s,
@@ -322,42 +258,9 @@ impl FusedEcc {
         } = f;
         let g = graphs.len();
         let last = hs.last().expect("at least one layer");
-        // Loss and its gradient at the logits: w_g·(softmax − onehot).
-        let mut loss = 0f64;
-        let mut da = logits.clone();
-        for (r, mut row) in da.rows_mut().into_iter().enumerate() {
-            let y = graphs[r].label.expect("labelled");
-            // Shifted by the largest logit before anything is subtracted, as
-            // log_softmax does: 1 − p_y of a confident graph is small, and
-            // lse − l_y computed from large logits would lose it.
-            let max = row.fold(f32::NEG_INFINITY, |m, &v| m.max(v));
-            row.mapv_inplace(|v| v - max);
-            let log_sum = row.iter().map(|&v| v.exp()).sum::<f32>().ln();
-            loss += f64::from(weights[r]) * f64::from(log_sum - row[y]);
-            row.mapv_inplace(|v| (v - log_sum).exp() * weights[r]);
-            row[y] -= weights[r];
-        }
-        // Head backward.
-        let mut head_grads = Vec::with_capacity(self.head.len());
-        for (i, d) in self.head.iter().enumerate().rev() {
-            let x = &xs[i];
-            let mut dw = Array2::zeros(d.w.dim());
-            mm(1.0, x.t(), da.view(), 0.0, dw.view_mut());
-            let db = da.sum_axis(Axis(0)).to_vec();
-            let mut dx = Array2::zeros(x.dim());
-            mm(1.0, da.view(), d.w.t(), 0.0, dx.view_mut());
-            if i > 0 {
-                // Through the ReLU of the hidden layer that made x.
-                ndarray::Zip::from(&mut dx).and(x).for_each(|g, &v| {
-                    if v <= 0.0 {
-                        *g = 0.0;
-                    }
-                });
-            }
-            head_grads.push((dw, db));
-            da = dx;
-        }
-        head_grads.reverse();
+        let labels: Vec<usize> = graphs.iter().map(|g| g.label.expect("labelled")).collect();
+        let (loss, da) = cross_entropy(&logits, &labels, weights);
+        let (head_grads, da) = head_backward(&self.head, &xs, da);
         // Readout backward, then the layers in reverse.
         let mut dh = unpool(self.readout, &da, &argmax, last.ncols(), g, n);
         let mut layer_grads = Vec::with_capacity(self.layers.len() - 1);
@@ -508,12 +411,6 @@ fn first_layer_table(embedding: &Array2<f32>, l: &Layer) -> Array2<f32> {
     t
 }
 
-fn add(a: &mut [f32], b: &[f32]) {
-    for (x, y) in a.iter_mut().zip(b) {
-        *x += y;
-    }
-}
-
 struct LayerGrads {
     wq: Array2<f32>,
     root: Array2<f32>,
@@ -553,30 +450,10 @@ fn by_chunks<T: Send>(
         .chunk_by(|&a, &b| graphs[a].classes.len() == graphs[b].classes.len())
         .flat_map(|same| same.chunks(CHUNK))
         .collect();
-    let next = AtomicUsize::new(0);
-    let done: Mutex<Vec<Option<T>>> = Mutex::new((0..chunks.len()).map(|_| None).collect());
-    let worker = || {
-        loop {
-            let c = next.fetch_add(1, Ordering::Relaxed);
-            let Some(&idx) = chunks.get(c) else { break };
-            let picked: Vec<&EncodedGraph> = idx.iter().map(|&i| graphs[i]).collect();
-            let out = work(&picked);
-            done.lock().expect("no worker panicked")[c] = Some(out);
-        }
-    };
-    let workers = threads.clamp(1, chunks.len().max(1));
-    std::thread::scope(|scope| {
-        for _ in 1..workers {
-            scope.spawn(worker);
-        }
-        worker();
+    let outs = on_threads(&chunks, threads, |idx| {
+        let picked: Vec<&EncodedGraph> = idx.iter().map(|&i| graphs[i]).collect();
+        work(&picked)
     });
-    let outs = done
-        .into_inner()
-        .expect("no worker panicked")
-        .into_iter()
-        .map(|o| o.expect("every chunk computed"))
-        .collect();
     (outs, order)
 }
 
@@ -588,7 +465,7 @@ struct ChunkOut {
     bias1: Vec<f32>,
     /// Layers 2...
     layers: Vec<LayerGrads>,
-    head: Vec<(Array2<f32>, Vec<f32>)>,
+    head: Vec<LinearGrads>,
 }
 
 /// Layer 1 from the table: h_i = ReLU(s·(u − Σ_k p_ik·t_k − y_B,i) + y_root,i + b)
@@ -829,15 +706,6 @@ fn first_layer_backward(
     (dtab, bias)
 }
 
-/// dz = dh where h > 0 (the ReLU's gradient), in place.
-fn relu_back(dh: &mut Array2<f32>, h: &Array2<f32>) {
-    ndarray::Zip::from(dh).and(h).for_each(|d, &v| {
-        if v <= 0.0 {
-            *d = 0.0;
-        }
-    });
-}
-
 /// The graph readout [g, d] and, for max, the node each value came from.
 fn readout(kind: Readout, h: &Array2<f32>, g: usize, n: usize) -> (Array2<f32>, Vec<usize>) {
     let d = h.ncols();
@@ -897,42 +765,13 @@ fn unpool(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::checkpoint::weights::{self, PathStack};
+    use crate::checkpoint::weights;
     use crate::config::EccConfig;
     use crate::models::ecc::network::EccNet;
-    use burn::module::{Module, ModuleVisitor, Param};
-    use burn::tensor::{Device, Gradients, Tensor};
+    use crate::models::fused_ops::testing::{autodiff_gradients, close};
+    use burn::tensor::{Device, Tensor};
     use proptest::prelude::*;
-
-    /// Every parameter's gradient by path, from burn's autodiff.
-    fn autodiff_gradients<M: Module>(net: &M, grads: &Gradients) -> HashMap<String, Vec<f32>> {
-        struct Reader<'a> {
-            path: PathStack,
-            grads: &'a Gradients,
-            out: HashMap<String, Vec<f32>>,
-        }
-        impl ModuleVisitor for Reader<'_> {
-            fn enter_module(&mut self, name: &str, _: &str) {
-                self.path.enter(name);
-            }
-            fn exit_module(&mut self, _: &str, _: &str) {
-                self.path.exit();
-            }
-            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-                if let Some(g) = param.val().grad(self.grads) {
-                    let v = g.into_data().try_to_vec::<f32>().expect("f32 gradient");
-                    self.out.insert(self.path.current(), v);
-                }
-            }
-        }
-        let mut r = Reader {
-            path: PathStack::default(),
-            grads,
-            out: HashMap::new(),
-        };
-        net.visit(&mut r);
-        r.out
-    }
+    use std::collections::HashMap;
 
     fn arch(aggregation: Aggregation, readout: Readout, fc: Vec<usize>) -> EccArchitecture {
         EccArchitecture {
@@ -972,18 +811,6 @@ mod tests {
         let l = loss.into_data().try_to_vec::<f32>().unwrap()[0];
         let flat = logits.into_data().try_to_vec::<f32>().unwrap();
         (l, flat, order, autodiff_gradients(net, &grads))
-    }
-
-    /// Equal to f32 rounding at the scale of the tensor: each value is a sum
-    /// of at most a few hundred products here, each rounded at 2^-24 of the
-    /// largest magnitudes in the sum, which the tensor's largest value bounds
-    /// (`tol` is relative to that scale). See [`tolerance`] for `tol`.
-    fn close(a: &[f32], b: &[f32], tol: f32) -> bool {
-        let scale = a.iter().chain(b).fold(0f32, |m, v| m.max(v.abs()));
-        a.len() == b.len()
-            && a.iter()
-                .zip(b)
-                .all(|(x, y)| (x - y).abs() <= tol * (1.0 + scale))
     }
 
     /// 1e-5, times two growths of f32 rounding that the inputs cause:

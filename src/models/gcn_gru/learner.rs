@@ -8,15 +8,17 @@ use anyhow::{Result, bail};
 use burn::tensor::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
 
+use crate::checkpoint::weights;
 use crate::checkpoint::{Architecture, Checkpoint};
-use crate::config::Config;
+use crate::config::{Backend, Config};
 use crate::data::Vocabulary;
+use crate::models::gcn_gru::fused::{self, FusedGcnGru};
 use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture, RobotSlots};
 use crate::models::gcn_gru::sequences::{
     SequenceSet, SetOptions, StarEncoder, Window, WindowBatch, robot_vocabulary, view_slots,
 };
 use crate::train::split::split;
-use crate::train::{Learner, Part, SplitSamples};
+use crate::train::{FusedStep, Learner, Part, SplitSamples};
 
 /// Sequences loaded, checked and cut into windows before a run directory is touched.
 pub(crate) struct GcnGruLearner {
@@ -123,12 +125,38 @@ impl GcnGruLearner {
         self.architecture.gcn_gru().expect("a gcn-gru learner")
     }
 
+    /// Why burn's autodiff (or forward pass) runs instead of the fused one,
+    /// if it does.
+    fn not_fused(&self, training: bool) -> Option<&'static str> {
+        if self.config.train.device == Backend::Wgpu {
+            return Some("the GPU");
+        }
+        fused::unsupported(self.arch(), training)
+    }
+
+    /// `net`'s weights laid out for the fused pass, where `train.fused` asks
+    /// for it and it covers the network.
+    fn fused(&self, net: &GcnGru, training: bool) -> Option<FusedGcnGru> {
+        if !self.config.train.fused || self.not_fused(training).is_some() {
+            return None;
+        }
+        Some(
+            FusedGcnGru::new(self.arch(), &weights::collect(net))
+                .expect("the network's own tensors"),
+        )
+    }
+
     fn part(&self, part: Part) -> (&SequenceSet, &[Window]) {
         match part {
             Part::Val => (&self.set, &self.val),
             Part::Test => (self.test_set.as_ref().unwrap_or(&self.set), &self.test),
         }
     }
+}
+
+/// The cores the fused pass may use.
+fn threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
 /// Why `config` cannot train a GCN-GRU on `data` (read from `file`), if it cannot.
@@ -210,7 +238,7 @@ impl Learner for GcnGruLearner {
             .as_ref()
             .map_or(self.samples.test.len(), |t| t.sequences.len());
         format!(
-            "hoi train: {} from {} ({} train / {} val / {} test; split by {}), windows {} / {} / {} (T = {}, stride {}, every {}), {} {}, {} classes, {} object classes, device {:?}",
+            "hoi train: {} from {} ({} train / {} val / {} test; split by {}), windows {} / {} / {} (T = {}, stride {}, every {}), {} {}, {} classes, {} object classes, device {:?}{}",
             crate::report::plural(self.set.sequences.len(), "sequence"),
             self.train_file.display(),
             self.samples.train.len(),
@@ -227,7 +255,12 @@ impl Learner for GcnGruLearner {
             self.arch().robots.join(","),
             self.labels.len(),
             self.objects.len(),
-            self.config.train.device
+            self.config.train.device,
+            match (self.config.train.fused, self.not_fused(true)) {
+                (false, _) => ", autodiff".to_string(),
+                (true, None) => ", fused training step".to_string(),
+                (true, Some(why)) => format!(", autodiff (train.fused does not cover {why})"),
+            }
         )
     }
 
@@ -260,9 +293,33 @@ impl Learner for GcnGruLearner {
         (net.forward(&batch, a.layout()), truth)
     }
 
+    fn fused_step(
+        &self,
+        net: &GcnGru,
+        positions: &[usize],
+        _rng: &mut ChaCha8Rng,
+        class_weights: Option<&[f32]>,
+    ) -> Option<FusedStep> {
+        let weights = self.fused(net, true)?;
+        let windows: Vec<Window> = positions.iter().map(|&k| self.train[k]).collect();
+        let step = weights.step(&self.set, &windows, class_weights, threads());
+        Some(FusedStep {
+            loss: step.loss,
+            logits: step.logits,
+            truth: windows
+                .iter()
+                .map(|w| self.set.sequences[w.sequence].label.expect("labelled"))
+                .collect(),
+            gradients: step.gradients,
+        })
+    }
+
     fn logits_of(&self, net: &GcnGru, part: Part, device: &Device) -> Vec<Vec<f32>> {
         let (set, windows) = self.part(part);
-        net.logits_of(self.arch(), set, windows, device)
+        match self.fused(net, false) {
+            Some(weights) if !windows.is_empty() => weights.logits(set, windows, threads()),
+            _ => net.logits_of(self.arch(), set, windows, device),
+        }
     }
 
     fn truth(&self, part: Part) -> Vec<usize> {

@@ -5,12 +5,15 @@
 //!
 //! * [`sequences`]: star graphs, sequences of frames, windows and their batches.
 //! * [`network`]: the burn network (GCN + fusion + GRU).
+//! * [`fused`]: the same network's training step and forward pass on the
+//!   CPU, with a hand-written backward pass held to burn's autodiff.
 //! * [`tracker`]: a loaded model, offline evaluation, and a tracker of frame
 //!   streams that answers as windows complete.
 //! * [`learner`]: this model's side of the training loop.
 //! * [`ablate`]: Table II of the seed (robots × history × pose).
 
 pub mod ablate;
+pub mod fused;
 pub mod learner;
 pub mod network;
 pub mod sequences;
