@@ -242,12 +242,48 @@ pub(crate) fn on_threads<C: Sync, T: Send>(
 /// closeness at a tensor's scale.
 #[cfg(test)]
 pub(crate) mod testing {
-    use std::collections::HashMap;
+    use std::collections::{BTreeMap, HashMap};
 
     use burn::module::{Module, ModuleVisitor, Param};
     use burn::tensor::{Gradients, Tensor};
 
+    use proptest::prelude::{TestCaseError, prop_assert, prop_assert_eq};
+
     use crate::checkpoint::weights::PathStack;
+
+    /// A fused step's loss, logits and gradients against burn's (`loss`,
+    /// `logits`, `expected`): the loss to 1e-5 relative, the rest [`close`]
+    /// at `tol`, and a gradient for exactly the parameters burn has one for.
+    pub(crate) fn matches_autodiff(
+        step: (f64, &[f32], &BTreeMap<String, Vec<f32>>),
+        loss: f32,
+        logits: &[f32],
+        expected: &HashMap<String, Vec<f32>>,
+        tol: f32,
+    ) -> Result<(), TestCaseError> {
+        let (step_loss, step_logits, gradients) = step;
+        prop_assert!(
+            (step_loss as f32 - loss).abs() <= 1e-5 * (1.0 + loss.abs()),
+            "loss {} vs {}",
+            step_loss,
+            loss
+        );
+        prop_assert!(
+            close(step_logits, logits, tol),
+            "logits {:?} vs {:?}",
+            step_logits,
+            logits
+        );
+        let mut names: Vec<&String> = expected.keys().collect();
+        names.sort();
+        let got: Vec<&String> = gradients.keys().collect();
+        prop_assert_eq!(&got, &names);
+        for name in names {
+            let (a, b) = (&gradients[name], &expected[name]);
+            prop_assert!(close(a, b, tol), "{}: {:?} vs {:?}", name, a, b);
+        }
+        Ok(())
+    }
 
     /// Every parameter's gradient by path, from burn's autodiff.
     pub(crate) fn autodiff_gradients<M: Module>(

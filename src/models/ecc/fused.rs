@@ -768,7 +768,7 @@ mod tests {
     use crate::checkpoint::weights;
     use crate::config::EccConfig;
     use crate::models::ecc::network::EccNet;
-    use crate::models::fused_ops::testing::{autodiff_gradients, close};
+    use crate::models::fused_ops::testing::{autodiff_gradients, close, matches_autodiff};
     use burn::tensor::{Device, Tensor};
     use proptest::prelude::*;
     use std::collections::HashMap;
@@ -852,28 +852,13 @@ mod tests {
         let fused = FusedEcc::new(arch, &weights::collect(&net), true).unwrap();
         let step = fused.step(&refs, class_weights, threads);
         prop_assert_eq!(&step.order, &order);
-        prop_assert!(
-            (step.loss as f32 - loss).abs() <= 1e-5 * (1.0 + loss.abs()),
-            "loss {} vs {}",
-            step.loss,
-            loss
-        );
-        prop_assert!(
-            close(&step.logits, &logits, tol),
-            "logits {:?} vs {:?}",
-            step.logits,
-            logits
-        );
-        let mut names: Vec<&String> = expected.keys().collect();
-        names.sort();
-        let mut got: Vec<&String> = step.gradients.keys().collect();
-        got.sort();
-        prop_assert_eq!(&got, &names);
-        for name in names {
-            let (a, b) = (&step.gradients[name], &expected[name]);
-            prop_assert!(close(a, b, tol), "{}: {:?} vs {:?}", name, a, b);
-        }
-        Ok(())
+        matches_autodiff(
+            (step.loss, &step.logits, &step.gradients),
+            loss,
+            &logits,
+            &expected,
+            tol,
+        )
     }
 
     fn labelled_graph() -> impl Strategy<Value = EncodedGraph> {

@@ -957,7 +957,7 @@ mod tests {
     use super::*;
     use crate::checkpoint::weights;
     use crate::config::{Config, GcnConfig};
-    use crate::models::fused_ops::testing::{autodiff_gradients, close};
+    use crate::models::fused_ops::testing::{autodiff_gradients, close, matches_autodiff};
     use crate::models::gcn_gru::network::{GcnGru, RobotSlots};
     use crate::models::gcn_gru::sequences::{Sequence, WindowBatch};
     use burn::tensor::{Device, Tensor, TensorData};
@@ -1136,28 +1136,15 @@ mod tests {
         let tol = tolerance(&logits);
         let fused = FusedGcnGru::new(&a, &weights::collect(&net)).unwrap();
         let step = fused.step(set, windows, class_weights, threads);
-        prop_assert!(
-            (step.loss as f32 - loss).abs() <= 1e-5 * (1.0 + loss.abs()),
-            "loss {} vs {}",
-            step.loss,
-            loss
-        );
-        prop_assert!(
-            close(&step.logits, &logits, tol),
-            "logits {:?} vs {:?}",
-            step.logits,
-            logits
-        );
+        matches_autodiff(
+            (step.loss, &step.logits, &step.gradients),
+            loss,
+            &logits,
+            &expected,
+            tol,
+        )?;
         let forward: Vec<f32> = fused.logits(set, windows, threads).concat();
         prop_assert!(close(&forward, &logits, tol), "forward pass alone");
-        let mut names: Vec<&String> = expected.keys().collect();
-        names.sort();
-        let got: Vec<&String> = step.gradients.keys().collect();
-        prop_assert_eq!(&got, &names);
-        for name in names {
-            let (x, y) = (&step.gradients[name], &expected[name]);
-            prop_assert!(close(x, y, tol), "{}: {:?} vs {:?}", name, x, y);
-        }
         Ok(())
     }
 
