@@ -227,6 +227,11 @@ impl AdamMapper<'_> {
             .moments
             .remove(&key)
             .map_or_else(|| (vec![0.0; n], vec![0.0; n]), Moments::on_host);
+        // As the tensor path's shapes would: the loop below must not stop short.
+        assert!(
+            m.len() == n && v.len() == n,
+            "moments for {key} of its parameter's size"
+        );
         let t = a.step as i32;
         let f = |x: f64| x as f32;
         let (b1, b2, lr, eps) = (f(a.beta1), f(a.beta2), f(a.learning_rate), f(a.epsilon));

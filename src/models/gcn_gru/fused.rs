@@ -368,12 +368,18 @@ impl FusedGcnGru {
             let f = self.forward(&gathered);
             let (loss, da) = cross_entropy(&f.logits, &labels, &weights);
             let logits = f.logits.clone();
-            (loss, logits, self.backward(f, &gathered, da))
+            let views = !gathered.graphs.is_empty();
+            (loss, logits, self.backward(f, &gathered, da), views)
         });
         let mut loss = 0f64;
         let mut logits = Vec::with_capacity(windows.len() * self.head_classes());
         let mut total_grads: Option<Grads> = None;
-        for (l, lg, g) in outs {
+        // A batch where no robot saw the worker has no view for the GCN:
+        // burn's forward pass then feeds the GRU zeros, cut from the
+        // embedding and the GCN, which get no gradient (and Adam leaves them,
+        // and their moments, alone).
+        let views = outs.iter().any(|o| o.3);
+        for (l, lg, g, _) in outs {
             loss += l;
             logits.extend(lg.iter());
             match &mut total_grads {
@@ -384,7 +390,7 @@ impl FusedGcnGru {
         Step {
             loss,
             logits,
-            gradients: self.named(total_grads.expect("at least one window")),
+            gradients: self.named(total_grads.expect("at least one window"), views),
         }
     }
 
@@ -810,7 +816,8 @@ impl FusedGcnGru {
     }
 
     /// Chunk gradients summed, by parameter path.
-    fn named(&self, g: Grads) -> BTreeMap<String, Vec<f32>> {
+    /// (The embedding's and the GCN's only if the batch had `views`.)
+    fn named(&self, g: Grads, views: bool) -> BTreeMap<String, Vec<f32>> {
         let flat = |a: Array2<f32>| {
             a.as_standard_layout()
                 .into_owned()
@@ -865,6 +872,9 @@ impl FusedGcnGru {
         for (i, (dw, db)) in g.head.into_iter().enumerate() {
             out.insert(format!("head.{i}.weight"), flat(dw));
             out.insert(format!("head.{i}.bias"), db);
+        }
+        if !views {
+            out.retain(|name, _| name != "embedding" && !name.starts_with("gcn."));
         }
         out
     }
@@ -1204,6 +1214,38 @@ mod tests {
         assert_eq!(one.loss, three.loss);
         assert_eq!(one.logits, three.logits);
         assert_eq!(one.gradients, three.gradients);
+    }
+
+    /// Windows in which no robot saw the worker: burn cuts the GCN out of
+    /// the graph (its embeddings become zeros), so neither side has a
+    /// gradient for it, and the rest still agrees.
+    #[test]
+    fn a_batch_without_views_has_no_gcn_gradient() {
+        let s = Shape {
+            robots: 2,
+            ..seed_shape()
+        };
+        let mut set = SequenceSet::default();
+        for (i, label) in [0, 2].into_iter().enumerate() {
+            let mut seq = Sequence::new(format!("s{i}"), Some(label), 1);
+            for frame in 0..9 {
+                seq.tick(frame, s.robots);
+            }
+            set.sequences.push(seq);
+        }
+        let windows = set.windows(2, 2, 1, &[0, 1]);
+        assert_eq!(windows.len(), 20);
+        check(&s, &set, &windows, 3, None, 2).unwrap();
+        let a = arch(&s);
+        let net = GcnGru::init(&a, 3, &Device::flex());
+        let step = FusedGcnGru::new(&a, &weights::collect(&net))
+            .unwrap()
+            .step(&set, &windows, None, 1);
+        assert!(!step.gradients.contains_key("embedding"));
+        assert!(
+            step.gradients
+                .contains_key("gru.new_gate.input_transform.weight")
+        );
     }
 
     #[test]
