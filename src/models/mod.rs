@@ -23,6 +23,7 @@ pub mod ecc;
 pub(crate) mod fused_ops;
 pub mod gcn_gru;
 pub mod init;
+pub(crate) mod simd;
 
 /// Examples (graphs or windows) per forward pass at evaluation time (no gradients, so memory is small).
 pub const EVAL_BATCH: usize = 2048;

@@ -1,12 +1,15 @@
 //! Inference on the host without a tensor runtime, for a robot that answers one
 //! graph at a time: the ECC network with a one-Linear edge network, evaluated in
-//! plain loops over buffers allocated once ([`Workspace`]), so a call allocates
+//! loops over buffers allocated once ([`Workspace`]), so a call allocates
 //! nothing and pays no per-operation dispatch.
 //!
-//! Same factorisation as the tensor path (`model.rs`): every node computes
-//! x·[A_1 … A_K | B | W_root] once (layer 1: a lookup in the precomputed
-//! embedding·W table), and each edge only mixes K+1 vectors of size `out`.
-//! `tests` hold it equal to the burn forward pass.
+//! Same factorisation as the tensor path (`network.rs`): layer 1 is a lookup in
+//! the precomputed embedding·W table; later layers go through per-graph sums
+//! ([`HostEcc::layer_by_sums`]) or, where messages are not linear in the edge
+//! attributes, per-node products x·[A_1 … A_K | B | W_root] mixed per edge.
+//! A call runs at the widest SIMD level the CPU has (`models::simd`: AVX-512,
+//! AVX2 + FMA or SSE4.2, picked at run time), with the weights laid out for
+//! sequential reads ([`Quad`]). `tests` hold it equal to the burn forward pass.
 
 use anyhow::{Result, bail};
 
@@ -14,6 +17,7 @@ use crate::checkpoint::weights::NamedTensor;
 use crate::config::{Aggregation, Readout};
 use crate::models::ecc::encoding::{EncodedGraph, edge_dim};
 use crate::models::ecc::network::EccArchitecture;
+use crate::models::simd::{self, Mat, Scalar, Simd, WithSimd};
 
 struct Layer {
     din: usize,
@@ -25,10 +29,13 @@ struct Layer {
     /// graphs of n = 0..=FOLDED_MAX nodes (s = 1/(n − 1) for mean aggregation,
     /// 1 for sum; empty below 3 nodes and where messages are not linear).
     folded: Vec<Vec<f32>>,
+    /// A_1 … A_3 and B packed for [`sums_products`] (empty where messages
+    /// are not linear).
+    quad: Quad,
 }
 
 /// The largest graph whose W_root − s·B is precomputed (the seed's have 2-9
-/// nodes); larger ones take x·B and x·W_root separately.
+/// nodes); larger ones fold it per call.
 const FOLDED_MAX: usize = 16;
 
 struct Dense {
@@ -61,6 +68,8 @@ pub struct Workspace {
     /// Per-graph sums of [`HostEcc::layer_by_sums`]: inputs, then outputs.
     sums: Vec<f32>,
     projected: Vec<f32>,
+    /// W_root − s·B of a graph larger than [`FOLDED_MAX`].
+    fold: Vec<f32>,
 }
 
 impl HostEcc {
@@ -81,6 +90,7 @@ impl HostEcc {
                 .ok_or_else(|| anyhow::anyhow!("tensor {name:?} missing"))
         };
         let k = edge_dim(edge_distance);
+        let lanes = simd::dispatch(Lanes);
         let mut layers = Vec::new();
         let mut din = arch.ecc.embedding_dim;
         for (l, &dout) in arch.ecc.widths.iter().enumerate() {
@@ -101,9 +111,11 @@ impl HostEcc {
                 edge_distance,
                 arch.ecc.aggregation,
             );
+            let quad = Quad::new(&w, din, dout, lanes, k == 3 && !edge_distance);
             layers.push(Layer {
                 din,
                 dout,
+                quad,
                 w,
                 bias: bias.values.clone(),
                 folded,
@@ -114,15 +126,15 @@ impl HostEcc {
         let vocab = emb.shape[0];
         let first = &layers[0];
         let cols = (k + 2) * first.dout;
-        let mut table = vec![0f32; vocab * cols];
-        for v in 0..vocab {
-            matvec_acc(
-                &emb.values[v * first.din..(v + 1) * first.din],
-                &first.w,
-                cols,
-                &mut table[v * cols..(v + 1) * cols],
-            );
+        if emb.shape != [vocab, first.din] {
+            bail!("embedding: unexpected shape {:?}", emb.shape);
         }
+        let mut table = vec![0f32; vocab * cols];
+        simd::dispatch(Product {
+            a: Mat::dense(&emb.values, first.din),
+            b: Mat::dense(&first.w, cols),
+            c: &mut table,
+        });
         let mut head = Vec::new();
         for i in 0..=arch.ecc.fc.len() {
             let w = get(&format!("head.{i}.weight"))?;
@@ -172,6 +184,14 @@ impl HostEcc {
             b: vec![0.0; head.max(widest)],
             sums: vec![0.0; 4 * widest],
             projected: vec![0.0; 4 * widest],
+            fold: vec![
+                0.0;
+                self.layers
+                    .iter()
+                    .map(|l| l.din * l.dout)
+                    .max()
+                    .unwrap_or(0)
+            ],
         }
     }
 
@@ -179,26 +199,44 @@ impl HostEcc {
         self.head.last().map_or(0, |d| d.dout)
     }
 
-    /// Class logits of one graph into `logits` (length [`HostEcc::classes`]).
+    /// Class logits of one graph into `logits` (length [`HostEcc::classes`]),
+    /// at the widest SIMD level this CPU has.
     pub fn logits(&self, g: &EncodedGraph, ws: &mut Workspace, logits: &mut [f32]) {
+        simd::dispatch(Forward {
+            host: self,
+            g,
+            ws,
+            logits,
+        });
+    }
+
+    #[inline(always)]
+    fn logits_at<S: Simd>(&self, g: &EncodedGraph, ws: &mut Workspace, logits: &mut [f32]) {
         let n = g.classes.len();
         for (l, layer) in self.layers.iter().enumerate() {
             // Layer 1 is a table lookup either way; from three nodes on, sums
             // per graph cost fewer multiply-adds than messages per node.
             if l > 0 && n >= 3 && linear_messages(self.edge_distance, self.aggregation) {
-                self.layer_by_sums(layer, &g.pos, ws, n);
+                self.layer_by_sums::<S>(layer, &g.pos, ws, n);
             } else {
-                self.layer_by_messages(l, layer, g, ws);
+                self.layer_by_messages::<S>(l, layer, g, ws);
             }
         }
         self.pool(ws, n);
-        self.head(ws, logits);
+        self.head::<S>(ws, logits);
     }
 
     /// One layer from each node's messages: x·[A_1 … A_K | B | W_root] per
     /// node (layer 1: the table row of its class), mixed per edge by its
     /// attributes, aggregated, plus the root term and bias, ReLU.
-    fn layer_by_messages(&self, l: usize, layer: &Layer, g: &EncodedGraph, ws: &mut Workspace) {
+    #[inline(always)]
+    fn layer_by_messages<S: Simd>(
+        &self,
+        l: usize,
+        layer: &Layer,
+        g: &EncodedGraph,
+        ws: &mut Workspace,
+    ) {
         let (n, k) = (g.classes.len(), self.k);
         let (dout, cols) = (layer.dout, (k + 2) * layer.dout);
         let y = &mut ws.y[..n * cols];
@@ -209,7 +247,8 @@ impl HostEcc {
             }
         } else {
             y.fill(0.0);
-            matmul_acc(&ws.x[..n * layer.din], layer.din, &layer.w, cols, y);
+            let x = Mat::dense(&ws.x[..n * layer.din], layer.din);
+            simd::gemm_acc::<S>(x, Mat::dense(&layer.w, cols), y);
         }
         let h = &mut ws.h[..n * dout];
         for i in 0..n {
@@ -270,6 +309,7 @@ impl HostEcc {
     }
 
     /// The readout of the last layer's node vectors into `ws.a`.
+    #[inline(always)]
     fn pool(&self, ws: &mut Workspace, n: usize) {
         let d = self.layers.last().map_or(0, |l| l.dout);
         let pooled = &mut ws.a[..d];
@@ -294,12 +334,14 @@ impl HostEcc {
     }
 
     /// The fully connected head from `ws.a`, ReLU between its layers.
-    fn head(&self, ws: &mut Workspace, logits: &mut [f32]) {
+    #[inline(always)]
+    fn head<S: Simd>(&self, ws: &mut Workspace, logits: &mut [f32]) {
         let (mut cur, mut next) = (&mut ws.a, &mut ws.b);
         for (i, dense) in self.head.iter().enumerate() {
             let out = &mut next[..dense.dout];
             out.copy_from_slice(&dense.bias);
-            matvec_acc(&cur[..dense.din], &dense.w, dense.dout, out);
+            let x = Mat::dense(&cur[..dense.din], dense.din);
+            simd::gemm_acc::<S>(x, Mat::dense(&dense.w, dense.dout), out);
             if i + 1 < self.head.len() {
                 out.iter_mut().for_each(|v| *v = v.max(0.0));
             }
@@ -317,12 +359,19 @@ impl HostEcc {
     /// ```
     ///
     /// (the j = i terms cancel), so the A_k meet 2K vectors per graph instead of
-    /// every node's input; with x_i·B folded into the root weight (W_root − s·B,
-    /// precomputed per graph size) that is (2K + 1 + n)·in·out multiply-adds
+    /// every node's input; with x_i·B folded into the root weight (W_root − s·B
+    /// per graph size) that is (2K + 1 + n)·in·out multiply-adds
     /// where messages cost (K + 2)·n·in·out: half at the seed's 5 nodes. Positions
     /// are taken relative to their mean, which keeps P_k and p_ik·X small and
     /// their difference accurate; `tests` hold the result to the tensor path.
-    fn layer_by_sums(&self, layer: &Layer, pos: &[[f32; 3]], ws: &mut Workspace, n: usize) {
+    #[inline(always)]
+    fn layer_by_sums<S: Simd>(
+        &self,
+        layer: &Layer,
+        pos: &[[f32; 3]],
+        ws: &mut Workspace,
+        n: usize,
+    ) {
         let (din, dout) = (layer.din, layer.dout);
         let cols = 5 * dout; // A_1, A_2, A_3, B, W_root
         let mut centre = [0f32; 3];
@@ -338,72 +387,65 @@ impl HostEcc {
                 pos[i][2] - centre[2],
             ]
         };
-        // P_1, P_2, P_3, X.
+        // P_1, P_2, P_3, X side by side: the row that meets the stacked
+        // A_1, A_2, A_3, B.
         let sums = &mut ws.sums[..4 * din];
         sums.fill(0.0);
         for j in 0..n {
             let q = rel(j);
             let xj = &ws.x[j * din..(j + 1) * din];
-            for (c, &v) in xj.iter().enumerate() {
-                sums[c] += q[0] * v;
-                sums[din + c] += q[1] * v;
-                sums[2 * din + c] += q[2] * v;
-                sums[3 * din + c] += v;
+            let (p, x) = sums.split_at_mut(3 * din);
+            for (a, part) in p.chunks_exact_mut(din).enumerate() {
+                for (s, &v) in part.iter_mut().zip(xj) {
+                    *s += q[a] * v;
+                }
+            }
+            for (s, &v) in x.iter_mut().zip(xj) {
+                *s += v;
             }
         }
         // G = Σ_k P_k·A_k + X·B, and H_k = X·A_k.
         let projected = &mut ws.projected[..4 * dout];
-        projected.fill(0.0);
         let (g, h) = projected.split_at_mut(dout);
-        for c in 0..din {
-            let row = &w_row(&layer.w, c, cols);
-            let (p1, p2, p3, x) = (sums[c], sums[din + c], sums[2 * din + c], sums[3 * din + c]);
-            for o in 0..dout {
-                g[o] += p1 * row[o]
-                    + p2 * row[dout + o]
-                    + p3 * row[2 * dout + o]
-                    + x * row[3 * dout + o];
-                h[o] += x * row[o];
-                h[dout + o] += x * row[dout + o];
-                h[2 * dout + o] += x * row[2 * dout + o];
-            }
-        }
+        sums_products::<S>(&layer.quad, &layer.w, (din, dout), sums, g, h);
         let scale = sum_scale(self.aggregation, n);
-        // Per node: x_i·(W_root − s·B) in one pass where it is precomputed,
-        // else x_i·B and x_i·W_root.
-        let folded = layer.folded.get(n).filter(|m| !m.is_empty());
-        let width = if folded.is_some() { dout } else { 2 * dout };
-        let own = &mut ws.y[..n * width];
-        own.fill(0.0);
-        match folded {
-            Some(m) => matmul_acc(&ws.x[..n * din], din, m, dout, own),
+        // Per node: x_i·(W_root − s·B), the fold precomputed for this graph
+        // size or made now (din·dout multiply-adds, against n·din·dout for
+        // the product it saves).
+        let folded: &[f32] = match layer.folded.get(n).filter(|m| !m.is_empty()) {
+            Some(m) => m,
             None => {
-                for i in 0..n {
-                    let out = &mut own[i * width..(i + 1) * width];
-                    for (c, &v) in ws.x[i * din..(i + 1) * din].iter().enumerate() {
-                        if v == 0.0 {
-                            continue; // after ReLU many inputs are zero
-                        }
-                        let row = &w_row(&layer.w, c, cols)[3 * dout..];
-                        for (acc, wv) in out.iter_mut().zip(row) {
-                            *acc += v * wv;
-                        }
+                let fold = &mut ws.fold[..din * dout];
+                for (c, row) in fold.chunks_exact_mut(dout).enumerate() {
+                    let w = &layer.w[c * cols + 3 * dout..][..2 * dout];
+                    let (b, root) = w.split_at(dout);
+                    for (f, (b, r)) in row.iter_mut().zip(b.iter().zip(root)) {
+                        *f = r - scale * b;
                     }
                 }
+                fold
             }
+        };
+        let own = &mut ws.y[..n * dout];
+        own.fill(0.0);
+        let x = Mat::dense(&ws.x[..n * din], din);
+        simd::gemm_acc::<S>(x, Mat::dense(folded, dout), own);
+        // Node i's output is relu(s·G + bias − Σ_k q_ik·s·H_k + own_i): the
+        // per-graph parts scaled once, then one pass per node.
+        for (g, b) in g.iter_mut().zip(&layer.bias) {
+            *g = scale * *g + b;
         }
-        for i in 0..n {
+        h.iter_mut().for_each(|v| *v *= scale);
+        let (h1, rest) = h.split_at(dout);
+        let (h2, h3) = rest.split_at(dout);
+        for (i, (out, mine)) in ws.h[..n * dout]
+            .chunks_exact_mut(dout)
+            .zip(own.chunks_exact(dout))
+            .enumerate()
+        {
             let q = rel(i);
-            let mine = &own[i * width..(i + 1) * width];
-            let out = &mut ws.h[i * dout..(i + 1) * dout];
-            for o in 0..dout {
-                let shared = g[o] - q[0] * h[o] - q[1] * h[dout + o] - q[2] * h[2 * dout + o];
-                let own_part = if folded.is_some() {
-                    mine[o]
-                } else {
-                    mine[dout + o] - scale * mine[o]
-                };
-                out[o] = (shared * scale + own_part + layer.bias[o]).max(0.0);
+            for (o, (out, m)) in out.iter_mut().zip(mine).enumerate() {
+                *out = (g[o] - q[0] * h1[o] - q[1] * h2[o] - q[2] * h3[o] + m).max(0.0);
             }
         }
         ws.x[..n * dout].copy_from_slice(&ws.h[..n * dout]);
@@ -439,42 +481,175 @@ fn sum_scale(aggregation: Aggregation, n: usize) -> f32 {
     }
 }
 
-/// Row `c` of a row-major matrix of `cols` columns.
-fn w_row(w: &[f32], c: usize, cols: usize) -> &[f32] {
-    &w[c * cols..(c + 1) * cols]
+/// A_1 … A_3 and B of a layer laid out for [`sums_products`]: for each block
+/// of output columns (two SIMD vectors wide, then one), for each input c, the
+/// block's slices of A_1, A_2, A_3, B side by side. A block's pass then reads
+/// one sequential stream, where W's rows would give four streams 2.5 KB apart
+/// (the seed's last layer), each using half of every cache line it pulls.
+struct Quad {
+    /// The SIMD width the blocks were cut for.
+    lanes: usize,
+    /// Blocks of 2·lanes columns from column 0, then at most one of `lanes`.
+    wide: usize,
+    data: Vec<f32>,
 }
 
-/// y += x · W for the rows of x (one per node, `din` wide) at once, W row-major
-/// with `cols` columns. Each row of W is read once for all nodes and stays in
-/// L1 while their outputs take it in; a matvec per node would stream all of W
-/// (160 KB in the seed's last layer) through the cache once per node. Every
-/// output sums over the inputs in the same order as [`matvec_acc`].
-fn matmul_acc(x: &[f32], din: usize, w: &[f32], cols: usize, y: &mut [f32]) {
-    let n = x.len() / din;
-    for c in 0..din {
-        let row = &w[c * cols..(c + 1) * cols];
-        for i in 0..n {
-            let xc = x[i * din + c];
-            if xc == 0.0 {
-                continue; // after ReLU many inputs are zero
+impl Quad {
+    fn new(w: &[f32], din: usize, dout: usize, lanes: usize, linear: bool) -> Self {
+        let (wide, narrow) = if linear {
+            (dout / (2 * lanes), dout % (2 * lanes) / lanes)
+        } else {
+            (0, 0)
+        };
+        let widths = std::iter::repeat_n(2 * lanes, wide).chain(std::iter::repeat_n(lanes, narrow));
+        let mut data = Vec::with_capacity((2 * wide + narrow) * lanes * din * 4);
+        let mut col = 0;
+        for width in widths {
+            for c in 0..din {
+                for kk in 0..4 {
+                    let at = c * 5 * dout + kk * dout + col;
+                    data.extend_from_slice(&w[at..at + width]);
+                }
             }
-            for (o, wv) in y[i * cols..(i + 1) * cols].iter_mut().zip(row) {
-                *o += xc * wv;
+            col += width;
+        }
+        Self { lanes, wide, data }
+    }
+}
+
+/// G = Σ_k P_k·A_k + X·B and H_k = X·A_k (k = 1..3) for
+/// [`HostEcc::layer_by_sums`], from `sums` = [P_1 | P_2 | P_3 | X] into `g`
+/// (dout) and `h` (3·dout); the columns past `quad`'s blocks from the layer's
+/// W = [A_1 | A_2 | A_3 | B | W_root] rows.
+///
+/// One pass over A_1 … A_3 and B serves both: these are matrix-vector
+/// products, so each weight is used once per graph and the time is the
+/// weights' trip from L2 (128 KB in the seed's last layer); reading A_k once
+/// for G and H instead of once each cuts that trip from 7 to 4 matrices.
+#[inline(always)]
+fn sums_products<S: Simd>(
+    quad: &Quad,
+    w: &[f32],
+    (din, dout): (usize, usize),
+    sums: &[f32],
+    g: &mut [f32],
+    h: &mut [f32],
+) {
+    let l = simd::lanes::<S>();
+    let mut col = 0;
+    if quad.lanes == l {
+        let (wide, narrow) = quad.data.split_at(quad.wide * 2 * l * din * 4);
+        for pack in wide.chunks_exact(2 * l * din * 4) {
+            quad_block::<S, 2>(pack, din, sums, (g, h), dout, col);
+            col += 2 * l;
+        }
+        for pack in narrow.chunks_exact(l * din * 4) {
+            quad_block::<S, 1>(pack, din, sums, (g, h), dout, col);
+            col += l;
+        }
+    }
+    let (p, x) = sums.split_at(3 * din);
+    for o in col..dout {
+        let mut acc = [0f32; 4];
+        for c in 0..din {
+            let row = &w[c * 5 * dout..];
+            acc[0] +=
+                p[c] * row[o] + p[din + c] * row[dout + o] + p[2 * din + c] * row[2 * dout + o];
+            acc[0] += x[c] * row[3 * dout + o];
+            for k in 0..3 {
+                acc[1 + k] += x[c] * row[k * dout + o];
             }
+        }
+        g[o] = acc[0];
+        for k in 0..3 {
+            h[k * dout + o] = acc[1 + k];
         }
     }
 }
 
-/// out += x · W for a row-major W of `cols` columns (the inner loop runs along a
-/// row, so it vectorises).
-fn matvec_acc(x: &[f32], w: &[f32], cols: usize, out: &mut [f32]) {
-    for (c, &xc) in x.iter().enumerate() {
-        if xc == 0.0 {
-            continue; // after ReLU many inputs are zero
+/// One block of `V` vectors of columns from `col` for [`sums_products`]. Each
+/// broadcast of P_k[c] and X[c] serves all `V` vectors, and G's four terms
+/// go to two accumulators: with `V` = 2 that is ten FMA chains, as many as
+/// AVX2's sixteen registers hold beside the broadcasts.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // `v` indexes five accumulator rows at once
+fn quad_block<S: Simd, const V: usize>(
+    pack: &[f32],
+    din: usize,
+    sums: &[f32],
+    (g, h): (&mut [f32], &mut [f32]),
+    dout: usize,
+    col: usize,
+) {
+    let l = simd::lanes::<S>();
+    let pw = V * l;
+    let (p, x) = sums.split_at(3 * din);
+    let mut acc = [[0f32.splat::<S>(); V]; 5];
+    for (c, row) in pack.chunks_exact(4 * pw).enumerate() {
+        let p1 = p[c].splat::<S>();
+        let p2 = p[din + c].splat::<S>();
+        let p3 = p[2 * din + c].splat::<S>();
+        let xc = x[c].splat::<S>();
+        for v in 0..V {
+            let a1 = simd::load::<S>(&row[v * l..]);
+            let a2 = simd::load::<S>(&row[pw + v * l..]);
+            let a3 = simd::load::<S>(&row[2 * pw + v * l..]);
+            let b = simd::load::<S>(&row[3 * pw + v * l..]);
+            acc[0][v] = p2.mul_add(a2, p1.mul_add(a1, acc[0][v]));
+            acc[1][v] = xc.mul_add(b, p3.mul_add(a3, acc[1][v]));
+            acc[2][v] = xc.mul_add(a1, acc[2][v]);
+            acc[3][v] = xc.mul_add(a2, acc[3][v]);
+            acc[4][v] = xc.mul_add(a3, acc[4][v]);
         }
-        for (o, wv) in out.iter_mut().zip(&w[c * cols..(c + 1) * cols]) {
-            *o += xc * wv;
+    }
+    for v in 0..V {
+        let o = col + v * l;
+        simd::store::<S>(acc[0][v] + acc[1][v], &mut g[o..]);
+        for k in 0..3 {
+            simd::store::<S>(acc[2 + k][v], &mut h[k * dout + o..]);
         }
+    }
+}
+
+/// The SIMD width [`simd::dispatch`] runs at, for [`Quad`]'s blocks.
+struct Lanes;
+
+impl WithSimd for Lanes {
+    type Output = usize;
+    #[inline(always)]
+    fn with_simd<S: Simd>(self) -> usize {
+        simd::lanes::<S>()
+    }
+}
+
+/// One graph's forward pass as a [`WithSimd`] operation.
+struct Forward<'a> {
+    host: &'a HostEcc,
+    g: &'a EncodedGraph,
+    ws: &'a mut Workspace,
+    logits: &'a mut [f32],
+}
+
+impl WithSimd for Forward<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: Simd>(self) {
+        self.host.logits_at::<S>(self.g, self.ws, self.logits)
+    }
+}
+
+/// c += a · b as a [`WithSimd`] operation (building the layer-1 table).
+struct Product<'a> {
+    a: Mat<'a>,
+    b: Mat<'a>,
+    c: &'a mut [f32],
+}
+
+impl WithSimd for Product<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: Simd>(self) {
+        simd::gemm_acc::<S>(self.a, self.b, self.c)
     }
 }
 
@@ -499,9 +674,10 @@ fn laid_out(
             w[c * cols + (k + 1) * dout + o] = root[c * dout + o];
         }
     }
+    let linear = linear_messages(edge_distance, aggregation);
     let folded = (0..=FOLDED_MAX)
         .map(|n| {
-            if n < 3 || !linear_messages(edge_distance, aggregation) {
+            if n < 3 || !linear {
                 return Vec::new();
             }
             let scale = sum_scale(aggregation, n);
@@ -547,7 +723,7 @@ mod tests {
             .map(|g| enc.encode(g, std::path::Path::new("x")).unwrap())
             .collect();
         // One graph above FOLDED_MAX nodes, far from the origin (the sums path
-        // centres positions; the unfolded branch serves it).
+        // centres positions; its fold is made per call).
         let n = FOLDED_MAX + 4;
         encoded.push(EncodedGraph {
             classes: (0..n).map(|i| (i % objects.len()) as u32).collect(),
@@ -568,7 +744,9 @@ mod tests {
                 edge_dim: edge_dim(dist),
                 ecc: EccConfig {
                     embedding_dim: 20,
-                    widths: vec![8, 16, 12],
+                    // Below, at and past whole SIMD blocks (2 × 8 lanes, then
+                    // 8, then single columns on AVX2; 16-lane blocks on AVX-512).
+                    widths: vec![8, 44, 12],
                     fc: vec![10],
                     aggregation,
                     readout,
