@@ -1,7 +1,8 @@
 //! SIMD for the host loops, chosen at run time and with no `unsafe` in hoi.
 //!
 //! [macerator] (already built for burn's CPU backends, so it costs no build
-//! time) detects AVX-512, AVX2 + FMA or SSE4.2 once and runs a [`WithSimd`]
+//! time) detects the widest level once (on x86-64 AVX-512, AVX2 + FMA, SSE4.2
+//! or its scalar fallback; NEON on aarch64) and runs a [`WithSimd`]
 //! operation inside a function compiled for that level; its safe
 //! [`macerator::AutoArch::dispatch`] is the one door in. Every kernel here is
 //! generic over the level `S` and `#[inline(always)]`, so it is compiled into
@@ -21,7 +22,8 @@ pub(crate) fn dispatch<Op: WithSimd>(op: Op) -> Op::Output {
     macerator::AutoArch::new().dispatch(op)
 }
 
-/// Lanes of an f32 vector at level `S` (16 for AVX-512, 8 for AVX2, 4 below).
+/// Lanes of an f32 vector at level `S` (16 for AVX-512, 8 for AVX2, 4 for
+/// SSE4.2 and NEON, 2 for macerator's scalar fallback).
 #[inline(always)]
 pub(crate) fn lanes<S: Simd>() -> usize {
     S::lanes32()
@@ -64,11 +66,11 @@ impl<'a> Mat<'a> {
 ///
 /// Tiles of up to six rows by two vectors stay in registers while the inner
 /// dimension streams through (each loaded vector of `b` meets every row of
-/// the tile), which keeps 4-12 independent multiply-add chains in flight: a
-/// chain waits 4-5 cycles for its previous FMA, and two FMAs issue per cycle.
-/// A single row (a matrix-vector product) takes four vectors with even and
-/// odd inner indices summed apart, for eight chains. Columns past the last
-/// whole vector are summed one by one.
+/// the tile), so that a graph's 3-6 nodes keep 6-12 independent multiply-add
+/// chains in flight: a chain waits 4-5 cycles for its previous FMA, and two
+/// FMAs issue per cycle. A single row (a matrix-vector product) takes four
+/// vectors with even and odd inner indices summed apart, for eight chains.
+/// Narrower strips and columns past the last whole vector take what is left.
 #[inline(always)]
 pub(crate) fn gemm_acc<S: Simd>(a: Mat, b: Mat, c: &mut [f32]) {
     debug_assert_eq!(a.cols, b.rows);
@@ -106,7 +108,8 @@ pub(crate) fn gemm_acc<S: Simd>(a: Mat, b: Mat, c: &mut [f32]) {
 }
 
 /// One strip of `V` vectors of columns for every row of `a`: one tile where
-/// there are at most six rows (a graph's nodes), else tiles of four.
+/// there are at most six rows (a graph's nodes), else tiles of four until
+/// 3-6 rows are left for the last.
 #[inline(always)]
 fn rows_of<S: Simd, const V: usize>(a: Mat, b: Mat, c: &mut [f32], col: usize) {
     let mut row = 0;
@@ -214,9 +217,9 @@ mod tests {
         }
     }
 
-    /// Every shape class the tiling distinguishes (1-11 rows; whole strips,
-    /// single vectors and scalar tails; a strided `b`), against plain loops in
-    /// f64. The tolerance is the worst case of f32 rounding over a sum of k + 1
+    /// Every shape class the tiling distinguishes at 4, 8 or 16 lanes (1-11
+    /// rows; strips of four, two and one vector and scalar tails; even and odd
+    /// inner sizes; a strided `b`), against plain loops in f64. The tolerance is the worst case of f32 rounding over a sum of k + 1
     /// terms, fused or not: (k + 1) · 2⁻²⁴ · Σ|terms|.
     #[test]
     fn gemm_equals_plain_loops() {
@@ -226,8 +229,8 @@ mod tests {
             (seed >> 8) as f32 / (1u32 << 24) as f32 * 2.0 - 1.0
         };
         for m in 1..=11 {
-            for k in [1, 5, 37] {
-                for n in [1, 3, 16, 21, 48, 64, 67, 130] {
+            for k in [1, 2, 5, 36, 37] {
+                for n in [1, 3, 8, 16, 21, 24, 40, 48, 64, 67, 130] {
                     let stride = n + 5;
                     let a: Vec<f32> = (0..m * k).map(|_| next()).collect();
                     let b: Vec<f32> = (0..k * stride).map(|_| next()).collect();

@@ -5,11 +5,11 @@
 //!
 //! Same factorisation as the tensor path (`network.rs`): layer 1 is a lookup in
 //! the precomputed embedding·W table; later layers go through per-graph sums
-//! ([`HostEcc::layer_by_sums`]) or, where messages are not linear in the edge
+//! (`layer_by_sums`) or, where messages are not linear in the edge
 //! attributes, per-node products x·[A_1 … A_K | B | W_root] mixed per edge.
-//! A call runs at the widest SIMD level the CPU has (`models::simd`: AVX-512,
-//! AVX2 + FMA or SSE4.2, picked at run time), with the weights laid out for
-//! sequential reads ([`Quad`]). `tests` hold it equal to the burn forward pass.
+//! A call runs at the widest SIMD level the CPU has (`models::simd`, picked
+//! at run time), with the weights laid out for sequential reads (`Quad`).
+//! `tests` hold it equal to the burn forward pass.
 
 use anyhow::{Result, bail};
 
@@ -29,8 +29,8 @@ struct Layer {
     /// graphs of n = 0..=FOLDED_MAX nodes (s = 1/(n − 1) for mean aggregation,
     /// 1 for sum; empty below 3 nodes and where messages are not linear).
     folded: Vec<Vec<f32>>,
-    /// A_1 … A_3 and B packed for [`sums_products`] (empty where messages
-    /// are not linear).
+    /// A_1 … A_3 and B packed for [`sums_products`] (empty for layer 1 and
+    /// where messages are not linear).
     quad: Quad,
 }
 
@@ -111,7 +111,9 @@ impl HostEcc {
                 edge_distance,
                 arch.ecc.aggregation,
             );
-            let quad = Quad::new(&w, din, dout, lanes, k == 3 && !edge_distance);
+            // Layer 1 is a table lookup; the sums need linear messages.
+            let by_sums = l > 0 && linear_messages(edge_distance, arch.ecc.aggregation);
+            let quad = Quad::new(&w, din, dout, lanes, by_sums);
             layers.push(Layer {
                 din,
                 dout,
@@ -522,10 +524,10 @@ impl Quad {
 /// (dout) and `h` (3·dout); the columns past `quad`'s blocks from the layer's
 /// W = [A_1 | A_2 | A_3 | B | W_root] rows.
 ///
-/// One pass over A_1 … A_3 and B serves both: these are matrix-vector
-/// products, so each weight is used once per graph and the time is the
-/// weights' trip from L2 (128 KB in the seed's last layer); reading A_k once
-/// for G and H instead of once each cuts that trip from 7 to 4 matrices.
+/// One pass over A_1 … A_3 and B serves both (as the scalar loop before it
+/// did). These are matrix-vector products, so each weight is used once per
+/// graph and the time is the weights' trip from L2 (128 KB in the seed's last
+/// layer): hence [`Quad`]'s sequential layout.
 #[inline(always)]
 fn sums_products<S: Simd>(
     quad: &Quad,
@@ -744,8 +746,9 @@ mod tests {
                 edge_dim: edge_dim(dist),
                 ecc: EccConfig {
                     embedding_dim: 20,
-                    // Below, at and past whole SIMD blocks (2 × 8 lanes, then
-                    // 8, then single columns on AVX2; 16-lane blocks on AVX-512).
+                    // Layers 2 and 3 (the sums path) cover whole blocks of two
+                    // vectors, one vector and single columns on AVX2 (44 =
+                    // 2·16 + 8 + 4, 12 = 8 + 4); other levels cut them otherwise.
                     widths: vec![8, 44, 12],
                     fc: vec![10],
                     aggregation,
