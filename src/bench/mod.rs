@@ -315,7 +315,7 @@ fn host_path(
             report::argmax(&out) == report::argmax(l)
         })
         .count();
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = crate::models::fused_ops::cores();
     let t = Instant::now();
     std::thread::scope(|s| {
         for part in test.chunks(test.len().div_ceil(threads)) {

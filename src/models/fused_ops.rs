@@ -204,6 +204,12 @@ pub(crate) fn head_backward(
     (grads, da)
 }
 
+/// The cores this process may use: how many threads the fused passes split
+/// a batch over.
+pub(crate) fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
 /// `work` on each of `chunks` (cut by the caller's fixed rule), on up to
 /// `threads` threads; the results in chunk order, so that sums over them do
 /// not depend on the thread count.

@@ -22,6 +22,33 @@ pub(crate) fn dispatch<Op: WithSimd>(op: Op) -> Op::Output {
     macerator::AutoArch::new().dispatch(op)
 }
 
+/// c += a · b at the widest level, for a caller outside a dispatched
+/// operation (a kernel inside one calls [`gemm_acc`]).
+pub(crate) fn gemm(a: Mat, b: Mat, c: &mut [f32]) {
+    struct Gemm<'a>(Mat<'a>, Mat<'a>, &'a mut [f32]);
+    impl WithSimd for Gemm<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn with_simd<S: Simd>(self) {
+            gemm_acc::<S>(self.0, self.1, self.2)
+        }
+    }
+    dispatch(Gemm(a, b, c))
+}
+
+/// The f32 lanes of the level [`dispatch`] runs at (for layouts cut to it).
+pub(crate) fn width() -> usize {
+    struct Width;
+    impl WithSimd for Width {
+        type Output = usize;
+        #[inline(always)]
+        fn with_simd<S: Simd>(self) -> usize {
+            lanes::<S>()
+        }
+    }
+    dispatch(Width)
+}
+
 /// Lanes of an f32 vector at level `S` (16 for AVX-512, 8 for AVX2, 4 for
 /// SSE4.2 and NEON, 2 for macerator's scalar fallback).
 #[inline(always)]
@@ -207,16 +234,6 @@ fn tile<S: Simd, const R: usize, const V: usize>(
 mod tests {
     use super::*;
 
-    struct Gemm<'a>(Mat<'a>, Mat<'a>, &'a mut [f32]);
-
-    impl WithSimd for Gemm<'_> {
-        type Output = ();
-        #[inline(always)]
-        fn with_simd<S: Simd>(self) {
-            gemm_acc::<S>(self.0, self.1, self.2)
-        }
-    }
-
     /// Every shape class the tiling distinguishes at 4, 8 or 16 lanes (1-11
     /// rows; strips of four, two and one vector and scalar tails; even and odd
     /// inner sizes; a strided `b`), against plain loops in f64. The tolerance is the worst case of f32 rounding over a sum of k + 1
@@ -242,7 +259,7 @@ mod tests {
                         cols: n,
                         stride,
                     };
-                    dispatch(Gemm(Mat::dense(&a, k), bm, &mut c));
+                    gemm(Mat::dense(&a, k), bm, &mut c);
                     for i in 0..m {
                         for j in 0..n {
                             let e0 = c0[i * n + j] as f64;

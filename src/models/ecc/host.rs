@@ -90,7 +90,7 @@ impl HostEcc {
                 .ok_or_else(|| anyhow::anyhow!("tensor {name:?} missing"))
         };
         let k = edge_dim(edge_distance);
-        let lanes = simd::dispatch(Lanes);
+        let lanes = simd::width();
         let mut layers = Vec::new();
         let mut din = arch.ecc.embedding_dim;
         for (l, &dout) in arch.ecc.widths.iter().enumerate() {
@@ -132,11 +132,11 @@ impl HostEcc {
             bail!("embedding: unexpected shape {:?}", emb.shape);
         }
         let mut table = vec![0f32; vocab * cols];
-        simd::dispatch(Product {
-            a: Mat::dense(&emb.values, first.din),
-            b: Mat::dense(&first.w, cols),
-            c: &mut table,
-        });
+        simd::gemm(
+            Mat::dense(&emb.values, first.din),
+            Mat::dense(&first.w, cols),
+            &mut table,
+        );
         let mut head = Vec::new();
         for i in 0..=arch.ecc.fc.len() {
             let w = get(&format!("head.{i}.weight"))?;
@@ -613,17 +613,6 @@ fn quad_block<S: Simd, const V: usize>(
     }
 }
 
-/// The SIMD width [`simd::dispatch`] runs at, for [`Quad`]'s blocks.
-struct Lanes;
-
-impl WithSimd for Lanes {
-    type Output = usize;
-    #[inline(always)]
-    fn with_simd<S: Simd>(self) -> usize {
-        simd::lanes::<S>()
-    }
-}
-
 /// One graph's forward pass as a [`WithSimd`] operation.
 struct Forward<'a> {
     host: &'a HostEcc,
@@ -637,21 +626,6 @@ impl WithSimd for Forward<'_> {
     #[inline(always)]
     fn with_simd<S: Simd>(self) {
         self.host.logits_at::<S>(self.g, self.ws, self.logits)
-    }
-}
-
-/// c += a · b as a [`WithSimd`] operation (building the layer-1 table).
-struct Product<'a> {
-    a: Mat<'a>,
-    b: Mat<'a>,
-    c: &'a mut [f32],
-}
-
-impl WithSimd for Product<'_> {
-    type Output = ();
-    #[inline(always)]
-    fn with_simd<S: Simd>(self) {
-        simd::gemm_acc::<S>(self.a, self.b, self.c)
     }
 }
 

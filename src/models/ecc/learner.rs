@@ -18,6 +18,7 @@ use crate::models::ecc::encoding::{self, EncodedGraph, Encoder};
 use crate::models::ecc::fused::{self, FusedEcc};
 use crate::models::ecc::network::{EccArchitecture, EccNet};
 use crate::models::ecc::predict;
+use crate::models::fused_ops;
 use crate::train::split::split;
 use crate::train::{FusedStep, Learner, Part, Split, SplitSamples};
 
@@ -351,8 +352,7 @@ impl Learner for EccLearner {
         let weights = self.fused(net, true)?;
         let graphs = self.batch(positions, rng);
         let refs: Vec<&EncodedGraph> = graphs.iter().map(|g| g.as_ref()).collect();
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let step = weights.step(&refs, class_weights, threads);
+        let step = weights.step(&refs, class_weights, fused_ops::cores());
         Some(FusedStep {
             loss: step.loss,
             truth: truth_of(&refs, &step.order),

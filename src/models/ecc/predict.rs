@@ -184,8 +184,7 @@ impl EccModel {
 /// Class logits for each graph, in order, through the fused pass on every core.
 pub fn fused_logits(weights: &FusedEcc, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
     let refs: Vec<&EncodedGraph> = graphs.iter().collect();
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let (flat, order) = weights.logits(&refs, threads);
+    let (flat, order) = weights.logits(&refs, crate::models::fused_ops::cores());
     let classes = flat.len() / graphs.len().max(1);
     let mut out = vec![Vec::new(); graphs.len()];
     for (i, row) in order.into_iter().zip(flat.chunks(classes.max(1))) {

@@ -12,6 +12,7 @@ use crate::checkpoint::weights;
 use crate::checkpoint::{Architecture, Checkpoint};
 use crate::config::{Backend, Config};
 use crate::data::Vocabulary;
+use crate::models::fused_ops;
 use crate::models::gcn_gru::fused::{self, FusedGcnGru};
 use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture, RobotSlots};
 use crate::models::gcn_gru::sequences::{
@@ -155,10 +156,6 @@ impl GcnGruLearner {
 }
 
 /// The cores the fused pass may use.
-fn threads() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
-}
-
 /// Why `config` cannot train a GCN-GRU on `data` (read from `file`), if it cannot.
 fn check_fits(
     config: &Config,
@@ -302,7 +299,7 @@ impl Learner for GcnGruLearner {
     ) -> Option<FusedStep> {
         let weights = self.fused(net, true)?;
         let windows: Vec<Window> = positions.iter().map(|&k| self.train[k]).collect();
-        let step = weights.step(&self.set, &windows, class_weights, threads());
+        let step = weights.step(&self.set, &windows, class_weights, fused_ops::cores());
         Some(FusedStep {
             loss: step.loss,
             logits: step.logits,
@@ -317,7 +314,9 @@ impl Learner for GcnGruLearner {
     fn logits_of(&self, net: &GcnGru, part: Part, device: &Device) -> Vec<Vec<f32>> {
         let (set, windows) = self.part(part);
         match self.fused(net, false) {
-            Some(weights) if !windows.is_empty() => weights.logits(set, windows, threads()),
+            Some(weights) if !windows.is_empty() => {
+                weights.logits(set, windows, fused_ops::cores())
+            }
             _ => net.logits_of(self.arch(), set, windows, device),
         }
     }
