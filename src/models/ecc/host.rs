@@ -4,9 +4,11 @@
 //! nothing and pays no per-operation dispatch.
 //!
 //! Same factorisation as the tensor path (`network.rs`): layer 1 is a lookup in
-//! the precomputed embedding·W table; later layers go through per-graph sums
-//! (`layer_by_sums`) or, where messages are not linear in the edge
-//! attributes, per-node products x·[A_1 … A_K | B | W_root] mixed per edge.
+//! the precomputed embedding·W table; every layer then goes through per-graph
+//! sums (`first_layer_by_sums`, `layer_by_sums`: linear in the nodes) or,
+//! where messages are not linear in the edge attributes or the graph is too
+//! small for the sums to pay, per-node products x·[A_1 … A_K | B | W_root]
+//! mixed per edge.
 //! A call runs at the widest SIMD level the CPU has (`models::simd`, picked
 //! at run time), with the weights laid out for sequential reads (`Quad`).
 //! `tests` hold it equal to the burn forward pass.
@@ -215,10 +217,14 @@ impl HostEcc {
     #[inline(always)]
     fn logits_at<S: Simd>(&self, g: &EncodedGraph, ws: &mut Workspace, logits: &mut [f32]) {
         let n = g.classes.len();
+        let linear = linear_messages(self.edge_distance, self.aggregation);
         for (l, layer) in self.layers.iter().enumerate() {
-            // Layer 1 is a table lookup either way; from three nodes on, sums
-            // per graph cost fewer multiply-adds than messages per node.
-            if l > 0 && n >= 3 && linear_messages(self.edge_distance, self.aggregation) {
+            // Sums per graph cost fewer multiply-adds than messages per node
+            // from five nodes on in layer 1 (a table lookup either way) and
+            // from three nodes on in the later layers.
+            if l == 0 && n >= 5 && linear {
+                self.first_layer_by_sums(layer, g, ws);
+            } else if l > 0 && n >= 3 && linear {
                 self.layer_by_sums::<S>(layer, &g.pos, ws, n);
             } else {
                 self.layer_by_messages::<S>(l, layer, g, ws);
@@ -310,6 +316,54 @@ impl HostEcc {
         ws.x[..n * dout].copy_from_slice(h);
     }
 
+    /// Layer 1 from per-graph sums of its table rows (mean or sum
+    /// aggregation, L_ji = p_j − p_i). With Y_j = [Y_j1 … Y_j3 | Y_jB |
+    /// Y_jroot] the table row of node j's class (its input times A_1 … A_3, B,
+    /// W_root), the messages node i receives sum to
+    ///
+    /// ```text
+    /// U − Y_iB − Σ_k q_ik·S_k,   U = Σ_j (Σ_k q_jk·Y_jk + Y_jB),   S_k = Σ_j Y_jk
+    /// ```
+    ///
+    /// (the j = i term's edge part is zero), which costs 12n multiply-adds
+    /// per output column where the messages cost 4n(n − 1): linear in the
+    /// nodes, and fewer from five nodes on. q are the positions relative to
+    /// their mean, as in [`HostEcc::layer_by_sums`].
+    #[inline(always)]
+    fn first_layer_by_sums(&self, layer: &Layer, g: &EncodedGraph, ws: &mut Workspace) {
+        let (n, d) = (g.classes.len(), layer.dout);
+        let cols = 5 * d; // Y_1, Y_2, Y_3, Y_B, Y_root
+        let centre = centre(&g.pos);
+        let rel = |i: usize| std::array::from_fn::<f32, 3, _>(|a| g.pos[i][a] - centre[a]);
+        let row = |i: usize| &self.table[g.classes[i] as usize * cols..][..cols];
+        let (u, s_k) = ws.projected[..4 * d].split_at_mut(d);
+        u.fill(0.0);
+        s_k.fill(0.0);
+        for j in 0..n {
+            let (q, y) = (rel(j), row(j));
+            for (a, sum) in s_k.chunks_exact_mut(d).enumerate() {
+                for ((u, sum), &v) in u.iter_mut().zip(sum).zip(&y[a * d..(a + 1) * d]) {
+                    *u += q[a] * v;
+                    *sum += v;
+                }
+            }
+            for (u, &v) in u.iter_mut().zip(&y[3 * d..4 * d]) {
+                *u += v;
+            }
+        }
+        let scale = sum_scale(self.aggregation, n);
+        let (s1, rest) = s_k.split_at(d);
+        let (s2, s3) = rest.split_at(d);
+        for (i, out) in ws.x[..n * d].chunks_exact_mut(d).enumerate() {
+            let (q, y) = (rel(i), row(i));
+            let (b, root) = y[3 * d..].split_at(d);
+            for o in 0..d {
+                let m = u[o] - b[o] - q[0] * s1[o] - q[1] * s2[o] - q[2] * s3[o];
+                out[o] = (scale * m + root[o] + layer.bias[o]).max(0.0);
+            }
+        }
+    }
+
     /// The readout of the last layer's node vectors into `ws.a`.
     #[inline(always)]
     fn pool(&self, ws: &mut Workspace, n: usize) {
@@ -376,12 +430,7 @@ impl HostEcc {
     ) {
         let (din, dout) = (layer.din, layer.dout);
         let cols = 5 * dout; // A_1, A_2, A_3, B, W_root
-        let mut centre = [0f32; 3];
-        for p in pos {
-            for a in 0..3 {
-                centre[a] += p[a] / n as f32;
-            }
-        }
+        let centre = centre(pos);
         let rel = |i: usize| {
             [
                 pos[i][0] - centre[0],
@@ -471,6 +520,20 @@ impl HostEcc {
 /// [`HostEcc::layer_by_sums`] needs).
 fn linear_messages(edge_distance: bool, aggregation: Aggregation) -> bool {
     !edge_distance && aggregation != Aggregation::Max
+}
+
+/// The mean of a graph's positions: the sums paths take positions relative
+/// to it, which keeps Σ_j q_j·x_j and q_i·Σ_j x_j small and their difference
+/// accurate for a scene far from the origin.
+fn centre(pos: &[[f32; 3]]) -> [f32; 3] {
+    let n = pos.len() as f32;
+    let mut c = [0f32; 3];
+    for p in pos {
+        for a in 0..3 {
+            c[a] += p[a] / n;
+        }
+    }
+    c
 }
 
 /// The factor on a node's summed messages: 1/(n − 1) for mean aggregation
