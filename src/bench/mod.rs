@@ -267,13 +267,18 @@ fn tensor_path(
         lat.push(t.elapsed().as_secs_f64() * 1e6);
     }
     let t = Instant::now();
-    for _ in 0..5 {
+    for _ in 0..25 {
         let logits = predict::logits_batched(net, test, false, device, test.len());
         let _: Vec<Vec<f32>> = logits.iter().map(|l| report::softmax(l, 1.0)).collect();
     }
     let gps = 5.0 * test.len() as f64 / t.elapsed().as_secs_f64();
     (Quantiles::new(lat), gps)
 }
+
+/// Passes over the test set for a batched throughput (about 0.2 s on the
+/// seed's 2000 test graphs): 5 were too short to hold still on a shared
+/// 2-core machine.
+const PASSES: usize = 25;
 
 /// What the host path (`models::ecc::host`) measured.
 struct HostFigures {
@@ -323,7 +328,7 @@ fn host_path(
             s.spawn(move || {
                 let mut ws = host.workspace(1024);
                 let mut out = vec![0f32; host.classes()];
-                for _ in 0..5 {
+                for _ in 0..PASSES {
                     for g in part {
                         host.probabilities(g, &mut ws, &mut out);
                     }
@@ -333,7 +338,7 @@ fn host_path(
     });
     Ok(HostFigures {
         latency: Quantiles::new(lat),
-        graphs_per_s: 5.0 * test.len() as f64 / t.elapsed().as_secs_f64(),
+        graphs_per_s: (PASSES * test.len()) as f64 / t.elapsed().as_secs_f64(),
         threads,
         agreement: agree as f64 / test.len().max(1) as f64,
     })
@@ -365,9 +370,6 @@ fn fused_path(
         .zip(tensor_logits)
         .filter(|(a, b)| report::argmax(a) == report::argmax(b))
         .count();
-    // 25 passes (about 0.2 s on the seed's 2000 test graphs): 5 were too
-    // short to hold still on a shared 2-core machine.
-    const PASSES: usize = 25;
     let t = Instant::now();
     for _ in 0..PASSES {
         let logits = predict::fused_logits(&weights, test);

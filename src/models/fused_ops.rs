@@ -93,12 +93,14 @@ pub(crate) fn add(a: &mut [f32], b: &[f32]) {
 }
 
 /// dz = dh where h > 0 (the ReLU's gradient, from its output), in place.
+///
+/// A select, not a branch: about half the activations are zero, in no
+/// pattern, so a branch per value was mispredicted about half the time (a
+/// tenth of a training step in the profile); the select is a vector blend.
 pub(crate) fn relu_back(dh: &mut Array2<f32>, h: &Array2<f32>) {
-    ndarray::Zip::from(dh).and(h).for_each(|d, &v| {
-        if v <= 0.0 {
-            *d = 0.0;
-        }
-    });
+    ndarray::Zip::from(dh)
+        .and(h)
+        .for_each(|d, &v| *d = if v > 0.0 { *d } else { 0.0 });
 }
 
 /// [rows, bias.len()] with `bias` in every row.

@@ -225,7 +225,7 @@ impl FusedEcc {
             qs.push(q);
         }
         let last = hs.last().expect("at least one layer");
-        let (pooled, argmax) = readout(self.readout, last, g, n);
+        let pooled = readout(self.readout, last, g, n);
         let (xs, logits) = head_forward(&self.head, pooled);
         Forward {
             n,
@@ -235,7 +235,6 @@ impl FusedEcc {
             hs,
             folds,
             qs,
-            argmax,
             xs,
             logits,
         }
@@ -252,7 +251,6 @@ impl FusedEcc {
             hs,
             folds,
             qs,
-            argmax,
             xs,
             logits,
         } = f;
@@ -262,7 +260,7 @@ impl FusedEcc {
         let (loss, da) = cross_entropy(&logits, &labels, weights);
         let (head_grads, da) = head_backward(&self.head, &xs, da);
         // Readout backward, then the layers in reverse.
-        let mut dh = unpool(self.readout, &da, &argmax, last.ncols(), g, n);
+        let mut dh = unpool(self.readout, &da, last, &xs[0], n);
         let mut layer_grads = Vec::with_capacity(self.layers.len() - 1);
         for li in (1..self.layers.len()).rev() {
             let (grads, dx) = layer_backward(
@@ -429,8 +427,6 @@ struct Forward {
     folds: Vec<Array2<f32>>,
     /// Layers 2..: the stacked sums Q of their input.
     qs: Vec<Array2<f32>>,
-    /// Max readout: the node each pooled value came from.
-    argmax: Vec<usize>,
     /// The head's inputs: the pooled graph vectors, then each hidden layer's output.
     xs: Vec<Array2<f32>>,
     logits: Array2<f32>,
@@ -706,54 +702,75 @@ fn first_layer_backward(
     (dtab, bias)
 }
 
-/// The graph readout [g, d] and, for max, the node each value came from.
-fn readout(kind: Readout, h: &Array2<f32>, g: usize, n: usize) -> (Array2<f32>, Vec<usize>) {
+/// The graph readout [g, d]: the max or mean over each graph's nodes.
+///
+/// Rows at a time, with no argmax kept: the max is then one vector max per
+/// value, where a branch per value (is it the largest yet?) down strided
+/// columns was mispredicted often enough to be 4 % of a training step.
+/// [`unpool`] finds the node again from the pooled value.
+fn readout(kind: Readout, h: &Array2<f32>, g: usize, n: usize) -> Array2<f32> {
     let d = h.ncols();
     let mut out = Array2::zeros((g, d));
-    let mut argmax = Vec::new();
-    match kind {
-        Readout::Max => {
-            argmax = vec![0usize; g * d];
-            for gi in 0..g {
-                for c in 0..d {
-                    let mut best = gi * n;
-                    for i in gi * n + 1..(gi + 1) * n {
-                        if h[(i, c)] > h[(best, c)] {
-                            best = i;
-                        }
-                    }
-                    out[(gi, c)] = h[(best, c)];
-                    argmax[gi * d + c] = best;
-                }
+    let h = h.as_slice().expect("layer outputs are contiguous");
+    let rows = out.as_slice_mut().expect("fresh rows are contiguous");
+    for (pooled, nodes) in rows.chunks_exact_mut(d).zip(h.chunks_exact(n * d)) {
+        let mut nodes = nodes.chunks_exact(d);
+        pooled.copy_from_slice(nodes.next().expect("graphs have nodes"));
+        for node in nodes {
+            for (p, &v) in pooled.iter_mut().zip(node) {
+                *p = match kind {
+                    Readout::Max => p.max(v),
+                    Readout::Mean => *p + v,
+                };
             }
         }
-        Readout::Mean => {
-            for gi in 0..g {
-                let sum = rows(h, gi * n..(gi + 1) * n).sum_axis(Axis(0));
-                out.row_mut(gi).assign(&(sum / n as f32));
-            }
+        if kind == Readout::Mean {
+            pooled.iter_mut().for_each(|p| *p /= n as f32);
         }
     }
-    (out, argmax)
+    out
 }
 
-/// The gradient at the last layer's nodes from the one at the readout.
+/// The gradient at the last layer's nodes `h` from the one at the readout
+/// `pooled`: the mean's shared evenly; the max's to the first node holding
+/// the pooled value (burn's argmax), found again by comparing with it.
 fn unpool(
     kind: Readout,
     dr: &Array2<f32>,
-    argmax: &[usize],
-    d: usize,
-    g: usize,
+    h: &Array2<f32>,
+    pooled: &Array2<f32>,
     n: usize,
 ) -> Array2<f32> {
-    let mut dh = Array2::zeros((g * n, d));
-    for gi in 0..g {
-        for c in 0..d {
-            match kind {
-                Readout::Max => dh[(argmax[gi * d + c], c)] += dr[(gi, c)],
-                Readout::Mean => {
-                    for i in gi * n..(gi + 1) * n {
-                        dh[(i, c)] = dr[(gi, c)] / n as f32;
+    let d = h.ncols();
+    let mut dh = Array2::zeros(h.raw_dim());
+    let grad = dh.as_slice_mut().expect("fresh rows are contiguous");
+    let h = h.as_slice().expect("layer outputs are contiguous");
+    let pooled = pooled.as_slice().expect("fresh rows are contiguous");
+    let dr = dr.as_slice().expect("fresh rows are contiguous");
+    let mut rest = vec![0f32; d];
+    for gi in 0..dr.len() / d.max(1) {
+        let (dr, best) = (&dr[gi * d..][..d], &pooled[gi * d..][..d]);
+        let nodes = gi * n * d..(gi + 1) * n * d;
+        let rows = grad[nodes.clone()]
+            .chunks_exact_mut(d)
+            .zip(h[nodes].chunks_exact(d));
+        match kind {
+            Readout::Mean => {
+                for (grad, _) in rows {
+                    for (g, &v) in grad.iter_mut().zip(dr) {
+                        *g = v / n as f32;
+                    }
+                }
+            }
+            Readout::Max => {
+                // `rest`: the gradient not yet given to a node. Taken by a
+                // 0 / 1 factor, not a branch, so the loop stays a vector loop.
+                rest.copy_from_slice(dr);
+                for (grad, node) in rows {
+                    for c in 0..d {
+                        let take = f32::from(u8::from(node[c] == best[c])) * rest[c];
+                        grad[c] = take;
+                        rest[c] -= take;
                     }
                 }
             }
