@@ -3,7 +3,9 @@
 # PyTorch (scripts/torch_gcn_gru.py: dense batched star graphs, torch.nn.GRU),
 # on the same windows of the same file, 2 threads, batch 64 (BENCHMARKS.md).
 # The PyTorch model loads hoi's export and must give `hoi infer`'s
-# probabilities on every window to 1e-5 before it is timed.
+# probabilities on every window to 1e-5 before it is timed. Both also time one
+# frame answered from every robot's view (hoi: its tracker; PyTorch: the
+# frame's views embedded once and cached, the answering windows in one batch).
 # usage: scripts/bench-gcn-gru.sh [EPOCHS] [SEQUENCES]   (needs torch)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -26,5 +28,6 @@ python3 - "$dir/hoi.json" "$dir/torch.json" <<'PY'
 import json, sys
 h, t = (json.loads(open(p).readline()) for p in sys.argv[1:3])
 print(json.dumps({"impl": "ratio hoi vs torch-dense-gcn-gru (>1 = hoi faster)",
-                  "train_windows_per_s_ratio": round(h["train_windows_per_s"] / t["train_windows_per_s"], 2)}))
+                  "train_windows_per_s_ratio": round(h["train_windows_per_s"] / t["train_windows_per_s"], 2),
+                  "frame_p50_speedup": round(t["frame_us_p50"] / h["frame_us_p50"], 2)}))
 PY

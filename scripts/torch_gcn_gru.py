@@ -20,6 +20,7 @@ import csv
 import json
 import os
 import random
+import statistics
 import sys
 import time
 
@@ -66,19 +67,22 @@ class DenseGcnGru(nn.Module):
         """idx [B, T, 1+R]: view rows (-1 = none) for the own view and each robot slot."""
         used, inverse = torch.unique(idx[idx >= 0], return_inverse=True)
         e = self.embed(*(v[used] for v in views))
-        E = e.shape[1]
-        table = torch.cat([torch.zeros(1, E), e])                 # row 0: no view
+        table = torch.cat([torch.zeros(1, e.shape[1]), e])        # row 0: no view
         slot = torch.zeros_like(idx)
         slot[idx >= 0] = inverse + 1
+        return self.temporal(table, slot, pose, pose_flag, onehot)
+
+    def temporal(self, table, slot, pose, pose_flag, onehot):
+        """Embeddings `table` (row 0: no view), slot [B, T, 1+R] rows of it → logits."""
         g = table[slot]                                           # [B, T, 1+R, E]
-        seen = (idx >= 0).float()[..., None]
+        seen = (slot > 0).float()[..., None]
         parts = [g[:, :, 0], seen[:, :, 0]]
         if self.pose_dim > 0:
             parts += [pose, pose_flag[..., None]]
         if self.robots > 1:
             for r in range(self.robots):
                 parts += [g[:, :, 1 + r], seen[:, :, 1 + r]]
-            parts.append(onehot[:, None].expand(-1, idx.shape[1], -1))
+            parts.append(onehot[:, None].expand(-1, slot.shape[1], -1))
         out, _ = self.gru(torch.cat(parts, 2))
         return self.fc(out[:, -1])
 
@@ -163,6 +167,9 @@ def main():
     ours = torch.tensor([[p["probabilities"][l] for l in card["labels"]] for p in lines])
     worst = float((probs - ours).abs().max())
     assert worst <= 1e-5, f"not the exported network: max abs diff {worst} vs hoi infer"
+    with torch.no_grad():
+        logits = net(views, idx, pose, flag, onehot)
+    frame_us, answers = frame_latency(net, views, rows, lines, (idx, pose, flag, onehot), logits)
     span = (a["steps"] - 1) * a["stride_frames"]
     frames = {}
     for sample, f, _ in rows:
@@ -189,7 +196,48 @@ def main():
                       "epochs": args.epochs, "batch": args.batch, "threads": args.threads,
                       "parity_max_abs_diff": worst, "train_s": round(train_s, 3),
                       "train_epoch_s": round(train_s / args.epochs, 3),
-                      "train_windows_per_s": round(len(train) * args.epochs / train_s)}))
+                      "train_windows_per_s": round(len(train) * args.epochs / train_s),
+                      "frames_answered": len(frame_us), "answers_per_frame": round(answers / len(frame_us), 2),
+                      "frame_us_p50": round(statistics.median(frame_us), 1),
+                      "frame_us_p99": round(sorted(frame_us)[int(0.99 * (len(frame_us) - 1))], 1)}))
+
+
+def frame_latency(net, views, rows, lines, inputs, logits, limit=3000):
+    """Per-frame latency as `hoi bench --case gcn-gru` times hoi's tracker, the
+    fast way: frame by frame in time order, the frame's views embedded once and
+    kept for the frames after, then every robot answering it (the windows `hoi
+    infer` answered) through the GRU and head in one batch. Timed for the first
+    `limit` frames with an answer, each answer held to the batched forward's
+    `logits`; returns µs per frame and the answers."""
+    idx, pose, flag, onehot = inputs
+    answering = {}
+    for b, p in enumerate(lines):
+        answering.setdefault((p["sample"], p["frame"]), []).append(b)
+    frame_views = {}
+    for (q, f, _), i in rows.items():
+        frame_views.setdefault((q, f), []).append(i)
+    width = net.convs[-1].weight.shape[0]
+    cache = torch.zeros(len(rows) + 1, width)                    # row 0: no view
+    slot = idx + 1
+    us, answers = [], 0
+    with torch.no_grad():
+        for key in sorted(frame_views):
+            t0 = time.perf_counter()
+            r = torch.tensor(frame_views[key])
+            cache[r + 1] = net.embed(*(v[r] for v in views))
+            b = answering.get(key)
+            if b is None:
+                continue
+            b = torch.tensor(b)
+            out = net.temporal(cache, slot[b], pose[b], flag[b], onehot[b])
+            out.softmax(1)
+            us.append((time.perf_counter() - t0) * 1e6)
+            worst = float((out - logits[b]).abs().max())
+            assert worst <= 1e-4, f"the frame-by-frame answers are not the batched ones: {worst}"
+            answers += len(b)
+            if len(us) == limit:
+                break
+    return us, answers
 
 
 if __name__ == "__main__":

@@ -432,8 +432,8 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
         objects.clone(),
         labels.clone(),
         net,
-        device.clone(),
-    );
+        (device.clone(), opts.device),
+    )?;
     let mut tracker = crate::models::gcn_gru::tracker::Tracker::new(&model);
     let mut answers = 0usize;
     for g in graphs.iter().take(20_000) {

@@ -15,6 +15,7 @@ use ndarray::linalg::general_mat_mul;
 use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis, Slice};
 
 use crate::checkpoint::weights::NamedTensor;
+use crate::models::simd::{self, Mat};
 
 /// A network's tensors by parameter path (`weights::collect`'s names).
 pub(crate) struct Tensors<'a>(HashMap<&'a str, &'a NamedTensor>);
@@ -75,6 +76,13 @@ pub(crate) fn cols_mut(a: &mut Array2<f32>, c: impl Into<Slice>) -> ArrayViewMut
     a.slice_axis_mut(Axis(1), c.into())
 }
 
+/// Products of at most this many rows skip matrixmultiply and its packing,
+/// which copies all of b for every call: with a few rows (a tracker frame's
+/// windows, a small size bucket) the copy cost as much as the product, a
+/// quarter of `hoi infer`'s time on GCN-GRU frames in the profile.
+/// `simd::gemm` reads b in place, its rows in register tiles.
+const UNPACKED_ROWS: usize = 16;
+
 /// c ← α·a·b + β·c.
 pub(crate) fn mm(
     alpha: f32,
@@ -83,6 +91,22 @@ pub(crate) fn mm(
     beta: f32,
     mut c: ArrayViewMut2<f32>,
 ) {
+    if a.nrows() <= UNPACKED_ROWS && alpha == 1.0 && (beta == 0.0 || beta == 1.0) {
+        // Only where all three are dense row-major (views of whole rows).
+        if let (Some(ad), Some(bd), Some(cd)) = (a.as_slice(), b.as_slice(), c.as_slice_mut()) {
+            if beta == 0.0 {
+                cd.fill(0.0);
+            }
+            let mat = |data, (rows, cols)| Mat {
+                data,
+                rows,
+                cols,
+                stride: cols,
+            };
+            simd::gemm(mat(ad, a.dim()), mat(bd, b.dim()), cd);
+            return;
+        }
+    }
     general_mat_mul(alpha, &a, &b, beta, &mut c);
 }
 
@@ -336,5 +360,55 @@ pub(crate) mod testing {
             && a.iter()
                 .zip(b)
                 .all(|(x, y)| (x - y).abs() <= tol * (1.0 + scale))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// Both of `mm`'s paths (few rows: `simd::gemm`; more, or a column view:
+    /// matrixmultiply) against f64 loops, for β = 0 and 1, within f32's
+    /// rounding of k-term sums: k·ε·Σ|a||b| + ε·|c|.
+    #[test]
+    fn mm_equals_plain_loops_on_both_paths() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for (m, k, n) in [
+            (1, 5, 3),
+            (3, 300, 32),
+            (16, 48, 64),
+            (17, 48, 64),
+            (40, 7, 9),
+            (5, 0, 4),
+        ] {
+            let a = Array2::from_shape_fn((m, k), |_| rng.random_range(-1.0f32..1.0));
+            let b = Array2::from_shape_fn((k, n), |_| rng.random_range(-1.0f32..1.0));
+            let c0 = Array2::from_shape_fn((m, n), |_| rng.random_range(-1.0f32..1.0));
+            for beta in [0.0f32, 1.0] {
+                let mut dense = c0.clone();
+                mm(1.0, a.view(), b.view(), beta, dense.view_mut());
+                // The same product into a column view of a wider array (the fallback).
+                let mut wide = Array2::zeros((m, n + 2));
+                cols_mut(&mut wide, 1..n + 1).assign(&c0);
+                mm(1.0, a.view(), b.view(), beta, cols_mut(&mut wide, 1..n + 1));
+                for i in 0..m {
+                    for j in 0..n {
+                        let (mut want, mut size) = (f64::from(beta * c0[(i, j)]), 0f64);
+                        for p in 0..k {
+                            let t = f64::from(a[(i, p)]) * f64::from(b[(p, j)]);
+                            want += t;
+                            size += t.abs();
+                        }
+                        let eps = f64::from(f32::EPSILON);
+                        let bound = (k as f64 + 1.0) * eps * size + eps * want.abs() + 1e-30;
+                        for (path, got) in [("dense", dense[(i, j)]), ("view", wide[(i, j + 1)])] {
+                            let err = (f64::from(got) - want).abs();
+                            assert!(err <= bound, "{path} {m}x{k}x{n} β={beta}: {err} > {bound}");
+                        }
+                    }
+                }
+            }
+        }
     }
 }

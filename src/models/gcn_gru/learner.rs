@@ -155,7 +155,6 @@ impl GcnGruLearner {
     }
 }
 
-/// The cores the fused pass may use.
 /// Why `config` cannot train a GCN-GRU on `data` (read from `file`), if it cannot.
 fn check_fits(
     config: &Config,

@@ -13,10 +13,13 @@ use std::path::Path;
 use anyhow::Result;
 use burn::tensor::{Device, Tensor, TensorData};
 
+use crate::checkpoint::weights;
 use crate::checkpoint::{self, Checkpoint};
 use crate::config::Backend;
 use crate::data::Vocabulary;
 use crate::data::{DataError, Graph};
+use crate::models::fused_ops;
+use crate::models::gcn_gru::fused::{self, FusedGcnGru};
 use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture};
 use crate::models::gcn_gru::sequences::{
     FrameOrder, Sequence, SequenceSet, SetOptions, StarBatch, StarEncoder, StarGraph, StepsBuilder,
@@ -33,6 +36,10 @@ pub struct GcnGruModel {
     pub arch: GcnGruArchitecture,
     net: GcnGru,
     device: Device,
+    /// On the CPU, windows go through the fused forward pass (`fused.rs`, held
+    /// to burn's forward pass by its tests): burn's dispatch per operation made
+    /// one tracker frame cost about 600 µs.
+    fused: Option<FusedGcnGru>,
     robots: Vocabulary,
     /// The robot slots the model answers for (`sequence.views`).
     views: Vec<usize>,
@@ -55,6 +62,7 @@ impl GcnGruModel {
         let device = crate::device::select(backend)?;
         let arch = checkpoint.card.architecture.gcn_gru()?.clone();
         let net = checkpoint.gcn_gru(&device)?;
+        let fused = fused_forward(&arch, &net, backend)?;
         let robots = Vocabulary::from(arch.robots.clone());
         let views = crate::models::gcn_gru::sequences::view_slots(
             &robots,
@@ -65,20 +73,23 @@ impl GcnGruModel {
             arch,
             net,
             device,
+            fused,
             robots,
             views,
         })
     }
 
-    /// A model from its parts, without a checkpoint (benchmarks).
+    /// A model from its parts, without a checkpoint (benchmarks): `net` on
+    /// `device`, which `backend` made.
     pub fn from_parts(
         config: crate::config::Config,
         arch: GcnGruArchitecture,
         objects: Vocabulary,
         labels: Vocabulary,
         net: GcnGru,
-        device: Device,
-    ) -> Self {
+        (device, backend): (Device, Backend),
+    ) -> Result<Self> {
+        let fused = fused_forward(&arch, &net, backend)?;
         let robots = Vocabulary::from(arch.robots.clone());
         let views = (0..robots.len()).collect();
         let card = checkpoint::Card {
@@ -97,7 +108,7 @@ impl GcnGruModel {
             temperature: 1.0,
             card_sha256: None,
         };
-        Self {
+        Ok(Self {
             checkpoint: Checkpoint {
                 card,
                 model: vec![],
@@ -106,9 +117,10 @@ impl GcnGruModel {
             arch,
             net,
             device,
+            fused,
             robots,
             views,
-        }
+        })
     }
 
     pub fn labels(&self) -> &Vocabulary {
@@ -146,7 +158,10 @@ impl GcnGruModel {
 
     /// Probabilities (calibrated when the run fitted a temperature).
     pub fn predict(&self, set: &SequenceSet, windows: &[Window]) -> Vec<Vec<f32>> {
-        let logits = self.net.logits_of(&self.arch, set, windows, &self.device);
+        let logits = match &self.fused {
+            Some(f) if !windows.is_empty() => f.logits(set, windows, fused_ops::cores()),
+            _ => self.net.logits_of(&self.arch, set, windows, &self.device),
+        };
         self.checkpoint.card.probabilities(&logits)
     }
 
@@ -229,6 +244,19 @@ impl GcnGruModel {
             .collect();
         Ok((truth, self.predict(&set, &windows)))
     }
+}
+
+/// The fused forward pass of `net` where the CPU runs it (not on the GPU, and
+/// where it covers the architecture).
+fn fused_forward(
+    arch: &GcnGruArchitecture,
+    net: &GcnGru,
+    backend: Backend,
+) -> Result<Option<FusedGcnGru>> {
+    if backend == Backend::Wgpu || fused::unsupported(arch, false).is_some() {
+        return Ok(None);
+    }
+    Ok(Some(FusedGcnGru::new(arch, &weights::collect(net))?))
 }
 
 /// Samples followed at once: a stream that names more evicts the one least
