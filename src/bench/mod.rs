@@ -267,7 +267,8 @@ fn tensor_path(
         lat.push(t.elapsed().as_secs_f64() * 1e6);
     }
     let t = Instant::now();
-    for _ in 0..25 {
+    // 5 passes: through burn a pass takes about ten times the fused pass's.
+    for _ in 0..5 {
         let logits = predict::logits_batched(net, test, false, device, test.len());
         let _: Vec<Vec<f32>> = logits.iter().map(|l| report::softmax(l, 1.0)).collect();
     }
