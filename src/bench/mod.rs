@@ -433,7 +433,8 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
         objects.clone(),
         labels.clone(),
         net,
-        (device.clone(), opts.device),
+        device.clone(),
+        opts.device,
     )?;
     let mut tracker = crate::models::gcn_gru::tracker::Tracker::new(&model);
     let mut answers = 0usize;

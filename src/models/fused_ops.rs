@@ -231,9 +231,11 @@ pub(crate) fn head_backward(
 }
 
 /// The cores this process may use: how many threads the fused passes split
-/// a batch over.
+/// a batch over. Asked once: on Linux the answer reads cgroup files, and the
+/// tracker asks for every frame.
 pub(crate) fn cores() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
+    static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }
 
 /// `work` on each of `chunks` (cut by the caller's fixed rule), on up to

@@ -751,12 +751,9 @@ fn unpool(
     for gi in 0..dr.len() / d.max(1) {
         let (dr, best) = (&dr[gi * d..][..d], &pooled[gi * d..][..d]);
         let nodes = gi * n * d..(gi + 1) * n * d;
-        let rows = grad[nodes.clone()]
-            .chunks_exact_mut(d)
-            .zip(h[nodes].chunks_exact(d));
         match kind {
             Readout::Mean => {
-                for (grad, _) in rows {
+                for grad in grad[nodes].chunks_exact_mut(d) {
                     for (g, &v) in grad.iter_mut().zip(dr) {
                         *g = v / n as f32;
                     }
@@ -766,6 +763,9 @@ fn unpool(
                 // `rest`: the gradient not yet given to a node. Taken by a
                 // 0 / 1 factor, not a branch, so the loop stays a vector loop.
                 rest.copy_from_slice(dr);
+                let rows = grad[nodes.clone()]
+                    .chunks_exact_mut(d)
+                    .zip(h[nodes].chunks_exact(d));
                 for (grad, node) in rows {
                     for c in 0..d {
                         let take = f32::from(u8::from(node[c] == best[c])) * rest[c];

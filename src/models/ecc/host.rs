@@ -333,8 +333,7 @@ impl HostEcc {
     fn first_layer_by_sums(&self, layer: &Layer, g: &EncodedGraph, ws: &mut Workspace) {
         let (n, d) = (g.classes.len(), layer.dout);
         let cols = 5 * d; // Y_1, Y_2, Y_3, Y_B, Y_root
-        let centre = centre(&g.pos);
-        let rel = |i: usize| std::array::from_fn::<f32, 3, _>(|a| g.pos[i][a] - centre[a]);
+        let rel = centred(&g.pos);
         let row = |i: usize| &self.table[g.classes[i] as usize * cols..][..cols];
         let (u, s_k) = ws.projected[..4 * d].split_at_mut(d);
         u.fill(0.0);
@@ -430,14 +429,7 @@ impl HostEcc {
     ) {
         let (din, dout) = (layer.din, layer.dout);
         let cols = 5 * dout; // A_1, A_2, A_3, B, W_root
-        let centre = centre(pos);
-        let rel = |i: usize| {
-            [
-                pos[i][0] - centre[0],
-                pos[i][1] - centre[1],
-                pos[i][2] - centre[2],
-            ]
-        };
+        let rel = centred(pos);
         // P_1, P_2, P_3, X side by side: the row that meets the stacked
         // A_1, A_2, A_3, B.
         let sums = &mut ws.sums[..4 * din];
@@ -522,10 +514,10 @@ fn linear_messages(edge_distance: bool, aggregation: Aggregation) -> bool {
     !edge_distance && aggregation != Aggregation::Max
 }
 
-/// The mean of a graph's positions: the sums paths take positions relative
-/// to it, which keeps Σ_j q_j·x_j and q_i·Σ_j x_j small and their difference
-/// accurate for a scene far from the origin.
-fn centre(pos: &[[f32; 3]]) -> [f32; 3] {
+/// Node i's position relative to the mean of the graph's: the sums paths take
+/// positions so, which keeps Σ_j q_j·x_j and q_i·Σ_j x_j small and their
+/// difference accurate for a scene far from the origin.
+fn centred(pos: &[[f32; 3]]) -> impl Fn(usize) -> [f32; 3] + '_ {
     let n = pos.len() as f32;
     let mut c = [0f32; 3];
     for p in pos {
@@ -533,7 +525,7 @@ fn centre(pos: &[[f32; 3]]) -> [f32; 3] {
             c[a] += p[a] / n;
         }
     }
-    c
+    move |i| std::array::from_fn(|a| pos[i][a] - c[a])
 }
 
 /// The factor on a node's summed messages: 1/(n − 1) for mean aggregation

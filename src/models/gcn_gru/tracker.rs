@@ -87,7 +87,8 @@ impl GcnGruModel {
         objects: Vocabulary,
         labels: Vocabulary,
         net: GcnGru,
-        (device, backend): (Device, Backend),
+        device: Device,
+        backend: Backend,
     ) -> Result<Self> {
         let fused = fused_forward(&arch, &net, backend)?;
         let robots = Vocabulary::from(arch.robots.clone());
