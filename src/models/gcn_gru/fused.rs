@@ -56,6 +56,7 @@ use crate::models::fused_ops::{
 };
 use crate::models::gcn_gru::network::GcnGruArchitecture;
 use crate::models::gcn_gru::sequences::{SequenceSet, StarGraph, Window};
+use crate::models::gcn_gru::tracker::StepViews;
 
 /// Windows per chunk: each chunk's step products have 32 rows and its input
 /// transforms 4 × 32 (T = 3), enough for the GEMM kernel's speed, and a batch
@@ -140,9 +141,11 @@ struct Use {
 }
 
 /// A chunk of windows as the fused pass reads them.
-struct Gathered<'a> {
+/// `V`: a star graph (training, evaluation) or an embedding a robot holds
+/// (`FusedGcnGru::logits_of_views`).
+struct Gathered<V> {
     /// The distinct views the chunk uses, in first-use order.
-    graphs: Vec<&'a StarGraph>,
+    views: Vec<V>,
     /// Per embedding block, where its views go.
     uses: Vec<Vec<Use>>,
     /// [S·B, small columns], step-major.
@@ -199,6 +202,14 @@ struct Forward {
     block_inputs: Vec<Array2<f32>>,
     gru: Vec<GruStep>,
     /// The head's inputs.
+    xs: Vec<Array2<f32>>,
+    logits: Array2<f32>,
+}
+
+/// What the GRU and the head computed, for the backward pass.
+struct Temporal {
+    block_inputs: Vec<Array2<f32>>,
+    gru: Vec<GruStep>,
     xs: Vec<Array2<f32>>,
     logits: Array2<f32>,
 }
@@ -368,7 +379,7 @@ impl FusedGcnGru {
             let f = self.forward(&gathered);
             let (loss, da) = cross_entropy(&f.logits, &labels, &weights);
             let logits = f.logits.clone();
-            let views = !gathered.graphs.is_empty();
+            let views = !gathered.views.is_empty();
             (loss, logits, self.backward(f, &gathered, da), views)
         });
         let mut loss = 0f64;
@@ -406,57 +417,104 @@ impl FusedGcnGru {
         .collect()
     }
 
+    /// The GCN embedding of one robot's view (what a robot shares).
+    pub fn embed(&self, star: &StarGraph) -> Vec<f32> {
+        self.gcn_forward(&[star]).2.row(0).to_vec()
+    }
+
+    /// Class logits of one window seen from robot slot `own`, from the
+    /// embeddings a robot holds (`tracker::StepViews`, oldest step first).
+    pub fn logits_of_views(&self, own: usize, steps: &[StepViews<'_>]) -> Vec<f32> {
+        let view = |_, step: usize, robot: usize| {
+            let v: Option<&[f32]> = steps[step].0.get(robot).copied().flatten();
+            v.map(|v| ((step, robot), v))
+        };
+        let c = self.arrange(&[own], view, |_, step| steps[step].1);
+        let e = self.gcn.last().map_or(0, |l| l.bias.len());
+        let mut embeddings = Array2::zeros((c.views.len(), e));
+        for (mut row, v) in embeddings.rows_mut().into_iter().zip(&c.views) {
+            row.assign(&ndarray::ArrayView1::from(*v));
+        }
+        self.temporal_forward(&embeddings, &c)
+            .logits
+            .row(0)
+            .to_vec()
+    }
+
     fn head_classes(&self) -> usize {
         self.head.last().map_or(0, |d| d.bias.len())
     }
 
-    /// The views `windows` use and where each goes (`WindowBatch::new`'s rule).
-    fn gather<'a>(&self, set: &'a SequenceSet, windows: &[Window]) -> Gathered<'a> {
-        let (b, s, r, p) = (windows.len(), self.steps, self.robots, self.pose_dim);
+    /// The views `windows` of `set` use and where each goes.
+    fn gather<'a>(&self, set: &'a SequenceSet, windows: &[Window]) -> Gathered<&'a StarGraph> {
+        let frame = |wi: usize, step: usize| {
+            let back = (self.steps - 1 - step) as u64 * self.stride;
+            windows[wi].end.checked_sub(back)
+        };
+        let graph = |wi: usize, step: usize, robot: usize| {
+            let seq = &set.sequences[windows[wi].sequence];
+            frame(wi, step).and_then(|f| seq.graph_at(f, robot))
+        };
+        let owns: Vec<usize> = windows.iter().map(|w| w.own).collect();
+        self.arrange(
+            &owns,
+            |wi, step, robot| graph(wi, step, robot).map(|g| (g, &set.graphs[g as usize])),
+            |wi, step| {
+                graph(wi, step, owns[wi]).and_then(|g| set.graphs[g as usize].pose.as_deref())
+            },
+        )
+    }
+
+    /// Where each view of the windows goes (`WindowBatch::new`'s rule), for
+    /// windows seen from robot slots `owns`: `view(window, step, robot)` is
+    /// the view robot `robot` had at that step, if it saw the worker, under a
+    /// key that tells repeats apart; `pose(window, step)` the own pose.
+    fn arrange<'p, K: std::hash::Hash + Eq, V>(
+        &self,
+        owns: &[usize],
+        view: impl Fn(usize, usize, usize) -> Option<(K, V)>,
+        pose: impl Fn(usize, usize) -> Option<&'p [f32]>,
+    ) -> Gathered<V> {
+        let (b, s, r, p) = (owns.len(), self.steps, self.robots, self.pose_dim);
         let mut small = Array2::zeros((s * b, self.small.len()));
         let mut uses = vec![Vec::new(); self.blocks.len()];
-        let mut local: HashMap<u32, usize> = HashMap::new();
-        let mut graphs = Vec::new();
+        let mut local: HashMap<K, usize> = HashMap::new();
+        let mut views = Vec::new();
         // Where the robots' flags start among the small columns.
         let flags = 1 + if p > 0 { p + 1 } else { 0 };
         let concat = r > 1 && self.fusion == Fusion::Concat;
         let mut others = Vec::new();
-        for (wi, w) in windows.iter().enumerate() {
-            let seq = &set.sequences[w.sequence];
+        for (wi, &own) in owns.iter().enumerate() {
             for step in 0..s {
                 let row = step * b + wi;
                 if concat {
-                    small[(row, flags + r + w.own)] = 1.0;
+                    small[(row, flags + r + own)] = 1.0;
                 }
-                let back = (s - 1 - step) as u64 * self.stride;
-                let Some(frame) = w.end.checked_sub(back) else {
-                    continue;
-                };
+                if p > 0
+                    && let Some(pose) = pose(wi, step)
+                {
+                    for (k, &v) in pose.iter().take(p).enumerate() {
+                        small[(row, 1 + k)] = v;
+                    }
+                    small[(row, 1 + p)] = 1.0;
+                }
                 others.clear();
                 for robot in 0..r {
-                    let Some(g) = seq.graph_at(frame, robot) else {
+                    let Some((key, v)) = view(wi, step, robot) else {
                         continue;
                     };
-                    let li = *local.entry(g).or_insert_with(|| {
-                        graphs.push(&set.graphs[g as usize]);
-                        graphs.len() - 1
+                    let li = *local.entry(key).or_insert_with(|| {
+                        views.push(v);
+                        views.len() - 1
                     });
                     let one = |graph| Use {
                         row,
                         graph,
                         scale: 1.0,
                     };
-                    if robot == w.own {
+                    if robot == own {
                         uses[0].push(one(li));
                         small[(row, 0)] = 1.0;
-                        if p > 0
-                            && let Some(pose) = &set.graphs[g as usize].pose
-                        {
-                            for (k, &v) in pose.iter().enumerate() {
-                                small[(row, 1 + k)] = v;
-                            }
-                            small[(row, 1 + p)] = 1.0;
-                        }
                     } else if concat {
                         uses[1 + robot].push(one(li));
                         small[(row, flags + robot)] = 1.0;
@@ -472,7 +530,7 @@ impl FusedGcnGru {
             }
         }
         Gathered {
-            graphs,
+            views,
             uses,
             small,
             windows: b,
@@ -521,9 +579,25 @@ impl FusedGcnGru {
     }
 
     /// The chunk through the network, keeping what the backward pass needs.
-    fn forward(&self, c: &Gathered) -> Forward {
-        let nodes = self.nodes(&c.graphs);
-        let gs = c.graphs.len();
+    fn forward(&self, c: &Gathered<&StarGraph>) -> Forward {
+        let (nodes, layers, embeddings) = self.gcn_forward(&c.views);
+        let t = self.temporal_forward(&embeddings, c);
+        Forward {
+            nodes,
+            layers,
+            embeddings,
+            block_inputs: t.block_inputs,
+            gru: t.gru,
+            xs: t.xs,
+            logits: t.logits,
+        }
+    }
+
+    /// The GCN over `graphs`: their nodes, each layer's output and one
+    /// embedding a graph.
+    fn gcn_forward(&self, graphs: &[&StarGraph]) -> (Nodes, Vec<LayerOut>, Array2<f32>) {
+        let nodes = self.nodes(graphs);
+        let gs = graphs.len();
         let mut layers: Vec<LayerOut> = Vec::with_capacity(self.gcn.len());
         for (l, layer) in self.gcn.iter().enumerate() {
             let centre_only = l + 1 == self.gcn.len() && self.readout == GcnReadout::Centre;
@@ -568,6 +642,12 @@ impl FusedGcnGru {
                 e
             }
         };
+        (nodes, layers, embeddings)
+    }
+
+    /// The GRU and the head over the step inputs of `c`, whose views are
+    /// the rows of `embeddings`.
+    fn temporal_forward<V>(&self, embeddings: &Array2<f32>, c: &Gathered<V>) -> Temporal {
         // The step inputs' transform: biases, flags and pose, then each
         // block's views.
         let (b, hd) = (c.windows, self.hidden);
@@ -629,10 +709,7 @@ impl FusedGcnGru {
             });
         }
         let (xs, logits) = head_forward(&self.head, h);
-        Forward {
-            nodes,
-            layers,
-            embeddings,
+        Temporal {
             block_inputs,
             gru,
             xs,
@@ -659,7 +736,7 @@ impl FusedGcnGru {
 
     /// A chunk's gradients from its forward pass and the gradient `da` at
     /// its logits.
-    fn backward(&self, f: Forward, c: &Gathered, da: Array2<f32>) -> Grads {
+    fn backward(&self, f: Forward, c: &Gathered<&StarGraph>, da: Array2<f32>) -> Grads {
         let (b, hd) = (c.windows, self.hidden);
         let (head, mut dh) = head_backward(&self.head, &f.xs, da);
         // The recurrence, last step first.
@@ -1155,6 +1232,38 @@ mod tests {
         )?;
         let forward: Vec<f32> = fused.logits(set, windows, threads).concat();
         prop_assert!(close(&forward, &logits, tol), "forward pass alone");
+        // A robot's way: each view embedded alone, then each window from the
+        // embeddings it holds.
+        let classes = a.classes;
+        for (wi, w) in windows.iter().enumerate() {
+            let seq = &set.sequences[w.sequence];
+            let graph = |step: usize, robot: usize| {
+                let back = (a.steps - 1 - step) as u64 * a.stride;
+                w.end.checked_sub(back).and_then(|f| seq.graph_at(f, robot))
+            };
+            let embedded: Vec<Vec<Option<Vec<f32>>>> = (0..a.steps)
+                .map(|step| {
+                    (0..s.robots)
+                        .map(|r| graph(step, r).map(|g| fused.embed(&set.graphs[g as usize])))
+                        .collect()
+                })
+                .collect();
+            let steps: Vec<StepViews<'_>> = embedded
+                .iter()
+                .enumerate()
+                .map(|(step, views)| {
+                    let pose =
+                        graph(step, w.own).and_then(|g| set.graphs[g as usize].pose.as_deref());
+                    (views.iter().map(|v| v.as_deref()).collect(), pose)
+                })
+                .collect();
+            let got = fused.logits_of_views(w.own, &steps);
+            let want = &logits[wi * classes..(wi + 1) * classes];
+            prop_assert!(
+                close(&got, want, tol),
+                "window {wi} from a robot's embeddings"
+            );
+        }
         Ok(())
     }
 

@@ -36,9 +36,10 @@ pub struct GcnGruModel {
     pub arch: GcnGruArchitecture,
     net: GcnGru,
     device: Device,
-    /// On the CPU, windows go through the fused forward pass (`fused.rs`, held
-    /// to burn's forward pass by its tests): burn's dispatch per operation made
-    /// one tracker frame cost about 600 µs.
+    /// On the CPU, windows, a robot's embeddings and its frames go through
+    /// the fused forward pass (`fused.rs`, held to burn's forward pass by its
+    /// tests): burn's dispatch per operation made one tracker frame cost
+    /// about 600 µs.
     fused: Option<FusedGcnGru>,
     robots: Vocabulary,
     /// The robot slots the model answers for (`sequence.views`).
@@ -168,6 +169,9 @@ impl GcnGruModel {
 
     /// The GCN embedding of one robot's view (what a robot shares).
     pub fn embed(&self, star: &StarGraph) -> Vec<f32> {
+        if let Some(f) = &self.fused {
+            return f.embed(star);
+        }
         let batch = StarBatch::new(&[star], self.arch.extra_inputs(), &self.device);
         self.net
             .embed(&batch)
@@ -181,6 +185,10 @@ impl GcnGruModel {
     /// order (`None` = did not see the worker) and the own pose.
     pub fn predict_embeddings(&self, own: usize, steps: &[StepViews<'_>]) -> Vec<f32> {
         assert_eq!(steps.len(), self.arch.steps, "one entry per step");
+        if let Some(f) = &self.fused {
+            let logits = f.logits_of_views(own, steps);
+            return crate::report::softmax(&logits, self.checkpoint.card.temperature);
+        }
         let e = self.embedding_width();
         let mut table: Vec<f32> = Vec::new();
         let mut builder = StepsBuilder::new(self.arch.layout(), 1);
