@@ -714,3 +714,154 @@ fn a_client_started_before_its_router_waits_for_it() {
         assert!(!lines(out).is_empty(), "{err}");
     }
 }
+
+/// A slow loris (alive, never answering) joins mid-replay: r0 and r1 each
+/// wait for it once, r1 (`--timeout-ms 600`) longer than r0 (300), so r1
+/// answers that frame after r0's deadline and is late for r0. Once r1, which
+/// runs a little behind r0, keeps up again, r0 waits for it again: r0's
+/// consensus has r1 back. (r1 used to stay late for good: a late robot came
+/// back only if it was ahead of the others when they ticked.)
+#[test]
+fn a_robot_late_once_is_waited_for_again_once_it_keeps_up() {
+    use std::io::Write;
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = common::tempdir();
+    let (run, replay) = setup(dir.path());
+    let text = std::fs::read_to_string(&replay).unwrap();
+    let mut rows = text.lines();
+    let header = rows.next().unwrap().to_string();
+    let col = |name: &str| header.split(',').position(|c| c == name).unwrap();
+    let (sample_col, frame_col, robot_col) = (col("sample"), col("frame"), col("robot"));
+    // The replay's frames in order, where r0 and r1 both see what the
+    // frame's first robot sees (so both answer every frame once T steps
+    // fit), and the index of each (sample, frame).
+    let mut frames: Vec<Vec<String>> = Vec::new();
+    let mut index: HashMap<(String, u64), usize> = HashMap::new();
+    let mut first_robot = String::new();
+    for row in rows {
+        let mut v: Vec<&str> = row.split(',').collect();
+        let k = (
+            v[sample_col].to_string(),
+            v[frame_col].parse::<u64>().unwrap(),
+        );
+        if let std::collections::hash_map::Entry::Vacant(e) = index.entry(k) {
+            e.insert(frames.len());
+            frames.push(Vec::new());
+            first_robot = v[robot_col].to_string();
+        }
+        if v[robot_col] == first_robot {
+            let frame = frames.last_mut().unwrap();
+            for id in ["r0", "r1"] {
+                v[robot_col] = id;
+                frame.push(v.join(","));
+            }
+        }
+    }
+    assert!(frames.len() > 100, "{} frames", frames.len());
+    let ports = [free_port(), free_port()];
+    // r2 is the loris, which comes later: both wait --startup-ms for it.
+    let spawn = |i: usize| {
+        let mut c = hoi();
+        c.args(["robot", "--run"])
+            .arg(&run)
+            .args(["--robot", &format!("r{i}"), "--input", "-"])
+            .args(["--listen", &format!("tcp/127.0.0.1:{}", ports[i])])
+            .args(["--startup-ms", "2000", "--timeout-ms"])
+            .arg(if i == 0 { "300" } else { "600" });
+        if i == 1 {
+            c.args(["--connect", &format!("tcp/127.0.0.1:{}", ports[0])]);
+        }
+        c.stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let mut robots = vec![spawn(0), spawn(1)];
+    // Frame i goes to r0 at t0 + i·P and to r1 L later.
+    let (period, lag) = (Duration::from_millis(60), Duration::from_millis(30));
+    let t0 = Instant::now() + Duration::from_secs(3);
+    let feeders: Vec<_> = robots
+        .iter_mut()
+        .enumerate()
+        .map(|(r, child)| {
+            let mut stdin = child.stdin.take().unwrap();
+            let (frames, header) = (frames.clone(), header.clone());
+            std::thread::spawn(move || {
+                writeln!(stdin, "{header}").unwrap();
+                for (i, rows) in frames.iter().enumerate() {
+                    let at = t0 + period * i as u32 + if r == 1 { lag } else { Duration::ZERO };
+                    if let Some(wait) = at.checked_duration_since(Instant::now()) {
+                        std::thread::sleep(wait);
+                    }
+                    writeln!(stdin, "{}\n", rows.join("\n")).unwrap();
+                    stdin.flush().unwrap();
+                }
+            })
+        })
+        .collect();
+    // Their answers are drained while they run: a full pipe would stall them.
+    let running: Vec<_> = robots
+        .into_iter()
+        .map(|c| std::thread::spawn(move || finish(c, Duration::from_secs(60))))
+        .collect();
+    // The loris speaks from about a second into the replay, for 2 s.
+    std::thread::sleep(t0.saturating_duration_since(Instant::now()));
+    let mut loris = Command::new(env!("CARGO_BIN_EXE_hoi"))
+        .args(["__robot-inject", "--robot", "r2", "--rounds", "0", "--run"])
+        .arg(&run)
+        .args(["--loris-ms", "299", "--loris-for-ms", "2000"])
+        .args(
+            ports
+                .iter()
+                .flat_map(|p| ["--connect".to_string(), format!("tcp/127.0.0.1:{p}")]),
+        )
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    for f in feeders {
+        f.join().unwrap();
+    }
+    let mut outs = running.into_iter().map(|r| r.join().unwrap());
+    let (r0, r1) = (outs.next().unwrap(), outs.next().unwrap());
+    let _ = loris.kill();
+    let _ = loris.wait();
+    for out in [&r0, &r1] {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    // r0's answers in frame order: index, and whether r1's prediction took part.
+    let mut answers: Vec<(usize, bool)> = lines(&r0)
+        .iter()
+        .map(|v| {
+            let i = index[&(
+                v["sample"].as_str().unwrap().to_string(),
+                v["frame"].as_u64().unwrap(),
+            )];
+            let robots = v["consensus"]["robots"].as_array().unwrap();
+            assert!(!robots.iter().any(|r| r == "r2"), "the loris voted: {v}");
+            (i, robots.iter().any(|r| r == "r1"))
+        })
+        .collect();
+    answers.sort_unstable();
+    let summary = format!("{answers:?}");
+    // Where r1 first missed r0's deadline (waiting for the loris).
+    let episode = answers
+        .iter()
+        .position(|a| !a.1)
+        .unwrap_or_else(|| panic!("r1 was never late: {summary}"));
+    assert!(episode >= 3, "r1 took part from the start: {summary}");
+    // r1's 600 ms wait leaves it ten frames behind, which it catches up.
+    let after = &answers[(episode + 20).min(answers.len())..];
+    let with_r1 = after.iter().filter(|a| a.1).count();
+    assert!(after.len() >= 30, "{summary}");
+    assert!(
+        with_r1 * 10 >= after.len() * 8,
+        "{with_r1} of {} answers with r1 after the loris: {summary}",
+        after.len()
+    );
+}

@@ -161,6 +161,9 @@ struct Track {
     poses: BTreeMap<u64, Vec<f32>>,
     /// Predictions heard for each frame, by robot.
     predictions: BTreeMap<u64, Vec<(String, Vec<f32>)>>,
+    /// The frame this robot ticked last and that tick's deadline: a late
+    /// robot whose view of it comes in time keeps up again.
+    due: Option<(u64, Instant)>,
 }
 
 struct Runtime<'m> {
@@ -189,7 +192,8 @@ struct Runtime<'m> {
     /// Messages admitted so far (the clock of [`Track::heard`]).
     heard: u64,
     /// Robots that missed a frame's deadline while alive: not waited for
-    /// until they catch up ([`Runtime::wait_for`]).
+    /// until they catch up ([`Runtime::wait_for`]) or a view of theirs comes
+    /// in time again ([`Track::due`]).
     late: std::collections::HashSet<String>,
     /// Samples peers spoke of that gave way to newer ones ([`PEER_SAMPLES`]).
     evicted: u64,
@@ -277,6 +281,7 @@ impl<'m> Runtime<'m> {
             } => {
                 let r = peer.reached.entry(sample.clone()).or_insert(frame);
                 *r = (*r).max(frame);
+                let reached = *r;
                 let slot = self
                     .model
                     .robots()
@@ -284,6 +289,16 @@ impl<'m> Runtime<'m> {
                     .expect("checked by decode");
                 let robots = self.model.robots().len();
                 let track = self.tracks.entry(sample).or_default();
+                // A late robot that reached this robot's latest frame before
+                // that frame's deadline keeps up again (one that stalled once
+                // and now runs a little behind this robot's clock would
+                // otherwise never be waited for again).
+                if track
+                    .due
+                    .is_some_and(|(f, d)| reached >= f && Instant::now() <= d)
+                {
+                    self.late.remove(&m.robot);
+                }
                 if embedding.is_some() {
                     track.first = Some(track.first.map_or(frame, |f| f.min(frame)));
                 }
@@ -420,9 +435,11 @@ impl<'m> Runtime<'m> {
     /// Waits until `done(self, robot)` holds for every other robot that is
     /// alive and not late, until `deadline` (the frame's: `--timeout-ms` after
     /// its tick began, for both waits together). A robot still pending then is
-    /// *late*: it is not waited for again until `done` holds for it, so a peer
+    /// *late*: it is not waited for again until `done` holds for it, or its
+    /// view of a later frame comes before that frame's deadline, so a peer
     /// that stays alive but never answers (a message every timeout − 1 ms)
-    /// costs the fleet one timeout, not one a frame.
+    /// costs the fleet one timeout, not one a frame, and one that stalled
+    /// once is waited for again once it keeps up.
     fn wait_for(&mut self, deadline: Instant, done: &dyn Fn(&Self, &str) -> bool) -> Result<()> {
         loop {
             self.receive(Duration::ZERO)?;
@@ -476,7 +493,13 @@ impl<'m> Runtime<'m> {
         // One deadline for the frame's two waits (embeddings, predictions).
         let deadline = Instant::now() + self.timeout;
         let sent_us = now_us();
+        // What came while this robot was reading its input, held to the
+        // previous frame's deadline (a late robot's view of it comes back).
+        self.receive(Duration::ZERO)?;
         self.share_view(sample, frame, own, file)?;
+        if let Some(track) = self.tracks.get_mut(sample) {
+            track.due = Some((frame, deadline));
+        }
         // Everything the others will say about frames up to this one.
         let lag = self.max_lag;
         self.wait_for(deadline, &|rt, r| {
