@@ -715,6 +715,96 @@ fn a_client_started_before_its_router_waits_for_it() {
     }
 }
 
+/// The replay's frames in order (each frame's rows) and its header.
+fn frames_of(replay: &Path) -> (String, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(replay).unwrap();
+    let mut rows = text.lines();
+    let header = rows.next().unwrap().to_string();
+    let mut frames: Vec<Vec<String>> = Vec::new();
+    let mut last = None;
+    for row in rows {
+        let v: Vec<&str> = row.split(',').collect();
+        let k = (v[0].to_string(), v[2].to_string());
+        if last.as_ref() != Some(&k) {
+            frames.push(Vec::new());
+            last = Some(k);
+        }
+        frames.last_mut().unwrap().push(row.to_string());
+    }
+    (header, frames)
+}
+
+/// Robots r0, r1, … (one per `offsets`) reading `--input -`, each connected
+/// to the ones before it, with `--startup-ms 2000` and `extra(i)`; from 3 s
+/// after their start, frame i (its rows, then an empty line) goes to robot r
+/// at t0 + i·`period` + `offsets[r]`. `meanwhile(ports)` starts at t0 (a
+/// process killed once the robots are done). Their outputs, drained as they
+/// run (a full pipe would stall them).
+fn fed_robots(
+    run: &Path,
+    header: &str,
+    frames: &[Vec<String>],
+    period: Duration,
+    offsets: &[Duration],
+    extra: &dyn Fn(usize) -> Vec<&'static str>,
+    meanwhile: impl FnOnce(&[u16]) -> Option<Child>,
+) -> Vec<Output> {
+    use std::io::Write;
+    let ports: Vec<u16> = offsets.iter().map(|_| free_port()).collect();
+    let mut robots: Vec<Child> = (0..offsets.len())
+        .map(|i| {
+            let mut c = hoi();
+            c.args(["robot", "--run"])
+                .arg(run)
+                .args(["--robot", &format!("r{i}"), "--input", "-"])
+                .args(["--listen", &format!("tcp/127.0.0.1:{}", ports[i])])
+                .args(["--startup-ms", "2000"])
+                .args(extra(i));
+            for p in &ports[..i] {
+                c.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
+            }
+            c.stdin(Stdio::piped())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let t0 = Instant::now() + Duration::from_secs(3);
+    let feeders: Vec<_> = robots
+        .iter_mut()
+        .zip(offsets)
+        .map(|(child, &offset)| {
+            let mut stdin = child.stdin.take().unwrap();
+            let (frames, header) = (frames.to_vec(), header.to_string());
+            std::thread::spawn(move || {
+                writeln!(stdin, "{header}").unwrap();
+                for (i, rows) in frames.iter().enumerate() {
+                    let at = t0 + period * i as u32 + offset;
+                    std::thread::sleep(at.saturating_duration_since(Instant::now()));
+                    writeln!(stdin, "{}\n", rows.join("\n")).unwrap();
+                    stdin.flush().unwrap();
+                }
+            })
+        })
+        .collect();
+    let running: Vec<_> = robots
+        .into_iter()
+        .map(|c| std::thread::spawn(move || finish(c, Duration::from_secs(60))))
+        .collect();
+    std::thread::sleep(t0.saturating_duration_since(Instant::now()));
+    let other = meanwhile(&ports);
+    for f in feeders {
+        f.join().unwrap();
+    }
+    let outs = running.into_iter().map(|r| r.join().unwrap()).collect();
+    if let Some(mut other) = other {
+        let _ = other.kill();
+        let _ = other.wait();
+    }
+    outs
+}
+
 /// A slow loris (alive, never answering) joins mid-replay: r0 and r1 each
 /// wait for it once, r1 (`--timeout-ms 600`) longer than r0 (300), so r1
 /// answers that frame after r0's deadline and is late for r0. Once r1, which
@@ -723,7 +813,6 @@ fn a_client_started_before_its_router_waits_for_it() {
 /// back only if it was ahead of the others when they ticked.)
 #[test]
 fn a_robot_late_once_is_waited_for_again_once_it_keeps_up() {
-    use std::io::Write;
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = common::tempdir();
     let (run, replay) = setup(dir.path());
@@ -758,76 +847,34 @@ fn a_robot_late_once_is_waited_for_again_once_it_keeps_up() {
         }
     }
     assert!(frames.len() > 100, "{} frames", frames.len());
-    let ports = [free_port(), free_port()];
     // r2 is the loris, which comes later: both wait --startup-ms for it.
-    let spawn = |i: usize| {
-        let mut c = hoi();
-        c.args(["robot", "--run"])
-            .arg(&run)
-            .args(["--robot", &format!("r{i}"), "--input", "-"])
-            .args(["--listen", &format!("tcp/127.0.0.1:{}", ports[i])])
-            .args(["--startup-ms", "2000", "--timeout-ms"])
-            .arg(if i == 0 { "300" } else { "600" });
-        if i == 1 {
-            c.args(["--connect", &format!("tcp/127.0.0.1:{}", ports[0])]);
-        }
-        c.stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap()
-    };
-    let mut robots = vec![spawn(0), spawn(1)];
-    // Frame i goes to r0 at t0 + i·P and to r1 L later.
-    let (period, lag) = (Duration::from_millis(60), Duration::from_millis(30));
-    let t0 = Instant::now() + Duration::from_secs(3);
-    let feeders: Vec<_> = robots
-        .iter_mut()
-        .enumerate()
-        .map(|(r, child)| {
-            let mut stdin = child.stdin.take().unwrap();
-            let (frames, header) = (frames.clone(), header.clone());
-            std::thread::spawn(move || {
-                writeln!(stdin, "{header}").unwrap();
-                for (i, rows) in frames.iter().enumerate() {
-                    let at = t0 + period * i as u32 + if r == 1 { lag } else { Duration::ZERO };
-                    if let Some(wait) = at.checked_duration_since(Instant::now()) {
-                        std::thread::sleep(wait);
-                    }
-                    writeln!(stdin, "{}\n", rows.join("\n")).unwrap();
-                    stdin.flush().unwrap();
-                }
-            })
-        })
-        .collect();
-    // Their answers are drained while they run: a full pipe would stall them.
-    let running: Vec<_> = robots
-        .into_iter()
-        .map(|c| std::thread::spawn(move || finish(c, Duration::from_secs(60))))
-        .collect();
-    // The loris speaks from about a second into the replay, for 2 s.
-    std::thread::sleep(t0.saturating_duration_since(Instant::now()));
-    let mut loris = Command::new(env!("CARGO_BIN_EXE_hoi"))
-        .args(["__robot-inject", "--robot", "r2", "--rounds", "0", "--run"])
-        .arg(&run)
-        .args(["--loris-ms", "299", "--loris-for-ms", "2000"])
-        .args(
-            ports
-                .iter()
-                .flat_map(|p| ["--connect".to_string(), format!("tcp/127.0.0.1:{p}")]),
-        )
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    for f in feeders {
-        f.join().unwrap();
-    }
-    let mut outs = running.into_iter().map(|r| r.join().unwrap());
-    let (r0, r1) = (outs.next().unwrap(), outs.next().unwrap());
-    let _ = loris.kill();
-    let _ = loris.wait();
-    for out in [&r0, &r1] {
+    // Frame i goes to r0 at t0 + i·P and to r1 30 ms later.
+    let outs = fed_robots(
+        &run,
+        &header,
+        &frames,
+        Duration::from_millis(60),
+        &[Duration::ZERO, Duration::from_millis(30)],
+        &|i| vec!["--timeout-ms", if i == 0 { "300" } else { "600" }],
+        // The loris speaks from about a second into the replay, for 2 s.
+        |ports| {
+            Command::new(env!("CARGO_BIN_EXE_hoi"))
+                .args(["__robot-inject", "--robot", "r2", "--rounds", "0", "--run"])
+                .arg(&run)
+                .args(["--loris-ms", "299", "--loris-for-ms", "2000"])
+                .args(
+                    ports
+                        .iter()
+                        .flat_map(|p| ["--connect".to_string(), format!("tcp/127.0.0.1:{p}")]),
+                )
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .ok()
+        },
+    );
+    let (r0, r1) = (&outs[0], &outs[1]);
+    for out in [r0, r1] {
         assert!(
             out.status.success(),
             "{}",
@@ -835,7 +882,7 @@ fn a_robot_late_once_is_waited_for_again_once_it_keeps_up() {
         );
     }
     // r0's answers in frame order: index, and whether r1's prediction took part.
-    let mut answers: Vec<(usize, bool)> = lines(&r0)
+    let mut answers: Vec<(usize, bool)> = lines(r0)
         .iter()
         .map(|v| {
             let i = index[&(
@@ -864,4 +911,73 @@ fn a_robot_late_once_is_waited_for_again_once_it_keeps_up() {
         "{with_r1} of {} answers with r1 after the loris: {summary}",
         after.len()
     );
+}
+
+/// A robot that will not predict a frame (it has had no rows of the sample
+/// yet) says so with its view, so the others answer without waiting for its
+/// next frame: three robots fed each frame together, 100 ms apart, answer
+/// within a fraction of that where another robot has not appeared yet
+/// (before, they waited for that robot's next frame: about 100 ms).
+#[test]
+fn a_robot_that_will_not_predict_is_not_waited_for() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = common::tempdir();
+    let (run, replay) = setup(dir.path());
+    let (header, frames) = frames_of(&replay);
+    // Per frame index: the robots that have had rows of its sample so far.
+    let mut appeared: Vec<std::collections::HashSet<String>> = Vec::new();
+    let mut seen = std::collections::HashSet::new();
+    let mut sample = String::new();
+    for rows in &frames {
+        let v: Vec<&str> = rows[0].split(',').collect();
+        if v[0] != sample {
+            sample = v[0].to_string();
+            seen.clear();
+        }
+        seen.extend(
+            rows.iter()
+                .map(|r| r.split(',').nth(3).unwrap().to_string()),
+        );
+        appeared.push(seen.clone());
+    }
+    let index: HashMap<(String, u64), usize> = frames
+        .iter()
+        .enumerate()
+        .map(|(i, rows)| {
+            let v: Vec<&str> = rows[0].split(',').collect();
+            ((v[0].to_string(), v[2].parse().unwrap()), i)
+        })
+        .collect();
+    let outs = fed_robots(
+        &run,
+        &header,
+        &frames,
+        Duration::from_millis(100),
+        &[Duration::ZERO; 3],
+        &|_| vec![],
+        |_| None,
+    );
+    for out in &outs {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    // The answers of robots at frames where another robot has not appeared.
+    let mut took_ms: Vec<f64> = Vec::new();
+    for v in outs.iter().flat_map(lines) {
+        let i = index[&(
+            v["sample"].as_str().unwrap().to_string(),
+            v["frame"].as_u64().unwrap(),
+        )];
+        if appeared[i].len() < 3 {
+            let us = v["answered_us"].as_u64().unwrap() - v["sent_us"].as_u64().unwrap();
+            took_ms.push(us as f64 / 1000.0);
+        }
+    }
+    took_ms.sort_by(f64::total_cmp);
+    assert!(took_ms.len() >= 20, "{took_ms:?}");
+    let median = took_ms[took_ms.len() / 2];
+    assert!(median < 50.0, "median {median} ms: {took_ms:?}");
 }

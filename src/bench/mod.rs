@@ -471,8 +471,9 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
 
 /// For 2..=5 robots: a small model trained on generated data, then one
 /// `hoi robot` process per robot replaying 2 sequences on loopback at 30 fps;
-/// per frame that two or more robots answer, the time from the first robot's
-/// publication of its view to the last robot's consensus answer.
+/// per frame that two or more robots answer, the time from the first (and
+/// from the last) robot's publication of its view to the last robot's
+/// consensus answer.
 fn robots(opts: &BenchOptions) -> Result<()> {
     if !cfg!(feature = "robot") {
         anyhow::bail!("--case robots needs the `robot` feature (on by default)");
@@ -484,14 +485,20 @@ fn robots(opts: &BenchOptions) -> Result<()> {
         // Frames two or more robots answered (a robot answers once it has seen
         // the sequence): first publication to last consensus.
         let frames = frames_answered(&outputs, n)?;
-        let shared: Vec<&(u64, u64, usize)> = frames.values().filter(|f| f.2 >= 2).collect();
-        let answers = shared.iter().map(|f| f.2).sum::<usize>() as f64 / shared.len().max(1) as f64;
-        let lat = Quantiles::new(
-            shared
-                .iter()
-                .map(|f| f.1.saturating_sub(f.0) as f64 / 1000.0)
-                .collect(),
-        );
+        let shared: Vec<&FrameTimes> = frames.values().filter(|f| f.answers >= 2).collect();
+        let answers =
+            shared.iter().map(|f| f.answers).sum::<usize>() as f64 / shared.len().max(1) as f64;
+        let ms = |from: fn(&FrameTimes) -> u64| {
+            Quantiles::new(
+                shared
+                    .iter()
+                    .map(|f| f.answered.saturating_sub(from(f)) as f64 / 1000.0)
+                    .collect(),
+            )
+        };
+        // From the first view published, which holds the phase between the
+        // robots' clocks, and from the last, which holds messaging and work.
+        let (lat, last) = (ms(|f| f.first_sent), ms(|f| f.last_sent));
         println!(
             "{}",
             json!({
@@ -503,6 +510,8 @@ fn robots(opts: &BenchOptions) -> Result<()> {
                 "answers_per_frame": round(answers, 2),
                 "publish_to_consensus_ms_p50": round(lat.at(0.5), 2),
                 "publish_to_consensus_ms_p99": round(lat.at(0.99), 2),
+                "last_publish_to_consensus_ms_p50": round(last.at(0.5), 2),
+                "last_publish_to_consensus_ms_p99": round(last.at(0.99), 2),
             })
         );
     }
@@ -549,13 +558,7 @@ fn run_fleet(
     mode: FleetMode,
 ) -> Result<Vec<std::process::Output>> {
     let exe = std::env::current_exe()?;
-    let ports: Vec<u16> = (0..n)
-        .map(|_| {
-            std::net::TcpListener::bind("127.0.0.1:0")
-                .and_then(|l| l.local_addr())
-                .map(|a| a.port())
-        })
-        .collect::<std::io::Result<_>>()?;
+    let ports = listen_ports(n)?;
     let children: Vec<std::process::Child> = (0..n)
         .map(|i| {
             // A zenoh client gives up at once on a router that is not
@@ -589,7 +592,7 @@ fn run_fleet(
                 c.args(["--mode", if i == 0 { "router" } else { "client" }]);
             }
             c.stdout(std::process::Stdio::piped())
-                .stderr(std::process::Stdio::null())
+                .stderr(std::process::Stdio::piped())
                 .spawn()
         })
         .collect::<std::io::Result<_>>()?;
@@ -605,6 +608,26 @@ fn run_fleet(
     Ok(outputs.into_iter().collect::<std::io::Result<_>>()?)
 }
 
+/// `n` distinct ports free on loopback, below Linux's ephemeral range
+/// (32768 up): a port the OS hands out for `:0` may also become the source
+/// port of one of the fleet's own outgoing connections before the robot
+/// meant to listen on it starts, which then fails (the likely cause of one
+/// failed 16-robot peer run, whose error was not kept).
+fn listen_ports(n: usize) -> Result<Vec<u16>> {
+    let start = 20_000 + (std::process::id() % 4_000) as u16 * 3;
+    let mut ports = Vec::with_capacity(n);
+    for port in (start..32_000).chain(20_000..start) {
+        if ports.len() == n {
+            break;
+        }
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            ports.push(port);
+        }
+    }
+    anyhow::ensure!(ports.len() == n, "{n} free ports below 32000 on loopback");
+    Ok(ports)
+}
+
 /// Until something listens on 127.0.0.1:`port`, or `limit`.
 fn wait_for_port(port: u16, limit: Duration) {
     let start = Instant::now();
@@ -613,16 +636,32 @@ fn wait_for_port(port: u16, limit: Duration) {
     }
 }
 
-/// For each (sample, frame): its first publication and last answer (µs),
-/// and how many robots answered it.
-type FramesAnswered = std::collections::HashMap<(String, u64), (u64, u64, usize)>;
+/// One frame across the fleet (Unix µs).
+struct FrameTimes {
+    /// The first and the last robot's publication of its view.
+    first_sent: u64,
+    last_sent: u64,
+    /// The last robot's consensus answer.
+    answered: u64,
+    answers: usize,
+}
+
+/// Each (sample, frame) the fleet answered.
+type FramesAnswered = std::collections::HashMap<(String, u64), FrameTimes>;
 
 /// The fleet's outputs as [`FramesAnswered`].
 fn frames_answered(outputs: &[std::process::Output], n: usize) -> Result<FramesAnswered> {
     let mut frames = std::collections::HashMap::new();
-    for out in outputs {
+    for (i, out) in outputs.iter().enumerate() {
         if !out.status.success() {
-            anyhow::bail!("a robot process failed in the {n}-robot bench");
+            let err = String::from_utf8_lossy(&out.stderr);
+            let last = err.lines().rev().find(|l| !l.trim().is_empty());
+            anyhow::bail!(
+                "robot {} of the {n}-robot bench failed ({}): {}",
+                crate::synth::factory::robot_id(i),
+                out.status,
+                last.unwrap_or("no message")
+            );
         }
         for line in String::from_utf8_lossy(&out.stdout).lines() {
             let v: serde_json::Value = serde_json::from_str(line)?;
@@ -634,10 +673,16 @@ fn frames_answered(outputs: &[std::process::Output], n: usize) -> Result<FramesA
                 v["sent_us"].as_u64().unwrap_or(0),
                 v["answered_us"].as_u64().unwrap_or(0),
             );
-            let e = frames.entry(k).or_insert((u64::MAX, 0, 0));
-            e.0 = e.0.min(sent);
-            e.1 = e.1.max(answered);
-            e.2 += 1;
+            let e = frames.entry(k).or_insert(FrameTimes {
+                first_sent: u64::MAX,
+                last_sent: 0,
+                answered: 0,
+                answers: 0,
+            });
+            e.first_sent = e.first_sent.min(sent);
+            e.last_sent = e.last_sent.max(sent);
+            e.answered = e.answered.max(answered);
+            e.answers += 1;
         }
     }
     Ok(frames)

@@ -138,6 +138,8 @@ struct Peer {
     last_heard: Option<Instant>,
     /// Per sample: the latest frame it sent (u64::MAX once `Done`).
     reached: HashMap<String, u64>,
+    /// Per sample: the latest frame it said it sends no prediction for.
+    abstains: HashMap<String, u64>,
 }
 
 /// Samples peers may speak of before this robot ticks them (a fleet replays
@@ -238,6 +240,27 @@ impl<'m> Runtime<'m> {
         }
     }
 
+    /// Waits up to `wait` for a message, then takes in it and whatever else
+    /// has arrived, without waiting more: a wait returns as soon as what it
+    /// waits for may have come ([`Self::receive`] listens for all of `wait`).
+    fn receive_any(&mut self, wait: Duration) -> Result<()> {
+        let end = Instant::now() + wait;
+        let mut block = Some(end);
+        loop {
+            let mail = self.inbox.take(256, block.take());
+            self.dropped.overflow += mail.overflow;
+            self.dropped.oversized += mail.oversized;
+            let got = !mail.messages.is_empty();
+            for (key, bytes) in mail.messages {
+                self.take(&key, &bytes);
+            }
+            // A flood does not hold the caller past `wait`.
+            if !got || Instant::now() >= end {
+                return Ok(());
+            }
+        }
+    }
+
     /// One message heard on `key` (`hoi/<scene>/<kind>/<sender>`): the sender
     /// is the key's last part, and a payload naming another robot is dropped,
     /// so no peer can speak (or vote) for another.
@@ -278,7 +301,11 @@ impl<'m> Runtime<'m> {
                 sample,
                 frame,
                 embedding,
+                abstains,
             } => {
+                if abstains {
+                    peer.abstains.insert(sample.clone(), frame);
+                }
                 let r = peer.reached.entry(sample.clone()).or_insert(frame);
                 *r = (*r).max(frame);
                 let reached = *r;
@@ -386,6 +413,7 @@ impl<'m> Runtime<'m> {
         self.tracks.remove(sample);
         for peer in self.peers.values_mut() {
             peer.reached.remove(sample);
+            peer.abstains.remove(sample);
         }
     }
 
@@ -468,7 +496,7 @@ impl<'m> Runtime<'m> {
                 self.send("status", Body::Hello)?;
                 self.last_hello = Instant::now();
             }
-            self.receive(Duration::from_millis(5))?;
+            self.receive_any(Duration::from_millis(5))?;
         }
     }
 
@@ -519,15 +547,21 @@ impl<'m> Runtime<'m> {
                 probabilities: probabilities.clone(),
             },
         )?;
-        // The others predict this frame too, or move past it without: wait.
+        // The others predict this frame too, say they will not, or move past
+        // it without: wait.
         self.wait_for(deadline, &|rt, r| {
             let predicted = rt
                 .tracks
                 .get(sample)
                 .and_then(|t| t.predictions.get(&frame))
                 .is_some_and(|p| p.iter().any(|(q, _)| q == r));
+            let abstains = rt
+                .peers
+                .get(r)
+                .and_then(|p| p.abstains.get(sample))
+                .is_some_and(|&f| f == frame);
             let at = rt.reached(r, sample);
-            predicted || at > frame || at.saturating_add(lag) < frame
+            predicted || abstains || at > frame || at.saturating_add(lag) < frame
         })?;
         let mut heard = vec![(self.me.clone(), probabilities.clone())];
         if let Some(p) = self.tracks[sample].predictions.get(&frame) {
@@ -590,12 +624,16 @@ impl<'m> Runtime<'m> {
         if let Some(p) = star.as_ref().and_then(|s| s.pose.clone()) {
             track.poses.insert(frame, p);
         }
+        // Without rows of the sample yet, or not answering for its view,
+        // this robot will not predict the frame: the others need not wait.
+        let abstains = !self.answers || !track.appeared;
         self.send(
             "embedding",
             Body::Embedding {
                 sample: sample.to_string(),
                 frame,
                 embedding,
+                abstains,
             },
         )
     }
@@ -1059,6 +1097,7 @@ pub fn inject(opts: &InjectOptions) -> Result<()> {
                     sample,
                     frame,
                     embedding: Some(vec![0.5; width]),
+                    abstains: false,
                 },
             )
         } else {
@@ -1147,6 +1186,7 @@ impl Injector {
                 sample: "injected".into(),
                 frame: 0,
                 embedding: Some(vec![0.0; 1]),
+                abstains: false,
             });
             f(&mut m);
             wire::encode(&m)

@@ -32,6 +32,13 @@ pub enum Body {
         sample: String,
         frame: u64,
         embedding: Option<Vec<f32>>,
+        /// The sender will send no prediction for `frame` (it does not answer
+        /// for its view, or has had no rows of the sample yet), so nobody
+        /// waits for one. Absent from older robots' messages (then `false`:
+        /// the others wait as before), and ignored by them, so the wire
+        /// version stays.
+        #[serde(default)]
+        abstains: bool,
     },
     /// The sender's own prediction for `frame` (the consensus input).
     Prediction {
@@ -171,6 +178,7 @@ mod tests {
                 sample: "s".into(),
                 frame: 3,
                 embedding: Some(vec![0.5; 4]),
+                abstains: false,
             },
         };
         (robots, m)
@@ -198,7 +206,8 @@ mod tests {
             with(&|x| x.body = Body::Embedding {
                 sample: "s".into(),
                 frame: 1,
-                embedding: Some(vec![0.0; 3])
+                embedding: Some(vec![0.0; 3]),
+                abstains: false,
             }),
             Err(Drop::Dimension)
         );
@@ -229,9 +238,67 @@ mod tests {
             sample: "q00000".into(),
             frame: 120,
             embedding: Some(vec![0.25; 128]),
+            abstains: false,
         };
         // 128 f32 values and a few fields.
         assert!(encode(&m).len() < 128 * 5 + 64, "{}", encode(&m).len());
+    }
+
+    /// `abstains` keeps the wire version: an older robot's embedding (no
+    /// such field) reads as `false`, and an older robot reads a newer
+    /// message, the field ignored.
+    #[test]
+    fn abstains_is_compatible_both_ways() {
+        #[derive(Serialize, Deserialize, Debug, PartialEq)]
+        enum OldBody {
+            Embedding {
+                sample: String,
+                frame: u64,
+                embedding: Option<Vec<f32>>,
+            },
+        }
+        #[derive(Serialize, Deserialize, Debug, PartialEq)]
+        struct OldMessage {
+            version: u16,
+            model: String,
+            robot: String,
+            timestamp_ms: u64,
+            body: OldBody,
+        }
+        let (robots, m) = expect();
+        let e = Expect {
+            model: "abc",
+            robots: &robots,
+            embedding: 4,
+            classes: 2,
+        };
+        let old = OldMessage {
+            version: WIRE_VERSION,
+            model: m.model.clone(),
+            robot: m.robot.clone(),
+            timestamp_ms: m.timestamp_ms,
+            body: OldBody::Embedding {
+                sample: "s".into(),
+                frame: 3,
+                embedding: Some(vec![0.5; 4]),
+            },
+        };
+        let mut bytes = Vec::new();
+        ciborium::into_writer(&old, &mut bytes).unwrap();
+        assert_eq!(
+            decode(&bytes, &e),
+            Ok(m.clone()),
+            "an older robot's message"
+        );
+        let mut newer = m;
+        newer.body = Body::Embedding {
+            sample: "s".into(),
+            frame: 3,
+            embedding: Some(vec![0.5; 4]),
+            abstains: true,
+        };
+        let read: OldMessage = ciborium::from_reader(&encode(&newer)[..]).unwrap();
+        assert_eq!(read, old, "a newer message, read by an older robot");
     }
 
     /// The seed corpus of the `wire` fuzz target (fuzz/seeds/wire): one message
@@ -255,6 +322,7 @@ mod tests {
                         sample: sample(),
                         frame: 42,
                         embedding: Some(vec![0.5, -1.25, 3.0, 0.0]),
+                        abstains: false,
                     },
                 ),
             ),
@@ -266,6 +334,7 @@ mod tests {
                         sample: sample(),
                         frame: 43,
                         embedding: None,
+                        abstains: true,
                     },
                 ),
             ),
