@@ -594,6 +594,25 @@ const PEAK_RSS_MB: f64 = 100.0;
 /// A slow loris: a process that keeps robot r2 "alive" with a `Hello` every
 /// timeout − 1 ms but never answers a frame. The others wait for it once (one
 /// timeout), then not again until it catches up: they keep their pace.
+/// A slow loris as robot r2: a `Hello` every `every_ms` to the robots on
+/// `ports` for `for_ms`, never answering a frame.
+fn loris(run: &Path, ports: &[u16], every_ms: u64, for_ms: u64) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_hoi"))
+        .args(["__robot-inject", "--robot", "r2", "--rounds", "0", "--run"])
+        .arg(run)
+        .args(["--loris-ms", &every_ms.to_string()])
+        .args(["--loris-for-ms", &for_ms.to_string()])
+        .args(
+            ports
+                .iter()
+                .flat_map(|p| ["--connect".to_string(), format!("tcp/127.0.0.1:{p}")]),
+        )
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
 #[test]
 fn a_slow_loris_costs_one_timeout_not_one_a_frame() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -628,24 +647,7 @@ fn a_slow_loris_costs_one_timeout_not_one_a_frame() {
     let started = Instant::now();
     let r0 = robot(&run, &replay, "r0", ports[0], &[], &extra);
     let r1 = robot(&run, &replay, "r1", ports[1], &ports[..1], &extra);
-    let loris = Command::new(env!("CARGO_BIN_EXE_hoi"))
-        .args(["__robot-inject", "--robot", "r2", "--rounds", "0", "--run"])
-        .arg(&run)
-        .args([
-            "--loris-ms",
-            &(timeout_ms - 1).to_string(),
-            "--loris-for-ms",
-            "60000",
-        ])
-        .args(
-            ports
-                .iter()
-                .flat_map(|p| ["--connect".to_string(), format!("tcp/127.0.0.1:{p}")]),
-        )
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let loris = loris(&run, &ports, timeout_ms - 1, 60_000);
     let outs: Vec<Output> = [r0, r1]
         .into_iter()
         .map(|c| finish(c, Duration::from_secs(120)))
@@ -857,21 +859,7 @@ fn a_robot_late_once_is_waited_for_again_once_it_keeps_up() {
         &[Duration::ZERO, Duration::from_millis(30)],
         &|i| vec!["--timeout-ms", if i == 0 { "300" } else { "600" }],
         // The loris speaks from about a second into the replay, for 2 s.
-        |ports| {
-            Command::new(env!("CARGO_BIN_EXE_hoi"))
-                .args(["__robot-inject", "--robot", "r2", "--rounds", "0", "--run"])
-                .arg(&run)
-                .args(["--loris-ms", "299", "--loris-for-ms", "2000"])
-                .args(
-                    ports
-                        .iter()
-                        .flat_map(|p| ["--connect".to_string(), format!("tcp/127.0.0.1:{p}")]),
-                )
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .ok()
-        },
+        |ports| Some(loris(&run, ports, 299, 2000)),
     );
     let (r0, r1) = (&outs[0], &outs[1]);
     for out in [r0, r1] {

@@ -224,39 +224,34 @@ impl<'m> Runtime<'m> {
 
     /// Takes in whatever has arrived, for at most `wait` (none = do not block).
     fn receive(&mut self, wait: Duration) -> Result<()> {
-        let deadline = Instant::now() + wait;
-        loop {
-            let mail = self.inbox.take(256, (!wait.is_zero()).then_some(deadline));
-            self.dropped.overflow += mail.overflow;
-            self.dropped.oversized += mail.oversized;
-            let got = !mail.messages.is_empty();
-            for (key, bytes) in mail.messages {
-                self.take(&key, &bytes);
-            }
-            // An empty read has waited until the deadline already.
-            if !got || Instant::now() >= deadline {
-                return Ok(());
-            }
-        }
+        self.receive_until(wait, false)
     }
 
     /// Waits up to `wait` for a message, then takes in it and whatever else
     /// has arrived, without waiting more: a wait returns as soon as what it
     /// waits for may have come ([`Self::receive`] listens for all of `wait`).
     fn receive_any(&mut self, wait: Duration) -> Result<()> {
-        let end = Instant::now() + wait;
-        let mut block = Some(end);
+        self.receive_until(wait, true)
+    }
+
+    fn receive_until(&mut self, wait: Duration, first: bool) -> Result<()> {
+        let deadline = Instant::now() + wait;
+        let mut block = (!wait.is_zero()).then_some(deadline);
         loop {
-            let mail = self.inbox.take(256, block.take());
+            let mail = self.inbox.take(256, block);
             self.dropped.overflow += mail.overflow;
             self.dropped.oversized += mail.oversized;
             let got = !mail.messages.is_empty();
             for (key, bytes) in mail.messages {
                 self.take(&key, &bytes);
             }
-            // A flood does not hold the caller past `wait`.
-            if !got || Instant::now() >= end {
+            // An empty read has waited until the deadline already (or was
+            // not to wait); a flood does not hold the caller past it.
+            if !got || Instant::now() >= deadline {
                 return Ok(());
+            }
+            if first {
+                block = None;
             }
         }
     }

@@ -184,15 +184,20 @@ mod tests {
         (robots, m)
     }
 
+    /// What a receiver of `expect()`'s message checks it against.
+    fn checks(robots: &[String]) -> Expect<'_> {
+        Expect {
+            model: "abc",
+            robots,
+            embedding: 4,
+            classes: 2,
+        }
+    }
+
     #[test]
     fn round_trip_and_every_drop_reason() {
         let (robots, m) = expect();
-        let e = Expect {
-            model: "abc",
-            robots: &robots,
-            embedding: 4,
-            classes: 2,
-        };
+        let e = checks(&robots);
         assert_eq!(decode(&encode(&m), &e), Ok(m.clone()));
         let with = |f: &dyn Fn(&mut Message)| {
             let mut x = m.clone();
@@ -266,12 +271,7 @@ mod tests {
             body: OldBody,
         }
         let (robots, m) = expect();
-        let e = Expect {
-            model: "abc",
-            robots: &robots,
-            embedding: 4,
-            classes: 2,
-        };
+        let e = checks(&robots);
         let old = OldMessage {
             version: WIRE_VERSION,
             model: m.model.clone(),
