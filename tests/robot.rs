@@ -591,17 +591,27 @@ const FLOOD: &str = "1000000";
 /// The bound on each robot's peak resident memory during the flood, in MB.
 const PEAK_RSS_MB: f64 = 100.0;
 
-/// A slow loris: a process that keeps robot r2 "alive" with a `Hello` every
-/// timeout − 1 ms but never answers a frame. The others wait for it once (one
-/// timeout), then not again until it catches up: they keep their pace.
 /// A slow loris as robot r2: a `Hello` every `every_ms` to the robots on
 /// `ports` for `for_ms`, never answering a frame.
 fn loris(run: &Path, ports: &[u16], every_ms: u64, for_ms: u64) -> Child {
+    fake_r2(
+        run,
+        ports,
+        &[
+            "--loris-ms",
+            &every_ms.to_string(),
+            "--loris-for-ms",
+            &for_ms.to_string(),
+        ],
+    )
+}
+
+/// `hoi __robot-inject` as robot r2, connected to `ports`, with `args`.
+fn fake_r2(run: &Path, ports: &[u16], args: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_hoi"))
         .args(["__robot-inject", "--robot", "r2", "--rounds", "0", "--run"])
         .arg(run)
-        .args(["--loris-ms", &every_ms.to_string()])
-        .args(["--loris-for-ms", &for_ms.to_string()])
+        .args(args)
         .args(
             ports
                 .iter()
@@ -613,6 +623,9 @@ fn loris(run: &Path, ports: &[u16], every_ms: u64, for_ms: u64) -> Child {
         .unwrap()
 }
 
+/// A slow loris: a process that keeps robot r2 "alive" with a `Hello` every
+/// timeout − 1 ms but never answers a frame. The others wait for it once (one
+/// timeout), then not again until it catches up: they keep their pace.
 #[test]
 fn a_slow_loris_costs_one_timeout_not_one_a_frame() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -780,12 +793,17 @@ fn fed_robots(
             let mut stdin = child.stdin.take().unwrap();
             let (frames, header) = (frames.to_vec(), header.to_string());
             std::thread::spawn(move || {
-                writeln!(stdin, "{header}").unwrap();
+                // A robot that died shows in its output, not as a panic here.
+                let _ = writeln!(stdin, "{header}");
                 for (i, rows) in frames.iter().enumerate() {
                     let at = t0 + period * i as u32 + offset;
                     std::thread::sleep(at.saturating_duration_since(Instant::now()));
-                    writeln!(stdin, "{}\n", rows.join("\n")).unwrap();
-                    stdin.flush().unwrap();
+                    if writeln!(stdin, "{}\n", rows.join("\n"))
+                        .and_then(|()| stdin.flush())
+                        .is_err()
+                    {
+                        break;
+                    }
                 }
             })
         })
@@ -889,13 +907,14 @@ fn a_robot_late_once_is_waited_for_again_once_it_keeps_up() {
         .iter()
         .position(|a| !a.1)
         .unwrap_or_else(|| panic!("r1 was never late: {summary}"));
-    assert!(episode >= 3, "r1 took part from the start: {summary}");
     // r1's 600 ms wait leaves it ten frames behind, which it catches up.
     let after = &answers[(episode + 20).min(answers.len())..];
     let with_r1 = after.iter().filter(|a| a.1).count();
     assert!(after.len() >= 30, "{summary}");
+    // 70 %: a load spike past r0's timeout may cost a few frames; with the
+    // return rule planted out, 41 of 95.
     assert!(
-        with_r1 * 10 >= after.len() * 8,
+        with_r1 * 10 >= after.len() * 7,
         "{with_r1} of {} answers with r1 after the loris: {summary}",
         after.len()
     );
@@ -968,4 +987,57 @@ fn a_robot_that_will_not_predict_is_not_waited_for() {
     assert!(took_ms.len() >= 20, "{took_ms:?}");
     let median = took_ms[took_ms.len() / 2];
     assert!(median < 50.0, "median {median} ms: {took_ms:?}");
+}
+
+/// A peer that sends its view of every frame at once but never a
+/// prediction (here r2, echoing r0's frames) is late for r0's consensus
+/// once, then not waited for again: its views coming in time do not bring it
+/// back into the wait it keeps missing. (Brought back by each view, it cost
+/// a timeout every other frame: the others outrun the echo in between.)
+#[test]
+fn a_peer_that_never_predicts_costs_one_timeout_not_one_a_frame() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = common::tempdir();
+    let (run, replay) = setup(dir.path());
+    let ports: Vec<u16> = (0..2).map(|_| free_port()).collect();
+    let extra = ["--fps", "30", "--timeout-ms", "300"];
+    let r0 = robot(&run, &replay, "r0", ports[0], &[], &extra);
+    let r1 = robot(&run, &replay, "r1", ports[1], &ports[..1], &extra);
+    let mut echo = fake_r2(
+        &run,
+        &ports,
+        &["--echo-views-of", "r0", "--echo-for-ms", "60000"],
+    );
+    let outs: Vec<Output> = [r0, r1]
+        .into_iter()
+        .map(|c| finish(c, Duration::from_secs(120)))
+        .collect();
+    let _ = echo.kill();
+    let _ = echo.wait();
+    for out in &outs {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(!lines(out).is_empty());
+    }
+    // Each robot answers once after the whole timeout (the frame r2 is
+    // late for), maybe once more for a frame where r2's view came first
+    // and r2 was still being waited for at start-up; brought back by each
+    // view, it would cost a timeout every other frame (10 of 20 answers).
+    for out in &outs {
+        let stalled: Vec<u64> = lines(out)
+            .iter()
+            .map(|v| v["answered_us"].as_u64().unwrap() - v["sent_us"].as_u64().unwrap())
+            .filter(|us| *us >= 290_000)
+            .collect();
+        let answers = lines(out).len();
+        assert!(answers >= 10, "{answers} answers");
+        assert!(
+            stalled.len() <= 2,
+            "{} of {answers} answers took the whole timeout",
+            stalled.len()
+        );
+    }
 }

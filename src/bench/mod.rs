@@ -614,7 +614,8 @@ fn run_fleet(
 /// meant to listen on it starts, which then fails (the likely cause of one
 /// failed 16-robot peer run, whose error was not kept).
 fn listen_ports(n: usize) -> Result<Vec<u16>> {
-    let start = 20_000 + (std::process::id() % 4_000) as u16 * 3;
+    // Two benches at once most likely start 60 ports apart.
+    let start = 20_000 + (std::process::id() % 200) as u16 * 60;
     let mut ports = Vec::with_capacity(n);
     for port in (start..32_000).chain(20_000..start) {
         if ports.len() == n {
@@ -638,7 +639,8 @@ fn wait_for_port(port: u16, limit: Duration) {
 
 /// One frame across the fleet (Unix µs).
 struct FrameTimes {
-    /// The first and the last robot's publication of its view.
+    /// The first and the last publication of a view, among the robots
+    /// that answered the frame (the others print no line).
     first_sent: u64,
     last_sent: u64,
     /// The last robot's consensus answer.

@@ -425,6 +425,7 @@ impl FusedGcnGru {
     /// Class logits of one window seen from robot slot `own`, from the
     /// embeddings a robot holds (`tracker::StepViews`, oldest step first).
     pub fn logits_of_views(&self, own: usize, steps: &[StepViews<'_>]) -> Vec<f32> {
+        assert_eq!(steps.len(), self.steps, "one entry per step");
         let view = |_, step: usize, robot: usize| {
             let v: Option<&[f32]> = steps[step].0.get(robot).copied().flatten();
             v.map(|v| ((step, robot), v))

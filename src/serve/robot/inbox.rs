@@ -22,10 +22,14 @@ pub const MAX_QUEUED_BYTES: usize = 2 << 20;
 /// The queue of every key that does not name one of the model's robots.
 const OTHER: &str = "";
 
-/// One sender's messages (key, payload) and their bytes.
+/// A message as heard: its key, payload and when it arrived (a robot held to
+/// a deadline judges a message by its arrival, not by when it read it).
+pub type Heard = (String, Vec<u8>, Instant);
+
+/// One sender's messages and their bytes.
 #[derive(Default)]
 struct SenderQueue {
-    messages: VecDeque<(String, Vec<u8>)>,
+    messages: VecDeque<Heard>,
     bytes: usize,
 }
 
@@ -47,10 +51,9 @@ pub struct Inbox {
     ready: Condvar,
 }
 
-/// What one read gives: messages (key, payload), and what was let go of since
-/// the last read.
+/// What one read gives: messages, and what was let go of since the last read.
 pub struct Mail {
-    pub messages: Vec<(String, Vec<u8>)>,
+    pub messages: Vec<Heard>,
     pub overflow: u64,
     pub oversized: u64,
 }
@@ -80,9 +83,11 @@ impl Inbox {
         let q = &mut *guard;
         let queue = q.by_sender.entry(sender.to_string()).or_default();
         queue.bytes += payload.len();
-        queue.messages.push_back((key.to_string(), payload));
+        queue
+            .messages
+            .push_back((key.to_string(), payload, Instant::now()));
         while queue.messages.len() > MAX_QUEUED || queue.bytes > MAX_QUEUED_BYTES {
-            let (_, old) = queue.messages.pop_front().expect("a queued message");
+            let (_, old, _) = queue.messages.pop_front().expect("a queued message");
             queue.bytes -= old.len();
             q.overflow += 1;
         }
@@ -162,9 +167,13 @@ mod tests {
         assert!(
             mail.messages
                 .iter()
-                .any(|(k, p)| k.ends_with("/r0") && p == b"mine")
+                .any(|(k, p, _)| k.ends_with("/r0") && p == b"mine")
         );
-        assert!(mail.messages.iter().any(|(k, _)| k.ends_with("/stranger")));
+        assert!(
+            mail.messages
+                .iter()
+                .any(|(k, _, _)| k.ends_with("/stranger"))
+        );
         assert_eq!(mail.messages.len(), MAX_QUEUED + 2);
         // Read in turns: the first three come from three senders.
         let inbox = Inbox::new(&["r0".into(), "r1".into()]);

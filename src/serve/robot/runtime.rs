@@ -142,6 +142,13 @@ struct Peer {
     abstains: HashMap<String, u64>,
 }
 
+/// A frame's two waits: for the others' views, then for their predictions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Awaiting {
+    Views,
+    Predictions,
+}
+
 /// Samples peers may speak of before this robot ticks them (a fleet replays
 /// one or two at a time): a new one beyond this evicts the one heard least
 /// recently (counted in the status as `evicted_samples`).
@@ -193,10 +200,10 @@ struct Runtime<'m> {
     finished: std::collections::VecDeque<String>,
     /// Messages admitted so far (the clock of [`Track::heard`]).
     heard: u64,
-    /// Robots that missed a frame's deadline while alive: not waited for
-    /// until they catch up ([`Runtime::wait_for`]) or a view of theirs comes
-    /// in time again ([`Track::due`]).
-    late: std::collections::HashSet<String>,
+    /// Robots that missed a frame's deadline while alive, and in which wait:
+    /// not waited for until they catch up ([`Runtime::wait_for`]) or what
+    /// they were late with comes in time again ([`Track::due`]).
+    late: HashMap<String, Awaiting>,
     /// Samples peers spoke of that gave way to newer ones ([`PEER_SAMPLES`]).
     evicted: u64,
 }
@@ -242,8 +249,8 @@ impl<'m> Runtime<'m> {
             self.dropped.overflow += mail.overflow;
             self.dropped.oversized += mail.oversized;
             let got = !mail.messages.is_empty();
-            for (key, bytes) in mail.messages {
-                self.take(&key, &bytes);
+            for (key, bytes, at) in mail.messages {
+                self.take(&key, &bytes, at);
             }
             // An empty read has waited until the deadline already (or was
             // not to wait); a flood does not hold the caller past it.
@@ -258,8 +265,8 @@ impl<'m> Runtime<'m> {
 
     /// One message heard on `key` (`hoi/<scene>/<kind>/<sender>`): the sender
     /// is the key's last part, and a payload naming another robot is dropped,
-    /// so no peer can speak (or vote) for another.
-    fn take(&mut self, key: &str, bytes: &[u8]) {
+    /// so no peer can speak (or vote) for another. `at`: when it arrived.
+    fn take(&mut self, key: &str, bytes: &[u8], at: Instant) {
         let expect = Expect {
             model: &self.model_id,
             robots: &self.model.arch.robots,
@@ -300,6 +307,9 @@ impl<'m> Runtime<'m> {
             } => {
                 if abstains {
                     peer.abstains.insert(sample.clone(), frame);
+                } else if peer.abstains.get(&sample) == Some(&frame) {
+                    // The frame ticked again (its rows came back), now answered.
+                    peer.abstains.remove(&sample);
                 }
                 let r = peer.reached.entry(sample.clone()).or_insert(frame);
                 *r = (*r).max(frame);
@@ -311,13 +321,12 @@ impl<'m> Runtime<'m> {
                     .expect("checked by decode");
                 let robots = self.model.robots().len();
                 let track = self.tracks.entry(sample).or_default();
-                // A late robot that reached this robot's latest frame before
-                // that frame's deadline keeps up again (one that stalled once
-                // and now runs a little behind this robot's clock would
-                // otherwise never be waited for again).
-                if track
-                    .due
-                    .is_some_and(|(f, d)| reached >= f && Instant::now() <= d)
+                // A robot late with its views that reached this robot's
+                // latest frame before that frame's deadline keeps up again
+                // (one that stalled once and now runs a little behind this
+                // robot's clock would otherwise never be waited for again).
+                if self.late.get(&m.robot) == Some(&Awaiting::Views)
+                    && track.due.is_some_and(|(f, d)| reached >= f && at <= d)
                 {
                     self.late.remove(&m.robot);
                 }
@@ -334,14 +343,16 @@ impl<'m> Runtime<'m> {
                 frame,
                 probabilities,
             } => {
+                let track = self.tracks.entry(sample).or_default();
+                // As for views: a robot late with its predictions whose
+                // prediction of this robot's latest frame came in time.
+                if self.late.get(&m.robot) == Some(&Awaiting::Predictions)
+                    && track.due.is_some_and(|(f, d)| frame >= f && at <= d)
+                {
+                    self.late.remove(&m.robot);
+                }
                 // One vote per robot and frame: a repeat replaces the first.
-                let votes = self
-                    .tracks
-                    .entry(sample)
-                    .or_default()
-                    .predictions
-                    .entry(frame)
-                    .or_default();
+                let votes = track.predictions.entry(frame).or_default();
                 match votes.iter_mut().find(|(r, _)| *r == m.robot) {
                     Some(vote) => vote.1 = probabilities,
                     None => votes.push((m.robot, probabilities)),
@@ -458,19 +469,26 @@ impl<'m> Runtime<'m> {
     /// Waits until `done(self, robot)` holds for every other robot that is
     /// alive and not late, until `deadline` (the frame's: `--timeout-ms` after
     /// its tick began, for both waits together). A robot still pending then is
-    /// *late*: it is not waited for again until `done` holds for it, or its
-    /// view of a later frame comes before that frame's deadline, so a peer
-    /// that stays alive but never answers (a message every timeout − 1 ms)
-    /// costs the fleet one timeout, not one a frame, and one that stalled
-    /// once is waited for again once it keeps up.
-    fn wait_for(&mut self, deadline: Instant, done: &dyn Fn(&Self, &str) -> bool) -> Result<()> {
+    /// *late* in this `wait`: it is not waited for again until `done` holds
+    /// for it in a wait of the same kind, or what it was late with (its view
+    /// or its prediction) of a later frame comes before that frame's deadline.
+    /// So a peer that stays alive but never answers (a message every
+    /// timeout − 1 ms), or whose views come but never its predictions, costs
+    /// the fleet one timeout, not one a frame, and one that stalled once is
+    /// waited for again once it keeps up.
+    fn wait_for(
+        &mut self,
+        deadline: Instant,
+        wait: Awaiting,
+        done: &dyn Fn(&Self, &str) -> bool,
+    ) -> Result<()> {
         loop {
             self.receive(Duration::ZERO)?;
             let back: Vec<String> = self
                 .late
                 .iter()
-                .filter(|r| done(self, r))
-                .cloned()
+                .filter(|(r, w)| **w == wait && done(self, r))
+                .map(|(r, _)| r.clone())
                 .collect();
             for r in back {
                 self.late.remove(&r);
@@ -478,13 +496,13 @@ impl<'m> Runtime<'m> {
             let pending: Vec<String> = self
                 .others()
                 .into_iter()
-                .filter(|r| self.alive(r) && !self.late.contains(r) && !done(self, r))
+                .filter(|r| self.alive(r) && !self.late.contains_key(r) && !done(self, r))
                 .collect();
             if pending.is_empty() {
                 return Ok(());
             }
             if Instant::now() >= deadline {
-                self.late.extend(pending);
+                self.late.extend(pending.into_iter().map(|r| (r, wait)));
                 return Ok(());
             }
             if self.last_hello.elapsed() > self.timeout / 4 {
@@ -525,7 +543,7 @@ impl<'m> Runtime<'m> {
         }
         // Everything the others will say about frames up to this one.
         let lag = self.max_lag;
-        self.wait_for(deadline, &|rt, r| {
+        self.wait_for(deadline, Awaiting::Views, &|rt, r| {
             let at = rt.reached(r, sample);
             // A robot far behind (restarted, replaying old frames) is not
             // waited for: it has nothing for this frame yet.
@@ -544,7 +562,7 @@ impl<'m> Runtime<'m> {
         )?;
         // The others predict this frame too, say they will not, or move past
         // it without: wait.
-        self.wait_for(deadline, &|rt, r| {
+        self.wait_for(deadline, Awaiting::Predictions, &|rt, r| {
             let predicted = rt
                 .tracks
                 .get(sample)
@@ -1049,6 +1067,13 @@ pub struct InjectOptions {
     pub loris_ms: u64,
     #[arg(long, default_value_t = 0)]
     pub loris_for_ms: u64,
+    /// Then, for `--echo-for-ms`, a robot that sends its view (nothing seen,
+    /// not abstaining) of every frame this robot shares, at once, and never
+    /// a prediction.
+    #[arg(long)]
+    pub echo_views_of: Option<String>,
+    #[arg(long, default_value_t = 0)]
+    pub echo_for_ms: u64,
 }
 
 /// Sends one message of each malformed kind per round, 300 ms apart: garbage
@@ -1116,6 +1141,14 @@ pub fn inject(opts: &InjectOptions) -> Result<()> {
             std::thread::sleep(Duration::from_millis(opts.loris_ms));
         }
     }
+    if let Some(of) = &opts.echo_views_of {
+        injector.echo_views(
+            &opts.scene,
+            &model,
+            of,
+            Duration::from_millis(opts.echo_for_ms),
+        )?;
+    }
     std::thread::sleep(Duration::from_millis(300));
     injector
         .session
@@ -1163,6 +1196,56 @@ impl Injector {
             timestamp_ms: now_ms(),
             body,
         }
+    }
+
+    /// For `length`: an empty view of each (sample, frame) robot `of`
+    /// shares, at once, and no prediction.
+    fn echo_views(
+        &self,
+        scene: &str,
+        model: &GcnGruModel,
+        of: &str,
+        length: Duration,
+    ) -> Result<()> {
+        let views = self
+            .session
+            .declare_subscriber(format!("hoi/{scene}/embedding/{of}"))
+            .wait()
+            .map_err(|e| anyhow!("zenoh subscribe: {e}"))?;
+        let expect = Expect {
+            model: &self.model_id,
+            robots: &model.arch.robots,
+            embedding: model.embedding_width(),
+            classes: model.labels().len(),
+        };
+        let key = format!("hoi/{scene}/embedding/{}", self.robot);
+        let status = format!("hoi/{scene}/status/{}", self.robot);
+        let hello = wire::encode(&self.message(Body::Hello));
+        let start = Instant::now();
+        let mut last_hello: Option<Instant> = None;
+        while let Some(left) = length.checked_sub(start.elapsed()) {
+            // Alive throughout, as a robot is.
+            if last_hello.is_none_or(|t| t.elapsed() > Duration::from_millis(100)) {
+                self.put(&status, hello.clone())?;
+                last_hello = Some(Instant::now());
+            }
+            let Ok(Some(heard)) = views.recv_timeout(left.min(Duration::from_millis(100))) else {
+                continue;
+            };
+            let Ok(m) = wire::decode(&heard.payload().to_bytes(), &expect) else {
+                continue;
+            };
+            if let Body::Embedding { sample, frame, .. } = m.body {
+                let body = Body::Embedding {
+                    sample,
+                    frame,
+                    embedding: None,
+                    abstains: false,
+                };
+                self.put(&key, wire::encode(&self.message(body)))?;
+            }
+        }
+        Ok(())
     }
 
     fn put(&self, key: &str, payload: Vec<u8>) -> Result<()> {
