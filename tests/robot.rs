@@ -993,7 +993,7 @@ fn a_robot_that_will_not_predict_is_not_waited_for() {
 /// prediction (here r2, echoing r0's frames) is late for r0's consensus
 /// once, then not waited for again: its views coming in time do not bring it
 /// back into the wait it keeps missing. (Brought back by each view, it cost
-/// a timeout every other frame: the others outrun the echo in between.)
+/// a timeout a frame.)
 #[test]
 fn a_peer_that_never_predicts_costs_one_timeout_not_one_a_frame() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -1022,10 +1022,10 @@ fn a_peer_that_never_predicts_costs_one_timeout_not_one_a_frame() {
         );
         assert!(!lines(out).is_empty());
     }
-    // Each robot answers once after the whole timeout (the frame r2 is
-    // late for), maybe once more for a frame where r2's view came first
-    // and r2 was still being waited for at start-up; brought back by each
-    // view, it would cost a timeout every other frame (10 of 20 answers).
+    // Each robot waits the whole timeout once, at the frame where r2
+    // becomes late with its predictions (one more is allowed: a load spike
+    // past a deadline). Brought back by each of its views, r2 cost a
+    // timeout a frame (20 of 20 answers).
     for out in &outs {
         let stalled: Vec<u64> = lines(out)
             .iter()

@@ -1,7 +1,7 @@
 //! The robot runtime (feature `robot`): the Zenoh session, the clock, the waits
 //! and the JSON lines; `super` says how they fit together.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -149,6 +149,32 @@ enum Awaiting {
     Predictions,
 }
 
+/// Robots that missed a frame's deadline while alive, for each wait: not
+/// waited for in that wait until they catch up ([`Runtime::wait_for`]) or
+/// what they were late with comes in time again ([`Track::deadlines`]). A
+/// robot late with its predictions is still waited for with its views.
+#[derive(Default)]
+struct Late {
+    views: HashSet<String>,
+    predictions: HashSet<String>,
+}
+
+impl Late {
+    fn of(&self, wait: Awaiting) -> &HashSet<String> {
+        match wait {
+            Awaiting::Views => &self.views,
+            Awaiting::Predictions => &self.predictions,
+        }
+    }
+
+    fn of_mut(&mut self, wait: Awaiting) -> &mut HashSet<String> {
+        match wait {
+            Awaiting::Views => &mut self.views,
+            Awaiting::Predictions => &mut self.predictions,
+        }
+    }
+}
+
 /// Samples peers may speak of before this robot ticks them (a fleet replays
 /// one or two at a time): a new one beyond this evicts the one heard least
 /// recently (counted in the status as `evicted_samples`).
@@ -170,9 +196,23 @@ struct Track {
     poses: BTreeMap<u64, Vec<f32>>,
     /// Predictions heard for each frame, by robot.
     predictions: BTreeMap<u64, Vec<(String, Vec<f32>)>>,
-    /// The frame this robot ticked last and that tick's deadline: a late
-    /// robot whose view of it comes in time keeps up again.
-    due: Option<(u64, Instant)>,
+    /// The deadline of each frame this robot ticked (pruned with `views`): a
+    /// late robot whose view or prediction (whichever it was late with) of a
+    /// frame arrives before the deadline of the latest frame this robot
+    /// ticked up to it keeps up again.
+    deadlines: BTreeMap<u64, Instant>,
+}
+
+impl Track {
+    /// Whether a message about `frame` that arrived `at` came before the
+    /// deadline of the latest frame this robot ticked up to `frame` (a
+    /// frame ahead of this robot's clock is held to its latest deadline).
+    fn in_time(&self, frame: u64, at: Instant) -> bool {
+        self.deadlines
+            .range(..=frame)
+            .next_back()
+            .is_some_and(|(_, d)| at <= *d)
+    }
 }
 
 struct Runtime<'m> {
@@ -200,10 +240,8 @@ struct Runtime<'m> {
     finished: std::collections::VecDeque<String>,
     /// Messages admitted so far (the clock of [`Track::heard`]).
     heard: u64,
-    /// Robots that missed a frame's deadline while alive, and in which wait:
-    /// not waited for until they catch up ([`Runtime::wait_for`]) or what
-    /// they were late with comes in time again ([`Track::due`]).
-    late: HashMap<String, Awaiting>,
+    /// Robots late in each wait ([`Late`]).
+    late: Late,
     /// Samples peers spoke of that gave way to newer ones ([`PEER_SAMPLES`]).
     evicted: u64,
 }
@@ -321,14 +359,13 @@ impl<'m> Runtime<'m> {
                     .expect("checked by decode");
                 let robots = self.model.robots().len();
                 let track = self.tracks.entry(sample).or_default();
-                // A robot late with its views that reached this robot's
-                // latest frame before that frame's deadline keeps up again
-                // (one that stalled once and now runs a little behind this
-                // robot's clock would otherwise never be waited for again).
-                if self.late.get(&m.robot) == Some(&Awaiting::Views)
-                    && track.due.is_some_and(|(f, d)| reached >= f && at <= d)
-                {
-                    self.late.remove(&m.robot);
+                // A robot late with its views whose view reached a frame
+                // this robot ticked before that frame's deadline keeps up
+                // again (one that stalled once and now runs a little behind
+                // this robot's clock would otherwise never be waited for
+                // again).
+                if track.in_time(reached, at) {
+                    self.late.views.remove(&m.robot);
                 }
                 if embedding.is_some() {
                     track.first = Some(track.first.map_or(frame, |f| f.min(frame)));
@@ -345,11 +382,9 @@ impl<'m> Runtime<'m> {
             } => {
                 let track = self.tracks.entry(sample).or_default();
                 // As for views: a robot late with its predictions whose
-                // prediction of this robot's latest frame came in time.
-                if self.late.get(&m.robot) == Some(&Awaiting::Predictions)
-                    && track.due.is_some_and(|(f, d)| frame >= f && at <= d)
-                {
-                    self.late.remove(&m.robot);
+                // prediction came in time.
+                if track.in_time(frame, at) {
+                    self.late.predictions.remove(&m.robot);
                 }
                 // One vote per robot and frame: a repeat replaces the first.
                 let votes = track.predictions.entry(frame).or_default();
@@ -467,15 +502,15 @@ impl<'m> Runtime<'m> {
     }
 
     /// Waits until `done(self, robot)` holds for every other robot that is
-    /// alive and not late, until `deadline` (the frame's: `--timeout-ms` after
-    /// its tick began, for both waits together). A robot still pending then is
-    /// *late* in this `wait`: it is not waited for again until `done` holds
-    /// for it in a wait of the same kind, or what it was late with (its view
-    /// or its prediction) of a later frame comes before that frame's deadline.
-    /// So a peer that stays alive but never answers (a message every
-    /// timeout − 1 ms), or whose views come but never its predictions, costs
-    /// the fleet one timeout, not one a frame, and one that stalled once is
-    /// waited for again once it keeps up.
+    /// alive and not late in this `wait`, until `deadline` (the frame's:
+    /// `--timeout-ms` after its tick began, for both waits together). A robot
+    /// still pending then is *late* in this wait: it is not waited for in it
+    /// again until `done` holds for it there, or what it was late with (its
+    /// view or its prediction) of a frame arrives before the deadline of the
+    /// latest frame this robot ticked up to it. So a peer that stays alive
+    /// but never answers (a message every timeout − 1 ms), or whose views come
+    /// but never its predictions, costs the fleet one timeout, not one a
+    /// frame, and one that stalled once is waited for again once it keeps up.
     fn wait_for(
         &mut self,
         deadline: Instant,
@@ -486,23 +521,24 @@ impl<'m> Runtime<'m> {
             self.receive(Duration::ZERO)?;
             let back: Vec<String> = self
                 .late
+                .of(wait)
                 .iter()
-                .filter(|(r, w)| **w == wait && done(self, r))
-                .map(|(r, _)| r.clone())
+                .filter(|r| done(self, r))
+                .cloned()
                 .collect();
             for r in back {
-                self.late.remove(&r);
+                self.late.of_mut(wait).remove(&r);
             }
             let pending: Vec<String> = self
                 .others()
                 .into_iter()
-                .filter(|r| self.alive(r) && !self.late.contains_key(r) && !done(self, r))
+                .filter(|r| self.alive(r) && !self.late.of(wait).contains(r) && !done(self, r))
                 .collect();
             if pending.is_empty() {
                 return Ok(());
             }
             if Instant::now() >= deadline {
-                self.late.extend(pending.into_iter().map(|r| (r, wait)));
+                self.late.of_mut(wait).extend(pending);
                 return Ok(());
             }
             if self.last_hello.elapsed() > self.timeout / 4 {
@@ -535,11 +571,12 @@ impl<'m> Runtime<'m> {
         let deadline = Instant::now() + self.timeout;
         let sent_us = now_us();
         // What came while this robot was reading its input, held to the
-        // previous frame's deadline (a late robot's view of it comes back).
+        // earlier frames' deadlines (a late robot's view or prediction of
+        // them comes back).
         self.receive(Duration::ZERO)?;
         self.share_view(sample, frame, own, file)?;
         if let Some(track) = self.tracks.get_mut(sample) {
-            track.due = Some((frame, deadline));
+            track.deadlines.insert(frame, deadline);
         }
         // Everything the others will say about frames up to this one.
         let lag = self.max_lag;
@@ -663,6 +700,7 @@ impl<'m> Runtime<'m> {
         track.views = track.views.split_off(&keep);
         track.poses = track.poses.split_off(&keep);
         track.predictions = track.predictions.split_off(&keep);
+        track.deadlines = track.deadlines.split_off(&keep);
         // As `hoi infer`: an answer once this robot has appeared in the sample,
         // someone saw the worker now, and T steps fit since the first sighting.
         let nobody = track.views[&frame].iter().all(Option::is_none);
@@ -1068,8 +1106,8 @@ pub struct InjectOptions {
     #[arg(long, default_value_t = 0)]
     pub loris_for_ms: u64,
     /// Then, for `--echo-for-ms`, a robot that sends its view (nothing seen,
-    /// not abstaining) of every frame this robot shares, at once, and never
-    /// a prediction.
+    /// not abstaining) of every frame robot `--echo-views-of` shares, and its
+    /// `Done` of each sample, at once, and never a prediction.
     #[arg(long)]
     pub echo_views_of: Option<String>,
     #[arg(long, default_value_t = 0)]
@@ -1199,7 +1237,8 @@ impl Injector {
     }
 
     /// For `length`: an empty view of each (sample, frame) robot `of`
-    /// shares, at once, and no prediction.
+    /// shares, and `Done` when it is done with a sample, at once; no
+    /// prediction.
     fn echo_views(
         &self,
         scene: &str,
@@ -1209,7 +1248,7 @@ impl Injector {
     ) -> Result<()> {
         let views = self
             .session
-            .declare_subscriber(format!("hoi/{scene}/embedding/{of}"))
+            .declare_subscriber(format!("hoi/{scene}/*/{of}"))
             .wait()
             .map_err(|e| anyhow!("zenoh subscribe: {e}"))?;
         let expect = Expect {
@@ -1235,14 +1274,20 @@ impl Injector {
             let Ok(m) = wire::decode(&heard.payload().to_bytes(), &expect) else {
                 continue;
             };
-            if let Body::Embedding { sample, frame, .. } = m.body {
-                let body = Body::Embedding {
-                    sample,
-                    frame,
-                    embedding: None,
-                    abstains: false,
-                };
-                self.put(&key, wire::encode(&self.message(body)))?;
+            match m.body {
+                Body::Embedding { sample, frame, .. } => {
+                    let body = Body::Embedding {
+                        sample,
+                        frame,
+                        embedding: None,
+                        abstains: false,
+                    };
+                    self.put(&key, wire::encode(&self.message(body)))?;
+                }
+                done @ Body::Done { .. } => {
+                    self.put(&status, wire::encode(&self.message(done)))?;
+                }
+                _ => {}
             }
         }
         Ok(())
@@ -1282,5 +1327,31 @@ impl Injector {
                 m.body = Body::Hello;
             }),
         ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_message_is_held_to_the_latest_deadline_up_to_its_frame() {
+        let t = Instant::now();
+        let ms = Duration::from_millis;
+        let track = Track {
+            deadlines: BTreeMap::from([(3, t + ms(10)), (6, t + ms(20))]),
+            ..Track::default()
+        };
+        // Before any frame this robot ticked: nothing to be in time for.
+        assert!(!track.in_time(2, t));
+        // Its own frame's deadline, to the instant.
+        assert!(track.in_time(3, t + ms(10)));
+        assert!(!track.in_time(3, t + ms(11)));
+        // A frame this robot skipped: the one before it.
+        assert!(track.in_time(4, t + ms(10)));
+        assert!(!track.in_time(5, t + ms(15)));
+        // Ahead of this robot's clock: its latest deadline.
+        assert!(track.in_time(9, t + ms(20)));
+        assert!(!track.in_time(9, t + ms(21)));
     }
 }
