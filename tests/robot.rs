@@ -150,6 +150,15 @@ fn finish(mut child: Child, limit: Duration) -> Output {
     }
 }
 
+/// That a process exited 0, with its standard error if not.
+fn assert_ok(out: &Output) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 fn lines(out: &Output) -> Vec<serde_json::Value> {
     stdout(out)
         .lines()
@@ -170,6 +179,20 @@ fn status(out: &Output) -> serde_json::Value {
 /// The tests start several processes each: one at a time keeps them from
 /// starving each other on a 2-core machine.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Each test's start: this test's turn ([`SERIAL`], held while the guard
+/// lives), a directory, and in it [`setup`]'s model and replay.
+fn trained() -> (
+    std::sync::MutexGuard<'static, ()>,
+    common::TempDir,
+    PathBuf,
+    PathBuf,
+) {
+    let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = common::tempdir();
+    let (run, replay) = setup(dir.path());
+    (serial, dir, run, replay)
+}
 
 type Key = (String, u64, String);
 
@@ -194,9 +217,7 @@ fn three_robots(run: &Path, replay: &Path, extra: &[&str]) -> (Vec<u16>, Vec<Chi
 
 #[test]
 fn three_robots_answer_as_offline_infer_and_agree() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = common::tempdir();
-    let (run, replay) = setup(dir.path());
+    let (_serial, _dir, run, replay) = trained();
     let offline: HashMap<Key, serde_json::Value> = stdout(&run_ok(
         hoi()
             .args(["infer", "--format", "jsonl", "--run"])
@@ -220,11 +241,7 @@ fn three_robots_answer_as_offline_infer_and_agree() {
     let mut answered = 0;
     let mut consensus: HashMap<(String, u64), Vec<serde_json::Value>> = HashMap::new();
     for out in &outs {
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(out);
         assert_eq!(status(out)["status"]["dropped_total"], 0, "{}", status(out));
         for v in lines(out) {
             let k = key(&v);
@@ -259,9 +276,7 @@ fn three_robots_answer_as_offline_infer_and_agree() {
 
 #[test]
 fn a_killed_robot_leaves_the_others_answering() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = common::tempdir();
-    let (run, replay) = setup(dir.path());
+    let (_serial, _dir, run, replay) = trained();
     // 30 frames a second: the replay takes several seconds.
     let (_, mut children) = three_robots(&run, &replay, &["--fps", "30", "--timeout-ms", "400"]);
     // Kill r2 once it has answered 10 frames.
@@ -288,11 +303,7 @@ fn a_killed_robot_leaves_the_others_answering() {
         .map(|c| finish(c, Duration::from_secs(90)))
         .collect();
     for out in &outs {
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(out);
         let ls = lines(out);
         let after: Vec<&serde_json::Value> = ls
             .iter()
@@ -324,9 +335,7 @@ fn a_killed_robot_leaves_the_others_answering() {
 
 #[test]
 fn a_restarted_robot_rejoins_without_restarting_the_others() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = common::tempdir();
-    let (run, replay) = setup(dir.path());
+    let (_serial, _dir, run, replay) = trained();
     let (ports, mut children) =
         three_robots(&run, &replay, &["--fps", "20", "--timeout-ms", "400"]);
     let mut dead = children.remove(2);
@@ -359,11 +368,7 @@ fn a_restarted_robot_rejoins_without_restarting_the_others() {
         .map(|c| finish(c, Duration::from_secs(90)))
         .collect();
     for out in &outs {
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(out);
     }
     // After the restart, r0 fuses r2's views and agrees with it again.
     let rejoined = lines(&outs[0])
@@ -382,9 +387,7 @@ fn a_restarted_robot_rejoins_without_restarting_the_others() {
 
 #[test]
 fn malformed_messages_are_counted_and_ignored() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = common::tempdir();
-    let (run, replay) = setup(dir.path());
+    let (_serial, _dir, run, replay) = trained();
     // 30 frames a second: the replay outlasts the injection (which first waits
     // until it is connected to all three).
     let (ports, children) = three_robots(&run, &replay, &["--fps", "30"]);
@@ -400,21 +403,13 @@ fn malformed_messages_are_counted_and_ignored() {
         .spawn()
         .unwrap();
     let injected = finish(inject, Duration::from_secs(20));
-    assert!(
-        injected.status.success(),
-        "{}",
-        String::from_utf8_lossy(&injected.stderr)
-    );
+    assert_ok(&injected);
     let outs: Vec<Output> = children
         .into_iter()
         .map(|c| finish(c, Duration::from_secs(90)))
         .collect();
     for out in &outs {
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(out);
         let s = status(out);
         let d = &s["status"]["dropped"];
         // 5 rounds of 7 kinds, each counted under its reason (a robot whose
@@ -439,9 +434,7 @@ fn malformed_messages_are_counted_and_ignored() {
 /// and still answers from its own view.
 #[test]
 fn a_fleet_never_heard_is_warned_about() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = common::tempdir();
-    let (run, replay) = setup(dir.path());
+    let (_serial, _dir, run, replay) = trained();
     let lone = hoi()
         .args(["robot", "--robot", "r0", "--run"])
         .arg(&run)
@@ -480,9 +473,7 @@ fn a_fleet_never_heard_is_warned_about() {
 /// how many depends on scheduling, so only a robot's own view is held to it.
 #[test]
 fn a_flood_of_well_formed_messages_keeps_memory_bounded_and_every_answer() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = common::tempdir();
-    let (run, replay) = setup(dir.path());
+    let (_serial, _dir, run, replay) = trained();
     let offline = stdout(&run_ok(
         hoi()
             .args(["infer", "--format", "jsonl", "--run"])
@@ -529,11 +520,7 @@ fn a_flood_of_well_formed_messages_keeps_memory_bounded_and_every_answer() {
         .collect();
     let flooded = finish(flood, Duration::from_secs(180));
     eprintln!("flood of {FLOOD} messages: {:?}", started.elapsed());
-    assert!(
-        flooded.status.success(),
-        "{}",
-        String::from_utf8_lossy(&flooded.stderr)
-    );
+    assert_ok(&flooded);
     let mut heard = Vec::new();
     for out in &outs {
         let err = String::from_utf8_lossy(&out.stderr);
@@ -628,9 +615,7 @@ fn fake_r2(run: &Path, ports: &[u16], args: &[&str]) -> Child {
 /// timeout), then not again until it catches up: they keep their pace.
 #[test]
 fn a_slow_loris_costs_one_timeout_not_one_a_frame() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = common::tempdir();
-    let (run, replay) = setup(dir.path());
+    let (_serial, _dir, run, replay) = trained();
     let text = std::fs::read_to_string(&replay).unwrap();
     let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
     let (s, f) = (
@@ -682,11 +667,7 @@ fn a_slow_loris_costs_one_timeout_not_one_a_frame() {
         "the test can tell a stall from a pace"
     );
     for out in &outs {
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(out);
         assert!(!lines(out).is_empty());
     }
 }
@@ -695,9 +676,7 @@ fn a_slow_loris_costs_one_timeout_not_one_a_frame() {
 /// default would give up at once) and the two then share their views.
 #[test]
 fn a_client_started_before_its_router_waits_for_it() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = common::tempdir();
-    let (run, replay) = setup(dir.path());
+    let (_serial, _dir, run, replay) = trained();
     let (router_port, client_port) = (free_port(), free_port());
     let client = robot(
         &run,
@@ -833,9 +812,7 @@ fn fed_robots(
 /// back only if it was ahead of the others when they ticked.)
 #[test]
 fn a_robot_late_once_is_waited_for_again_once_it_keeps_up() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = common::tempdir();
-    let (run, replay) = setup(dir.path());
+    let (_serial, _dir, run, replay) = trained();
     let text = std::fs::read_to_string(&replay).unwrap();
     let mut rows = text.lines();
     let header = rows.next().unwrap().to_string();
@@ -881,11 +858,7 @@ fn a_robot_late_once_is_waited_for_again_once_it_keeps_up() {
     );
     let (r0, r1) = (&outs[0], &outs[1]);
     for out in [r0, r1] {
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(out);
     }
     // r0's answers in frame order: index, and whether r1's prediction took part.
     let mut answers: Vec<(usize, bool)> = lines(r0)
@@ -927,9 +900,7 @@ fn a_robot_late_once_is_waited_for_again_once_it_keeps_up() {
 /// (before, they waited for that robot's next frame: about 100 ms).
 #[test]
 fn a_robot_that_will_not_predict_is_not_waited_for() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = common::tempdir();
-    let (run, replay) = setup(dir.path());
+    let (_serial, _dir, run, replay) = trained();
     let (header, frames) = frames_of(&replay);
     // Per frame index: the robots that have had rows of its sample so far.
     let mut appeared: Vec<std::collections::HashSet<String>> = Vec::new();
@@ -965,11 +936,7 @@ fn a_robot_that_will_not_predict_is_not_waited_for() {
         |_| None,
     );
     for out in &outs {
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(out);
     }
     // The answers of robots at frames where another robot has not appeared.
     let mut took_ms: Vec<f64> = Vec::new();
@@ -996,9 +963,7 @@ fn a_robot_that_will_not_predict_is_not_waited_for() {
 /// a timeout a frame.)
 #[test]
 fn a_peer_that_never_predicts_costs_one_timeout_not_one_a_frame() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = common::tempdir();
-    let (run, replay) = setup(dir.path());
+    let (_serial, _dir, run, replay) = trained();
     let ports: Vec<u16> = (0..2).map(|_| free_port()).collect();
     let extra = ["--fps", "30", "--timeout-ms", "300"];
     let r0 = robot(&run, &replay, "r0", ports[0], &[], &extra);
@@ -1015,11 +980,7 @@ fn a_peer_that_never_predicts_costs_one_timeout_not_one_a_frame() {
     let _ = echo.kill();
     let _ = echo.wait();
     for out in &outs {
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(out);
         assert!(!lines(out).is_empty());
     }
     // Each robot waits the whole timeout once, at the frame where r2

@@ -119,6 +119,17 @@ fn frames_per_second(text: &str) -> Result<f64, String> {
     }
 }
 
+/// What a message to the fleet of `model` (identified as `model_id`) must
+/// match to be read.
+fn expect<'a>(model_id: &'a str, model: &'a GcnGruModel) -> Expect<'a> {
+    Expect {
+        model: model_id,
+        robots: &model.arch.robots,
+        embedding: model.embedding_width(),
+        classes: model.labels().len(),
+    }
+}
+
 /// Microseconds since the Unix epoch (latency across processes of one machine).
 fn now_us() -> u64 {
     SystemTime::now()
@@ -305,12 +316,7 @@ impl<'m> Runtime<'m> {
     /// is the key's last part, and a payload naming another robot is dropped,
     /// so no peer can speak (or vote) for another. `at`: when it arrived.
     fn take(&mut self, key: &str, bytes: &[u8], at: Instant) {
-        let expect = Expect {
-            model: &self.model_id,
-            robots: &self.model.arch.robots,
-            embedding: self.model.embedding_width(),
-            classes: self.model.labels().len(),
-        };
+        let expect = expect(&self.model_id, self.model);
         let m = match wire::decode(bytes, &expect) {
             Ok(m) => m,
             Err(why) => {
@@ -1251,12 +1257,7 @@ impl Injector {
             .declare_subscriber(format!("hoi/{scene}/*/{of}"))
             .wait()
             .map_err(|e| anyhow!("zenoh subscribe: {e}"))?;
-        let expect = Expect {
-            model: &self.model_id,
-            robots: &model.arch.robots,
-            embedding: model.embedding_width(),
-            classes: model.labels().len(),
-        };
+        let expect = expect(&self.model_id, model);
         let key = format!("hoi/{scene}/embedding/{}", self.robot);
         let status = format!("hoi/{scene}/status/{}", self.robot);
         let hello = wire::encode(&self.message(Body::Hello));
