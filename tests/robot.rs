@@ -75,12 +75,20 @@ fn setup(dir: &Path) -> (PathBuf, PathBuf) {
     (run, replay)
 }
 
+/// A port free on loopback below Linux's ephemeral range (32768 up): one the
+/// OS hands out for `:0` may become the source port of a robot's outgoing
+/// connection before the robot meant to listen on it starts (a CI run lost
+/// r2 so). Each call takes the next port, from a start spread by pid.
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    static NEXT: std::sync::atomic::AtomicU16 = std::sync::atomic::AtomicU16::new(0);
+    let start = 20_000 + (std::process::id() % 200) as u16 * 60;
+    loop {
+        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let port = 20_000 + (start - 20_000 + n) % 12_000;
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            return port;
+        }
+    }
 }
 
 /// Robot `id` listening on `port`, connected to the `others`' ports.
