@@ -2,9 +2,11 @@
 # The tests, on a fresh machine: installs what they need and is missing, then
 # runs `cargo test --release --locked` (extra arguments go to cargo test).
 #   - python3: the independent references in tests/reference/;
-#   - PyPI's mcap + mcap-ros2-support (the ROS 2 bag writer tests/rosbag.rs
-#     reads) and cyclonedds (Eclipse Cyclone DDS, the ROS 2 peer of
-#     tests/ros2.rs), in a virtual environment under target/peers;
+#   - PyPI's mcap + mcap-ros2-support and rosbags (the two ROS 2 bag
+#     writers tests/rosbag.rs reads; lz4 and zstandard for compressed bags)
+#     and cyclonedds (Eclipse Cyclone DDS, the ROS 2 peer of tests/ros2.rs),
+#     eclipse-zenoh + cbor2 (the hostile fleet member of tests/robot.rs),
+#     in a virtual environment under target/peers;
 #   - Debian's chromium: the browser that tests/report_html.rs opens reports in.
 # System packages need root (or sudo) and apt-get; without them the script says
 # what to install and stops.
@@ -30,8 +32,9 @@ if ! "$peers/bin/python3" -m pip --version >/dev/null 2>&1; then
   rm -rf "$peers"
   python3 -m venv "$peers" 2>/dev/null || { rm -rf "$peers"; apt_install python3-venv; python3 -m venv "$peers"; }
 fi
-"$peers/bin/python3" -c "import mcap_ros2, cyclonedds" 2>/dev/null ||
-  "$peers/bin/python3" -m pip install -q mcap==1.6.0 mcap-ros2-support==0.6.0 cyclonedds==11.0.1
+"$peers/bin/python3" -c "import mcap_ros2, cyclonedds, rosbags, lz4, zstandard, zenoh, cbor2" 2>/dev/null ||
+  "$peers/bin/python3" -m pip install -q mcap==1.6.0 mcap-ros2-support==0.6.0 cyclonedds==11.0.1 \
+    rosbags==0.11.9 lz4==4.4.5 zstandard==0.25.0 eclipse-zenoh==1.10.2 cbor2==6.3.0
 export PATH="$peers/bin:$PATH"
 command -v chromium >/dev/null || apt_install chromium
 cargo test --release --locked "$@"

@@ -13,57 +13,108 @@ use crate::report::Report;
 
 /// The report of the run's `which` checkpoint on the labelled file `data`.
 pub fn evaluate(run: &Path, which: &str, data: &Path, device: Backend) -> Result<Report> {
-    let report = evaluate_quietly(run, which, data, device)?;
-    if let Some(w) = seen_in_training(run, data)? {
+    let (report, dataset) = evaluate_quietly(run, which, data, device)?;
+    if let Some(w) = seen_in_training(run, data, &dataset.graphs)? {
         eprintln!("{w}");
     }
     Ok(report)
 }
 
-/// A warning when `data` is the run's own training file: the samples it
-/// trained on, or chose its best epoch with, are then in the report, which
-/// overstates how the model does on new data. The run knows its split
-/// (`split.json`), so the warning can say how many.
-fn seen_in_training(run: &Path, data: &Path) -> Result<Option<String>> {
+/// A warning when `data` holds samples the run trained on, or chose its best
+/// epoch with: they are then in the report, which overstates how the model
+/// does on new data. Samples are matched by id and content fingerprint
+/// (`split.json`'s `seen`), wherever the file lives; a run written before
+/// fingerprints is matched by the path of its training file.
+fn seen_in_training(run: &Path, data: &Path, graphs: &[Graph]) -> Result<Option<String>> {
     let config = crate::config::Config::load(&run.join("config.toml"))?;
-    let same = |a: &Path, b: &Path| match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
-        (Ok(a), Ok(b)) => a == b,
-        _ => false,
-    };
-    if !config.data.path.as_deref().is_some_and(|p| same(p, data)) {
-        return Ok(None);
-    }
     let split: serde_json::Value = match std::fs::read_to_string(run.join("split.json")) {
         Ok(text) => serde_json::from_str(&text).unwrap_or_default(),
         Err(_) => serde_json::Value::Null,
     };
-    let count = |part: &str| split[part].as_array().map_or(0, Vec::len);
-    let (train, val, test) = (count("train"), count("val"), count("test"));
-    let what = if config.data.test_path.is_some() {
-        format!(
-            "all {} of its samples were trained on ({train}) or used to choose the checkpoint ({val})",
-            train + val
-        )
+    let names = |part: &str| -> BTreeSet<&str> {
+        split[part]
+            .as_array()
+            .map(|a| a.iter().filter_map(|v| v.as_str()).collect())
+            .unwrap_or_default()
+    };
+    let (train_names, val_names) = (names("train"), names("val"));
+    let (train, val, test) = (train_names.len(), val_names.len(), names("test").len());
+    let same_path = config.data.path.as_deref().is_some_and(|p| {
+        match (std::fs::canonicalize(p), std::fs::canonicalize(data)) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => false,
+        }
+    });
+    // (trained on, validated on, samples of `data`)
+    let (t, v, total) = match split["seen"].as_object().filter(|m| !m.is_empty()) {
+        Some(seen) => {
+            let fingerprints = crate::data::fingerprint::of_samples(graphs);
+            let (mut t, mut v) = (0, 0);
+            for (sample, h) in &fingerprints {
+                let hex = crate::data::fingerprint::hex(*h);
+                if seen.get(*sample).and_then(|s| s.as_str()) != Some(hex.as_str()) {
+                    continue;
+                }
+                if train_names.contains(sample) {
+                    t += 1;
+                } else if val_names.contains(sample) {
+                    v += 1;
+                }
+            }
+            (t, v, fingerprints.len())
+        }
+        None if same_path => (train, val, train + val + test),
+        None => (0, 0, 0),
+    };
+    if t + v == 0 {
+        return Ok(None);
+    }
+    // The training file itself, or a copy: every sample the run saw, and
+    // besides them only its test split.
+    let held_out = if config.data.test_path.is_some() {
+        0
     } else {
-        format!(
-            "{} of its {} samples were trained on ({train}) or used to choose the checkpoint ({val}); only {test} are the run's test split",
-            train + val,
-            train + val + test
-        )
+        test
+    };
+    let copy = t == train && v == val && total == t + v + held_out;
+    let what = format!(
+        "{} of its {total} samples were trained on ({t}) or used to choose the checkpoint ({v})",
+        t + v
+    );
+    let what = match (copy, config.data.test_path.is_some()) {
+        (true, true) => format!(
+            "all {} of its samples were trained on ({t}) or used to choose the checkpoint ({v})",
+            t + v
+        ),
+        (true, false) => format!("{what}; only {test} are the run's test split"),
+        (false, _) => what,
+    };
+    let is = if same_path {
+        "is this run's training data"
+    } else if copy {
+        "is a copy of this run's training data (matched by sample id and content)"
+    } else {
+        "holds samples this run saw in training (matched by sample id and content)"
     };
     Ok(Some(format!(
-        "warning: {} is this run's training data: {what}. This report overstates accuracy on new data: \
+        "warning: {} {is}: {what}. This report overstates accuracy on new data: \
          the run's test report ({}) is the honest figure, or evaluate on data it never saw",
         data.display(),
         run.join("test").display()
     )))
 }
 
-fn evaluate_quietly(run: &Path, which: &str, data: &Path, device: Backend) -> Result<Report> {
+fn evaluate_quietly(
+    run: &Path,
+    which: &str,
+    data: &Path,
+    device: Backend,
+) -> Result<(Report, crate::data::Dataset)> {
     match models::load(run, which, device)? {
         Trained::GcnGru(model) => {
             let config = &model.checkpoint.card.config;
             let dataset = config.load_data(data, LabelPolicy::Required)?;
+            model.check_input(dataset.has_frame, data)?;
             let (truth, probs) = model.evaluate(&dataset.graphs, data)?;
             note_unseen(
                 &dataset.graphs,
@@ -78,12 +129,14 @@ fn evaluate_quietly(run: &Path, which: &str, data: &Path, device: Backend) -> Re
                     model.arch.stride
                 );
             }
-            Ok(Report::from_probabilities(
+            let report = Report::from_probabilities(
                 model.labels(),
                 &truth,
                 &probs,
                 config.confidence.threshold,
-            ))
+            )
+            .of_windows();
+            Ok((report, dataset))
         }
         Trained::Ecc(mut model) => {
             let config = &model.checkpoint.card.config;
@@ -106,12 +159,13 @@ fn evaluate_quietly(run: &Path, which: &str, data: &Path, device: Backend) -> Re
                 .iter()
                 .map(|g| g.label.expect("labels required"))
                 .collect();
-            Ok(Report::from_probabilities(
+            let report = Report::from_probabilities(
                 &model.checkpoint.card.labels,
                 &truth,
                 &probs,
                 model.checkpoint.card.config.confidence.threshold,
-            ))
+            );
+            Ok((report, dataset))
         }
     }
 }

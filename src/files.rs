@@ -85,16 +85,23 @@ pub fn append_data(path: &Path) -> Result<(std::fs::File, bool)> {
     Ok((file, existing.is_some()))
 }
 
-/// Writes `bytes` to a temporary file beside `path`, syncs it, and renames it
-/// over `path`, once `path` is recorded in its folder's manifest.
-fn write_owned(path: &Path, bytes: &[u8], role: Role) -> Result<()> {
-    let (dir, name) = split(path)?;
+/// Whether hoi may write `path` (it is free, or a file hoi wrote): checked
+/// before a command does its work, so that a refusal comes before output.
+pub fn check_replaceable(path: &Path) -> Result<()> {
     if std::fs::symlink_metadata(path).is_ok() && !is_hoi_file(path) {
         bail!(
             "{} exists and was not written by hoi, which never replaces a file it did not create: move it away or choose another output path",
             path.display()
         );
     }
+    Ok(())
+}
+
+/// Writes `bytes` to a temporary file beside `path`, syncs it, and renames it
+/// over `path`, once `path` is recorded in its folder's manifest.
+fn write_owned(path: &Path, bytes: &[u8], role: Role) -> Result<()> {
+    let (dir, name) = split(path)?;
+    check_replaceable(path)?;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     // Recorded before the file exists: a kill between the two leaves a name
     // with no file (harmless), never a file of hoi's that hoi disowns.
@@ -209,7 +216,7 @@ fn record(dir: &Path, name: &str, role: Role) -> Result<()> {
 }
 
 /// Whether hoi wrote `path` (its folder's manifest names it).
-fn is_hoi_file(path: &Path) -> bool {
+pub fn is_hoi_file(path: &Path) -> bool {
     match split(path) {
         Ok((dir, name)) => manifest(dir).contains_key(&name),
         Err(_) => false,

@@ -1,9 +1,14 @@
 use std::process::ExitCode;
 
-use clap::Parser;
-
 fn main() -> ExitCode {
-    let cli = hoi::cli::Cli::parse();
+    let cli = match hoi::cli::Cli::from_args(std::env::args_os()) {
+        Ok(cli) => cli,
+        // A `--ros-args` clap never saw: a usage error, as clap's are.
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
     match hoi::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         // A reader that stops early (`hoi infer … | head`) is not an error.

@@ -32,9 +32,18 @@ impl Drop for TempDir {
 /// fixed seed under `CI` (so a CI run passes or fails on the code, never on
 /// the draw) and from a fresh one elsewhere (so local runs keep exploring;
 /// failures are kept in `proptest-regressions/` and replayed first).
+/// `HOI_PROPTEST_SCALE=K` runs K times the cases, for a soak run that counts
+/// rare failures (`HOI_PROPTEST_SCALE=1000 cargo test --release --lib` is
+/// 1000 fresh-seed runs of each property).
 #[allow(dead_code)]
 pub(crate) fn proptest_config(cases: u32) -> proptest::test_runner::Config {
-    let mut config = proptest::test_runner::Config::with_cases(cases);
+    let scale = std::env::var("HOI_PROPTEST_SCALE")
+        .ok()
+        .and_then(|s| s.parse::<u32>().ok())
+        .unwrap_or(1)
+        .max(1);
+    let mut config = proptest::test_runner::Config::with_cases(cases.saturating_mul(scale));
+    config.max_global_rejects = config.max_global_rejects.saturating_mul(scale);
     if std::env::var_os("CI").is_some() {
         config.rng_seed = proptest::test_runner::RngSeed::Fixed(0x686f_6900);
     }

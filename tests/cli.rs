@@ -1222,6 +1222,7 @@ fn completions_man_page_examples_and_plain_progress() {
         "explain",
         "augment",
         "export",
+        "import",
         "synth",
         "ablate",
         "bench",

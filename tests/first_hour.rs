@@ -209,6 +209,10 @@ fn checkpoint_and_run_mistakes_say_what_to_do() {
         "{err}"
     );
     let err = run_fails(&mut infer(&dir.path().join("nope"), "best"));
+    assert!(err.contains("nope: no such folder"), "{err}");
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let err = run_fails(&mut infer(&empty, "best"));
     assert!(err.contains("not a run directory"), "{err}");
     // A checkpoint file by path answers like `best` does.
     let best = run.join("checkpoints/best.safetensors");
@@ -243,6 +247,21 @@ fn explain_checks_its_image_options_before_any_output() {
     let o = base(&["--image-out", "x.svg"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2), "a usage error");
     assert!(String::from_utf8_lossy(&o.stderr).contains("--image <SAMPLE>"));
+    // An image path holding a file hoi did not write: refused before the
+    // explanations are printed, and the file kept.
+    let theirs = dir.path().join("theirs.svg");
+    std::fs::write(&theirs, "mine").unwrap();
+    let o = base(&["--image", "s00000", "--image-out", theirs.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(o.stdout.is_empty(), "nothing printed before the error");
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("was not written by hoi"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(std::fs::read_to_string(&theirs).unwrap(), "mine");
 }
 
 #[test]
@@ -733,4 +752,298 @@ fn augment_refuses_an_output_beyond_data_max_rows() {
         "{err}"
     );
     assert!(!out.exists());
+}
+
+// The second round of a new user's first hour (issue 34): what gave wrong
+// figures or stopped work, each through the real binary.
+
+const CV_CONFIG: &str = "[data]\nval_fraction = 0.1\n\
+                         [ecc]\nembedding_dim = 4\nwidths = [4]\nfc = [4]\n[train]\nepochs = 1\n";
+
+fn cv(config: &Path, data: &Path, out: &Path, extra: &[&str]) -> std::process::Command {
+    let mut c = hoi();
+    c.args(["cv", "--quiet", "--folds", "3", "--config"])
+        .arg(config)
+        .arg("--data")
+        .arg(data)
+        .arg("--out")
+        .arg(out)
+        .args(extra);
+    c
+}
+
+fn split_of(run: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(run.join("split.json")).unwrap()).unwrap()
+}
+
+/// Items 1, 3 and 4: `hoi cv` keeps earlier results unless told, trains
+/// each fold on the other K − 1 folds, and refuses more folds than units.
+#[test]
+fn cv_keeps_its_results_trains_on_the_other_folds_and_refuses_empty_folds() {
+    let dir = common::tempdir();
+    let data = dir.path().join("d.csv");
+    synth_homecare(&data, 10, 1);
+    let config = dir.path().join("c.toml");
+    std::fs::write(&config, CV_CONFIG).unwrap();
+    let out = dir.path().join("cv");
+    let first = stdout(&run_ok(&mut cv(&config, &data, &out, &[])));
+    assert!(
+        first.contains("trained on the other 2, 10 % of them held out for validation"),
+        "{first}"
+    );
+    // Each fold trains on what its test fold leaves, less a tenth for validation.
+    for k in 1..=3 {
+        let split = split_of(&out.join(format!("fold-{k}")));
+        let n = |part: &str| split[part].as_array().unwrap().len();
+        assert_eq!(n("train") + n("val") + n("test"), 60, "fold {k}: {split}");
+        assert_eq!(n("test"), 20, "fold {k}");
+        assert_eq!(n("val"), 4, "round(0.1 × 40): fold {k}");
+    }
+    let md = std::fs::read(out.join("cv.md")).unwrap();
+    let best = std::fs::read(out.join("fold-2/checkpoints/best.safetensors")).unwrap();
+    // Run again: refused, and nothing rewritten.
+    let err = run_fails(&mut cv(&config, &data, &out, &[]));
+    assert!(
+        err.contains("already holds a cross-validation (fold-1, fold-2, fold-3, cv.csv, cv.md)")
+            && err.contains("--resume")
+            && err.contains("--force"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(out.join("cv.md")).unwrap(), md);
+    // --resume keeps the finished folds: the same table, the same weights.
+    let resumed = stdout(&run_ok(&mut cv(&config, &data, &out, &["--resume"])));
+    assert_eq!(resumed, first);
+    assert_eq!(
+        std::fs::read(out.join("fold-2/checkpoints/best.safetensors")).unwrap(),
+        best
+    );
+    // --resume with other settings is refused, naming the fold.
+    let err = run_fails(&mut cv(
+        &config,
+        &data,
+        &out,
+        &["--resume", "--set", "train.learning_rate=0.5"],
+    ));
+    assert!(err.contains("fold-1 was run with another config"), "{err}");
+    // --force replaces it; the same seed gives the same table.
+    let forced = stdout(&run_ok(&mut cv(&config, &data, &out, &["--force"])));
+    assert_eq!(forced, first);
+    // More folds than scenes: refused before any fold is written.
+    let many = dir.path().join("many");
+    let err = run_fails(
+        hoi()
+            .args(["cv", "--folds", "100000", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(&many),
+    );
+    assert!(
+        err.contains("data.folds = 100000: the data has only 60 scenes")
+            && err.contains("choose at most 60 folds"),
+        "{err}"
+    );
+    assert!(!many.exists());
+}
+
+/// Item 2: the leak warning follows the samples, not the path.
+#[test]
+fn eval_warns_on_a_copy_of_the_training_data_wherever_it_lives() {
+    let dir = common::tempdir();
+    tiny_run(dir.path(), 10, 0.5);
+    let run = dir.path().join("run");
+    let split = split_of(&run);
+    let n = |k: &str| split[k].as_array().unwrap().len();
+    let elsewhere = dir.path().join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    let copy = elsewhere.join("copy.csv");
+    std::fs::copy(dir.path().join("d.csv"), &copy).unwrap();
+    let eval_err = |data: &Path| {
+        let o = run_ok(
+            hoi()
+                .args(["eval", "--run"])
+                .arg(&run)
+                .arg("--data")
+                .arg(data),
+        );
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let err = eval_err(&copy);
+    assert!(
+        err.contains(&format!(
+            "is a copy of this run's training data (matched by sample id and content): {} of its {} samples were trained on ({}) or used to choose the checkpoint (0); only {} are the run's test split",
+            n("train"),
+            n("train") + n("test"),
+            n("train"),
+            n("test")
+        )),
+        "{err}"
+    );
+    // Three trained samples among new ones: counted as such.
+    let text = std::fs::read_to_string(&copy).unwrap();
+    let trained: Vec<&str> = split["train"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .take(3)
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    let fresh = dir.path().join("fresh.csv");
+    synth_homecare(&fresh, 2, 77);
+    let mut mixed = std::fs::read_to_string(&fresh)
+        .unwrap()
+        .replace("\ns", "\nnew-s");
+    for line in text.lines().skip(1) {
+        if trained.contains(&line.split(',').next().unwrap()) {
+            mixed.push_str(line);
+            mixed.push('\n');
+        }
+    }
+    let mixed_file = elsewhere.join("mixed.csv");
+    std::fs::write(&mixed_file, mixed).unwrap();
+    let err = eval_err(&mixed_file);
+    assert!(
+        err.contains("holds samples this run saw in training (matched by sample id and content): 3 of its 15 samples were trained on (3)"),
+        "{err}"
+    );
+    // The same sample ids with other content (another seed): no warning.
+    let other = elsewhere.join("other.csv");
+    synth_homecare(&other, 10, 99);
+    assert!(!eval_err(&other).contains("warning"));
+}
+
+const STREAM_ROWS: &str = "sample,object,x,y,z\n\
+    good-1,face,0,-0.2,1.2\ngood-1,book,0,0.1,0.9\n\
+    only-face,face,0,-0.2,1.2\n\
+    unicorn,face,0,-0.2,1.2\nunicorn,unicorn,0,0.1,0.9\n\
+    far,face,0,-0.2,1.2\nfar,book,3e38,0.1,0.9\n\
+    good-2,face,0,-0.2,1.2\ngood-2,laptop,0.1,0.1,0.8\n";
+
+/// Items 5 and 7: a live stream answers past graphs the model cannot read
+/// (one node, an unknown object, a position far outside any room), says
+/// why for each and counts them; a file with the same rows is refused.
+#[test]
+fn a_stream_serves_past_graphs_it_cannot_read_and_a_file_is_refused() {
+    let dir = common::tempdir();
+    tiny_run(dir.path(), 4, 0.5);
+    let run = dir.path().join("run");
+    let mut child = hoi()
+        .args(["infer", "--format", "jsonl", "--input", "-", "--run"])
+        .arg(&run)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::io::Write::write_all(&mut child.stdin.take().unwrap(), STREAM_ROWS.as_bytes()).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let answered: Vec<String> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["sample"].to_string())
+        .collect();
+    assert_eq!(answered, ["\"good-1\"", "\"good-2\""], "{err}");
+    for why in [
+        "<stdin>:4: graph (sample \"only-face\") has 1 node(s)",
+        "<stdin>:6:",
+        "unknown object class \"unicorn\"",
+        "<stdin>:8: x of \"book\" (sample \"far\") is 3e38 m, beyond data.max_position = 1000 m",
+    ] {
+        assert!(err.contains(why), "{why}: {err}");
+    }
+    assert!(err.contains("answered 2 graphs, skipped 3"), "{err}");
+    // The same rows as a file: the first bad graph is an error, nothing printed.
+    let file = dir.path().join("rows.csv");
+    std::fs::write(&file, STREAM_ROWS).unwrap();
+    let o = hoi()
+        .args(["infer", "--run"])
+        .arg(&run)
+        .arg("--input")
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(o.stdout.is_empty());
+    // Training data with such a position is refused at its row; the bound is a setting.
+    let far = dir.path().join("far.csv");
+    std::fs::write(
+        &far,
+        format!("{HEADER}a,eating,face,0,0,1\na,eating,cup,1e20,0,1\nb,reading,face,0,0,1\nb,reading,book,0,0,1\n"),
+    )
+    .unwrap();
+    let err = train_error("far.csv", &std::fs::read_to_string(&far).unwrap());
+    assert!(
+        err.contains("far.csv:3:") && err.contains("x of \"cup\" (sample \"a\") is 1e20 m"),
+        "{err}"
+    );
+    let config = dir.path().join("wide-room.toml");
+    std::fs::write(&config, "[data]\nmax_position = 1e21\ntest_fraction = 0.0\nval_fraction = 0.0\n[train]\nepochs = 1\n").unwrap();
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&far)
+            .arg("--out")
+            .arg(dir.path().join("wide-room")),
+    );
+}
+
+/// Item 6: where the probability saturates, explanations still tell the
+/// objects apart, on the log-odds: here each object's removal drops p from
+/// 0.946 to about 0 (every effect +0.946 in p), while their log-odds effects
+/// differ by tens.
+#[test]
+fn explain_measures_effects_on_log_odds_where_p_saturates() {
+    let dir = common::tempdir();
+    tiny_run(dir.path(), 10, 0.5);
+    // Objects hundreds of metres apart: the logits grow with the positions.
+    let input = dir.path().join("far.csv");
+    std::fs::write(
+        &input,
+        format!("{HEADER}s,eating,face,0,0,1\ns,eating,book,400,-300,500\ns,eating,laptop,-500,300,-400\n"),
+    )
+    .unwrap();
+    let o = run_ok(
+        hoi()
+            .args(["explain", "--json", "--run"])
+            .arg(dir.path().join("run"))
+            .arg("--input")
+            .arg(&input),
+    );
+    let e: serde_json::Value = serde_json::from_str(stdout(&o).lines().next().unwrap()).unwrap();
+    // Item 17: data without frame / robot columns has none to print.
+    assert!(e.get("frame").is_none() && e.get("robot").is_none(), "{e}");
+    let p = e["probability"].as_f64().unwrap();
+    let effects = e["effects"].as_array().unwrap();
+    let in_p: Vec<f64> = effects
+        .iter()
+        .map(|f| f["effect"].as_f64().unwrap())
+        .collect();
+    let odds: Vec<f64> = effects
+        .iter()
+        .map(|f| f["log_odds"].as_f64().unwrap())
+        .collect();
+    assert!(
+        in_p.iter().all(|d| (d - p).abs() < 1e-3),
+        "saturated in p: {in_p:?} of {p}"
+    );
+    assert!(
+        odds[0] - odds[odds.len() - 1] > 5.0,
+        "log-odds apart: {odds:?}"
+    );
+    assert!(odds.windows(2).all(|w| w[0] >= w[1]), "sorted: {odds:?}");
+    let text = stdout(&run_ok(
+        hoi()
+            .args(["explain", "--run"])
+            .arg(dir.path().join("run"))
+            .arg("--input")
+            .arg(&input),
+    ));
+    assert!(
+        text.contains(" log-odds ") && !text.contains("-0.00"),
+        "{text}"
+    );
 }

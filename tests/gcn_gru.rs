@@ -482,6 +482,29 @@ fn infer_says_why_it_gives_no_answer() {
     assert!(out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("note: <stdin>: 0 answers"), "{err}");
+    // Homecare scenes (no frame column): the mix-up is named, for infer
+    // (file and stream) and eval, not robot "0".
+    let homecare = dir.path().join("homecare.csv");
+    support::synth_homecare(&homecare, 2, 1);
+    let expected = "homecare.csv: this run is a gcn-gru model: it answers robots' views of a sequence of frames";
+    for command in ["infer", "eval"] {
+        let flag = if command == "infer" {
+            "--input"
+        } else {
+            "--data"
+        };
+        let err = support::run_fails(
+            hoi()
+                .args([command, "--run"])
+                .arg(&run)
+                .arg(flag)
+                .arg(&homecare),
+        );
+        assert!(
+            err.contains(expected) && !err.contains("robot \"0\""),
+            "{command}: {err}"
+        );
+    }
     // An ECC-only command on this run says so in one line.
     let err = support::run_fails(
         hoi()

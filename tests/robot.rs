@@ -420,7 +420,7 @@ fn malformed_messages_are_counted_and_ignored() {
         assert_ok(out);
         let s = status(out);
         let d = &s["status"]["dropped"];
-        // 5 rounds of 7 kinds, each counted under its reason (a robot whose
+        // 5 rounds of 8 kinds, each counted under its reason (a robot whose
         // link to the injector comes up late misses the first messages).
         for reason in [
             "undecodable",
@@ -430,6 +430,7 @@ fn malformed_messages_are_counted_and_ignored() {
             "dimension",
             "unknown_robot",
             "sender",
+            "stale",
         ] {
             let n = d[reason].as_u64().unwrap();
             assert!((1..=5).contains(&n), "{reason}: {s}");
@@ -1009,4 +1010,102 @@ fn a_peer_that_never_predicts_costs_one_timeout_not_one_a_frame() {
             stalled.len()
         );
     }
+}
+
+/// `hoi robot` `id` of `run` on `replay`, listening on `port` and connected
+/// to `connect`, waiting long for its fleet's messages (answers that do not
+/// depend on timing) and 2 s at start-up for robots that never come.
+fn patient_robot(run: &Path, replay: &Path, id: &str, port: u16, connect: &[u16]) -> Child {
+    let mut c = hoi();
+    c.args(["robot", "--run"])
+        .arg(run)
+        .args(["--robot", id, "--input"])
+        .arg(replay)
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--startup-ms", "2000", "--timeout-ms", "10000"]);
+    for p in connect {
+        c.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
+    }
+    c.stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Issue 30: a hostile fleet member written apart from hoi (PyPI's
+/// `eclipse-zenoh` and `cbor2`, `tests/peers/zenoh_spoofer.py`) answers
+/// every frame it hears as robot r2 with `[1e30, 0, 0, 0]`. Its votes are
+/// not probability vectors: r0 drops and counts every one, and answers
+/// exactly as the same two robots do without it.
+#[test]
+fn a_vote_that_is_not_a_probability_vector_is_dropped_and_changes_nothing() {
+    let (_serial, _dir, run, replay) = trained();
+    let spoofer = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/peers/zenoh_spoofer.py");
+    let fleet = |spoofed: bool| -> (Output, u64) {
+        let ports = [free_port(), free_port()];
+        let r0 = patient_robot(&run, &replay, "r0", ports[0], &[]);
+        let attacker = spoofed.then(|| {
+            Command::new("timeout")
+                .args(["90", "python3"])
+                .arg(&spoofer)
+                .args(["--connect", &format!("tcp/127.0.0.1:{}", ports[0])])
+                .args(["--as", "r2", "--probabilities", "[1e30, 0, 0, 0]"])
+                .args(["--seconds", "60"])
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        });
+        let r1 = patient_robot(&run, &replay, "r1", ports[1], &[ports[0]]);
+        let (o0, o1) = (
+            finish(r0, Duration::from_secs(90)),
+            finish(r1, Duration::from_secs(90)),
+        );
+        assert_ok(&o0);
+        assert_ok(&o1);
+        let lies = attacker.map_or(0, |a| {
+            Command::new("kill")
+                .args(["-TERM", &a.id().to_string()])
+                .status()
+                .unwrap();
+            let out = finish(a, Duration::from_secs(30));
+            let text = stdout(&out);
+            assert!(
+                out.status.success(),
+                "the spoofer failed (pip install eclipse-zenoh cbor2): {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
+            v["lies"].as_u64().unwrap()
+        });
+        (o0, lies)
+    };
+    let (honest, _) = fleet(false);
+    let (attacked, lies) = fleet(true);
+    let answers = |o: &Output| -> Vec<(Key, serde_json::Value)> {
+        lines(o)
+            .into_iter()
+            .map(|v| (key(&v), v["consensus"].clone()))
+            .collect()
+    };
+    let (want, got) = (answers(&honest), answers(&attacked));
+    assert!(want.len() >= 15, "{} answers", want.len());
+    assert_eq!(got.len(), want.len());
+    for ((k, a), (k2, b)) in want.iter().zip(&got) {
+        assert_eq!(k, k2);
+        assert_eq!(a["robots"], b["robots"], "{k:?}");
+        assert_eq!(a["label"], b["label"], "{k:?}");
+        for (label, p) in a["probabilities"].as_object().unwrap() {
+            let q = b["probabilities"][label].as_f64().unwrap();
+            assert!((q - p.as_f64().unwrap()).abs() < 1e-6, "{k:?} {label}");
+        }
+    }
+    let dropped = status(&attacked)["status"]["dropped"]["range"]
+        .as_u64()
+        .unwrap();
+    assert!(
+        lies > 20 && dropped > 20,
+        "{lies} lies, {dropped} dropped as out of range"
+    );
+    assert!(dropped <= lies);
 }

@@ -23,12 +23,13 @@ use std::time::{Duration, Instant};
 use hoi::data::{Graph, LabelPolicy};
 use support::{hoi, run_fails, run_ok, stdout, synth_homecare, train_quietly};
 
-/// A DDS domain for each test (`which`: 0, 1, 2) of this process, apart from
+/// A DDS domain for each test (`which`: 0 to 5) of this process, apart from
 /// other processes' (those below 10 are left to whatever else runs here).
 /// At most 101: the ports of higher domains fall in Linux's ephemeral range,
 /// where another test's TCP port could take them.
 fn domain(which: u16) -> u16 {
-    10 + (std::process::id() % 30) as u16 * 3 + which
+    assert!(which < 6);
+    10 + (std::process::id() % 15) as u16 * 6 + which
 }
 
 fn peer() -> Command {
@@ -274,9 +275,12 @@ fn the_node_answers_an_independent_dds_peer_as_infer_does() {
     let spec = dir.path().join("graphs.json");
     std::fs::write(&spec, graphs_json(&graphs, Some("spaceship")).to_string()).unwrap();
     let d = domain(0).to_string();
+    // A reliable reader: the burst below is retransmitted where a datagram
+    // is lost, so the graphs after it all arrive.
     let node = Running::start(
         hoi()
-            .args(["ros2", "--domain-id", &d, "--depth", "64", "--run"])
+            .args(["ros2", "--domain-id", &d, "--depth", "64"])
+            .args(["--reliability", "reliable", "--run"])
             .arg(&run)
             .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
     );
@@ -323,6 +327,87 @@ fn the_node_answers_an_independent_dds_peer_as_infer_does() {
     assert!(
         err.contains("spaceship"),
         "the first unknown object is named: {err}"
+    );
+}
+
+/// Issue 29: the default subscription is best-effort, so a publisher with
+/// ROS 2's sensor-data QoS (best-effort, what most perception drivers use)
+/// and a reliable one are both answered in full, as infer answers.
+#[test]
+fn the_node_answers_best_effort_and_reliable_publishers_by_default() {
+    let dir = common::tempdir();
+    let (run, graphs) = trained(dir.path());
+    let infer = infer_answers(dir.path(), &run, &graphs);
+    let spec = dir.path().join("graphs.json");
+    std::fs::write(&spec, graphs_json(&graphs, None).to_string()).unwrap();
+    let d = domain(3).to_string();
+    let node = Running::start(
+        hoi()
+            .args(["ros2", "--localhost-only", "--domain-id", &d, "--run"])
+            .arg(&run),
+    );
+    let spec = spec.to_str().unwrap();
+    for reliability in ["best-effort", "reliable"] {
+        let answers = run_peer(&[
+            "publish",
+            "--domain",
+            &d,
+            "--graphs",
+            spec,
+            "--reliability",
+            reliability,
+            "--period",
+            "0.005",
+        ]);
+        assert_eq!(
+            check_answers(&answers, &infer),
+            graphs.len(),
+            "{reliability}"
+        );
+    }
+    let (status, err) = node.stop();
+    assert!(status.success(), "{err}");
+    assert!(!err.contains("warning"), "{err}");
+}
+
+/// A reader asked to be `reliable` cannot match a best-effort publisher:
+/// hoi says so, naming the topic and both sides' policies, instead of
+/// waiting in silence.
+#[test]
+fn a_publisher_whose_qos_cannot_match_is_named() {
+    let dir = common::tempdir();
+    let (run, graphs) = trained(dir.path());
+    let spec = dir.path().join("graphs.json");
+    std::fs::write(&spec, graphs_json(&graphs[..2], None).to_string()).unwrap();
+    let d = domain(4).to_string();
+    let node = Running::start(
+        hoi()
+            .args(["ros2", "--localhost-only", "--domain-id", &d])
+            .args(["--reliability", "reliable", "--run"])
+            .arg(&run),
+    );
+    // The peer never matches hoi's reader and gives up at its deadline.
+    let out = peer()
+        .args(["publish", "--domain", &d, "--graphs"])
+        .arg(&spec)
+        .args(["--reliability", "best-effort", "--deadline", "8"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    node.wait_for_stderr(
+        "warning: /detections: a publisher offers QoS this subscription cannot match (offered: reliability best_effort, durability volatile; requested: reliability reliable, durability volatile)",
+        Duration::from_secs(10),
+    );
+    node.wait_for_stderr(
+        "warning: /detections: no publisher this subscription can match after 3 s",
+        Duration::from_secs(10),
+    );
+    let (status, err) = node.stop();
+    assert!(status.success(), "{err}");
+    assert_eq!(
+        err.matches("cannot match (offered").count(),
+        1,
+        "said once: {err}"
     );
 }
 
@@ -542,6 +627,9 @@ fn a_robot_takes_its_view_from_ros2_topics() {
             .args(["robot", "--robot", "r0", "--startup-ms", "100", "--run"])
             .arg(&run)
             .args(["--ros2", "--localhost-only", "--domain-id", &d])
+            // Reliable, as the peer publishes: a frame lost on the way would
+            // change every window after it, and this compares with a file.
+            .args(["--reliability", "reliable"])
             .args(["--sample", &sample, "--frame-rate", "30"]),
     );
     robot.wait_for_stderr("from ROS 2", Duration::from_secs(20));
@@ -563,4 +651,43 @@ fn a_robot_takes_its_view_from_ros2_topics() {
             );
         }
     }
+}
+
+/// ROS 2's own arguments, as `ros2 launch`'s `Node` action appends them:
+/// the node's name and namespace, a topic remap and a `[ros2]` key; hoi's
+/// start line says what it took. Other commands refuse them.
+#[test]
+fn ros_args_name_the_node_and_remap_its_topics() {
+    let dir = common::tempdir();
+    let (run, _) = trained(dir.path());
+    let d = domain(5).to_string();
+    let node = Running::start(
+        hoi()
+            .args(["ros2", "--localhost-only", "--domain-id", &d, "--run"])
+            .arg(&run)
+            .args([
+                "--ros-args",
+                "-r",
+                "__node:=kitchen_hoi",
+                "-r",
+                "__ns:=/robot1",
+            ])
+            .args(["-r", "/detections:=/camera/detections"])
+            .args(["-p", "answer_topic:=/robot1/activity"]),
+    );
+    node.wait_for_stderr(
+        "hoi ros2: node /robot1/kitchen_hoi answering /camera/detections on /robot1/activity",
+        Duration::from_secs(10),
+    );
+    let (status, err) = node.stop();
+    assert!(status.success(), "{err}");
+    let out = hoi()
+        .args(["infer", "--run"])
+        .arg(&run)
+        .args(["--input", "x.csv", "--ros-args", "-r", "__node:=a"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("--ros-args is for the ROS 2 nodes"), "{err}");
 }

@@ -202,6 +202,12 @@ pub fn resolve(run: &Path, which: &str) -> Result<PathBuf> {
     if file.is_file() {
         return Ok(file);
     }
+    if !run.exists() {
+        bail!(
+            "--run {}: no such folder (`hoi train --out DIR` writes a run)",
+            run.display()
+        );
+    }
     if !run.join("config.toml").is_file() {
         bail!(
             "--run {}: not a run directory (no config.toml; `hoi train --out DIR` writes one)",

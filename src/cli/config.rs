@@ -12,6 +12,7 @@ pub enum ConfigCommand {
     /// Print the config a run would use: the file (or the defaults) with the
     /// `--set` overrides applied, checked like `hoi train` checks it.
     Show {
+        /// Config file (TOML) [default: no file: every key's default].
         #[arg(long)]
         config: Option<PathBuf>,
         /// Override one key: `--set train.learning_rate=3e-4` (repeatable).

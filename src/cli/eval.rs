@@ -45,22 +45,19 @@ pub fn run(args: EvalArgs) -> Result<()> {
         .unwrap_or("data")
         .to_string();
     let dir = out.unwrap_or_else(|| run.join("eval").join(&stem));
-    report.write(&dir, &format!("{stem} ({} graphs)", report.graphs))?;
+    let mut written = report.write(&dir, &format!("{stem} ({})", report.examples()))?;
     if html {
         let title = format!("hoi eval: {} on {}", run.display(), data.display());
         let sections = crate::report::html::report_sections(&report, &stem);
         let page = crate::report::html::page(&title, &sections);
         crate::files::write_atomic(&dir.join("report.html"), page.as_bytes())?;
-        eprintln!("wrote {}", dir.join("report.html").display());
+        written.push("report.html");
     }
     if json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         print!("{}", report.table());
-        eprintln!(
-            "\nwrote {}/confusion.csv, report.json, confusion.svg",
-            dir.display()
-        );
     }
+    eprintln!("\nwrote {}/{}", dir.display(), written.join(", "));
     Ok(())
 }

@@ -23,6 +23,21 @@ mod synth;
 pub struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// ROS 2's arguments after `--ros-args`, which clap never sees.
+    #[arg(skip)]
+    ros_args: crate::ros2::ros_args::RosArgs,
+}
+
+impl Cli {
+    /// The command line, with ROS 2's `--ros-args … [--]` (as `ros2 launch`
+    /// appends it) taken off before clap reads the rest; clap's own errors
+    /// and `--help` exit as clap makes them.
+    pub fn from_args(args: impl IntoIterator<Item = std::ffi::OsString>) -> Result<Self> {
+        let (args, ros_args) = crate::ros2::ros_args::split(args)?;
+        let mut cli = Cli::parse_from(args);
+        cli.ros_args = ros_args;
+        Ok(cli)
+    }
 }
 
 #[derive(Subcommand, Debug)]
@@ -88,6 +103,9 @@ enum Command {
     #[command(after_help = "Example:\n  hoi export --run runs/ecc --out exports/ecc")]
     Export(export::ExportArgs),
     /// Convert a recording to canonical rows.
+    #[command(
+        after_help = "Example:\n  hoi import rosbag recordings/kitchen --label-topic /activity --out datasets/kitchen.csv"
+    )]
     Import {
         #[command(subcommand)]
         kind: ImportKind,
@@ -173,7 +191,28 @@ pub(crate) fn at_least_one_u64(text: &str) -> Result<u64, String> {
 }
 
 pub fn run(cli: Cli) -> Result<()> {
-    match cli.command {
+    let Cli {
+        mut command,
+        ros_args,
+    } = cli;
+    if !ros_args.is_empty() {
+        let node = match &mut command {
+            #[cfg(feature = "ros2")]
+            Command::Ros2(opts) => Some(&mut opts.node),
+            #[cfg(feature = "ros2")]
+            Command::Record(opts) => Some(&mut opts.node),
+            #[cfg(all(feature = "ros2", feature = "robot"))]
+            Command::Robot { opts, .. } if opts.ros2.enabled => Some(&mut opts.ros2.node),
+            _ => None,
+        };
+        let Some(node) = node else {
+            anyhow::bail!(
+                "--ros-args is for the ROS 2 nodes: hoi ros2, hoi record and hoi robot --ros2"
+            );
+        };
+        node.ros_args = ros_args;
+    }
+    match command {
         Command::Train(opts) => {
             train::interrupt::install();
             train::run(&opts)?;

@@ -159,6 +159,9 @@ pub struct DataConfig {
     pub min_nodes: usize,
     /// Graphs with more nodes are a limit error (protects memory: padding is N²).
     pub max_nodes: usize,
+    /// A node with |x|, |y| or |z| above this many metres is a data error in a
+    /// file and a skipped graph in a live stream (`data::room`).
+    pub max_position: f32,
     /// A longer line of input is a limit error (the CSV parser holds a whole line).
     pub max_line_bytes: usize,
     /// A loaded file with more rows is a limit error: a dataset is held in memory,
@@ -176,8 +179,9 @@ pub struct DataConfig {
     /// between blocks, so that no two neighbouring frames sit on two sides.
     pub split_gap: usize,
     /// Cross-validation (`hoi cv` sets these): with `folds` = K ≥ 2, the test
-    /// side is fold `fold` of K (by the split rule's units), validation the
-    /// next fold; 0 = an ordinary split by the fractions.
+    /// side is fold `fold` of K (by the split rule's units), the other folds
+    /// train, `val_fraction` of their units held out for validation; 0 = an
+    /// ordinary split by the fractions.
     pub folds: usize,
     pub fold: usize,
 }
@@ -191,6 +195,7 @@ impl Default for DataConfig {
             val_fraction: 0.1,
             min_nodes: 2,
             max_nodes: 64,
+            max_position: 1000.0,
             max_line_bytes: 1 << 20,
             max_rows: 1_000_000,
             unknown_object: None,
@@ -542,22 +547,67 @@ fn type_error(text: &str, e: &toml::de::Error) -> anyhow::Error {
     let key = key.trim().trim_matches('"');
     let name = table.map_or(key.to_string(), |t| format!("{t}.{key}"));
     let wanted = [
-        ("expected usize", "expected a whole number"),
-        ("expected u64", "expected a whole number"),
-        ("expected u32", "expected a whole number"),
+        ("expected usize", "expected a whole number of 0 or more"),
+        ("expected u64", "expected a whole number of 0 or more"),
+        ("expected u32", "expected a whole number of 0 or more"),
+        ("expected u16", "expected a whole number of 0 or more"),
         ("expected f64", "expected a number"),
         ("expected f32", "expected a number"),
         ("expected a boolean", "expected true or false"),
+        (
+            "untagged enum ClassWeights",
+            "expected \"none\", \"balanced\" or a table {label = weight}",
+        ),
     ];
+    // A whole section given a value (`--set train=3`).
+    if let Some(rest) = plain.strip_prefix("invalid type: ")
+        && let Some((found, wanted_struct)) = rest.split_once(", expected struct ")
+        && wanted_struct.ends_with("Config")
+    {
+        return anyhow::anyhow!(
+            "{name}: is a section of keys (`[{name}]`, or --set {name}.KEY=VALUE), found {found} (line {})",
+            line_no + 1
+        );
+    }
+    // Counts whose range starts at 1 say so already for a negative value.
+    const AT_LEAST_ONE: &[&str] = &[
+        "data.min_nodes",
+        "data.max_rows",
+        "data.max_line_bytes",
+        "ecc.embedding_dim",
+        "sequence.stride",
+        "sequence.every",
+        "gcn.embedding_dim",
+        "temporal.hidden",
+        "train.epochs",
+        "train.batch_size",
+        "train.step_epochs",
+        "train.save_top_k",
+    ];
+    let whole = if AT_LEAST_ONE.contains(&name.as_str()) {
+        "expected a whole number of at least 1"
+    } else {
+        "expected a whole number of 0 or more"
+    };
+    let wanted = wanted.map(|(serde, human)| {
+        if human.starts_with("expected a whole number") {
+            (serde, whole)
+        } else {
+            (serde, human)
+        }
+    });
     let message = wanted
         .iter()
         .find(|(serde, _)| plain.contains(serde))
         .map_or(plain.clone(), |(serde, human)| {
             let found = plain
                 .strip_prefix("invalid type: ")
+                .or_else(|| plain.strip_prefix("invalid value: "))
                 .and_then(|r| r.split_once(", ").map(|(f, _)| f.to_string()));
             match found {
                 Some(f) => format!("{human}, found {f}"),
+                // serde's "data did not match any variant of untagged enum …"
+                None if serde.starts_with("untagged") => human.to_string(),
                 None => plain.replace(serde, human),
             }
         });
@@ -612,10 +662,42 @@ impl Config {
                 );
             };
             let key = key.trim();
-            let value = toml::from_str::<toml::Table>(&format!("v = {text}"))
+            if key.is_empty() {
+                bail!(
+                    "--set {set:?}: the key is empty: expected KEY=VALUE, for example --set train.epochs=3"
+                );
+            }
+            // A bare key that is a key of one section: `epochs` for `train.epochs`.
+            if !key.contains('.') && !table.contains_key(key) {
+                let within: Vec<&str> = schema::KEYS
+                    .iter()
+                    .map(|k| k.name)
+                    .filter(|n| n.rsplit_once('.').is_some_and(|(_, last)| last == key))
+                    .collect();
+                if !within.is_empty() {
+                    bail!(
+                        "--set {set}: `{key}` is not a top-level key; did you mean {}?",
+                        within
+                            .iter()
+                            .map(|n| format!("--set {n}={text}"))
+                            .collect::<Vec<_>>()
+                            .join(" or ")
+                    );
+                }
+            }
+            let parsed = toml::from_str::<toml::Table>(&format!("v = {text}"))
                 .ok()
-                .and_then(|mut t| t.remove("v"))
-                .unwrap_or_else(|| toml::Value::String(text.to_string()));
+                .and_then(|mut t| t.remove("v"));
+            let digits = text.trim().trim_start_matches(['-', '+']);
+            if parsed.is_none() && !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit())
+            {
+                bail!(
+                    "--set {set}: {} is too large a number (at most {})",
+                    text.trim(),
+                    i64::MAX
+                );
+            }
+            let value = parsed.unwrap_or_else(|| toml::Value::String(text.to_string()));
             let (section, name) = match key.split_once('.') {
                 Some((section, name)) => (Some(section), name),
                 None => (None, key),
@@ -736,6 +818,12 @@ impl DataConfig {
                 "data.max_nodes = {} is below data.min_nodes = {}",
                 self.max_nodes,
                 self.min_nodes
+            );
+        }
+        if self.max_position.is_nan() || self.max_position <= 0.0 {
+            bail!(
+                "data.max_position = {} is out of range: expected metres above 0 (inf: no bound)",
+                self.max_position
             );
         }
         Ok(())
@@ -973,8 +1061,38 @@ mod tests {
         };
         assert_eq!(
             error("train.epochs=two"),
-            "--set train.epochs=two: train.epochs: expected a whole number, found string \"two\""
+            "--set train.epochs=two: train.epochs: expected a whole number of at least 1, found string \"two\""
         );
+        // Issue 34's messages: each names what to type.
+        assert_eq!(
+            error("epochs=3"),
+            "--set epochs=3: `epochs` is not a top-level key; did you mean --set train.epochs=3?"
+        );
+        assert!(error("=3").contains("the key is empty"), "{}", error("=3"));
+        assert_eq!(
+            error("train.epochs=-3"),
+            "--set train.epochs=-3: train.epochs: expected a whole number of at least 1, found integer `-3`"
+        );
+        assert_eq!(
+            error("train.epochs=99999999999999999999"),
+            "--set train.epochs=99999999999999999999: 99999999999999999999 is too large a number (at most 9223372036854775807)"
+        );
+        assert!(
+            error("train.class_weights=balancd")
+                .contains("expected \"none\", \"balanced\" or a table {label = weight}"),
+            "{}",
+            error("train.class_weights=balancd")
+        );
+        assert!(
+            error("train=3").contains("train: is a section of keys (`[train]`, or --set train.KEY=VALUE), found integer `3`"),
+            "{}",
+            error("train=3")
+        );
+        // Both spellings of a reliability, as the flag takes both.
+        let c = Config::default()
+            .with_sets(&["ros2.reliability=best-effort".to_string()])
+            .unwrap();
+        assert_eq!(c.ros2.reliability, crate::ros2::Reliability::BestEffort);
         assert_eq!(
             error("gcn.sigma=-1"),
             "with --set gcn.sigma=-1: gcn.sigma = -1 is out of range: expected a positive number of metres"
@@ -992,7 +1110,7 @@ mod tests {
         let e = Config::parse("seed = 1\n[train]\nepochs = \"two\"\n").unwrap_err();
         assert_eq!(
             e.to_string(),
-            "train.epochs: expected a whole number, found string \"two\" (line 3)"
+            "train.epochs: expected a whole number of at least 1, found string \"two\" (line 3)"
         );
         let e = Config::parse("[data]\ntest_fraction = true\n").unwrap_err();
         assert_eq!(

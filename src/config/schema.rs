@@ -57,6 +57,11 @@ pub const KEYS: &[Key] = &[
         doc: "larger graphs are a limit error (files and streams)",
     },
     Key {
+        name: "data.max_position",
+        kind: "float",
+        doc: "a node with |x|, |y| or |z| above this many metres is a data error in a file and a skipped, counted graph in a live stream (`hoi infer --input -`, `hoi ros2`): far outside any room (default 1000; `inf`: no bound)",
+    },
+    Key {
         name: "data.max_line_bytes",
         kind: "integer",
         doc: "a longer input line is a limit error (before it is held)",
@@ -94,7 +99,7 @@ pub const KEYS: &[Key] = &[
     Key {
         name: "data.fold",
         kind: "integer",
-        doc: "set by `hoi cv`: the fold tested (the next one validates)",
+        doc: "set by `hoi cv`: the fold tested (the others train, data.val_fraction of them validates)",
     },
     Key {
         name: "graph.edge_distance",
@@ -384,7 +389,12 @@ pub const KEYS: &[Key] = &[
     Key {
         name: "ros2.node",
         kind: "string",
-        doc: "the ROS 2 node's name (`hoi ros2`, `hoi record`; `--node`)",
+        doc: "the ROS 2 node's name (`hoi ros2`, `hoi record`; `--node`, `--ros-args -r __node:=NAME`)",
+    },
+    Key {
+        name: "ros2.namespace",
+        kind: "string",
+        doc: "the node's namespace, `/` or `/robot1` (`--ros-args -r __ns:=/NS`); topics are absolute names and keep theirs",
     },
     Key {
         name: "ros2.detections_topic",
@@ -414,7 +424,7 @@ pub const KEYS: &[Key] = &[
     Key {
         name: "ros2.reliability",
         kind: "string",
-        doc: "QoS `reliable` (ROS 2's default) or `best_effort` (matches every publisher)",
+        doc: "QoS reliability of the subscriptions (detections, poses, labels): `best_effort` (default: matches best-effort publishers, as most perception drivers are, and reliable ones) or `reliable` (matches reliable publishers only); answers are always published reliable",
     },
     Key {
         name: "ros2.depth",

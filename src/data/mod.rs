@@ -16,7 +16,9 @@ use camera::Camera;
 
 pub mod augment;
 pub mod camera;
+pub mod fingerprint;
 pub mod live;
+pub mod room;
 mod vocabulary;
 pub mod wordvec;
 
@@ -66,6 +68,21 @@ impl Graph {
     pub fn line(&self) -> u64 {
         self.nodes.first().map_or(0, |n| n.line)
     }
+
+    /// The graph in a message: `graph (sample "s", frame 3, robot "r1")`, or
+    /// `graph (sample "s")` for data without frame / robot columns (whose
+    /// graphs read as frame 0 of robot "0"), so that a message names nothing
+    /// the data does not have.
+    pub fn described(&self) -> String {
+        if self.frame == 0 && self.robot == "0" {
+            format!("graph (sample {:?})", self.sample)
+        } else {
+            format!(
+                "graph (sample {:?}, frame {}, robot {:?})",
+                self.sample, self.frame, self.robot
+            )
+        }
+    }
 }
 
 /// A data error that points at a place in a file, as an editor shows it.
@@ -106,7 +123,7 @@ fn err(file: &Path, line: u64, column: usize, message: impl Into<String>) -> Dat
 /// How much one read may take in. Past a limit the reader stops with an error
 /// naming the limit and the config key that raises it, so memory is bounded by
 /// these figures, not by the size of the input.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Limits {
     /// Bytes in one physical line (`data.max_line_bytes`): a row with a million
     /// fields is refused before it is held.
@@ -115,6 +132,9 @@ pub struct Limits {
     pub max_rows: usize,
     /// Nodes in one graph (`data.max_nodes`).
     pub max_nodes: usize,
+    /// The largest |x|, |y| or |z| a node may have, in metres
+    /// (`data.max_position`; see [`room`]).
+    pub max_position: f32,
 }
 
 impl Limits {
@@ -123,6 +143,7 @@ impl Limits {
             max_line_bytes: config.max_line_bytes,
             max_rows: config.max_rows,
             max_nodes: config.max_nodes,
+            max_position: config.max_position,
         }
     }
 }
@@ -310,12 +331,17 @@ pub fn load(
     camera: Option<&Camera>,
     limits: Limits,
 ) -> Result<Dataset> {
-    if path.is_dir() {
-        return load_wide_folder(path, limits);
+    let data = if path.is_dir() {
+        load_wide_folder(path, limits)?
+    } else {
+        let file =
+            std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
+        read_canonical(file, path, labels, camera, limits)?
+    };
+    for g in &data.graphs {
+        room::check(g, limits.max_position, path)?;
     }
-    let file =
-        std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
-    read_canonical(file, path, labels, camera, limits)
+    Ok(data)
 }
 
 /// Reads a whole canonical CSV from `input` (`path` names it in errors).
@@ -972,8 +998,8 @@ pub fn room_for_a_node(g: &Graph, limits: Limits, file: &Path, line: u64) -> Res
         line,
         0,
         format!(
-            "graph (sample {:?}, frame {}, robot {:?}) has more than {max} nodes (data.max_nodes): raise the limit in the config",
-            g.sample, g.frame, g.robot
+            "{} has more than {max} nodes (data.max_nodes): raise the limit in the config",
+            g.described()
         ),
     ))
 }

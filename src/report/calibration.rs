@@ -35,6 +35,26 @@ pub fn log_probability(logits: &[f32], class: usize, temperature: f64) -> f64 {
     f64::from(logits[class]) / temperature - m - z.ln()
 }
 
+/// The log-odds of `class` under softmax(logits / T), ln p / (1 − p), from the
+/// logits: z_c − ln Σ_{j≠c} exp z_j with z = logits / T. Unlike ln(p / (1 − p))
+/// of a probability it does not saturate where f32 rounds p to 1, so an
+/// explanation of a confident answer still measures its objects (`hoi explain`).
+/// +∞ for a model of one class.
+pub fn log_odds(logits: &[f32], class: usize, temperature: f64) -> f64 {
+    let z = |l: f32| f64::from(l) / temperature;
+    let others = logits
+        .iter()
+        .enumerate()
+        .filter(|&(j, _)| j != class)
+        .map(|(_, &l)| z(l));
+    let m = others.clone().fold(f64::NEG_INFINITY, f64::max);
+    if m == f64::NEG_INFINITY {
+        return f64::INFINITY;
+    }
+    let rest: f64 = others.map(|v| (v - m).exp()).sum();
+    z(logits[class]) - m - rest.ln()
+}
+
 /// Mean negative log-likelihood of `truth` under softmax(logits / T).
 pub fn nll(logits: &[Vec<f32>], truth: &[usize], temperature: f64) -> f64 {
     logits
@@ -170,5 +190,25 @@ mod tests {
         let z = 1.0 + 1f64.exp() + 2f64.exp();
         assert!((f64::from(q[0]) - 2f64.exp() / z).abs() < 1e-7);
         assert!((log_probability(&[0.0, -120.0], 1, 1.0) + 120.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn log_odds_match_the_probabilities_and_do_not_saturate() {
+        let l = [2.0f32, 0.5, -1.0];
+        for (c, t) in [(0, 1.0), (1, 2.0), (2, 0.5)] {
+            let p = f64::from(softmax(&l, t)[c]);
+            // f32 probabilities: ln(p / (1 − p)) agrees to their rounding.
+            assert!((log_odds(&l, c, t) - (p / (1.0 - p)).ln()).abs() < 1e-5);
+        }
+        // p rounds to 1 in f32 (and in f64), the log-odds still tell 40 from 60.
+        let (a, b) = (
+            log_odds(&[40.0, 0.0], 0, 1.0),
+            log_odds(&[60.0, 0.0], 0, 1.0),
+        );
+        assert_eq!(softmax(&[60.0, 0.0], 1.0)[0], 1.0);
+        assert!(
+            (a - 40.0).abs() < 1e-9 && (b - 60.0).abs() < 1e-9,
+            "{a} {b}"
+        );
     }
 }

@@ -40,7 +40,7 @@ pub fn page(title: &str, sections: &[Section]) -> String {
             s,
             "<section id=\"{}\"><h2>{}</h2>\n{}\n</section>",
             sec.id,
-            escape(&sec.heading),
+            code_spans(&escape(&sec.heading)),
             sec.body
         );
     }
@@ -146,9 +146,9 @@ fn confusion_and_scores(report: &Report, what: &str) -> Vec<Section> {
         Section {
             id: "confusion",
             heading: format!(
-                "{what}: accuracy {:.2} % on {} graphs",
+                "{what}: accuracy {:.2} % on {}",
                 100.0 * report.accuracy,
-                report.graphs
+                report.examples()
             ),
             body: format!(
                 "<h3>counts (rows: true, columns: predicted)</h3>{}<h3>share of each true class</h3>{}",
@@ -338,6 +338,27 @@ fn curves(run: &Path) -> Result<Vec<Section>> {
     }])
 }
 
+/// `text` with each pair of backticks turned into a `<code>` element (the
+/// headings are written as Markdown would write them); an unpaired backtick
+/// stays as it is.
+fn code_spans(text: &str) -> String {
+    let parts: Vec<&str> = text.split('`').collect();
+    if parts.len() % 2 == 0 {
+        return text.to_string();
+    }
+    parts
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            if i % 2 == 1 {
+                format!("<code>{p}</code>")
+            } else {
+                p.to_string()
+            }
+        })
+        .collect()
+}
+
 /// What the model says of the test split: a few explained graphs (ECC), or
 /// accuracy by robot and by time since the sequence started (GCN-GRU).
 fn model_section(run: &Path, config: &Config, backend: Backend) -> Result<Option<Section>> {
@@ -390,12 +411,33 @@ fn explained_section(
     graphs: Vec<crate::data::Graph>,
     path: &Path,
 ) -> Result<Section> {
-    let few: Vec<crate::data::Graph> = graphs.into_iter().take(3).collect();
-    let explained = crate::models::ecc::explain::explain(model, &few, path)?;
+    // Graphs the model is not certain of: at p ≈ 1 every object's effect on
+    // the probability is nil, and the page would show nothing of why. Taken
+    // in data order below SATURATED, then the least confident of the rest.
+    const CANDIDATES: usize = 200;
+    const SHOWN: usize = 3;
+    const SATURATED: f64 = 0.99;
+    let candidates: Vec<crate::data::Graph> = graphs.into_iter().take(CANDIDATES).collect();
+    let all = crate::models::ecc::explain::explain(model, &candidates, path)?;
+    let mut order: Vec<usize> = (0..all.len()).collect();
+    let saturated = |i: usize| all[i].probability >= SATURATED;
+    order.sort_by(|&a, &b| {
+        saturated(a).cmp(&saturated(b)).then_with(|| {
+            if saturated(a) {
+                all[a].probability.total_cmp(&all[b].probability)
+            } else {
+                a.cmp(&b)
+            }
+        })
+    });
+    order.truncate(SHOWN);
+    let few: Vec<&crate::data::Graph> = order.iter().map(|&i| &candidates[i]).collect();
+    let explained: Vec<&crate::models::ecc::explain::Explanation> =
+        order.iter().map(|&i| &all[i]).collect();
     let mut body = String::from(
-        "<p>Each object removed in turn: red supported the answer, blue spoke against it (<code>hoi explain</code>).</p>",
+        "<p>Each object removed in turn: red supported the answer, blue spoke against it; the number is its effect on the answer's log-odds, ln p / (1 − p) (<code>hoi explain</code>). Shown: test graphs the model is least sure of, below p = 0.99 where there are any.</p>",
     );
-    for e in &explained {
+    for e in explained {
         let _ = write!(
             body,
             "<h3>{} (true: {}): {} p = {:.3}</h3>{}",
@@ -490,4 +532,16 @@ fn by_robot_section(
             )
         ),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn backticks_in_a_heading_become_code() {
+        assert_eq!(
+            super::code_spans("answering `unknown` below a threshold"),
+            "answering <code>unknown</code> below a threshold"
+        );
+        assert_eq!(super::code_spans("one ` alone"), "one ` alone");
+    }
 }

@@ -15,7 +15,8 @@ pub mod html;
 pub mod plot;
 
 pub use calibration::{
-    COVERAGE_THRESHOLDS, CoveragePoint, coverage, fit_temperature, log_probability, softmax,
+    COVERAGE_THRESHOLDS, CoveragePoint, coverage, fit_temperature, log_odds, log_probability,
+    softmax,
 };
 
 /// The index of the largest probability (the first, on a tie).
@@ -73,9 +74,33 @@ pub struct Report {
     /// rows, so that the report shows what `hoi infer` would answer.
     #[serde(default)]
     pub threshold: f64,
+    /// What one example is: `graph` (ecc) or `window` (gcn-gru, a robot's
+    /// view at a frame with its history).
+    #[serde(default = "graph_word")]
+    pub unit: String,
+}
+
+fn graph_word() -> String {
+    "graph".into()
 }
 
 impl Report {
+    /// `n` examples in words: `1 graph`, `300 windows`.
+    pub fn count(&self, n: usize) -> String {
+        format!("{n} {}{}", self.unit, if n == 1 { "" } else { "s" })
+    }
+
+    /// This report's examples counted in [`Report::unit`]s.
+    pub fn examples(&self) -> String {
+        self.count(self.graphs)
+    }
+
+    /// The report of windows (a gcn-gru model's examples).
+    pub fn of_windows(mut self) -> Self {
+        self.unit = "window".into();
+        self
+    }
+
     pub fn new(labels: &Vocabulary, truth: &[usize], predicted: &[usize]) -> Self {
         let c = labels.len();
         let mut confusion = vec![vec![0usize; c]; c];
@@ -115,6 +140,7 @@ impl Report {
             confusion,
             coverage: Vec::new(),
             threshold: 0.0,
+            unit: graph_word(),
         }
     }
 
@@ -148,9 +174,9 @@ impl Report {
             .unwrap_or(5)
             .max(9);
         let mut s = format!(
-            "accuracy {:.2} % on {} graphs\n\n",
+            "accuracy {:.2} % on {}\n\n",
             100.0 * self.accuracy,
-            self.graphs
+            self.examples()
         );
         s += &format!("{}  precision  recall     f1  support\n", pad("class", w));
         for l in &self.labels {
@@ -215,7 +241,9 @@ impl Report {
     }
 
     /// Writes `confusion.csv`, `report.json` and `confusion.svg` into `dir`.
-    pub fn write(&self, dir: &Path, title: &str) -> Result<()> {
+    /// Writes the report's files into `dir`; returns their names, in the
+    /// order written.
+    pub fn write(&self, dir: &Path, title: &str) -> Result<Vec<&'static str>> {
         crate::files::write_atomic(&dir.join("confusion.csv"), &self.confusion_csv()?)?;
         crate::files::write_atomic(
             &dir.join("report.json"),
@@ -223,8 +251,9 @@ impl Report {
         )?;
         let svg = crate::report::plot::confusion_svg(&self.labels, &self.confusion, title);
         crate::files::write_atomic(&dir.join("confusion.svg"), svg.as_bytes())?;
+        let mut written = vec!["confusion.csv", "report.json", "confusion.svg"];
         if self.coverage.is_empty() {
-            return Ok(());
+            return Ok(written);
         }
         let mut w = csv::Writer::from_writer(Vec::new());
         w.write_record(["threshold", "coverage", "accuracy"])?;
@@ -242,7 +271,10 @@ impl Report {
             .filter_map(|c| Some((100.0 * c.coverage, 100.0 * c.accuracy?)))
             .collect();
         let svg = crate::report::plot::line_chart_svg(
-            "accuracy of the answered graphs vs coverage (thresholds 0 … 0.999)",
+            &format!(
+                "accuracy of the answered {}s vs coverage (thresholds 0 … 0.999)",
+                self.unit
+            ),
             "accuracy %",
             "coverage %",
             &[crate::report::plot::Series {
@@ -251,7 +283,9 @@ impl Report {
                 points,
             }],
         );
-        crate::files::write_atomic(&dir.join("coverage.svg"), svg.as_bytes())
+        crate::files::write_atomic(&dir.join("coverage.svg"), svg.as_bytes())?;
+        written.extend(["coverage.csv", "coverage.svg"]);
+        Ok(written)
     }
 }
 

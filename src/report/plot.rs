@@ -86,6 +86,9 @@ pub struct Series<'a> {
 pub fn line_chart_svg(title: &str, y_label: &str, x_label: &str, series: &[Series]) -> String {
     let (w, h, l, r, t, b) = (640.0, 400.0, 70.0, 20.0, 40.0, 50.0);
     let (x0, x1, y0, y1) = extent(series);
+    // Round ticks (1, 2 or 5 × 10^k apart), the axes widened to them.
+    let (x0, x1, x_step) = nice_ticks(x0, x1, true);
+    let (y0, y1, y_step) = nice_ticks(y0, y1, false);
     let px = |x: f64| l + (x - x0) / (x1 - x0) * (w - l - r);
     let py = |y: f64| h - b - (y - y0) / (y1 - y0) * (h - t - b);
     let mut s = format!(
@@ -109,30 +112,22 @@ pub fn line_chart_svg(title: &str, y_label: &str, x_label: &str, series: &[Serie
         "<line x1=\"{l}\" y1=\"{t}\" x2=\"{l}\" y2=\"{}\" stroke=\"black\"/>",
         h - b
     );
-    // Small ranges (a learning rate) in scientific notation, so that the
-    // ticks do not all read 0.001.
-    let tick = |y: f64| {
-        if (y1 - y0) < 0.01 {
-            format!("{y:.2e}")
-        } else {
-            format!("{y:.3}")
-        }
-    };
-    for i in 0..=4 {
-        let y = y0 + (y1 - y0) * i as f64 / 4.0;
+    for y in ticks(y0, y1, y_step) {
         let _ = writeln!(
             s,
             "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">{}</text>",
             l - 6.0,
             py(y) + 4.0,
-            tick(y)
+            tick_label(y, y_step)
         );
-        let x = x0 + (x1 - x0) * i as f64 / 4.0;
+    }
+    for x in ticks(x0, x1, x_step) {
         let _ = writeln!(
             s,
-            "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{x:.0}</text>",
+            "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>",
             px(x),
-            h - b + 18.0
+            h - b + 18.0,
+            tick_label(x, x_step)
         );
     }
     let _ = writeln!(
@@ -157,6 +152,42 @@ pub fn line_chart_svg(title: &str, y_label: &str, x_label: &str, series: &[Serie
     s + "</svg>\n"
 }
 
+/// An axis from `lo` to `hi` widened to round ticks about five steps apart
+/// (1, 2 or 5 × 10^k; whole steps for a `whole` axis such as epochs), and
+/// the step. A constant series (`lo` = `hi`) is drawn around its value, not
+/// at the bottom of a range of 1.
+pub(crate) fn nice_ticks(lo: f64, hi: f64, whole: bool) -> (f64, f64, f64) {
+    let (mut lo, mut hi) = (lo, hi);
+    if (hi - lo).abs() <= 1e-12 * lo.abs().max(1e-300) {
+        let pad = if lo == 0.0 { 1.0 } else { lo.abs() * 0.1 };
+        (lo, hi) = (lo - pad, hi + pad);
+    }
+    let raw = (hi - lo) / 5.0;
+    let magnitude = 10f64.powf(raw.log10().floor());
+    let mut step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * magnitude)
+        .find(|s| *s >= raw * 0.999)
+        .unwrap_or(10.0 * magnitude);
+    if whole {
+        step = step.max(1.0).round();
+    }
+    ((lo / step).floor() * step, (hi / step).ceil() * step, step)
+}
+
+/// The ticks from `lo` to `hi`, `step` apart (both ends on the grid).
+fn ticks(lo: f64, hi: f64, step: f64) -> Vec<f64> {
+    let n = ((hi - lo) / step).round() as usize;
+    (0..=n).map(|i| lo + step * i as f64).collect()
+}
+
+/// A tick's value with as many decimals as its step needs.
+fn tick_label(v: f64, step: f64) -> String {
+    let decimals = (-step.log10().floor()).max(0.0) as usize;
+    let v = if v.abs() < step * 1e-9 { 0.0 } else { v };
+    format!("{v:.decimals$}")
+}
+
 /// The data's ranges (x0, x1, y0, y1), never empty.
 fn extent(series: &[Series]) -> (f64, f64, f64, f64) {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
@@ -171,9 +202,6 @@ fn extent(series: &[Series]) -> (f64, f64, f64, f64) {
     }
     if (x1 - x0).abs() < 1e-12 {
         x1 = x0 + 1.0;
-    }
-    if (y1 - y0).abs() < 1e-12 {
-        y1 = y0 + 1.0;
     }
     (x0, x1, y0, y1)
 }
@@ -214,4 +242,26 @@ fn draw_series(
         legend_x + 20.0,
         escape(name)
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_are_round_and_a_constant_is_drawn_around_its_value() {
+        // Accuracies 97.486 … 99.2: ticks 0.5 apart, no 97.486 on the axis.
+        let (lo, hi, step) = nice_ticks(97.486, 99.2, false);
+        assert_eq!((lo, hi, step), (97.0, 99.5, 0.5));
+        assert_eq!(tick_label(97.5, step), "97.5");
+        // A constant learning rate of 0.001: around 0.001, not 0.001 … 1.001.
+        let (lo, hi, step) = nice_ticks(0.001, 0.001, false);
+        assert!(lo < 0.001 && hi > 0.001 && hi - lo < 0.001, "{lo} {hi}");
+        assert_eq!(tick_label(0.001, step), "0.00100");
+        // Epochs: whole steps.
+        let (lo, hi, step) = nice_ticks(1.0, 7.0, true);
+        assert_eq!((lo, hi, step), (0.0, 8.0, 2.0));
+        assert_eq!(tick_label(4.0, step), "4");
+        assert_eq!(ticks(0.0, 8.0, 2.0), [0.0, 2.0, 4.0, 6.0, 8.0]);
+    }
 }

@@ -78,7 +78,7 @@ pub fn run(opts: &Ros2Options) -> Result<()> {
         model.checkpoint.card.config.data.max_nodes,
     )?;
     let stop = node::stop_flag()?;
-    let mut ros = RosNode::start(config, opts.node.localhost_only()?)?;
+    let mut ros = RosNode::start(config, &opts.node)?;
     let (detections, answers) = (
         ros.config.detections_topic.clone(),
         ros.config.answer_topic.clone(),
@@ -90,8 +90,8 @@ pub fn run(opts: &Ros2Options) -> Result<()> {
         .register(&mut subscription, mio::Token(0), mio::Interest::READABLE)?;
     let mut events = mio::Events::with_capacity(8);
     eprintln!(
-        "hoi ros2: node /{} answering {detections} on {answers} (run {}, domain {})",
-        ros.config.node,
+        "hoi ros2: node {} answering {detections} on {answers} (run {}, domain {})",
+        ros.config.qualified_node(),
         opts.run.display(),
         ros.node.domain_id()
     );

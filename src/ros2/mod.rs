@@ -4,7 +4,8 @@
 //! the `ros2` feature, a DDS node ([`node`]) that answers detections as they
 //! arrive (`hoi ros2`, [`classify`]) or records them with their labels
 //! (`hoi record`, [`record`]), and gives `hoi robot` its own view from
-//! topics ([`view`]). docs/ros2.md has the mapping and a session.
+//! topics ([`view`]); ROS 2's own `--ros-args` ([`ros_args`]). docs/ros2.md
+//! has the mapping and a session.
 //!
 //! Uses the data model ([`crate::data::Graph`]), the models' loaders and the
 //! prediction writer of [`crate::serve`]; owns no model.
@@ -18,6 +19,7 @@ pub mod msgs;
 pub mod node;
 #[cfg(feature = "ros2")]
 pub mod record;
+pub mod ros_args;
 #[cfg(all(feature = "ros2", feature = "robot"))]
 pub mod view;
 
@@ -34,6 +36,9 @@ use serde::{Deserialize, Serialize};
 pub struct Ros2Config {
     /// The node's name on the ROS graph.
     pub node: String,
+    /// The node's namespace (`/` or `/robot1`); topics are absolute names and
+    /// stay as they are.
+    pub namespace: String,
     /// `vision_msgs/Detection3DArray` in: one graph per message.
     pub detections_topic: String,
     /// `std_msgs/String`: the latest message labels the detections after it.
@@ -44,6 +49,7 @@ pub struct Ros2Config {
     pub pose_topic: String,
     /// The DDS domain; unset: `ROS_DOMAIN_ID`, else 0.
     pub domain_id: Option<u16>,
+    /// The subscriptions' QoS reliability (answers are published reliable).
     pub reliability: Reliability,
     /// Messages a reader or writer keeps (QoS history keep-last).
     pub depth: usize,
@@ -57,12 +63,18 @@ pub struct Ros2Config {
     pub rotation: [f64; 4],
 }
 
-/// QoS reliability. A `best_effort` reader matches every writer; a
-/// `reliable` one (ROS 2's default) only reliable writers.
+/// QoS reliability of the subscriptions (answers are always published
+/// reliable). A `best_effort` reader (the default) matches every writer, the
+/// best-effort ones of perception drivers (ROS 2's sensor-data QoS) among
+/// them; a `reliable` one only reliable writers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Reliability {
     Reliable,
+    /// Spelt `best_effort` in a config and `best-effort` on the command
+    /// line; each place takes both.
+    #[serde(alias = "best-effort")]
+    #[value(alias = "best_effort")]
     BestEffort,
 }
 
@@ -73,12 +85,13 @@ impl Default for Ros2Config {
     fn default() -> Self {
         Self {
             node: "hoi".into(),
+            namespace: "/".into(),
             detections_topic: "/detections".into(),
             label_topic: None,
             answer_topic: "/hoi/activity".into(),
             pose_topic: "/pose".into(),
             domain_id: None,
-            reliability: Reliability::Reliable,
+            reliability: Reliability::BestEffort,
             depth: 10,
             classes: BTreeMap::new(),
             translation: [0.0; 3],
@@ -123,8 +136,27 @@ impl Ros2Config {
                 self.node
             );
         }
+        if self.namespace != "/" {
+            check_topic("ros2.namespace", &self.namespace).map_err(|_| {
+                anyhow::anyhow!(
+                    "ros2.namespace = {:?}: a ROS 2 namespace is / or /-separated names of letters, digits and _, starting with / (for example /robot1)",
+                    self.namespace
+                )
+            })?;
+            if !self.namespace.starts_with('/') {
+                bail!(
+                    "ros2.namespace = {:?}: a namespace starts with / (for example /robot1)",
+                    self.namespace
+                );
+            }
+        }
         crate::data::camera::rigid("ros2", self.translation, self.rotation)?;
         Ok(())
+    }
+
+    /// The node's fully qualified name: `/robot1/hoi`, or `/hoi`.
+    pub fn qualified_node(&self) -> String {
+        format!("{}/{}", self.namespace.trim_end_matches('/'), self.node)
     }
 }
 

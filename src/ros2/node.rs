@@ -12,8 +12,8 @@
 //! unicast sockets on every interface, so a participant elsewhere that knows
 //! the port can reach it.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::{Context as _, Result, bail};
@@ -40,7 +40,9 @@ pub struct NodeArgs {
     /// DDS domain [config: ros2.domain_id; else ROS_DOMAIN_ID; else 0].
     #[arg(long)]
     pub domain_id: Option<u16>,
-    /// QoS reliability [config: ros2.reliability].
+    /// QoS reliability of the subscriptions: best-effort matches every
+    /// publisher, reliable only reliable ones; answers are published
+    /// reliable [config: ros2.reliability, default best-effort].
     #[arg(long, value_enum)]
     pub reliability: Option<Reliability>,
     /// QoS history depth [config: ros2.depth].
@@ -50,6 +52,10 @@ pub struct NodeArgs {
     /// ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (or ROS_LOCALHOST_ONLY=1) does.
     #[arg(long)]
     pub localhost_only: bool,
+    /// ROS 2's own arguments after `--ros-args` (see [`super::ros_args`]),
+    /// taken off the command line before clap reads it.
+    #[arg(skip)]
+    pub ros_args: super::ros_args::RosArgs,
 }
 
 impl NodeArgs {
@@ -134,10 +140,111 @@ fn domain(config: &Ros2Config) -> Result<u16> {
 pub struct RosNode {
     pub node: Node,
     pub config: Ros2Config,
+    /// The subscriptions [`watch_publishers`] looks after.
+    watched: Arc<Mutex<Vec<Watched>>>,
+}
+
+/// How long a subscription may go without a publisher it can match before
+/// it is said (a driver started a moment later is no news).
+const SILENCE: Duration = Duration::from_secs(3);
+
+/// A subscription as [`watch_publishers`] sees it.
+struct Watched {
+    /// The ROS name (`/detections`) and the DDS one (`rt/detections`).
+    topic: String,
+    dds_topic: String,
+    reliability: Reliability,
+    since: std::time::Instant,
+    /// Whether its silence was said, and the writers whose QoS was.
+    said_silent: bool,
+    said: std::collections::BTreeSet<String>,
+}
+
+/// A writer's QoS as DDS discovery announced it, in ROS 2's words.
+struct Offered {
+    guid: String,
+    reliable: bool,
+    /// Volatile, or at least transient-local.
+    transient_local: bool,
+}
+
+/// Says once on stderr, for each subscription, what keeps its messages away,
+/// since DDS itself says nothing: a publisher whose QoS it cannot match (a
+/// `reliable` reader and a best-effort writer, a `transient_local` request
+/// and a volatile writer), naming both sides' policies; or no publisher it
+/// can match after [`SILENCE`]. Runs on a thread of its own for the node's
+/// life, from what discovery knows of the participant's remote writers.
+fn watch_publishers(
+    participant: ros2_client::dds::rustdds::DomainParticipant,
+    watched: Arc<Mutex<Vec<Watched>>>,
+    domain: u16,
+) {
+    use ros2_client::dds::rustdds::policy;
+    loop {
+        std::thread::sleep(Duration::from_millis(500));
+        let writers = participant.discovered_writers();
+        let mut watched = watched.lock().unwrap_or_else(|e| e.into_inner());
+        for w in watched.iter_mut() {
+            let offered: Vec<Offered> = writers
+                .iter()
+                .filter(|d| d.publication_topic_data.topic_name == w.dds_topic)
+                .map(|d| {
+                    let t = &d.publication_topic_data;
+                    Offered {
+                        guid: format!("{:?}", t.key),
+                        // DDS's defaults where the writer announced none.
+                        reliable: !matches!(t.reliability, Some(policy::Reliability::BestEffort)),
+                        transient_local: !matches!(
+                            t.durability,
+                            None | Some(policy::Durability::Volatile)
+                        ),
+                    }
+                })
+                .collect();
+            let wants_reliable = w.reliability == Reliability::Reliable;
+            let mut matched = 0;
+            for o in &offered {
+                if wants_reliable && !o.reliable {
+                    if w.said.insert(o.guid.clone()) {
+                        eprintln!(
+                            "warning: {}: a publisher offers QoS this subscription cannot match (offered: reliability best_effort, durability {}; requested: reliability reliable, durability volatile): nothing it publishes reaches hoi; set ros2.reliability = \"best_effort\" (--reliability best-effort), which matches best-effort and reliable publishers alike",
+                            w.topic,
+                            if o.transient_local {
+                                "transient_local"
+                            } else {
+                                "volatile"
+                            }
+                        );
+                    }
+                } else {
+                    matched += 1;
+                }
+            }
+            if matched == 0 && !w.said_silent && w.since.elapsed() >= SILENCE {
+                w.said_silent = true;
+                eprintln!(
+                    "warning: {}: no publisher this subscription can match after {} s (requested: reliability {}, durability volatile, DDS domain {domain}; {} publisher{} seen on the topic): check the topic name, ROS_DOMAIN_ID and the discovery range (ROS_AUTOMATIC_DISCOVERY_RANGE)",
+                    w.topic,
+                    SILENCE.as_secs(),
+                    if wants_reliable {
+                        "reliable"
+                    } else {
+                        "best_effort"
+                    },
+                    offered.len(),
+                    if offered.len() == 1 { "" } else { "s" }
+                );
+            }
+        }
+    }
 }
 
 impl RosNode {
-    pub fn start(config: Ros2Config, localhost_only: bool) -> Result<Self> {
+    /// Starts the node of `config` with `args`'s discovery range and, over
+    /// the config, its `--ros-args`.
+    pub fn start(config: Ros2Config, args: &NodeArgs) -> Result<Self> {
+        let localhost_only = args.localhost_only()?;
+        let config = args.ros_args.over(&config)?;
         let domain = domain(&config)?;
         let mut participant = DomainParticipantBuilder::new(domain);
         if localhost_only {
@@ -148,9 +255,14 @@ impl RosNode {
         let participant = participant
             .build()
             .with_context(|| format!("cannot join DDS domain {domain}"))?;
+        let watched = Arc::new(Mutex::new(Vec::new()));
+        {
+            let (participant, watched) = (participant.clone(), Arc::clone(&watched));
+            std::thread::spawn(move || watch_publishers(participant, watched, domain));
+        }
         let context = Context::from_domain_participant(participant)
             .context("cannot start the ROS 2 context")?;
-        let name = NodeName::new("/", &config.node)
+        let name = NodeName::new(&config.namespace, &config.node)
             .map_err(|e| anyhow::anyhow!("node name {:?}: {e:?}", config.node))?;
         let mut node = context
             .new_node(name, NodeOptions::new().enable_rosout(false))
@@ -159,16 +271,20 @@ impl RosNode {
             .spinner()
             .map_err(|e| anyhow::anyhow!("cannot spin the ROS 2 node: {e:?}"))?;
         std::thread::spawn(move || futures::executor::block_on(spinner.spin()));
-        Ok(Self { node, config })
+        Ok(Self {
+            node,
+            config,
+            watched,
+        })
     }
 
-    /// Keep-last `depth`, volatile, with the configured reliability; a
-    /// reliable writer waits up to 100 ms for a full reader queue.
-    fn qos(&self) -> QosProfile {
+    /// Keep-last `depth`, volatile, with `reliability`; a reliable writer
+    /// waits up to 100 ms for a full reader queue.
+    fn qos(&self, reliability: Reliability) -> QosProfile {
         let q = QosProfile::subscription_default().history(History::KeepLast {
             depth: self.config.depth,
         });
-        match self.config.reliability {
+        match reliability {
             Reliability::Reliable => q.reliability(qos::Reliability::Reliable {
                 when_full: WhenFull::DEFAULT,
             }),
@@ -176,25 +292,43 @@ impl RosNode {
         }
     }
 
-    fn topic(&mut self, topic: &str, ros_type: &str) -> Result<Topic> {
+    fn topic(&mut self, topic: &str, ros_type: &str, qos: &QosProfile) -> Result<Topic> {
         let name =
             Name::parse(topic).map_err(|e| anyhow::anyhow!("topic name {topic:?}: {e:?}"))?;
         let (package, kind) = type_name(ros_type);
         self.node
-            .create_topic(&name, MessageTypeName::new(package, kind), &self.qos())
+            .create_topic(&name, MessageTypeName::new(package, kind), qos)
             .with_context(|| format!("cannot create the topic {topic}"))
     }
 
+    /// A subscription with the configured reliability (`best_effort` by
+    /// default, which matches best-effort and reliable publishers: most
+    /// perception drivers publish with ROS 2's sensor-data QoS), watched by
+    /// [`watch_publishers`].
     pub fn subscribe<M: 'static + DeserializeOwned>(
         &mut self,
         topic: &str,
         ros_type: &str,
     ) -> Result<Subscription<M>> {
-        let t = self.topic(topic, ros_type)?;
-        let qos = self.qos();
-        self.node
+        let reliability = self.config.reliability;
+        let qos = self.qos(reliability);
+        let t = self.topic(topic, ros_type, &qos)?;
+        let subscription = self
+            .node
             .create_subscription(&t, Some(qos))
-            .with_context(|| format!("cannot subscribe to {topic}"))
+            .with_context(|| format!("cannot subscribe to {topic}"))?;
+        self.watched
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(Watched {
+                topic: topic.to_string(),
+                dds_topic: format!("rt{topic}"),
+                reliability,
+                since: std::time::Instant::now(),
+                said_silent: false,
+                said: Default::default(),
+            });
+        Ok(subscription)
     }
 
     pub fn publish_on<M: Serialize>(
@@ -202,8 +336,10 @@ impl RosNode {
         topic: &str,
         ros_type: &str,
     ) -> Result<Publisher<M>> {
-        let t = self.topic(topic, ros_type)?;
-        let qos = self.qos();
+        // Answers are published reliable whatever the subscriptions take: a
+        // reliable writer matches every reader, and its answers are not lost.
+        let qos = self.qos(Reliability::Reliable);
+        let t = self.topic(topic, ros_type, &qos)?;
         self.node
             .create_publisher(&t, Some(qos))
             .with_context(|| format!("cannot publish on {topic}"))

@@ -65,7 +65,7 @@ pub fn run(opts: &RecordOptions) -> Result<()> {
         .file_stem()
         .map_or("recording".into(), |s| s.to_string_lossy().into_owned());
     let stop = node::stop_flag()?;
-    let mut ros = RosNode::start(config, opts.node.localhost_only()?)?;
+    let mut ros = RosNode::start(config, &opts.node)?;
     let topic = ros.config.detections_topic.clone();
     let label_topic = ros.config.label_topic.clone();
     let (detections, labels, mut poll) = subscribe(&mut ros, &topic, label_topic.as_deref())?;

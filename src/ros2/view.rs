@@ -129,7 +129,7 @@ pub fn rows(args: &ViewArgs, model: &Model<'_>) -> Result<(ChannelReader, Arc<At
     }
     let mapping = Mapping::new(&config, &[], model.max_nodes)?;
     let stop = node::stop_flag()?;
-    let mut ros = RosNode::start(config, args.node.localhost_only()?)?;
+    let mut ros = RosNode::start(config, &args.node)?;
     let detections_topic = ros.config.detections_topic.clone();
     let mut detections = ros.subscribe::<Detection3DArray>(&detections_topic, DETECTIONS)?;
     let mut poses = if model.pose_dim > 0 {

@@ -3,6 +3,9 @@
 //! predicted in batches; from standard input, rows are read as they arrive and a
 //! graph is answered as soon as it is complete, that is when the first row of the
 //! next graph (or the end of input) arrives, and the line is flushed at once.
+//! A streamed graph the model cannot read is said on stderr and skipped, so
+//! one bad frame does not end a live source; a file is answered whole or not
+//! at all.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -92,12 +95,25 @@ fn answer_stream(predictor: &mut EccModel, opts: &InferOptions, out: &mut dyn Wr
     let mut unseen = UnseenObjects::default();
     let mut graphs = GraphStream::new(reader);
     let mut answered = 0usize;
+    let mut skipped = 0usize;
     while let Some(g) = graphs.next_graph()? {
         predictor.learn_classes(std::slice::from_ref(&g))?;
-        let encoded = predictor
-            .encoder()
-            .encode_unlabelled(&g, &file)
-            .map_err(|e| predictor.input_error(e, sequence_like))?;
+        let encoded = match predictor.encoder().encode_unlabelled(&g, &file) {
+            Ok(e) => e,
+            // Sequence data before any answer is most likely a gcn-gru
+            // stream sent to an ecc run: that is said, and the stream ends.
+            Err(e) if sequence_like && answered == 0 => {
+                return Err(predictor.input_error(e, sequence_like));
+            }
+            // A live source keeps being served past one graph the model
+            // cannot read (a frame that shows only the face, an object it
+            // never saw, a position beyond any room): said, counted, skipped.
+            Err(e) => {
+                skipped += 1;
+                eprintln!("skipped: {e}");
+                continue;
+            }
+        };
         unseen.count(&g, &predictor.checkpoint.card.objects);
         let p = predictor.predict(std::slice::from_ref(&encoded));
         // The header waits for the first graph that encodes, so input the
@@ -111,6 +127,12 @@ fn answer_stream(predictor: &mut EccModel, opts: &InferOptions, out: &mut dyn Wr
     }
     if answered == 0 {
         writer.header(out)?;
+    }
+    if skipped > 0 {
+        eprintln!(
+            "answered {answered} graph{}, skipped {skipped} the model cannot read (each said above)",
+            if answered == 1 { "" } else { "s" }
+        );
     }
     if let Some(note) = mapped_to.and_then(|to| unseen.note(&to)) {
         eprintln!("{note}");
@@ -179,11 +201,17 @@ fn track_stream(
 ) -> Result<()> {
     let card = &model.checkpoint.card;
     let (file, reader) = stdin_reader(&card.config, opts)?;
+    model.check_input(reader.has_frame(), &file)?;
     writer.header(out)?;
     let mut graphs = GraphStream::new(reader);
     let mut answered = 0usize;
     let mut unseen = UnseenObjects::default();
     while let Some(g) = graphs.next_graph()? {
+        // As an ecc stream: a position beyond any room is said and skipped.
+        if let Err(e) = data::room::check(&g, card.config.data.max_position, &file) {
+            eprintln!("skipped: {e}");
+            continue;
+        }
         unseen.count(&g, &card.objects);
         let mut predictions = tracker.push(g, &file)?;
         // The source says the frame is complete: answer it now rather
@@ -219,6 +247,7 @@ fn track_file(
 ) -> Result<()> {
     let card = &model.checkpoint.card;
     let dataset = card.config.load_data(&opts.input, LabelPolicy::Optional)?;
+    model.check_input(dataset.has_frame, &opts.input)?;
     note_unseen(
         &dataset.graphs,
         &card.objects,

@@ -53,10 +53,13 @@ pub struct TrainOptions {
     /// Run directory [default: runs/<config name>].
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Epochs in all (train.epochs); with --resume, the run's new total.
     #[arg(long, value_parser = crate::cli::at_least_one)]
     pub epochs: Option<usize>,
+    /// Where to train (train.device): flex (the CPU) or wgpu (a GPU).
     #[arg(long, value_enum)]
     pub device: Option<Backend>,
+    /// The seed of the split, the weights and the batch order (seed).
     #[arg(long)]
     pub seed: Option<u64>,
     /// How to split (data.split): auto, sample, group or time.
@@ -313,6 +316,10 @@ pub(crate) trait Learner {
     fn train_truth(&self) -> Vec<usize>;
     /// The network of a checkpoint of this run.
     fn load(&self, ck: &checkpoint::Checkpoint, device: &Device) -> Result<Self::Net>;
+    /// What one example is called in reports (`graph`, `window`).
+    fn example_unit(&self) -> &'static str {
+        "graph"
+    }
 }
 
 /// Trains `config` into the run directory `out`, replacing a run there (for
@@ -613,11 +620,18 @@ fn initial_progress<L: Learner>(
             (e, score.unwrap_or(f64::INFINITY))
         });
     }
-    if resume && progress.history.len() >= cfg.train.epochs {
+    let done = progress.history.len();
+    if resume && done > cfg.train.epochs {
+        // `--epochs` below what an interrupted run already did.
         eprintln!(
-            "note: {} already finished its {} epochs: nothing to train (pass --epochs N to train on); the report below is its best checkpoint's",
+            "note: --epochs {} is the run's total, and {} has done {done} epochs: nothing to train (pass --epochs above {done} to train on); the report below is its best checkpoint's",
+            cfg.train.epochs,
             out.display(),
-            progress.history.len()
+        );
+    } else if resume && done == cfg.train.epochs {
+        eprintln!(
+            "note: {} already finished its {done} epochs: nothing to train (pass --epochs N, a total above {done}, to train on); the report below is its best checkpoint's",
+            out.display(),
         );
     }
     progress.net = learner.finish(progress.net);
@@ -905,7 +919,13 @@ fn final_report<L: Learner>(
     if truth.is_empty() {
         if !quiet {
             let data = &cfg.data;
-            let why = if data.test_path.is_none() && data.test_fraction > 0.0 {
+            let why = if data.folds >= 2 {
+                format!(
+                    "fold {} of {} holds no test samples",
+                    data.fold + 1,
+                    data.folds
+                )
+            } else if data.test_path.is_none() && data.test_fraction > 0.0 {
                 format!(
                     "data.test_fraction = {} of {} samples rounds to none: the data is too small for a test split (give more samples, or --test-data)",
                     data.test_fraction,
@@ -924,7 +944,8 @@ fn final_report<L: Learner>(
         .map(|l| report::softmax(l, temperature))
         .collect();
     let labels = learner.card_base().2;
-    let report = Report::from_probabilities(labels, &truth, &probs, cfg.confidence.threshold);
+    let mut report = Report::from_probabilities(labels, &truth, &probs, cfg.confidence.threshold);
+    report.unit = learner.example_unit().to_string();
     let best_epoch = ck.card.best_epoch.unwrap_or(0);
     report.write(
         &out.join("test"),

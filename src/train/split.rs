@@ -50,6 +50,10 @@ pub struct SplitSamples {
     pub val: Vec<String>,
     pub test: Vec<String>,
     pub left_out: Vec<String>,
+    /// The content fingerprint of every training and validation sample
+    /// ([`crate::data::fingerprint`]), so that `hoi eval` recognises them in
+    /// any file.
+    pub seen: BTreeMap<String, String>,
 }
 
 impl Split {
@@ -63,7 +67,21 @@ impl Split {
                 .collect()
         };
         let of = |idx: &[usize]| names(&mut idx.iter().map(|&i| &graphs[i]));
+        let fingerprints = crate::data::fingerprint::of_samples(graphs);
+        let seen = self
+            .train
+            .iter()
+            .chain(&self.val)
+            .map(|&i| {
+                let s = graphs[i].sample.as_str();
+                (
+                    s.to_string(),
+                    crate::data::fingerprint::hex(fingerprints[s]),
+                )
+            })
+            .collect();
         SplitSamples {
+            seen,
             rule: self.rule.clone(),
             train: of(&self.train),
             val: of(&self.val),
@@ -83,14 +101,34 @@ pub fn split(data: &Dataset, cfg: &DataConfig, test_fraction: f64, seed: u64) ->
     let fractions = (test_fraction, cfg.val_fraction);
     let rule = choose_rule(data, cfg, &scenes, fractions);
     let folds = Folds::of(cfg);
-    let (side, rule_text) = sides(rule, data, cfg, &scenes, fractions, seed)?;
+    let (side, rule_text, units) = sides(rule, data, cfg, &scenes, fractions, seed)?;
     let rule_text = match folds {
-        Some(f) => format!(
-            "{rule_text}; fold {} of {} tested, fold {} validates",
-            f.fold + 1,
-            f.folds,
-            (f.fold + 1) % f.folds + 1
-        ),
+        Some(f) => {
+            // Every fold must test something: more folds than units would
+            // train the same model again and again on empty test folds.
+            if f.folds > units.count {
+                bail!(
+                    "data.folds = {}: the data has only {} {} to deal into folds, and each fold tests at least one: choose at most {} folds",
+                    f.folds,
+                    units.count,
+                    units.what,
+                    units.count
+                );
+            }
+            format!(
+                "{rule_text}; fold {} of {} tested, {}",
+                f.fold + 1,
+                f.folds,
+                if f.validate {
+                    format!(
+                        "{} % of the other folds' units validate",
+                        100.0 * cfg.val_fraction
+                    )
+                } else {
+                    "no validation".to_string()
+                }
+            )
+        }
         None => rule_text,
     };
     let mut split = Split {
@@ -148,8 +186,15 @@ fn choose_rule(
     rule
 }
 
-/// Each scene's side under `rule`, and the rule in words for the run's
-/// split note.
+/// What a split deals out, for the check that every fold tests something:
+/// how many of them the busiest stratum has, and what they are.
+struct Units {
+    count: usize,
+    what: &'static str,
+}
+
+/// Each scene's side under `rule`, the rule in words for the run's split
+/// note, and the units it deals out.
 fn sides(
     rule: SplitRule,
     data: &Dataset,
@@ -157,12 +202,16 @@ fn sides(
     scenes: &Scenes,
     fractions: (f64, f64),
     seed: u64,
-) -> Result<(Vec<Side>, String)> {
+) -> Result<(Vec<Side>, String, Units)> {
     let folds = Folds::of(cfg);
     Ok(match rule {
         SplitRule::Sample | SplitRule::Auto => (
             by_scene(&scenes.order, fractions, folds, seed),
             describe("sample", scenes, "at random"),
+            Units {
+                count: scenes.order.len(),
+                what: "scenes (samples with their augmented variants)",
+            },
         ),
         SplitRule::Group => {
             if data.groups == Grouping::None {
@@ -170,17 +219,21 @@ fn sides(
                     "data.split = \"group\" needs recordings: a `group` column in the CSV (or a wide folder, one recording per pattern file)"
                 );
             }
-            let (side, groups) = by_group(data, scenes, fractions, folds, seed);
+            let (side, groups, busiest) = by_group(data, scenes, fractions, folds, seed);
             (
                 side,
                 format!(
                     "group: {groups} recordings at random, stratified by label ({} scenes)",
                     scenes.order.len()
                 ),
+                Units {
+                    count: busiest,
+                    what: "recordings of any one label (a group split deals each label's recordings)",
+                },
             )
         }
         SplitRule::Time => {
-            let (side, groups) = by_time(data, scenes, fractions, folds, cfg.split_gap);
+            let (side, groups, longest) = by_time(data, scenes, fractions, folds, cfg.split_gap);
             (
                 side,
                 format!(
@@ -189,6 +242,10 @@ fn sides(
                     cfg.split_gap,
                     if cfg.split_gap == 1 { "" } else { "s" }
                 ),
+                Units {
+                    count: longest,
+                    what: "scenes in the longest recording (a time split cuts each recording into blocks)",
+                },
             )
         }
     })
@@ -259,8 +316,10 @@ impl<'a> Scenes<'a> {
     }
 }
 
-/// Cross-validation: fold `fold` of `folds` is the test side, the next one
-/// (when validation is asked for) the validation side.
+/// Cross-validation: fold `fold` of `folds` is the test side; the other
+/// folds train, `data.val_fraction` of their units held out for validation
+/// (as an ordinary split takes it from what the test side leaves), so that
+/// each fold trains on about (K − 1)/K of the data, not (K − 2)/K.
 #[derive(Debug, Clone, Copy)]
 struct Folds {
     folds: usize,
@@ -277,14 +336,48 @@ impl Folds {
         })
     }
 
-    fn side(self, fold: usize) -> Side {
-        if fold == self.fold {
-            Side::Test
-        } else if self.validate && fold == (self.fold + 1) % self.folds {
-            Side::Val
-        } else {
-            Side::Train
+    /// The side of the unit at `rank` of `n`: random orders deal folds
+    /// round-robin, a recording (`contiguous`) is cut into K blocks.
+    fn side(self, rank: usize, n: usize, val_fraction: f64, contiguous: bool) -> Side {
+        let k = self.folds;
+        let fold_of = |r: usize| if contiguous { r * k / n.max(1) } else { r % k };
+        if fold_of(rank) == self.fold {
+            return Side::Test;
         }
+        if !self.validate {
+            return Side::Train;
+        }
+        // Test units ranked below `r`, in closed form (the test fold is a
+        // residue class, or one block [lo, hi)).
+        let tested_below = |r: usize| {
+            if contiguous {
+                let lo = (self.fold * n).div_ceil(k);
+                let hi = ((self.fold + 1) * n).div_ceil(k);
+                r.clamp(lo, hi) - lo
+            } else if r > self.fold {
+                (r - self.fold).div_ceil(k)
+            } else {
+                0
+            }
+        };
+        let training = n - tested_below(n);
+        // At least one unit where there are two: a small stratum (a label's
+        // few recordings) would otherwise round its validation away.
+        let n_val = if training >= 2 {
+            ((training as f64) * val_fraction).round().max(1.0) as usize
+        } else {
+            0
+        };
+        let index = rank - tested_below(rank);
+        // A random order: its first units; a recording: its last stretch of
+        // training frames, so that validation is one block (its borders get
+        // the split gap like any other).
+        let val = if contiguous {
+            index >= training - n_val
+        } else {
+            index < n_val
+        };
+        if val { Side::Val } else { Side::Train }
     }
 }
 
@@ -298,13 +391,7 @@ fn side_of(
     contiguous: bool,
 ) -> Side {
     if let Some(f) = folds {
-        // Random orders deal folds round-robin; a recording is cut in blocks.
-        let fold = if contiguous {
-            rank * f.folds / n.max(1)
-        } else {
-            rank % f.folds
-        };
-        return f.side(fold);
+        return f.side(rank, n, fractions.1, contiguous);
     }
     let (n_test, n_val) = sizes(n, fractions);
     let n_train = n - n_test - n_val;
@@ -398,7 +485,7 @@ fn by_group(
     fractions: (f64, f64),
     folds: Option<Folds>,
     seed: u64,
-) -> (Vec<Side>, usize) {
+) -> (Vec<Side>, usize, usize) {
     let (group_of_scene, names, labels) = recordings(data, scenes);
     let mut per_label: BTreeMap<Option<&str>, Vec<usize>> = BTreeMap::new();
     for (k, l) in labels.iter().enumerate() {
@@ -407,6 +494,7 @@ fn by_group(
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(2);
     let mut group_side = vec![Side::Train; names.len()];
+    let busiest = per_label.values().map(Vec::len).max().unwrap_or(0);
     for groups in per_label.values_mut() {
         groups.shuffle(&mut rng);
         for (rank, &k) in groups.iter().enumerate() {
@@ -414,25 +502,26 @@ fn by_group(
         }
     }
     let side = group_of_scene.iter().map(|&k| group_side[k]).collect();
-    (side, names.len())
+    (side, names.len(), busiest)
 }
 
 /// Within each recording, scenes in order: the first for training, then
 /// validation, then test, the first `gap` scenes after each border left out. Returns
-/// the sides and the number of recordings.
+/// the sides, the number of recordings and the scenes of the longest.
 fn by_time(
     data: &Dataset,
     scenes: &Scenes,
     fractions: (f64, f64),
     folds: Option<Folds>,
     gap: usize,
-) -> (Vec<Side>, usize) {
+) -> (Vec<Side>, usize, usize) {
     let (group_of_scene, names, _) = recordings(data, scenes);
     let mut members: Vec<Vec<usize>> = vec![Vec::new(); names.len()];
     for (scene, &k) in group_of_scene.iter().enumerate() {
         members[k].push(scene);
     }
     let mut side = vec![Side::Train; scenes.order.len()];
+    let longest = members.iter().map(Vec::len).max().unwrap_or(0);
     for list in &members {
         let n = list.len();
         let blocks: Vec<Side> = (0..n)
@@ -452,7 +541,7 @@ fn by_time(
             since_border = since_border.saturating_add(1);
         }
     }
-    (side, names.len())
+    (side, names.len(), longest)
 }
 
 #[cfg(test)]

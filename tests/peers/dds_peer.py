@@ -7,6 +7,7 @@ types without ROS: topics `rt/<name>`, types
     dds_peer.py publish --domain D --graphs FILE.json [--topic /detections]
                         [--answers /hoi/activity] [--expect N] [--malformed K]
                         [--burst N] [--deadline S]
+                        [--reliability reliable|best-effort] [--period S]
 
 Publishes each graph of FILE.json (a list of {"sec", "nanosec", "nodes":
 [{"class_id", "x", "y", "z"}]}) as a Detection3DArray once hoi's reader and
@@ -14,6 +15,8 @@ writer are matched, prints every Classification that comes back as a JSON
 line {"sec", "nanosec", "results": [[class_id, score], ...]}, and exits 0
 once every graph not marked "skip" was answered (or --expect N answers
 came), 1 at the deadline.
+--reliability best-effort publishes with ROS 2's sensor-data QoS, --period S
+sleeps S between graphs.
 --malformed K first sends K messages of the same type name whose detections
 count promises a million detections that are not there; --burst N sends N
 copies of the first graph as fast as the writer takes them before the rest.
@@ -176,9 +179,13 @@ class Float32MultiArray(IdlStruct, typename=ros("std_msgs", "Float32MultiArray")
     data: sequence[float32]
 
 
-def qos(depth):
+def qos(depth, reliability="reliable"):
+    """Keep-last `depth`; `best-effort` is ROS 2's sensor-data QoS, what most
+    perception drivers publish detections with."""
     return Qos(
-        Policy.Reliability.Reliable(max_blocking_time=duration(seconds=1)),
+        Policy.Reliability.BestEffort
+        if reliability == "best-effort"
+        else Policy.Reliability.Reliable(max_blocking_time=duration(seconds=1)),
         Policy.History.KeepLast(depth),
         Policy.DataRepresentation(use_cdrv0_representation=True),
     )
@@ -222,7 +229,9 @@ def wait_matched(entities, deadline):
 def publish(args):
     graphs = json.load(open(args.graphs))
     dp = DomainParticipant(args.domain)
-    writer = DataWriter(dp, Topic(dp, dds(args.topic), Detection3DArray), qos=qos(args.depth))
+    writer = DataWriter(
+        dp, Topic(dp, dds(args.topic), Detection3DArray), qos=qos(args.depth, args.reliability)
+    )
     reader = DataReader(dp, Topic(dp, dds(args.answers), Classification), qos=qos(1000))
     deadline = time.monotonic() + args.deadline
     # With --expect 0 (feeding `hoi record`) nobody answers.
@@ -246,7 +255,10 @@ def publish(args):
         writer.write(message(g))
     for g in graphs:
         writer.write(message(g))
-    if not acked(writer):
+        # A best-effort writer is not held back by acknowledgements: paced
+        # as a sensor is, rather than as fast as a socket takes bytes.
+        time.sleep(args.period)
+    if args.reliability == "reliable" and not acked(writer):
         return 1
     # Done when every graph not marked "skip" was answered (burst copies
     # may be answered too, or dropped by a full queue), or --expect answers.
@@ -318,6 +330,8 @@ def main():
     pub.add_argument("--expect", type=int)
     pub.add_argument("--malformed", type=int, default=0)
     pub.add_argument("--burst", type=int, default=0)
+    pub.add_argument("--reliability", choices=["reliable", "best-effort"], default="reliable")
+    pub.add_argument("--period", type=float, default=0.0)
     fr = sub.add_parser("frames")
     fr.add_argument("--frames", required=True)
     fr.add_argument("--topic", default="/detections")

@@ -6,7 +6,11 @@ BAG_DIR/ (metadata.yaml and BAG_DIR_0.mcap, zstd-compressed chunks, as rosbag2's
 MCAP storage does by default) with vision_msgs/msg/Detection3DArray messages on
 /detections and std_msgs/msg/String labels on /activity.
 
-usage: write_rosbag.py BAG_DIR
+usage: write_rosbag.py BAG_DIR [lz4 | file-zstd]
+
+lz4: the chunks lz4-compressed instead; file-zstd: zstd chunks, and the whole
+file compressed as rosbag2's `--compression-mode file` does (BAG_DIR_0.mcap.zstd,
+listed so in metadata.yaml).
 """
 import os
 import sys
@@ -90,10 +94,16 @@ def detection(t, hypotheses, at):
 
 def main():
     bag = sys.argv[1]
+    mode = sys.argv[2] if len(sys.argv) > 2 else ""
     os.makedirs(bag, exist_ok=True)
     name = os.path.basename(os.path.normpath(bag))
-    with open(os.path.join(bag, f"{name}_0.mcap"), "wb") as f:
-        w = Writer(output=f)
+    file = f"{name}_0.mcap"
+    with open(os.path.join(bag, file), "wb") as f:
+        if mode == "lz4":
+            from mcap.writer import CompressionType
+            w = Writer(output=f, compression=CompressionType.LZ4)
+        else:
+            w = Writer(output=f)
         det = w.register_msgdef("vision_msgs/msg/Detection3DArray", DETECTIONS)
         text = w.register_msgdef("std_msgs/msg/String", "string data\n")
         events = [
@@ -124,9 +134,17 @@ def main():
                 w.write_message(topic=topic, schema=text, message={"data": msg}, log_time=ns,
                                 publish_time=ns, sequence=seq)
         w.finish()
+    if mode == "file-zstd":
+        import zstandard
+        with open(os.path.join(bag, file), "rb") as f:
+            packed = zstandard.ZstdCompressor().compress(f.read())
+        os.remove(os.path.join(bag, file))
+        file += ".zstd"
+        with open(os.path.join(bag, file), "wb") as f:
+            f.write(packed)
     with open(os.path.join(bag, "metadata.yaml"), "w") as f:
         f.write("rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n"
-                f"  relative_file_paths:\n    - {name}_0.mcap\n")
+                f"  relative_file_paths:\n    - {file}\n")
 
 
 if __name__ == "__main__":

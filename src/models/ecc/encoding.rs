@@ -28,6 +28,8 @@ pub struct Encoder<'a> {
     pub labels: &'a Vocabulary,
     pub min_nodes: usize,
     pub max_nodes: usize,
+    /// `data.max_position`: a node farther out is a data error.
+    pub max_position: f32,
     /// A training class that unknown objects map to, if the config allows it.
     pub unknown_object: Option<usize>,
 }
@@ -67,10 +69,8 @@ impl Encoder<'_> {
             return Err(fail(
                 g.line(),
                 format!(
-                    "graph (sample {:?}, frame {}, robot {:?}) has {} node(s): the model needs at least {} (data.min_nodes)",
-                    g.sample,
-                    g.frame,
-                    g.robot,
+                    "{} has {} node(s): the model needs at least {} (data.min_nodes)",
+                    g.described(),
                     g.nodes.len(),
                     self.min_nodes
                 ),
@@ -80,15 +80,14 @@ impl Encoder<'_> {
             return Err(fail(
                 g.line(),
                 format!(
-                    "graph (sample {:?}, frame {}, robot {:?}) has {} nodes, above the limit of {} (raise data.max_nodes)",
-                    g.sample,
-                    g.frame,
-                    g.robot,
+                    "{} has {} nodes, above the limit of {} (raise data.max_nodes)",
+                    g.described(),
                     g.nodes.len(),
                     self.max_nodes
                 ),
             ));
         }
+        crate::data::room::check(g, self.max_position, file)?;
         let mut classes = Vec::with_capacity(g.nodes.len());
         for n in &g.nodes {
             let c = self

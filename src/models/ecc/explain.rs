@@ -1,6 +1,9 @@
 //! `hoi explain`: why the model said what it said. For every graph, each object is
-//! removed in turn and the probability of the predicted label is computed again;
-//! the drop is that object's effect (positive: the object supported the answer).
+//! removed in turn and the predicted label's log-odds, ln p / (1 − p), computed
+//! again; the drop is that object's effect (positive: the object supported the
+//! answer). Log-odds, not probability: at p = 0.9999 an object that moves the
+//! answer a hundredfold moves p by 0.0099 and a confident model's every effect
+//! would print +0.000. They come from the logits, so they never saturate.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -21,6 +24,8 @@ pub struct Effect {
     pub index: usize,
     pub object: String,
     pub pos: [f32; 3],
+    /// The label's log-odds with every node minus its log-odds without this one.
+    pub log_odds: f64,
     /// p(label) with every node minus p(label) without this one.
     pub effect: f64,
     pub probability_without: f64,
@@ -29,8 +34,12 @@ pub struct Effect {
 #[derive(Debug, Clone, Serialize)]
 pub struct Explanation {
     pub sample: String,
-    pub frame: u64,
-    pub robot: String,
+    /// The graph's frame and robot; `None` (and left out of the JSON) where
+    /// the data has no such column.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robot: Option<String>,
     /// What `hoi infer` answers: `label`, or `unknown` when its probability is
     /// below the run's `confidence.threshold`.
     pub answer: String,
@@ -74,6 +83,7 @@ pub fn explain(
     predictor.learn_classes(graphs)?;
     let labels = predictor.checkpoint.card.labels.clone();
     let threshold = predictor.checkpoint.card.config.confidence.threshold;
+    let temperature = predictor.checkpoint.card.temperature;
     let mut out = Vec::with_capacity(graphs.len());
     for g in graphs {
         let full = predictor.encoder().encode_unlabelled(g, file)?;
@@ -85,9 +95,11 @@ pub fn explain(
             v.pos.remove(k);
             variants.push(v);
         }
-        let probs = predictor.predict(&variants);
+        let logits = predictor.logits(&variants);
+        let probs = predictor.checkpoint.card.probabilities(&logits);
         let label = report::argmax(&probs[0]);
         let p = f64::from(probs[0][label]);
+        let odds = report::log_odds(&logits[0], label, temperature);
         let mut effects: Vec<Effect> = g
             .nodes
             .iter()
@@ -98,16 +110,17 @@ pub fn explain(
                     index: k,
                     object: n.object.clone(),
                     pos: n.pos,
+                    log_odds: odds - report::log_odds(&logits[k + 1], label, temperature),
                     effect: p - without,
                     probability_without: without,
                 }
             })
             .collect();
-        effects.sort_by(|a, b| b.effect.total_cmp(&a.effect));
+        effects.sort_by(|a, b| b.log_odds.total_cmp(&a.log_odds));
         out.push(Explanation {
             sample: g.sample.clone(),
-            frame: g.frame,
-            robot: g.robot.clone(),
+            frame: Some(g.frame),
+            robot: Some(g.robot.clone()),
             answer: report::answer(labels.names(), &probs[0], threshold).to_string(),
             label: labels.name(label).to_string(),
             probability: p,
@@ -135,7 +148,39 @@ pub fn run(opts: &ExplainOptions) -> Result<()> {
             opts.input.display()
         );
     }
-    let explanations = explain(&mut predictor, &dataset.graphs, &opts.input)?;
+    let image_path = opts.image.as_ref().map(|sample| {
+        opts.image_out
+            .clone()
+            .unwrap_or_else(|| opts.run.join("explain").join(format!("{sample}.svg")))
+    });
+    if let Some(path) = &image_path {
+        crate::files::check_replaceable(path)?;
+    }
+    let mut explanations = explain(&mut predictor, &dataset.graphs, &opts.input)?;
+    // What the data does not have is left out: a file without frame / robot
+    // columns has no frame 0 or robot "0" to speak of.
+    for e in &mut explanations {
+        if !dataset.has_frame {
+            e.frame = None;
+        }
+        if !dataset.has_robot {
+            e.robot = None;
+        }
+    }
+    let subject = |e: &Explanation| {
+        let parts: Vec<String> = [
+            e.frame.map(|f| format!("frame {f}")),
+            e.robot.as_ref().map(|r| format!("robot {r}")),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        if parts.is_empty() {
+            e.sample.clone()
+        } else {
+            format!("{} ({})", e.sample, parts.join(", "))
+        }
+    };
     for e in &explanations {
         if opts.json {
             println!("{}", serde_json::to_string(e)?);
@@ -148,14 +193,14 @@ pub fn run(opts: &ExplainOptions) -> Result<()> {
                     e.answer, e.label, e.probability
                 )
             };
-            println!(
-                "{} (frame {}, robot {}): {answer}",
-                e.sample, e.frame, e.robot
-            );
+            println!("{}: {answer}", subject(e));
             for f in &e.effects {
                 println!(
-                    "  {:<12} {:+.3}   (p without it {:.3})",
-                    f.object, f.effect, f.probability_without
+                    "  {:<12} {} log-odds   (p without it {:.3}, {} in p)",
+                    f.object,
+                    signed(f.log_odds, 2),
+                    f.probability_without,
+                    signed(f.effect, 3)
                 );
             }
         }
@@ -167,15 +212,23 @@ pub fn run(opts: &ExplainOptions) -> Result<()> {
                 opts.input.display()
             );
         };
-        let path = opts
-            .image_out
-            .clone()
-            .unwrap_or_else(|| opts.run.join("explain").join(format!("{sample}.svg")));
+        let path = image_path.clone().expect("an image path with --image");
         crate::files::write_atomic(&path, importance_svg(e).as_bytes())
             .with_context(|| format!("cannot write the image for {sample:?}"))?;
         eprintln!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// `x` with its sign and `decimals` places, `+0.00` for anything that rounds
+/// to zero (never `-0.00`).
+pub fn signed(x: f64, decimals: usize) -> String {
+    let text = format!("{x:+.decimals$}");
+    if text[1..].bytes().all(|b| b == b'0' || b == b'.') {
+        format!("{:+.decimals$}", 0.0)
+    } else {
+        text
+    }
 }
 
 /// The objects seen from above (x right, z away from the camera, up the page),
@@ -199,7 +252,7 @@ pub fn importance_svg(e: &Explanation) -> String {
     let biggest = e
         .effects
         .iter()
-        .map(|f| f.effect.abs())
+        .map(|f| f.log_odds.abs())
         .fold(1e-9, f64::max);
     let mut s = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" {FONT} font-size=\"13\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n"
@@ -211,9 +264,12 @@ pub fn importance_svg(e: &Explanation) -> String {
         escape(&e.label),
         e.probability
     );
+    // Labels placed so far (centre x, baseline y, half width): a label that
+    // would overlap one moves up a line, so close objects stay readable.
+    let mut placed: Vec<(f64, f64, f64)> = Vec::new();
     for f in &e.effects {
-        let r = 6.0 + 34.0 * (f.effect.abs() / biggest).sqrt();
-        let color = if f.effect >= 0.0 {
+        let r = 6.0 + 34.0 * (f.log_odds.abs() / biggest).sqrt();
+        let color = if f.log_odds >= 0.0 {
             "rgba(214,39,40,0.55)"
         } else {
             "rgba(31,119,180,0.55)"
@@ -223,17 +279,25 @@ pub fn importance_svg(e: &Explanation) -> String {
             s,
             "<circle cx=\"{x:.1}\" cy=\"{y:.1}\" r=\"{r:.1}\" fill=\"{color}\" stroke=\"#333\"/>"
         );
+        let label = format!("{} {}", f.object, signed(f.log_odds, 2));
+        let half = 3.6 * label.chars().count() as f64;
+        let mut ly = y - r - 4.0;
+        while placed
+            .iter()
+            .any(|&(px, py, ph)| (px - x).abs() < ph + half && (py - ly).abs() < 15.0)
+        {
+            ly -= 15.0;
+        }
+        placed.push((x, ly, half));
         let _ = writeln!(
             s,
-            "<text x=\"{x:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{} {:+.3}</text>",
-            y - r - 4.0,
-            escape(&f.object),
-            f.effect
+            "<text x=\"{x:.1}\" y=\"{ly:.1}\" text-anchor=\"middle\">{}</text>",
+            escape(&label)
         );
     }
     let _ = writeln!(
         s,
-        "<text x=\"10\" y=\"{}\">x → (m), z ↑ (m); disc area ∝ |effect|; red supports the answer, blue opposes it</text>",
+        "<text x=\"10\" y=\"{}\">x → (m), z ↑ (m); disc area ∝ |effect on the log-odds|; red supports the answer, blue opposes it</text>",
         h - 12.0
     );
     s + "</svg>\n"

@@ -878,6 +878,46 @@ mod tests {
         )
     }
 
+    /// Whether the network at `seed` is, on `graphs`, within rounding of a
+    /// kink, where the gradient is not unique and the two paths may each
+    /// take a different valid sub-gradient: two nodes tied for a channel's
+    /// max (the paths' last bits decide which gets the gradient), or a ReLU
+    /// input at 0. Such cases are compared nowhere: the gradients would
+    /// differ by the whole routed value, not by rounding. Seen in the fused
+    /// forward pass, with a margin of 1e-4 of the values, far above both
+    /// paths' f32 rounding of them (a few 1e-7, see [`tolerance`]).
+    fn near_a_kink(arch: &EccArchitecture, graphs: &[EncodedGraph], seed: u64) -> bool {
+        const MARGIN: f32 = 1e-4;
+        let net = EccNet::init(arch, seed, &Device::flex());
+        let fused = FusedEcc::new(arch, &weights::collect(&net), true).unwrap();
+        graphs.iter().any(|g| {
+            let f = fused.forward(&[g]);
+            let scale =
+                f.hs.iter()
+                    .chain(&f.xs)
+                    .flat_map(|h| h.iter())
+                    .fold(1f32, |m, v| m.max(v.abs()));
+            let eps = MARGIN * scale;
+            // A ReLU output just above 0: its input was within rounding of
+            // the kink (from below it reads 0, and the tie rule covers the
+            // max; the layers' outputs and the hidden FC layer's).
+            let relu =
+                f.hs.iter()
+                    .chain(f.xs.iter().skip(1))
+                    .flat_map(|h| h.iter())
+                    .any(|&v| v > 0.0 && v <= eps);
+            let tie = fused.readout == Readout::Max && {
+                let last = f.hs.last().expect("a layer");
+                (0..last.ncols()).any(|c| {
+                    let mut column: Vec<f32> = last.column(c).to_vec();
+                    column.sort_by(|a, b| b.total_cmp(a));
+                    column.len() > 1 && column[0] > 0.0 && column[0] - column[1] <= eps
+                })
+            };
+            relu || tie
+        })
+    }
+
     fn labelled_graph() -> impl Strategy<Value = EncodedGraph> {
         (1usize..7).prop_flat_map(|n| {
             (
@@ -914,6 +954,7 @@ mod tests {
                 if max_readout { Readout::Max } else { Readout::Mean },
                 if hidden { vec![5] } else { vec![] },
             );
+            prop_assume!(!near_a_kink(&a, &graphs, seed), "within rounding of a kink");
             let w = [0.5f32, 2.0, 1.25];
             check(&a, &graphs, seed, weighted.then_some(&w[..]), threads)?;
         }

@@ -747,6 +747,7 @@ mod tests {
             labels: &labels,
             min_nodes: 1,
             max_nodes: 64,
+            max_position: f32::INFINITY,
             unknown_object: None,
         };
         let mut encoded: Vec<EncodedGraph> = gs

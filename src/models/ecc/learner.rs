@@ -99,6 +99,7 @@ fn prepare(config: Config, base: Option<&EccBase>) -> Result<Prepared> {
         labels: &labels,
         min_nodes: config.data.min_nodes,
         max_nodes: config.data.max_nodes,
+        max_position: config.data.max_position,
         unknown_object,
     };
     let encode_all = |d: &Dataset, file: &Path| -> Result<Vec<EncodedGraph>> {

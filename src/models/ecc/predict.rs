@@ -148,6 +148,7 @@ impl EccModel {
             labels: &card.labels,
             min_nodes: card.config.data.min_nodes,
             max_nodes: card.config.data.max_nodes,
+            max_position: card.config.data.max_position,
             unknown_object: self.unknown_object,
         }
     }
@@ -158,7 +159,8 @@ impl EccModel {
         self.checkpoint.card.probabilities(&logits)
     }
 
-    fn logits(&mut self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
+    /// Class logits before calibration (see [`crate::checkpoint::Card::probabilities`]).
+    pub fn logits(&mut self, graphs: &[EncodedGraph]) -> Vec<Vec<f32>> {
         if let (Some(weights), true) = (&self.fused, graphs.len() >= FUSED_FROM) {
             return fused_logits(weights, graphs);
         }

@@ -264,6 +264,10 @@ impl Learner for GcnGruLearner {
         &self.samples
     }
 
+    fn example_unit(&self) -> &'static str {
+        "window"
+    }
+
     fn train_len(&self) -> usize {
         self.train.len()
     }

@@ -243,6 +243,21 @@ impl GcnGruModel {
 
     /// The evaluation windows of labelled sequences (`sequence.every` apart, as
     /// in training), their labels and predicted probabilities.
+    /// Refuses input without a `frame` column before any work: each of its
+    /// samples is one scene graph, the input of an ecc run, and a window
+    /// needs frames (without the check the first error would be about robot
+    /// "0", which says nothing of the mix-up).
+    pub fn check_input(&self, has_frame: bool, file: &Path) -> Result<()> {
+        if has_frame {
+            return Ok(());
+        }
+        anyhow::bail!(
+            "{}: this run is a gcn-gru model: it answers robots' views of a sequence of frames (rows with frame and robot columns, robots {}); the input has no frame column, as the single scene graphs of ecc runs do",
+            file.display(),
+            self.robots.names().join(", ")
+        )
+    }
+
     pub fn evaluate(&self, graphs: &[Graph], file: &Path) -> Result<(Vec<usize>, Vec<Vec<f32>>)> {
         let set = self.sequences(graphs, file, true)?;
         let q = &self.checkpoint.card.config.sequence;

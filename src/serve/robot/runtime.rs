@@ -3,7 +3,7 @@
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, anyhow, bail};
@@ -58,6 +58,12 @@ pub struct RobotOptions {
     /// restarted and replays older frames); it counts again once it catches up.
     #[arg(long, default_value_t = 90)]
     pub max_lag_frames: u64,
+    /// A message stamped further than this from this robot's clock is a
+    /// replay (recorded traffic sent again) or a sender whose clock is off,
+    /// and is dropped (counted as `stale`): keep the fleet's clocks in step
+    /// (NTP, chrony) within it.
+    #[arg(long, default_value_t = 30_000, value_parser = crate::cli::at_least_one_u64)]
+    pub max_clock_skew_ms: u64,
     /// With `--input -`: end the frame being read once no byte has arrived
     /// for this long, for a source that cannot end frames with an empty line.
     #[arg(long, value_name = "MS", value_parser = crate::cli::at_least_one_u64)]
@@ -247,6 +253,8 @@ struct Runtime<'m> {
     answers: bool,
     /// Frames a robot may be behind and still be waited for.
     max_lag: u64,
+    /// `--max-clock-skew-ms`.
+    max_skew_ms: u64,
     /// Samples this robot has finished, latest last (at most 1024 names).
     finished: std::collections::VecDeque<String>,
     /// Messages admitted so far (the clock of [`Track::heard`]).
@@ -326,6 +334,10 @@ impl<'m> Runtime<'m> {
         };
         if key.rsplit('/').next() != Some(m.robot.as_str()) {
             self.dropped.count(wire::Drop::Sender);
+            return;
+        }
+        if now_ms().abs_diff(m.timestamp_ms) > self.max_skew_ms {
+            self.dropped.count(wire::Drop::Stale);
             return;
         }
         if m.robot == self.me {
@@ -737,21 +749,67 @@ impl<'m> Runtime<'m> {
     }
 }
 
-fn zenoh_config(opts: &RobotOptions) -> Result<zenoh::Config> {
-    let mut config = match &opts.zenoh_config {
-        Some(p) => zenoh::Config::from_file(p)
-            .map_err(|e| anyhow!("{}: not a zenoh configuration: {e}", p.display()))?,
-        None => {
-            let mut c = zenoh::Config::default();
-            // Safe defaults: no multicast scouting (it would announce the robot on
-            // every interface); listen on loopback only.
-            c.insert_json5("scouting/multicast/enabled", "false")
-                .map_err(|e| anyhow!("{e}"))?;
-            c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]")
-                .map_err(|e| anyhow!("{e}"))?;
-            c
+/// The largest zenoh message a robot takes in: a hoi payload
+/// ([`wire::MAX_PAYLOAD`]) and room for its key and headers. Zenoh's own
+/// default is 1 GiB, reassembled in memory before hoi could refuse it.
+const MAX_ZENOH_MESSAGE: usize = wire::MAX_PAYLOAD + 16 * 1024;
+
+/// hoi's zenoh settings, under whatever a `--zenoh-config` file sets: no
+/// multicast scouting (it would announce the robot on every interface),
+/// listening on loopback only, and messages no larger than hoi reads.
+fn safe_defaults() -> Result<zenoh::Config> {
+    let mut c = zenoh::Config::default();
+    for (key, value) in [
+        ("scouting/multicast/enabled", "false".to_string()),
+        ("listen/endpoints", "[\"tcp/127.0.0.1:0\"]".to_string()),
+        (
+            "transport/link/rx/max_message_size",
+            MAX_ZENOH_MESSAGE.to_string(),
+        ),
+    ] {
+        c.insert_json5(key, &value)
+            .map_err(|e| anyhow!("zenoh option {key} = {value}: {e}"))?;
+    }
+    Ok(c)
+}
+
+/// Sets every value `file` gives, key by key, over `config`: a file that
+/// names only its endpoints keeps the safe defaults of everything else
+/// (zenoh's own reading of a file would put zenoh's defaults back).
+fn overlay(
+    config: &mut zenoh::Config,
+    key: &str,
+    value: &serde_json::Value,
+    file: &Path,
+) -> Result<()> {
+    match value {
+        serde_json::Value::Object(m) if !m.is_empty() && key != "plugins" => {
+            for (k, v) in m {
+                let path = if key.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{key}/{k}")
+                };
+                overlay(config, &path, v, file)?;
+            }
+            Ok(())
         }
-    };
+        _ if key.is_empty() => Ok(()),
+        leaf => config
+            .insert_json5(key, &leaf.to_string())
+            .map_err(|e| anyhow!("{}: zenoh option {key} = {leaf}: {e}", file.display())),
+    }
+}
+
+fn zenoh_config(opts: &RobotOptions) -> Result<zenoh::Config> {
+    let mut config = safe_defaults()?;
+    if let Some(p) = &opts.zenoh_config {
+        let text =
+            std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+        let value: serde_json::Value = json5::from_str(&text)
+            .map_err(|e| anyhow!("{}: not a zenoh configuration (JSON5): {e}", p.display()))?;
+        overlay(&mut config, "", &value, p)?;
+    }
     let set = |c: &mut zenoh::Config, key: &str, value: String| {
         c.insert_json5(key, &value)
             .map_err(|e| anyhow!("zenoh option {key} = {value}: {e}"))
@@ -782,6 +840,24 @@ fn zenoh_config(opts: &RobotOptions) -> Result<zenoh::Config> {
         )?;
     }
     Ok(config)
+}
+
+/// The settings a robot starts with, in one line: what it listens on and
+/// connects to, whether it announces itself, and the largest message.
+fn describe(config: &zenoh::Config) -> String {
+    let get = |key: &str| config.get_json(key).unwrap_or_else(|_| "?".into());
+    format!(
+        "zenoh {}, listening on {}, connecting to {}, multicast scouting {}, messages up to {} bytes",
+        get("mode").trim_matches('"'),
+        get("listen/endpoints"),
+        get("connect/endpoints"),
+        if get("scouting/multicast/enabled") == "true" {
+            "on"
+        } else {
+            "off"
+        },
+        get("transport/link/rx/max_message_size")
+    )
 }
 
 pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
@@ -875,7 +951,9 @@ fn ros2_view(_: &RobotOptions, _: &GcnGruModel) -> Result<Box<dyn std::io::Read>
 impl<'m> Runtime<'m> {
     /// Joins the scene's zenoh session as robot `slot` of `model`.
     fn connect(model: &'m GcnGruModel, slot: usize, opts: &RobotOptions) -> Result<Self> {
-        let session = zenoh::open(zenoh_config(opts)?)
+        let config = zenoh_config(opts)?;
+        eprintln!("hoi robot {}: {}", opts.robot, describe(&config));
+        let session = zenoh::open(config)
             .wait()
             .map_err(|e| anyhow!("cannot open a zenoh session: {e}"))?;
         let inbox = std::sync::Arc::new(super::inbox::Inbox::new(&model.arch.robots));
@@ -907,6 +985,7 @@ impl<'m> Runtime<'m> {
             last_hello: Instant::now(),
             answers: model.views().contains(&slot),
             max_lag: opts.max_lag_frames,
+            max_skew_ms: opts.max_clock_skew_ms,
             finished: Default::default(),
             heard: 0,
             evicted: 0,
@@ -970,6 +1049,10 @@ impl<'m> Runtime<'m> {
         let mut next_frame_at = Instant::now();
         // The frame an end mark closed: its rows may not come back.
         let mut closed: Option<(String, u64)> = None;
+        // Whether the input has any row of this robot, and (a few of) the
+        // robots it has, for the warning when it has none.
+        let mut own_rows = 0usize;
+        let mut robots_seen = std::collections::BTreeSet::new();
         loop {
             // An end mark (an empty line, or --graph-timeout-ms of silence) says
             // the frame is complete: it is published and answered now.
@@ -1029,7 +1112,11 @@ impl<'m> Runtime<'m> {
             // Frames never go back within a sample: the clock (and `Done`) rely on it.
             frame_order.check(&r.sample, r.frame, r.node.line, file)?;
             let t = tick.get_or_insert_with(|| (r.sample.clone(), r.frame, None));
+            if robots_seen.len() < 16 {
+                robots_seen.insert(r.robot.clone());
+            }
             if r.robot == opts.robot {
+                own_rows += 1;
                 let own = t.2.get_or_insert_with(|| Graph {
                     sample: r.sample,
                     frame: r.frame,
@@ -1040,6 +1127,15 @@ impl<'m> Runtime<'m> {
                 crate::data::room_for_a_node(own, limits, file, r.node.line)?;
                 own.nodes.push(r.node);
             }
+        }
+        if own_rows == 0 && !samples.is_empty() {
+            let seen: Vec<String> = robots_seen.into_iter().map(|r| format!("{r:?}")).collect();
+            eprintln!(
+                "warning: {} has no row of robot {:?} (its robot column names {}): this robot saw nothing and published no view; check --robot, or give it its own rows",
+                file.display(),
+                opts.robot,
+                seen.join(", ")
+            );
         }
         Ok(samples)
     }
@@ -1303,7 +1399,7 @@ impl Injector {
 
     /// One of each message a robot must refuse: not CBOR, too large, another
     /// wire version or model, the wrong embedding width, an unknown robot,
-    /// and a known robot (`other`) on this robot's key.
+    /// a known robot (`other`) on this robot's key, and a stale stamp.
     fn malformed(&self, other: &str) -> Vec<Vec<u8>> {
         let good = |f: &dyn Fn(&mut Message)| {
             let mut m = self.message(Body::Embedding {
@@ -1327,6 +1423,11 @@ impl Injector {
                 m.robot = other.to_string();
                 m.body = Body::Hello;
             }),
+            // Well formed and on its own key, but stamped in 1970: a replay.
+            good(&|m| {
+                m.timestamp_ms = 0;
+                m.body = Body::Hello;
+            }),
         ]
     }
 }
@@ -1334,6 +1435,56 @@ impl Injector {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A `--zenoh-config` file that names only its endpoints keeps hoi's safe
+    /// defaults (zenoh's own reading of the file would turn multicast
+    /// scouting back on and accept 1 GiB messages); a key it sets wins.
+    #[test]
+    fn a_zenoh_config_file_goes_over_the_safe_defaults() {
+        #[derive(clap::Parser)]
+        struct Line {
+            #[command(flatten)]
+            opts: RobotOptions,
+        }
+        let dir = crate::testutil::tempdir();
+        let file = dir.path().join("z.json5");
+        std::fs::write(
+            &file,
+            "{ connect: { endpoints: [\"tcp/127.0.0.1:7447\"] }, transport: { link: { tx: { batch_size: 8192 } } } }",
+        )
+        .unwrap();
+        let line = <Line as clap::Parser>::parse_from([
+            "hoi",
+            "--run",
+            "r",
+            "--robot",
+            "r0",
+            "--input",
+            "replay.csv",
+            "--zenoh-config",
+            file.to_str().unwrap(),
+        ]);
+        let config = zenoh_config(&line.opts).unwrap();
+        assert_eq!(
+            describe(&config),
+            format!(
+                "zenoh peer, listening on [\"tcp/127.0.0.1:0\"], connecting to [\"tcp/127.0.0.1:7447\"], multicast scouting off, messages up to {MAX_ZENOH_MESSAGE} bytes"
+            )
+        );
+        assert_eq!(
+            config.get_json("transport/link/tx/batch_size").unwrap(),
+            "8192"
+        );
+        std::fs::write(&file, "{ scouting: { multicast: { enabled: true } } }").unwrap();
+        let config = zenoh_config(&line.opts).unwrap();
+        assert!(describe(&config).contains("multicast scouting on"));
+        std::fs::write(&file, "{ connect: ").unwrap();
+        let e = zenoh_config(&line.opts).unwrap_err().to_string();
+        assert!(
+            e.contains("z.json5: not a zenoh configuration (JSON5)"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn a_message_is_held_to_the_latest_deadline_up_to_its_frame() {

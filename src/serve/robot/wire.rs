@@ -1,7 +1,9 @@
 //! The messages robots exchange: versioned, compact (CBOR through serde), and
 //! checked on arrival. A message with another version or model id, the wrong
 //! dimension, an unknown sender, too many bytes or undecodable bytes is dropped
-//! and counted, never trusted and never a crash.
+//! and counted, never trusted and never a crash; so is a prediction that is
+//! not a probability vector, which would otherwise outvote every honest robot
+//! in the consensus (a vote of `[1e30, 0, 0, 0]` is one mean's whole weight).
 
 use serde::{Deserialize, Serialize};
 
@@ -58,9 +60,26 @@ pub enum Drop {
     Version,
     Model,
     Dimension,
+    /// A prediction that is not a probability vector (finite values in
+    /// [0, 1] summing to 1 within [`PROBABILITY_SUM_TOLERANCE`]).
+    Range,
     UnknownRobot,
     Sender,
     Window,
+    /// Stamped further from the receiver's clock than it allows: recorded
+    /// traffic sent again, or a sender whose clock is off.
+    Stale,
+}
+
+/// How far from 1 a prediction's probabilities may sum: a softmax in f32
+/// sums to 1 within a few 1e-7 per class; 1e-3 leaves room for any honest
+/// encoder and none for a vote that counts double.
+pub const PROBABILITY_SUM_TOLERANCE: f64 = 1e-3;
+
+/// Whether `p` is a probability vector (see [`Drop::Range`]).
+pub fn is_probability_vector(p: &[f32]) -> bool {
+    let sum: f64 = p.iter().map(|&v| f64::from(v)).sum();
+    p.iter().all(|v| (0.0..=1.0).contains(v)) && (sum - 1.0).abs() <= PROBABILITY_SUM_TOLERANCE
 }
 
 /// Counts of dropped messages, by reason (the robot's status).
@@ -71,6 +90,8 @@ pub struct Dropped {
     pub version: u64,
     pub model: u64,
     pub dimension: u64,
+    /// Predictions that are not probability vectors.
+    pub range: u64,
     pub unknown_robot: u64,
     /// The payload's robot is not the one its key expression names (a peer
     /// speaking for another robot): it would vote twice.
@@ -82,6 +103,8 @@ pub struct Dropped {
     /// its clock, or beyond what a sample not yet ticked may hold), or about
     /// a sample it has finished: what bounds the memory a peer controls.
     pub window: u64,
+    /// Stamped too far from the receiver's clock (`--max-clock-skew-ms`).
+    pub stale: u64,
 }
 
 impl Dropped {
@@ -92,9 +115,11 @@ impl Dropped {
             Drop::Version => &mut self.version,
             Drop::Model => &mut self.model,
             Drop::Dimension => &mut self.dimension,
+            Drop::Range => &mut self.range,
             Drop::UnknownRobot => &mut self.unknown_robot,
             Drop::Sender => &mut self.sender,
             Drop::Window => &mut self.window,
+            Drop::Stale => &mut self.stale,
         };
         *c += 1;
     }
@@ -105,9 +130,11 @@ impl Dropped {
             + self.version
             + self.model
             + self.dimension
+            + self.range
             + self.unknown_robot
             + self.sender
             + self.window
+            + self.stale
             + self.overflow
     }
 }
@@ -159,6 +186,11 @@ pub fn decode(bytes: &[u8], expect: &Expect) -> Result<Message, Drop> {
     };
     if !ok {
         return Err(Drop::Dimension);
+    }
+    if let Body::Prediction { probabilities, .. } = &m.body
+        && !is_probability_vector(probabilities)
+    {
+        return Err(Drop::Range);
     }
     Ok(m)
 }
@@ -224,6 +256,30 @@ mod tests {
             }),
             Err(Drop::Dimension)
         );
+        // Votes that would outweigh the honest robots: too large, negative,
+        // or summing to more (or less) than 1.
+        for probabilities in [
+            vec![1e30, 0.0],
+            vec![1.5, -0.5],
+            vec![0.9, 0.9],
+            vec![0.2, 0.2],
+        ] {
+            assert_eq!(
+                with(&|x| x.body = Body::Prediction {
+                    sample: "s".into(),
+                    frame: 1,
+                    probabilities: probabilities.clone()
+                }),
+                Err(Drop::Range),
+                "{probabilities:?}"
+            );
+        }
+        let fine = Body::Prediction {
+            sample: "s".into(),
+            frame: 1,
+            probabilities: vec![0.3, 0.7000001],
+        };
+        assert!(with(&|x| x.body = fine.clone()).is_ok());
         assert_eq!(decode(b"\xff\x00garbage", &e), Err(Drop::Undecodable));
         assert_eq!(
             decode(&vec![0u8; MAX_PAYLOAD + 1], &e),
