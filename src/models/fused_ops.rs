@@ -286,8 +286,11 @@ pub(crate) mod testing {
     use crate::checkpoint::weights::PathStack;
 
     /// A fused step's loss, logits and gradients against burn's (`loss`,
-    /// `logits`, `expected`): the loss to 1e-5 relative, the rest [`close`]
-    /// at `tol`, and a gradient for exactly the parameters burn has one for.
+    /// `logits`, `expected`): the loss to 1e-5 relative or twice `tol`,
+    /// whichever is larger (cross-entropy's gradient in the logits sums to at
+    /// most 2 in absolute value, so logits within `tol` move the loss by at
+    /// most 2·`tol`), the rest [`close`] at `tol`, and a gradient for exactly
+    /// the parameters burn has one for.
     pub(crate) fn matches_autodiff(
         step: (f64, &[f32], &BTreeMap<String, Vec<f32>>),
         loss: f32,
@@ -297,7 +300,7 @@ pub(crate) mod testing {
     ) -> Result<(), TestCaseError> {
         let (step_loss, step_logits, gradients) = step;
         prop_assert!(
-            (step_loss as f32 - loss).abs() <= 1e-5 * (1.0 + loss.abs()),
+            (step_loss as f32 - loss).abs() <= (1e-5 * (1.0 + loss.abs())).max(2.0 * tol),
             "loss {} vs {}",
             step_loss,
             loss

@@ -840,10 +840,11 @@ mod tests {
     ///
     /// Measured over 6 000 cases (graphs of up to 6 nodes): the worst error
     /// was 1.2e-6 of the scale with the mean, and 1.5e-5 × (1 + L) with the
-    /// sum. Not covered: a ReLU input or a max-readout pair within rounding
-    /// of a tie, where the two sides may route the gradient differently (a
-    /// kink, not an error); that happened in 1 case of 80 000 here, so about
-    /// 1 run in 1 000 of this test outside CI (where its seed is fixed).
+    /// sum. Not a tolerance matter: a ReLU input or a max-readout pair within
+    /// rounding of a tie, where the two sides may route the gradient
+    /// differently (a kink, not an error); [`near_a_kink`] keeps such cases
+    /// out of the comparison (64 000 fresh cases, `HOI_PROPTEST_SCALE=1000`,
+    /// 0 failures).
     fn tolerance(aggregation: Aggregation, graphs: &[EncodedGraph], logits: &[f32]) -> f32 {
         let l = logits.iter().fold(0f32, |m, v| m.max(v.abs()));
         let n_max = graphs.iter().map(|g| g.classes.len()).max().unwrap_or(1);
@@ -880,17 +881,60 @@ mod tests {
 
     /// Whether the network at `seed` is, on `graphs`, within rounding of a
     /// kink, where the gradient is not unique and the two paths may each
-    /// take a different valid sub-gradient: two nodes tied for a channel's
-    /// max (the paths' last bits decide which gets the gradient), or a ReLU
-    /// input at 0. Such cases are compared nowhere: the gradients would
-    /// differ by the whole routed value, not by rounding. Seen in the fused
-    /// forward pass, with a margin of 1e-4 of the values, far above both
-    /// paths' f32 rounding of them (a few 1e-7, see [`tolerance`]).
+    /// take a different valid sub-gradient: a ReLU input at 0, or two nodes
+    /// tied for a channel's max (the paths' last bits decide which gets the
+    /// gradient). Such cases are compared nowhere: the gradients would differ
+    /// by the whole routed value, not by rounding. Seen in the fused forward
+    /// pass two ways, each far above both paths' f32 rounding (a few 1e-7 of
+    /// the values, see [`tolerance`]):
+    /// * the pattern of active ReLUs and of each channel's max node changes
+    ///   when the positions move by 1e-4 of themselves either way (a ReLU
+    ///   input near 0, from either side; 1e-5 let through a case where the
+    ///   paths' rounding moved an input across 0 further than the nudge did);
+    /// * a ReLU output in (0, 1e-4 of the scale], or a channel's top two
+    ///   nodes within that of each other.
+    ///
+    /// Measured: without the first rule 1 case in 43 725 failed (sum
+    /// aggregation, a ReLU input just below 0 in one path and above it in the
+    /// other; `proptest-regressions` keeps it).
     fn near_a_kink(arch: &EccArchitecture, graphs: &[EncodedGraph], seed: u64) -> bool {
         const MARGIN: f32 = 1e-4;
+        const NUDGE: f32 = 1e-4;
         let net = EccNet::init(arch, seed, &Device::flex());
         let fused = FusedEcc::new(arch, &weights::collect(&net), true).unwrap();
+        let max_readout = fused.readout == Readout::Max;
+        // Which ReLUs are on, and which node holds each channel's max.
+        let pattern = |g: &EncodedGraph| -> Vec<usize> {
+            let f = fused.forward(&[g]);
+            let mut out: Vec<usize> =
+                f.hs.iter()
+                    .chain(f.xs.iter().skip(1))
+                    .flat_map(|h| h.iter().map(|&v| usize::from(v > 0.0)))
+                    .collect();
+            if max_readout {
+                let last = f.hs.last().expect("a layer");
+                for c in 0..last.ncols() {
+                    let column = last.column(c);
+                    let first_max = (0..column.len())
+                        .max_by(|&a, &b| column[a].total_cmp(&column[b]).then(b.cmp(&a)))
+                        .unwrap_or(0);
+                    out.push(first_max);
+                }
+            }
+            out
+        };
+        let scaled = |g: &EncodedGraph, k: f32| EncodedGraph {
+            pos: g.pos.iter().map(|p| p.map(|v| v * k)).collect(),
+            ..g.clone()
+        };
         graphs.iter().any(|g| {
+            let here = pattern(g);
+            if [1.0 + NUDGE, 1.0 - NUDGE]
+                .iter()
+                .any(|&k| pattern(&scaled(g, k)) != here)
+            {
+                return true;
+            }
             let f = fused.forward(&[g]);
             let scale =
                 f.hs.iter()
@@ -898,15 +942,12 @@ mod tests {
                     .flat_map(|h| h.iter())
                     .fold(1f32, |m, v| m.max(v.abs()));
             let eps = MARGIN * scale;
-            // A ReLU output just above 0: its input was within rounding of
-            // the kink (from below it reads 0, and the tie rule covers the
-            // max; the layers' outputs and the hidden FC layer's).
             let relu =
                 f.hs.iter()
                     .chain(f.xs.iter().skip(1))
                     .flat_map(|h| h.iter())
                     .any(|&v| v > 0.0 && v <= eps);
-            let tie = fused.readout == Readout::Max && {
+            let tie = max_readout && {
                 let last = f.hs.last().expect("a layer");
                 (0..last.ncols()).any(|c| {
                     let mut column: Vec<f32> = last.column(c).to_vec();

@@ -1268,6 +1268,44 @@ mod tests {
         Ok(())
     }
 
+    /// Whether the network at `seed` is, on `set`, within rounding of a ReLU
+    /// kink (a GCN layer's or the head's), where the gradient is not unique
+    /// and the two paths may take different valid sub-gradients (as in the
+    /// ECC test, `models::ecc::fused::tests::near_a_kink`): the pattern of
+    /// active ReLUs changes when the views' positions, features and poses
+    /// move by 1e-4 of themselves either way. Without it 1 case in 18 384
+    /// failed at fresh seeds (an embedding gradient off by a routed value).
+    fn near_a_kink(s: &Shape, set: &SequenceSet, windows: &[Window], seed: u64) -> bool {
+        const NUDGE: f32 = 1e-4;
+        let a = arch(s);
+        let net = GcnGru::init(&a, seed, &Device::flex());
+        let fused = FusedGcnGru::new(&a, &weights::collect(&net)).unwrap();
+        let pattern = |set: &SequenceSet| -> Vec<bool> {
+            let f = fused.forward(&fused.gather(set, windows));
+            f.layers
+                .iter()
+                .map(|l| l.h())
+                .chain(f.xs.iter().skip(1))
+                .flat_map(|h| h.iter().map(|&v| v > 0.0))
+                .collect()
+        };
+        let nudged = |k: f32| {
+            let mut set = set.clone();
+            for g in &mut set.graphs {
+                g.positions.iter_mut().for_each(|p| *p = p.map(|v| v * k));
+                g.features.iter_mut().for_each(|v| *v *= k);
+                if let Some(pose) = &mut g.pose {
+                    pose.iter_mut().for_each(|v| *v *= k);
+                }
+            }
+            set
+        };
+        let here = pattern(set);
+        [1.0 + NUDGE, 1.0 - NUDGE]
+            .iter()
+            .any(|&k| pattern(&nudged(k)) != here)
+    }
+
     proptest! {
         #![proptest_config(crate::testutil::proptest_config(64))]
 
@@ -1283,6 +1321,7 @@ mod tests {
             threads in 1usize..4,
         ) {
             prop_assume!(!windows.is_empty());
+            prop_assume!(!near_a_kink(&s, &set, &windows, seed), "within rounding of a kink");
             let class_weights = [0.5f32, 2.0, 1.25];
             check(&s, &set, &windows, seed, weighted.then_some(&class_weights[..]), threads)?;
         }
