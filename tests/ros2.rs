@@ -23,13 +23,13 @@ use std::time::{Duration, Instant};
 use hoi::data::{Graph, LabelPolicy};
 use support::{hoi, run_fails, run_ok, stdout, synth_homecare, train_quietly};
 
-/// A DDS domain for each test (`which`: 0 to 5) of this process, apart from
+/// A DDS domain for each test (`which`: 0 to 6) of this process, apart from
 /// other processes' (those below 10 are left to whatever else runs here).
 /// At most 101: the ports of higher domains fall in Linux's ephemeral range,
 /// where another test's TCP port could take them.
 fn domain(which: u16) -> u16 {
-    assert!(which < 6);
-    10 + (std::process::id() % 15) as u16 * 6 + which
+    assert!(which < 7);
+    10 + (std::process::id() % 13) as u16 * 7 + which
 }
 
 fn peer() -> Command {
@@ -690,4 +690,92 @@ fn ros_args_name_the_node_and_remap_its_topics() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("--ros-args is for the ROS 2 nodes"), "{err}");
+}
+
+/// Issue 29: `hoi robot --answer-topic` publishes the fleet's consensus as
+/// vision_msgs/Classification, read here by a Cyclone DDS reader hoi did not
+/// write: one message per answer, stamped frame ÷ 30 with the sample as its
+/// frame_id, the answer first, equal to the consensus on stdout.
+#[cfg(feature = "robot")]
+#[test]
+fn a_robot_publishes_its_consensus_as_a_ros2_topic() {
+    let dir = common::tempdir();
+    let data = dir.path().join("factory.csv");
+    run_ok(
+        hoi()
+            .args(["synth", "factory", "--sequences", "30", "--robots", "2"])
+            .args(["--frame-step", "3", "--out"])
+            .arg(&data),
+    );
+    let run = dir.path().join("fleet");
+    train_quietly(
+        "model = \"gcn-gru\"\nseed = 2\n[data]\ntest_fraction = 0.0\nval_fraction = 0.0\nanchor = \"person\"\nmin_nodes = 1\nunknown_object = \"box\"\n[sequence]\nhistory = 2\nstride = 3\nevery = 6\n[gcn]\nembedding_dim = 8\nwidths = [8]\n[temporal]\nhidden = 8\n[train]\nepochs = 1\nbatch_size = 32\n",
+        &data,
+        &run,
+    );
+    let replay = dir.path().join("replay.csv");
+    run_ok(
+        hoi()
+            .args(["synth", "factory", "--sequences", "1", "--robots", "2"])
+            .args(["--frame-step", "3", "--seed", "4", "--out"])
+            .arg(&replay),
+    );
+    let d = domain(6).to_string();
+    let listener = peer()
+        .args(["listen", "--domain", &d, "--topic", "/fleet/activity"])
+        .args(["--quiet-for", "4", "--deadline", "60"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The start-up wait gives DDS discovery time to match the listener.
+    let robot = run_ok(
+        hoi()
+            .args([
+                "robot",
+                "--robot",
+                "r0",
+                "--startup-ms",
+                "3000",
+                "--fps",
+                "30",
+            ])
+            .args(["--answer-topic", "/fleet/activity", "--localhost-only"])
+            .args(["--domain-id", &d, "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&replay),
+    );
+    let heard = listener.wait_with_output().unwrap();
+    assert!(
+        heard.status.success(),
+        "{}",
+        String::from_utf8_lossy(&heard.stderr)
+    );
+    let consensus: Vec<serde_json::Value> = stdout(&robot)
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .collect();
+    let topic: Vec<serde_json::Value> = stdout(&heard)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(consensus.len() >= 10, "{} answers", consensus.len());
+    assert_eq!(topic.len(), consensus.len());
+    for (c, t) in consensus.iter().zip(&topic) {
+        let frame = c["frame"].as_u64().unwrap();
+        let stamp = t["sec"].as_f64().unwrap() + t["nanosec"].as_f64().unwrap() / 1e9;
+        assert_eq!((stamp * 30.0).round() as u64, frame, "{t}");
+        assert_eq!(t["frame_id"], c["sample"]);
+        let results = t["results"].as_array().unwrap();
+        assert_eq!(results[0][0], c["consensus"]["label"], "{t} vs {c}");
+        for r in results {
+            if let Some(p) = c["consensus"]["probabilities"].get(r[0].as_str().unwrap()) {
+                assert!(
+                    (r[1].as_f64().unwrap() - p.as_f64().unwrap()).abs() < 1e-6,
+                    "{t} vs {c}"
+                );
+            }
+        }
+    }
 }

@@ -241,7 +241,7 @@ impl Answerer {
 
 /// One hypothesis per label, highest first, behind `unknown` when the run's
 /// threshold says so (see the module documentation).
-fn hypotheses(labels: &[String], p: &[f32], threshold: f64) -> Vec<ObjectHypothesis> {
+pub(crate) fn hypotheses(labels: &[String], p: &[f32], threshold: f64) -> Vec<ObjectHypothesis> {
     let mut results: Vec<ObjectHypothesis> = labels
         .iter()
         .zip(p)

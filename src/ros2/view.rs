@@ -68,6 +68,74 @@ pub struct ViewArgs {
     /// Frames per second of the model's frame numbers: frame = stamp × rate.
     #[arg(long, default_value_t = 30.0, value_parser = positive_rate)]
     pub frame_rate: f64,
+    /// Publish each consensus answer as a vision_msgs/Classification on this
+    /// topic (stamped frame ÷ --frame-rate, frame_id the sample), with or
+    /// without --ros2: what a robot's planner reads instead of stdout.
+    #[arg(long, value_name = "TOPIC")]
+    pub answer_topic: Option<String>,
+}
+
+/// The fleet's answers as a ROS 2 topic (`hoi robot --answer-topic`): a node
+/// of its own, publishing reliable `vision_msgs/Classification`s, one hypothesis
+/// per label, the answer first (as `hoi ros2` does).
+pub struct ConsensusTopic {
+    _ros: RosNode,
+    publisher: ros2_client::Publisher<super::msgs::Classification>,
+    frame_rate: f64,
+    failed: std::cell::Cell<bool>,
+}
+
+impl ConsensusTopic {
+    /// The publisher `args` asks for, if any; its node takes `config`'s
+    /// `[ros2]` section under the node flags.
+    pub fn start(args: &ViewArgs, config: &Ros2Config) -> Result<Option<Self>> {
+        let Some(topic) = &args.answer_topic else {
+            return Ok(None);
+        };
+        let mut config = args.node.over(config)?;
+        config.answer_topic = topic.clone();
+        config
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{}", node::as_flag(&e.to_string())))?;
+        let mut ros = RosNode::start(config, &args.node)?;
+        let topic = ros.config.answer_topic.clone();
+        let publisher =
+            ros.publish_on::<super::msgs::Classification>(&topic, super::msgs::CLASSIFICATION)?;
+        eprintln!(
+            "hoi robot: consensus answers on ROS 2 {topic} (node {}, domain {})",
+            ros.config.qualified_node(),
+            ros.node.domain_id()
+        );
+        Ok(Some(Self {
+            _ros: ros,
+            publisher,
+            frame_rate: args.frame_rate,
+            failed: std::cell::Cell::new(false),
+        }))
+    }
+
+    /// Publishes the consensus `p` of `frame` of `sample`; a failure is said
+    /// once, and the robot goes on.
+    pub fn publish(&self, sample: &str, frame: u64, labels: &[String], p: &[f32], threshold: f64) {
+        let t = frame as f64 / self.frame_rate;
+        let message = super::msgs::Classification {
+            header: super::msgs::Header {
+                stamp: super::msgs::Time {
+                    sec: t.floor() as i32,
+                    nanosec: ((t - t.floor()) * 1e9).round().min(999_999_999.0) as u32,
+                },
+                frame_id: sample.to_string(),
+            },
+            results: super::classify::hypotheses(labels, p, threshold),
+        };
+        if let Err(e) = self.publisher.publish(message)
+            && !self.failed.replace(true)
+        {
+            eprintln!(
+                "hoi robot: a consensus answer could not be published: {e:?} (further ones are not said)"
+            );
+        }
+    }
 }
 
 impl ViewArgs {
@@ -77,13 +145,15 @@ impl ViewArgs {
             return Vec::new();
         }
         let n = &self.node;
+        // With --answer-topic the node's own flags do something.
+        let node_used = self.answer_topic.is_some();
         [
-            ("--node", n.node.is_some()),
+            ("--node", n.node.is_some() && !node_used),
             ("--detections-topic", n.detections_topic.is_some()),
-            ("--domain-id", n.domain_id.is_some()),
+            ("--domain-id", n.domain_id.is_some() && !node_used),
             ("--reliability", n.reliability.is_some()),
-            ("--depth", n.depth.is_some()),
-            ("--localhost-only", n.localhost_only),
+            ("--depth", n.depth.is_some() && !node_used),
+            ("--localhost-only", n.localhost_only && !node_used),
             ("--pose-topic", self.pose_topic.is_some()),
             ("--sample", self.sample != "ros2"),
             ("--frame-rate", self.frame_rate != 30.0),

@@ -32,6 +32,11 @@ publishes a robot's view frame by frame (each {"sec", "nanosec", "nodes",
 publishes one std_msgs/String once a reader matched, and leaves once it was
 acknowledged (`hoi record`'s labels).
 
+    dds_peer.py listen --domain D --topic /fleet/activity [--expect N]
+
+prints each vision_msgs/Classification read on the topic as a JSON line
+(`hoi robot --answer-topic`'s consensus answers).
+
 Loopback only: CYCLONEDDS_URI pins Cyclone to 127.0.0.1, multicast off,
 unicast discovery of peers at 127.0.0.1.
 """
@@ -320,6 +325,30 @@ def frames(args):
     return 0
 
 
+def listen(args):
+    """Reads vision_msgs/Classification on --topic (a reliable reader, as a
+    planner would) and prints each as {"frame_id", "sec", "nanosec",
+    "results"} until --expect came, or the deadline, or a silence of
+    --quiet-for seconds after the first."""
+    dp = DomainParticipant(args.domain)
+    reader = DataReader(dp, Topic(dp, dds(args.topic), Classification), qos=qos(1000))
+    deadline = time.monotonic() + args.deadline
+    got, last = 0, None
+    while time.monotonic() < deadline and (args.expect is None or got < args.expect):
+        if last is not None and time.monotonic() - last > args.quiet_for:
+            break
+        for a in reader.take(N=100):
+            if not hasattr(a, "results"):
+                continue  # the writer left: an invalid sample says so
+            got += 1
+            last = time.monotonic()
+            results = [[h.class_id, h.score] for h in a.results]
+            print(json.dumps({"frame_id": a.header.frame_id, "sec": a.header.stamp.sec,
+                              "nanosec": a.header.stamp.nanosec, "results": results}), flush=True)
+        time.sleep(0.01)
+    return 0 if got else 1
+
+
 def main():
     p = argparse.ArgumentParser()
     sub = p.add_subparsers(dest="command", required=True)
@@ -340,12 +369,16 @@ def main():
     lab = sub.add_parser("labels")
     lab.add_argument("--topic", default="/activity")
     lab.add_argument("--text", required=True)
-    for s in (pub, fr, lab):
+    lis = sub.add_parser("listen")
+    lis.add_argument("--topic", required=True)
+    lis.add_argument("--expect", type=int)
+    lis.add_argument("--quiet-for", type=float, default=5.0)
+    for s in (pub, fr, lab, lis):
         s.add_argument("--domain", type=int, required=True)
         s.add_argument("--depth", type=int, default=10)
         s.add_argument("--deadline", type=float, default=60.0)
     args = p.parse_args()
-    return {"publish": publish, "frames": frames, "labels": labels}[args.command](args)
+    return {"publish": publish, "frames": frames, "labels": labels, "listen": listen}[args.command](args)
 
 
 if __name__ == "__main__":

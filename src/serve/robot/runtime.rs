@@ -234,6 +234,9 @@ impl Track {
 
 struct Runtime<'m> {
     model: &'m GcnGruModel,
+    /// `--answer-topic`: the consensus answers as a ROS 2 topic.
+    #[cfg(all(feature = "ros2", feature = "robot"))]
+    answer_topic: Option<crate::ros2::view::ConsensusTopic>,
     me: String,
     slot: usize,
     session: zenoh::Session,
@@ -661,6 +664,16 @@ impl<'m> Runtime<'m> {
             ],
         )?;
         out.flush()?;
+        #[cfg(all(feature = "ros2", feature = "robot"))]
+        if let Some(topic) = &self.answer_topic {
+            topic.publish(
+                sample,
+                frame,
+                self.model.labels().names(),
+                &mixed,
+                threshold,
+            );
+        }
         Ok(())
     }
 
@@ -969,6 +982,11 @@ impl<'m> Runtime<'m> {
             .wait()
             .map_err(|e| anyhow!("zenoh subscribe: {e}"))?;
         Ok(Runtime {
+            #[cfg(all(feature = "ros2", feature = "robot"))]
+            answer_topic: crate::ros2::view::ConsensusTopic::start(
+                &opts.ros2,
+                &model.checkpoint.card.config.ros2,
+            )?,
             model_id: model.id(),
             model,
             me: opts.robot.clone(),
