@@ -128,7 +128,7 @@ enum Command {
     )]
     Robot {
         #[command(flatten)]
-        opts: crate::serve::robot::RobotOptions,
+        opts: Box<crate::serve::robot::RobotOptions>,
         #[arg(long, value_enum, default_value = "flex")]
         device: crate::config::Backend,
     },

@@ -343,7 +343,7 @@ fn curves(run: &Path) -> Result<Vec<Section>> {
 /// stays as it is.
 fn code_spans(text: &str) -> String {
     let parts: Vec<&str> = text.split('`').collect();
-    if parts.len() % 2 == 0 {
+    if parts.len().is_multiple_of(2) {
         return text.to_string();
     }
     parts

@@ -156,6 +156,7 @@ pub fn weighted_cross_entropy(
 
 /// Runs `hoi train`; returns the run directory.
 pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
+    let started = Instant::now();
     let mut base = None;
     let (mut config, out, resume) = match (&opts.resume, &opts.from) {
         (Some(dir), _) => (Config::load(&dir.join("config.toml"))?, dir.clone(), true),
@@ -209,7 +210,7 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         ModelKind::Ecc => {
             let learner = EccLearner::new(config, base.as_ref())?;
             let old = base.map(|b| b.weights);
-            start(&learner, &out, resume, opts.force, opts.quiet, old)?;
+            start(&learner, &out, resume, opts.force, opts.quiet, old, started)?;
         }
         ModelKind::GcnGru => {
             if base.is_some() {
@@ -218,7 +219,7 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
                 );
             }
             let learner = GcnGruLearner::new(config)?;
-            start(&learner, &out, resume, opts.force, opts.quiet, None)?;
+            start(&learner, &out, resume, opts.force, opts.quiet, None, started)?;
         }
     }
     Ok(out)
@@ -325,6 +326,7 @@ pub(crate) trait Learner {
 /// Trains `config` into the run directory `out`, replacing a run there (for
 /// commands that train many models, such as `hoi ablate`).
 pub fn train_config(config: Config, out: &Path, quiet: bool) -> Result<()> {
+    let started = Instant::now();
     config.validate()?;
     match config.model {
         ModelKind::Ecc => start(
@@ -334,8 +336,17 @@ pub fn train_config(config: Config, out: &Path, quiet: bool) -> Result<()> {
             true,
             quiet,
             None,
+            started,
         ),
-        ModelKind::GcnGru => start(&GcnGruLearner::new(config)?, out, false, true, quiet, None),
+        ModelKind::GcnGru => start(
+            &GcnGruLearner::new(config)?,
+            out,
+            false,
+            true,
+            quiet,
+            None,
+            started,
+        ),
     }
 }
 
@@ -347,6 +358,7 @@ fn start<L: Learner>(
     force: bool,
     quiet: bool,
     taught_from: Option<Vec<crate::checkpoint::weights::NamedTensor>>,
+    started: Instant,
 ) -> Result<()> {
     let device = device::select(learner.config().train.device)?;
     let cfg = learner.config();
@@ -379,7 +391,13 @@ fn start<L: Learner>(
     if !quiet {
         eprintln!("{}", learner.summary());
     }
-    fit(learner, out, resume, taught_from, weights, &device, quiet)
+    let load = started.elapsed().as_secs_f64();
+    let phases = fit(learner, out, resume, taught_from, weights, &device, quiet)?;
+    if !quiet {
+        let phases = Phases { load, ..phases };
+        eprintln!("{}", phases.line(started.elapsed().as_secs_f64()));
+    }
+    Ok(())
 }
 
 /// Makes `out` ready for a new run without touching a file hoi did not write:
@@ -471,7 +489,8 @@ fn fit<L: Learner>(
     class_weights: Option<Vec<f32>>,
     device: &Device,
     quiet: bool,
-) -> Result<()> {
+) -> Result<Phases> {
+    let mut phases = Phases::default();
     let cfg = learner.config();
     let (architecture, objects, labels) = learner.card_base();
     let base = CardBase {
@@ -508,7 +527,7 @@ fn fit<L: Learner>(
         if resumed_stopped {
             break;
         }
-        let started = Instant::now();
+        let epoch_started = Instant::now();
         let Some((net, m)) = train_epoch(
             learner,
             progress.net,
@@ -522,11 +541,16 @@ fn fit<L: Learner>(
             return Err(interrupted(&progress.history).into());
         };
         progress.net = net;
+        phases.epochs += epoch_started.elapsed().as_secs_f64();
+        let validation_started = Instant::now();
         let mut m = validate(learner, &progress.net, m, device);
+        phases.validation += validation_started.elapsed().as_secs_f64();
         // An epoch's time includes its validation, as it always has.
-        m.seconds = Some(started.elapsed().as_secs_f64());
+        m.seconds = Some(epoch_started.elapsed().as_secs_f64());
         show_epoch(&bar, &m, cfg.train.epochs, quiet);
+        let saving = Instant::now();
         save_epoch(out, &base, &mut progress, m, &cfg.train)?;
+        phases.checkpoints += saving.elapsed().as_secs_f64();
         if stopped_early(&progress.history) {
             break;
         }
@@ -536,7 +560,36 @@ fn fit<L: Learner>(
         }
     }
     bar.finish_and_clear();
-    final_report(learner, out, &progress.history, device, quiet)
+    let reporting = Instant::now();
+    final_report(learner, out, &progress.history, device, quiet)?;
+    phases.report = reporting.elapsed().as_secs_f64();
+    Ok(phases)
+}
+
+/// Where a training command's time went, said at its end: what a user waits
+/// for, not only the epochs (`metrics.csv`'s `seconds` are the epochs with
+/// their validation, before the checkpoints are written).
+#[derive(Debug, Default)]
+struct Phases {
+    /// From the command's start to the first epoch: the data read and
+    /// encoded, the split, the run directory.
+    load: f64,
+    /// The epochs' training steps, their validation, and the checkpoint
+    /// writes after each (`last`, `best` when it improved, metrics.csv, curves).
+    epochs: f64,
+    validation: f64,
+    checkpoints: f64,
+    /// The best checkpoint on the test split (and calibration).
+    report: f64,
+}
+
+impl Phases {
+    fn line(&self, total: f64) -> String {
+        format!(
+            "time: {total:.1} s in all: loading {:.1} s, training {:.1} s, validation {:.1} s, checkpoints {:.1} s, test report {:.1} s",
+            self.load, self.epochs, self.validation, self.checkpoints, self.report
+        )
+    }
 }
 
 /// An epoch on the progress bar, and every tenth (and the last) as a line.
