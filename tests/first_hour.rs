@@ -1047,3 +1047,66 @@ fn explain_measures_effects_on_log_odds_where_p_saturates() {
         "{text}"
     );
 }
+
+/// Items 13, 15, 16 and 19: `--epochs` on resume is a total; both spellings
+/// of a reliability; help for every flag a newcomer types; what `hoi eval
+/// --html` wrote, in the singular for one graph.
+#[test]
+fn resume_totals_flag_spellings_help_and_eval_files_read_right() {
+    let dir = common::tempdir();
+    let data = dir.path().join("d.csv");
+    synth_homecare(&data, 4, 1);
+    let config = dir.path().join("c.toml");
+    std::fs::write(
+        &config,
+        "[data]\ntest_fraction = 0.5\nval_fraction = 0.0\n[ecc]\nembedding_dim = 4\nwidths = [4]\nfc = [4]\n[train]\nepochs = 3\n",
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    run_ok(
+        hoi()
+            .args(["train", "--quiet", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(&run),
+    );
+    let o = run_ok(hoi().args(["train", "--epochs", "2", "--resume"]).arg(&run));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--epochs 2 is the run's total, and")
+            && err.contains("has done 3 epochs: nothing to train (pass --epochs above 3 to train on)"),
+        "{err}"
+    );
+    // `best_effort` on the command line as in a config: parsed, so the
+    // error is about the run, not the flag.
+    #[cfg(feature = "ros2")]
+    {
+        let err = run_fails(hoi().args(["ros2", "--run", "nope", "--reliability", "best_effort"]));
+        assert!(err.contains("nope: no such folder"), "{err}");
+    }
+    let help = stdout(&run_ok(hoi().args(["train", "--help"])));
+    assert!(
+        help.contains("Epochs in all (train.epochs)") && help.contains("The seed of the split"),
+        "{help}"
+    );
+    let help = stdout(&run_ok(hoi().args(["config", "show", "--help"])));
+    assert!(help.contains("Config file (TOML)"), "{help}");
+    // One graph, with --html: every file named, and "1 graph".
+    let one = dir.path().join("one.csv");
+    let text = std::fs::read_to_string(&data).unwrap();
+    let first = text.lines().nth(1).unwrap().split(',').next().unwrap().to_string();
+    let rows: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("sample,") || l.split(',').next() == Some(first.as_str()))
+        .collect();
+    std::fs::write(&one, rows.join("\n") + "\n").unwrap();
+    let o = run_ok(hoi().args(["eval", "--html", "--run"]).arg(&run).arg("--data").arg(&one));
+    let (out, err) = (stdout(&o), String::from_utf8_lossy(&o.stderr).into_owned());
+    assert!(out.contains(" on 1 graph\n"), "{out}");
+    assert!(
+        err.contains("confusion.csv, report.json, confusion.svg, coverage.csv, coverage.svg, report.html"),
+        "{err}"
+    );
+}

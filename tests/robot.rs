@@ -1109,3 +1109,38 @@ fn a_vote_that_is_not_a_probability_vector_is_dropped_and_changes_nothing() {
     );
     assert!(dropped <= lies);
 }
+
+/// Issue 34 item 10: a robot whose rows are not in its input says so,
+/// naming the robots the input has, instead of a bare status line.
+#[test]
+fn a_robot_with_no_rows_of_its_own_says_so() {
+    let (_serial, dir, run, replay) = trained();
+    let text = std::fs::read_to_string(&replay).unwrap();
+    let header = text.lines().next().unwrap();
+    let robot = header.split(',').position(|c| c == "robot").unwrap();
+    let only_r0: Vec<&str> = text
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(robot) == Some("r0"))
+        .collect();
+    let file = dir.path().join("r0-only.csv");
+    std::fs::write(&file, format!("{header}\n{}\n", only_r0.join("\n"))).unwrap();
+    let child = hoi()
+        .args(["robot", "--robot", "r1", "--run"])
+        .arg(&run)
+        .arg("--input")
+        .arg(&file)
+        .args(["--listen", &format!("tcp/127.0.0.1:{}", free_port())])
+        .args(["--startup-ms", "200", "--timeout-ms", "50"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = finish(child, Duration::from_secs(60));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("r0-only.csv has no row of robot \"r1\" (its robot column names \"r0\")"),
+        "{err}"
+    );
+}

@@ -530,6 +530,32 @@ fn the_recorder_survives_a_kill_and_resumes() {
     );
 }
 
+/// A small trained gcn-gru run of two robots and a replay of one sequence.
+#[cfg(feature = "robot")]
+fn fleet(dir: &Path) -> (PathBuf, PathBuf) {
+    let data = dir.join("factory.csv");
+    run_ok(
+        hoi()
+            .args(["synth", "factory", "--sequences", "30", "--robots", "2"])
+            .args(["--frame-step", "3", "--out"])
+            .arg(&data),
+    );
+    let run = dir.join("fleet");
+    train_quietly(
+        "model = \"gcn-gru\"\nseed = 2\n[data]\ntest_fraction = 0.0\nval_fraction = 0.0\nanchor = \"person\"\nmin_nodes = 1\nunknown_object = \"box\"\n[sequence]\nhistory = 2\nstride = 3\nevery = 6\n[gcn]\nembedding_dim = 8\nwidths = [8]\n[temporal]\nhidden = 8\n[train]\nepochs = 1\nbatch_size = 32\n",
+        &data,
+        &run,
+    );
+    let replay = dir.join("replay.csv");
+    run_ok(
+        hoi()
+            .args(["synth", "factory", "--sequences", "1", "--robots", "2"])
+            .args(["--frame-step", "3", "--seed", "4", "--out"])
+            .arg(&replay),
+    );
+    (run, replay)
+}
+
 /// `hoi robot --ros2`: a fleet robot takes its own view from ROS 2 topics
 /// (detections, and the pose as std_msgs/Float32MultiArray) and answers each
 /// frame as it does reading the same frames from a file.
@@ -537,26 +563,7 @@ fn the_recorder_survives_a_kill_and_resumes() {
 #[test]
 fn a_robot_takes_its_view_from_ros2_topics() {
     let dir = common::tempdir();
-    let data = dir.path().join("factory.csv");
-    run_ok(
-        hoi()
-            .args(["synth", "factory", "--sequences", "30", "--robots", "2"])
-            .args(["--frame-step", "3", "--out"])
-            .arg(&data),
-    );
-    let run = dir.path().join("fleet");
-    train_quietly(
-        "model = \"gcn-gru\"\nseed = 2\n[data]\ntest_fraction = 0.0\nval_fraction = 0.0\nanchor = \"person\"\nmin_nodes = 1\nunknown_object = \"box\"\n[sequence]\nhistory = 2\nstride = 3\nevery = 6\n[gcn]\nembedding_dim = 8\nwidths = [8]\n[temporal]\nhidden = 8\n[train]\nepochs = 1\nbatch_size = 32\n",
-        &data,
-        &run,
-    );
-    let replay = dir.path().join("replay.csv");
-    run_ok(
-        hoi()
-            .args(["synth", "factory", "--sequences", "1", "--robots", "2"])
-            .args(["--frame-step", "3", "--seed", "4", "--out"])
-            .arg(&replay),
-    );
+    let (run, replay) = fleet(dir.path());
     // Robot r0's frames only, as a file and as the peer's frames.
     let own: Vec<Graph> = hoi::config::Config::default()
         .load_data(&replay, LabelPolicy::Optional)
@@ -700,26 +707,7 @@ fn ros_args_name_the_node_and_remap_its_topics() {
 #[test]
 fn a_robot_publishes_its_consensus_as_a_ros2_topic() {
     let dir = common::tempdir();
-    let data = dir.path().join("factory.csv");
-    run_ok(
-        hoi()
-            .args(["synth", "factory", "--sequences", "30", "--robots", "2"])
-            .args(["--frame-step", "3", "--out"])
-            .arg(&data),
-    );
-    let run = dir.path().join("fleet");
-    train_quietly(
-        "model = \"gcn-gru\"\nseed = 2\n[data]\ntest_fraction = 0.0\nval_fraction = 0.0\nanchor = \"person\"\nmin_nodes = 1\nunknown_object = \"box\"\n[sequence]\nhistory = 2\nstride = 3\nevery = 6\n[gcn]\nembedding_dim = 8\nwidths = [8]\n[temporal]\nhidden = 8\n[train]\nepochs = 1\nbatch_size = 32\n",
-        &data,
-        &run,
-    );
-    let replay = dir.path().join("replay.csv");
-    run_ok(
-        hoi()
-            .args(["synth", "factory", "--sequences", "1", "--robots", "2"])
-            .args(["--frame-step", "3", "--seed", "4", "--out"])
-            .arg(&replay),
-    );
+    let (run, replay) = fleet(dir.path());
     let d = domain(6).to_string();
     let listener = peer()
         .args(["listen", "--domain", &d, "--topic", "/fleet/activity"])
