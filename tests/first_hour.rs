@@ -1076,7 +1076,9 @@ fn resume_totals_flag_spellings_help_and_eval_files_read_right() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("--epochs 2 is the run's total, and")
-            && err.contains("has done 3 epochs: nothing to train (pass --epochs above 3 to train on)"),
+            && err.contains(
+                "has done 3 epochs: nothing to train (pass --epochs above 3 to train on)"
+            ),
         "{err}"
     );
     // `best_effort` on the command line as in a config: parsed, so the
@@ -1096,17 +1098,32 @@ fn resume_totals_flag_spellings_help_and_eval_files_read_right() {
     // One graph, with --html: every file named, and "1 graph".
     let one = dir.path().join("one.csv");
     let text = std::fs::read_to_string(&data).unwrap();
-    let first = text.lines().nth(1).unwrap().split(',').next().unwrap().to_string();
+    let first = text
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .to_string();
     let rows: Vec<&str> = text
         .lines()
         .filter(|l| l.starts_with("sample,") || l.split(',').next() == Some(first.as_str()))
         .collect();
     std::fs::write(&one, rows.join("\n") + "\n").unwrap();
-    let o = run_ok(hoi().args(["eval", "--html", "--run"]).arg(&run).arg("--data").arg(&one));
+    let o = run_ok(
+        hoi()
+            .args(["eval", "--html", "--run"])
+            .arg(&run)
+            .arg("--data")
+            .arg(&one),
+    );
     let (out, err) = (stdout(&o), String::from_utf8_lossy(&o.stderr).into_owned());
     assert!(out.contains(" on 1 graph\n"), "{out}");
     assert!(
-        err.contains("confusion.csv, report.json, confusion.svg, coverage.csv, coverage.svg, report.html"),
+        err.contains(
+            "confusion.csv, report.json, confusion.svg, coverage.csv, coverage.svg, report.html"
+        ),
         "{err}"
     );
 }

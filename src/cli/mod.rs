@@ -190,27 +190,36 @@ pub(crate) fn at_least_one_u64(text: &str) -> Result<u64, String> {
     at_least_one(text).map(|n| n as u64)
 }
 
+/// Hands `--ros-args` to the command's ROS 2 node; other commands refuse them.
+#[cfg(feature = "ros2")]
+fn give_ros_args(command: &mut Command, ros_args: crate::ros2::ros_args::RosArgs) -> Result<()> {
+    let node = match command {
+        Command::Ros2(opts) => &mut opts.node,
+        Command::Record(opts) => &mut opts.node,
+        #[cfg(feature = "robot")]
+        Command::Robot { opts, .. } if opts.ros2.enabled || opts.ros2.answer_topic.is_some() => {
+            &mut opts.ros2.node
+        }
+        _ => anyhow::bail!(
+            "--ros-args is for the ROS 2 nodes: hoi ros2, hoi record and hoi robot --ros2 (or --answer-topic)"
+        ),
+    };
+    node.ros_args = ros_args;
+    Ok(())
+}
+
+#[cfg(not(feature = "ros2"))]
+fn give_ros_args(_: &mut Command, _: crate::ros2::ros_args::RosArgs) -> Result<()> {
+    anyhow::bail!("--ros-args: this build has no ROS 2 node (the `ros2` feature)")
+}
+
 pub fn run(cli: Cli) -> Result<()> {
     let Cli {
         mut command,
         ros_args,
     } = cli;
     if !ros_args.is_empty() {
-        let node = match &mut command {
-            #[cfg(feature = "ros2")]
-            Command::Ros2(opts) => Some(&mut opts.node),
-            #[cfg(feature = "ros2")]
-            Command::Record(opts) => Some(&mut opts.node),
-            #[cfg(all(feature = "ros2", feature = "robot"))]
-            Command::Robot { opts, .. } if opts.ros2.enabled => Some(&mut opts.ros2.node),
-            _ => None,
-        };
-        let Some(node) = node else {
-            anyhow::bail!(
-                "--ros-args is for the ROS 2 nodes: hoi ros2, hoi record and hoi robot --ros2"
-            );
-        };
-        node.ros_args = ros_args;
+        give_ros_args(&mut command, ros_args)?;
     }
     match command {
         Command::Train(opts) => {

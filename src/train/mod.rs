@@ -219,7 +219,9 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
                 );
             }
             let learner = GcnGruLearner::new(config)?;
-            start(&learner, &out, resume, opts.force, opts.quiet, None, started)?;
+            start(
+                &learner, &out, resume, opts.force, opts.quiet, None, started,
+            )?;
         }
     }
     Ok(out)
