@@ -338,6 +338,24 @@ fn curves(run: &Path) -> Result<Vec<Section>> {
     }])
 }
 
+/// Up to `shown` indices of `probabilities`: those below `saturated` in
+/// their order, then the least confident of the rest.
+fn not_saturated_first(probabilities: &[f64], saturated: f64, shown: usize) -> Vec<usize> {
+    let is_saturated = |i: usize| probabilities[i] >= saturated;
+    let mut order: Vec<usize> = (0..probabilities.len()).collect();
+    order.sort_by(|&a, &b| {
+        is_saturated(a).cmp(&is_saturated(b)).then_with(|| {
+            if is_saturated(a) {
+                probabilities[a].total_cmp(&probabilities[b])
+            } else {
+                a.cmp(&b)
+            }
+        })
+    });
+    order.truncate(shown);
+    order
+}
+
 /// `text` with each pair of backticks turned into a `<code>` element (the
 /// headings are written as Markdown would write them); an unpaired backtick
 /// stays as it is.
@@ -419,18 +437,8 @@ fn explained_section(
     const SATURATED: f64 = 0.99;
     let candidates: Vec<crate::data::Graph> = graphs.into_iter().take(CANDIDATES).collect();
     let all = crate::models::ecc::explain::explain(model, &candidates, path)?;
-    let mut order: Vec<usize> = (0..all.len()).collect();
-    let saturated = |i: usize| all[i].probability >= SATURATED;
-    order.sort_by(|&a, &b| {
-        saturated(a).cmp(&saturated(b)).then_with(|| {
-            if saturated(a) {
-                all[a].probability.total_cmp(&all[b].probability)
-            } else {
-                a.cmp(&b)
-            }
-        })
-    });
-    order.truncate(SHOWN);
+    let probabilities: Vec<f64> = all.iter().map(|e| e.probability).collect();
+    let order = not_saturated_first(&probabilities, SATURATED, SHOWN);
     let few: Vec<&crate::data::Graph> = order.iter().map(|&i| &candidates[i]).collect();
     let explained: Vec<&crate::models::ecc::explain::Explanation> =
         order.iter().map(|&i| &all[i]).collect();
@@ -543,5 +551,17 @@ mod tests {
             "answering <code>unknown</code> below a threshold"
         );
         assert_eq!(super::code_spans("one ` alone"), "one ` alone");
+    }
+
+    /// The report explains graphs the model is not certain of: at p ≈ 1
+    /// every object's effect on p is nil.
+    #[test]
+    fn explained_graphs_are_not_saturated_ones_where_there_are_any() {
+        let p = [1.0, 0.999_99, 0.62, 1.0, 0.98, 0.995];
+        assert_eq!(super::not_saturated_first(&p, 0.99, 3), [2, 4, 5]);
+        assert_eq!(
+            super::not_saturated_first(&[1.0, 0.999, 0.9999], 0.99, 2),
+            [1, 2]
+        );
     }
 }

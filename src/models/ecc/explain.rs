@@ -302,3 +302,45 @@ pub fn importance_svg(e: &Explanation) -> String {
     );
     s + "</svg>\n"
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two objects on top of each other: their labels are a line apart,
+    /// not drawn over each other.
+    #[test]
+    fn labels_of_objects_close_together_do_not_overlap() {
+        let effect = |object: &str, pos: [f32; 3], log_odds: f64| Effect {
+            index: 0,
+            object: object.into(),
+            pos,
+            log_odds,
+            effect: 0.0,
+            probability_without: 0.5,
+        };
+        let e = Explanation {
+            sample: "s".into(),
+            frame: None,
+            robot: None,
+            answer: "eating".into(),
+            label: "eating".into(),
+            probability: 0.9,
+            effects: vec![
+                effect("cup", [0.1, 0.0, 1.0], 1.0),
+                effect("plate", [0.1, 0.0, 1.0], 1.0),
+            ],
+        };
+        let svg = importance_svg(&e);
+        let ys: Vec<f64> = svg
+            .lines()
+            .filter(|l| l.contains("<text") && (l.contains(">cup ") || l.contains(">plate ")))
+            .map(|l| {
+                let y = l.split("y=\"").nth(1).unwrap();
+                y[..y.find('"').unwrap()].parse().unwrap()
+            })
+            .collect();
+        assert_eq!(ys.len(), 2, "{svg}");
+        assert!((ys[0] - ys[1]).abs() >= 15.0, "{ys:?}");
+    }
+}
