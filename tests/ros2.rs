@@ -358,6 +358,11 @@ fn the_node_answers_best_effort_and_reliable_publishers_by_default() {
             reliability,
             "--period",
             "0.005",
+            // A best-effort message written before the reader has matched
+            // its writer is lost (a sensor streaming along loses its
+            // first frame); the peer waits a second after matching.
+            "--settle",
+            "1.0",
         ]);
         assert_eq!(
             check_answers(&answers, &infer),
@@ -367,7 +372,9 @@ fn the_node_answers_best_effort_and_reliable_publishers_by_default() {
     }
     let (status, err) = node.stop();
     assert!(status.success(), "{err}");
-    assert!(!err.contains("warning"), "{err}");
+    // (A silence warning may come first: the peer takes seconds to start.)
+    assert!(!err.contains("cannot match"), "{err}");
+    assert!(err.contains("24 messages received, 24 answered"), "{err}");
 }
 
 /// A reader asked to be `reliable` cannot match a best-effort publisher:
@@ -419,8 +426,11 @@ fn the_recorder_survives_a_kill_and_resumes() {
     let out = dir.path().join("kitchen.csv");
     let record = || {
         let mut c = hoi();
+        // Reliable: one label message labels everything after it, and a
+        // best-effort reader that has not matched the label's writer yet
+        // when it is written never gets it (docs/ros2.md, QoS).
         c.args(["record", "--localhost-only", "--label-topic", "/activity"])
-            .args(["--domain-id", &d, "--out"])
+            .args(["--reliability", "reliable", "--domain-id", &d, "--out"])
             .arg(&out);
         Running::start(&mut c)
     };

@@ -16,7 +16,7 @@ line {"sec", "nanosec", "results": [[class_id, score], ...]}, and exits 0
 once every graph not marked "skip" was answered (or --expect N answers
 came), 1 at the deadline.
 --reliability best-effort publishes with ROS 2's sensor-data QoS, --period S
-sleeps S between graphs.
+sleeps S between graphs, --settle S waits S after matching before the first.
 --malformed K first sends K messages of the same type name whose detections
 count promises a million detections that are not there; --burst N sends N
 copies of the first graph as fast as the writer takes them before the rest.
@@ -246,6 +246,10 @@ def publish(args):
     if not wait_matched(matched, deadline):
         print("peer: hoi's reader (or answer writer) never matched", file=sys.stderr)
         return 1
+    # The writer has matched hoi's reader; hoi's reader may not have matched
+    # the writer yet, and a best-effort reader drops what a writer it does
+    # not know sends.
+    time.sleep(args.settle)
     if args.malformed:
         lying = DataWriter(dp, Topic(dp, dds(args.topic), Lying), qos=qos(args.depth))
         if not wait_matched([lambda: len(lying.get_matched_subscriptions())], deadline):
@@ -361,6 +365,7 @@ def main():
     pub.add_argument("--burst", type=int, default=0)
     pub.add_argument("--reliability", choices=["reliable", "best-effort"], default="reliable")
     pub.add_argument("--period", type=float, default=0.0)
+    pub.add_argument("--settle", type=float, default=0.0)
     fr = sub.add_parser("frames")
     fr.add_argument("--frames", required=True)
     fr.add_argument("--topic", default="/detections")
