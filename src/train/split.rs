@@ -237,8 +237,13 @@ fn sides(
             (
                 side,
                 format!(
-                    "time: contiguous blocks within each of {groups} recording{} (train, val, test in recording order), {} scene{} left out after each border",
+                    "time: contiguous blocks within each of {groups} recording{} ({}), {} scene{} left out after each border",
                     if groups == 1 { "" } else { "s" },
+                    if folds.is_some() {
+                        "one block a fold; validation the last stretch of the training blocks"
+                    } else {
+                        "train, val, test in recording order"
+                    },
                     cfg.split_gap,
                     if cfg.split_gap == 1 { "" } else { "s" }
                 ),
