@@ -15,6 +15,7 @@ const LIMITS: Limits = Limits {
     max_line_bytes: 4096,
     max_rows: 2000,
     max_nodes: 64,
+    max_position: 1000.0,
 };
 
 /// `write_canonical` prints numbers to 4 decimals (what `hoi synth` writes):
