@@ -331,25 +331,14 @@ pub fn train_config(config: Config, out: &Path, quiet: bool) -> Result<()> {
     let started = Instant::now();
     config.validate()?;
     match config.model {
-        ModelKind::Ecc => start(
-            &EccLearner::new(config, None)?,
-            out,
-            false,
-            true,
-            quiet,
-            None,
-            started,
-        ),
-        ModelKind::GcnGru => start(
-            &GcnGruLearner::new(config)?,
-            out,
-            false,
-            true,
-            quiet,
-            None,
-            started,
-        ),
+        ModelKind::Ecc => replace(&EccLearner::new(config, None)?, out, quiet, started),
+        ModelKind::GcnGru => replace(&GcnGruLearner::new(config)?, out, quiet, started),
     }
+}
+
+/// [`start`] of a new run over whatever run `out` held, nothing to grow from.
+fn replace<L: Learner>(learner: &L, out: &Path, quiet: bool, started: Instant) -> Result<()> {
+    start(learner, out, false, true, quiet, None, started)
 }
 
 /// Creates (or, resuming, tidies) the run directory, then trains.
