@@ -18,6 +18,7 @@
 //! | [`synth`] | generated datasets: homecare scenes, the factory floor |
 //! | [`bench`] | speed measurements |
 //! | [`device`] | backend selection |
+//! | [`zenoh_config`] | the Zenoh sessions hoi opens: settings over safe defaults, a config file read key by key, the line that describes them |
 //! | [`files`] | atomic writes of hoi's own files, and the manifests that say which they are |
 #![forbid(unsafe_code)]
 
@@ -35,6 +36,8 @@ pub mod ros2;
 pub mod serve;
 pub mod synth;
 pub mod train;
+#[cfg(any(feature = "robot", feature = "ros2"))]
+pub mod zenoh_config;
 
 #[cfg(test)]
 mod testutil;

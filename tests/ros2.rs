@@ -777,3 +777,249 @@ fn a_robot_publishes_its_consensus_as_a_ros2_topic() {
         }
     }
 }
+
+/// The rmw_zenoh peer (`tests/peers/rmw_zenoh_peer.py`): eclipse-zenoh and
+/// rosbags, no hoi code.
+fn zenoh_peer() -> Command {
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/peers/rmw_zenoh_peer.py");
+    let mut c = Command::new("timeout");
+    c.args(["120", "python3"]).arg(script);
+    c
+}
+
+/// A Zenoh router as rmw_zenohd is one, on a loopback port of its own;
+/// killed when dropped.
+struct Router {
+    child: Child,
+    endpoint: String,
+}
+
+impl Router {
+    fn start() -> Self {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let mut child = zenoh_peer()
+            .args(["router", "--listen", &endpoint])
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut ready = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut ready)
+            .unwrap();
+        assert_eq!(
+            ready.trim(),
+            "ready",
+            "the router did not start (pip install eclipse-zenoh)"
+        );
+        Self { child, endpoint }
+    }
+
+    /// What points an rmw_zenoh node at this router.
+    fn override_env(&self) -> String {
+        format!("connect/endpoints=[\"{}\"]", self.endpoint)
+    }
+}
+
+impl Drop for Router {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Issue 29: with `RMW_IMPLEMENTATION=rmw_zenoh_cpp`, `hoi ros2` answers a
+/// peer that speaks rmw_zenoh's scheme with its own code (keys with the
+/// RIHS01 type hashes rosbags computes, CDR by rosbags, the attachment by
+/// zenoh's serializer), exactly as `hoi infer` answers, and shows itself to
+/// the peer with liveliness tokens as an rmw_zenoh node does.
+#[test]
+fn the_node_answers_an_rmw_zenoh_peer_as_infer_does() {
+    // The type hashes hoi computes are those rosbags computes.
+    let out = zenoh_peer().arg("hashes").output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let theirs: BTreeMap<String, String> = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(theirs.len(), 5);
+    for (ty, hash) in &theirs {
+        assert_eq!(
+            hoi::ros2::type_hash::rihs01(ty).as_deref(),
+            Some(hash.as_str()),
+            "{ty}"
+        );
+    }
+    let dir = common::tempdir();
+    let (run, graphs) = trained(dir.path());
+    let infer = infer_answers(dir.path(), &run, &graphs);
+    let spec = dir.path().join("graphs.json");
+    std::fs::write(&spec, graphs_json(&graphs, Some("spaceship")).to_string()).unwrap();
+    let router = Router::start();
+    let node = Running::start(
+        hoi()
+            .args(["ros2", "--domain-id", "7", "--run"])
+            .arg(&run)
+            .env("RMW_IMPLEMENTATION", "rmw_zenoh_cpp")
+            .env("ZENOH_CONFIG_OVERRIDE", router.override_env()),
+    );
+    node.wait_for_stderr("(run ", Duration::from_secs(10));
+    assert!(
+        node.stderr().contains(&format!(
+            "rmw_zenoh, domain 7, router [\"{}\"]",
+            router.endpoint
+        )),
+        "{}",
+        node.stderr()
+    );
+    let out = zenoh_peer()
+        .args(["publish", "--domain", "7", "--router", &router.endpoint])
+        .arg("--graphs")
+        .arg(&spec)
+        .args(["--malformed", "2"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}\nhoi: {}",
+        String::from_utf8_lossy(&out.stderr),
+        node.stderr()
+    );
+    let lines: Vec<String> = stdout(&out).lines().map(String::from).collect();
+    // The node, its subscription and its publisher, as `ros2 node list` and
+    // `ros2 topic list -v` on an rmw_zenoh machine read them.
+    let tokens: serde_json::Value = serde_json::from_str(&lines[0]).unwrap();
+    let tokens: Vec<&str> = tokens["tokens"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_str().unwrap())
+        .collect();
+    let has = |part: &str| {
+        tokens
+            .iter()
+            .any(|t| t.starts_with("@ros2_lv/7/") && t.contains(part))
+    };
+    assert!(has("/0/0/NN/%/%/hoi"), "{tokens:?}");
+    assert!(
+        has(&format!(
+            "/MS/%/%/hoi/%detections/vision_msgs::msg::dds_::Detection3DArray_/{}/2::,10:",
+            theirs["vision_msgs/msg/Detection3DArray"]
+        )),
+        "{tokens:?}"
+    );
+    assert!(
+        has(&format!(
+            "/MP/%/%/hoi/%hoi%activity/vision_msgs::msg::dds_::Classification_/{}/::,10:",
+            theirs["vision_msgs/msg/Classification"]
+        )),
+        "{tokens:?}"
+    );
+    let (answers, last) = lines[1..].split_at(lines.len() - 2);
+    assert_eq!(check_answers(answers, &infer), graphs.len());
+    // While it runs, the node's counts are on /diagnostics (a WARN: some
+    // messages were skipped).
+    let diagnostics: serde_json::Value = serde_json::from_str(&last[0]).unwrap();
+    let status = &diagnostics["diagnostics"][0];
+    assert_eq!(status["name"], "hoi ros2: /hoi", "{diagnostics}");
+    assert_eq!(status["level"], 1, "{diagnostics}");
+    let values = &status["values"];
+    assert_eq!(
+        values["received"],
+        (graphs.len() + 3).to_string(),
+        "{diagnostics}"
+    );
+    assert_eq!(
+        values["answered"],
+        graphs.len().to_string(),
+        "{diagnostics}"
+    );
+    assert_eq!(
+        values["skipped: undecodable messages"], "2",
+        "{diagnostics}"
+    );
+    assert_eq!(
+        values["skipped: graphs the model cannot read"], "1",
+        "{diagnostics}"
+    );
+    // Each answer carries rmw_zenoh's attachment: sequence numbers that
+    // count up from 1, a 16-byte GID, a source timestamp of now.
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as i64;
+    for (i, line) in answers.iter().enumerate() {
+        let a: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert_eq!(a["sequence"], i as i64 + 1, "{line}");
+        assert_eq!(a["gid_len"], 16, "{line}");
+        let stamp = a["stamp"].as_i64().unwrap();
+        assert!((now - stamp).abs() < 120_000_000_000, "{line}");
+    }
+    let (status, err) = node.stop();
+    assert!(status.success(), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(err.contains("skipped 2: undecodable messages"), "{err}");
+    assert!(
+        err.contains("skipped 1: graphs the model cannot read"),
+        "{err}"
+    );
+    assert!(!err.contains("warning: no Zenoh router"), "{err}");
+}
+
+/// A node pointed at no router says so, naming where it looked and how to
+/// start one, instead of waiting in silence.
+#[test]
+fn an_rmw_zenoh_node_without_a_router_says_so() {
+    let dir = common::tempdir();
+    let (run, _) = trained(dir.path());
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let node = Running::start(
+        hoi()
+            .args(["ros2", "--rmw", "zenoh", "--run"])
+            .arg(&run)
+            .env(
+                "ZENOH_CONFIG_OVERRIDE",
+                format!("connect/endpoints=[\"tcp/127.0.0.1:{port}\"]"),
+            ),
+    );
+    node.wait_for_stderr(
+        &format!("warning: no Zenoh router reached at [\"tcp/127.0.0.1:{port}\"] after 3 s"),
+        Duration::from_secs(15),
+    );
+    node.wait_for_stderr(
+        "warning: /detections: no rmw_zenoh publisher of vision_msgs::msg::dds_::Detection3DArray_ after 3 s",
+        Duration::from_secs(10),
+    );
+    let (status, err) = node.stop();
+    assert!(status.success(), "{err}");
+    // A malformed override is refused by name.
+    let bad = run_fails(
+        hoi()
+            .args(["ros2", "--rmw", "zenoh", "--run"])
+            .arg(&run)
+            .env("ZENOH_CONFIG_OVERRIDE", "connect/endpoints"),
+    );
+    assert!(
+        bad.contains("ZENOH_CONFIG_OVERRIDE: \"connect/endpoints\" is not key=value"),
+        "{bad}"
+    );
+    let bad = run_fails(
+        hoi()
+            .args(["ros2", "--run"])
+            .arg(&run)
+            .env("RMW_IMPLEMENTATION", "rmw_gurumdds_cpp"),
+    );
+    assert!(
+        bad.contains("RMW_IMPLEMENTATION=\"rmw_gurumdds_cpp\": hoi speaks"),
+        "{bad}"
+    );
+}

@@ -419,7 +419,12 @@ pub const KEYS: &[Key] = &[
     Key {
         name: "ros2.domain_id",
         kind: "integer",
-        doc: "DDS domain, 0 to 232; unset: `ROS_DOMAIN_ID`, else 0",
+        doc: "ROS 2 domain, 0 to 232; unset: `ROS_DOMAIN_ID`, else 0",
+    },
+    Key {
+        name: "ros2.rmw",
+        kind: "string",
+        doc: "middleware: `dds` (the wire of rmw_cyclonedds_cpp and rmw_fastrtps_cpp) or `zenoh` (rmw_zenoh_cpp's key expressions, through a Zenoh router, `tcp/localhost:7447` unless `ZENOH_CONFIG_OVERRIDE` or `ZENOH_SESSION_CONFIG_URI` says otherwise); unset: `RMW_IMPLEMENTATION`, else `dds`",
     },
     Key {
         name: "ros2.reliability",

@@ -83,38 +83,32 @@ pub fn run(opts: &Ros2Options) -> Result<()> {
         ros.config.detections_topic.clone(),
         ros.config.answer_topic.clone(),
     );
-    let mut subscription = ros.subscribe::<Detection3DArray>(&detections, DETECTIONS)?;
+    let subscription = ros.subscribe::<Detection3DArray>(&detections, DETECTIONS)?;
     let publisher = ros.publish_on::<Classification>(&answers, CLASSIFICATION)?;
-    let mut poll = mio::Poll::new()?;
-    poll.registry()
-        .register(&mut subscription, mio::Token(0), mio::Interest::READABLE)?;
-    let mut events = mio::Events::with_capacity(8);
+    let mut diagnostics = ros.diagnostics("hoi ros2")?;
     eprintln!(
-        "hoi ros2: node {} answering {detections} on {answers} (run {}, domain {})",
+        "hoi ros2: node {} answering {detections} on {answers} (run {}, {})",
         ros.config.qualified_node(),
         opts.run.display(),
-        ros.node.domain_id()
+        ros.describe()
     );
     let mut answerer = Answerer::new(model, mapping);
     let out = &mut std::io::stdout().lock();
     while !node::stopped(&stop) && opts.max_messages.is_none_or(|m| answerer.received < m) {
-        node::wait(&mut poll, &mut events, Duration::from_millis(200))?;
-        loop {
-            let message = match subscription.take() {
-                Ok(None) => break,
-                Ok(Some((m, _))) => Ok(m),
-                Err(e) => Err(e),
-            };
-            if let Some(answer) = answerer.answer(message, out)?
+        ros.wait(Duration::from_millis(200))?;
+        while let Some(message) = subscription.take() {
+            if let Some(answer) = answerer.answer(message.map(|(m, _)| m), out)?
                 && let Err(e) = publisher.publish(answer)
             {
-                answerer.skip("answers that could not be published", &format!("{e:?}"));
+                answerer.skip("answers that could not be published", &format!("{e:#}"));
             }
             if opts.max_messages.is_some_and(|m| answerer.received >= m) {
                 break;
             }
         }
+        answerer.diagnose(&mut diagnostics, false);
     }
+    answerer.diagnose(&mut diagnostics, true);
     answerer.summary();
     Ok(())
 }
@@ -161,16 +155,16 @@ impl Answerer {
 
     /// The answer to one message (and its JSON line on `out`), or `None` when
     /// the message cannot be answered (counted).
-    fn answer<E: std::fmt::Debug>(
+    fn answer(
         &mut self,
-        message: Result<Detection3DArray, E>,
+        message: Result<Detection3DArray, String>,
         out: &mut dyn Write,
     ) -> Result<Option<Classification>> {
         self.received += 1;
         let msg = match message {
             Ok(m) => m,
             Err(e) => {
-                self.skip("undecodable messages", &format!("{e:?}"));
+                self.skip("undecodable messages", &e);
                 return Ok(None);
             }
         };
@@ -221,6 +215,14 @@ impl Answerer {
             .predict(std::slice::from_ref(&encoded))
             .into_iter()
             .next())
+    }
+
+    fn diagnose(&self, diagnostics: &mut node::Diagnostics, now: bool) {
+        diagnostics.tick(
+            &[("received", self.received), ("answered", self.answered)],
+            &self.skipped,
+            now,
+        );
     }
 
     fn summary(&self) {

@@ -4,7 +4,9 @@
 //! the `ros2` feature, a DDS node ([`node`]) that answers detections as they
 //! arrive (`hoi ros2`, [`classify`]) or records them with their labels
 //! (`hoi record`, [`record`]), and gives `hoi robot` its own view from
-//! topics ([`view`]); ROS 2's own `--ros-args` ([`ros_args`]). docs/ros2.md
+//! topics ([`view`]); the same node over rmw_zenoh ([`rmw_zenoh`]) with the
+//! messages' type hashes ([`type_hash`]); ROS 2's own `--ros-args`
+//! ([`ros_args`]). docs/ros2.md
 //! has the mapping and a session.
 //!
 //! Uses the data model ([`crate::data::Graph`]), the models' loaders and the
@@ -19,7 +21,10 @@ pub mod msgs;
 pub mod node;
 #[cfg(feature = "ros2")]
 pub mod record;
+#[cfg(feature = "ros2")]
+pub mod rmw_zenoh;
 pub mod ros_args;
+pub mod type_hash;
 #[cfg(all(feature = "ros2", feature = "robot"))]
 pub mod view;
 
@@ -47,8 +52,11 @@ pub struct Ros2Config {
     pub answer_topic: String,
     /// `std_msgs/Float32MultiArray`: the worker's pose (`hoi robot --ros2`).
     pub pose_topic: String,
-    /// The DDS domain; unset: `ROS_DOMAIN_ID`, else 0.
+    /// The ROS 2 domain; unset: `ROS_DOMAIN_ID`, else 0.
     pub domain_id: Option<u16>,
+    /// The middleware: DDS or rmw_zenoh; unset: `RMW_IMPLEMENTATION`
+    /// (`rmw_zenoh_cpp` picks Zenoh), else DDS.
+    pub rmw: Option<Rmw>,
     /// The subscriptions' QoS reliability (answers are published reliable).
     pub reliability: Reliability,
     /// Messages a reader or writer keeps (QoS history keep-last).
@@ -78,6 +86,38 @@ pub enum Reliability {
     BestEffort,
 }
 
+/// The middleware a node speaks: DDS (what rmw_cyclonedds_cpp and
+/// rmw_fastrtps_cpp speak on the wire) or Zenoh as rmw_zenoh_cpp speaks it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Rmw {
+    Dds,
+    Zenoh,
+}
+
+impl Rmw {
+    /// `rmw` if set, else what `RMW_IMPLEMENTATION` names (as ROS 2 reads
+    /// it), else DDS. An implementation hoi does not speak is refused rather
+    /// than answered over another middleware nobody listens on.
+    pub fn chosen(rmw: Option<Rmw>) -> Result<Rmw> {
+        if let Some(r) = rmw {
+            return Ok(r);
+        }
+        let name = std::env::var("RMW_IMPLEMENTATION").unwrap_or_default();
+        match name.trim() {
+            "rmw_zenoh_cpp" => Ok(Rmw::Zenoh),
+            ""
+            | "rmw_cyclonedds_cpp"
+            | "rmw_fastrtps_cpp"
+            | "rmw_fastrtps_dynamic_cpp"
+            | "rmw_connextdds" => Ok(Rmw::Dds),
+            other => bail!(
+                "RMW_IMPLEMENTATION={other:?}: hoi speaks DDS (rmw_cyclonedds_cpp, rmw_fastrtps_cpp, rmw_connextdds) and rmw_zenoh_cpp"
+            ),
+        }
+    }
+}
+
 /// Queues deeper than this are refused (bounded memory under a burst).
 pub const MAX_DEPTH: usize = 10_000;
 
@@ -91,6 +131,7 @@ impl Default for Ros2Config {
             answer_topic: "/hoi/activity".into(),
             pose_topic: "/pose".into(),
             domain_id: None,
+            rmw: None,
             reliability: Reliability::BestEffort,
             depth: 10,
             classes: BTreeMap::new(),

@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 pub const DETECTIONS: &str = "vision_msgs/msg/Detection3DArray";
 pub const STRING: &str = "std_msgs/msg/String";
 pub const CLASSIFICATION: &str = "vision_msgs/msg/Classification";
+pub const DIAGNOSTIC_ARRAY: &str = "diagnostic_msgs/msg/DiagnosticArray";
 
 /// builtin_interfaces/Time.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
@@ -155,7 +156,42 @@ pub struct Classification {
     pub results: Vec<ObjectHypothesis>,
 }
 
+/// diagnostic_msgs/KeyValue.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct KeyValue {
+    pub key: String,
+    pub value: String,
+}
+
+/// diagnostic_msgs/DiagnosticStatus: `level` 0 OK, 1 WARN, 2 ERROR, 3 STALE.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticStatus {
+    pub level: u8,
+    pub name: String,
+    pub message: String,
+    pub hardware_id: String,
+    pub values: Vec<KeyValue>,
+}
+
+/// diagnostic_msgs/DiagnosticArray: what `/diagnostics` carries.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticArray {
+    pub header: Header,
+    pub status: Vec<DiagnosticStatus>,
+}
+
 impl Time {
+    /// Now, as a ROS stamp.
+    pub fn now() -> Self {
+        let d = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default();
+        Self {
+            sec: d.as_secs().min(i32::MAX as u64) as i32,
+            nanosec: d.subsec_nanos(),
+        }
+    }
+
     /// `sec.nanosec` with nine digits, as a sample name: one per message.
     pub fn label(&self) -> String {
         format!("{}.{:09}", self.sec, self.nanosec)

@@ -1,8 +1,12 @@
-//! A ROS 2 node over DDS, with no ROS installation: `ros2-client` on RustDDS
-//! (pure Rust), which speaks the RTPS wire protocol and ROS 2's topic and type
-//! name mangling (`rt/<topic>`, `vision_msgs::msg::dds_::Detection3DArray_`),
-//! so stock ROS 2 nodes with the default RMW (Fast DDS or Cyclone DDS) see it
-//! as one of their own.
+//! A ROS 2 node with no ROS installation, over either middleware ROS 2 nodes
+//! run on. DDS: `ros2-client` on RustDDS (pure Rust), which speaks the RTPS
+//! wire protocol and ROS 2's topic and type name mangling (`rt/<topic>`,
+//! `vision_msgs::msg::dds_::Detection3DArray_`), so stock ROS 2 nodes with
+//! Fast DDS or Cyclone DDS see it as one of their own. Zenoh: rmw_zenoh_cpp's
+//! key expressions and liveliness tokens ([`super::rmw_zenoh`]), chosen by
+//! `[ros2] rmw = "zenoh"` or `RMW_IMPLEMENTATION=rmw_zenoh_cpp`. The commands
+//! see one [`RosNode`], its [`Subscription`]s and [`Publisher`]s, whichever
+//! it is.
 //!
 //! Discovery stays on this machine when ROS 2's own switches say so
 //! (`ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`, or `ROS_LOCALHOST_ONLY=1` of
@@ -19,14 +23,12 @@ use std::time::Duration;
 use anyhow::{Context as _, Result, bail};
 use ros2_client::dds::rustdds::{DomainParticipantBuilder, Topic};
 use ros2_client::qos::{self, History, WhenFull};
-use ros2_client::{
-    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
-    Subscription,
-};
+use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions, QosProfile};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use super::{Reliability, Ros2Config};
+use super::rmw_zenoh::{self, ZenohNode};
+use super::{Reliability, Rmw, Ros2Config};
 
 /// The flags every ROS 2 command shares; each overrides its `[ros2]` key.
 #[derive(clap::Args, Debug, Clone, Default)]
@@ -37,9 +39,13 @@ pub struct NodeArgs {
     /// vision_msgs/Detection3DArray topic [config: ros2.detections_topic].
     #[arg(long)]
     pub detections_topic: Option<String>,
-    /// DDS domain [config: ros2.domain_id; else ROS_DOMAIN_ID; else 0].
+    /// ROS 2 domain [config: ros2.domain_id; else ROS_DOMAIN_ID; else 0].
     #[arg(long)]
     pub domain_id: Option<u16>,
+    /// Middleware: dds, or zenoh as rmw_zenoh_cpp speaks it [config:
+    /// ros2.rmw; else RMW_IMPLEMENTATION; else dds].
+    #[arg(long, value_enum)]
+    pub rmw: Option<Rmw>,
     /// QoS reliability of the subscriptions: best-effort matches every
     /// publisher, reliable only reliable ones; answers are published
     /// reliable [config: ros2.reliability, default best-effort].
@@ -71,6 +77,9 @@ impl NodeArgs {
         }
         if self.domain_id.is_some() {
             c.domain_id = self.domain_id;
+        }
+        if self.rmw.is_some() {
+            c.rmw = self.rmw;
         }
         if let Some(v) = self.reliability {
             c.reliability = v;
@@ -135,13 +144,85 @@ fn domain(config: &Ros2Config) -> Result<u16> {
     }
 }
 
-/// A running node: its DDS participant and the ROS graph bookkeeping
-/// (`ros2 node list` shows it), spun on a thread of its own.
+/// A running node, over DDS or rmw_zenoh, with the config it runs.
 pub struct RosNode {
-    pub node: Node,
     pub config: Ros2Config,
-    /// The subscriptions [`watch_publishers`] looks after.
-    watched: Arc<Mutex<Vec<Watched>>>,
+    transport: Transport,
+}
+
+enum Transport {
+    /// The DDS node (spun on a thread of its own, so `ros2 node list` shows
+    /// it), the poll its subscriptions wake, and the subscriptions
+    /// [`watch_publishers`] looks after.
+    Dds {
+        node: Box<Node>,
+        poll: mio::Poll,
+        events: mio::Events,
+        watched: Arc<Mutex<Vec<Watched>>>,
+    },
+    Zenoh(ZenohNode),
+}
+
+/// A subscription of either middleware.
+pub struct Subscription<M> {
+    inner: Inner<M>,
+}
+
+enum Inner<M> {
+    Dds(Box<ros2_client::Subscription<M>>),
+    /// Raw CDR, decoded as it is taken.
+    Zenoh(rmw_zenoh::Reader, std::marker::PhantomData<fn() -> M>),
+}
+
+/// A publisher of either middleware.
+pub struct Publisher<M: Serialize> {
+    inner: Outer<M>,
+}
+
+enum Outer<M: Serialize> {
+    Dds(ros2_client::Publisher<M>),
+    Zenoh(rmw_zenoh::Writer, std::marker::PhantomData<fn(M)>),
+}
+
+impl<M: 'static + DeserializeOwned> Subscription<M> {
+    /// The next message and its stamp (the publisher's source timestamp,
+    /// else when it arrived, in ns), an `Err` naming why one did not decode,
+    /// or `None` when there is none.
+    pub fn take(&self) -> Option<std::result::Result<(M, i64), String>> {
+        match &self.inner {
+            Inner::Dds(s) => {
+                let stamp = |info: &ros2_client::MessageInfo| {
+                    info.source_timestamp()
+                        .or(info.received_timestamp())
+                        .map_or(i64::MAX, |t| t.to_nanos())
+                };
+                match s.take() {
+                    Ok(None) => None,
+                    Ok(Some((m, info))) => Some(Ok((m, stamp(&info)))),
+                    Err(e) => Some(Err(format!("{e:?}"))),
+                }
+            }
+            Inner::Zenoh(r, _) => {
+                let (bytes, stamp) = r.take()?;
+                Some(
+                    super::msgs::from_cdr::<M>(&bytes)
+                        .map(|m| (m, stamp))
+                        .map_err(|e| format!("{e:#}")),
+                )
+            }
+        }
+    }
+}
+
+impl<M: Serialize> Publisher<M> {
+    pub fn publish(&self, message: M) -> Result<()> {
+        match &self.inner {
+            Outer::Dds(p) => p
+                .publish(message)
+                .map_err(|e| anyhow::anyhow!("DDS write: {e}")),
+            Outer::Zenoh(w, _) => w.publish(super::msgs::to_cdr(&message)?),
+        }
+    }
 }
 
 /// How long a subscription may go without a publisher it can match before
@@ -241,11 +322,21 @@ fn watch_publishers(
 
 impl RosNode {
     /// Starts the node of `config` with `args`'s discovery range and, over
-    /// the config, its `--ros-args`.
+    /// the config, its `--ros-args`, on the middleware the config or
+    /// `RMW_IMPLEMENTATION` picks.
     pub fn start(config: Ros2Config, args: &NodeArgs) -> Result<Self> {
-        let localhost_only = args.localhost_only()?;
         let config = args.ros_args.over(&config)?;
         let domain = domain(&config)?;
+        if Rmw::chosen(config.rmw)? == Rmw::Zenoh {
+            // The discovery range is the router's business (rmw_zenoh's
+            // session listens on localhost and finds peers through it).
+            let node = ZenohNode::start(domain, &config.namespace, &config.node)?;
+            return Ok(Self {
+                config,
+                transport: Transport::Zenoh(node),
+            });
+        }
+        let localhost_only = args.localhost_only()?;
         let mut participant = DomainParticipantBuilder::new(domain);
         if localhost_only {
             participant = participant
@@ -272,10 +363,37 @@ impl RosNode {
             .map_err(|e| anyhow::anyhow!("cannot spin the ROS 2 node: {e:?}"))?;
         std::thread::spawn(move || futures::executor::block_on(spinner.spin()));
         Ok(Self {
-            node,
             config,
-            watched,
+            transport: Transport::Dds {
+                node: Box::new(node),
+                poll: mio::Poll::new()?,
+                events: mio::Events::with_capacity(8),
+                watched,
+            },
         })
+    }
+
+    /// Where the node is, for its start line: `DDS domain 3`, or
+    /// `rmw_zenoh, domain 0, router ["tcp/localhost:7447"]`.
+    pub fn describe(&self) -> String {
+        match &self.transport {
+            Transport::Dds { node, .. } => format!("DDS domain {}", node.domain_id()),
+            Transport::Zenoh(z) => z.describe(),
+        }
+    }
+
+    /// Waits for a message on any of the node's subscriptions, or `timeout`.
+    pub fn wait(&mut self, timeout: Duration) -> Result<()> {
+        match &mut self.transport {
+            Transport::Dds { poll, events, .. } => match poll.poll(events, Some(timeout)) {
+                Err(e) if e.kind() != std::io::ErrorKind::Interrupted => Err(e.into()),
+                _ => Ok(()),
+            },
+            Transport::Zenoh(z) => {
+                z.wait(timeout);
+                Ok(())
+            }
+        }
     }
 
     /// Keep-last `depth`, volatile, with `reliability`; a reliable writer
@@ -292,19 +410,10 @@ impl RosNode {
         }
     }
 
-    fn topic(&mut self, topic: &str, ros_type: &str, qos: &QosProfile) -> Result<Topic> {
-        let name =
-            Name::parse(topic).map_err(|e| anyhow::anyhow!("topic name {topic:?}: {e:?}"))?;
-        let (package, kind) = type_name(ros_type);
-        self.node
-            .create_topic(&name, MessageTypeName::new(package, kind), qos)
-            .with_context(|| format!("cannot create the topic {topic}"))
-    }
-
     /// A subscription with the configured reliability (`best_effort` by
     /// default, which matches best-effort and reliable publishers: most
-    /// perception drivers publish with ROS 2's sensor-data QoS), watched by
-    /// [`watch_publishers`].
+    /// perception drivers publish with ROS 2's sensor-data QoS), watched so
+    /// that a publisher it cannot hear is said.
     pub fn subscribe<M: 'static + DeserializeOwned>(
         &mut self,
         topic: &str,
@@ -312,23 +421,40 @@ impl RosNode {
     ) -> Result<Subscription<M>> {
         let reliability = self.config.reliability;
         let qos = self.qos(reliability);
-        let t = self.topic(topic, ros_type, &qos)?;
-        let subscription = self
-            .node
-            .create_subscription(&t, Some(qos))
-            .with_context(|| format!("cannot subscribe to {topic}"))?;
-        self.watched
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .push(Watched {
-                topic: topic.to_string(),
-                dds_topic: format!("rt{topic}"),
-                reliability,
-                since: std::time::Instant::now(),
-                said_silent: false,
-                said: Default::default(),
-            });
-        Ok(subscription)
+        let depth = self.config.depth;
+        let inner = match &mut self.transport {
+            Transport::Zenoh(z) => Inner::Zenoh(
+                z.subscribe(topic, ros_type, reliability, depth)?,
+                std::marker::PhantomData,
+            ),
+            Transport::Dds {
+                node,
+                poll,
+                watched,
+                ..
+            } => {
+                let t = dds_topic(node, topic, ros_type, &qos)?;
+                let mut subscription = node
+                    .create_subscription(&t, Some(qos))
+                    .with_context(|| format!("cannot subscribe to {topic}"))?;
+                let mut watched = watched.lock().unwrap_or_else(|e| e.into_inner());
+                poll.registry().register(
+                    &mut subscription,
+                    mio::Token(watched.len()),
+                    mio::Interest::READABLE,
+                )?;
+                watched.push(Watched {
+                    topic: topic.to_string(),
+                    dds_topic: format!("rt{topic}"),
+                    reliability,
+                    since: std::time::Instant::now(),
+                    said_silent: false,
+                    said: Default::default(),
+                });
+                Inner::Dds(Box::new(subscription))
+            }
+        };
+        Ok(Subscription { inner })
     }
 
     pub fn publish_on<M: Serialize>(
@@ -339,17 +465,106 @@ impl RosNode {
         // Answers are published reliable whatever the subscriptions take: a
         // reliable writer matches every reader, and its answers are not lost.
         let qos = self.qos(Reliability::Reliable);
-        let t = self.topic(topic, ros_type, &qos)?;
-        self.node
-            .create_publisher(&t, Some(qos))
-            .with_context(|| format!("cannot publish on {topic}"))
+        let depth = self.config.depth;
+        let inner = match &mut self.transport {
+            Transport::Zenoh(z) => Outer::Zenoh(
+                z.publish_on(topic, ros_type, depth)?,
+                std::marker::PhantomData,
+            ),
+            Transport::Dds { node, .. } => {
+                let t = dds_topic(node, topic, ros_type, &qos)?;
+                Outer::Dds(
+                    node.create_publisher(&t, Some(qos))
+                        .with_context(|| format!("cannot publish on {topic}"))?,
+                )
+            }
+        };
+        Ok(Publisher { inner })
     }
+}
+
+fn dds_topic(node: &mut Node, topic: &str, ros_type: &str, qos: &QosProfile) -> Result<Topic> {
+    let name = Name::parse(topic).map_err(|e| anyhow::anyhow!("topic name {topic:?}: {e:?}"))?;
+    let (package, kind) = type_name(ros_type);
+    node.create_topic(&name, MessageTypeName::new(package, kind), qos)
+        .with_context(|| format!("cannot create the topic {topic}"))
 }
 
 /// `vision_msgs/msg/Detection3DArray` → (`vision_msgs`, `Detection3DArray`).
 fn type_name(ros_type: &str) -> (&str, &str) {
     let package = ros_type.split('/').next().unwrap_or_default();
     (package, ros_type.rsplit('/').next().unwrap_or_default())
+}
+
+/// How often [`Diagnostics`] publishes.
+const DIAGNOSTICS_PERIOD: Duration = Duration::from_secs(2);
+
+/// A command's counts on `/diagnostics` (`diagnostic_msgs/DiagnosticArray`,
+/// where `rqt_runtime_monitor` and the diagnostic aggregator look), every
+/// [`DIAGNOSTICS_PERIOD`] and once more at the end, so that a robot's
+/// operator sees skipped messages while the node runs, not only at its
+/// exit. The level is WARN once anything was skipped.
+pub struct Diagnostics {
+    publisher: Publisher<super::msgs::DiagnosticArray>,
+    name: String,
+    node: String,
+    last: Option<std::time::Instant>,
+}
+
+impl Diagnostics {
+    /// Publishes `counts` (then `skipped`, each why with its count) if the
+    /// period has passed since the last time, or `now`.
+    pub fn tick(&mut self, counts: &[(&str, u64)], skipped: &super::mapping::Skipped, now: bool) {
+        if !now && self.last.is_some_and(|t| t.elapsed() < DIAGNOSTICS_PERIOD) {
+            return;
+        }
+        self.last = Some(std::time::Instant::now());
+        use super::msgs::{DiagnosticArray, DiagnosticStatus, Header, KeyValue, Time};
+        let total: usize = skipped.values().sum();
+        let mut values: Vec<KeyValue> = counts
+            .iter()
+            .map(|(k, v)| KeyValue {
+                key: k.to_string(),
+                value: v.to_string(),
+            })
+            .collect();
+        values.extend(skipped.iter().map(|(why, n)| KeyValue {
+            key: format!("skipped: {why}"),
+            value: n.to_string(),
+        }));
+        let mut message: Vec<String> = counts.iter().map(|(k, v)| format!("{v} {k}")).collect();
+        message.push(format!("{total} skipped"));
+        let status = DiagnosticStatus {
+            level: u8::from(total > 0),
+            name: self.name.clone(),
+            message: message.join(", "),
+            hardware_id: self.node.clone(),
+            values,
+        };
+        // Diagnostics are for people watching; a failed one is not worth
+        // stopping the node for, and the next comes in two seconds.
+        let _ = self.publisher.publish(DiagnosticArray {
+            header: Header {
+                stamp: Time::now(),
+                frame_id: String::new(),
+            },
+            status: vec![status],
+        });
+    }
+}
+
+impl RosNode {
+    /// The node's `/diagnostics`, under `name` (`hoi ros2: /hoi`).
+    pub fn diagnostics(&mut self, command: &str) -> Result<Diagnostics> {
+        let publisher = self.publish_on("/diagnostics", super::msgs::DIAGNOSTIC_ARRAY)?;
+        let node = self.config.qualified_node();
+        Ok(Diagnostics {
+            publisher,
+            name: format!("{command}: {node}"),
+            node,
+            last: None,
+        })
+    }
 }
 
 /// Set by SIGINT / SIGTERM: the loops finish the message in hand, print what
@@ -405,24 +620,10 @@ fn drain<M, T>(
 ) where
     M: 'static + DeserializeOwned,
 {
-    let stamp = |info: &ros2_client::MessageInfo| {
-        info.source_timestamp()
-            .or(info.received_timestamp())
-            .map_or(i64::MAX, |t| t.to_nanos())
-    };
-    loop {
-        match subscription.take() {
-            Ok(None) => break,
-            Ok(Some((m, info))) => into.push((stamp(&info), wrap(m))),
+    while let Some(m) = subscription.take() {
+        match m {
+            Ok((m, stamp)) => into.push((stamp, wrap(m))),
             Err(_) => into.push((i64::MIN, bad())),
         }
-    }
-}
-
-/// Waits for the registered subscriptions to have data, or `timeout`.
-pub fn wait(poll: &mut mio::Poll, events: &mut mio::Events, timeout: Duration) -> Result<()> {
-    match poll.poll(events, Some(timeout)) {
-        Err(e) if e.kind() != std::io::ErrorKind::Interrupted => Err(e.into()),
-        _ => Ok(()),
     }
 }

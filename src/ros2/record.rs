@@ -19,7 +19,6 @@ use anyhow::{Context, Result, bail};
 use super::mapping::{Mapping, Skipped, usable_name};
 use super::msgs::{DETECTIONS, Detection3DArray, STRING};
 use super::node::{self, NodeArgs, RosNode, Taken};
-use ros2_client::Subscription;
 
 #[derive(clap::Args, Debug)]
 pub struct RecordOptions {
@@ -68,12 +67,16 @@ pub fn run(opts: &RecordOptions) -> Result<()> {
     let mut ros = RosNode::start(config, &opts.node)?;
     let topic = ros.config.detections_topic.clone();
     let label_topic = ros.config.label_topic.clone();
-    let (detections, labels, mut poll) = subscribe(&mut ros, &topic, label_topic.as_deref())?;
-    let mut events = mio::Events::with_capacity(8);
+    let detections = ros.subscribe::<Detection3DArray>(&topic, DETECTIONS)?;
+    let labels = match label_topic.as_deref() {
+        Some(t) => Some(ros.subscribe::<String>(t, STRING)?),
+        None => None,
+    };
+    let mut diagnostics = ros.diagnostics("hoi record")?;
     // Opened once the node is up, so a node that cannot start leaves no file.
     let (file, samples) = open(&opts.out)?;
     eprintln!(
-        "hoi record: {} {} from {topic}{} (domain {})",
+        "hoi record: {} {} from {topic}{} ({})",
         if samples.is_empty() {
             "recording to".to_string()
         } else {
@@ -81,7 +84,7 @@ pub fn run(opts: &RecordOptions) -> Result<()> {
         },
         opts.out.display(),
         label_topic.map_or(String::new(), |t| format!(", labels from {t}")),
-        ros.node.domain_id()
+        ros.describe()
     );
     let mut recorder = Recorder {
         file,
@@ -99,7 +102,7 @@ pub fn run(opts: &RecordOptions) -> Result<()> {
     loop {
         let stopping = node::stopped(&stop);
         if !stopping {
-            node::wait(&mut poll, &mut events, Duration::from_millis(200))?;
+            ros.wait(Duration::from_millis(200))?;
         }
         // Stopping, what has arrived is still recorded: a peer that saw its
         // messages acknowledged finds them in the file.
@@ -118,37 +121,13 @@ pub fn run(opts: &RecordOptions) -> Result<()> {
                 }
             }
         }
-        if stopping || done(recorder.recorded) {
+        let end = stopping || done(recorder.recorded);
+        diagnostics.tick(&[("recorded", recorder.recorded)], &recorder.skipped, end);
+        if end {
             break;
         }
     }
     recorder.finish()
-}
-
-/// The detections and (optional) label subscriptions, and a poll that wakes
-/// when either has messages.
-fn subscribe(
-    ros: &mut RosNode,
-    topic: &str,
-    label_topic: Option<&str>,
-) -> Result<(
-    Subscription<Detection3DArray>,
-    Option<Subscription<String>>,
-    mio::Poll,
-)> {
-    let mut detections = ros.subscribe::<Detection3DArray>(topic, DETECTIONS)?;
-    let mut labels = match label_topic {
-        Some(t) => Some(ros.subscribe::<String>(t, STRING)?),
-        None => None,
-    };
-    let poll = mio::Poll::new()?;
-    poll.registry()
-        .register(&mut detections, mio::Token(0), mio::Interest::READABLE)?;
-    if let Some(l) = &mut labels {
-        poll.registry()
-            .register(l, mio::Token(1), mio::Interest::READABLE)?;
-    }
-    Ok((detections, labels, poll))
 }
 
 /// The recording being written and what it has counted.

@@ -80,7 +80,7 @@ pub struct ViewArgs {
 /// per label, the answer first (as `hoi ros2` does).
 pub struct ConsensusTopic {
     _ros: RosNode,
-    publisher: ros2_client::Publisher<super::msgs::Classification>,
+    publisher: node::Publisher<super::msgs::Classification>,
     frame_rate: f64,
     failed: std::cell::Cell<bool>,
 }
@@ -102,9 +102,9 @@ impl ConsensusTopic {
         let publisher =
             ros.publish_on::<super::msgs::Classification>(&topic, super::msgs::CLASSIFICATION)?;
         eprintln!(
-            "hoi robot: consensus answers on ROS 2 {topic} (node {}, domain {})",
+            "hoi robot: consensus answers on ROS 2 {topic} (node {}, {})",
             ros.config.qualified_node(),
-            ros.node.domain_id()
+            ros.describe()
         );
         Ok(Some(Self {
             _ros: ros,
@@ -132,7 +132,7 @@ impl ConsensusTopic {
             && !self.failed.replace(true)
         {
             eprintln!(
-                "hoi robot: a consensus answer could not be published: {e:?} (further ones are not said)"
+                "hoi robot: a consensus answer could not be published: {e:#} (further ones are not said)"
             );
         }
     }
@@ -201,21 +201,21 @@ pub fn rows(args: &ViewArgs, model: &Model<'_>) -> Result<(ChannelReader, Arc<At
     let stop = node::stop_flag()?;
     let mut ros = RosNode::start(config, &args.node)?;
     let detections_topic = ros.config.detections_topic.clone();
-    let mut detections = ros.subscribe::<Detection3DArray>(&detections_topic, DETECTIONS)?;
-    let mut poses = if model.pose_dim > 0 {
+    let detections = ros.subscribe::<Detection3DArray>(&detections_topic, DETECTIONS)?;
+    let poses = if model.pose_dim > 0 {
         let topic = ros.config.pose_topic.clone();
         Some(ros.subscribe::<Float32MultiArray>(&topic, FLOAT32_MULTI_ARRAY)?)
     } else {
         None
     };
     eprintln!(
-        "hoi robot: view of {} from ROS 2 {detections_topic}{} (domain {})",
+        "hoi robot: view of {} from ROS 2 {detections_topic}{} ({})",
         model.robot,
         poses.as_ref().map_or(String::new(), |_| format!(
             ", pose from {}",
             ros.config.pose_topic
         )),
-        ros.node.domain_id()
+        ros.describe()
     );
     let (tx, rx) = sync_channel::<Chunk>(QUEUED_FRAMES);
     let mut frames = Frames {
@@ -233,23 +233,8 @@ pub fn rows(args: &ViewArgs, model: &Model<'_>) -> Result<(ChannelReader, Arc<At
     let flag = Arc::clone(&stop);
     std::thread::spawn(move || -> Result<()> {
         // The node lives (and is spun) as long as this thread.
-        let _ros = ros;
-        let mut poll = mio::Poll::new()?;
-        poll.registry()
-            .register(&mut detections, mio::Token(0), mio::Interest::READABLE)?;
-        if let Some(p) = &mut poses {
-            poll.registry()
-                .register(p, mio::Token(1), mio::Interest::READABLE)?;
-        }
-        let mut events = mio::Events::with_capacity(8);
-        let result = frames.pump(
-            &flag,
-            &mut poll,
-            &mut events,
-            &detections,
-            poses.as_ref(),
-            &tx,
-        );
+        let mut ros = ros;
+        let result = frames.pump(&flag, &mut ros, &detections, poses.as_ref(), &tx);
         for (why, n) in &frames.skipped {
             eprintln!("hoi robot: skipped {n}: {why}");
         }
@@ -298,17 +283,22 @@ impl Frames {
     fn pump(
         &mut self,
         stop: &AtomicBool,
-        poll: &mut mio::Poll,
-        events: &mut mio::Events,
-        detections: &ros2_client::Subscription<Detection3DArray>,
-        poses: Option<&ros2_client::Subscription<Float32MultiArray>>,
+        ros: &mut RosNode,
+        detections: &node::Subscription<Detection3DArray>,
+        poses: Option<&node::Subscription<Float32MultiArray>>,
         tx: &SyncSender<Chunk>,
     ) -> Result<()> {
+        let mut diagnostics = ros.diagnostics("hoi robot")?;
+        let mut frames = 0;
         while !node::stopped(stop) {
-            node::wait(poll, events, Duration::from_millis(200))?;
+            ros.wait(Duration::from_millis(200))?;
+            diagnostics.tick(&[("frames", frames)], &self.skipped, false);
             for taken in node::take_both(detections, poses) {
                 let rows = match taken {
-                    Taken::First(m) => self.frame(&m),
+                    Taken::First(m) => {
+                        frames += 1;
+                        self.frame(&m)
+                    }
                     Taken::Second(p) => {
                         self.take_pose(&p);
                         None
@@ -328,10 +318,12 @@ impl Frames {
                 if let Some(rows) = rows
                     && tx.send(Ok(rows)).is_err()
                 {
+                    diagnostics.tick(&[("frames", frames)], &self.skipped, true);
                     return Ok(());
                 }
             }
         }
+        diagnostics.tick(&[("frames", frames)], &self.skipped, true);
         Ok(())
     }
 

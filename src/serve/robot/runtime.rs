@@ -3,7 +3,7 @@
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, anyhow, bail};
@@ -780,53 +780,18 @@ fn safe_defaults() -> Result<zenoh::Config> {
             MAX_ZENOH_MESSAGE.to_string(),
         ),
     ] {
-        c.insert_json5(key, &value)
-            .map_err(|e| anyhow!("zenoh option {key} = {value}: {e}"))?;
+        crate::zenoh_config::set(&mut c, key, &value)?;
     }
     Ok(c)
-}
-
-/// Sets every value `file` gives, key by key, over `config`: a file that
-/// names only its endpoints keeps the safe defaults of everything else
-/// (zenoh's own reading of a file would put zenoh's defaults back).
-fn overlay(
-    config: &mut zenoh::Config,
-    key: &str,
-    value: &serde_json::Value,
-    file: &Path,
-) -> Result<()> {
-    match value {
-        serde_json::Value::Object(m) if !m.is_empty() && key != "plugins" => {
-            for (k, v) in m {
-                let path = if key.is_empty() {
-                    k.clone()
-                } else {
-                    format!("{key}/{k}")
-                };
-                overlay(config, &path, v, file)?;
-            }
-            Ok(())
-        }
-        _ if key.is_empty() => Ok(()),
-        leaf => config
-            .insert_json5(key, &leaf.to_string())
-            .map_err(|e| anyhow!("{}: zenoh option {key} = {leaf}: {e}", file.display())),
-    }
 }
 
 fn zenoh_config(opts: &RobotOptions) -> Result<zenoh::Config> {
     let mut config = safe_defaults()?;
     if let Some(p) = &opts.zenoh_config {
-        let text =
-            std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
-        let value: serde_json::Value = json5::from_str(&text)
-            .map_err(|e| anyhow!("{}: not a zenoh configuration (JSON5): {e}", p.display()))?;
-        overlay(&mut config, "", &value, p)?;
+        crate::zenoh_config::overlay_file(&mut config, p)?;
     }
-    let set = |c: &mut zenoh::Config, key: &str, value: String| {
-        c.insert_json5(key, &value)
-            .map_err(|e| anyhow!("zenoh option {key} = {value}: {e}"))
-    };
+    let set =
+        |c: &mut zenoh::Config, key: &str, value: String| crate::zenoh_config::set(c, key, &value);
     set(&mut config, "mode", format!("{:?}", opts.mode.zenoh_name()))?;
     // A zenoh client gives up at once on a router that is not up yet; a
     // robot started before its router keeps trying for its start-up wait,
@@ -853,24 +818,6 @@ fn zenoh_config(opts: &RobotOptions) -> Result<zenoh::Config> {
         )?;
     }
     Ok(config)
-}
-
-/// The settings a robot starts with, in one line: what it listens on and
-/// connects to, whether it announces itself, and the largest message.
-fn describe(config: &zenoh::Config) -> String {
-    let get = |key: &str| config.get_json(key).unwrap_or_else(|_| "?".into());
-    format!(
-        "zenoh {}, listening on {}, connecting to {}, multicast scouting {}, messages up to {} bytes",
-        get("mode").trim_matches('"'),
-        get("listen/endpoints"),
-        get("connect/endpoints"),
-        if get("scouting/multicast/enabled") == "true" {
-            "on"
-        } else {
-            "off"
-        },
-        get("transport/link/rx/max_message_size")
-    )
 }
 
 pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
@@ -965,7 +912,11 @@ impl<'m> Runtime<'m> {
     /// Joins the scene's zenoh session as robot `slot` of `model`.
     fn connect(model: &'m GcnGruModel, slot: usize, opts: &RobotOptions) -> Result<Self> {
         let config = zenoh_config(opts)?;
-        eprintln!("hoi robot {}: {}", opts.robot, describe(&config));
+        eprintln!(
+            "hoi robot {}: {}",
+            opts.robot,
+            crate::zenoh_config::describe(&config)
+        );
         let session = zenoh::open(config)
             .wait()
             .map_err(|e| anyhow!("cannot open a zenoh session: {e}"))?;
@@ -1484,7 +1435,7 @@ mod tests {
         ]);
         let config = zenoh_config(&line.opts).unwrap();
         assert_eq!(
-            describe(&config),
+            crate::zenoh_config::describe(&config),
             format!(
                 "zenoh peer, listening on [\"tcp/127.0.0.1:0\"], connecting to [\"tcp/127.0.0.1:7447\"], multicast scouting off, messages up to {MAX_ZENOH_MESSAGE} bytes"
             )
@@ -1495,7 +1446,7 @@ mod tests {
         );
         std::fs::write(&file, "{ scouting: { multicast: { enabled: true } } }").unwrap();
         let config = zenoh_config(&line.opts).unwrap();
-        assert!(describe(&config).contains("multicast scouting on"));
+        assert!(crate::zenoh_config::describe(&config).contains("multicast scouting on"));
         std::fs::write(&file, "{ connect: ").unwrap();
         let e = zenoh_config(&line.opts).unwrap_err().to_string();
         assert!(
