@@ -1023,3 +1023,60 @@ fn an_rmw_zenoh_node_without_a_router_says_so() {
         "{bad}"
     );
 }
+
+/// `hoi record` over rmw_zenoh: the peer's label and graphs, published
+/// with its own code, become the rows `hoi import` would write, labelled.
+#[test]
+fn the_recorder_records_an_rmw_zenoh_peer() {
+    let dir = common::tempdir();
+    let (_, graphs) = trained(dir.path());
+    let spec = dir.path().join("graphs.json");
+    std::fs::write(&spec, graphs_json(&graphs, None).to_string()).unwrap();
+    let router = Router::start();
+    let out = dir.path().join("live.csv");
+    let recorder = hoi()
+        .args(["record", "--rmw", "zenoh", "--label-topic", "/activity"])
+        .env_remove("ROS_DOMAIN_ID")
+        .args(["--max-graphs", &graphs.len().to_string(), "--out"])
+        .arg(&out)
+        .env("ZENOH_CONFIG_OVERRIDE", router.override_env())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let peer = zenoh_peer()
+        .args(["publish", "--router", &router.endpoint, "--no-answers"])
+        .args(["--label", "read", "--graphs"])
+        .arg(&spec)
+        .output()
+        .unwrap();
+    assert!(
+        peer.status.success(),
+        "{}",
+        String::from_utf8_lossy(&peer.stderr)
+    );
+    let done = recorder.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&done.stderr);
+    assert!(done.status.success(), "{err}");
+    assert!(err.contains("rmw_zenoh, domain 0"), "{err}");
+    let recorded = hoi::config::Config::default()
+        .load_data(&out, LabelPolicy::Required)
+        .unwrap()
+        .graphs;
+    assert_eq!(recorded.len(), graphs.len(), "{err}");
+    for (r, g) in recorded.iter().zip(&graphs) {
+        assert_eq!(r.label.as_deref(), Some("read"));
+        assert_eq!(r.nodes.len(), g.nodes.len());
+        for (a, b) in r.nodes.iter().zip(&g.nodes) {
+            assert_eq!(a.object, b.object);
+            for k in 0..3 {
+                assert!(
+                    (a.pos[k] - b.pos[k]).abs() < 1e-5,
+                    "{:?} {:?}",
+                    a.pos,
+                    b.pos
+                );
+            }
+        }
+    }
+}

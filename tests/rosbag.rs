@@ -224,7 +224,7 @@ fn a_split_bag_keeps_its_labels_in_file_order() {
     assert_eq!(labels(&csv), want);
 }
 
-/// 300 MB of camera images beside 6000 detections: the import streams, so
+/// 1 GB of camera images beside 6000 detections: the import streams, so
 /// its peak memory stays far below the bag's size.
 #[test]
 fn a_bag_of_images_imports_in_the_memory_of_its_detections() {
@@ -232,7 +232,7 @@ fn a_bag_of_images_imports_in_the_memory_of_its_detections() {
     rosbags_writer(&[
         "big".as_ref(),
         dir.path().as_os_str(),
-        "300".as_ref(),
+        "1000".as_ref(),
         "6000".as_ref(),
     ]);
     let bag = dir.path().join("kitchen");
@@ -240,7 +240,7 @@ fn a_bag_of_images_imports_in_the_memory_of_its_detections() {
         .unwrap()
         .map(|e| e.unwrap().metadata().unwrap().len())
         .sum();
-    assert!(size > 300 << 20, "{size}");
+    assert!(size > 1000 << 20, "{size}");
     // Python's getrusage gives the child's peak resident set.
     let measure = "import resource, subprocess, sys\n\
                    r = subprocess.run(sys.argv[1:], capture_output=True)\n\

@@ -33,7 +33,9 @@ Detection3DArray and prints every Classification that comes back as
 "stamp", "gid_len"}, and last {"diagnostics": [status]}, the first
 /diagnostics status that counts every message sent; exits 0 once every graph
 not marked "skip" was answered, 1 at the deadline. --malformed K first sends
-K payloads that do not decode.
+K payloads that do not decode; --label TEXT first publishes a std_msgs/String
+on --label-topic (/activity); --no-answers (feeding `hoi record`) waits for
+hoi's subscriptions only and leaves a second after the last graph.
 """
 import argparse
 import json
@@ -170,15 +172,22 @@ def publish(args):
     # hoi's tokens: its subscription to the topic and its answer publisher.
     want_sub = f"/MS/%/%/hoi/{mangled(topic)}/{dds(DETECTIONS)}/{det_hash}/"
     want_pub = f"/MP/%/%/hoi/{mangled(answers)}/{dds(CLASSIFICATION)}/{cls_hash}/"
+    STRING = "std_msgs/msg/String"
+    label_topic = args.label_topic.lstrip("/")
+    wants = [want_sub]
+    if args.label is not None:
+        wants.append(f"/MS/%/%/hoi/{mangled(label_topic)}/{dds(STRING)}/{ts.hash_rihs01(STRING)}/")
+    if not args.no_answers:
+        wants.append(want_pub)
     seen = []
     while time.monotonic() < deadline:
         seen = [str(r.ok.key_expr) for r in s.liveliness().get(f"@ros2_lv/{d}/**") if r.ok is not None]
         seen = [k for k in seen if f"/{zid}/" not in k]
-        if any(want_sub in k for k in seen) and any(want_pub in k for k in seen):
+        if all(any(w in k for k in seen) for w in wants):
             break
         time.sleep(0.1)
     print(json.dumps({"tokens": seen}), flush=True)
-    if not (any(want_sub in k for k in seen) and any(want_pub in k for k in seen)):
+    if not all(any(w in k for k in seen) for w in wants):
         print("peer: hoi's subscription or answer publisher never showed a liveliness token", file=sys.stderr)
         return 1
     key = f"{d}/{topic}/{dds(DETECTIONS)}/{det_hash}"
@@ -193,11 +202,21 @@ def publish(args):
         pub.put(payload, attachment=att)
 
     time.sleep(0.3)
+    if args.label is not None:
+        label_pub = s.declare_publisher(f"{d}/{label_topic}/{dds(STRING)}/{ts.hash_rihs01(STRING)}")
+        text = ts.types[STRING](data=args.label)
+        label_pub.put(bytes(ts.serialize_cdr(text, STRING)),
+                      attachment=z_serialize((Int64(1), Int64(time.time_ns()), os.urandom(16))))
+        time.sleep(0.05)
     for _ in range(args.malformed):
         put(b"\x00\x01\x00\x00\x07")  # a header, then too few bytes for any field
     for g in graphs:
         put(bytes(ts.serialize_cdr(message(ts, g), DETECTIONS)))
         time.sleep(0.01)
+    if args.no_answers:
+        time.sleep(1.0)
+        s.close()
+        return 0
     want = {(g["sec"], g["nanosec"]) for g in graphs if not g.get("skip")}
     printed = 0
     while time.monotonic() < deadline:
@@ -237,6 +256,9 @@ def main():
     q.add_argument("--topic", default="/detections")
     q.add_argument("--answers", default="/hoi/activity")
     q.add_argument("--malformed", type=int, default=0)
+    q.add_argument("--label", help="a std_msgs/String published on --label-topic before the graphs")
+    q.add_argument("--label-topic", default="/activity")
+    q.add_argument("--no-answers", action="store_true", help="feeding hoi record: wait for no answers")
     q.add_argument("--deadline", type=float, default=60)
     args = p.parse_args()
     return {"router": router, "hashes": hashes, "publish": publish}[args.command](args) or 0
