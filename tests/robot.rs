@@ -8,12 +8,12 @@
 mod common;
 mod support;
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use support::{hoi, run_ok, stdout};
+use support::{hoi, run_fails, run_ok, stdout};
 
 const TINY: &str = r#"
 model = "gcn-gru"
@@ -1034,9 +1034,11 @@ fn patient_robot(run: &Path, replay: &Path, id: &str, port: u16, connect: &[u16]
 
 /// Issue 30: a hostile fleet member written apart from hoi (PyPI's
 /// `eclipse-zenoh` and `cbor2`, `tests/peers/zenoh_spoofer.py`) answers
-/// every frame it hears as robot r2 with `[1e30, 0, 0, 0]`. Its votes are
-/// not probability vectors: r0 drops and counts every one, and answers
-/// exactly as the same two robots do without it.
+/// every frame it hears as robot r2 with `[1e30, 0, 0, 0]`, and a view of
+/// r2's whose every value is 1e6 (finite, of the right size). Its votes are
+/// not probability vectors and its views are far beyond the bound the card
+/// learned from training: r0 drops and counts every one, and answers exactly
+/// as the same two robots do without it.
 #[test]
 fn a_vote_that_is_not_a_probability_vector_is_dropped_and_changes_nothing() {
     let (_serial, _dir, run, replay) = trained();
@@ -1046,11 +1048,11 @@ fn a_vote_that_is_not_a_probability_vector_is_dropped_and_changes_nothing() {
         let r0 = patient_robot(&run, &replay, "r0", ports[0], &[]);
         let attacker = spoofed.then(|| {
             Command::new("timeout")
-                .args(["90", "python3"])
+                .args(["-k", "5", "90", "python3"])
                 .arg(&spoofer)
                 .args(["--connect", &format!("tcp/127.0.0.1:{}", ports[0])])
                 .args(["--as", "r2", "--probabilities", "[1e30, 0, 0, 0]"])
-                .args(["--seconds", "60"])
+                .args(["--embedding", "1e6", "--seconds", "60"])
                 .stdout(Stdio::piped())
                 .stderr(Stdio::piped())
                 .spawn()
@@ -1103,11 +1105,12 @@ fn a_vote_that_is_not_a_probability_vector_is_dropped_and_changes_nothing() {
     let dropped = status(&attacked)["status"]["dropped"]["range"]
         .as_u64()
         .unwrap();
+    // A vote and a view for each lie.
     assert!(
-        lies > 20 && dropped > 20,
+        lies > 20 && dropped > 40,
         "{lies} lies, {dropped} dropped as out of range"
     );
-    assert!(dropped <= lies);
+    assert!(dropped <= 2 * lies);
 }
 
 /// Issue 34 item 10: a robot whose rows are not in its input says so,
@@ -1143,4 +1146,362 @@ fn a_robot_with_no_rows_of_its_own_says_so() {
         err.contains("r0-only.csv has no row of robot \"r1\" (its robot column names \"r0\")"),
         "{err}"
     );
+}
+
+/// Robot `id` of a TLS fleet: listening on `tls/127.0.0.1:port`, connected
+/// to the `connect` ports, with the certificates of `fleet`.
+fn tls_robot(
+    run: &Path,
+    replay: &Path,
+    fleet: &Path,
+    id: &str,
+    port: u16,
+    connect: &[u16],
+) -> Child {
+    let mut c = hoi();
+    c.args(["robot", "--run"])
+        .arg(run)
+        .args(["--robot", id, "--input"])
+        .arg(replay)
+        .arg("--tls")
+        .arg(fleet)
+        .args(["--listen", &format!("tls/127.0.0.1:{port}")])
+        .args(["--startup-ms", "5000", "--timeout-ms", "10000"]);
+    for p in connect {
+        c.args(["--connect", &format!("tls/127.0.0.1:{p}")]);
+    }
+    c.stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Each robot's answers, by robot and key, with their consensus.
+fn answers_of(outs: &[Output]) -> BTreeMap<(usize, Key), serde_json::Value> {
+    let mut all = BTreeMap::new();
+    for (i, o) in outs.iter().enumerate() {
+        assert_ok(o);
+        for v in lines(o) {
+            all.insert((i, key(&v)), v);
+        }
+    }
+    all
+}
+
+/// Issue 30: `hoi fleet certs` makes a fleet CA and one certificate per
+/// robot; three robots on mutual TLS with them answer exactly as the same
+/// three on plaintext loopback. A link off this machine without TLS is
+/// refused unless `--insecure` says so.
+#[test]
+fn a_tls_fleet_answers_as_the_plaintext_fleet() {
+    let (_serial, dir, run, replay) = trained();
+    let fleet = dir.path().join("fleet");
+    let made = run_ok(
+        hoi()
+            .args(["fleet", "certs", "--robots", "r0,r1,r2", "--out"])
+            .arg(&fleet),
+    );
+    assert!(
+        String::from_utf8_lossy(&made.stderr).contains("keep ca.key off the robots"),
+        "{made:?}"
+    );
+    for f in ["ca.pem", "ca.key", "r0.pem", "r0.key", "r1.pem", "r2.key"] {
+        assert!(fleet.join(f).is_file(), "{f}");
+    }
+    use std::os::unix::fs::PermissionsExt;
+    let mode = |f: &str| {
+        std::fs::metadata(fleet.join(f))
+            .unwrap()
+            .permissions()
+            .mode()
+            & 0o777
+    };
+    assert_eq!(mode("r0.key"), 0o600);
+    assert_eq!(mode("ca.key"), 0o600);
+    assert_eq!(
+        std::fs::metadata(&fleet).unwrap().permissions().mode() & 0o777,
+        0o700
+    );
+    // Certificates are not replaced by accident.
+    let again = run_fails(
+        hoi()
+            .args(["fleet", "certs", "--robots", "r0", "--out"])
+            .arg(&fleet),
+    );
+    assert!(
+        again.contains("already holds ca.pem, ca.key, r0.pem, r0.key: pass --force"),
+        "{again}"
+    );
+    let plain = {
+        let (_, children) = three_robots(&run, &replay, &["--timeout-ms", "10000"]);
+        let outs: Vec<Output> = children
+            .into_iter()
+            .map(|c| finish(c, Duration::from_secs(60)))
+            .collect();
+        answers_of(&outs)
+    };
+    let tls = {
+        let ports = [free_port(), free_port(), free_port()];
+        let children = vec![
+            tls_robot(&run, &replay, &fleet, "r0", ports[0], &[]),
+            tls_robot(&run, &replay, &fleet, "r1", ports[1], &[ports[0]]),
+            tls_robot(&run, &replay, &fleet, "r2", ports[2], &[ports[0], ports[1]]),
+        ];
+        let outs: Vec<Output> = children
+            .into_iter()
+            .map(|c| finish(c, Duration::from_secs(60)))
+            .collect();
+        for o in &outs {
+            assert_eq!(status(o)["status"]["dropped_total"], 0, "{}", status(o));
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(err.contains("listening on [\"tls/127.0.0.1:"), "{err}");
+        }
+        answers_of(&outs)
+    };
+    assert!(plain.len() > 50, "{} answers", plain.len());
+    assert_eq!(
+        plain.keys().collect::<Vec<_>>(),
+        tls.keys().collect::<Vec<_>>()
+    );
+    for (k, a) in &plain {
+        let b = &tls[k];
+        assert_eq!(a["label"], b["label"], "{k:?}");
+        assert_eq!(a["consensus"]["robots"], b["consensus"]["robots"], "{k:?}");
+        assert_eq!(a["consensus"]["label"], b["consensus"]["label"], "{k:?}");
+        for (label, p) in a["probabilities"].as_object().unwrap() {
+            let q = b["probabilities"][label].as_f64().unwrap();
+            assert!((q - p.as_f64().unwrap()).abs() < 1e-6, "{k:?} {label}");
+        }
+    }
+    // Off loopback, plaintext is refused by name; --insecure accepts it.
+    let port = free_port();
+    let refused = run_fails(
+        hoi()
+            .args(["robot", "--robot", "r0", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&replay)
+            .args(["--listen", &format!("tcp/0.0.0.0:{port}")]),
+    );
+    assert!(
+        refused.contains(&format!(
+            "tcp/0.0.0.0:{port}: a fleet link off this machine without TLS"
+        )),
+        "{refused}"
+    );
+    let refused = run_fails(
+        hoi()
+            .args(["robot", "--robot", "r0", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&replay)
+            .args(["--connect", "tcp/192.0.2.7:7447"]),
+    );
+    assert!(
+        refused.contains("tcp/192.0.2.7:7447: a fleet link off this machine"),
+        "{refused}"
+    );
+    let missing = run_fails(
+        hoi()
+            .args(["robot", "--robot", "r0", "--run"])
+            .arg(&run)
+            .arg("--input")
+            .arg(&replay)
+            .arg("--tls")
+            .arg(dir.path()),
+    );
+    assert!(
+        missing.contains(
+            "no ca.pem there: make the fleet's certificates with hoi fleet certs --robots r0,r1,r2"
+        ),
+        "{missing}"
+    );
+}
+
+/// Issue 30, TLS: a fleet member holding r1's certificate that votes as r2
+/// (valid probability vectors this time, which would pass every check of
+/// the message itself) is stopped by access control: no vote of "r2" ever
+/// reaches r0's consensus. A stranger with the CA but no certificate of its
+/// own cannot join: it hears nothing.
+#[test]
+fn a_certificate_speaks_for_its_own_robot_only() {
+    let (_serial, dir, run, replay) = trained();
+    let fleet = dir.path().join("fleet");
+    run_ok(
+        hoi()
+            .args(["fleet", "certs", "--robots", "r0,r1,r2", "--out"])
+            .arg(&fleet),
+    );
+    let spoofer = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/peers/zenoh_spoofer.py");
+    let attack = |port: u16, cert: &str| {
+        Command::new("timeout")
+            .args(["-k", "5", "90", "python3"])
+            .arg(&spoofer)
+            .args(["--connect", &format!("tls/127.0.0.1:{port}")])
+            .args(["--as", "r2", "--probabilities", "[1, 0, 0, 0]"])
+            .args(["--seconds", "60", "--tls"])
+            .arg(&fleet)
+            .args(["--cert", cert])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let stop = |a: Child| -> serde_json::Value {
+        Command::new("kill")
+            .args(["-TERM", &a.id().to_string()])
+            .status()
+            .unwrap();
+        let out = finish(a, Duration::from_secs(30));
+        assert!(
+            out.status.success(),
+            "the spoofer failed (pip install eclipse-zenoh cbor2): {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_str(stdout(&out).trim()).unwrap()
+    };
+    let fleet_run = |cert: Option<&str>| -> (Output, Option<serde_json::Value>) {
+        let ports = [free_port(), free_port()];
+        let r0 = tls_robot(&run, &replay, &fleet, "r0", ports[0], &[]);
+        let attacker = cert.map(|c| attack(ports[0], c));
+        // Give the attacker time to join before the robots start talking.
+        std::thread::sleep(Duration::from_millis(500));
+        let r1 = tls_robot(&run, &replay, &fleet, "r1", ports[1], &[ports[0]]);
+        let (o0, o1) = (
+            finish(r0, Duration::from_secs(90)),
+            finish(r1, Duration::from_secs(90)),
+        );
+        assert_ok(&o0);
+        assert_ok(&o1);
+        (o0, attacker.map(stop))
+    };
+    // Every consensus r0 gave is of r0 and r1 alone: the votes r1's
+    // certificate sent as r2 never reached it (with the access control
+    // planted out, r2 is in r0's consensus from the first frame).
+    let (attacked, spoofer) = fleet_run(Some("r1"));
+    let spoofer = spoofer.unwrap();
+    let answers = lines(&attacked);
+    assert!(answers.len() >= 15, "{} answers", answers.len());
+    for v in &answers {
+        let robots = v["consensus"]["robots"].as_array().unwrap();
+        assert!(
+            !robots.iter().any(|r| r == "r2"),
+            "r1's certificate voted as r2: {v}"
+        );
+    }
+    // It was in the fleet (it heard the views and answered them) and r0
+    // never saw its votes: dropped by zenoh's access control, not by hoi.
+    assert!(spoofer["heard"].as_u64().unwrap() > 20, "{spoofer}");
+    assert!(spoofer["lies"].as_u64().unwrap() > 20, "{spoofer}");
+    assert_eq!(
+        status(&attacked)["status"]["dropped_total"],
+        0,
+        "{}",
+        status(&attacked)
+    );
+    // Without a certificate: no link, nothing heard.
+    let (_, stranger) = fleet_run(Some("none"));
+    let stranger = stranger.unwrap();
+    assert_eq!(stranger["heard"], 0, "{stranger}");
+}
+
+/// The largest resident set process `pid` reaches, read from /proc until
+/// it exits.
+fn peak_rss_kib(pid: u32) -> std::thread::JoinHandle<u64> {
+    std::thread::spawn(move || {
+        let mut peak = 0;
+        while let Ok(status) = std::fs::read_to_string(format!("/proc/{pid}/status")) {
+            if let Some(kib) = status
+                .lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+            {
+                peak = peak.max(kib);
+            }
+            if status.contains("State:\tZ") {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        peak
+    })
+}
+
+/// Issue 30: hostile traffic from a peer written apart from hoi (as r2, a
+/// robot of the model that is not running): ten `Done` for each view it
+/// hears, views 100 000 frames ahead, valid votes stamped a minute ago (a
+/// replay), and, after fifteen views, one 64 MiB message (zenoh refuses it
+/// before reassembling it and closes the attacker's link). r0 answers exactly
+/// as without it, counts the far-ahead views (`window`) and the replays
+/// (`stale`), and its memory stays as it was (measured: 24.4 MB without the
+/// attacker, 26.0 MB with it).
+#[test]
+fn hostile_traffic_changes_no_answer() {
+    let (_serial, _dir, run, replay) = trained();
+    let spoofer = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/peers/zenoh_spoofer.py");
+    let fleet = |hostile: bool| -> (Output, u64) {
+        let ports = [free_port(), free_port()];
+        let r0 = patient_robot(&run, &replay, "r0", ports[0], &[]);
+        let attacker = hostile.then(|| {
+            Command::new("timeout")
+                .args(["-k", "5", "90", "python3"])
+                .arg(&spoofer)
+                .args(["--connect", &format!("tcp/127.0.0.1:{}", ports[0])])
+                .args(["--as", "r2", "--probabilities", "[1, 0, 0, 0]", "--hostile"])
+                .args(["--seconds", "60"])
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        });
+        std::thread::sleep(Duration::from_millis(300));
+        let r1 = patient_robot(&run, &replay, "r1", ports[1], &[ports[0]]);
+        let peak = peak_rss_kib(r0.id());
+        let (o0, o1) = (
+            finish(r0, Duration::from_secs(90)),
+            finish(r1, Duration::from_secs(90)),
+        );
+        let peak = peak.join().unwrap();
+        eprintln!("r0's peak RSS: {peak} KiB (hostile: {hostile})");
+        assert!(peak < 300 * 1024, "r0's peak RSS {peak} KiB");
+        assert_ok(&o0);
+        assert_ok(&o1);
+        let mut lies = 0;
+        if let Some(a) = attacker {
+            Command::new("kill")
+                .args(["-TERM", &a.id().to_string()])
+                .status()
+                .unwrap();
+            let out = finish(a, Duration::from_secs(30));
+            assert!(
+                out.status.success(),
+                "the spoofer failed: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let v: serde_json::Value = serde_json::from_str(stdout(&out).trim()).unwrap();
+            assert!(v["lies"].as_u64().unwrap() >= 15, "{v}");
+            lies = v["ahead"].as_u64().unwrap();
+            assert!(lies > 5, "{v}");
+        }
+        (o0, lies)
+    };
+    let answers = |o: &Output| -> Vec<(Key, serde_json::Value, serde_json::Value)> {
+        lines(o)
+            .into_iter()
+            .map(|v| (key(&v), v["consensus"].clone(), v["seen_by"].clone()))
+            .collect()
+    };
+    let (honest, _) = fleet(false);
+    let (attacked, ahead) = fleet(true);
+    let (want, got) = (answers(&honest), answers(&attacked));
+    assert!(want.len() >= 15, "{} answers", want.len());
+    assert_eq!(got, want);
+    let dropped = &status(&attacked)["status"]["dropped"];
+    // Each far-ahead view: dropped on arrival, or, if it came before r0
+    // started the sample, when r0 starts it.
+    assert!(
+        dropped["window"].as_u64().unwrap() >= ahead,
+        "{dropped}, {ahead} views sent far ahead"
+    );
+    assert!(dropped["stale"].as_u64().unwrap() > 15, "{dropped}");
 }

@@ -14,6 +14,7 @@ fuzz_target!(|bytes: &[u8]| {
         robots: &robots,
         embedding: 4,
         classes: 3,
+        max_feature: None,
     };
     let Ok(message) = wire::decode(bytes, &expect) else {
         return;

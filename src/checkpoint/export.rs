@@ -263,6 +263,7 @@ mod tests {
             best_epoch: None,
             tensors_sha256: String::new(),
             temperature: 1.0,
+            feature_bound: None,
             card_sha256: None,
         };
         let out = to_pytorch(&card, &tensors).unwrap();

@@ -100,6 +100,12 @@ pub struct Card {
     /// Softmax temperature fitted on the validation split (1 = none).
     #[serde(default = "one")]
     pub temperature: f64,
+    /// A bound on the magnitude of the features this model shares (a
+    /// gcn-gru robot's GCN embeddings): [`FEATURE_MARGIN`] × the largest
+    /// seen on the training split. Unset in checkpoints written before it
+    /// and for models that share none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feature_bound: Option<f64>,
     /// SHA-256 of the card's JSON text as written before this field, which
     /// closes it (format 3; see [`signed_card`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -269,6 +275,7 @@ pub fn save<M: Module>(
         best_epoch,
         tensors_sha256: weights::digest(&tensors),
         temperature: 1.0,
+        feature_bound: None,
         card_sha256: None,
     };
     let meta = card_meta(&card)?;
@@ -457,14 +464,24 @@ fn check_optimizer_state(model: &[NamedTensor], adam: &[NamedTensor]) -> Result<
     Ok(())
 }
 
+/// How far beyond the training split's largest shared feature a value may
+/// go before a robot refuses it: new data goes somewhat beyond what training
+/// saw; a vote built to outweigh the fleet goes orders of magnitude beyond.
+pub const FEATURE_MARGIN: f64 = 8.0;
+
 /// Records a fitted temperature in the card of `file` (rewritten atomically).
 pub fn set_temperature(file: &Path, temperature: f64) -> Result<()> {
+    update_card(file, |card| card.temperature = temperature)
+}
+
+/// Changes the card of `file` by `edit`, re-signed (rewritten atomically).
+pub fn update_card(file: &Path, edit: impl FnOnce(&mut Card)) -> Result<()> {
     let bytes = std::fs::read(file)
         .with_context(|| format!("cannot read checkpoint {}", file.display()))?;
     let (tensors, mut meta) = weights::from_safetensors(&bytes, file)?;
     let mut card: Card = serde_json::from_str(meta.get(CARD_KEY).map_or("", String::as_str))
         .with_context(|| format!("{}: the checkpoint card is unreadable", file.display()))?;
-    card.temperature = temperature;
+    edit(&mut card);
     meta.extend(card_meta(&card)?);
     crate::files::write_atomic(file, &weights::to_safetensors(&tensors, meta)?)
 }

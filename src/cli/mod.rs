@@ -145,6 +145,12 @@ enum Command {
         after_help = "Example:\n  hoi record --out datasets/kitchen.csv --detections-topic /detections --label-topic /activity"
     )]
     Record(crate::ros2::record::RecordOptions),
+    /// The keys of a fleet that leaves loopback.
+    #[cfg(feature = "robot")]
+    Fleet {
+        #[command(subcommand)]
+        kind: FleetKind,
+    },
     #[cfg(feature = "robot")]
     #[command(name = "__robot-inject", hide = true)]
     RobotInject(crate::serve::robot::InjectOptions),
@@ -162,6 +168,17 @@ enum Command {
     Man,
     #[command(name = device::PROBE_COMMAND, hide = true)]
     ProbeWgpu,
+}
+
+#[cfg(feature = "robot")]
+#[derive(Subcommand, Debug)]
+enum FleetKind {
+    /// A fleet CA and one certificate per robot (its id as common name), for
+    /// hoi robot --tls: mutual TLS, each robot publishing only as itself.
+    #[command(
+        after_help = "Example:\n  hoi fleet certs --robots r0,r1,r2 --out fleet\n  hoi robot --run runs/fleet --robot r0 --input replay.csv --tls fleet --listen tls/192.168.1.10:7447"
+    )]
+    Certs(crate::serve::robot::certs::CertsOptions),
 }
 
 #[derive(Subcommand, Debug)]
@@ -254,6 +271,10 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Ablate(opts) => crate::models::gcn_gru::ablate::run(&opts)?,
         #[cfg(feature = "robot")]
         Command::Robot { opts, device } => crate::serve::robot::run(&opts, device)?,
+        #[cfg(feature = "robot")]
+        Command::Fleet {
+            kind: FleetKind::Certs(opts),
+        } => crate::serve::robot::certs::run(&opts)?,
         #[cfg(feature = "robot")]
         Command::RobotInject(opts) => crate::serve::robot::inject(&opts)?,
         #[cfg(feature = "ros2")]

@@ -323,6 +323,12 @@ pub(crate) trait Learner {
     fn example_unit(&self) -> &'static str {
         "graph"
     }
+    /// The largest magnitude `net`'s shared features (what a robot sends its
+    /// fleet) reach on the training split, for models that share any: the
+    /// card keeps it, so a robot can refuse a peer's values far beyond it.
+    fn feature_bound(&self, _net: &Self::Net, _device: &Device) -> Option<f64> {
+        None
+    }
 }
 
 /// Trains `config` into the run directory `out`, replacing a run there (for
@@ -935,6 +941,13 @@ fn final_report<L: Learner>(
     quiet: bool,
 ) -> Result<()> {
     let cfg = learner.config();
+    for which in ["best", "last"] {
+        let file = checkpoint::path(out, which);
+        let net = learner.finish(learner.load(&checkpoint::load(&file)?, device)?);
+        if let Some(bound) = learner.feature_bound(&net, device) {
+            checkpoint::update_card(&file, |c| c.feature_bound = Some(bound))?;
+        }
+    }
     let ck = checkpoint::load(&checkpoint::path(out, "best"))?;
     let best_net = learner.finish(learner.load(&ck, device)?);
     let temperature = if cfg.confidence.calibrate {

@@ -16,7 +16,8 @@ use crate::models::fused_ops;
 use crate::models::gcn_gru::fused::{self, FusedGcnGru};
 use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture, RobotSlots};
 use crate::models::gcn_gru::sequences::{
-    SequenceSet, SetOptions, StarEncoder, Window, WindowBatch, robot_vocabulary, view_slots,
+    SequenceSet, SetOptions, StarBatch, StarEncoder, Window, WindowBatch, robot_vocabulary,
+    view_slots,
 };
 use crate::train::split::split;
 use crate::train::{FusedStep, Learner, Part, SplitSamples};
@@ -266,6 +267,35 @@ impl Learner for GcnGruLearner {
 
     fn example_unit(&self) -> &'static str {
         "window"
+    }
+
+    /// [`crate::checkpoint::FEATURE_MARGIN`] × the largest |value| of a GCN
+    /// embedding of any view in the training windows' sequences.
+    fn feature_bound(&self, net: &GcnGru, device: &Device) -> Option<f64> {
+        let sequences: HashSet<usize> = self.train.iter().map(|w| w.sequence).collect();
+        let robots = self.arch().robots.len();
+        let mut graphs: Vec<u32> = Vec::new();
+        for &s in &sequences {
+            let seq = &self.set.sequences[s];
+            for &f in &seq.frames {
+                graphs.extend((0..robots).filter_map(|r| seq.graph_at(f, r)));
+            }
+        }
+        graphs.sort_unstable();
+        graphs.dedup();
+        let mut largest = 0f64;
+        for chunk in graphs.chunks(512) {
+            let stars: Vec<&_> = chunk
+                .iter()
+                .map(|&g| &self.set.graphs[g as usize])
+                .collect();
+            let batch = StarBatch::new(&stars, self.arch().extra_inputs(), device);
+            let values = net.embed(&batch).into_data().try_to_vec::<f32>().ok()?;
+            largest = values
+                .iter()
+                .fold(largest, |m, v| m.max(f64::from(v.abs())));
+        }
+        Some(crate::checkpoint::FEATURE_MARGIN * largest.max(1e-3))
     }
 
     fn train_len(&self) -> usize {

@@ -108,6 +108,7 @@ impl GcnGruModel {
             best_epoch: None,
             tensors_sha256: String::new(),
             temperature: 1.0,
+            feature_bound: None,
             card_sha256: None,
         };
         Ok(Self {

@@ -24,6 +24,8 @@
 //! built (the fuzzers decode the wire format); the runtime needs the `robot`
 //! feature, on by default.
 
+#[cfg(feature = "robot")]
+pub mod certs;
 pub mod consensus;
 #[cfg(feature = "robot")]
 mod inbox;

@@ -39,6 +39,16 @@ pub struct RobotOptions {
     /// A zenoh configuration file (zenoh's JSON5 format); the options below override it.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
+    /// A fleet folder from `hoi fleet certs`: mutual TLS with this robot's
+    /// certificate (ROBOT.pem / ROBOT.key, the fleet's ca.pem), and access
+    /// control that lets each peer publish only as the robot its certificate
+    /// names. Endpoints are then tls/ADDRESS.
+    #[arg(long, value_name = "DIR")]
+    pub tls: Option<PathBuf>,
+    /// Allow links off this machine without TLS (anyone who can reach the
+    /// port can then join the fleet and vote).
+    #[arg(long)]
+    pub insecure: bool,
     /// How this robot joins the fleet (zenoh's session modes).
     #[arg(long, value_enum, default_value = "peer")]
     pub mode: Mode,
@@ -133,6 +143,7 @@ fn expect<'a>(model_id: &'a str, model: &'a GcnGruModel) -> Expect<'a> {
         robots: &model.arch.robots,
         embedding: model.embedding_width(),
         classes: model.labels().len(),
+        max_feature: model.checkpoint.card.feature_bound.map(|b| b as f32),
     }
 }
 
@@ -692,7 +703,30 @@ impl<'m> Runtime<'m> {
         };
         let embedding = star.as_ref().map(|s| self.model.embed(s));
         let robots = self.model.robots().len();
+        let ahead = self.frames_ahead();
         let track = self.tracks.entry(sample.to_string()).or_default();
+        if track.clock.is_none() {
+            // What peers said of the sample before this robot started it
+            // was held without a window to check it against: a frame beyond
+            // the window now is dropped, and moves no peer's progress.
+            let limit = frame.saturating_add(ahead);
+            let far: Vec<u64> = track.views.range(limit + 1..).map(|(f, _)| *f).collect();
+            for f in far {
+                track.views.remove(&f);
+                self.dropped.count(wire::Drop::Window);
+            }
+            // A peer said to be beyond it is known to have reached nothing
+            // yet (it is waited for until its next frame in the window).
+            for peer in self.peers.values_mut() {
+                if peer
+                    .reached
+                    .get(sample)
+                    .is_some_and(|&r| r != u64::MAX && r > limit)
+                {
+                    peer.reached.remove(sample);
+                }
+            }
+        }
         track.clock = Some(track.clock.map_or(frame, |c| c.max(frame)));
         track.appeared |= own.is_some();
         if embedding.is_some() {
@@ -785,8 +819,11 @@ fn safe_defaults() -> Result<zenoh::Config> {
     Ok(c)
 }
 
-fn zenoh_config(opts: &RobotOptions) -> Result<zenoh::Config> {
+fn zenoh_config(opts: &RobotOptions, robots: &[String]) -> Result<zenoh::Config> {
     let mut config = safe_defaults()?;
+    if let Some(dir) = &opts.tls {
+        tls(&mut config, dir, &opts.robot, robots, &opts.scene)?;
+    }
     if let Some(p) = &opts.zenoh_config {
         crate::zenoh_config::overlay_file(&mut config, p)?;
     }
@@ -817,7 +854,105 @@ fn zenoh_config(opts: &RobotOptions) -> Result<zenoh::Config> {
             serde_json::to_string(&opts.connect)?,
         )?;
     }
+    if !opts.insecure {
+        refuse_plaintext_off_loopback(&config)?;
+    }
     Ok(config)
+}
+
+/// Mutual TLS with `me`'s certificate from the fleet folder `dir`, listening
+/// on loopback TLS unless told otherwise, and access control: a peer may
+/// subscribe to the scene and publish only under the key of the robot its
+/// certificate names (`hoi/<scene>/*/<robot>`), whatever its payload says.
+/// Names are not checked against the address connected to (robots are
+/// reached by address; who they are is the certificate's common name).
+fn tls(
+    config: &mut zenoh::Config,
+    dir: &std::path::Path,
+    me: &str,
+    robots: &[String],
+    scene: &str,
+) -> Result<()> {
+    use crate::zenoh_config::set;
+    let file = |name: String| -> Result<String> {
+        let path = dir.join(&name);
+        if !path.is_file() {
+            bail!(
+                "--tls {}: no {name} there: make the fleet's certificates with hoi fleet certs --robots {} --out {}",
+                dir.display(),
+                robots.join(","),
+                dir.display()
+            );
+        }
+        Ok(serde_json::to_string(&path.display().to_string())?)
+    };
+    let ca = file(super::certs::CA_CERT.to_string())?;
+    let (cert, key) = (file(format!("{me}.pem"))?, file(format!("{me}.key"))?);
+    set(config, "listen/endpoints", "[\"tls/127.0.0.1:0\"]")?;
+    for (k, v) in [
+        ("root_ca_certificate", &ca),
+        ("listen_certificate", &cert),
+        ("listen_private_key", &key),
+        ("connect_certificate", &cert),
+        ("connect_private_key", &key),
+    ] {
+        set(config, &format!("transport/link/tls/{k}"), v)?;
+    }
+    set(config, "transport/link/tls/enable_mtls", "true")?;
+    set(config, "transport/link/tls/verify_name_on_connect", "false")?;
+    let mut rules = vec![
+        json!({"id": "subscribe", "messages": ["declare_subscriber"], "flows": ["ingress", "egress"],
+               "permission": "allow", "key_exprs": [format!("hoi/{scene}/**")]}),
+        json!({"id": "send", "messages": ["put"], "flows": ["egress"],
+               "permission": "allow", "key_exprs": [format!("hoi/{scene}/*/{me}")]}),
+    ];
+    let (mut subjects, mut policies) = (Vec::new(), Vec::new());
+    for r in robots {
+        rules.push(
+            json!({"id": format!("from-{r}"), "messages": ["put"], "flows": ["ingress"],
+                          "permission": "allow", "key_exprs": [format!("hoi/{scene}/*/{r}")]}),
+        );
+        subjects.push(json!({"id": r, "cert_common_names": [r]}));
+        policies
+            .push(json!({"rules": ["subscribe", "send", format!("from-{r}")], "subjects": [r]}));
+    }
+    let acl = json!({"enabled": true, "default_permission": "deny", "rules": rules,
+                     "subjects": subjects, "policies": policies});
+    set(config, "access_control", &acl.to_string())
+}
+
+/// Refuses endpoints off this machine that are not TLS: a plaintext fleet
+/// on a network lets anyone who reaches the port join and vote as any robot.
+fn refuse_plaintext_off_loopback(config: &zenoh::Config) -> Result<()> {
+    for key in ["listen/endpoints", "connect/endpoints"] {
+        let json = config.get_json(key).unwrap_or_default();
+        let endpoints: Vec<String> = serde_json::from_str(&json).unwrap_or_default();
+        for e in endpoints {
+            let (protocol, address) = e.split_once('/').unwrap_or(("", &e));
+            if protocol != "tls" && !on_loopback(address) {
+                bail!(
+                    "{e}: a fleet link off this machine without TLS: anyone who can reach it could join and vote as any robot; make certificates (hoi fleet certs --robots r0,r1 --out fleet) and use tls/ADDRESS with --tls fleet, or pass --insecure to accept that"
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Whether an endpoint address (`127.0.0.1:7447`, `[::1]:7447`,
+/// `localhost:7447`, with zenoh's `#options` after it) is this machine's
+/// loopback.
+fn on_loopback(address: &str) -> bool {
+    let address = address.split(['#', '?']).next().unwrap_or_default();
+    let host = match address.rsplit_once(':') {
+        Some((h, _)) => h,
+        None => address,
+    };
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host == "localhost"
+        || host
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
 }
 
 pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
@@ -911,7 +1046,7 @@ fn ros2_view(_: &RobotOptions, _: &GcnGruModel) -> Result<Box<dyn std::io::Read>
 impl<'m> Runtime<'m> {
     /// Joins the scene's zenoh session as robot `slot` of `model`.
     fn connect(model: &'m GcnGruModel, slot: usize, opts: &RobotOptions) -> Result<Self> {
-        let config = zenoh_config(opts)?;
+        let config = zenoh_config(opts, model.robots().names())?;
         eprintln!(
             "hoi robot {}: {}",
             opts.robot,
@@ -1433,7 +1568,7 @@ mod tests {
             "--zenoh-config",
             file.to_str().unwrap(),
         ]);
-        let config = zenoh_config(&line.opts).unwrap();
+        let config = zenoh_config(&line.opts, &[]).unwrap();
         assert_eq!(
             crate::zenoh_config::describe(&config),
             format!(
@@ -1445,10 +1580,10 @@ mod tests {
             "8192"
         );
         std::fs::write(&file, "{ scouting: { multicast: { enabled: true } } }").unwrap();
-        let config = zenoh_config(&line.opts).unwrap();
+        let config = zenoh_config(&line.opts, &[]).unwrap();
         assert!(crate::zenoh_config::describe(&config).contains("multicast scouting on"));
         std::fs::write(&file, "{ connect: ").unwrap();
-        let e = zenoh_config(&line.opts).unwrap_err().to_string();
+        let e = zenoh_config(&line.opts, &[]).unwrap_err().to_string();
         assert!(
             e.contains("z.json5: not a zenoh configuration (JSON5)"),
             "{e}"

@@ -61,7 +61,8 @@ pub enum Drop {
     Model,
     Dimension,
     /// A prediction that is not a probability vector (finite values in
-    /// [0, 1] summing to 1 within [`PROBABILITY_SUM_TOLERANCE`]).
+    /// [0, 1] summing to 1 within [`PROBABILITY_SUM_TOLERANCE`]), or an
+    /// embedding with a value beyond the model card's feature bound.
     Range,
     UnknownRobot,
     Sender,
@@ -151,6 +152,9 @@ pub struct Expect<'a> {
     pub robots: &'a [String],
     pub embedding: usize,
     pub classes: usize,
+    /// The largest |value| an embedding may hold (the card's
+    /// `feature_bound`); `None`: any finite value.
+    pub max_feature: Option<f32>,
 }
 
 /// Decodes and checks one payload.
@@ -192,6 +196,16 @@ pub fn decode(bytes: &[u8], expect: &Expect) -> Result<Message, Drop> {
     {
         return Err(Drop::Range);
     }
+    if let (
+        Body::Embedding {
+            embedding: Some(e), ..
+        },
+        Some(bound),
+    ) = (&m.body, expect.max_feature)
+        && e.iter().any(|x| x.abs() > bound)
+    {
+        return Err(Drop::Range);
+    }
     Ok(m)
 }
 
@@ -223,6 +237,7 @@ mod tests {
             robots,
             embedding: 4,
             classes: 2,
+            max_feature: Some(10.0),
         }
     }
 
@@ -274,6 +289,17 @@ mod tests {
                 "{probabilities:?}"
             );
         }
+        // An embedding beyond the card's bound (10 here): a view built to
+        // outweigh the fleet's inside the GRU.
+        let view = |v: f32| Body::Embedding {
+            sample: "s".into(),
+            frame: 1,
+            embedding: Some(vec![0.5, -v, 0.0, 1.0]),
+            abstains: false,
+        };
+        assert_eq!(with(&|x| x.body = view(1e30)), Err(Drop::Range));
+        assert_eq!(with(&|x| x.body = view(10.5)), Err(Drop::Range));
+        assert!(with(&|x| x.body = view(10.0)).is_ok());
         let fine = Body::Prediction {
             sample: "s".into(),
             frame: 1,
@@ -420,6 +446,7 @@ mod tests {
             robots: &robots,
             embedding: 4,
             classes: 3,
+            max_feature: None,
         };
         for (name, m) in fuzz_seeds() {
             let file = dir.join(format!("{name}.cbor"));
