@@ -12,6 +12,32 @@ use burn::tensor::{DeviceKind, Tensor};
 
 use crate::config::Backend;
 
+/// The CPU threads this process computes on (`--threads`), set once.
+static THREADS: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+
+/// Sets the CPU threads of this process to `n` (`--threads`): the threads
+/// hoi's fused passes split a batch over and the rayon pool burn's CPU
+/// backends run on. Before any work; a second call is refused.
+pub fn set_threads(n: usize) -> Result<()> {
+    if n == 0 {
+        bail!("--threads 0: expected at least 1");
+    }
+    THREADS
+        .set(n)
+        .map_err(|_| anyhow::anyhow!("the thread count was already set"))?;
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build_global()
+        .map_err(|e| anyhow::anyhow!("cannot start {n} threads: {e}"))
+}
+
+/// The CPU threads this process computes on: `--threads`, else every core
+/// it may use. Asked once: on Linux the answer reads cgroup files, and the
+/// tracker asks for every frame.
+pub fn threads() -> usize {
+    *THREADS.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
 /// The hidden subcommand that tries the GPU in a child process.
 pub const PROBE_COMMAND: &str = "__probe-wgpu";
 

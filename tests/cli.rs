@@ -1383,3 +1383,59 @@ fn the_report_explains_the_test_file_of_a_run_that_has_one() {
         "a training sample under the test heading"
     );
 }
+
+/// Issue 33: `--threads N` sets the threads hoi computes on, says so in the
+/// run's `time:` line, and changes no weight: the fused passes sum in chunk
+/// order whatever the thread count, so 1 and 2 threads write the same
+/// checkpoint bytes. `hoi bench --compare` refuses a reference measured on
+/// another thread count or batch, before measuring anything.
+#[test]
+fn threads_change_the_time_not_the_weights() {
+    let dir = common::tempdir();
+    let (data, config) = tiny_setup(dir.path(), 8);
+    let mut bytes = Vec::new();
+    for n in ["1", "2"] {
+        let out = dir.path().join(format!("run{n}"));
+        let o = run_ok(
+            hoi()
+                .args(["--threads", n, "train", "--config"])
+                .arg(&config)
+                .arg("--data")
+                .arg(&data)
+                .arg("--out")
+                .arg(&out),
+        );
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(&format!("({n} CPU threads)")), "{err}");
+        bytes.push(std::fs::read(out.join("checkpoints/last.safetensors")).unwrap());
+    }
+    assert!(
+        bytes[0] == bytes[1],
+        "1 and 2 threads trained different weights"
+    );
+    let reference = dir.path().join("torch.json");
+    std::fs::write(
+        &reference,
+        r#"{"impl": "torch", "threads": 3, "batch": 1000, "train_graphs": 4000, "epochs": 3, "train_s": 1.0}"#,
+    )
+    .unwrap();
+    let err = support::run_fails(
+        hoi()
+            .args(["bench", "--threads", "2", "--compare"])
+            .arg(&reference),
+    );
+    assert!(
+        err.contains("the reference ran with threads = 3, this run with 2: ratios between them would compare unlike with unlike; pass --threads 3"),
+        "{err}"
+    );
+    let err = support::run_fails(
+        hoi()
+            .args(["bench", "--threads", "3", "--batch", "500", "--compare"])
+            .arg(&reference),
+    );
+    assert!(err.contains("batch = 1000, this run with 500"), "{err}");
+    let zero = hoi().args(["train", "--threads", "0"]).output().unwrap();
+    assert!(!zero.status.success());
+    let err = String::from_utf8_lossy(&zero.stderr);
+    assert!(err.contains("invalid value '0' for '--threads"), "{err}");
+}

@@ -8,7 +8,7 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use serde_json::json;
 
@@ -105,7 +105,7 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
     let references = opts
         .compare
         .iter()
-        .map(|p| read_reference(p))
+        .map(|p| read_reference(p).and_then(|r| like_with_like(p, &r, opts).map(|()| r)))
         .collect::<Result<Vec<_>>>()?;
     match opts.case {
         BenchCase::GcnGru => gcn_gru(opts),
@@ -113,6 +113,30 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
         BenchCase::Live => live(),
         BenchCase::Ecc => ecc(opts, &references),
     }
+}
+
+/// Refuses a reference measured on another thread count, batch or split
+/// than this run's: its ratios would compare unlike with unlike. A key the
+/// reference does not print is not checked. (The references print no hash
+/// of their data file: the same `--data`, or none, is the user's to give.)
+fn like_with_like(
+    path: &std::path::Path,
+    reference: &serde_json::Value,
+    opts: &BenchOptions,
+) -> Result<()> {
+    let threads = crate::device::threads() as u64;
+    let test = |key: &str, ours: u64, flag: &str| -> Result<()> {
+        match reference.get(key).and_then(serde_json::Value::as_u64) {
+            Some(theirs) if theirs != ours => bail!(
+                "{}: the reference ran with {key} = {theirs}, this run with {ours}: ratios between them would compare unlike with unlike; pass {flag} {theirs} (or rerun the reference with {ours})",
+                path.display()
+            ),
+            _ => Ok(()),
+        }
+    };
+    test("threads", threads, "--threads")?;
+    test("batch", opts.batch as u64, "--batch")?;
+    test("train_graphs", opts.train as u64, "--train")
 }
 
 /// Sorted measurements and their quantiles.
@@ -162,6 +186,7 @@ fn ecc(opts: &BenchOptions, references: &[serde_json::Value]) -> Result<()> {
         "impl": "hoi",
         "device": format!("{:?}", opts.device).to_lowercase(),
         "case": "ecc-seed",
+        "threads": crate::device::threads(),
         "train_graphs": learner.train_len(),
         "test_graphs": test.len(),
         "epochs_timed": opts.epochs,
@@ -452,6 +477,7 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
         "impl": "hoi",
         "device": format!("{:?}", opts.device).to_lowercase(),
         "case": "gcn-gru-seed",
+        "threads": crate::device::threads(),
         "sequences": learner.samples().train.len(),
         "robots": arch.robots.len(),
         "train_windows": learner.train_len(),

@@ -23,6 +23,10 @@ mod synth;
 pub struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// CPU threads to compute on: hoi's fused passes and burn's CPU
+    /// backends [default: every core this process may use].
+    #[arg(long, global = true, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    threads: Option<u16>,
     /// ROS 2's arguments after `--ros-args`, which clap never sees.
     #[arg(skip)]
     ros_args: crate::ros2::ros_args::RosArgs,
@@ -233,8 +237,12 @@ fn give_ros_args(_: &mut Command, _: crate::ros2::ros_args::RosArgs) -> Result<(
 pub fn run(cli: Cli) -> Result<()> {
     let Cli {
         mut command,
+        threads,
         ros_args,
     } = cli;
+    if let Some(n) = threads {
+        crate::device::set_threads(usize::from(n))?;
+    }
     if !ros_args.is_empty() {
         give_ros_args(&mut command, ros_args)?;
     }

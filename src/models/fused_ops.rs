@@ -230,12 +230,10 @@ pub(crate) fn head_backward(
     (grads, da)
 }
 
-/// The cores this process may use: how many threads the fused passes split
-/// a batch over. Asked once: on Linux the answer reads cgroup files, and the
-/// tracker asks for every frame.
+/// How many threads the fused passes split a batch over: `--threads`, else
+/// every core this process may use ([`crate::device::threads`]).
 pub(crate) fn cores() -> usize {
-    static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
-    *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+    crate::device::threads()
 }
 
 /// `work` on each of `chunks` (cut by the caller's fixed rule), on up to

@@ -583,8 +583,13 @@ struct Phases {
 impl Phases {
     fn line(&self, total: f64) -> String {
         format!(
-            "time: {total:.1} s in all: loading {:.1} s, training {:.1} s, validation {:.1} s, checkpoints {:.1} s, testing {:.1} s",
-            self.load, self.epochs, self.validation, self.checkpoints, self.report
+            "time: {total:.1} s in all: loading {:.1} s, training {:.1} s, validation {:.1} s, checkpoints {:.1} s, testing {:.1} s ({} CPU threads)",
+            self.load,
+            self.epochs,
+            self.validation,
+            self.checkpoints,
+            self.report,
+            crate::device::threads()
         )
     }
 }
