@@ -430,6 +430,13 @@ fn check_card(card: &Card, model: &[NamedTensor], adam: &[NamedTensor]) -> Resul
             card.temperature
         );
     }
+    // A bound that is not a positive number would let every value through
+    // (NaN) or drop every honest one.
+    if let Some(b) = card.feature_bound
+        && !(b.is_finite() && b > 0.0)
+    {
+        bail!("feature_bound = {b}: expected a positive number");
+    }
     card.config
         .validate()
         .context("the card's config is invalid")?;
@@ -555,7 +562,13 @@ mod tests {
         let bytes = std::fs::read(file).unwrap();
         let (_, meta) = weights::from_safetensors(&bytes, file).unwrap();
         let mut card: serde_json::Value = serde_json::from_str(&meta[CARD_KEY]).unwrap();
-        *card.pointer_mut(path).unwrap() = value;
+        match card.pointer_mut(path) {
+            Some(v) => *v = value,
+            // A top-level field the card leaves out (`feature_bound`).
+            None => {
+                card[&path[1..]] = value;
+            }
+        }
         let edited = file.with_file_name("edited.safetensors");
         std::fs::write(&edited, with_card(&bytes, file, &card.to_string()).unwrap()).unwrap();
         edited
@@ -705,6 +718,11 @@ mod tests {
                 "/temperature",
                 serde_json::json!(0.0),
                 "temperature = 0: expected a positive number",
+            ),
+            (
+                "/feature_bound",
+                serde_json::json!(-1.0),
+                "feature_bound = -1: expected a positive number",
             ),
             (
                 "/config/data/test_fraction",
