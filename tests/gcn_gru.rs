@@ -58,6 +58,11 @@ fn setup(dir: &Path) -> (PathBuf, PathBuf) {
 }
 
 fn train(config: &Path, data: &Path, out: &Path) {
+    train_with(config, data, out, &[]);
+}
+
+/// [`train`] with `extra` arguments (`--set KEY=VALUE`).
+fn train_with(config: &Path, data: &Path, out: &Path, extra: &[&str]) {
     run_ok(
         hoi()
             .args(["train", "--quiet", "--config"])
@@ -65,7 +70,8 @@ fn train(config: &Path, data: &Path, out: &Path) {
             .arg("--data")
             .arg(data)
             .arg("--out")
-            .arg(out),
+            .arg(out)
+            .args(extra),
     );
 }
 
@@ -568,16 +574,13 @@ fn the_fused_step_trains_as_burn_autodiff_does_over_a_run() {
     let mut steps = 0;
     for fused in ["true", "false"] {
         let out = dir.path().join(format!("fused-{fused}"));
-        run_ok(
-            hoi()
-                .args(["train", "--quiet", "--config"])
-                .arg(&config)
-                .arg("--data")
-                .arg(&data)
-                .arg("--out")
-                .arg(&out)
-                .args(["--set", &format!("train.fused={fused}")])
-                .args(["--set", "train.batch_size=8", "--set", "train.epochs=4"]),
+        let fused = format!("train.fused={fused}");
+        let set = ["--set", &fused, "--set", "train.batch_size=8"];
+        train_with(
+            &config,
+            &data,
+            &out,
+            &[&set[..], &["--set", "train.epochs=4"]].concat(),
         );
         let ck = hoi::checkpoint::load(&out.join("checkpoints/last.safetensors")).unwrap();
         steps = ck.card.adam_step;
