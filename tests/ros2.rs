@@ -802,7 +802,12 @@ impl Router {
             .unwrap()
             .port();
         let endpoint = format!("tcp/127.0.0.1:{port}");
-        let mut child = zenoh_peer()
+        // python3 itself, not under `timeout`: killing `timeout` would leave
+        // the router running.
+        let script =
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/peers/rmw_zenoh_peer.py");
+        let mut child = Command::new("python3")
+            .arg(script)
             .args(["router", "--listen", &endpoint])
             .stdout(Stdio::piped())
             .spawn()
