@@ -1084,6 +1084,31 @@ fn stop_spoofer(a: Child) -> serde_json::Value {
     serde_json::from_str(stdout(&out).trim()).unwrap()
 }
 
+/// Patient robots r0 and r1 on plaintext loopback, with a [`spoofer`] of
+/// `attack`'s arguments connected to r0 when there is one: r0's output, its
+/// peak RSS (KiB), and what the spoofer counted.
+fn pair_under(
+    run: &Path,
+    replay: &Path,
+    attack: Option<&[&str]>,
+) -> (Output, u64, Option<serde_json::Value>) {
+    let ports = [free_port(), free_port()];
+    let r0 = patient_robot(run, replay, "r0", ports[0], &[]);
+    let attacker = attack.map(|args| spoofer(&format!("tcp/127.0.0.1:{}", ports[0]), args));
+    // The attacker joins before the robots start talking.
+    std::thread::sleep(Duration::from_millis(300));
+    let r1 = patient_robot(run, replay, "r1", ports[1], &[ports[0]]);
+    let peak = peak_rss_kib(r0.id());
+    let (o0, o1) = (
+        finish(r0, Duration::from_secs(90)),
+        finish(r1, Duration::from_secs(90)),
+    );
+    let peak = peak.join().unwrap();
+    assert_ok(&o0);
+    assert_ok(&o1);
+    (o0, peak, attacker.map(stop_spoofer))
+}
+
 /// Issue 30: a hostile fleet member written apart from hoi (PyPI's
 /// `eclipse-zenoh` and `cbor2`, `tests/peers/zenoh_spoofer.py`) answers
 /// every frame it hears as robot r2 with `[1e30, 0, 0, 0]`, and a view of
@@ -1094,27 +1119,10 @@ fn stop_spoofer(a: Child) -> serde_json::Value {
 #[test]
 fn a_vote_that_is_not_a_probability_vector_is_dropped_and_changes_nothing() {
     let (_serial, _dir, run, replay) = trained();
-    let fleet = |spoofed: bool| -> (Output, u64) {
-        let ports = [free_port(), free_port()];
-        let r0 = patient_robot(&run, &replay, "r0", ports[0], &[]);
-        let attacker = spoofed.then(|| {
-            spoofer(
-                &format!("tcp/127.0.0.1:{}", ports[0]),
-                &["--probabilities", "[1e30, 0, 0, 0]", "--embedding", "1e6"],
-            )
-        });
-        let r1 = patient_robot(&run, &replay, "r1", ports[1], &[ports[0]]);
-        let (o0, o1) = (
-            finish(r0, Duration::from_secs(90)),
-            finish(r1, Duration::from_secs(90)),
-        );
-        assert_ok(&o0);
-        assert_ok(&o1);
-        let lies = attacker.map_or(0, |a| stop_spoofer(a)["lies"].as_u64().unwrap());
-        (o0, lies)
-    };
-    let (honest, _) = fleet(false);
-    let (attacked, lies) = fleet(true);
+    let (honest, _, _) = pair_under(&run, &replay, None);
+    let attack = ["--probabilities", "[1e30, 0, 0, 0]", "--embedding", "1e6"];
+    let (attacked, _, spoofed) = pair_under(&run, &replay, Some(&attack));
+    let lies = spoofed.unwrap()["lies"].as_u64().unwrap();
     let answers = |o: &Output| -> Vec<(Key, serde_json::Value)> {
         lines(o)
             .into_iter()
@@ -1469,44 +1477,23 @@ fn peak_rss_kib(pid: u32) -> std::thread::JoinHandle<u64> {
 #[test]
 fn hostile_traffic_changes_no_answer() {
     let (_serial, _dir, run, replay) = trained();
-    let fleet = |hostile: bool| -> (Output, u64) {
-        let ports = [free_port(), free_port()];
-        let r0 = patient_robot(&run, &replay, "r0", ports[0], &[]);
-        let attacker = hostile.then(|| {
-            spoofer(
-                &format!("tcp/127.0.0.1:{}", ports[0]),
-                &["--probabilities", "[1, 0, 0, 0]", "--hostile"],
-            )
-        });
-        std::thread::sleep(Duration::from_millis(300));
-        let r1 = patient_robot(&run, &replay, "r1", ports[1], &[ports[0]]);
-        let peak = peak_rss_kib(r0.id());
-        let (o0, o1) = (
-            finish(r0, Duration::from_secs(90)),
-            finish(r1, Duration::from_secs(90)),
-        );
-        let peak = peak.join().unwrap();
-        eprintln!("r0's peak RSS: {peak} KiB (hostile: {hostile})");
-        assert!(peak < 300 * 1024, "r0's peak RSS {peak} KiB");
-        assert_ok(&o0);
-        assert_ok(&o1);
-        let mut lies = 0;
-        if let Some(a) = attacker {
-            let v = stop_spoofer(a);
-            assert!(v["lies"].as_u64().unwrap() >= 15, "{v}");
-            lies = v["ahead"].as_u64().unwrap();
-            assert!(lies > 5, "{v}");
-        }
-        (o0, lies)
-    };
+    let (honest, quiet_peak, _) = pair_under(&run, &replay, None);
+    let attack = ["--probabilities", "[1, 0, 0, 0]", "--hostile"];
+    let (attacked, peak, spoofed) = pair_under(&run, &replay, Some(&attack));
+    eprintln!("r0's peak RSS: {quiet_peak} KiB alone, {peak} KiB attacked");
+    for p in [quiet_peak, peak] {
+        assert!(p < 300 * 1024, "r0's peak RSS {p} KiB");
+    }
+    let v = spoofed.unwrap();
+    assert!(v["lies"].as_u64().unwrap() >= 15, "{v}");
+    let ahead = v["ahead"].as_u64().unwrap();
+    assert!(ahead > 5, "{v}");
     let answers = |o: &Output| -> Vec<(Key, serde_json::Value, serde_json::Value)> {
         lines(o)
             .into_iter()
             .map(|v| (key(&v), v["consensus"].clone(), v["seen_by"].clone()))
             .collect()
     };
-    let (honest, _) = fleet(false);
-    let (attacked, ahead) = fleet(true);
     let (want, got) = (answers(&honest), answers(&attacked));
     assert!(want.len() >= 15, "{} answers", want.len());
     assert_eq!(got, want);

@@ -227,7 +227,7 @@ impl<M: Serialize> Publisher<M> {
 
 /// How long a subscription may go without a publisher it can match before
 /// it is said (a driver started a moment later is no news).
-const SILENCE: Duration = Duration::from_secs(3);
+pub(crate) const SILENCE: Duration = Duration::from_secs(3);
 
 /// A subscription as [`watch_publishers`] sees it.
 struct Watched {

@@ -38,6 +38,7 @@ use sha2::{Digest, Sha256};
 use zenoh::Wait;
 
 use super::Reliability;
+use super::node::SILENCE;
 use super::type_hash::{dds_type_name, rihs01};
 
 /// Where rmw_zenoh's nodes find their router unless configured otherwise.
@@ -47,9 +48,6 @@ pub const DEFAULT_ROUTER: &str = "tcp/localhost:7447";
 /// of several thousand detections. Zenoh's own default is 1 GiB, reassembled
 /// in memory before hoi could refuse it.
 pub const MAX_MESSAGE: usize = 4 << 20;
-
-/// How long a subscription may hear of no publisher before it is said.
-const SILENCE: Duration = Duration::from_secs(3);
 
 /// Wakes the node's loop when any subscription has a message.
 #[derive(Default)]
