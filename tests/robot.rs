@@ -1328,42 +1328,31 @@ fn a_tls_fleet_answers_as_the_plaintext_fleet() {
         "{same} of {shared} answers the same; differing: {differ:?}"
     );
     // Off loopback, plaintext is refused by name; --insecure accepts it.
+    let refusal = |extra: &[&std::ffi::OsStr]| {
+        run_fails(
+            hoi()
+                .args(["robot", "--robot", "r0", "--run"])
+                .arg(&run)
+                .arg("--input")
+                .arg(&replay)
+                .args(extra),
+        )
+    };
     let port = free_port();
-    let refused = run_fails(
-        hoi()
-            .args(["robot", "--robot", "r0", "--run"])
-            .arg(&run)
-            .arg("--input")
-            .arg(&replay)
-            .args(["--listen", &format!("tcp/0.0.0.0:{port}")]),
-    );
+    let listen = format!("tcp/0.0.0.0:{port}");
+    let refused = refusal(&["--listen".as_ref(), listen.as_ref()]);
     assert!(
         refused.contains(&format!(
             "tcp/0.0.0.0:{port}: a fleet link off this machine without TLS"
         )),
         "{refused}"
     );
-    let refused = run_fails(
-        hoi()
-            .args(["robot", "--robot", "r0", "--run"])
-            .arg(&run)
-            .arg("--input")
-            .arg(&replay)
-            .args(["--connect", "tcp/192.0.2.7:7447"]),
-    );
+    let refused = refusal(&["--connect".as_ref(), "tcp/192.0.2.7:7447".as_ref()]);
     assert!(
         refused.contains("tcp/192.0.2.7:7447: a fleet link off this machine"),
         "{refused}"
     );
-    let missing = run_fails(
-        hoi()
-            .args(["robot", "--robot", "r0", "--run"])
-            .arg(&run)
-            .arg("--input")
-            .arg(&replay)
-            .arg("--tls")
-            .arg(dir.path()),
-    );
+    let missing = refusal(&["--tls".as_ref(), dir.path().as_os_str()]);
     assert!(
         missing.contains(
             "no ca.pem there: make the fleet's certificates with hoi fleet certs --robots r0,r1,r2"
