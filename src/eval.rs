@@ -111,7 +111,7 @@ fn evaluate_quietly(
     device: Backend,
 ) -> Result<(Report, crate::data::Dataset)> {
     match models::load(run, which, device)? {
-        Trained::GcnGru(model) => {
+        Trained::Windows(model) => {
             let config = &model.checkpoint.card.config;
             let dataset = config.load_data(data, LabelPolicy::Required)?;
             model.check_input(dataset.has_frame, data)?;
@@ -138,7 +138,7 @@ fn evaluate_quietly(
             .of_windows();
             Ok((report, dataset))
         }
-        Trained::Ecc(mut model) => {
+        Trained::Graphs(mut model) => {
             let config = &model.checkpoint.card.config;
             let dataset = config.load_data(data, LabelPolicy::Required)?;
             model.learn_classes(&dataset.graphs)?;

@@ -6,18 +6,13 @@
 
 use std::path::Path;
 
-use burn::tensor::Device;
 use hoi::checkpoint;
+use hoi::config::Backend;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|bytes: &[u8]| {
     let Ok(ck) = checkpoint::from_bytes(bytes, Path::new("fuzz.safetensors")) else {
         return;
     };
-    let device = Device::flex();
-    if ck.card.architecture.ecc().is_ok() {
-        let _ = ck.network(&device);
-    } else {
-        let _ = ck.gcn_gru(&device);
-    }
+    let _ = hoi::models::family(ck.card.config.model).load(ck, Backend::Flex);
 });

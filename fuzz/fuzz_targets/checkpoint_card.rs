@@ -1,7 +1,7 @@
 //! The checkpoint card behind its checksum: any text taken as the card of a
 //! real tiny checkpoint and re-signed (`checkpoint::with_card`), so that
 //! mutations reach the field checks, the networks built from what they accept,
-//! and a forward pass on a tiny graph (ECC) or a short stream (GCN-GRU): an
+//! and a forward pass on a tiny graph (ECC, GAT) or a short stream (GCN-GRU): an
 //! answer or an error, never a panic or a probability row of the wrong width.
 #![no_main]
 
@@ -10,8 +10,8 @@ use std::path::Path;
 use hoi::checkpoint;
 use hoi::config::Backend;
 use hoi::data::{Graph, Node};
-use hoi::models::ecc::predict::EccModel;
-use hoi::models::gcn_gru::tracker::{GcnGruModel, Tracker};
+use hoi::models::Trained;
+use hoi::models::gcn_gru::tracker::Tracker;
 use libfuzzer_sys::fuzz_target;
 
 const ECC: &[u8] = include_bytes!("../seeds/checkpoint/ecc.safetensors");
@@ -41,10 +41,10 @@ fuzz_target!(|input: &[u8]| {
     let Ok(ck) = checkpoint::from_bytes(&bytes, file) else {
         return;
     };
-    if ck.card.architecture.ecc().is_ok() {
-        let Ok(mut model) = EccModel::from_checkpoint(ck, Backend::Flex) else {
-            return;
-        };
+    let Ok(trained) = hoi::models::family(ck.card.config.model).load(ck, Backend::Flex) else {
+        return;
+    };
+    if let Trained::Graphs(mut model) = trained {
         let objects: Vec<String> = model.checkpoint.card.objects.names().to_vec();
         let graph = Graph {
             sample: "s".into(),
@@ -63,10 +63,7 @@ fuzz_target!(|input: &[u8]| {
         };
         let p = model.predict(std::slice::from_ref(&encoded));
         assert_eq!(p[0].len(), model.checkpoint.card.labels.len());
-    } else {
-        let Ok(model) = GcnGruModel::from_checkpoint(ck, Backend::Flex) else {
-            return;
-        };
+    } else if let Trained::Windows(model) = trained {
         let card = &model.checkpoint.card;
         let anchor = card.config.data.anchor.clone();
         let object = card.objects.names().first().cloned().unwrap_or_default();

@@ -12,7 +12,6 @@ use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use serde_json::json;
 
-use crate::checkpoint::Architecture;
 use crate::config::{Backend, Config, EccConfig};
 use crate::data::{self, LabelPolicy};
 use crate::models::ecc::learner::EccLearner;
@@ -176,9 +175,7 @@ fn ecc(opts: &BenchOptions, references: &[serde_json::Value]) -> Result<()> {
         .count() as f64
         / test.len().max(1) as f64;
     let (lat, gps) = tensor_path(&net, test, opts.calls, &device);
-    let Architecture::Ecc(arch) = learner.card_base().0 else {
-        unreachable!("an ECC learner has an ECC architecture")
-    };
+    let arch = learner.arch();
     let host = host_path(arch, &net, test, &logits, opts.calls)?;
     let fused = fused_path(arch, &net, test, &logits)?;
 
@@ -280,7 +277,7 @@ fn ecc_learner(opts: &BenchOptions) -> Result<EccLearner> {
 /// calls it) and batched throughput (the whole set in one call, 5 times).
 fn tensor_path(
     net: &crate::models::ecc::network::EccNet,
-    test: &[crate::models::ecc::encoding::EncodedGraph],
+    test: &[crate::models::scene::encoding::EncodedGraph],
     calls: usize,
     device: &burn::tensor::Device,
 ) -> (Quantiles, f64) {
@@ -320,7 +317,7 @@ struct HostFigures {
 fn host_path(
     arch: &crate::models::ecc::network::EccArchitecture,
     net: &crate::models::ecc::network::EccNet,
-    test: &[crate::models::ecc::encoding::EncodedGraph],
+    test: &[crate::models::scene::encoding::EncodedGraph],
     tensor_logits: &[Vec<f32>],
     calls: usize,
 ) -> Result<HostFigures> {
@@ -382,7 +379,7 @@ struct FusedFigures {
 fn fused_path(
     arch: &crate::models::ecc::network::EccArchitecture,
     net: &crate::models::ecc::network::EccNet,
-    test: &[crate::models::ecc::encoding::EncodedGraph],
+    test: &[crate::models::scene::encoding::EncodedGraph],
     tensor_logits: &[Vec<f32>],
 ) -> Result<FusedFigures> {
     let weights = crate::models::ecc::fused::FusedEcc::new(
@@ -441,9 +438,8 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
     let _ = std::fs::remove_dir_all(&dir);
     let learner = learner?;
     let (architecture, objects, labels) = learner.card_base();
-    let Architecture::GcnGru(arch) = architecture.clone() else {
-        unreachable!("a GCN-GRU learner has a GCN-GRU architecture")
-    };
+    let arch: crate::models::gcn_gru::network::GcnGruArchitecture =
+        architecture.parse("gcn-gru")?;
     let device = device::select(opts.device)?;
     let ad = device.clone().autodiff();
     let (net, epoch_s) = crate::train::time_epochs(&learner, opts.epochs, &ad)?;

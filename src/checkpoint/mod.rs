@@ -7,15 +7,12 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
 use burn::module::Module;
 
 use crate::config::Config;
 use crate::data::Vocabulary;
-use crate::models::ecc::network::{EccArchitecture, EccNet};
-use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture};
 use crate::train::optim::Adam;
 use weights::NamedTensor;
 
@@ -27,35 +24,27 @@ pub mod weights;
 /// (`card_sha256`, required from 3 on). Older files read as before.
 pub const FORMAT_VERSION: u32 = 3;
 
-/// The shape of a checkpoint's network, whichever model it is.
+/// The shape of a checkpoint's network, whichever model it is: the JSON its
+/// model family ([`crate::models::Family`], chosen by the card's
+/// `config.model`) writes and reads. Kept as JSON here so that this module
+/// names no model; an ECC architecture is stored exactly as in format version 1.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-// Untagged: an ECC architecture is stored exactly as in format version 1.
-#[serde(untagged)]
-pub enum Architecture {
-    Ecc(EccArchitecture),
-    GcnGru(GcnGruArchitecture),
-}
+#[serde(transparent)]
+pub struct Architecture(serde_json::Value);
 
 impl Architecture {
-    /// The ECC architecture, or an error naming what the run holds instead.
-    pub fn ecc(&self) -> Result<&EccArchitecture> {
-        match self {
-            Architecture::Ecc(a) => Ok(a),
-            Architecture::GcnGru(_) => {
-                bail!("this run holds a gcn-gru model; the command needs an ecc one")
-            }
-        }
+    /// A family's architecture, as the card stores it.
+    pub fn of<T: Serialize>(architecture: &T) -> Self {
+        Self(serde_json::to_value(architecture).expect("an architecture is plain data"))
     }
 
-    pub fn gcn_gru(&self) -> Result<&GcnGruArchitecture> {
-        match self {
-            Architecture::GcnGru(a) => Ok(a),
-            Architecture::Ecc(_) => {
-                bail!("this run holds an ecc model; the command needs a gcn-gru one")
-            }
-        }
+    /// The family's own architecture type (`kind` names it in the error).
+    pub fn parse<T: serde::de::DeserializeOwned>(&self, kind: &str) -> Result<T> {
+        T::deserialize(&self.0)
+            .map_err(|e| anyhow::anyhow!("the card's architecture is not a {kind} one: {e}"))
     }
 }
+
 const FORMAT: &str = "hoi-checkpoint";
 const CARD_KEY: &str = "hoi";
 
@@ -363,37 +352,14 @@ pub fn from_bytes(bytes: &[u8], file: &Path) -> Result<Checkpoint> {
     Ok(Checkpoint { card, model, adam })
 }
 
-/// The architecture's own sizes and names; its class and vocabulary counts.
-fn check_architecture(architecture: &Architecture) -> Result<(usize, usize)> {
-    Ok(match architecture {
-        Architecture::Ecc(a) => (a.classes, a.vocabulary_size),
-        Architecture::GcnGru(a) => {
-            if a.steps == 0 {
-                bail!("architecture.steps = 0: a window needs at least 1 step");
-            }
-            if a.stride == 0 {
-                bail!("architecture.stride = 0: steps are at least 1 frame apart");
-            }
-            if a.robots.is_empty() {
-                bail!("architecture.robots is empty: the model needs at least one robot");
-            }
-            let unique: std::collections::HashSet<&String> = a.robots.iter().collect();
-            if unique.len() != a.robots.len() {
-                bail!("architecture.robots names a robot twice: {:?}", a.robots);
-            }
-            a.check_robot_slots()?;
-            (a.classes, a.vocabulary_size)
-        }
-    })
-}
-
 /// The card against itself and its tensors, field by field, before anything
 /// trusts it: the checksum covers the tensors, and a card edited by hand (two
 /// labels for a three-class head, `steps: 0`, a best epoch past the history)
 /// would otherwise give wrong answers silently or panic far from here. The
 /// parameter count is checked where a network is built ([`Checkpoint::network`]).
 fn check_card(card: &Card, model: &[NamedTensor], adam: &[NamedTensor]) -> Result<()> {
-    let (classes, vocabulary) = check_architecture(&card.architecture)?;
+    let (classes, vocabulary) =
+        crate::models::family(card.config.model).check_architecture(card)?;
     for (field, names, expected, what) in [
         ("labels", &card.labels, classes, "the classifier's classes"),
         ("objects", &card.objects, vocabulary, "the embedding's rows"),
@@ -494,18 +460,12 @@ pub fn update_card(file: &Path, edit: impl FnOnce(&mut Card)) -> Result<()> {
 }
 
 impl Checkpoint {
-    /// The ECC network with this checkpoint's weights, on `device`.
-    pub fn network(&self, device: &Device) -> Result<EccNet> {
-        let arch = self.card.architecture.ecc()?;
-        self.holds(arch.parameter_count())?;
-        weights::assign(EccNet::init(arch, 0, device), &self.model)
-    }
-
-    /// The GCN-GRU network with this checkpoint's weights, on `device`.
-    pub fn gcn_gru(&self, device: &Device) -> Result<GcnGru> {
-        let arch = self.card.architecture.gcn_gru()?;
-        self.holds(arch.parameter_count())?;
-        weights::assign(GcnGru::init(arch, 0, device), &self.model)
+    /// The network `init` builds, with this checkpoint's weights. `needed`
+    /// is the parameter count of the card's architecture, held against the
+    /// file before `init` allocates anything.
+    pub fn network<M: Module>(&self, needed: Result<u128>, init: impl FnOnce() -> M) -> Result<M> {
+        self.holds(needed)?;
+        weights::assign(init(), &self.model)
     }
 
     /// The card's architecture must need exactly the parameters the file holds
@@ -527,6 +487,8 @@ impl Checkpoint {
 mod tests {
     use super::*;
     use crate::config::EccConfig;
+    use crate::models::ecc::network::{EccArchitecture, EccNet};
+    use burn::tensor::Device;
 
     fn saved(dir: &Path) -> (PathBuf, EccArchitecture) {
         let config = Config::default();
@@ -543,7 +505,7 @@ mod tests {
         };
         let objects = Vocabulary::from_names(["book", "face", "cup"]);
         let labels = Vocabulary::from_names(["eat", "read"]);
-        let wrapped = Architecture::Ecc(arch.clone());
+        let wrapped = Architecture::of(&arch);
         let base = CardBase {
             config: &config,
             architecture: &wrapped,
@@ -583,7 +545,7 @@ mod tests {
         let dir = crate::testutil::tempdir();
         let (file, arch) = saved(dir.path());
         let ck = load(&file).unwrap();
-        let net = ck.network(&Device::flex()).unwrap();
+        let net = EccNet::from_checkpoint(&ck, &Device::flex()).unwrap();
         let original = EccNet::init(&arch, 1, &Device::flex());
         assert_eq!(weights::collect(&net), weights::collect(&original));
     }
@@ -652,7 +614,10 @@ mod tests {
         let (file, _) = saved(dir.path());
         let edit = |path: &str, value: serde_json::Value| {
             let ck = load(&resigned(&file, path, value)).unwrap();
-            format!("{:#}", ck.network(&Device::flex()).unwrap_err())
+            format!(
+                "{:#}",
+                EccNet::from_checkpoint(&ck, &Device::flex()).unwrap_err()
+            )
         };
         let e = edit("/architecture/ecc/dropout", 5.0.into());
         assert!(

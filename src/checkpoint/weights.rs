@@ -135,6 +135,44 @@ pub fn assign<M: Module>(module: M, tensors: &[NamedTensor]) -> Result<M> {
     Ok(module)
 }
 
+/// Copies a trained network's weights into a larger one: every tensor of the same
+/// shape as is, the old rows of the embedding, and the old columns of the
+/// classifier. New classes keep their fresh initialisation.
+pub fn grow<M: Module>(net: M, old: &[NamedTensor]) -> Result<M> {
+    let mut tensors = collect(&net);
+    for t in &mut tensors {
+        let Some(o) = old.iter().find(|o| o.name == t.name) else {
+            bail!(
+                "--from: the trained run has no tensor {:?}: another architecture",
+                t.name
+            );
+        };
+        if o.shape == t.shape {
+            t.values.clone_from(&o.values);
+        } else if t.shape.len() == 2 && o.shape[1] == t.shape[1] && o.shape[0] <= t.shape[0] {
+            // More rows: the embedding with new object classes.
+            t.values[..o.values.len()].copy_from_slice(&o.values);
+        } else if t.shape.len() == 2 && o.shape[0] == t.shape[0] && o.shape[1] <= t.shape[1] {
+            // More columns: the classifier [in, classes] with new labels.
+            let (cols_old, cols_new) = (o.shape[1], t.shape[1]);
+            for r in 0..t.shape[0] {
+                t.values[r * cols_new..r * cols_new + cols_old]
+                    .copy_from_slice(&o.values[r * cols_old..(r + 1) * cols_old]);
+            }
+        } else if t.shape.len() == 1 && o.shape[0] <= t.shape[0] {
+            t.values[..o.values.len()].copy_from_slice(&o.values);
+        } else {
+            bail!(
+                "--from: tensor {:?} is {:?} in the trained run and {:?} here",
+                t.name,
+                o.shape,
+                t.shape
+            );
+        }
+    }
+    assign(net, &tensors)
+}
+
 /// SHA-256 over names, shapes and values, in name order: a checksum of content
 /// that does not depend on how the file lays it out.
 pub fn digest(tensors: &[NamedTensor]) -> String {

@@ -24,6 +24,8 @@ pub enum ModelKind {
     /// Star-graph GCN per robot and frame, fused over robots, GRU over time
     /// (industrial seed).
     GcnGru,
+    /// GATv2 graph attention over the same scene graphs as `ecc`.
+    Gat,
 }
 
 /// How samples are divided into train / validation / test (`data.split`).
@@ -129,6 +131,11 @@ pub struct Config {
     pub gcn: GcnConfig,
     #[serde(default)]
     pub temporal: TemporalConfig,
+    #[serde(
+        default,
+        skip_serializing_if = "crate::models::gat::config::GatConfig::is_default"
+    )]
+    pub gat: crate::models::gat::config::GatConfig,
     #[serde(default)]
     pub train: TrainConfig,
     #[serde(default)]
@@ -517,6 +524,7 @@ impl Default for Config {
             sequence: SequenceConfig::default(),
             gcn: GcnConfig::default(),
             temporal: TemporalConfig::default(),
+            gat: Default::default(),
             train: TrainConfig::default(),
             augment: AugmentConfig::default(),
             confidence: ConfidenceConfig::default(),
@@ -578,6 +586,8 @@ fn type_error(text: &str, e: &toml::de::Error) -> anyhow::Error {
         "sequence.stride",
         "sequence.every",
         "gcn.embedding_dim",
+        "gat.embedding_dim",
+        "gat.heads",
         "temporal.hidden",
         "train.epochs",
         "train.batch_size",
@@ -771,6 +781,7 @@ impl Config {
         self.sequence.validate()?;
         self.gcn.validate()?;
         self.temporal.validate()?;
+        self.gat.validate()?;
         self.ros2.validate()?;
         self.train.validate()
     }

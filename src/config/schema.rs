@@ -19,7 +19,7 @@ pub const KEYS: &[Key] = &[
     Key {
         name: "model",
         kind: "string",
-        doc: "the network",
+        doc: "the network: `ecc`, `gcn-gru` or `gat` (`[ecc]`, `[gcn]` + `[temporal]`, `[gat]`)",
     },
     Key {
         name: "seed",
@@ -233,6 +233,36 @@ pub const KEYS: &[Key] = &[
     },
     Key {
         name: "ecc.dropout",
+        kind: "float",
+        doc: "dropout before each FC layer while training",
+    },
+    Key {
+        name: "gat.embedding_dim",
+        kind: "integer",
+        doc: "learned class embedding size (node input) of `model = \"gat\"`",
+    },
+    Key {
+        name: "gat.heads",
+        kind: "integer",
+        doc: "attention heads per GATv2 layer (outputs concatenated)",
+    },
+    Key {
+        name: "gat.widths",
+        kind: "list",
+        doc: "channels per head of each GATv2 layer",
+    },
+    Key {
+        name: "gat.negative_slope",
+        kind: "float",
+        doc: "LeakyReLU slope in the attention score (PyG's default 0.2)",
+    },
+    Key {
+        name: "gat.fc",
+        kind: "list",
+        doc: "hidden FC layers after the max pool",
+    },
+    Key {
+        name: "gat.dropout",
         kind: "float",
         doc: "dropout before each FC layer while training",
     },

@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::config::Config;
 use crate::data::Vocabulary;
 use crate::data::{self, Graph, LabelPolicy};
-use crate::models::ecc::encoding::EncodedGraph;
+use crate::models::scene::encoding::EncodedGraph;
 
 /// More removable objects than this in one graph is a limit error for
 /// `hoi augment` (2^n variants).

@@ -109,6 +109,9 @@ mod tests {
     #[test]
     fn a_silence_after_a_line_reads_as_one_empty_line() {
         let (reader, mut writer) = std::io::pipe().unwrap();
+        // Before the writer starts: on a loaded machine this thread may run
+        // again only after part of the writer's silence has passed.
+        let started = Instant::now();
         let t = std::thread::spawn(move || {
             writer.write_all(b"a,b\n").unwrap();
             std::thread::sleep(Duration::from_millis(150));
@@ -116,7 +119,6 @@ mod tests {
         });
         let mut r = IdleEnds::new(reader, Duration::from_millis(30));
         let mut out = Vec::new();
-        let started = Instant::now();
         r.read_to_end(&mut out).unwrap();
         t.join().unwrap();
         // One empty line in the silence (not one per 30 ms), none at the end.

@@ -1,28 +1,35 @@
-//! The models, one folder each, and what every model shares.
+//! The models, one folder each, listed in [`FAMILIES`], and what they share.
 //!
 //! * [`ecc`]: the homecare seed's edge-conditioned convolution network on
 //!   fully connected scene graphs (one graph → one activity).
+//! * [`gat`]: GATv2 graph attention on the same scene graphs, edge features
+//!   the relative positions.
 //! * [`gcn_gru`]: the industrial seed's GCN on star graphs, fused over robots
 //!   and run through a GRU over time (a window of frames → a goal).
+//! * [`scene`]: what the models of single scene graphs share: encoding,
+//!   the training data split and batched, the trained model that answers.
 //!
-//! A model folder holds its encoding and batching, its network (burn
-//! modules), its side of the training loop (a [`crate::train::Learner`]), its
-//! inference and its export mapping. It may use [`crate::data`],
-//! [`crate::config`], [`crate::checkpoint`] and [`crate::report`], and the
-//! training seam in [`crate::train`]; the pipeline reaches a model only
-//! through that seam and the loaders in each folder.
+//! A model folder holds its config section, its network (burn modules), its
+//! side of the training loop (a [`crate::train::Learner`]), loading and
+//! prediction, and its export mapping, behind one [`Family`]. It may use
+//! [`crate::data`], [`crate::config`], [`crate::checkpoint`] and the training
+//! seam in [`crate::train`]; the pipeline reaches a model only through
+//! [`family`] and [`Trained`].
 
 use std::path::Path;
 
 use anyhow::Result;
 
 use crate::checkpoint;
-use crate::config::{Backend, ModelKind};
+use crate::checkpoint::weights::NamedTensor;
+use crate::config::{Backend, Config, ModelKind};
 
 pub mod ecc;
 pub(crate) mod fused_ops;
+pub mod gat;
 pub mod gcn_gru;
 pub mod init;
+pub mod scene;
 pub(crate) mod simd;
 
 /// Examples (graphs or windows) per forward pass at evaluation time (no gradients, so memory is small).
@@ -101,45 +108,83 @@ pub fn logit_rows(logits: burn::tensor::Tensor<2>) -> Vec<Vec<f32>> {
     flat.chunks(c).map(<[f32]>::to_vec).collect()
 }
 
-/// A trained model of either kind, as a run's checkpoint holds it.
+/// A model family: one folder under `models/` and one line in [`FAMILIES`].
+/// The pipeline (training, checkpoints, export, evaluation, serving, the
+/// report) reaches a model only through this trait and the [`Trained`] it
+/// loads.
+pub trait Family: Sync {
+    /// `model = "…"` in a config.
+    fn kind(&self) -> ModelKind;
+
+    /// The kind as configs and cards write it.
+    fn name(&self) -> &'static str;
+
+    /// Trains a run of this family on `config` (validated): builds the
+    /// family's [`crate::train::Learner`] and hands it to the one loop.
+    fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()>;
+
+    /// A card's architecture checked against itself, before any tensor is
+    /// trusted: its class count and vocabulary size.
+    fn check_architecture(&self, card: &checkpoint::Card) -> Result<(usize, usize)>;
+
+    /// The trained model of a loaded checkpoint, on `backend`.
+    fn load(&self, checkpoint: checkpoint::Checkpoint, backend: Backend) -> Result<Trained>;
+
+    /// The weights under PyTorch's names and shapes, and the model card's
+    /// description of the network and its input (`hoi export`).
+    fn export(
+        &self,
+        card: &checkpoint::Card,
+        tensors: &[NamedTensor],
+    ) -> Result<checkpoint::export::Export>;
+}
+
+/// Every model family hoi trains: adding a model is adding its folder and
+/// a line here.
+pub static FAMILIES: &[&dyn Family] = &[&ecc::Ecc, &gcn_gru::GcnGru, &gat::Gat];
+
+/// The family of a config's `model`.
+pub fn family(kind: ModelKind) -> &'static dyn Family {
+    *FAMILIES
+        .iter()
+        .find(|f| f.kind() == kind)
+        .expect("every model kind has its family in FAMILIES")
+}
+
+/// A trained model, by what it answers: single scene graphs (ECC, GAT) or
+/// windows of frames from several robots (GCN-GRU).
 pub enum Trained {
     // Boxed: each model holds a network of kilobytes; the enum stays small.
-    Ecc(Box<ecc::predict::EccModel>),
-    GcnGru(Box<gcn_gru::tracker::GcnGruModel>),
+    Graphs(Box<scene::model::GraphModel>),
+    Windows(Box<gcn_gru::tracker::GcnGruModel>),
 }
 
 /// Loads the model in a run's `which` checkpoint (`best` or `last`), reading
 /// the checkpoint once: its card says which model it is.
 pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Trained> {
     let ck = checkpoint::load(&checkpoint::resolve(run, which)?)?;
-    Ok(match ck.card.config.model {
-        ModelKind::Ecc => Trained::Ecc(Box::new(ecc::predict::EccModel::from_checkpoint(
-            ck, backend,
-        )?)),
-        ModelKind::GcnGru => {
-            let model = gcn_gru::tracker::GcnGruModel::from_checkpoint(ck, backend)?;
-            Trained::GcnGru(Box::new(model))
-        }
-    })
+    family(ck.card.config.model).load(ck, backend)
 }
 
 impl Trained {
-    /// The ECC model, or an error saying that `command` needs one.
-    pub fn into_ecc(self, command: &str) -> Result<ecc::predict::EccModel> {
+    /// The model of single scene graphs, or an error saying that `command`
+    /// needs one.
+    pub fn into_graphs(self, command: &str) -> Result<scene::model::GraphModel> {
         match self {
-            Trained::Ecc(m) => Ok(*m),
-            Trained::GcnGru(_) => anyhow::bail!(
-                "{command} is for ecc runs; this run is a gcn-gru model (try hoi infer or hoi eval)"
+            Trained::Graphs(m) => Ok(*m),
+            Trained::Windows(_) => anyhow::bail!(
+                "{command} is for ecc runs; this run is a gcn-gru model (try hoi infer or hoi eval; ecc and gat runs answer single scene graphs)"
             ),
         }
     }
 
     /// The GCN-GRU model, or an error saying that `command` needs one.
-    pub fn into_gcn_gru(self, command: &str) -> Result<gcn_gru::tracker::GcnGruModel> {
+    pub fn into_windows(self, command: &str) -> Result<gcn_gru::tracker::GcnGruModel> {
         match self {
-            Trained::GcnGru(m) => Ok(*m),
-            Trained::Ecc(_) => anyhow::bail!(
-                "{command} is for gcn-gru runs; this run is an ecc model (try hoi infer or hoi eval)"
+            Trained::Windows(m) => Ok(*m),
+            Trained::Graphs(m) => anyhow::bail!(
+                "{command} is for gcn-gru runs; this run is an {} model (try hoi infer or hoi eval)",
+                family(m.checkpoint.card.config.model).name()
             ),
         }
     }

@@ -418,14 +418,14 @@ fn model_section(run: &Path, config: &Config, backend: Backend) -> Result<Option
         return Ok(None);
     }
     Ok(Some(match models::load(run, "best", backend)? {
-        Trained::Ecc(mut model) => explained_section(&mut model, graphs, path)?,
-        Trained::GcnGru(model) => by_robot_section(&model, graphs, path)?,
+        Trained::Graphs(mut model) => explained_section(&mut model, graphs, path)?,
+        Trained::Windows(model) => by_robot_section(&model, graphs, path)?,
     }))
 }
 
 /// A few test graphs as `hoi explain` draws them.
 fn explained_section(
-    model: &mut crate::models::ecc::predict::EccModel,
+    model: &mut crate::models::scene::model::GraphModel,
     graphs: Vec<crate::data::Graph>,
     path: &Path,
 ) -> Result<Section> {

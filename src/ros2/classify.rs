@@ -24,7 +24,7 @@ use super::msgs::{CLASSIFICATION, Classification, DETECTIONS, Detection3DArray, 
 use super::node::{self, NodeArgs, RosNode};
 use crate::config::Backend;
 use crate::data::{Graph, UnseenObjects};
-use crate::models::ecc::predict::EccModel;
+use crate::models::scene::model::GraphModel;
 use crate::report;
 use crate::serve::output::{Format, PredictionWriter, Subject};
 
@@ -60,7 +60,7 @@ const SOURCE: &str = "<ros2>";
 
 pub fn run(opts: &Ros2Options) -> Result<()> {
     let model =
-        crate::models::load(&opts.run, &opts.checkpoint, opts.device)?.into_ecc("hoi ros2")?;
+        crate::models::load(&opts.run, &opts.checkpoint, opts.device)?.into_graphs("hoi ros2")?;
     let section = match &opts.config {
         Some(path) => crate::config::Config::load(path)?.ros2,
         None => model.checkpoint.card.config.ros2.clone(),
@@ -115,7 +115,7 @@ pub fn run(opts: &Ros2Options) -> Result<()> {
 
 /// The model and what it has counted.
 struct Answerer {
-    model: EccModel,
+    model: GraphModel,
     mapping: Mapping,
     labels: Vec<String>,
     threshold: f64,
@@ -126,7 +126,7 @@ struct Answerer {
 }
 
 impl Answerer {
-    fn new(model: EccModel, mapping: Mapping) -> Self {
+    fn new(model: GraphModel, mapping: Mapping) -> Self {
         let card = &model.checkpoint.card;
         Self {
             labels: card.labels.names().to_vec(),

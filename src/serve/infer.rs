@@ -15,8 +15,8 @@ use anyhow::Result;
 use crate::config::Backend;
 use crate::data::live::IdleEnds;
 use crate::data::{self, CanonicalReader, GraphStream, LabelPolicy, UnseenObjects, note_unseen};
-use crate::models::ecc::predict::EccModel;
 use crate::models::gcn_gru::tracker::{GcnGruModel, Prediction, Tracker};
+use crate::models::scene::model::GraphModel;
 use crate::models::{self, Trained};
 
 pub use super::output::Format;
@@ -62,14 +62,14 @@ fn stdin_reader(
 
 pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result<()> {
     match models::load(&opts.run, &opts.checkpoint, backend)? {
-        Trained::Ecc(model) => run_graphs(*model, opts, out),
-        Trained::GcnGru(model) => run_sequences(&model, opts, out),
+        Trained::Graphs(model) => run_graphs(*model, opts, out),
+        Trained::Windows(model) => run_sequences(&model, opts, out),
     }
 }
 
 /// `hoi infer` with an ECC model: one line per graph, from a file in batches
 /// or as rows arrive on standard input.
-fn run_graphs(mut predictor: EccModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
+fn run_graphs(mut predictor: GraphModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
     if opts.input.as_os_str() == "-" {
         answer_stream(&mut predictor, opts, out)
     } else {
@@ -79,7 +79,11 @@ fn run_graphs(mut predictor: EccModel, opts: &InferOptions, out: &mut dyn Write)
 
 /// Graphs from standard input, each answered (and flushed) as soon as it is
 /// complete.
-fn answer_stream(predictor: &mut EccModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
+fn answer_stream(
+    predictor: &mut GraphModel,
+    opts: &InferOptions,
+    out: &mut dyn Write,
+) -> Result<()> {
     let labels: Vec<String> = predictor.checkpoint.card.labels.names().to_vec();
     let threshold = predictor.checkpoint.card.config.confidence.threshold;
     let (file, reader) = stdin_reader(&predictor.checkpoint.card.config, opts)?;
@@ -142,7 +146,7 @@ fn answer_stream(predictor: &mut EccModel, opts: &InferOptions, out: &mut dyn Wr
 
 /// A file's graphs, encoded and answered in batches; nothing is printed
 /// unless every graph encodes.
-fn answer_file(predictor: &mut EccModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
+fn answer_file(predictor: &mut GraphModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
     let card = &predictor.checkpoint.card;
     let dataset = card.config.load_data(&opts.input, LabelPolicy::Optional)?;
     predictor.learn_classes(&dataset.graphs)?;

@@ -1,6 +1,7 @@
 //! `hoi train`: split, train with Adam, validate, checkpoint, and report on the
-//! test split with the best checkpoint. One loop for both models: each is a
-//! [`Learner`] (`ecc.rs`: scene graphs; `sequence.rs`: windows of sequences).
+//! test split with the best checkpoint. One loop for every model: each family
+//! ([`crate::models::Family`]) brings a [`Learner`] (`models/*/learner.rs`:
+//! scene graphs for ECC and GAT, windows of sequences for GCN-GRU).
 //!
 //! Reproducibility: the split, the initial weights, the per-epoch shuffles and the
 //! dropout masks all derive from the config's seed (and the epoch number), never
@@ -21,10 +22,8 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::checkpoint::weights;
 use crate::checkpoint::{self, Architecture, CardBase, EpochMetrics};
-use crate::config::{Backend, Config, ModelKind};
+use crate::config::{Backend, Config};
 use crate::data::Vocabulary;
-use crate::models::ecc::learner::{self as ecc_learner, EccBase, EccLearner};
-use crate::models::gcn_gru::learner::GcnGruLearner;
 use crate::report::plot::{self, Series};
 use crate::report::{self, Report};
 use crate::train::optim::Adam;
@@ -163,7 +162,7 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         (None, Some(from)) => {
             let ck = checkpoint::load(&checkpoint::path(from, "best"))?;
             let config = ck.card.config.clone().with_sets(&opts.sets)?;
-            base = Some(EccBase {
+            base = Some(TaughtFrom {
                 objects: ck.card.objects,
                 labels: ck.card.labels,
                 weights: ck.model,
@@ -206,25 +205,48 @@ pub fn run(opts: &TrainOptions) -> Result<PathBuf> {
         config.train.device = d;
     }
     config.validate()?;
-    match config.model {
-        ModelKind::Ecc => {
-            let learner = EccLearner::new(config, base.as_ref())?;
-            let old = base.map(|b| b.weights);
-            start(&learner, &out, resume, opts.force, opts.quiet, old, started)?;
-        }
-        ModelKind::GcnGru => {
-            if base.is_some() {
-                bail!(
-                    "--from (teaching a trained run more classes) is for ecc models; train a gcn-gru model afresh on the new data"
-                );
-            }
-            let learner = GcnGruLearner::new(config)?;
-            start(
-                &learner, &out, resume, opts.force, opts.quiet, None, started,
-            )?;
-        }
-    }
+    let run = RunStart {
+        out: out.clone(),
+        resume,
+        force: opts.force,
+        quiet: opts.quiet,
+        taught_from: base,
+        started,
+    };
+    crate::models::family(config.model).train(config, &run)?;
     Ok(out)
+}
+
+/// What a run starts from, besides its config: where it goes, whether it
+/// continues one there (`--resume`) or may replace one (`--force`), and the
+/// trained run it is taught more from (`--from`).
+pub struct RunStart {
+    pub out: PathBuf,
+    pub resume: bool,
+    pub force: bool,
+    pub quiet: bool,
+    pub taught_from: Option<TaughtFrom>,
+    /// When the command started (its time line covers everything).
+    pub started: Instant,
+}
+
+/// The vocabularies of a run being taught more (`--from`), and its weights.
+pub struct TaughtFrom {
+    pub objects: Vocabulary,
+    pub labels: Vocabulary,
+    pub weights: Vec<crate::checkpoint::weights::NamedTensor>,
+}
+
+impl RunStart {
+    /// The error of a family that cannot grow a trained run (`kind`).
+    pub fn refuse_taught_from(&self, kind: &str) -> Result<()> {
+        if self.taught_from.is_some() {
+            bail!(
+                "--from (teaching a trained run more classes) is for ecc and gat models; train a {kind} model afresh on the new data"
+            );
+        }
+        Ok(())
+    }
 }
 
 impl TrainOptions {
@@ -272,8 +294,9 @@ pub(crate) enum Part {
     Test,
 }
 
-/// A model family as the training loop sees it: the ECC network on scene graphs
-/// (`ecc.rs`) or the GCN-GRU network on windows of sequences (`sequence.rs`).
+/// A model family as the training loop sees it (each family's `learner.rs`:
+/// the ECC and GAT networks on scene graphs, the GCN-GRU network on windows
+/// of sequences), built by [`crate::models::Family::train`].
 pub(crate) trait Learner {
     type Net: Module;
     fn config(&self) -> &Config;
@@ -334,29 +357,28 @@ pub(crate) trait Learner {
 /// Trains `config` into the run directory `out`, replacing a run there (for
 /// commands that train many models, such as `hoi ablate`).
 pub fn train_config(config: Config, out: &Path, quiet: bool) -> Result<()> {
-    let started = Instant::now();
+    let run = RunStart {
+        out: out.to_path_buf(),
+        resume: false,
+        force: true,
+        quiet,
+        taught_from: None,
+        started: Instant::now(),
+    };
     config.validate()?;
-    match config.model {
-        ModelKind::Ecc => replace(&EccLearner::new(config, None)?, out, quiet, started),
-        ModelKind::GcnGru => replace(&GcnGruLearner::new(config)?, out, quiet, started),
-    }
-}
-
-/// [`start`] of a new run over whatever run `out` held, nothing to grow from.
-fn replace<L: Learner>(learner: &L, out: &Path, quiet: bool, started: Instant) -> Result<()> {
-    start(learner, out, false, true, quiet, None, started)
+    crate::models::family(config.model).train(config, &run)
 }
 
 /// Creates (or, resuming, tidies) the run directory, then trains.
-fn start<L: Learner>(
-    learner: &L,
-    out: &Path,
-    resume: bool,
-    force: bool,
-    quiet: bool,
-    taught_from: Option<Vec<crate::checkpoint::weights::NamedTensor>>,
-    started: Instant,
-) -> Result<()> {
+pub(crate) fn start<L: Learner>(learner: &L, run: &RunStart) -> Result<()> {
+    let (out, resume, force, quiet, started) = (
+        run.out.as_path(),
+        run.resume,
+        run.force,
+        run.quiet,
+        run.started,
+    );
+    let taught_from = run.taught_from.as_ref().map(|t| t.weights.clone());
     let device = device::select(learner.config().train.device)?;
     let cfg = learner.config();
     // Before the run directory is touched: a table may name a label the data
@@ -635,7 +657,7 @@ fn initial_progress<L: Learner>(
     let (architecture, objects, labels) = learner.card_base();
     let mut net = learner.init(ad)?;
     if let Some(old) = &taught_from {
-        net = ecc_learner::grow(net, old)?;
+        net = checkpoint::weights::grow(net, old)?;
     }
     let mut progress = Progress {
         net,

@@ -13,8 +13,8 @@ use serde::Serialize;
 
 use crate::config::Backend;
 use crate::data::{Graph, LabelPolicy};
-use crate::models::ecc::encoding::EncodedGraph;
-use crate::models::ecc::predict::EccModel;
+use crate::models::scene::encoding::EncodedGraph;
+use crate::models::scene::model::GraphModel;
 use crate::report;
 use crate::report::plot::{FONT, escape};
 
@@ -76,7 +76,7 @@ pub struct ExplainOptions {
 
 /// Occlusion effects for each graph.
 pub fn explain(
-    predictor: &mut EccModel,
+    predictor: &mut GraphModel,
     graphs: &[Graph],
     file: &Path,
 ) -> Result<Vec<Explanation>> {
@@ -131,8 +131,8 @@ pub fn explain(
 }
 
 pub fn run(opts: &ExplainOptions) -> Result<()> {
-    let mut predictor =
-        crate::models::load(&opts.run, &opts.checkpoint, opts.device)?.into_ecc("hoi explain")?;
+    let mut predictor = crate::models::load(&opts.run, &opts.checkpoint, opts.device)?
+        .into_graphs("hoi explain")?;
     let dataset = predictor
         .checkpoint
         .card

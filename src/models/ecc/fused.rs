@@ -40,12 +40,12 @@ use ndarray::{Array2, Axis};
 
 use crate::checkpoint::weights::NamedTensor;
 use crate::config::{Aggregation, Readout};
-use crate::models::ecc::encoding::EncodedGraph;
 use crate::models::ecc::network::EccArchitecture;
 use crate::models::fused_ops::{
     Dense, LinearGrads, Tensors, add, cols, cols_mut, cross_entropy, head_backward, head_forward,
     load_head, mm, on_threads, relu_back, rows, rows_mut,
 };
+use crate::models::scene::encoding::EncodedGraph;
 
 /// Graphs per chunk: large enough that a chunk's products run at the
 /// multiplication kernel's speed, small enough that two threads share a
@@ -125,7 +125,7 @@ impl FusedEcc {
         let t = Tensors::new(tensors);
         let e = &arch.ecc;
         // Its rows from the tensor: word vectors may have added classes after
-        // training (`EccModel::learn_classes`).
+        // training (`GraphModel::learn_classes`).
         let embedding = t.matrix("embedding", t.rows_of("embedding"), e.embedding_dim)?;
         let mut layers = Vec::new();
         let mut din = e.embedding_dim;

@@ -17,8 +17,8 @@ use anyhow::{Result, bail};
 
 use crate::checkpoint::weights::NamedTensor;
 use crate::config::{Aggregation, Readout};
-use crate::models::ecc::encoding::{EncodedGraph, edge_dim};
 use crate::models::ecc::network::EccArchitecture;
+use crate::models::scene::encoding::{EncodedGraph, edge_dim};
 use crate::models::simd::{self, Mat, Scalar, Simd, WithSimd};
 
 struct Layer {
@@ -730,8 +730,8 @@ mod tests {
     use super::*;
     use crate::checkpoint::weights;
     use crate::config::EccConfig;
-    use crate::models::ecc::encoding::Batch;
     use crate::models::ecc::network::EccNet;
+    use crate::models::scene::encoding::Batch;
     use burn::tensor::Device;
 
     #[test]
@@ -742,7 +742,7 @@ mod tests {
                 .flat_map(|g| g.nodes.iter().map(|n| n.object.as_str())),
         );
         let labels = crate::data::Vocabulary::from_names(["eating", "reading", "working"]);
-        let enc = crate::models::ecc::encoding::Encoder {
+        let enc = crate::models::scene::encoding::Encoder {
             objects: &objects,
             labels: &labels,
             min_nodes: 1,

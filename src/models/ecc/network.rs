@@ -27,10 +27,10 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Aggregation, EccConfig, Readout};
-use crate::models::ecc::encoding::{Batch, EncodedGraph};
 use crate::models::init::{
     check_dims, check_dropout, linear, linear_parameters, normal, param, uniform,
 };
+use crate::models::scene::encoding::{Batch, EncodedGraph};
 
 /// Everything needed to rebuild the network's shape (saved with every checkpoint).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -42,6 +42,11 @@ pub struct EccArchitecture {
 }
 
 impl EccArchitecture {
+    /// The architecture a checkpoint's card holds.
+    pub fn of_card(card: &crate::checkpoint::Card) -> Result<Self> {
+        card.architecture.parse("ecc")
+    }
+
     /// The number of parameters [`EccNet::init`] allocates, counted without
     /// allocating, or why `init` could not build this architecture: a
     /// checkpoint's card is held against its tensors with it before a network
@@ -273,6 +278,12 @@ pub struct EccNet {
 }
 
 impl EccNet {
+    /// The network of a checkpoint, with its weights, on `device`.
+    pub fn from_checkpoint(ck: &crate::checkpoint::Checkpoint, device: &Device) -> Result<Self> {
+        let arch = EccArchitecture::of_card(&ck.card)?;
+        ck.network(arch.parameter_count(), || Self::init(&arch, 0, device))
+    }
+
     /// A network with PyTorch's default initialisation, drawn from `seed` on the
     /// host so that every backend starts from the same weights.
     pub fn init(arch: &EccArchitecture, seed: u64, device: &Device) -> Self {
@@ -401,7 +412,7 @@ impl EccNet {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::models::ecc::encoding::EncodedGraph;
+    use crate::models::scene::encoding::EncodedGraph;
 
     fn graphs() -> Vec<EncodedGraph> {
         vec![
@@ -432,7 +443,7 @@ mod tests {
         EccArchitecture {
             vocabulary_size: 4,
             classes: 3,
-            edge_dim: crate::models::ecc::encoding::edge_dim(edge_distance),
+            edge_dim: crate::models::scene::encoding::edge_dim(edge_distance),
             ecc: EccConfig {
                 embedding_dim: 6,
                 widths: vec![5, 7],
@@ -523,7 +534,7 @@ mod tests {
 
     mod properties {
         use super::*;
-        use crate::models::ecc::encoding::tests::properties::encoded_graph;
+        use crate::models::scene::encoding::tests::properties::encoded_graph;
         use proptest::prelude::*;
 
         /// Equal up to f32 rounding at the scale of the vectors compared: each

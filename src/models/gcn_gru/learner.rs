@@ -29,6 +29,7 @@ pub(crate) struct GcnGruLearner {
     objects: Vocabulary,
     labels: Vocabulary,
     architecture: Architecture,
+    arch: GcnGruArchitecture,
     set: SequenceSet,
     /// The separate test file's sequences (`data.test_path`), if any.
     test_set: Option<SequenceSet>,
@@ -114,7 +115,8 @@ impl GcnGruLearner {
             train_file,
             objects,
             labels,
-            architecture: Architecture::GcnGru(architecture),
+            architecture: Architecture::of(&architecture),
+            arch: architecture,
             set,
             test_set,
             train,
@@ -124,7 +126,7 @@ impl GcnGruLearner {
     }
 
     fn arch(&self) -> &GcnGruArchitecture {
-        self.architecture.gcn_gru().expect("a gcn-gru learner")
+        &self.arch
     }
 
     /// Why burn's autodiff (or forward pass) runs instead of the fused one,
@@ -370,6 +372,6 @@ impl Learner for GcnGruLearner {
     }
 
     fn load(&self, ck: &Checkpoint, device: &Device) -> Result<GcnGru> {
-        ck.gcn_gru(device)
+        GcnGru::from_checkpoint(ck, device)
     }
 }

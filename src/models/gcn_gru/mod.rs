@@ -10,11 +10,55 @@
 //! * [`tracker`]: a loaded model, offline evaluation, and a tracker of frame
 //!   streams that answers as windows complete.
 //! * [`learner`]: this model's side of the training loop.
+//! * [`export`]: the weights under PyTorch's names (`hoi export`).
 //! * [`ablate`]: Table II of the seed (robots × history × pose).
 
 pub mod ablate;
+pub mod export;
 pub mod fused;
 pub mod learner;
 pub mod network;
 pub mod sequences;
 pub mod tracker;
+
+use anyhow::Result;
+
+use crate::checkpoint::{Card, Checkpoint};
+use crate::config::{Backend, Config, ModelKind};
+use crate::models::{Family, Trained};
+
+/// The GCN-GRU family (`model = "gcn-gru"`).
+pub struct GcnGru;
+
+impl Family for GcnGru {
+    fn kind(&self) -> ModelKind {
+        ModelKind::GcnGru
+    }
+
+    fn name(&self) -> &'static str {
+        "gcn-gru"
+    }
+
+    fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()> {
+        run.refuse_taught_from("gcn-gru")?;
+        crate::train::start(&learner::GcnGruLearner::new(config)?, run)
+    }
+
+    fn check_architecture(&self, card: &Card) -> Result<(usize, usize)> {
+        let a = network::GcnGruArchitecture::of_card(card)?;
+        Ok((a.classes, a.vocabulary_size))
+    }
+
+    fn load(&self, checkpoint: Checkpoint, backend: Backend) -> Result<Trained> {
+        let model = tracker::GcnGruModel::from_checkpoint(checkpoint, backend)?;
+        Ok(Trained::Windows(Box::new(model)))
+    }
+
+    fn export(
+        &self,
+        card: &Card,
+        tensors: &[crate::checkpoint::weights::NamedTensor],
+    ) -> Result<crate::checkpoint::export::Export> {
+        export::export(card, tensors)
+    }
+}

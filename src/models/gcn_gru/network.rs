@@ -19,7 +19,7 @@
 //! where it stands; `mean` is the same for every point of view by design.
 //! The last hidden state goes through an FC head to the goal classes.
 //!
-//! Backend-agnostic like `model.rs`: the `Device` decides. Weights are drawn on
+//! Backend-agnostic like the ECC network: the `Device` decides. Weights are drawn on
 //! the host from the seed so that every backend starts from the same ones.
 
 use anyhow::Result;
@@ -70,6 +70,28 @@ pub enum RobotSlots {
     /// The other robots in order after the own one (hoi before December 2026):
     /// slot k was "the k-th other robot". Read only to refuse it clearly.
     Relative,
+}
+
+impl GcnGruArchitecture {
+    /// The architecture a checkpoint's card holds, checked against itself.
+    pub fn of_card(card: &crate::checkpoint::Card) -> Result<Self> {
+        let a: Self = card.architecture.parse("gcn-gru")?;
+        if a.steps == 0 {
+            anyhow::bail!("architecture.steps = 0: a window needs at least 1 step");
+        }
+        if a.stride == 0 {
+            anyhow::bail!("architecture.stride = 0: steps are at least 1 frame apart");
+        }
+        if a.robots.is_empty() {
+            anyhow::bail!("architecture.robots is empty: the model needs at least one robot");
+        }
+        let unique: std::collections::HashSet<&String> = a.robots.iter().collect();
+        if unique.len() != a.robots.len() {
+            anyhow::bail!("architecture.robots names a robot twice: {:?}", a.robots);
+        }
+        a.check_robot_slots()?;
+        Ok(a)
+    }
 }
 
 impl RobotSlots {
@@ -185,6 +207,12 @@ pub struct GcnGru {
 }
 
 impl GcnGru {
+    /// The network of a checkpoint, with its weights, on `device`.
+    pub fn from_checkpoint(ck: &crate::checkpoint::Checkpoint, device: &Device) -> Result<Self> {
+        let arch = GcnGruArchitecture::of_card(&ck.card)?;
+        ck.network(arch.parameter_count(), || Self::init(&arch, 0, device))
+    }
+
     pub fn init(arch: &GcnGruArchitecture, seed: u64, device: &Device) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let g = &arch.gcn;

@@ -61,8 +61,8 @@ impl GcnGruModel {
     /// The model of a loaded checkpoint (see [`crate::models::load`]).
     pub fn from_checkpoint(checkpoint: Checkpoint, backend: Backend) -> Result<Self> {
         let device = crate::device::select(backend)?;
-        let arch = checkpoint.card.architecture.gcn_gru()?.clone();
-        let net = checkpoint.gcn_gru(&device)?;
+        let arch = GcnGruArchitecture::of_card(&checkpoint.card)?;
+        let net = GcnGru::from_checkpoint(&checkpoint, &device)?;
         let fused = fused_forward(&arch, &net, backend)?;
         let robots = Vocabulary::from(arch.robots.clone());
         let views = crate::models::gcn_gru::sequences::view_slots(
@@ -99,7 +99,7 @@ impl GcnGruModel {
             format_version: checkpoint::FORMAT_VERSION,
             hoi_version: env!("CARGO_PKG_VERSION").into(),
             config,
-            architecture: checkpoint::Architecture::GcnGru(arch.clone()),
+            architecture: checkpoint::Architecture::of(&arch),
             objects,
             labels,
             epoch: 0,

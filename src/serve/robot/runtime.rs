@@ -957,7 +957,7 @@ fn on_loopback(address: &str) -> bool {
 
 pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
     let model =
-        crate::models::load(&opts.run, &opts.checkpoint, backend)?.into_gcn_gru("hoi robot")?;
+        crate::models::load(&opts.run, &opts.checkpoint, backend)?.into_windows("hoi robot")?;
     let Some(slot) = model.robots().get(&opts.robot) else {
         bail!(
             "--robot {:?} is not one of the model's robots ({})",
@@ -1325,7 +1325,7 @@ pub struct InjectOptions {
 /// embedding length, an unknown robot and a robot speaking on another's key.
 /// Seven per round.
 pub fn inject(opts: &InjectOptions) -> Result<()> {
-    let model = crate::models::load(&opts.run, "best", Backend::Flex)?.into_gcn_gru("hoi robot")?;
+    let model = crate::models::load(&opts.run, "best", Backend::Flex)?.into_windows("hoi robot")?;
     let other = model
         .robots()
         .names()

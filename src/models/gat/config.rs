@@ -1,0 +1,74 @@
+//! The `[gat]` section: the GATv2 network's sizes.
+
+use anyhow::{Result, bail};
+use serde::{Deserialize, Serialize};
+
+/// The GATv2 network (`model = "gat"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GatConfig {
+    /// Size of the learned class embedding that is each node's input.
+    pub embedding_dim: usize,
+    /// Attention heads per layer; a layer's output is heads × its width.
+    pub heads: usize,
+    /// Channels per head of each GATv2 layer.
+    pub widths: Vec<usize>,
+    /// LeakyReLU slope inside the attention score.
+    pub negative_slope: f64,
+    /// Hidden sizes of the fully connected head.
+    pub fc: Vec<usize>,
+    /// Dropout probability before each FC layer, during training only.
+    pub dropout: f64,
+}
+
+impl Default for GatConfig {
+    fn default() -> Self {
+        Self {
+            embedding_dim: 32,
+            heads: 4,
+            widths: vec![16, 16],
+            negative_slope: 0.2,
+            fc: vec![64],
+            dropout: 0.0,
+        }
+    }
+}
+
+impl GatConfig {
+    /// True for the defaults (a config without a `[gat]` section writes none).
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// Rejects values no run could use, naming the key.
+    pub fn validate(&self) -> Result<()> {
+        if self.embedding_dim == 0 {
+            bail!("gat.embedding_dim = 0 is out of range: expected at least 1");
+        }
+        if self.heads == 0 {
+            bail!("gat.heads = 0 is out of range: expected at least 1");
+        }
+        if self.widths.is_empty() || self.widths.contains(&0) {
+            bail!(
+                "gat.widths = {:?}: expected at least one layer, each wider than 0",
+                self.widths
+            );
+        }
+        if self.fc.contains(&0) {
+            bail!("gat.fc = {:?}: sizes must be above 0", self.fc);
+        }
+        if !(self.negative_slope.is_finite() && self.negative_slope >= 0.0) {
+            bail!(
+                "gat.negative_slope = {} is out of range: expected a number of 0 or more",
+                self.negative_slope
+            );
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            bail!(
+                "gat.dropout = {} is out of range: expected 0 <= value < 1",
+                self.dropout
+            );
+        }
+        Ok(())
+    }
+}

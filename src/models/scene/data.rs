@@ -1,0 +1,265 @@
+//! The training side every model of single scene graphs shares (ECC, GAT):
+//! the training file and a test file loaded and encoded, split by sample or
+//! group so that no recording sits on both sides, batches with objects
+//! removed where `[augment]` asks, and the labels of each part.
+
+use std::borrow::Cow;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Result, bail};
+use rand_chacha::ChaCha8Rng;
+
+use super::encoding::{EncodedGraph, Encoder};
+use crate::config::Config;
+use crate::data::Dataset;
+use crate::data::Vocabulary;
+use crate::train::split::split;
+use crate::train::{Part, Split, SplitSamples, TaughtFrom};
+
+/// Everything loaded and checked before a run directory is touched.
+struct Prepared {
+    config: Config,
+    train_file: PathBuf,
+    test_file: Option<PathBuf>,
+    objects: Vocabulary,
+    labels: Vocabulary,
+    graphs: Vec<EncodedGraph>,
+    test_graphs: Vec<EncodedGraph>,
+    split: Split,
+    samples: SplitSamples,
+    skipped_rows: usize,
+}
+
+/// `base`'s names in their order, then the new ones, sorted.
+fn extend(base: &Vocabulary, new: &Vocabulary) -> Vocabulary {
+    let mut v = base.clone();
+    for name in new.names() {
+        v.push(name);
+    }
+    v
+}
+
+/// `--from` teaches a run more classes of the same setting; data that shares
+/// no object class and no label with it is most likely another task, and the
+/// merged model would answer both badly without a word.
+fn warn_if_unrelated(base: &TaughtFrom, objects: &Vocabulary, labels: &Vocabulary) {
+    let shares =
+        |old: &Vocabulary, new: &Vocabulary| new.names().iter().any(|n| old.get(n).is_some());
+    if !shares(&base.objects, objects) && !shares(&base.labels, labels) {
+        eprintln!(
+            "warning: --from: the new data shares no object class and no label with the run \
+             (it knows objects {} and labels {}; the data has objects {} and labels {}); \
+             the model will answer both tasks: train afresh (without --from) if they are unrelated",
+            base.objects.names().join(", "),
+            base.labels.names().join(", "),
+            objects.names().join(", "),
+            labels.names().join(", ")
+        );
+    }
+}
+
+fn prepare(config: Config, base: Option<&TaughtFrom>) -> Result<Prepared> {
+    let crate::models::TrainingData {
+        file: train_file,
+        data: train,
+        objects,
+        labels,
+    } = crate::models::TrainingData::load(&config)?;
+    let test = match &config.data.test_path {
+        Some(p) => Some(config.load_data(p, crate::data::LabelPolicy::Required)?),
+        None => None,
+    };
+    if let Some(b) = base {
+        warn_if_unrelated(b, &objects, &labels);
+    }
+    // Taught from a trained run: its classes keep their indices, new ones follow.
+    let (objects, labels) = match base {
+        Some(b) => (extend(&b.objects, &objects), extend(&b.labels, &labels)),
+        None => (objects, labels),
+    };
+    crate::models::check_labels(&labels, &train_file)?;
+    let unknown_object = crate::models::unknown_object_class(&config, &objects)?;
+    let encoder = Encoder {
+        objects: &objects,
+        labels: &labels,
+        min_nodes: config.data.min_nodes,
+        max_nodes: config.data.max_nodes,
+        max_position: config.data.max_position,
+        unknown_object,
+    };
+    let encode_all = |d: &Dataset, file: &Path| -> Result<Vec<EncodedGraph>> {
+        d.graphs
+            .iter()
+            .map(|g| encoder.encode(g, file).map_err(Into::into))
+            .collect()
+    };
+    let graphs = encode_all(&train, &train_file)?;
+    let test_fraction = if test.is_some() {
+        0.0
+    } else {
+        config.data.test_fraction
+    };
+    let split = split(&train, &config.data, test_fraction, config.seed)?;
+    let test_graphs = match &test {
+        Some(t) => {
+            let file = config.data.test_path.clone().expect("test path set");
+            let encoded = encode_all(t, &file)?;
+            crate::data::note_unseen(&t.graphs, &objects, config.data.unknown_object.as_deref());
+            encoded
+        }
+        None => Vec::new(),
+    };
+    if config.confidence.calibrate && split.val.is_empty() {
+        bail!("confidence.calibrate needs a validation split: set data.val_fraction above 0");
+    }
+    if split.train.is_empty() {
+        bail!("the split leaves no training graphs: lower data.test_fraction or data.val_fraction");
+    }
+    let samples = split.samples(&train.graphs, test.as_ref().map(|t| t.graphs.as_slice()));
+    Ok(Prepared {
+        test_file: config.data.test_path.clone(),
+        config,
+        train_file,
+        objects,
+        labels,
+        graphs,
+        test_graphs,
+        split,
+        samples,
+        skipped_rows: train.skipped_rows + test.map_or(0, |t| t.skipped_rows),
+    })
+}
+
+/// The labels of `graphs` in `order`.
+pub(crate) fn truth_of(graphs: &[&EncodedGraph], order: &[usize]) -> Vec<usize> {
+    order
+        .iter()
+        .map(|&i| graphs[i].label.expect("training graphs are labelled"))
+        .collect()
+}
+
+/// A run's scene graphs, encoded and split, before any network is built.
+pub(crate) struct SceneGraphs {
+    p: Prepared,
+    removable: Vec<bool>,
+    val: Vec<EncodedGraph>,
+    test: Vec<EncodedGraph>,
+}
+
+impl SceneGraphs {
+    /// Loads, encodes and splits `config`'s data (with `base`'s classes first
+    /// when a trained run is taught more, `--from`).
+    pub(crate) fn new(config: Config, base: Option<&TaughtFrom>) -> Result<Self> {
+        let p = prepare(config, base)?;
+        let removable = crate::data::augment::removable_classes(&p.config, &p.objects);
+        let val = p.split.val.iter().map(|&i| p.graphs[i].clone()).collect();
+        let test = if p.test_file.is_some() {
+            p.test_graphs.clone()
+        } else {
+            p.split.test.iter().map(|&i| p.graphs[i].clone()).collect()
+        };
+        Ok(Self {
+            p,
+            removable,
+            val,
+            test,
+        })
+    }
+
+    pub(crate) fn config(&self) -> &Config {
+        &self.p.config
+    }
+
+    pub(crate) fn objects(&self) -> &Vocabulary {
+        &self.p.objects
+    }
+
+    pub(crate) fn labels(&self) -> &Vocabulary {
+        &self.p.labels
+    }
+
+    pub(crate) fn samples(&self) -> &SplitSamples {
+        &self.p.samples
+    }
+
+    pub(crate) fn train_len(&self) -> usize {
+        self.p.split.train.len()
+    }
+
+    /// The encoded graphs of the test split (or test file).
+    pub(crate) fn test_graphs(&self) -> &[EncodedGraph] {
+        &self.test
+    }
+
+    /// The start-of-run line: what was loaded and how it was split, then
+    /// `how` (the training step the model runs).
+    pub(crate) fn summary(&self, how: &str) -> String {
+        let p = &self.p;
+        format!(
+            "hoi train: {} graphs from {} ({} train / {} val / {} test{}; split by {}), {} classes, {} object classes, device {:?}{how}",
+            p.graphs.len() + p.test_graphs.len(),
+            p.train_file.display(),
+            p.split.train.len(),
+            p.split.val.len(),
+            self.test.len(),
+            if p.skipped_rows > 0 {
+                format!(", {} wide-format rows skipped", p.skipped_rows)
+            } else {
+                String::new()
+            },
+            p.split.rule,
+            p.labels.len(),
+            p.objects.len(),
+            p.config.train.device,
+        )
+    }
+
+    /// The training graphs at `positions`, with objects removed where
+    /// `[augment]` asks (drawn from `rng`, the epoch's augmentation RNG).
+    pub(crate) fn batch<'a>(
+        &'a self,
+        positions: &[usize],
+        rng: &mut ChaCha8Rng,
+    ) -> Vec<Cow<'a, EncodedGraph>> {
+        let (p, cfg) = (&self.p, &self.p.config);
+        let picked = positions.iter().map(|&k| &p.graphs[p.split.train[k]]);
+        if cfg.augment.remove_probability > 0.0 {
+            picked
+                .map(|g| {
+                    Cow::Owned(crate::data::augment::drop_random(
+                        g,
+                        &self.removable,
+                        cfg.augment.remove_probability,
+                        cfg.data.min_nodes,
+                        rng,
+                    ))
+                })
+                .collect()
+        } else {
+            picked.map(Cow::Borrowed).collect()
+        }
+    }
+
+    pub(crate) fn part(&self, part: Part) -> &[EncodedGraph] {
+        match part {
+            Part::Val => &self.val,
+            Part::Test => &self.test,
+        }
+    }
+
+    pub(crate) fn truth(&self, part: Part) -> Vec<usize> {
+        self.part(part)
+            .iter()
+            .map(|g| g.label.expect("labelled"))
+            .collect()
+    }
+
+    pub(crate) fn train_truth(&self) -> Vec<usize> {
+        self.p
+            .split
+            .train
+            .iter()
+            .map(|&i| self.p.graphs[i].label.expect("labelled"))
+            .collect()
+    }
+}
