@@ -124,6 +124,20 @@ pub fn note_unseen<'a>(
     }
 }
 
+/// The error of a node whose object class the model does not know, for
+/// either model's encoder.
+pub fn unknown_object(object: &str, known: &Vocabulary) -> String {
+    format!(
+        "unknown object class {object:?}: the model knows {} ({UNKNOWN_OBJECT_HINT})",
+        known.names().join(", ")
+    )
+}
+
+/// What an unknown-object error adds: the way out, and that it is decided at
+/// training time (eval and infer use the run's setting).
+pub const UNKNOWN_OBJECT_HINT: &str = "to read unseen objects as a known class, train with data.unknown_object set: \
+     it is a training setting, which eval and infer take from the run";
+
 #[cfg(test)]
 mod tests {
     use super::*;

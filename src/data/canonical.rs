@@ -1,0 +1,746 @@
+//! The canonical long CSV: one row per detected node, columns found by name
+//! in the header (`sample`, `label`, `object`, `x, y, z` or `u, v, depth`,
+//! and optional `frame`, `robot`, `group`, `pose_*`, `feat_*`). See
+//! `docs/data-format.md`.
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+
+use super::camera::Camera;
+use super::error::{DataError, csv_error, err};
+use super::limits::{GRAPH_END, Limits, LineGuard};
+use super::{Dataset, Graph, Grouping, Node};
+
+/// What the reader demands of each row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LabelPolicy {
+    /// Training and evaluation: every row needs a non-empty label.
+    Required,
+    /// Inference: labels may be absent or empty.
+    Optional,
+}
+
+/// Reads a whole canonical CSV from `input` (`path` names it in errors).
+pub fn read_canonical(
+    input: impl Read,
+    path: &Path,
+    labels: LabelPolicy,
+    camera: Option<&Camera>,
+    limits: Limits,
+) -> Result<Dataset> {
+    let mut graphs = Vec::new();
+    let mut reader = CanonicalReader::new(input, path, labels, camera, limits)?;
+    let mut rows = 0usize;
+    // Rows of one graph need not be adjacent in a file: group by key.
+    let mut index: HashMap<(String, u64, String), usize> = HashMap::new();
+    let mut sample_labels = PerSample::new("label");
+    let mut groups = PerSample::new("group");
+    while let Some(row) = reader.next_row()? {
+        rows += 1;
+        if rows > limits.max_rows {
+            return Err(err(
+                path,
+                row.node.line,
+                0,
+                format!(
+                    "more than {} rows (data.max_rows): raise the limit in the config, or stream the file to `hoi infer` on stdin",
+                    limits.max_rows
+                ),
+            )
+            .into());
+        }
+        sample_labels.check(
+            &row.sample,
+            &row.label,
+            row.node.line,
+            reader.label_column(),
+            path,
+        )?;
+        if row.group.is_some() {
+            groups.check(
+                &row.sample,
+                &row.group,
+                row.node.line,
+                reader.group_column(),
+                path,
+            )?;
+        }
+        let key = (row.sample.clone(), row.frame, row.robot.clone());
+        let slot = *index.entry(key).or_insert_with(|| {
+            graphs.push(Graph {
+                sample: row.sample.clone(),
+                frame: row.frame,
+                robot: row.robot.clone(),
+                label: row.label.clone(),
+                nodes: Vec::new(),
+            });
+            graphs.len() - 1
+        });
+        graphs[slot].nodes.push(row.node);
+    }
+    if graphs.is_empty() {
+        return Err(err(path, 0, 0, "no data rows after the header").into());
+    }
+    let groups = if reader.has_group() {
+        Grouping::Column(groups.every_sample(&sample_labels, path, reader.group_column())?)
+    } else {
+        Grouping::None
+    };
+    Ok(Dataset {
+        graphs,
+        skipped_rows: 0,
+        has_frame: reader.has_frame(),
+        has_robot: reader.has_robot(),
+        pose_dim: reader.pose_dim(),
+        feat_dim: reader.feat_dim(),
+        groups,
+    })
+}
+
+/// A value every row of a sample shares (its label, its group): the first
+/// row's value and line are kept, and a row that differs is an error naming
+/// both lines.
+struct PerSample {
+    what: &'static str,
+    first: HashMap<String, (Option<String>, u64)>,
+}
+
+impl PerSample {
+    fn new(what: &'static str) -> Self {
+        Self {
+            what,
+            first: HashMap::new(),
+        }
+    }
+
+    fn check(
+        &mut self,
+        sample: &str,
+        value: &Option<String>,
+        line: u64,
+        column: usize,
+        path: &Path,
+    ) -> Result<(), DataError> {
+        match self.first.get(sample) {
+            Some((first, first_line)) if first != value => Err(err(
+                path,
+                line,
+                column,
+                format!(
+                    "{what} {:?} of sample {sample:?} differs from {:?} on line {first_line}: all rows of a sample share one {what}",
+                    value.as_deref().unwrap_or(""),
+                    first.as_deref().unwrap_or(""),
+                    what = self.what,
+                ),
+            )),
+            Some(_) => Ok(()),
+            None => {
+                self.first.insert(sample.to_string(), (value.clone(), line));
+                Ok(())
+            }
+        }
+    }
+}
+
+impl PerSample {
+    /// The group of every sample `all` has seen: a sample whose every row
+    /// left the group empty is an error.
+    fn every_sample(
+        self,
+        all: &PerSample,
+        path: &Path,
+        column: usize,
+    ) -> Result<HashMap<String, String>, DataError> {
+        if let Some(missing) = all.first.keys().find(|s| !self.first.contains_key(*s)) {
+            return Err(err(
+                path,
+                0,
+                column,
+                format!(
+                    "sample {missing:?} has an empty `group` on every row: give each sample its recording, or drop the column"
+                ),
+            ));
+        }
+        Ok((self.first.into_iter())
+            .filter_map(|(s, (g, _))| Some((s, g?)))
+            .collect())
+    }
+}
+
+/// What a stream reader gives: a row, or the end of the graph being read.
+#[derive(Debug, Clone)]
+pub enum Item {
+    Row(Row),
+    GraphEnd,
+}
+
+/// One parsed canonical row.
+#[derive(Debug, Clone)]
+pub struct Row {
+    pub sample: String,
+    pub frame: u64,
+    pub robot: String,
+    pub label: Option<String>,
+    /// The `group` column (a recording or session), when the file has one.
+    pub group: Option<String>,
+    pub node: Node,
+}
+
+/// Column positions of the canonical format, found by name in the header.
+#[derive(Debug, Clone)]
+struct Columns {
+    sample: usize,
+    label: Option<usize>,
+    object: usize,
+    position: Position,
+    frame: Option<usize>,
+    robot: Option<usize>,
+    group: Option<usize>,
+    /// `pose_0` … `pose_K`, in index order.
+    pose: Vec<usize>,
+    /// `feat_0` … `feat_K`, in index order.
+    feat: Vec<usize>,
+}
+
+/// The columns `{prefix}0` … `{prefix}K` of a header, in index order. Gaps and
+/// duplicates are an error at line 1: a vector's length is its column count.
+fn numbered_columns(
+    header: &csv::StringRecord,
+    prefix: &str,
+    file: &Path,
+) -> Result<Vec<usize>, DataError> {
+    let mut found: Vec<(usize, usize)> = Vec::new();
+    for (col, name) in header.iter().enumerate() {
+        let Some(rest) = name.strip_prefix(prefix) else {
+            continue;
+        };
+        let Ok(k) = rest.parse::<usize>() else {
+            continue;
+        };
+        if found.iter().any(|&(j, _)| j == k) {
+            return Err(err(
+                file,
+                1,
+                col + 1,
+                format!("column `{name}` appears twice in the header"),
+            ));
+        }
+        found.push((k, col));
+    }
+    found.sort_unstable();
+    for (expected, &(k, _)) in found.iter().enumerate() {
+        if k != expected {
+            return Err(err(
+                file,
+                1,
+                0,
+                format!(
+                    "columns {prefix}0 … {prefix}{}: `{prefix}{expected}` is missing (a vector's columns are numbered from 0 without gaps)",
+                    found.last().map_or(0, |l| l.0)
+                ),
+            ));
+        }
+    }
+    Ok(found.into_iter().map(|(_, col)| col).collect())
+}
+
+/// A header hoi can read: comma-separated (a header that is one field holding
+/// `;`, tabs or `|` is another separator's), and each column named once (hoi
+/// would otherwise read the first and ignore the other without a word).
+fn check_header(header: &csv::StringRecord, file: &Path) -> Result<(), DataError> {
+    if header.len() == 1 {
+        let only = &header[0];
+        let separator = [(';', "`;`"), ('\t', "tab"), ('|', "`|`")]
+            .into_iter()
+            .find(|(c, _)| only.contains(*c));
+        if let Some((_, name)) = separator {
+            return Err(err(
+                file,
+                1,
+                0,
+                format!(
+                    "the header looks {name}-separated ({only:?}), but hoi reads comma-separated files: convert it (for example, `tr ';' ','`)"
+                ),
+            ));
+        }
+    }
+    for (col, name) in header.iter().enumerate() {
+        if name.is_empty() {
+            continue;
+        }
+        if let Some(first) = header.iter().position(|h| h == name)
+            && first < col
+        {
+            return Err(err(
+                file,
+                1,
+                col + 1,
+                format!(
+                    "column `{name}` appears twice in the header (columns {} and {}): name each column once",
+                    first + 1,
+                    col + 1
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Where a row's position comes from.
+#[derive(Debug, Clone)]
+enum Position {
+    /// Columns `x`, `y`, `z`: metres.
+    Xyz([usize; 3]),
+    /// Columns `u`, `v`, `depth`: a pixel and its depth, lifted with the camera.
+    Pixel([usize; 3], Camera),
+}
+
+/// A streaming reader of canonical rows: memory stays bounded whatever the file size.
+pub struct CanonicalReader<R: Read> {
+    csv: csv::Reader<LineGuard<R>>,
+    pub(super) file: PathBuf,
+    columns: Columns,
+    record: csv::StringRecord,
+    /// Fields in the header: every row must have as many.
+    header_len: usize,
+    labels_required: bool,
+    pub(super) limits: Limits,
+}
+
+impl<R: Read> CanonicalReader<R> {
+    /// `camera` lifts `u, v, depth` rows to 3-D points (config `[camera]`).
+    pub fn new(
+        input: R,
+        file: &Path,
+        labels: LabelPolicy,
+        camera: Option<&Camera>,
+        limits: Limits,
+    ) -> Result<Self, DataError> {
+        let mut csv = csv::ReaderBuilder::new()
+            .has_headers(true)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_reader(LineGuard::with_graph_ends(input, limits.max_line_bytes));
+        let header = match csv.headers() {
+            Ok(h) => h.clone(),
+            Err(e) => return Err(csv_error(file, e)),
+        };
+        if header.is_empty() || (header.len() == 1 && header[0].is_empty()) {
+            return Err(err(
+                file,
+                0,
+                0,
+                "the file is empty: expected a header row naming sample,label,object,x,y,z",
+            ));
+        }
+        check_header(&header, file)?;
+        let find = |name: &str| header.iter().position(|h| h == name);
+        let require = |name: &str| {
+            find(name).ok_or_else(|| {
+                err(
+                    file,
+                    1,
+                    0,
+                    format!(
+                        "missing column `{name}` in the header (found: {}); required: sample, object, x, y, z{}",
+                        header.iter().collect::<Vec<_>>().join(","),
+                        if labels == LabelPolicy::Required { ", label" } else { "" }
+                    ),
+                )
+            })
+        };
+        let columns = Columns {
+            sample: require("sample")?,
+            label: if labels == LabelPolicy::Required {
+                Some(require("label")?)
+            } else {
+                find("label")
+            },
+            object: require("object")?,
+            position: match (find("x"), find("u"), camera) {
+                // Without x but with u, v, depth: a pixel detection to lift.
+                (None, Some(_), Some(cam)) => Position::Pixel(
+                    [require("u")?, require("v")?, require("depth")?],
+                    cam.clone(),
+                ),
+                (None, Some(_), None) => {
+                    return Err(err(
+                        file,
+                        1,
+                        0,
+                        "columns u, v, depth need the camera intrinsics: add a [camera] section (fx, fy, cx, cy) to the config",
+                    ));
+                }
+                _ => Position::Xyz([require("x")?, require("y")?, require("z")?]),
+            },
+            frame: find("frame"),
+            robot: find("robot"),
+            group: find("group"),
+            pose: numbered_columns(&header, "pose_", file)?,
+            feat: numbered_columns(&header, "feat_", file)?,
+        };
+        Ok(Self {
+            csv,
+            file: file.to_path_buf(),
+            header_len: header.len(),
+            columns,
+            record: csv::StringRecord::new(),
+            labels_required: labels == LabelPolicy::Required,
+            limits,
+        })
+    }
+
+    pub fn has_frame(&self) -> bool {
+        self.columns.frame.is_some()
+    }
+
+    pub fn has_robot(&self) -> bool {
+        self.columns.robot.is_some()
+    }
+
+    pub fn has_group(&self) -> bool {
+        self.columns.group.is_some()
+    }
+
+    fn group_column(&self) -> usize {
+        self.columns.group.map_or(0, |c| c + 1)
+    }
+
+    pub fn pose_dim(&self) -> usize {
+        self.columns.pose.len()
+    }
+
+    pub fn feat_dim(&self) -> usize {
+        self.columns.feat.len()
+    }
+
+    /// A vector given by numbered columns: all empty (none, an empty `Vec`) or all
+    /// finite numbers; anything in between is an error at the first bad field.
+    fn vector(&self, columns: &[usize], name: &str, line: u64) -> Result<Vec<f32>, DataError> {
+        let field = |i: usize| self.record.get(i).unwrap_or("");
+        let given = columns.iter().filter(|&&i| !field(i).is_empty()).count();
+        if given == 0 {
+            return Ok(Vec::new());
+        }
+        let mut out = Vec::with_capacity(columns.len());
+        for (k, &i) in columns.iter().enumerate() {
+            let v = field(i);
+            if v.is_empty() {
+                return Err(err(
+                    &self.file,
+                    line,
+                    i + 1,
+                    format!(
+                        "{name} vector of the wrong length: {given} of {} values given ({name}_{k} is empty); a row has all of {name}_0 … {name}_{} or none",
+                        columns.len(),
+                        columns.len() - 1
+                    ),
+                ));
+            }
+            match v.parse::<f32>() {
+                Ok(x) if x.is_finite() => out.push(x),
+                _ => {
+                    return Err(err(
+                        &self.file,
+                        line,
+                        i + 1,
+                        format!("column `{name}_{k}`: expected a finite number, found {v:?}"),
+                    ));
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    fn label_column(&self) -> usize {
+        self.columns.label.map_or(0, |c| c + 1)
+    }
+
+    /// The next row, or `None` at the end of the input.
+    /// The next row, skipping end-of-graph marks (whole-file readers).
+    pub fn next_row(&mut self) -> Result<Option<Row>, DataError> {
+        loop {
+            match self.next_item()? {
+                Some(Item::Row(r)) => return Ok(Some(r)),
+                Some(Item::GraphEnd) => {}
+                None => return Ok(None),
+            }
+        }
+    }
+
+    /// The next row, or an end-of-graph mark (an empty line of the input).
+    pub fn next_item(&mut self) -> Result<Option<Item>, DataError> {
+        match self.csv.read_record(&mut self.record) {
+            Ok(false) => return Ok(None),
+            Ok(true) => {}
+            Err(e) => return Err(csv_error(&self.file, e)),
+        }
+        if self.record.len() == 1 && &self.record[0] == GRAPH_END {
+            return Ok(Some(Item::GraphEnd));
+        }
+        let line = self.record.position().map_or(0, |p| p.line());
+        if self.record.len() != self.header_len {
+            return Err(err(
+                &self.file,
+                line,
+                0,
+                format!(
+                    "the row has {} fields and the header {}: every row needs one field per header column (an empty one is written `,,`)",
+                    self.record.len(),
+                    self.header_len
+                ),
+            ));
+        }
+        let c = &self.columns;
+        let field = |i: usize| self.record.get(i).unwrap_or("");
+        let text = |i: usize, name: &str| -> Result<String, DataError> {
+            let v = field(i);
+            if v.is_empty() {
+                Err(err(
+                    &self.file,
+                    line,
+                    i + 1,
+                    format!("column `{name}` is empty: expected a name"),
+                ))
+            } else {
+                Ok(v.to_string())
+            }
+        };
+        let sample = text(c.sample, "sample")?;
+        let object = text(c.object, "object")?;
+        let label = match c.label {
+            Some(i) if self.labels_required => Some(text(i, "label")?),
+            Some(i) if !field(i).is_empty() => Some(field(i).to_string()),
+            _ => None,
+        };
+        let pos = self.position(line)?;
+        let frame = match c.frame {
+            Some(i) if !field(i).is_empty() => field(i).parse::<u64>().map_err(|_| {
+                err(
+                    &self.file,
+                    line,
+                    i + 1,
+                    format!(
+                        "column `frame`: expected an integer >= 0, found {:?}",
+                        field(i)
+                    ),
+                )
+            })?,
+            _ => 0,
+        };
+        let robot = match c.robot {
+            Some(i) if !field(i).is_empty() => field(i).to_string(),
+            _ => "0".to_string(),
+        };
+        let group = c
+            .group
+            .map(field)
+            .filter(|g| !g.is_empty())
+            .map(str::to_string);
+        let pose = self.vector(&c.pose, "pose", line)?;
+        let feat = self.vector(&c.feat, "feat", line)?;
+        Ok(Some(Item::Row(Row {
+            sample,
+            frame,
+            robot,
+            label,
+            group,
+            node: Node {
+                object,
+                pos,
+                line,
+                pose,
+                feat,
+            },
+        })))
+    }
+
+    /// The row's position: `x, y, z`, or `u, v, depth` lifted by the camera.
+    fn position(&self, line: u64) -> Result<[f32; 3], DataError> {
+        let (columns, names) = match &self.columns.position {
+            Position::Xyz(cols) => (cols, ["x", "y", "z"]),
+            Position::Pixel(cols, _) => (cols, ["u", "v", "depth"]),
+        };
+        let mut raw = [0f64; 3];
+        for (axis, (&i, name)) in columns.iter().zip(names).enumerate() {
+            let v = self.record.get(i).unwrap_or("");
+            raw[axis] = match v.parse::<f64>() {
+                Ok(x) if x.is_finite() && (name != "depth" || x > 0.0) => x,
+                _ => {
+                    let what = if name == "depth" {
+                        "a positive number of metres"
+                    } else {
+                        "a finite number"
+                    };
+                    return Err(err(
+                        &self.file,
+                        line,
+                        i + 1,
+                        format!("column `{name}`: expected {what}, found {v:?}"),
+                    ));
+                }
+            };
+        }
+        let pos = match &self.columns.position {
+            Position::Xyz(_) => raw.map(|v| v as f32),
+            Position::Pixel(_, cam) => cam.lift(raw[0], raw[1], raw[2]),
+        };
+        if pos.iter().any(|v| !v.is_finite()) {
+            return Err(err(
+                &self.file,
+                line,
+                0,
+                "the position is beyond the range of f32",
+            ));
+        }
+        Ok(pos)
+    }
+}
+
+#[cfg(test)]
+pub(super) mod tests {
+    use super::*;
+    use crate::data::load;
+
+    pub(in crate::data) fn read(text: &str, labels: LabelPolicy) -> Result<Dataset> {
+        let dir = crate::testutil::tempdir();
+        let path = dir.path().join("d.csv");
+        std::fs::write(&path, text).unwrap();
+        load(&path, labels, None, Limits::default())
+    }
+
+    fn error_of(text: &str) -> DataError {
+        read(text, LabelPolicy::Required)
+            .unwrap_err()
+            .downcast::<DataError>()
+            .unwrap()
+    }
+
+    #[test]
+    fn a_row_with_a_million_fields_is_refused_before_it_is_held() {
+        let mut text = String::from("sample,label,object,x,y,z\ns,eat,face,0,0,1\ns,eat");
+        text.push_str(&",1".repeat(1_000_000));
+        text.push('\n');
+        let e = error_of(&text);
+        assert_eq!(e.line, 3);
+        assert!(
+            e.message
+                .contains("longer than 1048576 bytes (data.max_line_bytes)"),
+            "{e}"
+        );
+        // The header is a line like any other.
+        let header = format!("sample,label,object,x,y,z{}\n", ",pose_0".repeat(200_000));
+        assert_eq!(error_of(&header).line, 1);
+    }
+
+    #[test]
+    fn more_rows_than_data_max_rows_is_a_limit_error() {
+        let dir = crate::testutil::tempdir();
+        let path = dir.path().join("d.csv");
+        let rows: String = (0..50).map(|i| format!("s{i},eat,face,0,0,1\n")).collect();
+        std::fs::write(&path, format!("sample,label,object,x,y,z\n{rows}")).unwrap();
+        let limits = Limits {
+            max_rows: 40,
+            ..Limits::default()
+        };
+        let e = load(&path, LabelPolicy::Required, None, limits).unwrap_err();
+        let e = e.downcast::<DataError>().unwrap();
+        assert_eq!(e.line, 42, "the 41st row");
+        assert!(
+            e.message.contains("more than 40 rows (data.max_rows)"),
+            "{e}"
+        );
+        let all = Limits {
+            max_rows: 50,
+            ..Limits::default()
+        };
+        assert_eq!(
+            load(&path, LabelPolicy::Required, None, all)
+                .unwrap()
+                .graphs
+                .len(),
+            50
+        );
+    }
+
+    #[test]
+    fn groups_rows_by_sample_frame_robot_in_any_order() {
+        let d = read(
+            "object,sample,label,x,y,z,frame\nface,a,eat,0,0,1,0\nface,b,read,0,0,1,0\ncup,a,eat,1,0,1,0\nface,a,eat,0,0,1,1\n",
+            LabelPolicy::Required,
+        )
+        .unwrap();
+        assert_eq!(d.graphs.len(), 3);
+        assert_eq!(d.graphs[0].nodes.len(), 2);
+        assert_eq!(d.graphs[0].nodes[1].object, "cup");
+        assert_eq!(d.graphs[2].frame, 1);
+        assert_eq!(d.graphs[0].nodes[1].line, 4);
+    }
+
+    #[test]
+    fn utf8_labels_and_objects() {
+        let d = read(
+            "sample,label,object,x,y,z\ns,読書,本,0,0,1\ns,読書,顔,0,1,1\n",
+            LabelPolicy::Required,
+        )
+        .unwrap();
+        assert_eq!(d.graphs[0].label.as_deref(), Some("読書"));
+        assert_eq!(d.graphs[0].nodes[0].object, "本");
+    }
+
+    #[test]
+    fn bad_coordinate_points_at_line_and_column() {
+        let e = error_of("sample,label,object,x,y,z\ns,a,face,0,0,1\ns,a,cup,0,zz,1\n");
+        assert_eq!((e.line, e.column), (3, 5));
+        assert!(e.message.contains("`y`"), "{e}");
+        let e = error_of("sample,label,object,x,y,z\ns,a,face,0,0,inf\n");
+        assert_eq!((e.line, e.column), (2, 6));
+    }
+
+    #[test]
+    fn missing_column_and_empty_file() {
+        let e = error_of("sample,label,object,x,y\n");
+        assert_eq!(e.line, 1);
+        assert!(e.message.contains("`z`"), "{e}");
+        let e = error_of("");
+        assert!(e.message.contains("empty"), "{e}");
+    }
+
+    #[test]
+    fn label_change_inside_a_sample() {
+        let e = error_of("sample,label,object,x,y,z\ns,a,face,0,0,1\ns,b,cup,0,0,1\n");
+        assert_eq!((e.line, e.column), (3, 2));
+        assert!(e.message.contains("line 2"), "{e}");
+    }
+
+    #[test]
+    fn pose_and_feature_vectors() {
+        let d = read(
+            "sample,label,frame,robot,object,x,y,z,pose_1,pose_0,feat_0\ns,a,0,r1,person,0,0,1,0.5,0.25,1\ns,a,0,r1,desk,1,0,1,,,2\n",
+            LabelPolicy::Required,
+        )
+        .unwrap();
+        assert_eq!((d.pose_dim, d.feat_dim), (2, 1));
+        let g = &d.graphs[0];
+        assert_eq!(g.nodes[0].pose, vec![0.25, 0.5]);
+        assert!(g.nodes[1].pose.is_empty());
+        assert_eq!(g.nodes[1].feat, vec![2.0]);
+        // A pose with a value missing is the wrong length.
+        let e = error_of("sample,label,object,x,y,z,pose_0,pose_1\ns,a,person,0,0,1,0.1,\n");
+        assert_eq!((e.line, e.column), (2, 8));
+        assert!(e.message.contains("wrong length: 1 of 2"), "{e}");
+        // A gap in the numbering.
+        let e = error_of("sample,label,object,x,y,z,pose_0,pose_2\n");
+        assert_eq!(e.line, 1);
+        assert!(e.message.contains("`pose_1` is missing"), "{e}");
+    }
+
+    #[test]
+    fn labels_optional_for_inference() {
+        let d = read("sample,object,x,y,z\ns,face,0,0,1\n", LabelPolicy::Optional).unwrap();
+        assert_eq!(d.graphs[0].label, None);
+    }
+}
