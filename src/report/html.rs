@@ -16,7 +16,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 
 use super::Report;
-use super::plot::{Series, escape, line_chart_svg};
+use super::plot::{Series, confusion_table_html, escape, line_chart_svg};
 use crate::config::{Backend, Config};
 use crate::data::LabelPolicy;
 use crate::models::{self, Trained};
@@ -100,34 +100,7 @@ pub fn report_sections(report: &Report, what: &str) -> Vec<Section> {
 /// The confusion matrix (counts, and the share of each true class) and the
 /// per-class scores.
 fn confusion_and_scores(report: &Report, what: &str) -> Vec<Section> {
-    let labels: Vec<String> = report.labels.iter().map(|l| escape(l)).collect();
-    let header: Vec<String> = std::iter::once("true \\ predicted".to_string())
-        .chain(labels.iter().cloned())
-        .collect();
-    let counts: Vec<Vec<String>> = report
-        .confusion
-        .iter()
-        .zip(&labels)
-        .map(|(row, l)| {
-            std::iter::once(l.clone())
-                .chain(row.iter().map(usize::to_string))
-                .collect()
-        })
-        .collect();
-    let normalised: Vec<Vec<String>> = report
-        .confusion
-        .iter()
-        .zip(&labels)
-        .map(|(row, l)| {
-            let n = row.iter().sum::<usize>().max(1) as f64;
-            std::iter::once(l.clone())
-                .chain(
-                    row.iter()
-                        .map(|&v| format!("{:.1} %", 100.0 * v as f64 / n)),
-                )
-                .collect()
-        })
-        .collect();
+    let (labels, confusion) = (&report.labels, &report.confusion);
     let scores: Vec<Vec<String>> = report
         .labels
         .iter()
@@ -152,8 +125,8 @@ fn confusion_and_scores(report: &Report, what: &str) -> Vec<Section> {
             ),
             body: format!(
                 "<h3>counts (rows: true, columns: predicted)</h3>{}<h3>share of each true class</h3>{}",
-                table(&header, &counts),
-                table(&header, &normalised)
+                confusion_table_html(labels, confusion, false),
+                confusion_table_html(labels, confusion, true)
             ),
         },
         Section {
