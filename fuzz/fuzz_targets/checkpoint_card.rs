@@ -16,6 +16,7 @@ use libfuzzer_sys::fuzz_target;
 
 const ECC: &[u8] = include_bytes!("../seeds/checkpoint/ecc.safetensors");
 const GCN_GRU: &[u8] = include_bytes!("../seeds/checkpoint/gcn-gru.safetensors");
+const GAT: &[u8] = include_bytes!("../seeds/checkpoint/gat.safetensors");
 
 fn node(object: &str, x: f32) -> Node {
     Node {
@@ -34,7 +35,7 @@ fuzz_target!(|input: &[u8]| {
         return;
     };
     let file = Path::new("fuzz.safetensors");
-    let base = if which % 2 == 0 { ECC } else { GCN_GRU };
+    let base = [ECC, GCN_GRU, GAT][usize::from(which) % 3];
     let Ok(bytes) = checkpoint::with_card(base, file, card) else {
         return;
     };

@@ -12,8 +12,9 @@ use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use serde_json::json;
 
-use crate::config::{Backend, Config, EccConfig};
+use crate::config::{Backend, Config};
 use crate::data::{self, LabelPolicy};
+use crate::models::ecc::config::EccConfig;
 use crate::models::ecc::learner::EccLearner;
 use crate::models::ecc::predict;
 use crate::models::gcn_gru::learner::GcnGruLearner;

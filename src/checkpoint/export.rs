@@ -87,8 +87,9 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{Config, EccConfig};
+    use crate::config::Config;
     use crate::data::Vocabulary;
+    use crate::models::ecc::config::EccConfig;
     use crate::models::ecc::network::EccNet;
     use burn::tensor::Device;
 

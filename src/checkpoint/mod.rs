@@ -486,7 +486,7 @@ impl Checkpoint {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::EccConfig;
+    use crate::models::ecc::config::EccConfig;
     use crate::models::ecc::network::{EccArchitecture, EccNet};
     use burn::tensor::Device;
 

@@ -47,57 +47,6 @@ pub enum SplitRule {
     Time,
 }
 
-/// How a star graph's edge weight follows from the centre–object distance d.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum EdgeWeight {
-    /// w = d, as the seed's adjacency (A_1j = d_j).
-    Distance,
-    /// w = 1 / max(d, 0.1 m): near objects weigh more.
-    Inverse,
-    /// w = exp(−d² / 2σ²), σ = `gcn.sigma`.
-    Gaussian,
-}
-
-/// Which node output is the graph's embedding.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum GcnReadout {
-    /// The centre (the human), as the seed.
-    Centre,
-    /// The mean over the graph's nodes.
-    Mean,
-}
-
-/// How a robot combines the other robots' embeddings of a time step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Fusion {
-    /// One slot per other robot in a fixed order (robot ids sorted), zeros and a
-    /// 0 flag for a robot that did not see the worker.
-    Concat,
-    /// The mean of the embeddings that are there, and the fraction that is:
-    /// independent of the robots' order and number.
-    Mean,
-}
-
-/// How a node combines its neighbours' messages.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Aggregation {
-    Mean,
-    Sum,
-    Max,
-}
-
-/// How node embeddings become one graph embedding.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Readout {
-    Max,
-    Mean,
-}
-
 /// The compute backend (see `device.rs`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
@@ -124,13 +73,13 @@ pub struct Config {
     #[serde(default)]
     pub graph: GraphConfig,
     #[serde(default)]
-    pub ecc: EccConfig,
+    pub ecc: crate::models::ecc::config::EccConfig,
     #[serde(default)]
-    pub sequence: SequenceConfig,
+    pub sequence: crate::models::gcn_gru::config::SequenceConfig,
     #[serde(default)]
-    pub gcn: GcnConfig,
+    pub gcn: crate::models::gcn_gru::config::GcnConfig,
     #[serde(default)]
-    pub temporal: TemporalConfig,
+    pub temporal: crate::models::gcn_gru::config::TemporalConfig,
     #[serde(
         default,
         skip_serializing_if = "crate::models::gat::config::GatConfig::is_default"
@@ -220,132 +169,6 @@ impl Default for DataConfig {
 pub struct GraphConfig {
     /// Append the Euclidean distance to each edge's relative position vector.
     pub edge_distance: bool,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct EccConfig {
-    /// Size of the learned class embedding that is each node's input.
-    pub embedding_dim: usize,
-    /// Fixed word vectors (`word v1 … vd` lines) instead of a learned embedding;
-    /// classes unseen in training then still get a vector at inference.
-    pub word_vectors: Option<PathBuf>,
-    /// Output width of each ECC layer.
-    pub widths: Vec<usize>,
-    /// Hidden sizes of the edge network; empty = one Linear layer (the seed's code).
-    pub edge_hidden: Vec<usize>,
-    pub aggregation: Aggregation,
-    pub readout: Readout,
-    /// Hidden sizes of the fully connected head.
-    pub fc: Vec<usize>,
-    /// Dropout probability before each FC layer, during training only.
-    pub dropout: f64,
-}
-
-impl Default for EccConfig {
-    fn default() -> Self {
-        Self {
-            embedding_dim: 300,
-            word_vectors: None,
-            widths: vec![32, 48, 64, 128],
-            edge_hidden: vec![],
-            aggregation: Aggregation::Mean,
-            readout: Readout::Max,
-            fc: vec![64],
-            dropout: 0.0,
-        }
-    }
-}
-
-/// Sequence data (GCN-GRU): which windows of frames are examples.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SequenceConfig {
-    /// T: past time steps before the current one (the seed's T-1 … T-3).
-    pub history: usize,
-    /// Frames between two time steps of a window (30 fps data: 10 = 1/3 s).
-    pub stride: u64,
-    /// Frames between the ends of two training / evaluation windows.
-    pub every: u64,
-    /// Use the first N robot ids (sorted) of the training data; 0 = all.
-    pub robots: usize,
-    /// The robots whose point of view the model predicts from (each fusing the
-    /// others' embeddings); empty = every robot.
-    pub views: Vec<String>,
-}
-
-impl Default for SequenceConfig {
-    fn default() -> Self {
-        Self {
-            history: 3,
-            stride: 10,
-            every: 10,
-            robots: 0,
-            views: vec![],
-        }
-    }
-}
-
-/// The per-robot star-graph GCN.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct GcnConfig {
-    /// Size of the learned class embedding (node input).
-    pub embedding_dim: usize,
-    /// Output width of each GCN layer (2 layers of 128 in the seed).
-    pub widths: Vec<usize>,
-    pub edge_weight: EdgeWeight,
-    /// σ of the Gaussian edge weight, metres.
-    pub sigma: f64,
-    /// Append each node's position (robot frame) to its input.
-    pub node_position: bool,
-    /// Append each node's `feat_*` columns to its input.
-    pub node_features: bool,
-    pub readout: GcnReadout,
-}
-
-impl Default for GcnConfig {
-    fn default() -> Self {
-        Self {
-            embedding_dim: 32,
-            widths: vec![128, 128],
-            edge_weight: EdgeWeight::Distance,
-            sigma: 2.0,
-            node_position: true,
-            node_features: false,
-            readout: GcnReadout::Centre,
-        }
-    }
-}
-
-/// The temporal model: per-step inputs, fusion over robots, GRU, head.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TemporalConfig {
-    /// Feed the pose vector (`pose_*` on the anchor row) at every step.
-    pub pose: bool,
-    /// Its length (17 keypoints × 2 in the seed).
-    pub pose_dim: usize,
-    pub fusion: Fusion,
-    /// GRU hidden size.
-    pub hidden: usize,
-    /// Hidden sizes of the FC head after the GRU.
-    pub fc: Vec<usize>,
-    /// Dropout before each FC layer, during training only.
-    pub dropout: f64,
-}
-
-impl Default for TemporalConfig {
-    fn default() -> Self {
-        Self {
-            pose: true,
-            pose_dim: 34,
-            fusion: Fusion::Concat,
-            hidden: 128,
-            fc: vec![],
-            dropout: 0.0,
-        }
-    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -520,10 +343,10 @@ impl Default for Config {
             seed: 0,
             data: DataConfig::default(),
             graph: GraphConfig::default(),
-            ecc: EccConfig::default(),
-            sequence: SequenceConfig::default(),
-            gcn: GcnConfig::default(),
-            temporal: TemporalConfig::default(),
+            ecc: Default::default(),
+            sequence: Default::default(),
+            gcn: Default::default(),
+            temporal: Default::default(),
             gat: Default::default(),
             train: TrainConfig::default(),
             augment: AugmentConfig::default(),
@@ -679,8 +502,7 @@ impl Config {
             }
             // A bare key that is a key of one section: `epochs` for `train.epochs`.
             if !key.contains('.') && !table.contains_key(key) {
-                let within: Vec<&str> = schema::KEYS
-                    .iter()
+                let within: Vec<&str> = schema::keys()
                     .map(|k| k.name)
                     .filter(|n| n.rsplit_once('.').is_some_and(|(_, last)| last == key))
                     .collect();
@@ -765,7 +587,6 @@ impl Config {
     pub fn validate(&self) -> Result<()> {
         self.camera()?;
         self.data.validate()?;
-        self.ecc.validate()?;
         if !(0.0..1.0).contains(&self.augment.remove_probability) {
             bail!(
                 "augment.remove_probability = {} is out of range: expected 0 <= value < 1",
@@ -778,10 +599,11 @@ impl Config {
                 self.confidence.threshold
             );
         }
-        self.sequence.validate()?;
-        self.gcn.validate()?;
-        self.temporal.validate()?;
-        self.gat.validate()?;
+        // Every family's section, whichever model runs: a wrong value is
+        // wrong before it matters.
+        for family in crate::models::FAMILIES {
+            family.validate_config(self)?;
+        }
         self.ros2.validate()?;
         self.train.validate()
     }
@@ -835,94 +657,6 @@ impl DataConfig {
             bail!(
                 "data.max_position = {} is out of range: expected metres above 0 (inf: no bound)",
                 self.max_position
-            );
-        }
-        Ok(())
-    }
-}
-
-impl EccConfig {
-    /// The `[ecc]` sizes and dropout.
-    fn validate(&self) -> Result<()> {
-        if self.embedding_dim == 0 {
-            bail!("ecc.embedding_dim = 0 is out of range: expected at least 1");
-        }
-        if self.widths.is_empty() || self.widths.contains(&0) {
-            bail!(
-                "ecc.widths = {:?}: expected at least one layer, each wider than 0",
-                self.widths
-            );
-        }
-        if self.edge_hidden.contains(&0) {
-            bail!(
-                "ecc.edge_hidden = {:?}: sizes must be above 0",
-                self.edge_hidden
-            );
-        }
-        if self.fc.contains(&0) {
-            bail!("ecc.fc = {:?}: sizes must be above 0", self.fc);
-        }
-        if !(0.0..1.0).contains(&self.dropout) {
-            bail!(
-                "ecc.dropout = {} is out of range: expected 0 <= value < 1",
-                self.dropout
-            );
-        }
-        Ok(())
-    }
-}
-
-impl SequenceConfig {
-    /// The `[sequence]` frame distances.
-    fn validate(&self) -> Result<()> {
-        if self.stride == 0 {
-            bail!("sequence.stride = 0 is out of range: expected at least 1 frame");
-        }
-        if self.every == 0 {
-            bail!("sequence.every = 0 is out of range: expected at least 1 frame");
-        }
-        Ok(())
-    }
-}
-
-impl GcnConfig {
-    /// The `[gcn]` sizes and edge weight.
-    fn validate(&self) -> Result<()> {
-        if self.embedding_dim == 0 {
-            bail!("gcn.embedding_dim = 0 is out of range: expected at least 1");
-        }
-        if self.widths.is_empty() || self.widths.contains(&0) {
-            bail!(
-                "gcn.widths = {:?}: expected at least one layer, each wider than 0",
-                self.widths
-            );
-        }
-        if !(self.sigma.is_finite() && self.sigma > 0.0) {
-            bail!(
-                "gcn.sigma = {} is out of range: expected a positive number of metres",
-                self.sigma
-            );
-        }
-        Ok(())
-    }
-}
-
-impl TemporalConfig {
-    /// The `[temporal]` sizes, pose and dropout.
-    fn validate(&self) -> Result<()> {
-        if self.hidden == 0 {
-            bail!("temporal.hidden = 0 is out of range: expected at least 1");
-        }
-        if self.pose && self.pose_dim == 0 {
-            bail!("temporal.pose_dim = 0 with temporal.pose = true: expected at least 1");
-        }
-        if self.fc.contains(&0) {
-            bail!("temporal.fc = {:?}: sizes must be above 0", self.fc);
-        }
-        if !(0.0..1.0).contains(&self.dropout) {
-            bail!(
-                "temporal.dropout = {} is out of range: expected 0 <= value < 1",
-                self.dropout
             );
         }
         Ok(())
@@ -999,7 +733,7 @@ impl TrainConfig {
 fn check_keys(value: &toml::Table) -> Result<()> {
     // Every documented key and every section name.
     let mut known: Vec<String> = Vec::new();
-    for k in schema::KEYS {
+    for k in schema::keys() {
         known.push(k.name.to_string());
         if let Some((section, _)) = k.name.split_once('.')
             && !known.iter().any(|s| s == section)
@@ -1047,6 +781,7 @@ fn edit_distance(a: &str, b: &str) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::models::ecc::config::{Aggregation, Readout};
 
     #[test]
     fn set_overrides_are_read_as_toml_and_checked_like_the_file() {

@@ -14,8 +14,8 @@ pub struct Key {
     pub doc: &'static str,
 }
 
-/// Every key, in the README's order.
-pub const KEYS: &[Key] = &[
+/// The keys before the model sections, in the README's order.
+const BEFORE_MODELS: &[Key] = &[
     Key {
         name: "model",
         kind: "string",
@@ -106,166 +106,10 @@ pub const KEYS: &[Key] = &[
         kind: "bool",
         doc: "append the distance to each edge attribute",
     },
-    Key {
-        name: "sequence.history",
-        kind: "integer",
-        doc: "GCN-GRU: T, the past steps before the current one",
-    },
-    Key {
-        name: "sequence.stride",
-        kind: "integer",
-        doc: "frames between two steps of a window",
-    },
-    Key {
-        name: "sequence.every",
-        kind: "integer",
-        doc: "frames between the ends of two training / evaluation windows",
-    },
-    Key {
-        name: "sequence.robots",
-        kind: "integer",
-        doc: "use the first N robot ids (sorted) of the data; 0 = all",
-    },
-    Key {
-        name: "sequence.views",
-        kind: "list",
-        doc: "robots whose point of view the model predicts from (`[]` = all)",
-    },
-    Key {
-        name: "gcn.embedding_dim",
-        kind: "integer",
-        doc: "class embedding size",
-    },
-    Key {
-        name: "gcn.widths",
-        kind: "list",
-        doc: "GCN layer widths",
-    },
-    Key {
-        name: "gcn.edge_weight",
-        kind: "string",
-        doc: "`distance` (w = d, the seed), `inverse` (1/max(d, 0.1)) or `gaussian`",
-    },
-    Key {
-        name: "gcn.sigma",
-        kind: "float",
-        doc: "σ of the Gaussian edge weight, metres",
-    },
-    Key {
-        name: "gcn.node_position",
-        kind: "bool",
-        doc: "append each node's position (robot frame) to its input",
-    },
-    Key {
-        name: "gcn.node_features",
-        kind: "bool",
-        doc: "append each node's `feat_*` columns to its input",
-    },
-    Key {
-        name: "gcn.readout",
-        kind: "string",
-        doc: "graph embedding: the centre's output, or `mean` over nodes",
-    },
-    Key {
-        name: "temporal.pose",
-        kind: "bool",
-        doc: "feed the pose vector at every step",
-    },
-    Key {
-        name: "temporal.pose_dim",
-        kind: "integer",
-        doc: "its length (`pose_*` columns)",
-    },
-    Key {
-        name: "temporal.fusion",
-        kind: "string",
-        doc: "`concat` (a fixed slot per robot id, zeros + flag when missing, a one-hot of the own robot) or `mean` (of the others that saw the worker)",
-    },
-    Key {
-        name: "temporal.hidden",
-        kind: "integer",
-        doc: "GRU hidden size",
-    },
-    Key {
-        name: "temporal.fc",
-        kind: "list",
-        doc: "hidden FC sizes after the GRU",
-    },
-    Key {
-        name: "temporal.dropout",
-        kind: "float",
-        doc: "dropout before each FC layer while training",
-    },
-    Key {
-        name: "ecc.embedding_dim",
-        kind: "integer",
-        doc: "node input size",
-    },
-    Key {
-        name: "ecc.word_vectors",
-        kind: "path",
-        doc: "fixed `word v1 … vd` vectors instead of a learned embedding",
-    },
-    Key {
-        name: "ecc.widths",
-        kind: "list",
-        doc: "ECC layer widths",
-    },
-    Key {
-        name: "ecc.edge_hidden",
-        kind: "list",
-        doc: "hidden sizes of the edge network (`[]` = one Linear)",
-    },
-    Key {
-        name: "ecc.aggregation",
-        kind: "string",
-        doc: "`mean`, `sum` or `max`",
-    },
-    Key {
-        name: "ecc.readout",
-        kind: "string",
-        doc: "`max` or `mean`",
-    },
-    Key {
-        name: "ecc.fc",
-        kind: "list",
-        doc: "hidden FC sizes",
-    },
-    Key {
-        name: "ecc.dropout",
-        kind: "float",
-        doc: "dropout before each FC layer while training",
-    },
-    Key {
-        name: "gat.embedding_dim",
-        kind: "integer",
-        doc: "learned class embedding size (node input) of `model = \"gat\"`",
-    },
-    Key {
-        name: "gat.heads",
-        kind: "integer",
-        doc: "attention heads per GATv2 layer (outputs concatenated)",
-    },
-    Key {
-        name: "gat.widths",
-        kind: "list",
-        doc: "channels per head of each GATv2 layer",
-    },
-    Key {
-        name: "gat.negative_slope",
-        kind: "float",
-        doc: "LeakyReLU slope in the attention score (PyG's default 0.2)",
-    },
-    Key {
-        name: "gat.fc",
-        kind: "list",
-        doc: "hidden FC layers after the max pool",
-    },
-    Key {
-        name: "gat.dropout",
-        kind: "float",
-        doc: "dropout before each FC layer while training",
-    },
+];
+
+/// The keys after the model sections.
+const AFTER_MODELS: &[Key] = &[
     Key {
         name: "train.epochs",
         kind: "integer",
@@ -483,6 +327,19 @@ pub const KEYS: &[Key] = &[
     },
 ];
 
+/// Every key, in the README's order: the run's, then each model family's
+/// section(s) ([`crate::models::Family::config_keys`]), then training's.
+pub fn keys() -> impl Iterator<Item = &'static Key> {
+    BEFORE_MODELS
+        .iter()
+        .chain(
+            crate::models::FAMILIES
+                .iter()
+                .flat_map(|f| f.config_keys().iter()),
+        )
+        .chain(AFTER_MODELS.iter())
+}
+
 /// The key's default as TOML text, or `None` where the default config has
 /// no value (an optional key).
 pub fn default_of(name: &str) -> Option<String> {
@@ -497,7 +354,7 @@ pub fn default_of(name: &str) -> Option<String> {
 /// The README's config reference: one row per key.
 pub fn markdown() -> String {
     let mut s = String::from("| key | type | default | meaning |\n|---|---|---|---|\n");
-    for k in KEYS {
+    for k in keys() {
         let default = default_of(k.name).map_or("—".to_string(), |d| format!("`{d}`"));
         s += &format!("| `{}` | {} | {default} | {} |\n", k.name, k.kind, k.doc);
     }
@@ -506,9 +363,9 @@ pub fn markdown() -> String {
 
 /// `hoi config schema`: every key with its type, default and doc line.
 pub fn text() -> String {
-    let width = KEYS.iter().map(|k| k.name.len()).max().unwrap_or(0);
+    let width = keys().map(|k| k.name.len()).max().unwrap_or(0);
     let mut s = String::new();
-    for k in KEYS {
+    for k in keys() {
         let default = default_of(k.name).unwrap_or_else(|| "—".to_string());
         s += &format!(
             "{:<width$}  {:<7}  {default}\n{:<width$}  {}\n",
@@ -535,9 +392,9 @@ mod tests {
             }
         }
         for k in &keys {
-            assert!(KEYS.iter().any(|d| d.name == k), "{k} is not documented");
+            assert!(super::keys().any(|d| d.name == k), "{k} is not documented");
         }
-        for d in KEYS {
+        for d in super::keys() {
             let kind_of = |v: &toml::Value| match v {
                 toml::Value::Integer(_) => "integer",
                 toml::Value::Float(_) => "float",

@@ -119,6 +119,13 @@ pub trait Family: Sync {
     /// The kind as configs and cards write it.
     fn name(&self) -> &'static str;
 
+    /// The keys of the family's config section(s), documented.
+    fn config_keys(&self) -> &'static [crate::config::schema::Key];
+
+    /// Rejects values of the family's section(s) no run could use, naming
+    /// the key.
+    fn validate_config(&self, config: &Config) -> Result<()>;
+
     /// Trains a run of this family on `config` (validated): builds the
     /// family's [`crate::train::Learner`] and hands it to the one loop.
     fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()>;

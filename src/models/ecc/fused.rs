@@ -39,7 +39,7 @@ use std::collections::BTreeMap;
 use ndarray::{Array2, Axis};
 
 use crate::checkpoint::weights::NamedTensor;
-use crate::config::{Aggregation, Readout};
+use crate::models::ecc::config::{Aggregation, Readout};
 use crate::models::ecc::network::EccArchitecture;
 use crate::models::fused_ops::{
     Dense, LinearGrads, Tensors, add, cols, cols_mut, cross_entropy, head_backward, head_forward,
@@ -783,7 +783,7 @@ fn unpool(
 mod tests {
     use super::*;
     use crate::checkpoint::weights;
-    use crate::config::EccConfig;
+    use crate::models::ecc::config::EccConfig;
     use crate::models::ecc::network::EccNet;
     use crate::models::fused_ops::testing::{autodiff_gradients, close, matches_autodiff};
     use burn::tensor::{Device, Tensor};

@@ -16,7 +16,7 @@
 use anyhow::{Result, bail};
 
 use crate::checkpoint::weights::NamedTensor;
-use crate::config::{Aggregation, Readout};
+use crate::models::ecc::config::{Aggregation, Readout};
 use crate::models::ecc::network::EccArchitecture;
 use crate::models::scene::encoding::{EncodedGraph, edge_dim};
 use crate::models::simd::{self, Mat, Scalar, Simd, WithSimd};
@@ -729,7 +729,7 @@ fn laid_out(
 mod tests {
     use super::*;
     use crate::checkpoint::weights;
-    use crate::config::EccConfig;
+    use crate::models::ecc::config::EccConfig;
     use crate::models::ecc::network::EccNet;
     use crate::models::scene::encoding::Batch;
     use burn::tensor::Device;

@@ -191,7 +191,7 @@ mod tests {
 
     #[test]
     fn grow_keeps_old_weights_rows_and_columns() {
-        use crate::config::EccConfig;
+        use crate::models::ecc::config::EccConfig;
         let arch = |vocabulary_size, classes| EccArchitecture {
             vocabulary_size,
             classes,

@@ -10,6 +10,7 @@
 //! * [`explain`]: per-object effects on a prediction.
 //! * [`export`]: the weights under PyTorch Geometric's names (`hoi export`).
 
+pub mod config;
 pub mod explain;
 pub mod export;
 pub mod fused;
@@ -34,6 +35,14 @@ impl Family for Ecc {
 
     fn name(&self) -> &'static str {
         "ecc"
+    }
+
+    fn config_keys(&self) -> &'static [crate::config::schema::Key] {
+        config::KEYS
+    }
+
+    fn validate_config(&self, config: &Config) -> Result<()> {
+        config.ecc.validate()
     }
 
     fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()> {

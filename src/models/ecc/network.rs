@@ -26,7 +26,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Aggregation, EccConfig, Readout};
+use crate::models::ecc::config::{Aggregation, EccConfig, Readout};
 use crate::models::init::{
     check_dims, check_dropout, linear, linear_parameters, normal, param, uniform,
 };

@@ -72,3 +72,37 @@ impl GatConfig {
         Ok(())
     }
 }
+
+/// The section's keys for `hoi config schema` and the README's reference.
+pub const KEYS: &[crate::config::schema::Key] = &[
+    crate::config::schema::Key {
+        name: "gat.embedding_dim",
+        kind: "integer",
+        doc: "learned class embedding size (node input) of `model = \"gat\"`",
+    },
+    crate::config::schema::Key {
+        name: "gat.heads",
+        kind: "integer",
+        doc: "attention heads per GATv2 layer (outputs concatenated)",
+    },
+    crate::config::schema::Key {
+        name: "gat.widths",
+        kind: "list",
+        doc: "channels per head of each GATv2 layer",
+    },
+    crate::config::schema::Key {
+        name: "gat.negative_slope",
+        kind: "float",
+        doc: "LeakyReLU slope in the attention score (PyG's default 0.2)",
+    },
+    crate::config::schema::Key {
+        name: "gat.fc",
+        kind: "list",
+        doc: "hidden FC layers after the max pool",
+    },
+    crate::config::schema::Key {
+        name: "gat.dropout",
+        kind: "float",
+        doc: "dropout before each FC layer while training",
+    },
+];

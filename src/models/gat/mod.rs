@@ -33,6 +33,14 @@ impl Family for Gat {
         "gat"
     }
 
+    fn config_keys(&self) -> &'static [crate::config::schema::Key] {
+        config::KEYS
+    }
+
+    fn validate_config(&self, config: &Config) -> Result<()> {
+        config.gat.validate()
+    }
+
     fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()> {
         let learner = learner::GatLearner::new(config, run.taught_from.as_ref())?;
         crate::train::start(&learner, run)

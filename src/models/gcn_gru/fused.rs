@@ -49,11 +49,11 @@ use std::collections::{BTreeMap, HashMap};
 use ndarray::{Array2, Axis};
 
 use crate::checkpoint::weights::NamedTensor;
-use crate::config::{Fusion, GcnReadout};
 use crate::models::fused_ops::{
     Dense, LinearGrads, Tensors, add, broadcast, cols, cols_mut, cross_entropy, head_backward,
     head_forward, load_head, mm, on_threads, relu_back, rows, rows_mut,
 };
+use crate::models::gcn_gru::config::{Fusion, GcnReadout};
 use crate::models::gcn_gru::network::GcnGruArchitecture;
 use crate::models::gcn_gru::sequences::{SequenceSet, StarGraph, Window};
 use crate::models::gcn_gru::tracker::StepViews;
@@ -1044,8 +1044,9 @@ fn unpropagate_centre(nodes: &Nodes, dz: &Array2<f32>) -> Array2<f32> {
 mod tests {
     use super::*;
     use crate::checkpoint::weights;
-    use crate::config::{Config, GcnConfig};
+    use crate::config::Config;
     use crate::models::fused_ops::testing::{autodiff_gradients, close, matches_autodiff};
+    use crate::models::gcn_gru::config::GcnConfig;
     use crate::models::gcn_gru::network::{GcnGru, RobotSlots};
     use crate::models::gcn_gru::sequences::{Sequence, WindowBatch};
     use burn::tensor::{Device, Tensor, TensorData};

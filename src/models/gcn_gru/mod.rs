@@ -14,6 +14,7 @@
 //! * [`ablate`]: Table II of the seed (robots × history × pose).
 
 pub mod ablate;
+pub mod config;
 pub mod export;
 pub mod fused;
 pub mod learner;
@@ -37,6 +38,16 @@ impl Family for GcnGru {
 
     fn name(&self) -> &'static str {
         "gcn-gru"
+    }
+
+    fn config_keys(&self) -> &'static [crate::config::schema::Key] {
+        config::KEYS
+    }
+
+    fn validate_config(&self, config: &Config) -> Result<()> {
+        config.sequence.validate()?;
+        config.gcn.validate()?;
+        config.temporal.validate()
     }
 
     fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()> {

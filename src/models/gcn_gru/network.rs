@@ -32,7 +32,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Fusion, GcnConfig, GcnReadout, TemporalConfig};
+use crate::models::gcn_gru::config::{Fusion, GcnConfig, GcnReadout, TemporalConfig};
 use crate::models::gcn_gru::sequences::{
     SequenceSet, StarBatch, StepLayout, Steps, Window, WindowBatch,
 };
@@ -379,7 +379,8 @@ impl GcnGru {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{Config, EdgeWeight};
+    use crate::config::Config;
+    use crate::models::gcn_gru::config::EdgeWeight;
     use crate::models::gcn_gru::sequences::{Sequence, StarGraph, StepsBuilder};
     use burn::tensor::TensorData;
 

@@ -14,9 +14,10 @@ use std::path::Path;
 
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
-use crate::config::{Config, EdgeWeight};
+use crate::config::Config;
 use crate::data::Vocabulary;
 use crate::data::{DataError, Graph};
+use crate::models::gcn_gru::config::EdgeWeight;
 
 /// One robot's view of one frame, encoded: the centre is node 0.
 #[derive(Debug, Clone, PartialEq)]
