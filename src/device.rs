@@ -48,8 +48,13 @@ pub const PROBE_COMMAND: &str = "__probe-wgpu";
 pub fn select(backend: Backend) -> Result<Device> {
     Ok(match backend {
         Backend::Flex => Device::flex(),
+        #[cfg(feature = "ndarray")]
         #[allow(deprecated)] // on the design card, kept for comparison (README)
         Backend::Ndarray => Device::ndarray(),
+        #[cfg(not(feature = "ndarray"))]
+        Backend::Ndarray => bail!(
+            "this hoi was built without the `ndarray` feature (burn-ndarray is deprecated upstream; --device flex is the CPU backend): rebuild with `cargo build --release --features ndarray` to compare with it"
+        ),
         #[cfg(feature = "wgpu")]
         Backend::Wgpu => {
             if let Some(adapter) = probe_wgpu_in_child()? {
