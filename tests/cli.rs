@@ -97,8 +97,10 @@ fn metrics_without_seconds(run: &Path) -> Vec<String> {
         .unwrap()
         .lines()
         .map(|l| {
-            // Every column but `seconds` (the sixth), which is a measurement.
+            // Every column but `seconds` (the sixth) and `checkpoint_seconds`
+            // (the ninth), which are measurements.
             let mut cols: Vec<&str> = l.split(',').collect();
+            cols.truncate(8);
             cols.remove(5);
             cols.join(",")
         })
@@ -131,7 +133,7 @@ fn synth_train_eval_infer_export_end_to_end() {
     let lines: Vec<&str> = metrics.lines().collect();
     assert_eq!(
         lines[0],
-        "epoch,train_loss,train_acc,val_loss,val_acc,seconds,learning_rate,val_macro_f1"
+        "epoch,train_loss,train_acc,val_loss,val_acc,seconds,learning_rate,val_macro_f1,checkpoint_seconds"
     );
     assert_eq!(lines.len(), 4, "{metrics}");
 

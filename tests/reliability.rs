@@ -79,8 +79,10 @@ fn metrics(run: &Path) -> String {
         .unwrap()
         .lines()
         .map(|l| {
-            // Every column but `seconds` (the sixth), which is a measurement.
+            // Every column but `seconds` (the sixth) and `checkpoint_seconds`
+            // (the ninth), which are measurements.
             let mut cols: Vec<&str> = l.split(',').collect();
+            cols.truncate(8);
             cols.remove(5);
             cols.join(",") + "\n"
         })

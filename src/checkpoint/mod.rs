@@ -67,6 +67,10 @@ pub struct EpochMetrics {
     /// the same checkpoint bytes; `metrics.csv` keeps it (`None` = not known).
     #[serde(skip)]
     pub seconds: Option<f64>,
+    /// Wall time of the epoch's checkpoint writes (`best`, `last`, top-k:
+    /// serialised, written, fsync'd, renamed), kept like `seconds`.
+    #[serde(skip)]
+    pub checkpoint_seconds: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

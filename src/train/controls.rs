@@ -211,6 +211,7 @@ mod tests {
                 val_macro_f1: Some(a),
                 learning_rate: None,
                 seconds: None,
+                checkpoint_seconds: None,
             })
             .collect()
     }

@@ -813,6 +813,7 @@ fn train_epoch<L: Learner>(
         val_macro_f1: None,
         learning_rate: Some(adam.learning_rate),
         seconds: None,
+        checkpoint_seconds: None,
     };
     Some((net, m))
 }
@@ -929,6 +930,7 @@ fn save_epoch<N: Module>(
         .is_none_or(|(_, b)| score.is_none_or(|s| s > b));
     let score = score.unwrap_or(f64::INFINITY);
     progress.history.push(m);
+    let started = Instant::now();
     let save = |which: &str, best: Option<usize>| {
         checkpoint::save(
             &checkpoint::path(out, which),
@@ -955,6 +957,9 @@ fn save_epoch<N: Module>(
     }
     save("last", progress.best.map(|b| b.0))?;
     remove_pushed_out(out, &progress.history, train)?;
+    if let Some(m) = progress.history.last_mut() {
+        m.checkpoint_seconds = Some(started.elapsed().as_secs_f64());
+    }
     write_metrics(out, &progress.history)
 }
 
@@ -1071,14 +1076,16 @@ fn restore_seconds(out: &Path, history: &mut [EpochMetrics]) {
         return;
     };
     for row in r.records().flatten() {
-        let (Some(epoch), Some(seconds)) = (row.get(0), row.get(5)) else {
+        let Some(e) = row.get(0).and_then(|e| e.parse::<usize>().ok()) else {
             continue;
         };
-        if let (Ok(e), Ok(s)) = (epoch.parse::<usize>(), seconds.parse::<f64>())
-            && (1..=history.len()).contains(&e)
-        {
-            history[e - 1].seconds = Some(s);
+        if !(1..=history.len()).contains(&e) {
+            continue;
         }
+        let time = |column: usize| row.get(column).and_then(|s| s.parse::<f64>().ok());
+        history[e - 1].seconds = time(5);
+        // Column 8 (checkpoint_seconds) is absent in files written before it.
+        history[e - 1].checkpoint_seconds = time(8);
     }
 }
 
@@ -1093,6 +1100,7 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
         "seconds",
         "learning_rate",
         "val_macro_f1",
+        "checkpoint_seconds",
     ])?;
     let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
     for m in history {
@@ -1105,6 +1113,8 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
             m.seconds.map_or(String::new(), |s| format!("{s:.3}")),
             m.learning_rate.map_or(String::new(), |v| format!("{v:e}")),
             opt(m.val_macro_f1),
+            m.checkpoint_seconds
+                .map_or(String::new(), |s| format!("{s:.3}")),
         ])?;
     }
     files::write_atomic(&out.join("metrics.csv"), &w.into_inner()?)?;
