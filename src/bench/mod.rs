@@ -28,14 +28,14 @@ pub struct BenchOptions {
     #[arg(long)]
     pub data: Option<PathBuf>,
     /// Training graphs (the rest are the test / inference set).
-    #[arg(long, default_value_t = 4000, value_parser = crate::cli::at_least_one)]
+    #[arg(long, default_value_t = 4000, value_parser = crate::flags::at_least_one)]
     pub train: usize,
-    #[arg(long, default_value_t = 3, value_parser = crate::cli::at_least_one)]
+    #[arg(long, default_value_t = 3, value_parser = crate::flags::at_least_one)]
     pub epochs: usize,
-    #[arg(long, default_value_t = 1000, value_parser = crate::cli::at_least_one)]
+    #[arg(long, default_value_t = 1000, value_parser = crate::flags::at_least_one)]
     pub batch: usize,
     /// Single-graph inference calls to time.
-    #[arg(long, default_value_t = 500, value_parser = crate::cli::at_least_one)]
+    #[arg(long, default_value_t = 500, value_parser = crate::flags::at_least_one)]
     pub calls: usize,
     #[arg(long, value_enum, default_value = "flex")]
     pub device: Backend,
@@ -48,7 +48,7 @@ pub struct BenchOptions {
     #[arg(long, value_enum, default_value = "ecc")]
     pub case: BenchCase,
     /// Sequences to generate for the gcn-gru case.
-    #[arg(long, default_value_t = 200, value_parser = crate::cli::at_least_one)]
+    #[arg(long, default_value_t = 200, value_parser = crate::flags::at_least_one)]
     pub sequences: usize,
     /// Fleet sizes of the robots case.
     #[arg(long, value_delimiter = ',', default_value = "2,3,4,5", value_parser = fleet_size)]

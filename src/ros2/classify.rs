@@ -51,7 +51,7 @@ pub struct Ros2Options {
     #[arg(long, value_enum, default_value = "flex")]
     pub device: Backend,
     /// Stop after this many detections messages [default: until SIGINT / SIGTERM].
-    #[arg(long, value_parser = crate::cli::at_least_one_u64)]
+    #[arg(long, value_parser = crate::flags::at_least_one_u64)]
     pub max_messages: Option<u64>,
 }
 

@@ -39,7 +39,7 @@ pub struct RecordOptions {
     #[arg(long = "class", value_name = "ID=NAME")]
     pub classes: Vec<String>,
     /// Stop after recording this many graphs [default: until SIGINT / SIGTERM].
-    #[arg(long, value_parser = crate::cli::at_least_one_u64)]
+    #[arg(long, value_parser = crate::flags::at_least_one_u64)]
     pub max_graphs: Option<u64>,
 }
 

@@ -33,7 +33,7 @@ pub struct CvOptions {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Epochs of each fold's training (train.epochs).
-    #[arg(long, value_parser = crate::cli::at_least_one)]
+    #[arg(long, value_parser = crate::flags::at_least_one)]
     pub epochs: Option<usize>,
     /// The seed of the folds, the weights and the batch order (seed).
     #[arg(long)]

@@ -54,7 +54,7 @@ pub struct TrainOptions {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Epochs in all (train.epochs); with --resume, the run's new total.
-    #[arg(long, value_parser = crate::cli::at_least_one)]
+    #[arg(long, value_parser = crate::flags::at_least_one)]
     pub epochs: Option<usize>,
     /// Where to train (train.device): flex (the CPU) or wgpu (a GPU).
     #[arg(long, value_enum)]

@@ -59,7 +59,7 @@ pub struct RobotOptions {
     #[arg(long, value_name = "ENDPOINT", value_parser = endpoint)]
     pub connect: Vec<String>,
     /// A robot silent for this long is missing (masked) until heard again.
-    #[arg(long, default_value_t = 500, value_parser = crate::cli::at_least_one_u64)]
+    #[arg(long, default_value_t = 500, value_parser = crate::flags::at_least_one_u64)]
     pub timeout_ms: u64,
     /// Before the first frame, wait up to this long to hear every other robot.
     #[arg(long, default_value_t = 5000)]
@@ -72,11 +72,11 @@ pub struct RobotOptions {
     /// replay (recorded traffic sent again) or a sender whose clock is off,
     /// and is dropped (counted as `stale`): keep the fleet's clocks in step
     /// (NTP, chrony) within it.
-    #[arg(long, default_value_t = 30_000, value_parser = crate::cli::at_least_one_u64)]
+    #[arg(long, default_value_t = 30_000, value_parser = crate::flags::at_least_one_u64)]
     pub max_clock_skew_ms: u64,
     /// With `--input -`: end the frame being read once no byte has arrived
     /// for this long, for a source that cannot end frames with an empty line.
-    #[arg(long, value_name = "MS", value_parser = crate::cli::at_least_one_u64)]
+    #[arg(long, value_name = "MS", value_parser = crate::flags::at_least_one_u64)]
     pub graph_timeout_ms: Option<u64>,
     /// Replay at this many frames per second (0 = as fast as rows come; at most 1000).
     #[arg(long, default_value_t = 0.0, value_parser = frames_per_second)]
