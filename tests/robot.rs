@@ -197,6 +197,8 @@ fn trained() -> (
     PathBuf,
 ) {
     let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // The hostile fleet member, built before any robot starts its clock.
+    support::build_example("robot_inject");
     let dir = common::tempdir();
     let (run, replay) = setup(dir.path());
     (serial, dir, run, replay)
@@ -399,8 +401,8 @@ fn malformed_messages_are_counted_and_ignored() {
     // 30 frames a second: the replay outlasts the injection (which first waits
     // until it is connected to all three).
     let (ports, children) = three_robots(&run, &replay, &["--fps", "30"]);
-    let inject = Command::new(env!("CARGO_BIN_EXE_hoi"))
-        .args(["__robot-inject", "--robot", "r1", "--rounds", "5", "--run"])
+    let inject = support::example("robot_inject")
+        .args(["--robot", "r1", "--rounds", "5", "--run"])
         .arg(&run)
         .args(
             ports
@@ -503,17 +505,8 @@ fn a_flood_of_well_formed_messages_keeps_memory_bounded_and_every_answer() {
     }
     let (ports, children) = three_robots(&run, &replay, &["--fps", "30", "--timeout-ms", "10000"]);
     let started = Instant::now();
-    let flood = Command::new(env!("CARGO_BIN_EXE_hoi"))
-        .args([
-            "__robot-inject",
-            "--robot",
-            "r1",
-            "--rounds",
-            "0",
-            "--flood",
-            FLOOD,
-            "--run",
-        ])
+    let flood = support::example("robot_inject")
+        .args(["--robot", "r1", "--rounds", "0", "--flood", FLOOD, "--run"])
         .arg(&run)
         .args(
             ports
@@ -602,10 +595,11 @@ fn loris(run: &Path, ports: &[u16], every_ms: u64, for_ms: u64) -> Child {
     )
 }
 
-/// `hoi __robot-inject` as robot r2, connected to `ports`, with `args`.
+/// The injector (`examples/robot_inject.rs`) as robot r2, connected to
+/// `ports`, with `args`.
 fn fake_r2(run: &Path, ports: &[u16], args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_hoi"))
-        .args(["__robot-inject", "--robot", "r2", "--rounds", "0", "--run"])
+    support::example("robot_inject")
+        .args(["--robot", "r2", "--rounds", "0", "--run"])
         .arg(run)
         .args(args)
         .args(

@@ -155,9 +155,6 @@ enum Command {
         #[command(subcommand)]
         kind: FleetKind,
     },
-    #[cfg(feature = "robot")]
-    #[command(name = "__robot-inject", hide = true)]
-    RobotInject(crate::serve::robot::InjectOptions),
     /// Measure training and inference speed; prints one JSON line per case.
     #[command(after_help = "Example:\n  hoi bench --case ecc --epochs 3")]
     Bench(bench::BenchOptions),
@@ -267,8 +264,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Fleet {
             kind: FleetKind::Certs(opts),
         } => crate::serve::robot::certs::run(&opts)?,
-        #[cfg(feature = "robot")]
-        Command::RobotInject(opts) => crate::serve::robot::inject(&opts)?,
         #[cfg(feature = "ros2")]
         Command::Ros2(opts) => crate::ros2::classify::run(&opts)?,
         #[cfg(feature = "ros2")]

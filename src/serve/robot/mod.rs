@@ -34,4 +34,7 @@ mod runtime;
 pub mod wire;
 
 #[cfg(feature = "robot")]
-pub use runtime::{InjectOptions, RobotOptions, inject, run};
+#[doc(hidden)]
+pub use runtime::expect;
+#[cfg(feature = "robot")]
+pub use runtime::{RobotOptions, run};
