@@ -5,7 +5,7 @@
 //!
 //! | module | concept |
 //! |---|---|
-//! | [`cli`] | argument parsing and dispatch to the subcommands |
+//! | [`cli`] | argument parsing: each subcommand's clap `Args` and a `run` that calls the library with plain arguments |
 //! | [`config`] | the TOML config, its validation, `--set` overrides and the key schema |
 //! | [`data`] | the positional CSV contract, the seed's wide format, camera lifting, augmentation, vocabularies, word vectors |
 //! | [`models`] | the networks, one folder each: [`models::ecc`] (homecare), [`models::gcn_gru`] (industrial), and what they share |

@@ -1,6 +1,8 @@
 //! The command line: argument parsing and dispatch, nothing else. Each
-//! subcommand's arguments live beside it (`eval.rs`, `infer.rs`, …, or in the
-//! module that runs it, such as [`crate::train::TrainOptions`]).
+//! subcommand has a file here (`eval.rs`, `ros2.rs`, `robot.rs`, …) with its
+//! clap `Args` and a `run` that hands the library plain typed options; no
+//! module outside `cli/` imports `cli`. (`train`, `cv` and `bench` still keep
+//! their clap `Args` beside their code, e.g. [`crate::train::TrainOptions`].)
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -8,10 +10,24 @@ use clap::{Parser, Subcommand};
 use crate::train::{self, TrainOptions};
 use crate::{bench, device};
 
+mod ablate;
+mod augment;
+mod baseline;
 mod config;
 mod eval;
+mod explain;
 mod export;
+#[cfg(feature = "robot")]
+mod fleet;
+mod import;
 mod infer;
+#[cfg(feature = "ros2")]
+mod record;
+mod report;
+#[cfg(feature = "robot")]
+mod robot;
+#[cfg(feature = "ros2")]
+mod ros2;
 mod synth;
 
 #[derive(Parser, Debug)]
@@ -56,12 +72,7 @@ enum Command {
     /// The object-set baseline on the test split `hoi train` would make: what
     /// the objects alone, without positions, say.
     #[command(after_help = "Example:\n  hoi baseline --config configs/ecc.toml")]
-    Baseline {
-        #[arg(long)]
-        config: Option<std::path::PathBuf>,
-        #[arg(long)]
-        data: Option<std::path::PathBuf>,
-    },
+    Baseline(baseline::BaselineArgs),
     /// The resolved config of a file and --set overrides, or every key's
     /// type, default and meaning.
     #[command(
@@ -74,15 +85,7 @@ enum Command {
     /// One self-contained HTML page of a run: config, data, curves, the test
     /// report, explained graphs or accuracy by robot.
     #[command(after_help = "Example:\n  hoi report --run runs/ecc   # writes runs/ecc/report.html")]
-    Report {
-        #[arg(long)]
-        run: std::path::PathBuf,
-        /// Where the page goes [default: RUN/report.html].
-        #[arg(long)]
-        out: Option<std::path::PathBuf>,
-        #[arg(long, value_enum, default_value = "flex")]
-        device: crate::config::Backend,
-    },
+    Report(report::ReportArgs),
     /// Evaluate a run's model on labelled data: accuracy, per-class scores, confusion matrix.
     #[command(
         after_help = "Example:\n  hoi eval --run runs/ecc --data datasets/homecare-fresh.csv"
@@ -97,12 +100,12 @@ enum Command {
     #[command(
         after_help = "Example:\n  hoi explain --run runs/ecc --input datasets/homecare-fresh.csv --image s00000"
     )]
-    Explain(crate::models::ecc::explain::ExplainOptions),
+    Explain(explain::ExplainArgs),
     /// Write every combination of removable objects of each graph (the seed's augmentation).
     #[command(
         after_help = "Example:\n  hoi augment --input datasets/homecare.csv --out datasets/homecare-aug.csv"
     )]
-    Augment(crate::data::augment::AugmentOptions),
+    Augment(augment::AugmentArgs),
     /// Export a run's weights under PyTorch names, with a JSON model card.
     #[command(after_help = "Example:\n  hoi export --run runs/ecc --out exports/ecc")]
     Export(export::ExportArgs),
@@ -112,7 +115,7 @@ enum Command {
     )]
     Import {
         #[command(subcommand)]
-        kind: ImportKind,
+        kind: import::ImportKind,
     },
     /// Generate a dataset.
     #[command(after_help = "Example:\n  hoi synth homecare --out datasets/homecare.csv")]
@@ -123,37 +126,32 @@ enum Command {
     /// Table II of the industrial seed on generated data: train and test GCN-GRU
     /// models for robots 1..5 × history T × pose on / off.
     #[command(after_help = "Example:\n  hoi ablate --config configs/ablate.toml")]
-    Ablate(crate::models::gcn_gru::ablate::AblateOptions),
+    Ablate(ablate::AblateArgs),
     /// Run one robot of a fleet: share GCN embeddings over Zenoh, fuse, predict,
     /// agree; one JSON line per frame.
     #[cfg(feature = "robot")]
     #[command(
         after_help = "Example:\n  hoi robot --run runs/fleet --robot r0 --input datasets/replay.csv --fps 30 --listen tcp/127.0.0.1:17447"
     )]
-    Robot {
-        #[command(flatten)]
-        opts: Box<crate::serve::robot::RobotOptions>,
-        #[arg(long, value_enum, default_value = "flex")]
-        device: crate::config::Backend,
-    },
+    Robot(Box<robot::RobotArgs>),
     /// A ROS 2 node: answers each vision_msgs/Detection3DArray with a
     /// vision_msgs/Classification and a JSON line (ecc runs).
     #[cfg(feature = "ros2")]
     #[command(
         after_help = "Example:\n  ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST hoi ros2 --run runs/ecc --detections-topic /detections --answer-topic /activity"
     )]
-    Ros2(crate::ros2::classify::Ros2Options),
+    Ros2(ros2::Ros2Args),
     /// Record ROS 2 detections (and labels) as canonical rows, resumably.
     #[cfg(feature = "ros2")]
     #[command(
         after_help = "Example:\n  hoi record --out datasets/kitchen.csv --detections-topic /detections --label-topic /activity"
     )]
-    Record(crate::ros2::record::RecordOptions),
+    Record(record::RecordArgs),
     /// The keys of a fleet that leaves loopback.
     #[cfg(feature = "robot")]
     Fleet {
         #[command(subcommand)]
-        kind: FleetKind,
+        kind: fleet::FleetKind,
     },
     /// Measure training and inference speed; prints one JSON line per case.
     #[command(after_help = "Example:\n  hoi bench --case ecc --epochs 3")]
@@ -171,27 +169,6 @@ enum Command {
     ProbeWgpu,
 }
 
-#[cfg(feature = "robot")]
-#[derive(Subcommand, Debug)]
-enum FleetKind {
-    /// A fleet CA and one certificate per robot (its id as common name), for
-    /// hoi robot --tls: mutual TLS, each robot publishing only as itself.
-    #[command(
-        after_help = "Example:\n  hoi fleet certs --robots r0,r1,r2 --out fleet\n  hoi robot --run runs/fleet --robot r0 --input replay.csv --tls fleet --listen tls/192.168.1.10:7447"
-    )]
-    Certs(crate::serve::robot::certs::CertsOptions),
-}
-
-#[derive(Subcommand, Debug)]
-enum ImportKind {
-    /// A ROS 2 bag (rosbag2, MCAP storage): one graph per
-    /// vision_msgs/Detection3DArray message, labels from a std_msgs/String topic.
-    #[command(
-        after_help = "Example:\n  hoi import rosbag recordings/kitchen --label-topic /activity --out datasets/kitchen.csv"
-    )]
-    Rosbag(crate::ros2::bag::ImportOptions),
-}
-
 /// Hands `--ros-args` to the command's ROS 2 node; other commands refuse them.
 #[cfg(feature = "ros2")]
 fn give_ros_args(command: &mut Command, ros_args: crate::ros2::ros_args::RosArgs) -> Result<()> {
@@ -199,7 +176,7 @@ fn give_ros_args(command: &mut Command, ros_args: crate::ros2::ros_args::RosArgs
         Command::Ros2(opts) => &mut opts.node,
         Command::Record(opts) => &mut opts.node,
         #[cfg(feature = "robot")]
-        Command::Robot { opts, .. } if opts.ros2.enabled || opts.ros2.answer_topic.is_some() => {
+        Command::Robot(opts) if opts.ros2.enabled || opts.ros2.answer_topic.is_some() => {
             &mut opts.ros2.node
         }
         _ => anyhow::bail!(
@@ -236,40 +213,26 @@ pub fn run(cli: Cli) -> Result<()> {
             train::interrupt::install();
             crate::train::cv::run(&opts)?;
         }
-        Command::Baseline { config, data } => {
-            println!(
-                "{}",
-                crate::eval::baseline(config.as_deref(), data.as_deref())?
-            );
-        }
+        Command::Baseline(args) => baseline::run(args)?,
         Command::Config { command } => config::run(command)?,
         Command::Eval(args) => eval::run(args)?,
-        Command::Report { run, out, device } => {
-            let page = crate::report::html::run_page(&run, device)?;
-            let out = out.unwrap_or_else(|| run.join("report.html"));
-            crate::files::write_atomic(&out, page.as_bytes())?;
-            eprintln!("wrote {}", out.display());
-        }
+        Command::Report(args) => report::run(args)?,
         Command::Infer(args) => infer::run(args)?,
         Command::Export(args) => export::run(args)?,
         Command::Synth { kind } => synth::run(kind)?,
-        Command::Import {
-            kind: ImportKind::Rosbag(opts),
-        } => crate::ros2::bag::run(&opts)?,
+        Command::Import { kind } => import::run(kind)?,
         Command::Bench(opts) => bench::run(&opts)?,
-        Command::Ablate(opts) => crate::models::gcn_gru::ablate::run(&opts)?,
+        Command::Ablate(args) => ablate::run(args)?,
         #[cfg(feature = "robot")]
-        Command::Robot { opts, device } => crate::serve::robot::run(&opts, device)?,
+        Command::Robot(args) => robot::run(*args)?,
         #[cfg(feature = "robot")]
-        Command::Fleet {
-            kind: FleetKind::Certs(opts),
-        } => crate::serve::robot::certs::run(&opts)?,
+        Command::Fleet { kind } => fleet::run(kind)?,
         #[cfg(feature = "ros2")]
-        Command::Ros2(opts) => crate::ros2::classify::run(&opts)?,
+        Command::Ros2(args) => ros2::run(args)?,
         #[cfg(feature = "ros2")]
-        Command::Record(opts) => crate::ros2::record::run(&opts)?,
-        Command::Augment(opts) => crate::data::augment::run(&opts)?,
-        Command::Explain(opts) => crate::models::ecc::explain::run(&opts)?,
+        Command::Record(args) => record::run(args)?,
+        Command::Augment(args) => augment::run(args)?,
+        Command::Explain(args) => explain::run(args)?,
         Command::Completions { shell } => {
             use clap::CommandFactory;
             clap_complete::generate(shell, &mut Cli::command(), "hoi", &mut std::io::stdout());

@@ -119,16 +119,14 @@ pub fn combinations(g: &Graph, config: &Config) -> Result<Vec<Graph>> {
     Ok(out)
 }
 
-#[derive(clap::Args, Debug, Clone)]
+/// What `hoi augment` runs with: its flags as plain values (`cli/augment.rs`).
+#[derive(Debug, Clone)]
 pub struct AugmentOptions {
     /// A canonical CSV file or a seed wide-format folder.
-    #[arg(long)]
     pub input: PathBuf,
     /// The expanded canonical CSV.
-    #[arg(long)]
     pub out: PathBuf,
     /// Config giving data.anchor, augment.removable and data.min_nodes.
-    #[arg(long)]
     pub config: Option<PathBuf>,
 }
 

@@ -30,27 +30,24 @@ use crate::data::Graph;
 /// kilobytes; a camera image some megabytes).
 const MAX_RECORD_BYTES: usize = 256 << 20;
 
-#[derive(clap::Args, Debug, Clone)]
+/// What `hoi import rosbag` runs with: its flags as plain values
+/// (`cli/import.rs`).
+#[derive(Debug, Clone)]
 pub struct ImportOptions {
     /// A rosbag2 folder (metadata.yaml and .mcap or .db3 files) or one .mcap
     /// or .db3 file (`*.mcap.zstd` too: a file-compressed bag).
     pub bag: PathBuf,
     /// The canonical CSV to write.
-    #[arg(long)]
     pub out: PathBuf,
     /// Detections topic [default: every Detection3DArray topic of the bag].
-    #[arg(long)]
     pub topic: Option<String>,
     /// A std_msgs/String topic whose latest message labels the detections
     /// after it (detections before the first label are counted and skipped).
-    #[arg(long)]
     pub label_topic: Option<String>,
     /// Name a class id (`--class 47=cup`); ids without a name keep their id.
-    #[arg(long = "class", value_name = "ID=NAME")]
     pub classes: Vec<String>,
     /// A config whose `[ros2]` section gives the class names, the frame
     /// transform and the label topic (the flags above go over it).
-    #[arg(long)]
     pub config: Option<PathBuf>,
 }
 

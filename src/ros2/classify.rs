@@ -21,37 +21,31 @@ use anyhow::Result;
 
 use super::mapping::{Mapping, Skipped};
 use super::msgs::{CLASSIFICATION, Classification, DETECTIONS, Detection3DArray, ObjectHypothesis};
-use super::node::{self, NodeArgs, RosNode};
+use super::node::{self, NodeOptions, RosNode};
 use crate::config::Backend;
 use crate::data::{Graph, UnseenObjects};
 use crate::models::ecc::predict::EccModel;
 use crate::report;
 use crate::serve::output::{Format, PredictionWriter, Subject};
 
-#[derive(clap::Args, Debug)]
+/// What `hoi ros2` runs with: its flags as plain values (`cli/ros2.rs`
+/// holds them and their help).
+#[derive(Debug)]
 pub struct Ros2Options {
     /// The run whose model answers (an ecc run).
-    #[arg(long)]
     pub run: PathBuf,
     /// Take the `[ros2]` section from this config instead of the run's (the
     /// one it was trained with): another camera mount, other topics.
-    #[arg(long)]
     pub config: Option<PathBuf>,
-    #[command(flatten)]
-    pub node: NodeArgs,
+    pub node: NodeOptions,
     /// vision_msgs/Classification topic [config: ros2.answer_topic].
-    #[arg(long)]
     pub answer_topic: Option<String>,
     /// Name a class id (`--class 47=cup`) over the run's `[ros2] classes`.
-    #[arg(long = "class", value_name = "ID=NAME")]
     pub classes: Vec<String>,
     /// Which checkpoint: best, last, or a checkpoint file.
-    #[arg(long, default_value = "best", value_name = "best|last|FILE")]
     pub checkpoint: String,
-    #[arg(long, value_enum, default_value = "flex")]
     pub device: Backend,
     /// Stop after this many detections messages [default: until SIGINT / SIGTERM].
-    #[arg(long, value_parser = crate::flags::at_least_one_u64)]
     pub max_messages: Option<u64>,
 }
 

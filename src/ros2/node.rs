@@ -23,48 +23,42 @@ use std::time::Duration;
 use anyhow::{Context as _, Result, bail};
 use ros2_client::dds::rustdds::{DomainParticipantBuilder, Topic};
 use ros2_client::qos::{self, History, WhenFull};
-use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions, QosProfile};
+use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, QosProfile};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use super::rmw_zenoh::{self, ZenohNode};
 use super::{Reliability, Rmw, Ros2Config};
 
-/// The flags every ROS 2 command shares; each overrides its `[ros2]` key.
-#[derive(clap::Args, Debug, Clone, Default)]
-pub struct NodeArgs {
+/// What a ROS 2 command sets over its `[ros2]` section (the node flags
+/// `hoi ros2`, `hoi record` and `hoi robot --ros2` share); `None` keeps the
+/// section's value.
+#[derive(Debug, Clone, Default)]
+pub struct NodeOptions {
     /// The node's name [config: ros2.node].
-    #[arg(long)]
     pub node: Option<String>,
     /// vision_msgs/Detection3DArray topic [config: ros2.detections_topic].
-    #[arg(long)]
     pub detections_topic: Option<String>,
     /// ROS 2 domain [config: ros2.domain_id; else ROS_DOMAIN_ID; else 0].
-    #[arg(long)]
     pub domain_id: Option<u16>,
     /// Middleware: dds, or zenoh as rmw_zenoh_cpp speaks it [config:
     /// ros2.rmw; else RMW_IMPLEMENTATION; else dds].
-    #[arg(long, value_enum)]
     pub rmw: Option<Rmw>,
     /// QoS reliability of the subscriptions: best-effort matches every
     /// publisher, reliable only reliable ones; answers are published
     /// reliable [config: ros2.reliability, default best-effort].
-    #[arg(long, value_enum)]
     pub reliability: Option<Reliability>,
     /// QoS history depth [config: ros2.depth].
-    #[arg(long)]
     pub depth: Option<usize>,
     /// Discover peers on this machine only, as
     /// ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (or ROS_LOCALHOST_ONLY=1) does.
-    #[arg(long)]
     pub localhost_only: bool,
     /// ROS 2's own arguments after `--ros-args` (see [`super::ros_args`]),
     /// taken off the command line before clap reads it.
-    #[arg(skip)]
     pub ros_args: super::ros_args::RosArgs,
 }
 
-impl NodeArgs {
+impl NodeOptions {
     /// `config` with these flags over it, validated.
     pub fn over(&self, config: &Ros2Config) -> Result<Ros2Config> {
         config.validate()?;
@@ -324,7 +318,7 @@ impl RosNode {
     /// Starts the node of `config` with `args`'s discovery range and, over
     /// the config, its `--ros-args`, on the middleware the config or
     /// `RMW_IMPLEMENTATION` picks.
-    pub fn start(config: Ros2Config, args: &NodeArgs) -> Result<Self> {
+    pub fn start(config: Ros2Config, args: &NodeOptions) -> Result<Self> {
         let config = args.ros_args.over(&config)?;
         let domain = domain(&config)?;
         if Rmw::chosen(config.rmw)? == Rmw::Zenoh {
@@ -356,7 +350,7 @@ impl RosNode {
         let name = NodeName::new(&config.namespace, &config.node)
             .map_err(|e| anyhow::anyhow!("node name {:?}: {e:?}", config.node))?;
         let mut node = context
-            .new_node(name, NodeOptions::new().enable_rosout(false))
+            .new_node(name, ros2_client::NodeOptions::new().enable_rosout(false))
             .map_err(|e| anyhow::anyhow!("cannot create the ROS 2 node: {e:?}"))?;
         let spinner = node
             .spinner()

@@ -18,28 +18,23 @@ use anyhow::{Context, Result, bail};
 
 use super::mapping::{Mapping, Skipped, usable_name};
 use super::msgs::{DETECTIONS, Detection3DArray, STRING};
-use super::node::{self, NodeArgs, RosNode, Taken};
+use super::node::{self, NodeOptions, RosNode, Taken};
 
-#[derive(clap::Args, Debug)]
+/// What `hoi record` runs with: its flags as plain values (`cli/record.rs`).
+#[derive(Debug)]
 pub struct RecordOptions {
     /// The canonical CSV to write, or to resume.
-    #[arg(long)]
     pub out: PathBuf,
     /// A config whose `[ros2]` section gives the topics, class names and
     /// frame transform (the flags go over it).
-    #[arg(long)]
     pub config: Option<PathBuf>,
-    #[command(flatten)]
-    pub node: NodeArgs,
+    pub node: NodeOptions,
     /// std_msgs/String topic of labels [config: ros2.label_topic]; without
     /// one the rows have no label.
-    #[arg(long)]
     pub label_topic: Option<String>,
     /// Name a class id (`--class 47=cup`) over the config's `[ros2] classes`.
-    #[arg(long = "class", value_name = "ID=NAME")]
     pub classes: Vec<String>,
     /// Stop after recording this many graphs [default: until SIGINT / SIGTERM].
-    #[arg(long, value_parser = crate::flags::at_least_one_u64)]
     pub max_graphs: Option<u64>,
 }
 

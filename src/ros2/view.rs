@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 use super::Ros2Config;
 use super::mapping::{Mapping, Skipped};
 use super::msgs::{DETECTIONS, Detection3DArray};
-use super::node::{self, NodeArgs, RosNode, Taken};
+use super::node::{self, NodeOptions, RosNode, Taken};
 
 pub const FLOAT32_MULTI_ARRAY: &str = "std_msgs/msg/Float32MultiArray";
 
@@ -51,27 +51,23 @@ pub struct Float32MultiArray {
     pub data: Vec<f32>,
 }
 
-#[derive(clap::Args, Debug, Clone, Default)]
-pub struct ViewArgs {
+/// Where a robot's ROS 2 view comes from and where its consensus goes
+/// (`hoi robot --ros2`, `--answer-topic`).
+#[derive(Debug, Clone, Default)]
+pub struct ViewOptions {
     /// Take this robot's view from ROS 2 topics instead of --input: detections
     /// on --detections-topic, the pose on --pose-topic.
-    #[arg(long = "ros2", id = "ros2", conflicts_with = "input")]
     pub enabled: bool,
-    #[command(flatten)]
-    pub node: NodeArgs,
+    pub node: NodeOptions,
     /// std_msgs/Float32MultiArray pose topic [config: ros2.pose_topic].
-    #[arg(long)]
     pub pose_topic: Option<String>,
     /// The sample (sequence) name the frames are answered under.
-    #[arg(long, default_value = "ros2")]
     pub sample: String,
     /// Frames per second of the model's frame numbers: frame = stamp × rate.
-    #[arg(long, default_value_t = 30.0, value_parser = positive_rate)]
     pub frame_rate: f64,
     /// Publish each consensus answer as a vision_msgs/Classification on this
     /// topic (stamped frame ÷ --frame-rate, frame_id the sample), with or
     /// without --ros2: what a robot's planner reads instead of stdout.
-    #[arg(long, value_name = "TOPIC")]
     pub answer_topic: Option<String>,
 }
 
@@ -88,7 +84,7 @@ pub struct ConsensusTopic {
 impl ConsensusTopic {
     /// The publisher `args` asks for, if any; its node takes `config`'s
     /// `[ros2]` section under the node flags.
-    pub fn start(args: &ViewArgs, config: &Ros2Config) -> Result<Option<Self>> {
+    pub fn start(args: &ViewOptions, config: &Ros2Config) -> Result<Option<Self>> {
         let Some(topic) = &args.answer_topic else {
             return Ok(None);
         };
@@ -138,7 +134,7 @@ impl ConsensusTopic {
     }
 }
 
-impl ViewArgs {
+impl ViewOptions {
     /// The ROS 2 flags given without `--ros2`, which would do nothing.
     pub fn stray_flags(&self) -> Vec<&'static str> {
         if self.enabled {
@@ -164,15 +160,6 @@ impl ViewArgs {
     }
 }
 
-fn positive_rate(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(r) if r.is_finite() && r > 0.0 && r <= 10_000.0 => Ok(r),
-        _ => Err(format!(
-            "expected frames per second above 0 (at most 10000), found {text:?}"
-        )),
-    }
-}
-
 /// What the rows need of the model.
 pub struct Model<'a> {
     pub robot: &'a str,
@@ -189,7 +176,7 @@ const QUEUED_FRAMES: usize = 64;
 
 /// The view as canonical text: a reader that ends when the node stops
 /// (SIGINT / SIGTERM), and the node's thread.
-pub fn rows(args: &ViewArgs, model: &Model<'_>) -> Result<(ChannelReader, Arc<AtomicBool>)> {
+pub fn rows(args: &ViewOptions, model: &Model<'_>) -> Result<(ChannelReader, Arc<AtomicBool>)> {
     let mut config = args.node.over(model.config)?;
     if let Some(t) = &args.pose_topic {
         config.pose_topic = t.clone();

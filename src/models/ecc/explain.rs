@@ -51,26 +51,20 @@ pub struct Explanation {
     pub effects: Vec<Effect>,
 }
 
-#[derive(clap::Args, Debug, Clone)]
+/// What `hoi explain` runs with: its flags as plain values (`cli/explain.rs`).
+#[derive(Debug, Clone)]
 pub struct ExplainOptions {
-    #[arg(long)]
     pub run: PathBuf,
     /// A canonical CSV file or a seed wide-format folder.
-    #[arg(long)]
     pub input: PathBuf,
     /// One JSON object per graph instead of tables.
-    #[arg(long)]
     pub json: bool,
     /// Draw the graph of this sample (its first frame / robot) as an SVG image.
-    #[arg(long, value_name = "SAMPLE")]
     pub image: Option<String>,
     /// Where the image goes [default: RUN/explain/<sample>.svg].
-    #[arg(long, requires = "image")]
     pub image_out: Option<PathBuf>,
     /// Which checkpoint: best, last, or a checkpoint file.
-    #[arg(long, default_value = "best", value_name = "best|last|FILE")]
     pub checkpoint: String,
-    #[arg(long, value_enum, default_value = "flex")]
     pub device: Backend,
 }
 

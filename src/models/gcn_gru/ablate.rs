@@ -16,37 +16,28 @@ use crate::files;
 use crate::report::plural;
 use crate::synth::factory::{self, FactoryOptions};
 
-#[derive(Debug, Clone, clap::Args)]
+/// What `hoi ablate` runs with: its flags as plain values (`cli/ablate.rs`).
+#[derive(Debug, Clone)]
 pub struct AblateOptions {
     /// A gcn-gru config (its data.path is replaced by the generated data).
-    #[arg(long)]
     pub config: PathBuf,
     /// Use this sequence file instead of generating one.
-    #[arg(long)]
     pub data: Option<PathBuf>,
     /// Where the runs, the data and the tables go.
-    #[arg(long, default_value = "runs/ablate")]
     pub out: PathBuf,
     /// Generated training sequences (without --data).
-    #[arg(long, default_value_t = 300, value_parser = crate::flags::at_least_one)]
     pub sequences: usize,
     /// Generated test sequences (another seed, the same floor layout): one
     /// test set for every cell, larger than a split would give.
-    #[arg(long, default_value_t = 300, value_parser = crate::flags::at_least_one)]
     pub test_sequences: usize,
     /// Keep every k-th generated frame (3 = 10 fps).
-    #[arg(long, default_value_t = 3, value_parser = crate::flags::at_least_one_u64)]
     pub frame_step: u64,
     /// Up to this many robots.
-    #[arg(long, default_value_t = 5, value_parser = crate::flags::at_least_one)]
     pub robots: usize,
     /// The histories T to compare.
-    #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
     pub histories: Vec<usize>,
     /// Epochs per run (default: the config's).
-    #[arg(long, value_parser = crate::flags::at_least_one)]
     pub epochs: Option<usize>,
-    #[arg(long, short)]
     pub quiet: bool,
 }
 

@@ -17,20 +17,17 @@ use rcgen::{
     KeyUsagePurpose,
 };
 
-#[derive(clap::Args, Debug)]
+/// What `hoi fleet certs` runs with: its flags as plain values (`cli/fleet.rs`).
+#[derive(Debug)]
 pub struct CertsOptions {
     /// The robots' ids, comma-separated: the model's robots (r0,r1,r2).
-    #[arg(long, value_delimiter = ',', required = true)]
     pub robots: Vec<String>,
     /// The folder for ca.pem (the fleet's CA, on every robot), ca.key (keep
     /// it off the robots) and ROBOT.pem / ROBOT.key for each robot.
-    #[arg(long)]
     pub out: PathBuf,
     /// Years the certificates are valid.
-    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u16).range(1..=100))]
     pub years: u16,
     /// Replace certificates hoi wrote there before (never a file it did not write).
-    #[arg(long)]
     pub force: bool,
 }
 

@@ -37,4 +37,4 @@ pub mod wire;
 #[doc(hidden)]
 pub use runtime::expect;
 #[cfg(feature = "robot")]
-pub use runtime::{RobotOptions, run};
+pub use runtime::{Mode, RobotOptions, run};

@@ -17,72 +17,55 @@ use crate::data::{CanonicalReader, Graph, LabelPolicy};
 use crate::models::gcn_gru::tracker::GcnGruModel;
 use crate::serve::output::{Format, PredictionWriter, Subject};
 
-#[derive(Debug, Clone, clap::Args)]
+/// What `hoi robot` runs with: its flags as plain values (`cli/robot.rs`
+/// holds them, their defaults and checks).
+#[derive(Debug, Clone)]
 pub struct RobotOptions {
     /// The trained gcn-gru run.
-    #[arg(long)]
     pub run: PathBuf,
     /// This robot's id (a robot of the model, e.g. r0).
-    #[arg(long)]
     pub robot: String,
     /// Canonical rows (a file, or `-` for standard input); rows of other robots are skipped.
-    #[cfg_attr(feature = "ros2", arg(long, required_unless_present = "ros2"))]
-    #[cfg_attr(not(feature = "ros2"), arg(long, required = true))]
     pub input: Option<PathBuf>,
     /// Or this robot's view from ROS 2 topics (see docs/ros2.md).
     #[cfg(feature = "ros2")]
-    #[command(flatten)]
-    pub ros2: crate::ros2::view::ViewArgs,
+    pub ros2: crate::ros2::view::ViewOptions,
     /// The key space shared by one fleet: `hoi/<scene>/...`.
-    #[arg(long, default_value = "factory")]
     pub scene: String,
     /// A zenoh configuration file (zenoh's JSON5 format); the options below override it.
-    #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
     /// A fleet folder from `hoi fleet certs`: mutual TLS with this robot's
     /// certificate (ROBOT.pem / ROBOT.key, the fleet's ca.pem), and access
     /// control that lets each peer publish only as the robot its certificate
     /// names. Endpoints are then tls/ADDRESS.
-    #[arg(long, value_name = "DIR")]
     pub tls: Option<PathBuf>,
     /// Allow links off this machine without TLS (anyone who can reach the
     /// port can then join the fleet and vote).
-    #[arg(long)]
     pub insecure: bool,
     /// How this robot joins the fleet (zenoh's session modes).
-    #[arg(long, value_enum, default_value = "peer")]
     pub mode: Mode,
     /// Endpoints to listen on, as PROTOCOL/ADDRESS [default: tcp/127.0.0.1:0, loopback only].
-    #[arg(long, value_name = "ENDPOINT", value_parser = endpoint)]
     pub listen: Vec<String>,
     /// Endpoints of other robots (or a router) to connect to, as PROTOCOL/ADDRESS.
-    #[arg(long, value_name = "ENDPOINT", value_parser = endpoint)]
     pub connect: Vec<String>,
     /// A robot silent for this long is missing (masked) until heard again.
-    #[arg(long, default_value_t = 500, value_parser = crate::flags::at_least_one_u64)]
     pub timeout_ms: u64,
     /// Before the first frame, wait up to this long to hear every other robot.
-    #[arg(long, default_value_t = 5000)]
     pub startup_ms: u64,
     /// A robot more than this many frames behind is not waited for (one that
     /// restarted and replays older frames); it counts again once it catches up.
-    #[arg(long, default_value_t = 90)]
     pub max_lag_frames: u64,
     /// A message stamped further than this from this robot's clock is a
     /// replay (recorded traffic sent again) or a sender whose clock is off,
     /// and is dropped (counted as `stale`): keep the fleet's clocks in step
     /// (NTP, chrony) within it.
-    #[arg(long, default_value_t = 30_000, value_parser = crate::flags::at_least_one_u64)]
     pub max_clock_skew_ms: u64,
     /// With `--input -`: end the frame being read once no byte has arrived
     /// for this long, for a source that cannot end frames with an empty line.
-    #[arg(long, value_name = "MS", value_parser = crate::flags::at_least_one_u64)]
     pub graph_timeout_ms: Option<u64>,
     /// Replay at this many frames per second (0 = as fast as rows come; at most 1000).
-    #[arg(long, default_value_t = 0.0, value_parser = frames_per_second)]
     pub fps: f64,
     /// Which checkpoint: best, last, or a checkpoint file.
-    #[arg(long, default_value = "best", value_name = "best|last|FILE")]
     pub checkpoint: String,
 }
 
@@ -101,37 +84,6 @@ impl Mode {
             Mode::Client => "client",
             Mode::Router => "router",
         }
-    }
-}
-
-/// A zenoh endpoint, `PROTOCOL/ADDRESS` (`tcp/127.0.0.1:7447`), checked here so
-/// that a mistake is one plain line rather than zenoh's parser error.
-fn endpoint(text: &str) -> Result<String, String> {
-    const PROTOCOLS: [&str; 4] = ["tcp", "tls", "udp", "quic"];
-    let example = "expected PROTOCOL/ADDRESS, such as tcp/127.0.0.1:7447";
-    let Some((protocol, address)) = text.split_once('/') else {
-        return Err(format!("{text:?}: no protocol: {example}"));
-    };
-    if !PROTOCOLS.contains(&protocol) {
-        return Err(format!(
-            "{text:?}: unknown protocol {protocol:?} (known: {}): {example}",
-            PROTOCOLS.join(", ")
-        ));
-    }
-    if address.is_empty() || address.contains(char::is_whitespace) {
-        return Err(format!("{text:?}: no address: {example}"));
-    }
-    Ok(text.to_string())
-}
-
-/// `--fps`: 0 (as fast as rows come), or 0.01 to 1000 frames per second (a
-/// frame period must be a duration: 1 / 1e-300 s is not).
-fn frames_per_second(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(f) if f == 0.0 || (0.01..=1000.0).contains(&f) => Ok(f),
-        _ => Err(format!(
-            "{text:?}: expected 0 (as fast as rows come) or 0.01 to 1000 frames per second"
-        )),
     }
 }
 
@@ -1296,11 +1248,6 @@ mod tests {
     /// scouting back on and accept 1 GiB messages); a key it sets wins.
     #[test]
     fn a_zenoh_config_file_goes_over_the_safe_defaults() {
-        #[derive(clap::Parser)]
-        struct Line {
-            #[command(flatten)]
-            opts: RobotOptions,
-        }
         let dir = crate::testutil::tempdir();
         let file = dir.path().join("z.json5");
         std::fs::write(
@@ -1308,18 +1255,29 @@ mod tests {
             "{ connect: { endpoints: [\"tcp/127.0.0.1:7447\"] }, transport: { link: { tx: { batch_size: 8192 } } } }",
         )
         .unwrap();
-        let line = <Line as clap::Parser>::parse_from([
-            "hoi",
-            "--run",
-            "r",
-            "--robot",
-            "r0",
-            "--input",
-            "replay.csv",
-            "--zenoh-config",
-            file.to_str().unwrap(),
-        ]);
-        let config = zenoh_config(&line.opts, &[]).unwrap();
+        // `hoi robot --run r --robot r0 --input replay.csv --zenoh-config FILE`.
+        let opts = RobotOptions {
+            run: "r".into(),
+            robot: "r0".into(),
+            input: Some("replay.csv".into()),
+            #[cfg(feature = "ros2")]
+            ros2: Default::default(),
+            scene: "factory".into(),
+            zenoh_config: Some(file.clone()),
+            tls: None,
+            insecure: false,
+            mode: Mode::Peer,
+            listen: Vec::new(),
+            connect: Vec::new(),
+            timeout_ms: 500,
+            startup_ms: 5000,
+            max_lag_frames: 90,
+            max_clock_skew_ms: 30_000,
+            graph_timeout_ms: None,
+            fps: 0.0,
+            checkpoint: "best".into(),
+        };
+        let config = zenoh_config(&opts, &[]).unwrap();
         assert_eq!(
             crate::zenoh_config::describe(&config),
             format!(
@@ -1331,10 +1289,10 @@ mod tests {
             "8192"
         );
         std::fs::write(&file, "{ scouting: { multicast: { enabled: true } } }").unwrap();
-        let config = zenoh_config(&line.opts, &[]).unwrap();
+        let config = zenoh_config(&opts, &[]).unwrap();
         assert!(crate::zenoh_config::describe(&config).contains("multicast scouting on"));
         std::fs::write(&file, "{ connect: ").unwrap();
-        let e = zenoh_config(&line.opts, &[]).unwrap_err().to_string();
+        let e = zenoh_config(&opts, &[]).unwrap_err().to_string();
         assert!(
             e.contains("z.json5: not a zenoh configuration (JSON5)"),
             "{e}"

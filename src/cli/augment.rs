@@ -1,0 +1,28 @@
+//! `hoi augment`: every combination of removable objects of each graph.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use crate::data::augment::{self, AugmentOptions};
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct AugmentArgs {
+    /// A canonical CSV file or a seed wide-format folder.
+    #[arg(long)]
+    input: PathBuf,
+    /// The expanded canonical CSV.
+    #[arg(long)]
+    out: PathBuf,
+    /// Config giving data.anchor, augment.removable and data.min_nodes.
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+pub fn run(a: AugmentArgs) -> Result<()> {
+    augment::run(&AugmentOptions {
+        input: a.input,
+        out: a.out,
+        config: a.config,
+    })
+}
