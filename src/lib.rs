@@ -13,8 +13,8 @@
 //! | [`train`] | splits that cannot leak, the one training loop, schedules and early stopping, cross-validation, Ctrl-C, run directories, Adam / AdamW |
 //! | [`checkpoint`] | safetensors checkpoints with a card and checksum, PyTorch-named export |
 //! | [`report`] | the classification report, calibration, SVG charts, the HTML page |
-//! | [`serve`] | answering graphs from files or a stream (`hoi infer`), the prediction lines, robots over Zenoh (`hoi robot`) |
-//! | [`ros2`] | ROS 2 with no ROS install: vision_msgs in CDR, bag import, the DDS node (`hoi ros2`) and recorder (`hoi record`) |
+//! | [`serve`] | answering graphs from files or a stream (`hoi infer`), the prediction lines, robots over Zenoh (`hoi robot`), detections on ROS 2 topics (`hoi ros2`) |
+//! | [`ros2`] | ROS 2 with no ROS install: vision_msgs in CDR, bag import, the DDS node and the recorder (`hoi record`) |
 //! | [`synth`] | generated datasets: homecare scenes, the factory floor |
 //! | [`bench`] | speed measurements |
 //! | [`device`] | backend selection |

@@ -7,10 +7,10 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use crate::config::Backend;
-use crate::ros2::classify::{self, Ros2Options};
 use crate::ros2::node::NodeOptions;
 use crate::ros2::ros_args::RosArgs;
 use crate::ros2::{Reliability, Rmw};
+use crate::serve::ros2::Ros2Options;
 
 /// The flags every ROS 2 command shares; each overrides its `[ros2]` key.
 #[derive(clap::Args, Debug, Clone, Default)]
@@ -90,7 +90,7 @@ pub struct Ros2Args {
 }
 
 pub fn run(args: Ros2Args) -> Result<()> {
-    classify::run(&Ros2Options {
+    crate::serve::ros2::run(&Ros2Options {
         run: args.run,
         config: args.config,
         node: args.node.into(),

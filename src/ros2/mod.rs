@@ -2,19 +2,18 @@
 //! ([`msgs`]), how a `vision_msgs/Detection3DArray` becomes a graph
 //! ([`mapping`]), rosbag2 recordings (`hoi import rosbag`, [`bag`]), and, with
 //! the `ros2` feature, a DDS node ([`node`]) that answers detections as they
-//! arrive (`hoi ros2`, [`classify`]) or records them with their labels
-//! (`hoi record`, [`record`]), and gives `hoi robot` its own view from
+//! arrive (`hoi ros2`, in [`crate::serve::ros2`]) or records them with their
+//! labels (`hoi record`, [`record`]), and gives `hoi robot` its own view from
 //! topics ([`view`]); the same node over rmw_zenoh ([`rmw_zenoh`]) with the
 //! messages' type hashes ([`type_hash`]); ROS 2's own `--ros-args`
 //! ([`ros_args`]). docs/ros2.md
 //! has the mapping and a session.
 //!
-//! Uses the data model ([`crate::data::Graph`]), the models' loaders and the
-//! prediction writer of [`crate::serve`]; owns no model.
+//! Uses the data model ([`crate::data::Graph`]) and the config; owns no
+//! model and answers nothing itself (`hoi ros2` and `hoi robot` are
+//! [`crate::serve`]'s).
 
 pub mod bag;
-#[cfg(feature = "ros2")]
-pub mod classify;
 pub mod mapping;
 pub mod msgs;
 #[cfg(feature = "ros2")]

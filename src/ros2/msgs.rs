@@ -225,9 +225,49 @@ pub fn to_cdr<T: Serialize>(value: &T) -> Result<Vec<u8>> {
     Ok(out)
 }
 
+/// A Classification's `results` as hoi publishes them (`hoi ros2`, `hoi robot
+/// --answer-topic`): one hypothesis per label, highest first, behind an
+/// `unknown` of score 0 when the run's threshold says so, so that
+/// `results[0].class_id` is always the answer.
+pub fn hypotheses(labels: &[String], p: &[f32], threshold: f64) -> Vec<ObjectHypothesis> {
+    let mut results: Vec<ObjectHypothesis> = labels
+        .iter()
+        .zip(p)
+        .map(|(l, &v)| ObjectHypothesis {
+            class_id: l.clone(),
+            score: f64::from(v),
+        })
+        .collect();
+    results.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let answer = crate::report::answer(labels, p, threshold);
+    if results.first().is_none_or(|r| r.class_id != answer) {
+        results.insert(
+            0,
+            ObjectHypothesis {
+                class_id: answer.to_string(),
+                score: 0.0,
+            },
+        );
+    }
+    results
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_first_hypothesis_is_the_answer() {
+        let labels = vec!["eat".to_string(), "read".to_string()];
+        let sure = hypotheses(&labels, &[0.2, 0.8], 0.5);
+        assert_eq!(sure.len(), 2);
+        assert_eq!(sure[0].class_id, "read");
+        assert!((sure[0].score - 0.8).abs() < 1e-7);
+        let unsure = hypotheses(&labels, &[0.45, 0.55], 0.6);
+        assert_eq!(unsure[0].class_id, "unknown");
+        assert_eq!(unsure[0].score, 0.0);
+        assert_eq!(unsure.len(), 3);
+    }
 
     fn sample() -> Detection3DArray {
         let mut pose = PoseWithCovariance::default();

@@ -122,7 +122,7 @@ impl ConsensusTopic {
                 },
                 frame_id: sample.to_string(),
             },
-            results: super::classify::hypotheses(labels, p, threshold),
+            results: super::msgs::hypotheses(labels, p, threshold),
         };
         if let Err(e) = self.publisher.publish(message)
             && !self.failed.replace(true)

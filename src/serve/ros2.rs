@@ -19,14 +19,14 @@ use std::time::Duration;
 
 use anyhow::Result;
 
-use super::mapping::{Mapping, Skipped};
-use super::msgs::{CLASSIFICATION, Classification, DETECTIONS, Detection3DArray, ObjectHypothesis};
-use super::node::{self, NodeOptions, RosNode};
+use super::output::{Format, PredictionWriter, Subject};
 use crate::config::Backend;
 use crate::data::{Graph, UnseenObjects};
 use crate::models::ecc::predict::EccModel;
 use crate::report;
-use crate::serve::output::{Format, PredictionWriter, Subject};
+use crate::ros2::mapping::{Mapping, Skipped};
+use crate::ros2::msgs::{CLASSIFICATION, Classification, DETECTIONS, Detection3DArray, hypotheses};
+use crate::ros2::node::{self, NodeOptions, RosNode};
 
 /// What `hoi ros2` runs with: its flags as plain values (`cli/ros2.rs`
 /// holds them and their help).
@@ -64,7 +64,7 @@ pub fn run(opts: &Ros2Options) -> Result<()> {
         config.answer_topic = t.clone();
         config
             .validate()
-            .map_err(|e| anyhow::anyhow!("{}", super::node::as_flag(&e.to_string())))?;
+            .map_err(|e| anyhow::anyhow!("{}", node::as_flag(&e.to_string())))?;
     }
     let mapping = Mapping::new(
         &config,
@@ -232,48 +232,5 @@ impl Answerer {
         if let Some(note) = mapped_to.as_deref().and_then(|to| self.unseen.note(to)) {
             eprintln!("{note}");
         }
-    }
-}
-
-/// One hypothesis per label, highest first, behind `unknown` when the run's
-/// threshold says so (see the module documentation).
-pub(crate) fn hypotheses(labels: &[String], p: &[f32], threshold: f64) -> Vec<ObjectHypothesis> {
-    let mut results: Vec<ObjectHypothesis> = labels
-        .iter()
-        .zip(p)
-        .map(|(l, &v)| ObjectHypothesis {
-            class_id: l.clone(),
-            score: f64::from(v),
-        })
-        .collect();
-    results.sort_by(|a, b| b.score.total_cmp(&a.score));
-    let answer = report::answer(labels, p, threshold);
-    if results.first().is_none_or(|r| r.class_id != answer) {
-        results.insert(
-            0,
-            ObjectHypothesis {
-                class_id: answer.to_string(),
-                score: 0.0,
-            },
-        );
-    }
-    results
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_first_hypothesis_is_the_answer() {
-        let labels = vec!["eat".to_string(), "read".to_string()];
-        let sure = hypotheses(&labels, &[0.2, 0.8], 0.5);
-        assert_eq!(sure.len(), 2);
-        assert_eq!(sure[0].class_id, "read");
-        assert!((sure[0].score - 0.8).abs() < 1e-7);
-        let unsure = hypotheses(&labels, &[0.45, 0.55], 0.6);
-        assert_eq!(unsure[0].class_id, "unknown");
-        assert_eq!(unsure[0].score, 0.0);
-        assert_eq!(unsure.len(), 3);
     }
 }
