@@ -5,7 +5,7 @@
 //!
 //! | module | concept |
 //! |---|---|
-//! | [`cli`] | argument parsing and dispatch to the subcommands |
+//! | [`cli`] | argument parsing: each subcommand's clap `Args` and a `run` that calls the library with plain arguments |
 //! | [`config`] | the TOML config, its validation, `--set` overrides and the key schema |
 //! | [`data`] | the positional CSV contract, the seed's wide format, camera lifting, augmentation, vocabularies, word vectors |
 //! | [`models`] | the networks, one folder each: [`models::ecc`] (homecare), [`models::gcn_gru`] (industrial), and what they share |
@@ -13,13 +13,14 @@
 //! | [`train`] | splits that cannot leak, the one training loop, schedules and early stopping, cross-validation, Ctrl-C, run directories, Adam / AdamW |
 //! | [`checkpoint`] | safetensors checkpoints with a card and checksum, PyTorch-named export |
 //! | [`report`] | the classification report, calibration, SVG charts, the HTML page |
-//! | [`serve`] | answering graphs from files or a stream (`hoi infer`), the prediction lines, robots over Zenoh (`hoi robot`) |
-//! | [`ros2`] | ROS 2 with no ROS install: vision_msgs in CDR, bag import, the DDS node (`hoi ros2`) and recorder (`hoi record`) |
+//! | [`serve`] | answering graphs from files or a stream (`hoi infer`), the prediction lines, robots over Zenoh (`hoi robot`), detections on ROS 2 topics (`hoi ros2`) |
+//! | [`ros2`] | ROS 2 with no ROS install: vision_msgs in CDR, bag import, the DDS node and the recorder (`hoi record`) |
 //! | [`synth`] | generated datasets: homecare scenes, the factory floor |
 //! | [`bench`] | speed measurements |
 //! | [`device`] | backend selection |
 //! | [`zenoh_config`] | the Zenoh sessions hoi opens: settings over safe defaults, a config file read key by key, the line that describes them |
 //! | [`files`] | atomic writes of hoi's own files, and the manifests that say which they are |
+//! | [`flags`] | value parsers that commands' flags share (a count of at least 1), wherever their `Args` live |
 #![forbid(unsafe_code)]
 
 pub mod bench;
@@ -30,6 +31,7 @@ pub mod data;
 pub mod device;
 pub mod eval;
 pub mod files;
+pub mod flags;
 pub mod models;
 pub mod report;
 pub mod ros2;

@@ -17,72 +17,55 @@ use crate::data::{CanonicalReader, Graph, LabelPolicy};
 use crate::models::gcn_gru::tracker::GcnGruModel;
 use crate::serve::output::{Format, PredictionWriter, Subject};
 
-#[derive(Debug, Clone, clap::Args)]
+/// What `hoi robot` runs with: its flags as plain values (`cli/robot.rs`
+/// holds them, their defaults and checks).
+#[derive(Debug, Clone)]
 pub struct RobotOptions {
     /// The trained gcn-gru run.
-    #[arg(long)]
     pub run: PathBuf,
     /// This robot's id (a robot of the model, e.g. r0).
-    #[arg(long)]
     pub robot: String,
     /// Canonical rows (a file, or `-` for standard input); rows of other robots are skipped.
-    #[cfg_attr(feature = "ros2", arg(long, required_unless_present = "ros2"))]
-    #[cfg_attr(not(feature = "ros2"), arg(long, required = true))]
     pub input: Option<PathBuf>,
     /// Or this robot's view from ROS 2 topics (see docs/ros2.md).
     #[cfg(feature = "ros2")]
-    #[command(flatten)]
-    pub ros2: crate::ros2::view::ViewArgs,
+    pub ros2: crate::ros2::view::ViewOptions,
     /// The key space shared by one fleet: `hoi/<scene>/...`.
-    #[arg(long, default_value = "factory")]
     pub scene: String,
     /// A zenoh configuration file (zenoh's JSON5 format); the options below override it.
-    #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
     /// A fleet folder from `hoi fleet certs`: mutual TLS with this robot's
     /// certificate (ROBOT.pem / ROBOT.key, the fleet's ca.pem), and access
     /// control that lets each peer publish only as the robot its certificate
     /// names. Endpoints are then tls/ADDRESS.
-    #[arg(long, value_name = "DIR")]
     pub tls: Option<PathBuf>,
     /// Allow links off this machine without TLS (anyone who can reach the
     /// port can then join the fleet and vote).
-    #[arg(long)]
     pub insecure: bool,
     /// How this robot joins the fleet (zenoh's session modes).
-    #[arg(long, value_enum, default_value = "peer")]
     pub mode: Mode,
     /// Endpoints to listen on, as PROTOCOL/ADDRESS [default: tcp/127.0.0.1:0, loopback only].
-    #[arg(long, value_name = "ENDPOINT", value_parser = endpoint)]
     pub listen: Vec<String>,
     /// Endpoints of other robots (or a router) to connect to, as PROTOCOL/ADDRESS.
-    #[arg(long, value_name = "ENDPOINT", value_parser = endpoint)]
     pub connect: Vec<String>,
     /// A robot silent for this long is missing (masked) until heard again.
-    #[arg(long, default_value_t = 500, value_parser = crate::cli::at_least_one_u64)]
     pub timeout_ms: u64,
     /// Before the first frame, wait up to this long to hear every other robot.
-    #[arg(long, default_value_t = 5000)]
     pub startup_ms: u64,
     /// A robot more than this many frames behind is not waited for (one that
     /// restarted and replays older frames); it counts again once it catches up.
-    #[arg(long, default_value_t = 90)]
     pub max_lag_frames: u64,
     /// A message stamped further than this from this robot's clock is a
     /// replay (recorded traffic sent again) or a sender whose clock is off,
     /// and is dropped (counted as `stale`): keep the fleet's clocks in step
     /// (NTP, chrony) within it.
-    #[arg(long, default_value_t = 30_000, value_parser = crate::cli::at_least_one_u64)]
     pub max_clock_skew_ms: u64,
     /// With `--input -`: end the frame being read once no byte has arrived
     /// for this long, for a source that cannot end frames with an empty line.
-    #[arg(long, value_name = "MS", value_parser = crate::cli::at_least_one_u64)]
     pub graph_timeout_ms: Option<u64>,
     /// Replay at this many frames per second (0 = as fast as rows come; at most 1000).
-    #[arg(long, default_value_t = 0.0, value_parser = frames_per_second)]
     pub fps: f64,
     /// Which checkpoint: best, last, or a checkpoint file.
-    #[arg(long, default_value = "best", value_name = "best|last|FILE")]
     pub checkpoint: String,
 }
 
@@ -104,40 +87,11 @@ impl Mode {
     }
 }
 
-/// A zenoh endpoint, `PROTOCOL/ADDRESS` (`tcp/127.0.0.1:7447`), checked here so
-/// that a mistake is one plain line rather than zenoh's parser error.
-fn endpoint(text: &str) -> Result<String, String> {
-    const PROTOCOLS: [&str; 4] = ["tcp", "tls", "udp", "quic"];
-    let example = "expected PROTOCOL/ADDRESS, such as tcp/127.0.0.1:7447";
-    let Some((protocol, address)) = text.split_once('/') else {
-        return Err(format!("{text:?}: no protocol: {example}"));
-    };
-    if !PROTOCOLS.contains(&protocol) {
-        return Err(format!(
-            "{text:?}: unknown protocol {protocol:?} (known: {}): {example}",
-            PROTOCOLS.join(", ")
-        ));
-    }
-    if address.is_empty() || address.contains(char::is_whitespace) {
-        return Err(format!("{text:?}: no address: {example}"));
-    }
-    Ok(text.to_string())
-}
-
-/// `--fps`: 0 (as fast as rows come), or 0.01 to 1000 frames per second (a
-/// frame period must be a duration: 1 / 1e-300 s is not).
-fn frames_per_second(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(f) if f == 0.0 || (0.01..=1000.0).contains(&f) => Ok(f),
-        _ => Err(format!(
-            "{text:?}: expected 0 (as fast as rows come) or 0.01 to 1000 frames per second"
-        )),
-    }
-}
-
 /// What a message to the fleet of `model` (identified as `model_id`) must
-/// match to be read.
-fn expect<'a>(model_id: &'a str, model: &'a GcnGruModel) -> Expect<'a> {
+/// match to be read. Public for the fleet's test support (the injector of
+/// `examples/robot_inject.rs` reads the fleet as a robot does).
+#[doc(hidden)]
+pub fn expect<'a>(model_id: &'a str, model: &'a GcnGruModel) -> Expect<'a> {
     Expect {
         model: model_id,
         robots: &model.arch.robots,
@@ -1285,257 +1239,6 @@ fn round1(v: f64) -> f64 {
     (v * 10.0).round() / 10.0
 }
 
-/// Options of the hidden `hoi __robot-inject` (tests): publish malformed messages.
-#[derive(Debug, Clone, clap::Args)]
-pub struct InjectOptions {
-    #[arg(long)]
-    pub connect: Vec<String>,
-    #[arg(long, default_value = "factory")]
-    pub scene: String,
-    /// The run whose model id well-formed messages carry.
-    #[arg(long)]
-    pub run: PathBuf,
-    /// A robot id the model knows.
-    #[arg(long)]
-    pub robot: String,
-    /// How many rounds of the malformed set to send.
-    #[arg(long, default_value_t = 1)]
-    pub rounds: usize,
-    /// Then this many well-formed embeddings and predictions, as fast as
-    /// zenoh takes them, each for another (sample, frame): a flood.
-    #[arg(long, default_value_t = 0)]
-    pub flood: usize,
-    /// Then a slow loris: only a `Hello` every this many ms (staying alive,
-    /// never answering a frame), for `--loris-for-ms`.
-    #[arg(long, default_value_t = 0)]
-    pub loris_ms: u64,
-    #[arg(long, default_value_t = 0)]
-    pub loris_for_ms: u64,
-    /// Then, for `--echo-for-ms`, a robot that sends its view (nothing seen,
-    /// not abstaining) of every frame robot `--echo-views-of` shares, and its
-    /// `Done` of each sample, at once, and never a prediction.
-    #[arg(long)]
-    pub echo_views_of: Option<String>,
-    #[arg(long, default_value_t = 0)]
-    pub echo_for_ms: u64,
-}
-
-/// Sends one message of each malformed kind per round, 300 ms apart: garbage
-/// bytes, an oversized payload, another wire version, another model, a wrong
-/// embedding length, an unknown robot and a robot speaking on another's key.
-/// Seven per round.
-pub fn inject(opts: &InjectOptions) -> Result<()> {
-    let model = crate::models::load(&opts.run, "best", Backend::Flex)?.into_windows("hoi robot")?;
-    let other = model
-        .robots()
-        .names()
-        .iter()
-        .find(|r| **r != opts.robot)
-        .cloned()
-        .unwrap_or_default();
-    let injector = Injector {
-        session: inject_session(&opts.connect)?,
-        model_id: model.id(),
-        robot: opts.robot.clone(),
-    };
-    let key = format!("hoi/{}/embedding/{}", opts.scene, opts.robot);
-    for round in 0..opts.rounds {
-        if round > 0 {
-            std::thread::sleep(Duration::from_millis(300));
-        }
-        for p in injector.malformed(&other) {
-            injector.put(&key, p)?;
-        }
-    }
-    // The flood: 1000 samples × frames, alternating embeddings and predictions,
-    // well formed and from a robot of the fleet, on its own key.
-    let (width, classes) = (model.embedding_width(), model.labels().len());
-    let prediction_key = format!("hoi/{}/prediction/{}", opts.scene, opts.robot);
-    for i in 0..opts.flood {
-        let sample = format!("flood{}", i % 1000);
-        let frame = (i / 1000) as u64;
-        let (key, body) = if i % 2 == 0 {
-            (
-                &key,
-                Body::Embedding {
-                    sample,
-                    frame,
-                    embedding: Some(vec![0.5; width]),
-                    abstains: false,
-                },
-            )
-        } else {
-            (
-                &prediction_key,
-                Body::Prediction {
-                    sample,
-                    frame,
-                    probabilities: vec![1.0 / classes as f32; classes],
-                },
-            )
-        };
-        injector.put(key, wire::encode(&injector.message(body)))?;
-    }
-    if opts.loris_ms > 0 {
-        let status_key = format!("hoi/{}/status/{}", opts.scene, opts.robot);
-        let hello = wire::encode(&injector.message(Body::Hello));
-        let start = Instant::now();
-        while start.elapsed() < Duration::from_millis(opts.loris_for_ms) {
-            injector.put(&status_key, hello.clone())?;
-            std::thread::sleep(Duration::from_millis(opts.loris_ms));
-        }
-    }
-    if let Some(of) = &opts.echo_views_of {
-        injector.echo_views(
-            &opts.scene,
-            &model,
-            of,
-            Duration::from_millis(opts.echo_for_ms),
-        )?;
-    }
-    std::thread::sleep(Duration::from_millis(300));
-    injector
-        .session
-        .close()
-        .wait()
-        .map_err(|e| anyhow!("{e}"))?;
-    Ok(())
-}
-
-/// A zenoh session on loopback connected to `connect`, once every endpoint
-/// answered (up to 10 s) and the robots' subscriptions had a moment to
-/// reach it.
-fn inject_session(connect: &[String]) -> Result<zenoh::Session> {
-    let mut c = zenoh::Config::default();
-    c.insert_json5("scouting/multicast/enabled", "false")
-        .map_err(|e| anyhow!("{e}"))?;
-    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]")
-        .map_err(|e| anyhow!("{e}"))?;
-    c.insert_json5("connect/endpoints", &serde_json::to_string(connect)?)
-        .map_err(|e| anyhow!("{e}"))?;
-    let session = zenoh::open(c).wait().map_err(|e| anyhow!("{e}"))?;
-    let start = Instant::now();
-    while session.info().peers_zid().wait().count() < connect.len()
-        && start.elapsed() < Duration::from_secs(10)
-    {
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    std::thread::sleep(Duration::from_millis(300));
-    Ok(session)
-}
-
-/// Puts messages as one robot of a model would.
-struct Injector {
-    session: zenoh::Session,
-    model_id: String,
-    robot: String,
-}
-
-impl Injector {
-    fn message(&self, body: Body) -> Message {
-        Message {
-            version: WIRE_VERSION,
-            model: self.model_id.clone(),
-            robot: self.robot.clone(),
-            timestamp_ms: now_ms(),
-            body,
-        }
-    }
-
-    /// For `length`: an empty view of each (sample, frame) robot `of`
-    /// shares, and `Done` when it is done with a sample, at once; no
-    /// prediction.
-    fn echo_views(
-        &self,
-        scene: &str,
-        model: &GcnGruModel,
-        of: &str,
-        length: Duration,
-    ) -> Result<()> {
-        let views = self
-            .session
-            .declare_subscriber(format!("hoi/{scene}/*/{of}"))
-            .wait()
-            .map_err(|e| anyhow!("zenoh subscribe: {e}"))?;
-        let expect = expect(&self.model_id, model);
-        let key = format!("hoi/{scene}/embedding/{}", self.robot);
-        let status = format!("hoi/{scene}/status/{}", self.robot);
-        let hello = wire::encode(&self.message(Body::Hello));
-        let start = Instant::now();
-        let mut last_hello: Option<Instant> = None;
-        while let Some(left) = length.checked_sub(start.elapsed()) {
-            // Alive throughout, as a robot is.
-            if last_hello.is_none_or(|t| t.elapsed() > Duration::from_millis(100)) {
-                self.put(&status, hello.clone())?;
-                last_hello = Some(Instant::now());
-            }
-            let Ok(Some(heard)) = views.recv_timeout(left.min(Duration::from_millis(100))) else {
-                continue;
-            };
-            let Ok(m) = wire::decode(&heard.payload().to_bytes(), &expect) else {
-                continue;
-            };
-            match m.body {
-                Body::Embedding { sample, frame, .. } => {
-                    let body = Body::Embedding {
-                        sample,
-                        frame,
-                        embedding: None,
-                        abstains: false,
-                    };
-                    self.put(&key, wire::encode(&self.message(body)))?;
-                }
-                done @ Body::Done { .. } => {
-                    self.put(&status, wire::encode(&self.message(done)))?;
-                }
-                _ => {}
-            }
-        }
-        Ok(())
-    }
-
-    fn put(&self, key: &str, payload: Vec<u8>) -> Result<()> {
-        self.session
-            .put(key, payload)
-            .wait()
-            .map_err(|e| anyhow!("zenoh put: {e}"))
-    }
-
-    /// One of each message a robot must refuse: not CBOR, too large, another
-    /// wire version or model, the wrong embedding width, an unknown robot,
-    /// a known robot (`other`) on this robot's key, and a stale stamp.
-    fn malformed(&self, other: &str) -> Vec<Vec<u8>> {
-        let good = |f: &dyn Fn(&mut Message)| {
-            let mut m = self.message(Body::Embedding {
-                sample: "injected".into(),
-                frame: 0,
-                embedding: Some(vec![0.0; 1]),
-                abstains: false,
-            });
-            f(&mut m);
-            wire::encode(&m)
-        };
-        vec![
-            b"\xff\xfe not cbor at all".to_vec(),
-            vec![0u8; wire::MAX_PAYLOAD + 1],
-            good(&|m| m.version = WIRE_VERSION + 1),
-            good(&|m| m.model = "another-model".into()),
-            good(&|_| {}), // an embedding of length 1: the wrong dimension
-            good(&|m| m.robot = "not-a-robot".into()),
-            // Well formed, from a robot the model knows, on another's key.
-            good(&|m| {
-                m.robot = other.to_string();
-                m.body = Body::Hello;
-            }),
-            // Well formed and on its own key, but stamped in 1970: a replay.
-            good(&|m| {
-                m.timestamp_ms = 0;
-                m.body = Body::Hello;
-            }),
-        ]
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1545,11 +1248,6 @@ mod tests {
     /// scouting back on and accept 1 GiB messages); a key it sets wins.
     #[test]
     fn a_zenoh_config_file_goes_over_the_safe_defaults() {
-        #[derive(clap::Parser)]
-        struct Line {
-            #[command(flatten)]
-            opts: RobotOptions,
-        }
         let dir = crate::testutil::tempdir();
         let file = dir.path().join("z.json5");
         std::fs::write(
@@ -1557,18 +1255,29 @@ mod tests {
             "{ connect: { endpoints: [\"tcp/127.0.0.1:7447\"] }, transport: { link: { tx: { batch_size: 8192 } } } }",
         )
         .unwrap();
-        let line = <Line as clap::Parser>::parse_from([
-            "hoi",
-            "--run",
-            "r",
-            "--robot",
-            "r0",
-            "--input",
-            "replay.csv",
-            "--zenoh-config",
-            file.to_str().unwrap(),
-        ]);
-        let config = zenoh_config(&line.opts, &[]).unwrap();
+        // `hoi robot --run r --robot r0 --input replay.csv --zenoh-config FILE`.
+        let opts = RobotOptions {
+            run: "r".into(),
+            robot: "r0".into(),
+            input: Some("replay.csv".into()),
+            #[cfg(feature = "ros2")]
+            ros2: Default::default(),
+            scene: "factory".into(),
+            zenoh_config: Some(file.clone()),
+            tls: None,
+            insecure: false,
+            mode: Mode::Peer,
+            listen: Vec::new(),
+            connect: Vec::new(),
+            timeout_ms: 500,
+            startup_ms: 5000,
+            max_lag_frames: 90,
+            max_clock_skew_ms: 30_000,
+            graph_timeout_ms: None,
+            fps: 0.0,
+            checkpoint: "best".into(),
+        };
+        let config = zenoh_config(&opts, &[]).unwrap();
         assert_eq!(
             crate::zenoh_config::describe(&config),
             format!(
@@ -1580,10 +1289,10 @@ mod tests {
             "8192"
         );
         std::fs::write(&file, "{ scouting: { multicast: { enabled: true } } }").unwrap();
-        let config = zenoh_config(&line.opts, &[]).unwrap();
+        let config = zenoh_config(&opts, &[]).unwrap();
         assert!(crate::zenoh_config::describe(&config).contains("multicast scouting on"));
         std::fs::write(&file, "{ connect: ").unwrap();
-        let e = zenoh_config(&line.opts, &[]).unwrap_err().to_string();
+        let e = zenoh_config(&opts, &[]).unwrap_err().to_string();
         assert!(
             e.contains("z.json5: not a zenoh configuration (JSON5)"),
             "{e}"
