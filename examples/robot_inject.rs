@@ -13,7 +13,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::{Result, anyhow};
 use clap::Parser;
 use hoi::config::Backend;
-use hoi::models::gcn_gru::tracker::GcnGruModel;
+use hoi::models::gcn_gru::predict::GcnGruModel;
 use hoi::serve::robot::wire::{self, Body, Message, WIRE_VERSION};
 use zenoh::Wait;
 

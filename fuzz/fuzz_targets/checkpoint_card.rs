@@ -11,7 +11,7 @@ use hoi::checkpoint;
 use hoi::config::Backend;
 use hoi::data::{Graph, Node};
 use hoi::models::Trained;
-use hoi::models::gcn_gru::tracker::Tracker;
+use hoi::models::gcn_gru::predict::Tracker;
 use libfuzzer_sys::fuzz_target;
 
 const ECC: &[u8] = include_bytes!("../seeds/checkpoint/ecc.safetensors");

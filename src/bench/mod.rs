@@ -449,7 +449,7 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
     // Per-frame latency through the tracker, with a checkpoint-free model.
     let net = net.valid();
     let mut frame_us = Vec::new();
-    let model = crate::models::gcn_gru::tracker::GcnGruModel::from_parts(
+    let model = crate::models::gcn_gru::predict::GcnGruModel::from_parts(
         learner.config().clone(),
         arch.clone(),
         objects.clone(),
@@ -458,7 +458,7 @@ fn gcn_gru(opts: &BenchOptions) -> Result<()> {
         device.clone(),
         opts.device,
     )?;
-    let mut tracker = crate::models::gcn_gru::tracker::Tracker::new(&model);
+    let mut tracker = crate::models::gcn_gru::predict::Tracker::new(&model);
     let mut answers = 0usize;
     for g in graphs.iter().take(20_000) {
         let t = Instant::now();

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use crate::config::Backend;
-use crate::models::ecc::explain::{self, ExplainOptions};
+use crate::models::scene::explain::{self, ExplainOptions};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct ExplainArgs {

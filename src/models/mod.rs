@@ -163,7 +163,7 @@ pub fn family(kind: ModelKind) -> &'static dyn Family {
 pub enum Trained {
     // Boxed: each model holds a network of kilobytes; the enum stays small.
     Graphs(Box<scene::model::GraphModel>),
-    Windows(Box<gcn_gru::tracker::GcnGruModel>),
+    Windows(Box<gcn_gru::predict::GcnGruModel>),
 }
 
 /// Loads the model in a run's `which` checkpoint (`best` or `last`), reading
@@ -186,7 +186,7 @@ impl Trained {
     }
 
     /// The GCN-GRU model, or an error saying that `command` needs one.
-    pub fn into_windows(self, command: &str) -> Result<gcn_gru::tracker::GcnGruModel> {
+    pub fn into_windows(self, command: &str) -> Result<gcn_gru::predict::GcnGruModel> {
         match self {
             Trained::Windows(m) => Ok(*m),
             Trained::Graphs(m) => anyhow::bail!(

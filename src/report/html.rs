@@ -409,11 +409,11 @@ fn explained_section(
     const SHOWN: usize = 3;
     const SATURATED: f64 = 0.99;
     let candidates: Vec<crate::data::Graph> = graphs.into_iter().take(CANDIDATES).collect();
-    let all = crate::models::ecc::explain::explain(model, &candidates, path)?;
+    let all = crate::models::scene::explain::explain(model, &candidates, path)?;
     let probabilities: Vec<f64> = all.iter().map(|e| e.probability).collect();
     let order = not_saturated_first(&probabilities, SATURATED, SHOWN);
     let few: Vec<&crate::data::Graph> = order.iter().map(|&i| &candidates[i]).collect();
-    let explained: Vec<&crate::models::ecc::explain::Explanation> =
+    let explained: Vec<&crate::models::scene::explain::Explanation> =
         order.iter().map(|&i| &all[i]).collect();
     let mut body = String::from(
         "<p>Each object removed in turn: red supported the answer, blue spoke against it; the number is its effect on the answer's log-odds, ln p / (1 − p) (<code>hoi explain</code>). Shown: test graphs the model is least sure of, below p = 0.99 where there are any.</p>",
@@ -431,7 +431,7 @@ fn explained_section(
             ),
             escape(&e.answer),
             e.probability,
-            inline_svg(&crate::models::ecc::explain::importance_svg(e))
+            inline_svg(&crate::models::scene::explain::importance_svg(e))
         );
     }
     Ok(Section {
@@ -444,7 +444,7 @@ fn explained_section(
 /// Accuracy of every frame `hoi infer` answers on the test sequences, by
 /// robot and by seconds since the sequence started.
 fn by_robot_section(
-    model: &crate::models::gcn_gru::tracker::GcnGruModel,
+    model: &crate::models::gcn_gru::predict::GcnGruModel,
     graphs: Vec<crate::data::Graph>,
     path: &Path,
 ) -> Result<Section> {
@@ -462,7 +462,7 @@ fn by_robot_section(
         m.entry(g.sample.clone()).or_insert(g.frame);
         m
     });
-    let mut tracker = crate::models::gcn_gru::tracker::Tracker::new(model);
+    let mut tracker = crate::models::gcn_gru::predict::Tracker::new(model);
     let mut predictions = Vec::new();
     for g in graphs {
         predictions.extend(tracker.push(g, path)?);

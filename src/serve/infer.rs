@@ -15,7 +15,7 @@ use anyhow::Result;
 use crate::config::Backend;
 use crate::data::live::IdleEnds;
 use crate::data::{self, CanonicalReader, GraphStream, LabelPolicy, UnseenObjects, note_unseen};
-use crate::models::gcn_gru::tracker::{GcnGruModel, Prediction, Tracker};
+use crate::models::gcn_gru::predict::{GcnGruModel, Prediction, Tracker};
 use crate::models::scene::model::GraphModel;
 use crate::models::{self, Trained};
 

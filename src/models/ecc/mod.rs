@@ -2,16 +2,15 @@
 //! Komodakis, 2017) on fully connected scene graphs of a face and the objects
 //! around it.
 //!
+//! * [`config`]: the `[ecc]` section.
 //! * [`network`]: the burn network (fast factorised and exact per-edge paths).
 //! * [`fused`]: the training step with a hand-written backward on the CPU.
 //! * [`host`]: allocation-free single-graph inference on the CPU.
 //! * [`predict`]: the trained network that answers graphs, and logits for many.
 //! * [`learner`]: this model's side of the training loop.
-//! * [`explain`]: per-object effects on a prediction.
 //! * [`export`]: the weights under PyTorch Geometric's names (`hoi export`).
 
 pub mod config;
-pub mod explain;
 pub mod export;
 pub mod fused;
 pub mod host;

@@ -155,7 +155,7 @@ fn point_of_view(
         None,
         data::Limits::default(),
     )?;
-    let robots = crate::models::gcn_gru::sequences::robot_vocabulary(&dataset.graphs, opts.robots);
+    let robots = crate::models::gcn_gru::encoding::robot_vocabulary(&dataset.graphs, opts.robots);
     // Every goal of the test data must be one the training data walks to,
     // checked before the first of many trainings.
     if let Some(test) = test_file {

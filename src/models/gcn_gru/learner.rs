@@ -13,12 +13,12 @@ use crate::checkpoint::{Architecture, Checkpoint};
 use crate::config::{Backend, Config};
 use crate::data::Vocabulary;
 use crate::models::fused_ops;
-use crate::models::gcn_gru::fused::{self, FusedGcnGru};
-use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture, RobotSlots};
-use crate::models::gcn_gru::sequences::{
+use crate::models::gcn_gru::encoding::{
     SequenceSet, SetOptions, StarBatch, StarEncoder, Window, WindowBatch, robot_vocabulary,
     view_slots,
 };
+use crate::models::gcn_gru::fused::{self, FusedGcnGru};
+use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture, RobotSlots};
 use crate::train::split::split;
 use crate::train::{FusedStep, Learner, Part, SplitSamples};
 

@@ -3,11 +3,12 @@
 //! other robots' embeddings (and the robot's pose) and run through a GRU over
 //! the last frames to predict the station the worker is heading to.
 //!
-//! * [`sequences`]: star graphs, sequences of frames, windows and their batches.
+//! * [`config`]: the `[sequence]`, `[gcn]` and `[temporal]` sections.
+//! * [`encoding`]: star graphs, sequences of frames, windows and their batches.
 //! * [`network`]: the burn network (GCN + fusion + GRU).
 //! * [`fused`]: the same network's training step and forward pass on the
 //!   CPU, with a hand-written backward pass held to burn's autodiff.
-//! * [`tracker`]: a loaded model, offline evaluation, and a tracker of frame
+//! * [`predict`]: a loaded model, offline evaluation, and a tracker of frame
 //!   streams that answers as windows complete.
 //! * [`learner`]: this model's side of the training loop.
 //! * [`export`]: the weights under PyTorch's names (`hoi export`).
@@ -15,12 +16,12 @@
 
 pub mod ablate;
 pub mod config;
+pub mod encoding;
 pub mod export;
 pub mod fused;
 pub mod learner;
 pub mod network;
-pub mod sequences;
-pub mod tracker;
+pub mod predict;
 
 use anyhow::Result;
 
@@ -61,7 +62,7 @@ impl Family for GcnGru {
     }
 
     fn load(&self, checkpoint: Checkpoint, backend: Backend) -> Result<Trained> {
-        let model = tracker::GcnGruModel::from_checkpoint(checkpoint, backend)?;
+        let model = predict::GcnGruModel::from_checkpoint(checkpoint, backend)?;
         Ok(Trained::Windows(Box::new(model)))
     }
 

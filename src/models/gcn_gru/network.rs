@@ -33,7 +33,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::models::gcn_gru::config::{Fusion, GcnConfig, GcnReadout, TemporalConfig};
-use crate::models::gcn_gru::sequences::{
+use crate::models::gcn_gru::encoding::{
     SequenceSet, StarBatch, StepLayout, Steps, Window, WindowBatch,
 };
 use crate::models::init::{linear, linear_bounded, normal, param};
@@ -381,7 +381,7 @@ mod tests {
     use super::*;
     use crate::config::Config;
     use crate::models::gcn_gru::config::EdgeWeight;
-    use crate::models::gcn_gru::sequences::{Sequence, StarGraph, StepsBuilder};
+    use crate::models::gcn_gru::encoding::{Sequence, StarGraph, StepsBuilder};
     use burn::tensor::TensorData;
 
     fn arch(robots: usize, fusion: Fusion) -> GcnGruArchitecture {

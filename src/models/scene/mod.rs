@@ -5,7 +5,9 @@
 //! * [`encoding`]: graphs with names resolved to indices, and padded batches.
 //! * [`data`]: the training side: data loaded, encoded and split, batches.
 //! * [`model`]: a trained model that answers graphs, whichever network it runs.
+//! * [`explain`]: per-object effects on a prediction (`hoi explain`).
 
 pub mod data;
 pub mod encoding;
+pub mod explain;
 pub mod model;

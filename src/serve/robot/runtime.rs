@@ -14,7 +14,7 @@ use super::consensus;
 use super::wire::{self, Body, Dropped, Expect, Message, WIRE_VERSION};
 use crate::config::Backend;
 use crate::data::{CanonicalReader, Graph, LabelPolicy};
-use crate::models::gcn_gru::tracker::GcnGruModel;
+use crate::models::gcn_gru::predict::GcnGruModel;
 use crate::serve::output::{Format, PredictionWriter, Subject};
 
 /// What `hoi robot` runs with: its flags as plain values (`cli/robot.rs`
@@ -1102,7 +1102,7 @@ impl<'m> Runtime<'m> {
         // The tick being read: its (sample, frame) and this robot's rows of it.
         let mut tick: Option<(String, u64, Option<Graph>)> = None;
         let mut samples: Vec<String> = Vec::new();
-        let mut frame_order = crate::models::gcn_gru::sequences::FrameOrder::default();
+        let mut frame_order = crate::models::gcn_gru::encoding::FrameOrder::default();
         let pace = (opts.fps > 0.0).then(|| Duration::from_secs_f64(1.0 / opts.fps));
         let mut next_frame_at = Instant::now();
         // The frame an end mark closed: its rows may not come back.

@@ -19,12 +19,12 @@ use crate::config::Backend;
 use crate::data::Vocabulary;
 use crate::data::{DataError, Graph};
 use crate::models::fused_ops;
-use crate::models::gcn_gru::fused::{self, FusedGcnGru};
-use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture};
-use crate::models::gcn_gru::sequences::{
+use crate::models::gcn_gru::encoding::{
     FrameOrder, Sequence, SequenceSet, SetOptions, StarBatch, StarEncoder, StarGraph, StepsBuilder,
     Window,
 };
+use crate::models::gcn_gru::fused::{self, FusedGcnGru};
+use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture};
 
 /// One step of a window as a robot holds it: each robot's shared embedding, in
 /// robot order (`None` = did not see the worker), and the own pose.
@@ -65,7 +65,7 @@ impl GcnGruModel {
         let net = GcnGru::from_checkpoint(&checkpoint, &device)?;
         let fused = fused_forward(&arch, &net, backend)?;
         let robots = Vocabulary::from(arch.robots.clone());
-        let views = crate::models::gcn_gru::sequences::view_slots(
+        let views = crate::models::gcn_gru::encoding::view_slots(
             &robots,
             &checkpoint.card.config.sequence.views,
         )?;
