@@ -5,13 +5,10 @@
 use std::path::PathBuf;
 
 use anyhow::{Result, bail};
-use rand::Rng;
-use rand_chacha::ChaCha8Rng;
 
 use crate::config::Config;
 use crate::data::Vocabulary;
 use crate::data::{self, Graph, LabelPolicy};
-use crate::models::scene::encoding::EncodedGraph;
 
 /// More removable objects than this in one graph is a limit error for
 /// `hoi augment` (2^n variants).
@@ -31,35 +28,6 @@ pub fn removable_classes(config: &Config, objects: &Vocabulary) -> Vec<bool> {
         .iter()
         .map(|o| is_removable(config, o))
         .collect()
-}
-
-/// Drops each removable node with probability `p`, keeping at least `min_nodes`
-/// (never fewer than 2) nodes.
-pub fn drop_random(
-    g: &EncodedGraph,
-    removable: &[bool],
-    p: f64,
-    min_nodes: usize,
-    rng: &mut ChaCha8Rng,
-) -> EncodedGraph {
-    let floor = min_nodes.max(2);
-    let mut out = EncodedGraph {
-        classes: Vec::new(),
-        pos: Vec::new(),
-        label: g.label,
-    };
-    let mut left = g.classes.len();
-    for (i, &c) in g.classes.iter().enumerate() {
-        // Draw for every node, so the stream stays aligned whatever is dropped.
-        let draw = rng.random_bool(p);
-        if draw && removable[c as usize] && left > floor {
-            left -= 1;
-            continue;
-        }
-        out.classes.push(c);
-        out.pos.push(g.pos[i]);
-    }
-    out
 }
 
 /// Rows of the variants [`combinations`] makes of a graph of `n` nodes, `k`
@@ -231,7 +199,6 @@ mod tests {
             );
         }
     }
-    use rand::SeedableRng;
 
     fn graph(objects: &[&str]) -> Graph {
         Graph {
@@ -279,24 +246,5 @@ mod tests {
                 .len(),
             2
         );
-    }
-
-    #[test]
-    fn random_removal_keeps_the_anchor_and_the_floor() {
-        let g = EncodedGraph {
-            classes: vec![0, 1, 2, 3],
-            pos: vec![[0.0; 3]; 4],
-            label: Some(0),
-        };
-        let removable = [false, true, true, true];
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let mut sizes = std::collections::BTreeSet::new();
-        for _ in 0..200 {
-            let d = drop_random(&g, &removable, 0.6, 2, &mut rng);
-            assert_eq!(d.classes[0], 0, "the anchor stays");
-            assert!(d.classes.len() >= 2);
-            sizes.insert(d.classes.len());
-        }
-        assert_eq!(sizes.into_iter().collect::<Vec<_>>(), vec![2, 3, 4]);
     }
 }

@@ -727,6 +727,10 @@ impl WindowBatch {
     }
 }
 
+/// One step of a window as a robot holds it: each robot's shared embedding, in
+/// robot order (`None` = did not see the worker), and the own pose.
+pub type StepViews<'a> = (Vec<Option<&'a [f32]>>, Option<&'a [f32]>);
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -13,6 +13,7 @@ use std::path::Path;
 use anyhow::Result;
 use burn::tensor::{Device, Tensor, TensorData};
 
+pub use super::encoding::StepViews;
 use crate::checkpoint::weights;
 use crate::checkpoint::{self, Checkpoint};
 use crate::config::Backend;
@@ -25,10 +26,6 @@ use crate::models::gcn_gru::encoding::{
 };
 use crate::models::gcn_gru::fused::{self, FusedGcnGru};
 use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture};
-
-/// One step of a window as a robot holds it: each robot's shared embedding, in
-/// robot order (`None` = did not see the worker), and the own pose.
-pub type StepViews<'a> = (Vec<Option<&'a [f32]>>, Option<&'a [f32]>);
 
 /// A trained GCN-GRU model ready to answer.
 pub struct GcnGruModel {

@@ -226,7 +226,7 @@ impl SceneGraphs {
         if cfg.augment.remove_probability > 0.0 {
             picked
                 .map(|g| {
-                    Cow::Owned(crate::data::augment::drop_random(
+                    Cow::Owned(super::encoding::drop_random(
                         g,
                         &self.removable,
                         cfg.augment.remove_probability,

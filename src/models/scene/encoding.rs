@@ -10,6 +10,8 @@
 
 use anyhow::Result;
 use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
 
 use crate::data::{DataError, Graph, Vocabulary};
 
@@ -217,6 +219,36 @@ impl Batch {
     }
 }
 
+/// Drops each removable node with probability `p`, keeping at least `min_nodes`
+/// (never fewer than 2) nodes: training-time removal of objects (`[augment]`),
+/// as if the camera had missed them.
+pub fn drop_random(
+    g: &EncodedGraph,
+    removable: &[bool],
+    p: f64,
+    min_nodes: usize,
+    rng: &mut ChaCha8Rng,
+) -> EncodedGraph {
+    let floor = min_nodes.max(2);
+    let mut out = EncodedGraph {
+        classes: Vec::new(),
+        pos: Vec::new(),
+        label: g.label,
+    };
+    let mut left = g.classes.len();
+    for (i, &c) in g.classes.iter().enumerate() {
+        // Draw for every node, so the stream stays aligned whatever is dropped.
+        let draw = rng.random_bool(p);
+        if draw && removable[c as usize] && left > floor {
+            left -= 1;
+            continue;
+        }
+        out.classes.push(c);
+        out.pos.push(g.pos[i]);
+    }
+    out
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -375,5 +407,25 @@ pub(crate) mod tests {
         assert_eq!(inv, vec![1.0, 1.0, 0.0, 0.5, 0.5, 0.5]);
         let pad = batch.padding.into_data().try_to_vec::<bool>().unwrap();
         assert_eq!(pad, vec![false, false, true, false, false, false]);
+    }
+
+    #[test]
+    fn random_removal_keeps_the_anchor_and_the_floor() {
+        use rand::SeedableRng;
+        let g = EncodedGraph {
+            classes: vec![0, 1, 2, 3],
+            pos: vec![[0.0; 3]; 4],
+            label: Some(0),
+        };
+        let removable = [false, true, true, true];
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut sizes = std::collections::BTreeSet::new();
+        for _ in 0..200 {
+            let d = drop_random(&g, &removable, 0.6, 2, &mut rng);
+            assert_eq!(d.classes[0], 0, "the anchor stays");
+            assert!(d.classes.len() >= 2);
+            sizes.insert(d.classes.len());
+        }
+        assert_eq!(sizes.into_iter().collect::<Vec<_>>(), vec![2, 3, 4]);
     }
 }
