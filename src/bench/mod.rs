@@ -1,5 +1,5 @@
 //! `hoi bench`: the seed's ECC architecture on `synth homecare` data, measured the
-//! way the PyTorch Geometric reference (`shared/bench/pyg_ecc.py`) measures it, so
+//! way the PyTorch Geometric reference (`scripts/bench/pyg_ecc.py`) measures it, so
 //! that the two print comparable JSON lines. With `--compare FILE` (the reference's
 //! JSON line) it also prints the ratios, which travel between machines better than
 //! the absolute numbers.
@@ -39,8 +39,8 @@ pub struct BenchOptions {
     pub calls: usize,
     #[arg(long, value_enum, default_value = "flex")]
     pub device: Backend,
-    /// A JSON line printed by a PyTorch reference (`pyg_ecc.py`,
-    /// `torch_fact_ecc.py`), to print hoi's ratios to it; once per reference.
+    /// A JSON line printed by a PyTorch reference (`scripts/bench/pyg_ecc.py`,
+    /// `scripts/bench/torch_ecc.py`), to print hoi's ratios to it; once per reference.
     #[arg(long)]
     pub compare: Vec<PathBuf>,
     /// `ecc` (the homecare seed's model) or `gcn-gru` (the industrial seed's, on
@@ -94,7 +94,7 @@ fn read_reference(path: &std::path::Path) -> Result<serde_json::Value> {
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     serde_json::from_str(text.lines().last().unwrap_or("")).with_context(|| {
         format!(
-            "{}: expected the JSON line pyg_ecc.py prints",
+            "{}: expected the JSON line scripts/bench/pyg_ecc.py or torch_ecc.py prints",
             path.display()
         )
     })

@@ -53,7 +53,7 @@ pub enum SplitRule {
 pub enum Backend {
     /// burn-flex: pure-Rust CPU backend (the default, chosen by measurement).
     Flex,
-    /// burn-ndarray: the older CPU backend, deprecated upstream.
+    /// burn-ndarray: the older CPU backend, deprecated upstream (a build with `--features ndarray`).
     Ndarray,
     /// burn-wgpu: GPU through Vulkan / Metal / DX12.
     Wgpu,
