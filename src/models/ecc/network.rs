@@ -30,7 +30,7 @@ use crate::models::ecc::config::{Aggregation, EccConfig, Readout};
 use crate::models::init::{
     check_dims, check_dropout, linear, linear_parameters, normal, param, uniform,
 };
-use crate::models::scene::encoding::{Batch, EncodedGraph};
+use crate::models::scene::encoding::{Batch, EncodedGraph, by_size};
 
 /// Everything needed to rebuild the network's shape (saved with every checkpoint).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -350,27 +350,15 @@ impl EccNet {
         self.embedding = Param::from_tensor(table).set_require_grad(false);
     }
 
-    /// Class logits of `graphs`, one forward pass per graph size, rows in the
-    /// returned order (indices into `graphs`, smallest graphs first). A mixed
-    /// batch pads every graph to the largest: on homecare data 40 % of node
-    /// slots and two thirds of edge slots would be padding. Padding never
-    /// changes a graph's logits, so a loss over these rows is the padded batch's.
+    /// Class logits of `graphs`, one forward pass per graph size
+    /// ([`by_size`]: rows in its order, no graph padded).
     pub fn forward_by_size(
         &self,
         graphs: &[&EncodedGraph],
         edge_distance: bool,
         device: &Device,
     ) -> (Tensor<2>, Vec<usize>) {
-        let mut order: Vec<usize> = (0..graphs.len()).collect();
-        order.sort_by_key(|&i| graphs[i].classes.len());
-        let parts = order
-            .chunk_by(|&a, &b| graphs[a].classes.len() == graphs[b].classes.len())
-            .map(|same| {
-                let sub: Vec<&EncodedGraph> = same.iter().map(|&i| graphs[i]).collect();
-                self.forward(&Batch::new(&sub, edge_distance, device))
-            })
-            .collect();
-        (Tensor::cat(parts, 0), order)
+        by_size(graphs, edge_distance, device, |batch| self.forward(batch))
     }
 
     /// Class logits, [B, classes].

@@ -11,9 +11,9 @@ use super::host::{HostEcc, Workspace};
 use super::network::{EccArchitecture, EccNet};
 use crate::checkpoint::Checkpoint;
 use crate::config::Backend;
-use crate::models::scene::encoding::EncodedGraph;
+use crate::models::EVAL_BATCH;
+use crate::models::scene::encoding::{EncodedGraph, logits_in_batches};
 use crate::models::scene::model::{GraphModel, GraphNetwork};
-use crate::models::{EVAL_BATCH, logit_rows};
 
 /// From this many graphs in one call, the fused pass answers instead of the
 /// host path's graph-at-a-time loop (which allocates nothing, for a robot
@@ -139,13 +139,7 @@ pub fn logits_batched(
     device: &Device,
     batch_size: usize,
 ) -> Vec<Vec<f32>> {
-    let mut out = vec![Vec::new(); graphs.len()];
-    for (c, chunk) in graphs.chunks(batch_size.max(1)).enumerate() {
-        let refs: Vec<&EncodedGraph> = chunk.iter().collect();
-        let (logits, order) = net.forward_by_size(&refs, edge_distance, device);
-        for (i, row) in order.into_iter().zip(logit_rows(logits)) {
-            out[c * batch_size.max(1) + i] = row;
-        }
-    }
-    out
+    logits_in_batches(graphs, batch_size, |refs| {
+        net.forward_by_size(refs, edge_distance, device)
+    })
 }

@@ -29,7 +29,7 @@ use super::config::GatConfig;
 use crate::models::init::{
     check_dims, check_dropout, linear, linear_parameters, normal, param, uniform,
 };
-use crate::models::scene::encoding::{Batch, EncodedGraph};
+use crate::models::scene::encoding::{Batch, EncodedGraph, by_size};
 
 /// Everything needed to rebuild the network's shape (saved with every checkpoint).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -231,16 +231,7 @@ impl GatNet {
         edge_distance: bool,
         device: &Device,
     ) -> (Tensor<2>, Vec<usize>) {
-        let mut order: Vec<usize> = (0..graphs.len()).collect();
-        order.sort_by_key(|&i| graphs[i].classes.len());
-        let parts = order
-            .chunk_by(|&a, &b| graphs[a].classes.len() == graphs[b].classes.len())
-            .map(|same| {
-                let sub: Vec<&EncodedGraph> = same.iter().map(|&i| graphs[i]).collect();
-                self.forward(&Batch::new(&sub, edge_distance, device))
-            })
-            .collect();
-        (Tensor::cat(parts, 0), order)
+        by_size(graphs, edge_distance, device, |batch| self.forward(batch))
     }
 
     /// Class logits, [B, classes].

@@ -7,9 +7,9 @@ use burn::tensor::Device;
 use super::network::GatNet;
 use crate::checkpoint::Checkpoint;
 use crate::config::Backend;
-use crate::models::scene::encoding::EncodedGraph;
+use crate::models::EVAL_BATCH;
+use crate::models::scene::encoding::{EncodedGraph, logits_in_batches};
 use crate::models::scene::model::{GraphModel, GraphNetwork};
-use crate::models::{EVAL_BATCH, logit_rows};
 
 /// A trained GAT network on its device.
 pub struct GatNetwork {
@@ -42,13 +42,7 @@ pub fn logits(
     edge_distance: bool,
     device: &Device,
 ) -> Vec<Vec<f32>> {
-    let mut out = vec![Vec::new(); graphs.len()];
-    for (c, chunk) in graphs.chunks(EVAL_BATCH).enumerate() {
-        let refs: Vec<&EncodedGraph> = chunk.iter().collect();
-        let (logits, order) = net.forward_by_size(&refs, edge_distance, device);
-        for (i, row) in order.into_iter().zip(logit_rows(logits)) {
-            out[c * EVAL_BATCH + i] = row;
-        }
-    }
-    out
+    logits_in_batches(graphs, EVAL_BATCH, |refs| {
+        net.forward_by_size(refs, edge_distance, device)
+    })
 }

@@ -219,6 +219,49 @@ impl Batch {
     }
 }
 
+/// Class logits of `graphs` through `forward`, one padded batch per graph
+/// size (so no graph is padded), rows in the returned order (indices into
+/// `graphs`, smallest graphs first). A mixed batch would pad every graph to
+/// the largest: on homecare data 40 % of node slots and two thirds of edge
+/// slots would be padding. Padding never changes a graph's logits, so a loss
+/// over these rows is the padded batch's.
+pub fn by_size(
+    graphs: &[&EncodedGraph],
+    edge_distance: bool,
+    device: &Device,
+    forward: impl Fn(&Batch) -> Tensor<2>,
+) -> (Tensor<2>, Vec<usize>) {
+    let mut order: Vec<usize> = (0..graphs.len()).collect();
+    order.sort_by_key(|&i| graphs[i].classes.len());
+    let parts = order
+        .chunk_by(|&a, &b| graphs[a].classes.len() == graphs[b].classes.len())
+        .map(|same| {
+            let sub: Vec<&EncodedGraph> = same.iter().map(|&i| graphs[i]).collect();
+            forward(&Batch::new(&sub, edge_distance, device))
+        })
+        .collect();
+    (Tensor::cat(parts, 0), order)
+}
+
+/// Class logits of every graph, in order, at most `batch_size` graphs a call
+/// of `forward_by_size` (a network's [`by_size`]).
+pub fn logits_in_batches(
+    graphs: &[EncodedGraph],
+    batch_size: usize,
+    forward_by_size: impl Fn(&[&EncodedGraph]) -> (Tensor<2>, Vec<usize>),
+) -> Vec<Vec<f32>> {
+    let batch_size = batch_size.max(1);
+    let mut out = vec![Vec::new(); graphs.len()];
+    for (c, chunk) in graphs.chunks(batch_size).enumerate() {
+        let refs: Vec<&EncodedGraph> = chunk.iter().collect();
+        let (logits, order) = forward_by_size(&refs);
+        for (i, row) in order.into_iter().zip(crate::models::logit_rows(logits)) {
+            out[c * batch_size + i] = row;
+        }
+    }
+    out
+}
+
 /// Drops each removable node with probability `p`, keeping at least `min_nodes`
 /// (never fewer than 2) nodes: training-time removal of objects (`[augment]`),
 /// as if the camera had missed them.
