@@ -20,6 +20,7 @@ import csv
 import json
 import os
 import random
+import resource
 import statistics
 import sys
 import time
@@ -28,7 +29,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "reference"))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tests", "reference"))
 from ecc_reference import read_safetensors  # noqa: E402
 
 
@@ -199,7 +200,8 @@ def main():
                       "train_windows_per_s": round(len(train) * args.epochs / train_s),
                       "frames_answered": len(frame_us), "answers_per_frame": round(answers / len(frame_us), 2),
                       "frame_us_p50": round(statistics.median(frame_us), 1),
-                      "frame_us_p99": round(sorted(frame_us)[int(0.99 * (len(frame_us) - 1))], 1)}))
+                      "frame_us_p99": round(sorted(frame_us)[int(0.99 * (len(frame_us) - 1))], 1),
+                      "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)}))
 
 
 def frame_latency(net, views, rows, lines, inputs, logits, limit=3000):
