@@ -6,18 +6,22 @@
 #                 K = 0, 5, 15, 35 (5.1, 10.1, 20.1 and 40.1 nodes a graph);
 #                 4000 train / 2000 test;
 #   dataset size: 1 000, 10 000 and 100 000 graphs of plain scenes, 2/3 train.
-# Each point: `torch_fact_ecc.py` and `hoi bench` for EPOCHS epochs, and the PyG
+# Each point: `scripts/bench/torch_ecc.py` and `hoi bench` for EPOCHS epochs, and
+# `scripts/bench/pyg_ecc.py`
 # reference for one epoch where its per-edge weights fit in memory (NNConv
 # holds in × out floats per edge: at 20 nodes a batch of 1 000 graphs needs
 # ~50 GB, so PyG runs at 5 and 10 nodes and up to 10 000 graphs).
 # Writes target/sweep/results.jsonl, then the table and plot
 # (scripts/sweep_report.py → target/sweep/sweep.md, target/sweep/sweep.svg).
-# usage: scripts/sweep.sh [EPOCHS]   (needs torch + torch-geometric)
+# usage: scripts/sweep.sh [EPOCHS]   (needs torch + torch-geometric: PYTHON=path,
+# default target/torch/bin/python when it exists, as scripts/benchmarks.sh)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 epochs=${1:-3}
 hoi=target/release/hoi
-bench=../shared/bench
+bench=scripts/bench
+python=${PYTHON:-python3}
+[ -n "${PYTHON:-}" ] || [ ! -x target/torch/bin/python ] || python=target/torch/bin/python
 out=target/sweep
 mkdir -p "$out"
 : >"$out/results.jsonl"
@@ -26,10 +30,10 @@ cargo build --release --locked -q
 point() { # axis value data train pyg?
     local axis=$1 value=$2 data=$3 train=$4 pyg=$5
     local tag="\"axis\":\"$axis\",\"value\":$value"
-    python3 "$bench/torch_fact_ecc.py" "$data" --threads 2 --epochs "$epochs" --train "$train" 2>/dev/null |
+    "$python" "$bench/torch_ecc.py" "$data" --threads 2 --epochs "$epochs" --train "$train" 2>/dev/null |
         sed "s/^{/{$tag,/" >>"$out/results.jsonl"
     if [ "$pyg" = yes ]; then
-        python3 "$bench/pyg_ecc.py" "$data" --threads 2 --epochs 1 --train "$train" 2>/dev/null |
+        "$python" "$bench/pyg_ecc.py" "$data" --threads 2 --epochs 1 --train "$train" 2>/dev/null |
             sed "s/^{/{$tag,/" >>"$out/results.jsonl"
     fi
     "$hoi" bench --data "$data" --epochs "$epochs" --train "$train" 2>/dev/null |

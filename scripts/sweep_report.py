@@ -8,8 +8,8 @@ import math
 import sys
 from collections import defaultdict
 
-NAMES = {"pyg": "PyG NNConv", "torch-factorised": "PyTorch factorised", "hoi": "hoi"}
-COLOURS = {"pyg": "#d62728", "torch-factorised": "#1f77b4", "hoi": "#2ca02c"}
+NAMES = {"pyg": "PyG NNConv", "torch-sums": "PyTorch, sums first", "hoi": "hoi"}
+COLOURS = {"pyg": "#d62728", "torch-sums": "#1f77b4", "hoi": "#2ca02c"}
 
 
 def kind(row):
@@ -34,13 +34,13 @@ def single(row):
 def table(points, axis, label):
     values = sorted(points)
     lines = [
-        f"| {label} | PyG s/epoch | factorised s/epoch | hoi s/epoch | hoi vs factorised | "
-        "factorised graphs/s | hoi graphs/s | hoi vs factorised | factorised p50 µs | hoi p50 µs |",
+        f"| {label} | PyG s/epoch | PyTorch s/epoch | hoi s/epoch | hoi vs PyTorch | "
+        "PyTorch graphs/s | hoi graphs/s | hoi vs PyTorch | PyTorch p50 µs | hoi p50 µs |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for v in values:
         p = points[v]
-        pyg, fact, hoi = p.get("pyg"), p.get("torch-factorised"), p.get("hoi")
+        pyg, fact, hoi = p.get("pyg"), p.get("torch-sums"), p.get("hoi")
         cell = lambda r, f, fmt: (fmt.format(f(r)) if r else "not run")
         ratio = lambda a, b: f"**{a / b:.2f}×**" if a and b else ""
         lines.append(

@@ -2,7 +2,7 @@
 """Loads a `hoi export` of a GCN-GRU run into real PyTorch Geometric / PyTorch
 modules (GCNConv, torch.nn.GRU via load_state_dict, Linear) and compares their
 probabilities with `hoi infer --format jsonl` output. Needs torch and
-torch_geometric (see shared/bench/pyg_ecc.py); the CI test uses the plain-Python
+torch_geometric (see scripts/bench/pyg_ecc.py); the CI test uses the plain-Python
 gcn_gru_reference.py instead.
 
 usage: gcn_gru_torch.py EXPORT_DIR DATA.csv PREDICTIONS.jsonl
