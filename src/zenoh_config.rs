@@ -7,6 +7,19 @@ use std::path::Path;
 
 use anyhow::{Context as _, Result, anyhow};
 
+/// With `RUST_LOG` set (`RUST_LOG=zenoh_transport=debug`, say), zenoh's own
+/// log on standard error: links opened and closed, messages dropped. Standard
+/// output stays hoi's answers alone.
+pub fn log_from_env() {
+    if std::env::var_os("RUST_LOG").is_none() {
+        return;
+    }
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
 /// Sets `key` to the JSON5 `value`, naming both when zenoh refuses it.
 pub fn set(config: &mut zenoh::Config, key: &str, value: &str) -> Result<()> {
     config

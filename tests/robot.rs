@@ -1452,7 +1452,7 @@ fn peak_rss_kib(pid: u32) -> std::thread::JoinHandle<u64> {
 /// Issue 30: hostile traffic from a peer written apart from hoi (as r2, a
 /// robot of the model that is not running): ten `Done` for each view it
 /// hears, views 100 000 frames ahead, valid votes stamped a minute ago (a
-/// replay), and, after fifteen views, one 64 MiB message (zenoh refuses it
+/// replay), and, after fifteen votes and ten far-ahead views, one 64 MiB message (zenoh refuses it
 /// before reassembling it and closes the attacker's link). r0 answers exactly
 /// as without it, counts the far-ahead views (`window`) and the replays
 /// (`stale`), and its memory stays as it was (measured: 24.4 MB without the
@@ -1470,7 +1470,7 @@ fn hostile_traffic_changes_no_answer() {
     let v = spoofed.unwrap();
     assert!(v["lies"].as_u64().unwrap() >= 15, "{v}");
     let ahead = v["ahead"].as_u64().unwrap();
-    assert!(ahead > 5, "{v}");
+    assert!(ahead >= 10, "{v}");
     let answers = |o: &Output| -> Vec<(Key, serde_json::Value, serde_json::Value)> {
         lines(o)
             .into_iter()

@@ -210,6 +210,7 @@ impl ZenohNode {
             .get_json("connect/endpoints")
             .unwrap_or_else(|_| "?".into());
         let described = crate::zenoh_config::describe(&config);
+        crate::zenoh_config::log_from_env();
         let session = zenoh::open(config)
             .wait()
             .map_err(|e| anyhow!("cannot open a zenoh session ({described}): {e}"))?;

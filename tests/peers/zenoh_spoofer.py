@@ -13,7 +13,8 @@ weight).
 --embedding X also answers each view with a view of its own as AS, every
 value X (finite: only a bound on embeddings stops it). --hostile answers each
 view instead with ten `Done` of its sample, the view 100 000 frames ahead,
-and a valid vote stamped a minute ago, and after fifteen views a message of
+and a valid vote stamped a minute ago, and once it has sent fifteen votes and
+ten far-ahead views (views without an embedding get none), a message of
 --huge-mib MiB (64), once.
 
 With --tls DIR (a folder from `hoi fleet certs`) it connects over mutual TLS,
@@ -125,9 +126,11 @@ def main():
         session.put(f"hoi/{args.scene}/prediction/{args.robot}", cbor2.dumps(stale))
         with lock:
             count["lies"] += 1
-            lies = count["lies"]
-        # Last (zenoh closes the link of a peer that sends one): the huge message.
-        if lies >= 15 and not sent_huge.is_set():
+            lies, ahead = count["lies"], count["ahead"]
+        # Last (zenoh closes the link of a peer that sends one): the huge
+        # message, once there were enough of the others to count (how many of
+        # the first views carry an embedding varies from run to run).
+        if lies >= 15 and ahead >= 10 and not sent_huge.is_set():
             sent_huge.set()
             # On a thread of its own: zenoh may hold a put this size back.
             threading.Thread(target=lambda: session.put(

@@ -231,16 +231,30 @@ struct Runtime<'m> {
     late: Late,
     /// Samples peers spoke of that gave way to newer ones ([`PEER_SAMPLES`]).
     evicted: u64,
+    /// This robot's view and prediction of the frame it is ticking.
+    said: Vec<(&'static str, Body)>,
 }
 
 impl<'m> Runtime<'m> {
-    fn send(&mut self, kind: &str, body: Body) -> Result<()> {
+    /// Publishes `body` as `kind`; a view or prediction is kept until the
+    /// next tick, to be said again while this robot waits ([`Self::wait_for`]).
+    fn send(&mut self, kind: &'static str, body: Body) -> Result<()> {
+        self.put(kind, &body)?;
+        // Any message says this robot is still here.
+        self.last_hello = Instant::now();
+        if matches!(body, Body::Embedding { .. } | Body::Prediction { .. }) {
+            self.said.push((kind, body));
+        }
+        Ok(())
+    }
+
+    fn put(&self, kind: &str, body: &Body) -> Result<()> {
         let m = Message {
             version: WIRE_VERSION,
             model: self.model_id.clone(),
             robot: self.me.clone(),
             timestamp_ms: now_ms(),
-            body,
+            body: body.clone(),
         };
         let key = format!("hoi/{}/{kind}/{}", self.scene, self.me);
         // Ahead of ordinary data in zenoh's queues. (Not `Block` under
@@ -529,6 +543,13 @@ impl<'m> Runtime<'m> {
             }
             if self.last_hello.elapsed() > self.timeout / 4 {
                 self.send("status", Body::Hello)?;
+                // What this robot said of the frame, said again: a message
+                // zenoh lost (dropped under congestion, or on a link that
+                // died and was made again) costs a quarter of the timeout,
+                // not all of it. A repeat replaces what it repeats.
+                for (kind, body) in &self.said {
+                    self.put(kind, body)?;
+                }
                 self.last_hello = Instant::now();
             }
             self.receive_any(Duration::from_millis(5))?;
@@ -556,6 +577,7 @@ impl<'m> Runtime<'m> {
         // One deadline for the frame's two waits (embeddings, predictions).
         let deadline = Instant::now() + self.timeout;
         let sent_us = now_us();
+        self.said.clear();
         // What came while this robot was reading its input, held to the
         // earlier frames' deadlines (a late robot's view or prediction of
         // them comes back).
@@ -853,6 +875,13 @@ fn tls(
         set(config, &format!("transport/link/tls/{k}"), v)?;
     }
     set(config, "transport/link/tls/enable_mtls", "true")?;
+    // zenoh 1.10's TLS link reads and writes one rustls connection from two
+    // tasks at once (eclipse-zenoh/zenoh#2557): now and then a write fails
+    // ("handshake not complete") and the link stops sending until its lease
+    // runs out and it is made again, 10 s by default. A 2 s lease (a
+    // keep-alive every 500 ms) bounds that silence; what was lost in it is
+    // said again while the robots wait (`Runtime::wait_for`).
+    set(config, "transport/link/tx/lease", "2000")?;
     set(config, "transport/link/tls/verify_name_on_connect", "false")?;
     let mut rules = vec![
         json!({"id": "subscribe", "messages": ["declare_subscriber"], "flows": ["ingress", "egress"],
@@ -928,6 +957,7 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
             "{flag} is a flag of --ros2 (a view from ROS 2 topics); without --ros2 it does nothing"
         );
     }
+    crate::zenoh_config::log_from_env();
     let mut rt = Runtime::connect(&model, slot, opts)?;
     rt.wait_for_fleet(Duration::from_millis(opts.startup_ms))?;
     let (file, reader) = open_input(opts, &model)?;
@@ -1041,6 +1071,7 @@ impl<'m> Runtime<'m> {
             dropped: Dropped::default(),
             received: 0,
             last_hello: Instant::now(),
+            said: Vec::new(),
             answers: model.views().contains(&slot),
             max_lag: opts.max_lag_frames,
             max_skew_ms: opts.max_clock_skew_ms,
