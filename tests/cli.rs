@@ -1390,7 +1390,7 @@ fn the_report_explains_the_test_file_of_a_run_that_has_one() {
 /// run's `time:` line, and changes no weight: the fused passes sum in chunk
 /// order whatever the thread count, so 1 and 2 threads write the same
 /// checkpoint bytes. `hoi bench --compare` refuses a reference measured on
-/// another thread count or batch, before measuring anything.
+/// another thread count, batch or data file, before measuring anything.
 #[test]
 fn threads_change_the_time_not_the_weights() {
     let dir = common::tempdir();
@@ -1436,6 +1436,36 @@ fn threads_change_the_time_not_the_weights() {
             .arg(&reference),
     );
     assert!(err.contains("batch = 1000, this run with 500"), "{err}");
+    // The references print their data file's hash: another file, or none,
+    // is refused too.
+    let hashed = dir.path().join("torch-data.json");
+    std::fs::write(
+        &hashed,
+        r#"{"impl": "torch", "threads": 2, "batch": 1000, "train_graphs": 4000, "data_sha256": "00ab"}"#,
+    )
+    .unwrap();
+    let err = support::run_fails(
+        hoi()
+            .args(["bench", "--threads", "2", "--compare"])
+            .arg(&hashed),
+    );
+    assert!(
+        err.contains("the reference ran on a data file (sha256 00ab), this run on generated graphs: pass --data"),
+        "{err}"
+    );
+    let err = support::run_fails(
+        hoi()
+            .args(["bench", "--threads", "2", "--data"])
+            .arg(&data)
+            .arg("--compare")
+            .arg(&hashed),
+    );
+    assert!(
+        err.contains(
+            "the reference ran on a data file with sha256 00ab, this run's --data has sha256 "
+        ),
+        "{err}"
+    );
     let zero = hoi().args(["train", "--threads", "0"]).output().unwrap();
     assert!(!zero.status.success());
     let err = String::from_utf8_lossy(&zero.stderr);

@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use serde_json::json;
+use sha2::Digest as _;
 
 use crate::config::{Backend, Config};
 use crate::data::{self, LabelPolicy};
@@ -115,10 +116,10 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
     }
 }
 
-/// Refuses a reference measured on another thread count, batch or split
-/// than this run's: its ratios would compare unlike with unlike. A key the
-/// reference does not print is not checked. (The references print no hash
-/// of their data file: the same `--data`, or none, is the user's to give.)
+/// Refuses a reference measured on another thread count, batch, split or
+/// data file than this run's: its ratios would compare unlike with unlike. A
+/// key the reference does not print is not checked; the references of
+/// scripts/bench/ print them all, the data file as `data_sha256`.
 fn like_with_like(
     path: &std::path::Path,
     reference: &serde_json::Value,
@@ -136,7 +137,36 @@ fn like_with_like(
     };
     test("threads", threads, "--threads")?;
     test("batch", opts.batch as u64, "--batch")?;
-    test("train_graphs", opts.train as u64, "--train")
+    test("train_graphs", opts.train as u64, "--train")?;
+    let Some(theirs) = reference
+        .get("data_sha256")
+        .and_then(serde_json::Value::as_str)
+    else {
+        return Ok(());
+    };
+    let ours = match &opts.data {
+        Some(data) => file_sha256(data)?,
+        None => bail!(
+            "{}: the reference ran on a data file (sha256 {theirs}), this run on generated graphs: pass --data with the reference's file",
+            path.display()
+        ),
+    };
+    if ours != theirs {
+        bail!(
+            "{}: the reference ran on a data file with sha256 {theirs}, this run's --data has sha256 {ours}: ratios between them would compare unlike with unlike; pass the reference's file",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// The hex SHA-256 of a file's bytes, as scripts/bench/common.py's `sha256`.
+fn file_sha256(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(sha2::Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
 }
 
 /// Sorted measurements and their quantiles.
@@ -184,6 +214,7 @@ fn ecc(opts: &BenchOptions, references: &[serde_json::Value]) -> Result<()> {
         "impl": "hoi",
         "device": format!("{:?}", opts.device).to_lowercase(),
         "case": "ecc-seed",
+        "data_sha256": opts.data.as_deref().map(file_sha256).transpose()?,
         "threads": crate::device::threads(),
         "train_graphs": learner.train_len(),
         "test_graphs": test.len(),
