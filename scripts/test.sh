@@ -7,7 +7,9 @@
 #     and cyclonedds (Eclipse Cyclone DDS, the ROS 2 peer of tests/ros2.rs),
 #     eclipse-zenoh + cbor2 (the hostile fleet member of tests/robot.rs),
 #     in a virtual environment under target/peers;
-#   - Debian's chromium: the browser that tests/report_html.rs opens reports in.
+#   - Debian's chromium: the browser that tests/report_html.rs opens reports in;
+#   - Debian's qemu-user (on x86-64): the SIMD kernels' tests run again on
+#     emulated CPUs of each level the dispatch can pick (src/models/simd.rs).
 # System packages need root (or sudo) and apt-get; without them the script says
 # what to install and stops.
 set -euo pipefail
@@ -37,4 +39,5 @@ fi
     rosbags==0.11.9 lz4==4.4.5 zstandard==0.25.0 eclipse-zenoh==1.10.2 cbor2==6.3.0
 export PATH="$peers/bin:$PATH"
 command -v chromium >/dev/null || apt_install chromium
+[ "$(uname -m)" != x86_64 ] || command -v qemu-x86_64 >/dev/null || apt_install qemu-user
 cargo test --release --locked "$@"

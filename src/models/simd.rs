@@ -234,6 +234,79 @@ fn tile<S: Simd, const R: usize, const V: usize>(
 mod tests {
     use super::*;
 
+    /// The kernel tests that [`every_x86_level_computes_as_this_one`] runs
+    /// again on emulated CPUs: every test of the modules whose code runs
+    /// inside [`dispatch`].
+    #[cfg(target_arch = "x86_64")]
+    const KERNEL_TESTS: [&str; 5] = [
+        "models::simd::tests::",
+        "models::fused_ops::tests::",
+        "models::ecc::host::tests::",
+        "models::ecc::fused::tests::",
+        "models::gcn_gru::fused::tests::",
+    ];
+
+    /// The lanes the dispatch picked, checked against `HOI_SIMD_LANES` where
+    /// [`every_x86_level_computes_as_this_one`] set it: the emulated CPU is
+    /// the level it was meant to be.
+    #[test]
+    fn the_level_is_the_one_expected() {
+        let lanes = width();
+        match std::env::var("HOI_SIMD_LANES") {
+            Ok(want) => assert_eq!(lanes.to_string(), want, "the level dispatched"),
+            Err(_) => assert!([2, 4, 8, 16].contains(&lanes), "{lanes} lanes"),
+        }
+    }
+
+    /// Robots run on other CPUs than the one CI has: the kernel tests run
+    /// again under QEMU's user-mode emulator (Debian's qemu-user; its CPUID
+    /// says what the model has, and macerator's run-time detection reads it)
+    /// at each level below this machine's that the dispatch picks on x86-64:
+    /// `qemu64` (no SSE4.2: macerator's scalar fallback, 2 lanes), `Nehalem`
+    /// (SSE4.2, 4 lanes), `Haswell` (AVX2 + FMA, 8 lanes). AVX-512 (16 lanes)
+    /// is not emulated by QEMU: it runs natively where the CPU has it. Under
+    /// `CI` a missing emulator fails the test; elsewhere it is skipped with a
+    /// note.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn every_x86_level_computes_as_this_one() {
+        if std::env::var_os("HOI_SIMD_LANES").is_some() {
+            return; // the emulated run of this very binary
+        }
+        let exe = std::env::current_exe().unwrap();
+        for (cpu, lanes) in [("qemu64", 2), ("Nehalem", 4), ("Haswell", 8)] {
+            let run = std::process::Command::new("qemu-x86_64")
+                .args(["-cpu", cpu])
+                .arg(&exe)
+                .args(KERNEL_TESTS)
+                .args(["--test-threads", "2"])
+                .env("HOI_SIMD_LANES", lanes.to_string())
+                .output();
+            let out = match run {
+                Ok(out) => out,
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                    assert!(
+                        std::env::var_os("CI").is_none(),
+                        "qemu-x86_64 is missing (Debian: apt-get install qemu-user; scripts/test.sh installs it)"
+                    );
+                    eprintln!("skipped: no qemu-x86_64 to emulate other SIMD levels");
+                    return;
+                }
+                Err(e) => panic!("qemu-x86_64: {e}"),
+            };
+            let text = String::from_utf8_lossy(&out.stdout);
+            assert!(out.status.success(), "-cpu {cpu}: {text}");
+            // Every kernel test ran (a renamed module would drop out quietly).
+            let passed: usize = text
+                .lines()
+                .find_map(|l| l.strip_prefix("test result: ok. "))
+                .and_then(|l| l.split(' ').next())
+                .and_then(|n| n.parse().ok())
+                .unwrap_or(0);
+            assert!(passed >= 13, "-cpu {cpu}: {passed} tests ran: {text}");
+        }
+    }
+
     /// Every shape class the tiling distinguishes at 4, 8 or 16 lanes (1-11
     /// rows; strips of four, two and one vector and scalar tails; even and odd
     /// inner sizes; a strided `b`), against plain loops in f64. The tolerance is the worst case of f32 rounding over a sum of k + 1
