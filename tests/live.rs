@@ -259,3 +259,174 @@ fn a_robot_answers_a_frame_ended_by_an_empty_line_at_once() {
     drop(stdin);
     assert!(child.wait().unwrap().success());
 }
+
+/// A scene's nodes: object and position.
+type Scene = Vec<(String, [f64; 3])>;
+
+/// One person doing each activity of a `synth homecare` file for `frames`
+/// frames in turn (one held scene each), every position jittered by a normal
+/// of `sigma` metres each frame (a fixed-seed generator): the stream of
+/// `scripts/smoothing.py stream`, made here so the test needs no Python.
+/// Returns the CSV and the true label of each frame.
+fn jittered_stream(scenes: &Path, frames: u64, sigma: f64) -> (String, Vec<String>) {
+    let text = std::fs::read_to_string(scenes).unwrap();
+    // The first scene of each activity, in the file's order.
+    let mut scenes_in_order: Vec<(String, String, Scene)> = Vec::new();
+    for l in text.lines().skip(1) {
+        let c: Vec<&str> = l.split(',').collect();
+        let node = (
+            c[2].to_string(),
+            [c[3], c[4], c[5]].map(|v| v.parse().unwrap()),
+        );
+        match scenes_in_order.last_mut() {
+            Some((sample, _, nodes)) if sample == c[0] => nodes.push(node),
+            _ => scenes_in_order.push((c[0].to_string(), c[1].to_string(), vec![node])),
+        }
+    }
+    let mut held: Vec<(String, Scene)> = Vec::new();
+    for (_, label, nodes) in scenes_in_order {
+        if !held.iter().any(|(l, _)| *l == label) {
+            held.push((label, nodes));
+        }
+    }
+    // xorshift64* and Box-Muller: the same stream on every run and machine.
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut uniform = move || {
+        state ^= state >> 12;
+        state ^= state << 25;
+        state ^= state >> 27;
+        (state.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut normal = move || {
+        let (u, v) = (uniform().max(1e-12), uniform());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    let mut csv = String::from("sample,frame,object,x,y,z\n");
+    let mut truth = Vec::new();
+    let mut frame = 0u64;
+    for (label, nodes) in &held {
+        for _ in 0..frames {
+            for (object, p) in nodes {
+                let [x, y, z] = p.map(|v| v + sigma * normal());
+                csv += &format!("person,{frame},{object},{x:.4},{y:.4},{z:.4}\n");
+            }
+            truth.push(label.clone());
+            frame += 1;
+        }
+    }
+    (csv, truth)
+}
+
+/// `hoi infer --input -` on `stream` with `extra` flags: the label of each answer.
+fn labels_of(run: &Path, stream: &str, extra: &[&str]) -> Vec<String> {
+    let mut child = hoi()
+        .args(["infer", "--input", "-", "--run"])
+        .arg(run)
+        .args(extra)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let input = stream.to_string();
+    let writer = std::thread::spawn(move || stdin.write_all(input.as_bytes()).unwrap());
+    let out = child.wait_with_output().unwrap();
+    writer.join().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = stdout(&out);
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let at = header.iter().position(|c| *c == "label").unwrap();
+    lines
+        .map(|l| l.split(',').nth(at).unwrap().to_string())
+        .collect()
+}
+
+/// Issue 32: a person's answers smoothed over time change label far less
+/// often on steady activity, and still follow each real change.
+#[test]
+fn smoothing_cuts_label_changes_and_follows_a_real_change() {
+    let dir = common::tempdir();
+    let data = dir.path().join("d.csv");
+    synth_homecare(&data, 30, 3);
+    let run = dir.path().join("run");
+    train_quietly(
+        "[ecc]\nembedding_dim = 8\nwidths = [16]\nfc = [16]\n[train]\nepochs = 30\nbatch_size = 60\n",
+        &data,
+        &run,
+    );
+    let scenes = dir.path().join("scenes.csv");
+    synth_homecare(&scenes, 3, 11);
+    let per_activity = 100;
+    let (stream, truth) = jittered_stream(&scenes, per_activity, 0.15);
+    assert_eq!(truth.len(), 3 * per_activity as usize);
+    let changes = |labels: &[String]| labels.windows(2).filter(|w| w[0] != w[1]).count();
+    let plain = labels_of(&run, &stream, &[]);
+    // The default is no smoothing: `none` answers byte for byte the same.
+    assert_eq!(
+        labels_of(&run, &stream, &["--set", "smoothing.method=none"]),
+        plain
+    );
+    let smoothed = labels_of(
+        &run,
+        &stream,
+        &[
+            "--set",
+            "smoothing.method=ema",
+            "--set",
+            "smoothing.alpha=0.2",
+        ],
+    );
+    assert_eq!(smoothed.len(), truth.len());
+    let (before, after) = (changes(&plain), changes(&smoothed));
+    eprintln!("label changes: {before} unsmoothed, {after} smoothed");
+    assert!(
+        before >= 10,
+        "the stream must flicker unsmoothed: {before} changes"
+    );
+    assert!(
+        after * 4 <= before,
+        "smoothing: {after} label changes, unsmoothed {before}"
+    );
+    // Each real change (every `per_activity` frames) is followed within 2 s
+    // at 5 Hz, where the model itself gets the new activity right at all.
+    for start in (per_activity as usize..truth.len()).step_by(per_activity as usize) {
+        let right_unsmoothed = plain[start..start + per_activity as usize]
+            .iter()
+            .filter(|l| **l == truth[start])
+            .count();
+        if right_unsmoothed * 2 < per_activity as usize {
+            continue;
+        }
+        assert!(
+            smoothed[start..start + 10].contains(&truth[start]),
+            "the change at frame {start} to {} is not followed within 10 answers: {:?}",
+            truth[start],
+            &smoothed[start..start + 10]
+        );
+    }
+    // A bad value is refused, naming the key; another section cannot be set.
+    let e = support::run_fails(
+        hoi()
+            .args(["infer", "--input"])
+            .arg(&scenes)
+            .arg("--run")
+            .arg(&run)
+            .args(["--set", "smoothing.alpha=0"]),
+    );
+    assert!(e.contains("smoothing.alpha"), "{e}");
+    let e = support::run_fails(
+        hoi()
+            .args(["infer", "--input"])
+            .arg(&scenes)
+            .arg("--run")
+            .arg(&run)
+            .args(["--set", "train.epochs=3"]),
+    );
+    assert!(e.contains("only smoothing.* keys"), "{e}");
+}

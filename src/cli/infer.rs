@@ -25,6 +25,10 @@ pub struct InferArgs {
     /// long, for a source that cannot end its graphs with an empty line.
     #[arg(long, value_name = "MS", value_parser = crate::flags::at_least_one_u64)]
     graph_timeout_ms: Option<u64>,
+    /// Set a `[smoothing]` key over the run's (`--set smoothing.method=hmm`):
+    /// a stream's answers smoothed over time per sample and robot.
+    #[arg(long = "set", value_name = "smoothing.KEY=VALUE")]
+    sets: Vec<String>,
 }
 
 pub fn run(args: InferArgs) -> Result<()> {
@@ -34,6 +38,7 @@ pub fn run(args: InferArgs) -> Result<()> {
         format: args.format,
         checkpoint: args.checkpoint,
         graph_timeout: args.graph_timeout_ms.map(std::time::Duration::from_millis),
+        smoothing: args.sets,
     };
     infer::run(&opts, args.device, &mut std::io::stdout().lock())
 }

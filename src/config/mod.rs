@@ -91,6 +91,13 @@ pub struct Config {
     pub augment: AugmentConfig,
     #[serde(default)]
     pub confidence: ConfidenceConfig,
+    /// Temporal smoothing of a stream's answers per track; left out of a
+    /// run's card while it is the default, so runs without it are unchanged.
+    #[serde(
+        default,
+        skip_serializing_if = "crate::serve::smooth::SmoothingConfig::is_default"
+    )]
+    pub smoothing: crate::serve::smooth::SmoothingConfig,
     /// Pinhole intrinsics (and camera-to-world transform) for rows given as
     /// `u, v, depth`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -351,6 +358,7 @@ impl Default for Config {
             train: TrainConfig::default(),
             augment: AugmentConfig::default(),
             confidence: ConfidenceConfig::default(),
+            smoothing: Default::default(),
             camera: None,
             ros2: crate::ros2::Ros2Config::default(),
         }
@@ -605,6 +613,7 @@ impl Config {
             family.validate_config(self)?;
         }
         self.ros2.validate()?;
+        self.smoothing.validate()?;
         self.train.validate()
     }
 }

@@ -231,6 +231,21 @@ const AFTER_MODELS: &[Key] = &[
         doc: "fit a softmax temperature on the validation split after training",
     },
     Key {
+        name: "smoothing.method",
+        kind: "string",
+        doc: "temporal smoothing of a stream's answers per track (sample and robot; a camera frame in `hoi ros2`), before `confidence.threshold`: `none` (default), `hmm` (forward filter) or `ema` (moving average); `hoi infer --set smoothing.method=hmm` ([smoothing](#answers-that-do-not-flicker))",
+    },
+    Key {
+        name: "smoothing.switch_probability",
+        kind: "float",
+        doc: "`hmm`: the chance the activity changes between two answers, 0 < p < 1 (default 0.01: an activity lasts 100 answers on average, 20 s at 5 Hz)",
+    },
+    Key {
+        name: "smoothing.alpha",
+        kind: "float",
+        doc: "`ema`: the weight of the newest answer, 0 < α ≤ 1 (default 0.2)",
+    },
+    Key {
         name: "camera.fx",
         kind: "float",
         doc: "focal length along x (pixels) for `u, v, depth` rows",

@@ -21,6 +21,7 @@ use crate::models::{self, Trained};
 
 pub use super::output::Format;
 use super::output::{PredictionWriter, Subject};
+use super::smooth::Smoother;
 
 pub struct InferOptions {
     pub run: PathBuf,
@@ -30,6 +31,25 @@ pub struct InferOptions {
     /// On standard input, end the graph being read after this long without a
     /// byte (`--graph-timeout-ms`; see `data::live`).
     pub graph_timeout: Option<std::time::Duration>,
+    /// `smoothing.KEY=VALUE` over the run's `[smoothing]` (`--set`).
+    pub smoothing: Vec<String>,
+}
+
+/// The run's `[smoothing]` with `sets` over it; only `smoothing.*` keys may
+/// be set, since everything else is what the model was trained with.
+pub fn smoothing(
+    config: &crate::config::Config,
+    sets: &[String],
+) -> Result<crate::serve::smooth::SmoothingConfig> {
+    if let Some(other) = sets
+        .iter()
+        .find(|s| !s.trim_start().starts_with("smoothing."))
+    {
+        anyhow::bail!(
+            "--set {other}: only smoothing.* keys can be set here (smoothing.method, smoothing.switch_probability, smoothing.alpha); the rest is the run's, as it was trained"
+        );
+    }
+    Ok(config.clone().with_sets(sets)?.smoothing)
 }
 
 /// Standard input as a stream reader reads it: through [`IdleEnds`] when a
@@ -86,6 +106,10 @@ fn answer_stream(
 ) -> Result<()> {
     let labels: Vec<String> = predictor.checkpoint.card.labels.names().to_vec();
     let threshold = predictor.checkpoint.card.config.confidence.threshold;
+    let mut smoother = Smoother::new(&smoothing(
+        &predictor.checkpoint.card.config,
+        &opts.smoothing,
+    )?);
     let (file, reader) = stdin_reader(&predictor.checkpoint.card.config, opts)?;
     let writer = PredictionWriter::graphs(
         opts.format,
@@ -125,7 +149,8 @@ fn answer_stream(
         if answered == 0 {
             writer.header(out)?;
         }
-        writer.line(out, &Subject::of(&g), &p[0], &[], Vec::new())?;
+        let p = smoother.smooth(&Smoother::track(&g.sample, &g.robot), &p[0]);
+        writer.line(out, &Subject::of(&g), &p, &[], Vec::new())?;
         out.flush()?;
         answered += 1;
     }
@@ -148,6 +173,7 @@ fn answer_stream(
 /// unless every graph encodes.
 fn answer_file(predictor: &mut GraphModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
     let card = &predictor.checkpoint.card;
+    let mut smoother = Smoother::new(&smoothing(&card.config, &opts.smoothing)?);
     let dataset = card.config.load_data(&opts.input, LabelPolicy::Optional)?;
     predictor.learn_classes(&dataset.graphs)?;
     let encoder = predictor.encoder();
@@ -174,8 +200,11 @@ fn answer_file(predictor: &mut GraphModel, opts: &InferOptions, out: &mut dyn Wr
         dataset.has_robot,
     );
     writer.header(out)?;
+    // A file with frames is a recorded stream: smoothed in its order, as
+    // the same rows on standard input would be.
     for (g, p) in dataset.graphs.iter().zip(&probs) {
-        writer.line(out, &Subject::of(g), p, &[], Vec::new())?;
+        let p = smoother.smooth(&Smoother::track(&g.sample, &g.robot), p);
+        writer.line(out, &Subject::of(g), &p, &[], Vec::new())?;
     }
     out.flush()?;
     Ok(())
@@ -188,10 +217,14 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
     let labels: Vec<String> = card.labels.names().to_vec();
     let writer = PredictionWriter::views(opts.format, &labels, card.config.confidence.threshold);
     let mut tracker = Tracker::new(model);
+    let mut answers = Answers {
+        writer: &writer,
+        smoother: Smoother::new(&smoothing(&card.config, &opts.smoothing)?),
+    };
     if opts.input.as_os_str() == "-" {
-        track_stream(model, &mut tracker, &writer, opts, out)
+        track_stream(model, &mut tracker, &mut answers, opts, out)
     } else {
-        track_file(model, &mut tracker, &writer, opts, out)
+        track_file(model, &mut tracker, &mut answers, opts, out)
     }
 }
 
@@ -199,14 +232,14 @@ fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) 
 fn track_stream(
     model: &GcnGruModel,
     tracker: &mut Tracker<'_>,
-    writer: &PredictionWriter<'_>,
+    answers: &mut Answers<'_>,
     opts: &InferOptions,
     out: &mut dyn Write,
 ) -> Result<()> {
     let card = &model.checkpoint.card;
     let (file, reader) = stdin_reader(&card.config, opts)?;
     model.check_input(reader.has_frame(), &file)?;
-    writer.header(out)?;
+    answers.writer.header(out)?;
     let mut graphs = GraphStream::new(reader);
     let mut answered = 0usize;
     let mut unseen = UnseenObjects::default();
@@ -224,11 +257,11 @@ fn track_stream(
             predictions.extend(tracker.finish(&file)?);
         }
         answered += predictions.len();
-        emit(writer, out, predictions)?;
+        answers.emit(out, predictions)?;
     }
     let predictions = tracker.finish(&file)?;
     answered += predictions.len();
-    emit(writer, out, predictions)?;
+    answers.emit(out, predictions)?;
     if answered == 0 {
         eprintln!("note: {}", no_windows(model, &file));
     }
@@ -245,7 +278,7 @@ fn track_stream(
 fn track_file(
     model: &GcnGruModel,
     tracker: &mut Tracker<'_>,
-    writer: &PredictionWriter<'_>,
+    answers: &mut Answers<'_>,
     opts: &InferOptions,
     out: &mut dyn Write,
 ) -> Result<()> {
@@ -265,8 +298,8 @@ fn track_file(
     if predictions.is_empty() {
         anyhow::bail!(no_windows(model, &opts.input));
     }
-    writer.header(out)?;
-    emit(writer, out, predictions)
+    answers.writer.header(out)?;
+    answers.emit(out, predictions)
 }
 
 /// Why a file or stream gave no answer at all (a GCN-GRU model answers
@@ -280,20 +313,29 @@ fn no_windows(model: &GcnGruModel, file: &std::path::Path) -> String {
     )
 }
 
-/// One line per prediction, flushed.
-fn emit(
-    writer: &PredictionWriter<'_>,
-    out: &mut dyn Write,
-    predictions: Vec<Prediction>,
-) -> Result<()> {
-    for p in predictions {
-        let subject = Subject {
-            sample: &p.sample,
-            frame: p.frame,
-            robot: &p.robot,
-        };
-        writer.line(out, &subject, &p.probabilities, &p.seen_by, Vec::new())?;
+/// A GCN-GRU run's answers: each robot's view smoothed on its own track and
+/// written.
+struct Answers<'w> {
+    writer: &'w PredictionWriter<'w>,
+    smoother: Smoother,
+}
+
+impl Answers<'_> {
+    /// One line per prediction, flushed.
+    fn emit(&mut self, out: &mut dyn Write, predictions: Vec<Prediction>) -> Result<()> {
+        for p in predictions {
+            let subject = Subject {
+                sample: &p.sample,
+                frame: p.frame,
+                robot: &p.robot,
+            };
+            let probabilities = self
+                .smoother
+                .smooth(&Smoother::track(&p.sample, &p.robot), &p.probabilities);
+            self.writer
+                .line(out, &subject, &probabilities, &p.seen_by, Vec::new())?;
+        }
+        out.flush()?;
+        Ok(())
     }
-    out.flush()?;
-    Ok(())
 }
