@@ -28,8 +28,8 @@ use support::{hoi, run_fails, run_ok, stdout, synth_homecare, train_quietly};
 /// At most 101: the ports of higher domains fall in Linux's ephemeral range,
 /// where another test's TCP port could take them.
 fn domain(which: u16) -> u16 {
-    assert!(which < 7);
-    10 + (std::process::id() % 13) as u16 * 7 + which
+    assert!(which < 8);
+    10 + (std::process::id() % 11) as u16 * 8 + which
 }
 
 fn peer() -> Command {
@@ -375,6 +375,92 @@ fn the_node_answers_best_effort_and_reliable_publishers_by_default() {
     // (A silence warning may come first: the peer takes seconds to start.)
     assert!(!err.contains("cannot match"), "{err}");
     assert!(err.contains("24 messages received, 24 answered"), "{err}");
+}
+
+/// Issue 32: with `--set smoothing.method=ema` the node's answers (one
+/// camera frame, one track) are `hoi infer`'s on the same graphs as frames of
+/// one sample, smoothed the same way; a bad value is refused before the node
+/// starts, naming the key.
+#[test]
+fn the_node_smooths_its_answers_per_camera_frame_as_infer_does() {
+    let dir = common::tempdir();
+    let (run, graphs) = trained(dir.path());
+    let smoothing = [
+        "--set",
+        "smoothing.method=ema",
+        "--set",
+        "smoothing.alpha=0.3",
+    ];
+    let mut csv = String::from("sample,frame,object,x,y,z\n");
+    for (i, g) in graphs.iter().enumerate() {
+        for n in &g.nodes {
+            let [x, y, z] = n.pos;
+            csv += &format!("camera,{i},{},{x},{y},{z}\n", n.object);
+        }
+    }
+    let file = dir.path().join("frames.csv");
+    std::fs::write(&file, csv).unwrap();
+    let infer_lines = |extra: &[&str]| -> Vec<serde_json::Value> {
+        let out = run_ok(
+            hoi()
+                .args(["infer", "--format", "jsonl", "--run"])
+                .arg(&run)
+                .arg("--input")
+                .arg(&file)
+                .args(extra),
+        );
+        stdout(&out)
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let smoothed = infer_lines(&smoothing);
+    assert_ne!(smoothed, infer_lines(&[]), "smoothing changes the answers");
+    let spec = dir.path().join("graphs.json");
+    std::fs::write(&spec, graphs_json(&graphs, None).to_string()).unwrap();
+    let d = domain(7).to_string();
+    let e = run_fails(
+        hoi()
+            .args(["ros2", "--localhost-only", "--domain-id", &d, "--run"])
+            .arg(&run)
+            .args(["--set", "smoothing.switch_probability=1"]),
+    );
+    assert!(e.contains("smoothing.switch_probability"), "{e}");
+    let node = Running::start(
+        hoi()
+            .args(["ros2", "--localhost-only", "--domain-id", &d])
+            .args(["--reliability", "reliable", "--run"])
+            .arg(&run)
+            .args(smoothing),
+    );
+    let answers = run_peer(&[
+        "publish",
+        "--domain",
+        &d,
+        "--graphs",
+        spec.to_str().unwrap(),
+        "--reliability",
+        "reliable",
+    ]);
+    assert_eq!(answers.len(), graphs.len());
+    let mut answers: Vec<serde_json::Value> = answers
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    answers.sort_by_key(|a| a["sec"].as_u64());
+    for (a, want) in answers.iter().zip(&smoothed) {
+        let line = a.to_string();
+        let results = a["results"].as_array().unwrap();
+        assert_eq!(results[0][0], want["label"], "{line}");
+        for r in results {
+            let p = want["probabilities"][r[0].as_str().unwrap()]
+                .as_f64()
+                .unwrap();
+            assert!((r[1].as_f64().unwrap() - p).abs() < 1e-5, "{line}: {want}");
+        }
+    }
+    let (status, err) = node.stop();
+    assert!(status.success(), "{err}");
 }
 
 /// A reader asked to be `reliable` cannot match a best-effort publisher:

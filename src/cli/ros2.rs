@@ -87,6 +87,10 @@ pub struct Ros2Args {
     /// Stop after this many detections messages [default: until SIGINT / SIGTERM].
     #[arg(long, value_parser = crate::flags::at_least_one_u64)]
     max_messages: Option<u64>,
+    /// Set a `[smoothing]` key over the run's (`--set smoothing.method=hmm`):
+    /// answers smoothed over time per header frame_id.
+    #[arg(long = "set", value_name = "smoothing.KEY=VALUE")]
+    sets: Vec<String>,
 }
 
 pub fn run(args: Ros2Args) -> Result<()> {
@@ -99,5 +103,6 @@ pub fn run(args: Ros2Args) -> Result<()> {
         checkpoint: args.checkpoint,
         device: args.device,
         max_messages: args.max_messages,
+        smoothing: args.sets,
     })
 }

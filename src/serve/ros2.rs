@@ -8,6 +8,11 @@
 //! probability is below `confidence.threshold`) an `unknown` hypothesis with
 //! score 0 comes first, so `results[0].class_id` is always the answer.
 //!
+//! With `[smoothing]` (or `--set smoothing.method=hmm`) the answers are
+//! smoothed over time per header `frame_id` (one camera, one person in view)
+//! before the `unknown` rule, in the Classification and the JSON line alike
+//! ([`super::smooth`]).
+//!
 //! A message hoi cannot use (undecodable CDR, no usable detection, an object
 //! the model does not know) is counted, its first occurrence said on stderr,
 //! and the node goes on; the counts are printed when it stops (SIGINT /
@@ -20,6 +25,7 @@ use std::time::Duration;
 use anyhow::Result;
 
 use super::output::{Format, PredictionWriter, Subject};
+use super::smooth::Smoother;
 use crate::config::Backend;
 use crate::data::{Graph, UnseenObjects};
 use crate::models::scene::model::GraphModel;
@@ -47,6 +53,8 @@ pub struct Ros2Options {
     pub device: Backend,
     /// Stop after this many detections messages [default: until SIGINT / SIGTERM].
     pub max_messages: Option<u64>,
+    /// `smoothing.KEY=VALUE` over the run's `[smoothing]` (`--set`).
+    pub smoothing: Vec<String>,
 }
 
 /// The file name answers' errors point at.
@@ -71,6 +79,8 @@ pub fn run(opts: &Ros2Options) -> Result<()> {
         &opts.classes,
         model.checkpoint.card.config.data.max_nodes,
     )?;
+    // A bad --set is said before the node starts.
+    let smoothing = super::infer::smoothing(&model.checkpoint.card.config, &opts.smoothing)?;
     let stop = node::stop_flag()?;
     let mut ros = RosNode::start(config, &opts.node)?;
     let (detections, answers) = (
@@ -86,7 +96,7 @@ pub fn run(opts: &Ros2Options) -> Result<()> {
         opts.run.display(),
         ros.describe()
     );
-    let mut answerer = Answerer::new(model, mapping);
+    let mut answerer = Answerer::new(model, mapping, Smoother::new(&smoothing));
     let out = &mut std::io::stdout().lock();
     while !node::stopped(&stop) && opts.max_messages.is_none_or(|m| answerer.received < m) {
         ros.wait(Duration::from_millis(200))?;
@@ -113,6 +123,7 @@ struct Answerer {
     mapping: Mapping,
     labels: Vec<String>,
     threshold: f64,
+    smoother: Smoother,
     received: u64,
     answered: u64,
     skipped: Skipped,
@@ -120,11 +131,12 @@ struct Answerer {
 }
 
 impl Answerer {
-    fn new(model: GraphModel, mapping: Mapping) -> Self {
+    fn new(model: GraphModel, mapping: Mapping, smoother: Smoother) -> Self {
         let card = &model.checkpoint.card;
         Self {
             labels: card.labels.names().to_vec(),
             threshold: card.config.confidence.threshold,
+            smoother,
             model,
             mapping,
             received: 0,
@@ -176,6 +188,11 @@ impl Answerer {
         let Some(p) = self.probabilities(&graph)? else {
             return Ok(None);
         };
+        // One track per camera frame: the stamp that names the graph changes
+        // with every message.
+        let p = self
+            .smoother
+            .smooth(&Smoother::track(&msg.header.frame_id, ""), &p);
         let writer =
             PredictionWriter::graphs(Format::Jsonl, &self.labels, self.threshold, false, false);
         writer.line(out, &Subject::of(&graph), &p, &[], Vec::new())?;
