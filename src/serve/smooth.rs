@@ -24,7 +24,10 @@
 //! The smoothed probabilities are the answer's: its label, its printed
 //! probabilities and the `confidence.threshold` rule (`unknown`) all use them.
 //! Both filters run per answer, so their settings are tuned for a stream's
-//! rate (the README gives figures at 5 Hz).
+//! rate. Measured at 5 Hz (`scripts/smoothing.sh`, README "Answers that do
+//! not flicker"), `ema` with α = 0.2 cuts label changes on steady activity
+//! 16-22× and follows a change within 0.8 s; `hmm` only 2-3×, because a
+//! model that is confidently wrong on one frame outweighs its prior.
 
 use std::collections::HashMap;
 
