@@ -67,8 +67,10 @@ pub struct EpochMetrics {
     /// the same checkpoint bytes; `metrics.csv` keeps it (`None` = not known).
     #[serde(skip)]
     pub seconds: Option<f64>,
-    /// Wall time of the epoch's checkpoint writes (`best`, `last`, top-k:
-    /// serialised, written, fsync'd, renamed), kept like `seconds`.
+    /// Wall time the training loop spent on the epoch's checkpoints (`best`,
+    /// `last`, top-k): serialising them and handing them to the background
+    /// writer, which writes, fsyncs and renames them while the next epoch
+    /// trains (the loop waits for it only when it is behind). Kept like `seconds`.
     #[serde(skip)]
     pub checkpoint_seconds: Option<f64>,
 }
@@ -235,6 +237,8 @@ pub struct CardBase<'a> {
     pub labels: &'a Vocabulary,
 }
 
+/// Writes the checkpoint of `model` and `adam` after `history` to `file`
+/// (through a temporary, fsync'd and renamed: see [`crate::files::write_atomic`]).
 pub fn save<M: Module>(
     file: &Path,
     base: &CardBase,
@@ -243,6 +247,38 @@ pub fn save<M: Module>(
     history: &[EpochMetrics],
     best_epoch: Option<usize>,
 ) -> Result<()> {
+    crate::files::write_atomic(file, &encode(base, model, adam, history, best_epoch)?)
+}
+
+/// The bytes [`save`] writes: the same for the same state.
+pub fn encode<M: Module>(
+    base: &CardBase,
+    model: &M,
+    adam: &Adam,
+    history: &[EpochMetrics],
+    best_epoch: Option<usize>,
+) -> Result<Vec<u8>> {
+    snapshot(base, model, adam, history, best_epoch).encode()
+}
+
+/// A checkpoint's content copied to the host, not yet encoded: cheap to
+/// take (a copy of the tensors and the card's fields), so that `hoi train`
+/// takes it on the training thread and leaves the checksums and the
+/// encoding ([`Snapshot::encode`]) to its background writer.
+pub struct Snapshot {
+    tensors: Vec<NamedTensor>,
+    /// The card, but for `tensors_sha256` (filled in by `encode`).
+    card: Card,
+}
+
+/// The state of `model` and `adam` after `history`, as [`save`] would write it.
+pub fn snapshot<M: Module>(
+    base: &CardBase,
+    model: &M,
+    adam: &Adam,
+    history: &[EpochMetrics],
+    best_epoch: Option<usize>,
+) -> Snapshot {
     let mut tensors: Vec<NamedTensor> = weights::collect(model)
         .into_iter()
         .map(|t| NamedTensor {
@@ -266,13 +302,22 @@ pub fn save<M: Module>(
         adam_step: adam.step,
         history: history.to_vec(),
         best_epoch,
-        tensors_sha256: weights::digest(&tensors),
+        tensors_sha256: String::new(),
         temperature: 1.0,
         feature_bound: None,
         card_sha256: None,
     };
-    let meta = card_meta(&card)?;
-    crate::files::write_atomic(file, &weights::to_safetensors(&tensors, meta)?)
+    Snapshot { tensors, card }
+}
+
+impl Snapshot {
+    /// The checkpoint file's bytes: the tensors' checksum, the signed card,
+    /// the safetensors encoding.
+    pub fn encode(mut self) -> Result<Vec<u8>> {
+        self.card.tensors_sha256 = weights::digest(&self.tensors);
+        let meta = card_meta(&self.card)?;
+        weights::to_safetensors(&self.tensors, meta)
+    }
 }
 
 /// Reads and verifies a checkpoint: format, version and checksum.

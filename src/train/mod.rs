@@ -28,12 +28,14 @@ use crate::report::plot::{self, Series};
 use crate::report::{self, Report};
 use crate::train::optim::Adam;
 use crate::{device, files};
+use writer::{Op, Writer};
 
 pub mod controls;
 pub mod cv;
 pub mod interrupt;
 pub mod optim;
 pub mod split;
+pub(crate) mod writer;
 
 pub use split::{Split, SplitSamples};
 
@@ -542,6 +544,19 @@ fn fit<L: Learner>(
         stop
     };
     let resumed_stopped = stopped_early(&progress.history);
+    // Every run file the loop writes goes through this one writer, in order
+    // (see `writer`'s comment for why a kill still leaves a whole run).
+    let mut queue = Writer::start(out)?;
+    // The loop's ends (an interruption, early stopping, the last epoch) wait
+    // for every queued write first: a report or a note about the saved epoch
+    // must find it on disk. `?` on an error drops the writer, which also
+    // waits for the writes queued before it.
+    let drain = |queue: Writer, phases: &mut Phases| -> Result<()> {
+        let waiting = Instant::now();
+        let done = queue.finish();
+        phases.checkpoints += waiting.elapsed().as_secs_f64();
+        done
+    };
     for epoch in progress.history.len()..cfg.train.epochs {
         if resumed_stopped {
             break;
@@ -557,6 +572,7 @@ fn fit<L: Learner>(
             &ad,
         ) else {
             bar.finish_and_clear();
+            drain(queue, &mut phases)?;
             return Err(interrupted(&progress.history).into());
         };
         progress.net = net;
@@ -568,17 +584,19 @@ fn fit<L: Learner>(
         m.seconds = Some(epoch_started.elapsed().as_secs_f64());
         show_epoch(&bar, &m, cfg.train.epochs, quiet);
         let saving = Instant::now();
-        save_epoch(out, &base, &mut progress, m, &cfg.train)?;
+        save_epoch(out, &base, &mut progress, m, &cfg.train, &mut queue)?;
         phases.checkpoints += saving.elapsed().as_secs_f64();
         if stopped_early(&progress.history) {
             break;
         }
         if interrupt::requested() && progress.history.len() < cfg.train.epochs {
             bar.finish_and_clear();
+            drain(queue, &mut phases)?;
             return Err(interrupted(&progress.history).into());
         }
     }
     bar.finish_and_clear();
+    drain(queue, &mut phases)?;
     let reporting = Instant::now();
     final_report(learner, out, &progress.history, device, quiet)?;
     phases.report = reporting.elapsed().as_secs_f64();
@@ -593,10 +611,13 @@ struct Phases {
     /// From the command's start to the first epoch: the data read and
     /// encoded, the split, the run directory.
     load: f64,
-    /// The epochs' training steps, their validation, and the checkpoint
-    /// writes after each (`last`, `best` when it improved, metrics.csv, curves).
+    /// The epochs' training steps and their validation.
     epochs: f64,
     validation: f64,
+    /// What the loop waited for the run's files: serialising each epoch's
+    /// checkpoints (`last`, `best` when it improved, top-k), metrics.csv and
+    /// the curves and queueing them for the background writer, plus the wait
+    /// for its last writes at the end. The writing itself overlaps training.
     checkpoints: f64,
     /// The best checkpoint on the test split (and calibration).
     report: f64,
@@ -882,17 +903,29 @@ fn remove_pushed_out(
     history: &[EpochMetrics],
     train: &crate::config::TrainConfig,
 ) -> Result<()> {
-    if train.save_top_k <= 1 {
-        return Ok(());
-    }
-    let top = controls::top_epochs(history, train);
-    for e in 1..=history.len() {
-        let file = checkpoint::path(out, &epoch_name(e));
-        if !top.contains(&e) && file.exists() {
+    for file in pushed_out(out, history, train) {
+        if file.exists() {
             files::remove_own(&file)?;
         }
     }
     Ok(())
+}
+
+/// The top-k files of the epochs of `history` that are not among the k best
+/// (where they exist: a file is only removed if it is there).
+fn pushed_out(
+    out: &Path,
+    history: &[EpochMetrics],
+    train: &crate::config::TrainConfig,
+) -> Vec<PathBuf> {
+    if train.save_top_k <= 1 {
+        return Vec::new();
+    }
+    let top = controls::top_epochs(history, train);
+    (1..=history.len())
+        .filter(|e| !top.contains(e))
+        .map(|e| checkpoint::path(out, &epoch_name(e)))
+        .collect()
 }
 
 /// The checkpoint name of one of the top-k epochs.
@@ -914,13 +947,15 @@ fn progress_best_epoch(history: &[EpochMetrics], train: &crate::config::TrainCon
 
 /// Records epoch `m`: its top-k file when it is among the k best, `best` when
 /// the monitored metric improved (without a validation split, every epoch is
-/// the best so far), `last` always, then `metrics.csv` and the curves.
+/// the best so far), `last` always, then `metrics.csv` and the curves. The
+/// bytes are made here; `queue` writes them, in this order, in the background.
 fn save_epoch<N: Module>(
     out: &Path,
     base: &CardBase,
     progress: &mut Progress<N>,
     m: EpochMetrics,
     train: &crate::config::TrainConfig,
+    queue: &mut Writer,
 ) -> Result<()> {
     let epoch = m.epoch;
     // Without a validation split every epoch is the best so far.
@@ -931,36 +966,47 @@ fn save_epoch<N: Module>(
     let score = score.unwrap_or(f64::INFINITY);
     progress.history.push(m);
     let started = Instant::now();
-    let save = |which: &str, best: Option<usize>| {
-        checkpoint::save(
-            &checkpoint::path(out, which),
-            base,
-            &progress.net,
-            &progress.adam,
-            &progress.history,
-            best,
-        )
-    };
     let best_after = if improved {
         Some(epoch)
     } else {
         progress.best.map(|b| b.0)
     };
+    // The top-k file, `best` and `last` of one epoch hold the same card (this
+    // history, `best_after`) and tensors, hence the same bytes: copied to the
+    // host here (the network trains on), encoded once by the writer.
+    let snapshot = checkpoint::snapshot(
+        base,
+        &progress.net,
+        &progress.adam,
+        &progress.history,
+        best_after,
+    );
+    let mut paths = Vec::new();
     // The top-k file before `last`: a kill after `last` is saved must not
     // leave an epoch the resumed run will not write again without its file.
     if train.save_top_k > 1 && controls::top_epochs(&progress.history, train).contains(&epoch) {
-        save(&epoch_name(epoch), best_after)?;
+        paths.push(checkpoint::path(out, &epoch_name(epoch)));
     }
     if improved {
-        save("best", Some(epoch))?;
+        paths.push(checkpoint::path(out, "best"));
         progress.best = Some((epoch, score));
     }
-    save("last", progress.best.map(|b| b.0))?;
-    remove_pushed_out(out, &progress.history, train)?;
+    paths.push(checkpoint::path(out, "last"));
+    let mut ops = vec![Op::Checkpoint(paths, Box::new(snapshot))];
+    ops.extend(
+        pushed_out(out, &progress.history, train)
+            .into_iter()
+            .map(Op::RemoveIfPresent),
+    );
+    queue.send(ops)?;
     if let Some(m) = progress.history.last_mut() {
         m.checkpoint_seconds = Some(started.elapsed().as_secs_f64());
     }
-    write_metrics(out, &progress.history)
+    let records = metrics_files(out, &progress.history)?
+        .into_iter()
+        .map(|(path, bytes)| Op::Write(path, std::sync::Arc::new(bytes)))
+        .collect();
+    queue.send(records)
 }
 
 /// Calibrates the best and last checkpoints on the validation split (never on
@@ -1089,7 +1135,17 @@ fn restore_seconds(out: &Path, history: &mut [EpochMetrics]) {
     }
 }
 
+/// Writes `metrics.csv` and the curves of `history` (see [`metrics_files`]).
 fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
+    for (path, bytes) in metrics_files(out, history)? {
+        files::write_atomic(&path, &bytes)?;
+    }
+    Ok(())
+}
+
+/// `metrics.csv`, `loss.svg` and `accuracy.svg` of `history`: paths and bytes.
+fn metrics_files(out: &Path, history: &[EpochMetrics]) -> Result<Vec<(PathBuf, Vec<u8>)>> {
+    let mut written = Vec::new();
     let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record([
         "epoch",
@@ -1117,7 +1173,7 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
                 .map_or(String::new(), |s| format!("{s:.3}")),
         ])?;
     }
-    files::write_atomic(&out.join("metrics.csv"), &w.into_inner()?)?;
+    written.push((out.join("metrics.csv"), w.into_inner()?));
     let series = |f: fn(&EpochMetrics) -> Option<f64>| -> Vec<(f64, f64)> {
         history
             .iter()
@@ -1159,9 +1215,9 @@ fn write_metrics(out: &Path, history: &[EpochMetrics]) -> Result<()> {
                 },
             ],
         );
-        files::write_atomic(&out.join(file), svg.as_bytes())?;
+        written.push((out.join(file), svg.into_bytes()));
     }
-    Ok(())
+    Ok(written)
 }
 
 #[cfg(test)]
