@@ -300,3 +300,55 @@ fn sigint_stops_with_a_note_and_the_run_resumes() {
         saved + 3
     );
 }
+
+/// A write that fails in the background writer (here: the checkpoints folder
+/// replaced by a file mid-run, so nothing can be created in it) ends
+/// `hoi train` with exit 1 and an error naming the file and how to continue:
+/// never a panic, never a run that goes on as if its checkpoints were saved.
+#[test]
+fn a_failed_background_write_stops_training_with_an_error() {
+    let dir = common::tempdir();
+    setup(dir.path());
+    let run = dir.path().join("run");
+    let mut child = train(dir.path(), "run")
+        .args(["--epochs", "100000"])
+        .args(["--set", "train.schedule=\"constant\""])
+        .args(["--set", "train.patience=0"])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while std::fs::read_to_string(run.join("metrics.csv")).map_or(0, |t| t.lines().count()) < 3 {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no epoch saved"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let checkpoints = run.join("checkpoints");
+    // Retried: the writer may create the folder again between the two steps.
+    for n in 0.. {
+        assert!(n < 1000, "the checkpoints folder could not be replaced");
+        let _ = std::fs::rename(&checkpoints, dir.path().join(format!("moved-{n}")));
+        if std::fs::File::create_new(&checkpoints).is_ok() {
+            break;
+        }
+    }
+    while child.try_wait().unwrap().is_none() {
+        if started.elapsed() > Duration::from_secs(120) {
+            let _ = child.kill();
+            panic!("training went on after its checkpoints could not be written");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("writing the run's files failed")
+            && stderr.contains(&format!("hoi train --resume {}", run.display()))
+            && stderr.contains(&checkpoints.display().to_string()),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
