@@ -614,10 +614,11 @@ struct Phases {
     /// The epochs' training steps and their validation.
     epochs: f64,
     validation: f64,
-    /// What the loop waited for the run's files: serialising each epoch's
-    /// checkpoints (`last`, `best` when it improved, top-k), metrics.csv and
-    /// the curves and queueing them for the background writer, plus the wait
-    /// for its last writes at the end. The writing itself overlaps training.
+    /// What the loop waited for the run's files: copying each epoch's
+    /// checkpoint (`last`, `best` when it improved, top-k) to the host,
+    /// rendering metrics.csv and the curves, queueing them for the background
+    /// writer (which encodes and writes them while training goes on), and
+    /// the wait for its last writes at the end.
     checkpoints: f64,
     /// The best checkpoint on the test split (and calibration).
     report: f64,
