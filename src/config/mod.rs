@@ -124,6 +124,10 @@ pub struct DataConfig {
     /// up to about 500 bytes a row (measured with 2-node graphs: 4 million rows
     /// took 2.0 GB). `hoi infer` on stdin streams instead.
     pub max_rows: usize,
+    /// A canonical row whose `confidence` is below this is dropped (a missed or
+    /// unsure keypoint is no node, never a point at the origin). Rows without a
+    /// confidence are always read.
+    pub min_keypoint_confidence: f64,
     /// At eval / infer time, an object class not seen in training is an error unless
     /// this names a training class to map it to.
     pub unknown_object: Option<String>,
@@ -154,6 +158,7 @@ impl Default for DataConfig {
             max_position: 1000.0,
             max_line_bytes: 1 << 20,
             max_rows: 1_000_000,
+            min_keypoint_confidence: 0.3,
             unknown_object: None,
             anchor: "face".into(),
             split: SplitRule::Auto,
@@ -651,6 +656,12 @@ impl DataConfig {
                 "data.max_nodes = {} is below data.min_nodes = {}",
                 self.max_nodes,
                 self.min_nodes
+            );
+        }
+        if !(0.0..=1.0).contains(&self.min_keypoint_confidence) {
+            bail!(
+                "data.min_keypoint_confidence = {} is out of range: expected 0 to 1 (0: keep every row)",
+                self.min_keypoint_confidence
             );
         }
         if self.max_position.is_nan() || self.max_position <= 0.0 {

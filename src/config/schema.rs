@@ -72,6 +72,11 @@ const BEFORE_MODELS: &[Key] = &[
         doc: "a loaded file with more rows is a limit error (memory: ~500 B a row of a 2-node graph without pose; a row with `pose_*` / `feat_*` columns also keeps 4 bytes a value, so the bound is `max_rows` rows of at most `max_line_bytes` each)",
     },
     Key {
+        name: "data.min_keypoint_confidence",
+        kind: "float",
+        doc: "a canonical row whose `confidence` column is below this is dropped, not read as a node (a missed or unsure keypoint is never a point at the origin); rows without a confidence are always kept; 0 keeps every row",
+    },
+    Key {
         name: "data.anchor",
         kind: "string",
         doc: "the human's class: never removed by augmentation",

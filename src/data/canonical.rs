@@ -1,7 +1,7 @@
 //! The canonical long CSV: one row per detected node, columns found by name
 //! in the header (`sample`, `label`, `object`, `x, y, z` or `u, v, depth`,
-//! and optional `frame`, `robot`, `group`, `pose_*`, `feat_*`). See
-//! `docs/data-format.md`.
+//! and optional `frame`, `robot`, `group`, `confidence`, `pose_*`, `feat_*`).
+//! See `docs/data-format.md`.
 
 use std::collections::HashMap;
 use std::io::Read;
@@ -92,6 +92,7 @@ pub fn read_canonical(
     Ok(Dataset {
         graphs,
         skipped_rows: 0,
+        masked_rows: reader.masked_rows(),
         has_frame: reader.has_frame(),
         has_robot: reader.has_robot(),
         pose_dim: reader.pose_dim(),
@@ -171,6 +172,9 @@ impl PerSample {
 }
 
 /// What a stream reader gives: a row, or the end of the graph being read.
+// A row is moved once, straight into its graph: boxing it would cost an
+// allocation a row for no memory saved (one item lives at a time).
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum Item {
     Row(Row),
@@ -199,6 +203,8 @@ struct Columns {
     frame: Option<usize>,
     robot: Option<usize>,
     group: Option<usize>,
+    /// The detector's or pose estimator's score of the row, in [0, 1].
+    confidence: Option<usize>,
     /// `pose_0` … `pose_K`, in index order.
     pose: Vec<usize>,
     /// `feat_0` … `feat_K`, in index order.
@@ -298,6 +304,15 @@ enum Position {
     Pixel([usize; 3], Camera),
 }
 
+/// What one record of the input gives [`CanonicalReader::next_item`].
+#[allow(clippy::large_enum_variant)] // as `Item`: one lives at a time
+enum Record {
+    Item(Item),
+    /// A row below `data.min_keypoint_confidence`, dropped.
+    Masked,
+    End,
+}
+
 /// A streaming reader of canonical rows: memory stays bounded whatever the file size.
 pub struct CanonicalReader<R: Read> {
     csv: csv::Reader<LineGuard<R>>,
@@ -308,6 +323,8 @@ pub struct CanonicalReader<R: Read> {
     header_len: usize,
     labels_required: bool,
     pub(super) limits: Limits,
+    /// Rows dropped for a confidence below `limits.min_confidence`.
+    masked: usize,
 }
 
 impl<R: Read> CanonicalReader<R> {
@@ -379,6 +396,7 @@ impl<R: Read> CanonicalReader<R> {
             frame: find("frame"),
             robot: find("robot"),
             group: find("group"),
+            confidence: find("confidence"),
             pose: numbered_columns(&header, "pose_", file)?,
             feat: numbered_columns(&header, "feat_", file)?,
         };
@@ -390,6 +408,7 @@ impl<R: Read> CanonicalReader<R> {
             record: csv::StringRecord::new(),
             labels_required: labels == LabelPolicy::Required,
             limits,
+            masked: 0,
         })
     }
 
@@ -415,6 +434,33 @@ impl<R: Read> CanonicalReader<R> {
 
     pub fn feat_dim(&self) -> usize {
         self.columns.feat.len()
+    }
+
+    /// Rows read so far and dropped for a `confidence` below
+    /// `data.min_keypoint_confidence`.
+    pub fn masked_rows(&self) -> usize {
+        self.masked
+    }
+
+    /// The row's `confidence`: `None` without the column or with the field
+    /// empty (a detection that gives none), else a number in [0, 1].
+    fn confidence(&self, line: u64) -> Result<Option<f32>, DataError> {
+        let Some(i) = self.columns.confidence else {
+            return Ok(None);
+        };
+        let v = self.record.get(i).unwrap_or("");
+        if v.is_empty() {
+            return Ok(None);
+        }
+        match v.parse::<f32>() {
+            Ok(c) if (0.0..=1.0).contains(&c) => Ok(Some(c)),
+            _ => Err(err(
+                &self.file,
+                line,
+                i + 1,
+                format!("column `confidence`: expected a number from 0 to 1, found {v:?}"),
+            )),
+        }
     }
 
     /// A vector given by numbered columns: all empty (none, an empty `Vec`) or all
@@ -473,13 +519,24 @@ impl<R: Read> CanonicalReader<R> {
 
     /// The next row, or an end-of-graph mark (an empty line of the input).
     pub fn next_item(&mut self) -> Result<Option<Item>, DataError> {
+        loop {
+            match self.read_item()? {
+                Record::Masked => self.masked += 1,
+                Record::Item(item) => return Ok(Some(item)),
+                Record::End => return Ok(None),
+            }
+        }
+    }
+
+    /// One record of the input: an item, a row masked for its confidence, or the end.
+    fn read_item(&mut self) -> Result<Record, DataError> {
         match self.csv.read_record(&mut self.record) {
-            Ok(false) => return Ok(None),
+            Ok(false) => return Ok(Record::End),
             Ok(true) => {}
             Err(e) => return Err(csv_error(&self.file, e)),
         }
         if self.record.len() == 1 && &self.record[0] == GRAPH_END {
-            return Ok(Some(Item::GraphEnd));
+            return Ok(Record::Item(Item::GraphEnd));
         }
         let line = self.record.position().map_or(0, |p| p.line());
         if self.record.len() != self.header_len {
@@ -493,6 +550,13 @@ impl<R: Read> CanonicalReader<R> {
                     self.header_len
                 ),
             ));
+        }
+        // A keypoint the estimator is unsure of (or missed, written with a
+        // confidence of 0 and often at the origin) is no node: checked before
+        // the position, which such a row may leave empty.
+        let confidence = self.confidence(line)?;
+        if confidence.is_some_and(|c| c < self.limits.min_confidence) {
+            return Ok(Record::Masked);
         }
         let c = &self.columns;
         let field = |i: usize| self.record.get(i).unwrap_or("");
@@ -542,7 +606,7 @@ impl<R: Read> CanonicalReader<R> {
             .map(str::to_string);
         let pose = self.vector(&c.pose, "pose", line)?;
         let feat = self.vector(&c.feat, "feat", line)?;
-        Ok(Some(Item::Row(Row {
+        Ok(Record::Item(Item::Row(Row {
             sample,
             frame,
             robot,
@@ -554,6 +618,7 @@ impl<R: Read> CanonicalReader<R> {
                 line,
                 pose,
                 feat,
+                confidence,
             },
         })))
     }
@@ -736,6 +801,58 @@ pub(super) mod tests {
         let e = error_of("sample,label,object,x,y,z,pose_0,pose_2\n");
         assert_eq!(e.line, 1);
         assert!(e.message.contains("`pose_1` is missing"), "{e}");
+    }
+
+    #[test]
+    fn low_confidence_rows_are_masked_not_placed_at_the_origin() {
+        // A pose estimator writes a missed keypoint with confidence 0, at the
+        // origin or with no position at all: neither becomes a node.
+        let d = read(
+            "sample,label,object,x,y,z,confidence\ns,a,face,0,0,1,\ns,a,nose,0.1,0,1,0.95\ns,a,left_wrist,0,0,0,0\ns,a,left_ankle,,,,0.1\ns,a,book,0,1,1,0.3\n",
+            LabelPolicy::Required,
+        )
+        .unwrap();
+        let names: Vec<&str> = d.graphs[0]
+            .nodes
+            .iter()
+            .map(|n| n.object.as_str())
+            .collect();
+        assert_eq!(
+            names,
+            ["face", "nose", "book"],
+            "0.3 is kept: below it is masked"
+        );
+        assert_eq!(d.masked_rows, 2);
+        assert_eq!(d.graphs[0].nodes[0].confidence, None);
+        assert_eq!(d.graphs[0].nodes[1].confidence, Some(0.95));
+        assert_eq!(d.graphs[0].nodes[1].line, 3, "lines count masked rows");
+        // A threshold of 0 keeps every row that has a position.
+        let dir = crate::testutil::tempdir();
+        let path = dir.path().join("d.csv");
+        std::fs::write(
+            &path,
+            "sample,label,object,x,y,z,confidence\ns,a,face,0,0,1,\ns,a,nose,0,0,0,0\n",
+        )
+        .unwrap();
+        let all = Limits {
+            min_confidence: 0.0,
+            ..Limits::default()
+        };
+        let d = load(&path, LabelPolicy::Required, None, all).unwrap();
+        assert_eq!((d.graphs[0].nodes.len(), d.masked_rows), (2, 0));
+    }
+
+    #[test]
+    fn a_bad_confidence_names_line_and_column() {
+        for bad in ["high", "1.5", "-0.1", "NaN", "inf"] {
+            let e = error_of(&format!(
+                "sample,label,object,x,y,z,confidence\ns,a,face,0,0,1,\ns,a,nose,0,0,1,{bad}\n"
+            ));
+            assert_eq!((e.line, e.column), (3, 7), "{bad}: {e}");
+            assert!(e.message.contains("`confidence`"), "{e}");
+            assert!(e.message.contains(&format!("{bad:?}")), "{e}");
+            assert!(e.to_string().contains("d.csv:3:7"), "{e}");
+        }
     }
 
     #[test]

@@ -17,6 +17,10 @@ pub struct Node {
     pub pose: Vec<f32>,
     /// Appearance features (`feat_*` columns), empty when the file has none.
     pub feat: Vec<f32>,
+    /// The `confidence` column (a pose estimator's keypoint score, a
+    /// detector's score), `None` where the row gives none. Rows below
+    /// `data.min_keypoint_confidence` never become nodes.
+    pub confidence: Option<f32>,
 }
 
 /// The rows that share (`sample`, `frame`, `robot`): one scene graph.
@@ -58,6 +62,8 @@ pub struct Dataset {
     pub graphs: Vec<Graph>,
     /// Rows the seed's wide format says to skip (empty fields, fewer than two nodes).
     pub skipped_rows: usize,
+    /// Canonical rows dropped for a `confidence` below `data.min_keypoint_confidence`.
+    pub masked_rows: usize,
     /// Whether the input had `frame` / `robot` columns (inference echoes them).
     pub has_frame: bool,
     pub has_robot: bool,

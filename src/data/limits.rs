@@ -20,6 +20,9 @@ pub struct Limits {
     /// The largest |x|, |y| or |z| a node may have, in metres
     /// (`data.max_position`; see [`room`](super::room)).
     pub max_position: f32,
+    /// Rows with a `confidence` below this are dropped, not read as nodes
+    /// (`data.min_keypoint_confidence`).
+    pub min_confidence: f32,
 }
 
 impl Limits {
@@ -29,6 +32,7 @@ impl Limits {
             max_rows: config.max_rows,
             max_nodes: config.max_nodes,
             max_position: config.max_position,
+            min_confidence: config.min_keypoint_confidence as f32,
         }
     }
 }

@@ -18,6 +18,7 @@
 //! | [`live`] | end-of-graph marks after a silence, for live sources |
 //! | [`room`] | positions a room can hold |
 //! | [`camera`] | lifting pixel detections to 3-D points |
+//! | [`keypoints`] | the body keypoints (COCO-17) as node classes |
 //! | [`augment`] | augmentation by removing objects |
 //! | [`fingerprint`] | content fingerprints of samples |
 //! | [`wordvec`] | word vectors as node inputs |
@@ -34,6 +35,7 @@ mod canonical;
 mod error;
 pub mod fingerprint;
 mod graph;
+pub mod keypoints;
 mod limits;
 pub mod live;
 pub mod room;

@@ -152,6 +152,7 @@ mod tests {
             line: 1,
             pose: vec![],
             feat: vec![],
+            confidence: None,
         };
         let g = Graph {
             sample: "s".into(),

@@ -6,7 +6,8 @@ use anyhow::Result;
 use super::Graph;
 
 /// Writes graphs as canonical CSV (used by `synth`). `frame` and `robot` are
-/// written when some graph has them; `pose_*` / `feat_*` when some node has them.
+/// written when some graph has them; `confidence`, `pose_*` / `feat_*` when some
+/// node has them.
 pub fn write_canonical<W: std::io::Write>(out: W, graphs: &[Graph]) -> Result<()> {
     write_rows(out, graphs, None)
 }
@@ -30,6 +31,8 @@ fn write_rows<W: std::io::Write>(
     let nodes = || graphs.iter().flat_map(|g| g.nodes.iter());
     let pose_dim = nodes().map(|n| n.pose.len()).max().unwrap_or(0);
     let feat_dim = nodes().map(|n| n.feat.len()).max().unwrap_or(0);
+    // Only then: a file without scores stays byte for byte what it was.
+    let confidence = nodes().any(|n| n.confidence.is_some());
     let mut header: Vec<String> = ["sample", "label"].map(String::from).to_vec();
     if group_of.is_some() {
         header.push("group".to_string());
@@ -38,6 +41,9 @@ fn write_rows<W: std::io::Write>(
         header.extend(["frame".to_string(), "robot".to_string()]);
     }
     header.extend(["object", "x", "y", "z"].map(String::from));
+    if confidence {
+        header.push("confidence".to_string());
+    }
     header.extend((0..pose_dim).map(|k| format!("pose_{k}")));
     header.extend((0..feat_dim).map(|k| format!("feat_{k}")));
     let mut w = csv::Writer::from_writer(out);
@@ -62,6 +68,9 @@ fn write_rows<W: std::io::Write>(
             }
             record.push(n.object.clone());
             record.extend(n.pos.iter().map(|v| format!("{v:.4}")));
+            if confidence {
+                record.push(n.confidence.map_or(String::new(), |c| format!("{c:.3}")));
+            }
             pad(&mut record, &n.pose, pose_dim);
             pad(&mut record, &n.feat, feat_dim);
             w.write_record(&record)?;
@@ -88,5 +97,29 @@ mod tests {
         write_canonical(&mut bytes, &d.graphs).unwrap();
         let back = read(std::str::from_utf8(&bytes).unwrap(), LabelPolicy::Required).unwrap();
         assert_eq!(back.graphs, d.graphs);
+    }
+
+    #[test]
+    fn confidence_is_written_only_when_a_node_has_one() {
+        let text = "sample,label,object,x,y,z,confidence\ns,a,face,0,0,1,\ns,a,nose,0,0,1,0.9\n";
+        let d = read(text, LabelPolicy::Required).unwrap();
+        let mut bytes = Vec::new();
+        write_canonical(&mut bytes, &d.graphs).unwrap();
+        let written = String::from_utf8(bytes).unwrap();
+        assert!(
+            written.starts_with("sample,label,object,x,y,z,confidence\n"),
+            "{written}"
+        );
+        assert!(
+            written.contains("s,a,nose,0.0000,0.0000,1.0000,0.900\n"),
+            "{written}"
+        );
+        let back = read(&written, LabelPolicy::Required).unwrap();
+        assert_eq!(back.graphs, d.graphs);
+        let mut plain = d.graphs.clone();
+        plain[0].nodes.iter_mut().for_each(|n| n.confidence = None);
+        let mut bytes = Vec::new();
+        write_canonical(&mut bytes, &plain).unwrap();
+        assert!(!String::from_utf8(bytes).unwrap().contains("confidence"));
     }
 }

@@ -28,6 +28,8 @@ struct Prepared {
     split: Split,
     samples: SplitSamples,
     skipped_rows: usize,
+    /// Canonical rows dropped for a low `confidence`.
+    masked_rows: usize,
 }
 
 /// `base`'s names in their order, then the new ones, sorted.
@@ -126,7 +128,8 @@ fn prepare(config: Config, base: Option<&TaughtFrom>) -> Result<Prepared> {
         test_graphs,
         split,
         samples,
-        skipped_rows: train.skipped_rows + test.map_or(0, |t| t.skipped_rows),
+        skipped_rows: train.skipped_rows + test.as_ref().map_or(0, |t| t.skipped_rows),
+        masked_rows: train.masked_rows + test.map_or(0, |t| t.masked_rows),
     })
 }
 
@@ -196,7 +199,7 @@ impl SceneGraphs {
     pub(crate) fn summary(&self, how: &str) -> String {
         let p = &self.p;
         format!(
-            "hoi train: {} graphs from {} ({} train / {} val / {} test{}; split by {}), {} classes, {} object classes, device {:?}{how}",
+            "hoi train: {} graphs from {} ({} train / {} val / {} test{}{}; split by {}), {} classes, {} object classes, device {:?}{how}",
             p.graphs.len() + p.test_graphs.len(),
             p.train_file.display(),
             p.split.train.len(),
@@ -204,6 +207,14 @@ impl SceneGraphs {
             self.test.len(),
             if p.skipped_rows > 0 {
                 format!(", {} wide-format rows skipped", p.skipped_rows)
+            } else {
+                String::new()
+            },
+            if p.masked_rows > 0 {
+                format!(
+                    ", {} rows below data.min_keypoint_confidence masked",
+                    p.masked_rows
+                )
             } else {
                 String::new()
             },
