@@ -1497,3 +1497,53 @@ fn the_fused_step_trains_as_burn_autodiff_does_over_a_run() {
     );
     eprintln!("fused vs autodiff after a run: largest parameter difference {worst:e}");
 }
+
+/// `synth homecare` without `--skeleton` writes what the binary before
+/// keypoints wrote (the fixture, from 9291c9d), byte for byte; `--skeleton`
+/// adds a scored body to every scene and the two confusable pairs.
+#[test]
+fn synth_homecare_default_output_is_unchanged_and_skeleton_adds_a_body() {
+    let dir = common::tempdir();
+    let plain = dir.path().join("plain.csv");
+    support::synth_homecare(&plain, 10, 7);
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/synth/homecare-per-scenario-10-seed-7.csv");
+    assert!(
+        std::fs::read(&plain).unwrap() == std::fs::read(&fixture).unwrap(),
+        "synth homecare --per-scenario 10 --seed 7 differs from {}",
+        fixture.display()
+    );
+    let body = dir.path().join("body.csv");
+    run_ok(
+        hoi()
+            .args([
+                "synth",
+                "homecare",
+                "--skeleton",
+                "--per-scenario",
+                "5",
+                "--out",
+            ])
+            .arg(&body),
+    );
+    let text = std::fs::read_to_string(&body).unwrap();
+    assert!(
+        text.starts_with("sample,label,object,x,y,z,confidence\n"),
+        "{}",
+        &text[..80]
+    );
+    for word in [
+        "arranging_books",
+        "clearing_table",
+        "bookshelf",
+        "left_wrist",
+        "right_ankle",
+    ] {
+        assert!(text.contains(word), "no {word}");
+    }
+    let help = stdout(&run_ok(hoi().args(["synth", "homecare", "--help"])));
+    assert!(
+        help.contains("--skeleton") && help.contains("COCO-17"),
+        "{help}"
+    );
+}

@@ -41,7 +41,8 @@ pub enum SynthKind {
         #[arg(long, default_value_t = 1)]
         frame_step: u64,
     },
-    /// Homecare scenes after the seed's Table 1 (eating / reading / working).
+    /// Homecare scenes after the seed's Table 1 (eating / reading / working);
+    /// with --skeleton, a body in each and two pairs only the body separates.
     Homecare {
         #[arg(long)]
         out: PathBuf,
@@ -49,9 +50,18 @@ pub enum SynthKind {
         per_scenario: usize,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Comma-separated activities: eating, reading, working (Table 1), studying.
-        #[arg(long, value_delimiter = ',', default_value = "eating,reading,working")]
-        activities: Vec<String>,
+        /// Comma-separated activities: eating, reading, working (Table 1), studying
+        /// [default: eating,reading,working]. With --skeleton: eating,
+        /// clearing_table, reading, arranging_books, working [default: all five].
+        #[arg(long, value_delimiter = ',')]
+        activities: Option<Vec<String>>,
+        /// Give every scene the person's body: COCO-17 keypoints (3-D, metres,
+        /// with a `confidence` column) posed by the activity, with jitter, missed
+        /// points and an occluded limb; eating / clearing_table and reading /
+        /// arranging_books share their objects' layout, so only the body tells
+        /// them apart (docs/skeleton.md).
+        #[arg(long, conflicts_with = "wide")]
+        skeleton: bool,
         /// Write the seed's wide format instead: --out is a folder with one
         /// pattern file per activity, each a recording of --per-scenario scenes
         /// held for --frames frames (2 Hz), detections jittering frame to frame.
@@ -78,11 +88,16 @@ pub fn run(kind: SynthKind) -> Result<()> {
             wide,
             frames,
             extra_objects,
+            skeleton,
         } => {
             if per_scenario == 0 {
                 anyhow::bail!("--per-scenario 0: expected at least 1 graph per scenario");
             }
-            let names: Vec<&str> = activities.iter().map(String::as_str).collect();
+            let names: Vec<&str> = match &activities {
+                Some(a) => a.iter().map(String::as_str).collect(),
+                None if skeleton => synth::skeleton::SKELETON_ACTIVITIES.to_vec(),
+                None => synth::TABLE_ONE.to_vec(),
+            };
             if let Some(twice) = names
                 .iter()
                 .enumerate()
@@ -93,7 +108,11 @@ pub fn run(kind: SynthKind) -> Result<()> {
             if wide {
                 return write_wide(&out, &names, per_scenario, frames, seed);
             }
-            let mut graphs = synth::homecare_of(&names, per_scenario, seed)?;
+            let mut graphs = if skeleton {
+                synth::skeleton::homecare_skeleton(&names, per_scenario, seed)?
+            } else {
+                synth::homecare_of(&names, per_scenario, seed)?
+            };
             synth::add_clutter(&mut graphs, extra_objects, seed);
             let mut bytes = Vec::new();
             data::write_canonical(&mut bytes, &graphs)?;

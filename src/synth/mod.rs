@@ -18,6 +18,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::data::{Graph, Node};
 
 pub mod factory;
+pub mod skeleton;
 
 /// A box in the person's frame: forward (towards the camera), lateral, down.
 #[derive(Debug, Clone, Copy)]
@@ -384,6 +385,24 @@ pub fn wide_id_map() -> Vec<&'static str> {
 }
 
 fn scene(rng: &mut ChaCha8Rng, scenario: &Scenario) -> Graph {
+    scene_with_layout(rng, scenario).0
+}
+
+/// Where a scene put the person and its objects, before the camera saw them:
+/// what a body is posed into (`skeleton.rs`).
+struct Layout {
+    face: Vector3<f32>,
+    /// The person's forward (towards the camera, turned by the yaw) and left
+    /// (the camera's right when facing it).
+    forward: Vector3<f32>,
+    left: Vector3<f32>,
+    /// Every object placed, seen or missed by the camera, at its true position.
+    placed: Vec<(&'static str, Vector3<f32>)>,
+}
+
+/// A scene and its [`Layout`]. The random draws are exactly [`scene`]'s of
+/// before the layout was kept: the default output stays byte for byte the same.
+fn scene_with_layout(rng: &mut ChaCha8Rng, scenario: &Scenario) -> (Graph, Layout) {
     let face = Vector3::new(
         rng.random_range(-0.35f32..0.35),
         rng.random_range(-0.35f32..-0.10),
@@ -396,7 +415,7 @@ fn scene(rng: &mut ChaCha8Rng, scenario: &Scenario) -> Graph {
     let lateral = turn * Vector3::new(1.0, 0.0, 0.0);
     let down = Vector3::new(0.0, 1.0, 0.0);
     let reach = rng.random_range(0.85f32..1.15);
-    let mut objects: Vec<(&str, Place)> = scenario
+    let mut objects: Vec<(&'static str, Place)> = scenario
         .objects
         .iter()
         .filter(|(_, u, _)| *u == Use::Always || rng.random_bool(0.5))
@@ -408,6 +427,7 @@ fn scene(rng: &mut ChaCha8Rng, scenario: &Scenario) -> Graph {
         }
     }
     let mut nodes = vec![observe(rng, "face", face)];
+    let mut placed = Vec::with_capacity(objects.len());
     for (name, p) in objects {
         let mut side = uniform(rng, p.lateral);
         if p.either_side && rng.random_bool(0.5) {
@@ -417,6 +437,7 @@ fn scene(rng: &mut ChaCha8Rng, scenario: &Scenario) -> Graph {
             + forward * (uniform(rng, p.forward) * reach)
             + lateral * side
             + down * uniform(rng, p.down);
+        placed.push((name, at));
         // Outside the camera's view (behind it, too close, or beyond a 90° field).
         if at.z < 0.3 || at.x.abs() > at.z || at.y.abs() > at.z {
             continue;
@@ -428,7 +449,7 @@ fn scene(rng: &mut ChaCha8Rng, scenario: &Scenario) -> Graph {
         }
         nodes.push(observe(rng, name, at));
     }
-    Graph {
+    let graph = Graph {
         sample: String::new(),
         frame: 0,
         robot: "0".into(),
@@ -442,7 +463,14 @@ fn scene(rng: &mut ChaCha8Rng, scenario: &Scenario) -> Graph {
                 ..Node::default()
             })
             .collect(),
-    }
+    };
+    let layout = Layout {
+        face,
+        forward,
+        left: lateral,
+        placed,
+    };
+    (graph, layout)
 }
 
 /// Object classes that no activity uses, for [`add_clutter`].
@@ -509,6 +537,30 @@ mod tests {
                     .all(|n| n.object.starts_with("clutter-"))
             );
         }
+    }
+
+    /// Without `--skeleton` the generator writes what it wrote before keypoints
+    /// existed, byte for byte, so the seed's setup trains to the same figures:
+    /// SHA-256 of the canonical CSV the binary of 9291c9d wrote for
+    /// `hoi synth homecare` (defaults) and for `--per-scenario 50 --seed 3
+    /// --activities eating,reading,working,studying`.
+    #[test]
+    fn default_output_is_byte_for_byte_unchanged() {
+        use sha2::{Digest, Sha256};
+        let hash = |graphs: &[Graph]| {
+            let mut bytes = Vec::new();
+            crate::data::write_canonical(&mut bytes, graphs).unwrap();
+            format!("{:x}", Sha256::digest(&bytes))
+        };
+        assert_eq!(
+            hash(&homecare(1000, 0)),
+            "4cfd9247a250e84282ca60174cc01f784412c66956dd1254634c049a7a15bcab"
+        );
+        let four = ["eating", "reading", "working", "studying"];
+        assert_eq!(
+            hash(&homecare_of(&four, 50, 3).unwrap()),
+            "d767d714fdf0d0d26ecea8fe00c76d29fcd89c8cda32dc5efae4843dcfd09c02"
+        );
     }
 
     #[test]
