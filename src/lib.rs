@@ -20,7 +20,6 @@
 //! | [`device`] | backend selection |
 //! | [`zenoh_config`] | the Zenoh sessions hoi opens: settings over safe defaults, a config file read key by key, the line that describes them |
 //! | [`files`] | atomic writes of hoi's own files, and the manifests that say which they are |
-//! | [`flags`] | value parsers that commands' flags share (a count of at least 1), wherever their `Args` live |
 #![forbid(unsafe_code)]
 
 pub mod bench;
@@ -31,7 +30,6 @@ pub mod data;
 pub mod device;
 pub mod eval;
 pub mod files;
-pub mod flags;
 pub mod models;
 pub mod report;
 pub mod ros2;

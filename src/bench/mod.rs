@@ -22,58 +22,35 @@ use crate::report;
 use crate::train::{Learner, Part};
 use crate::{device, synth};
 
-#[derive(clap::Args, Debug, Clone)]
+/// What `hoi bench` is asked for (its flags, in `cli/bench.rs`); every
+/// count is at least 1.
+#[derive(Debug, Clone)]
 pub struct BenchOptions {
-    /// Canonical CSV to measure on [default: `synth homecare` with seed 0, 6000 graphs].
-    #[arg(long)]
+    /// Canonical CSV to measure on [default: `synth homecare`, seed 0].
     pub data: Option<PathBuf>,
     /// Training graphs (the rest are the test / inference set).
-    #[arg(long, default_value_t = 4000, value_parser = crate::flags::at_least_one)]
     pub train: usize,
-    #[arg(long, default_value_t = 3, value_parser = crate::flags::at_least_one)]
     pub epochs: usize,
-    #[arg(long, default_value_t = 1000, value_parser = crate::flags::at_least_one)]
     pub batch: usize,
     /// Single-graph inference calls to time.
-    #[arg(long, default_value_t = 500, value_parser = crate::flags::at_least_one)]
     pub calls: usize,
-    #[arg(long, value_enum, default_value = "flex")]
     pub device: Backend,
-    /// A JSON line printed by a PyTorch reference (`scripts/bench/pyg_ecc.py`,
-    /// `scripts/bench/torch_ecc.py`), to print hoi's ratios to it; once per reference.
-    #[arg(long)]
+    /// JSON lines of PyTorch references, to print hoi's ratios to.
     pub compare: Vec<PathBuf>,
-    /// `ecc` (the homecare seed's model) or `gcn-gru` (the industrial seed's, on
-    /// `synth factory` data with 5 robots unless --data is given).
-    #[arg(long, value_enum, default_value = "ecc")]
     pub case: BenchCase,
     /// Sequences to generate for the gcn-gru case.
-    #[arg(long, default_value_t = 200, value_parser = crate::flags::at_least_one)]
     pub sequences: usize,
-    /// Fleet sizes of the robots case.
-    #[arg(long, value_delimiter = ',', default_value = "2,3,4,5", value_parser = fleet_size)]
+    /// Fleet sizes of the robots case (2 to 32 each).
     pub fleet: Vec<usize>,
-    /// How the robots case's fleet connects: `peer` (every robot to every
-    /// other) or `router` (robot 0's session routes, the others are its
-    /// clients).
-    #[arg(long, value_enum, default_value = "peer")]
     pub fleet_mode: FleetMode,
 }
 
+/// How the robots case's fleet connects (`--fleet-mode`'s help says how;
+/// its values carry no doc comment, which clap would add to the help).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum FleetMode {
     Peer,
     Router,
-}
-
-/// 2 to 32 robots: a fleet of one shares nothing.
-fn fleet_size(text: &str) -> Result<usize, String> {
-    match text.parse::<usize>() {
-        Ok(n) if (2..=32).contains(&n) => Ok(n),
-        _ => Err(format!(
-            "expected a fleet of 2 to 32 robots, found {text:?}"
-        )),
-    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -101,7 +78,7 @@ fn read_reference(path: &std::path::Path) -> Result<serde_json::Value> {
 }
 
 pub fn run(opts: &BenchOptions) -> Result<()> {
-    // --epochs, --batch, --calls, --train and --sequences are at least 1 (clap).
+    // epochs, batch, calls, train and sequences are at least 1 (BenchOptions).
     let references = opts
         .compare
         .iter()

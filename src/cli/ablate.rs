@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 
-use crate::flags::{at_least_one, at_least_one_u64};
+use super::flags::{at_least_one, at_least_one_u64};
 use crate::models::gcn_gru::ablate::{self, AblateOptions};
 
 #[derive(Debug, Clone, clap::Args)]

@@ -23,7 +23,7 @@ pub struct InferArgs {
     device: Backend,
     /// With `--input -`: answer a graph once no byte has arrived for this
     /// long, for a source that cannot end its graphs with an empty line.
-    #[arg(long, value_name = "MS", value_parser = crate::flags::at_least_one_u64)]
+    #[arg(long, value_name = "MS", value_parser = super::flags::at_least_one_u64)]
     graph_timeout_ms: Option<u64>,
 }
 

@@ -1,22 +1,25 @@
 //! The command line: argument parsing and dispatch, nothing else. Each
 //! subcommand has a file here (`eval.rs`, `ros2.rs`, `robot.rs`, …) with its
 //! clap `Args` and a `run` that hands the library plain typed options; no
-//! module outside `cli/` imports `cli`. (`train`, `cv` and `bench` still keep
-//! their clap `Args` beside their code, e.g. [`crate::train::TrainOptions`].)
+//! module outside `cli/` imports `cli`, and none derives clap `Args` (value
+//! enums such as [`crate::config::Backend`] derive `clap::ValueEnum` where
+//! they are defined).
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
-use crate::train::{self, TrainOptions};
-use crate::{bench, device};
+use crate::device;
 
 mod ablate;
 mod augment;
 mod baseline;
+mod bench;
 mod config;
+mod cv;
 mod eval;
 mod explain;
 mod export;
+mod flags;
 #[cfg(feature = "robot")]
 mod fleet;
 mod import;
@@ -29,6 +32,7 @@ mod robot;
 #[cfg(feature = "ros2")]
 mod ros2;
 mod synth;
+mod train;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -64,11 +68,11 @@ impl Cli {
 enum Command {
     /// Train a model; writes a run directory.
     #[command(after_help = "Example:\n  hoi train --config configs/ecc.toml --set train.epochs=20")]
-    Train(TrainOptions),
+    Train(train::TrainArgs),
     /// K-fold cross-validation by the data's split rule: each fold's test
     /// accuracy and macro-F1, and their mean ± sd (cv.md, cv.csv).
     #[command(after_help = "Example:\n  hoi cv --config configs/wide.toml --data wide --folds 5")]
-    Cv(crate::train::cv::CvOptions),
+    Cv(cv::CvArgs),
     /// The object-set baseline on the test split `hoi train` would make: what
     /// the objects alone, without positions, say.
     #[command(after_help = "Example:\n  hoi baseline --config configs/ecc.toml")]
@@ -155,7 +159,7 @@ enum Command {
     },
     /// Measure training and inference speed; prints one JSON line per case.
     #[command(after_help = "Example:\n  hoi bench --case ecc --epochs 3")]
-    Bench(bench::BenchOptions),
+    Bench(bench::BenchArgs),
     /// Print a shell completion script: `hoi completions bash > ~/.local/share/bash-completion/completions/hoi`.
     #[command(after_help = "Example:\n  hoi completions zsh > ~/.zfunc/_hoi")]
     Completions {
@@ -205,14 +209,8 @@ pub fn run(cli: Cli) -> Result<()> {
         give_ros_args(&mut command, ros_args)?;
     }
     match command {
-        Command::Train(opts) => {
-            train::interrupt::install();
-            train::run(&opts)?;
-        }
-        Command::Cv(opts) => {
-            train::interrupt::install();
-            crate::train::cv::run(&opts)?;
-        }
+        Command::Train(args) => train::run(args)?,
+        Command::Cv(args) => cv::run(args)?,
         Command::Baseline(args) => baseline::run(args)?,
         Command::Config { command } => config::run(command)?,
         Command::Eval(args) => eval::run(args)?,
@@ -221,7 +219,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Export(args) => export::run(args)?,
         Command::Synth { kind } => synth::run(kind)?,
         Command::Import { kind } => import::run(kind)?,
-        Command::Bench(opts) => bench::run(&opts)?,
+        Command::Bench(args) => bench::run(args)?,
         Command::Ablate(args) => ablate::run(args)?,
         #[cfg(feature = "robot")]
         Command::Robot(args) => robot::run(*args)?,

@@ -26,7 +26,7 @@ pub struct RecordArgs {
     #[arg(long = "class", value_name = "ID=NAME")]
     classes: Vec<String>,
     /// Stop after recording this many graphs [default: until SIGINT / SIGTERM].
-    #[arg(long, value_parser = crate::flags::at_least_one_u64)]
+    #[arg(long, value_parser = super::flags::at_least_one_u64)]
     max_graphs: Option<u64>,
 }
 

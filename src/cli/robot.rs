@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 
+use super::flags::at_least_one_u64;
 use crate::config::Backend;
-use crate::flags::at_least_one_u64;
 use crate::serve::robot::{self, Mode, RobotOptions};
 
 #[derive(Debug, Clone, clap::Args)]

@@ -85,7 +85,7 @@ pub struct Ros2Args {
     #[arg(long, value_enum, default_value = "flex")]
     device: Backend,
     /// Stop after this many detections messages [default: until SIGINT / SIGTERM].
-    #[arg(long, value_parser = crate::flags::at_least_one_u64)]
+    #[arg(long, value_parser = super::flags::at_least_one_u64)]
     max_messages: Option<u64>,
 }
 

@@ -58,7 +58,7 @@ pub enum SynthKind {
         #[arg(long)]
         wide: bool,
         /// With --wide: frames each scene is held for.
-        #[arg(long, default_value_t = 20, value_parser = crate::flags::at_least_one, requires = "wide")]
+        #[arg(long, default_value_t = 20, value_parser = super::flags::at_least_one, requires = "wide")]
         frames: usize,
         /// Add this many objects to every scene, of classes no activity uses
         /// (`clutter-0` … `clutter-7`), anywhere in view: larger graphs of the

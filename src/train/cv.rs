@@ -18,52 +18,27 @@ use anyhow::{Context, Result, bail};
 
 use crate::config::Config;
 
-#[derive(Debug, Clone, clap::Args)]
+/// What `hoi cv` is asked for (its flags, in `cli/cv.rs`). `None` keeps the
+/// config's value.
+#[derive(Debug, Clone)]
 pub struct CvOptions {
-    /// Config file (TOML), as for `hoi train`.
-    #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Data: a canonical CSV file or a seed wide-format folder.
-    #[arg(long)]
     pub data: Option<PathBuf>,
-    /// Number of folds (at least 2).
-    #[arg(long, default_value_t = 5, value_parser = folds)]
+    /// K, at least 2.
     pub folds: usize,
-    /// Folder for the fold runs and the summary [default: runs/<config name>-cv].
-    #[arg(long)]
+    /// The folder of the fold runs and the summary [default: runs/<config name>-cv].
     pub out: Option<PathBuf>,
-    /// Epochs of each fold's training (train.epochs).
-    #[arg(long, value_parser = crate::flags::at_least_one)]
+    /// Epochs of each fold's training.
     pub epochs: Option<usize>,
-    /// The seed of the folds, the weights and the batch order (seed).
-    #[arg(long)]
     pub seed: Option<u64>,
-    /// How to split into folds (data.split): auto, sample, group or time.
-    #[arg(long, value_enum)]
     pub split: Option<crate::config::SplitRule>,
-    /// Override one config key, as for `hoi train` (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    /// `KEY=VALUE` config overrides, as for `hoi train`.
     pub sets: Vec<String>,
-    /// Replace the cross-validation already in --out (its fold runs and
-    /// summary: hoi's own files, never data or a file hoi did not write).
-    #[arg(long, conflicts_with = "resume")]
+    /// Replace the cross-validation in `out`; not with `resume`.
     pub force: bool,
-    /// Continue the cross-validation in --out: finished folds are kept, an
-    /// interrupted fold resumes from its `last` checkpoint, missing ones train.
-    #[arg(long)]
+    /// Continue the cross-validation in `out`.
     pub resume: bool,
-    /// Print only errors and the summary.
-    #[arg(long, short)]
     pub quiet: bool,
-}
-
-fn folds(text: &str) -> Result<usize, String> {
-    match text.parse::<usize>() {
-        Ok(k) if k >= 2 => Ok(k),
-        _ => Err(format!(
-            "expected a whole number of at least 2, found {text:?}"
-        )),
-    }
 }
 
 /// One fold's test figures.

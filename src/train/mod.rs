@@ -37,52 +37,27 @@ pub mod split;
 
 pub use split::{Split, SplitSamples};
 
-/// What the command line asks for (`hoi train`).
-#[derive(Debug, Clone, Default, clap::Args)]
+/// What `hoi train` is asked for (its flags, in `cli/train.rs`): a new run
+/// from a config, `resume` an interrupted one, or `from` a trained run taught
+/// the new labels and objects of `data`. `None` keeps the config's value.
+#[derive(Debug, Clone, Default)]
 pub struct TrainOptions {
-    /// Config file (TOML); see the README's config reference.
-    #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Training data: a canonical CSV file or a seed wide-format folder.
-    #[arg(long)]
     pub data: Option<PathBuf>,
-    /// Separate test data (otherwise data.test_fraction of --data).
-    #[arg(long)]
     pub test_data: Option<PathBuf>,
-    /// Run directory [default: runs/<config name>].
-    #[arg(long)]
+    /// The run directory [default: runs/<config name>].
     pub out: Option<PathBuf>,
-    /// Epochs in all (train.epochs); with --resume, the run's new total.
-    #[arg(long, value_parser = crate::flags::at_least_one)]
+    /// Epochs in all; with `resume`, the run's new total.
     pub epochs: Option<usize>,
-    /// Where to train (train.device): flex (the CPU) or wgpu (a GPU).
-    #[arg(long, value_enum)]
     pub device: Option<Backend>,
-    /// The seed of the split, the weights and the batch order (seed).
-    #[arg(long)]
     pub seed: Option<u64>,
-    /// How to split (data.split): auto, sample, group or time.
-    #[arg(long, value_enum)]
     pub split: Option<crate::config::SplitRule>,
-    /// Override one config key, as in the file: `--set train.learning_rate=3e-4
-    /// --set ecc.widths=[32,64]` (repeatable; checked like the file; the run
-    /// stores the resolved config).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    /// `KEY=VALUE` config overrides, checked like the file.
     pub sets: Vec<String>,
-    /// Continue the run in DIR from its `last` checkpoint.
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "data", "test_data", "out", "seed", "split", "sets"])]
     pub resume: Option<PathBuf>,
-    /// Start from the trained run DIR (its config and best weights) and add the
-    /// labels and object classes of --data that it has not seen: the classifier
-    /// head grows, the graph layers keep their weights [default --out: DIR-taught].
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "resume"], requires = "data")]
     pub from: Option<PathBuf>,
-    /// Replace the run in --out: removes that run's own files, never data and
-    /// never a file hoi did not write.
-    #[arg(long)]
+    /// Replace the run in `out` (hoi's own files only).
     pub force: bool,
-    /// Print only errors.
-    #[arg(long, short)]
     pub quiet: bool,
 }
 

@@ -1,6 +1,4 @@
-//! Value parsers that commands' flags share, wherever their clap `Args` live
-//! (`cli/`, and the option structs of `train` and `bench`): no module needs
-//! `cli` for them.
+//! Value parsers that several commands' flags share.
 
 /// A count flag that must be at least 1 (`--epochs 0` would divide by zero or
 /// measure nothing): checked by clap, with the range in the message.
