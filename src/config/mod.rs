@@ -15,17 +15,105 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::camera::{Camera, CameraConfig};
 
-/// Which network a run trains.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ModelKind {
-    /// Edge-conditioned convolution over fully connected scene graphs (homecare seed).
-    Ecc,
-    /// Star-graph GCN per robot and frame, fused over robots, GRU over time
-    /// (industrial seed).
-    GcnGru,
-    /// GATv2 graph attention over the same scene graphs as `ecc`.
-    Gat,
+/// Which network a run trains: the name of one family of
+/// [`crate::models::FAMILIES`] (`model = "ecc"`), checked against that list
+/// when a config or a card is read, so that a new family needs no variant
+/// here. It reads, writes and prints as the enum it replaced did (serde's
+/// unit variants, `Debug` as `GcnGru`), so configs, cards and messages are
+/// unchanged.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub struct ModelKind(&'static str);
+
+impl ModelKind {
+    /// The kind of the family that calls itself `name`, if there is one.
+    pub fn named(name: &str) -> Option<Self> {
+        crate::models::FAMILIES
+            .iter()
+            .map(|f| f.name())
+            .find(|n| *n == name)
+            .map(ModelKind)
+    }
+
+    /// The kind of a family, by its own name (no check: the family is the list's).
+    pub(crate) const fn of_family(name: &'static str) -> Self {
+        ModelKind(name)
+    }
+
+    /// As configs and cards write it: `ecc`, `gcn-gru`, …
+    pub fn name(self) -> &'static str {
+        self.0
+    }
+
+    /// Every family's name, in the order of [`crate::models::FAMILIES`]:
+    /// serde's list of variants, which its error names.
+    fn names() -> &'static [&'static str] {
+        static NAMES: std::sync::LazyLock<Vec<&'static str>> =
+            std::sync::LazyLock::new(|| crate::models::FAMILIES.iter().map(|f| f.name()).collect());
+        &NAMES
+    }
+}
+
+impl std::fmt::Debug for ModelKind {
+    /// `GcnGru` for `gcn-gru`, as the enum's derived `Debug` printed it
+    /// (`hoi ablate`'s refusal shows it).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for word in self.0.split('-') {
+            let mut chars = word.chars();
+            if let Some(first) = chars.next() {
+                write!(f, "{}{}", first.to_ascii_uppercase(), chars.as_str())?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Serialize for ModelKind {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let index = Self::names().iter().position(|n| *n == self.0);
+        serializer.serialize_unit_variant("ModelKind", index.unwrap_or(0) as u32, self.0)
+    }
+}
+
+impl<'de> Deserialize<'de> for ModelKind {
+    /// As serde derives it for a unit-only enum, so that every format reads
+    /// the same values and words its errors the same way (`unknown variant
+    /// `x`, expected one of `ecc`, `gcn-gru`, `gat``).
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        use serde::de::{self, EnumAccess, VariantAccess};
+
+        struct Name(ModelKind);
+        impl<'de> Deserialize<'de> for Name {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                struct V;
+                impl de::Visitor<'_> for V {
+                    type Value = Name;
+                    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                        f.write_str("variant identifier")
+                    }
+                    fn visit_str<E: de::Error>(self, v: &str) -> Result<Name, E> {
+                        ModelKind::named(v)
+                            .map(Name)
+                            .ok_or_else(|| E::unknown_variant(v, ModelKind::names()))
+                    }
+                }
+                d.deserialize_identifier(V)
+            }
+        }
+
+        struct Kind;
+        impl<'de> de::Visitor<'de> for Kind {
+            type Value = ModelKind;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("enum ModelKind")
+            }
+            fn visit_enum<A: EnumAccess<'de>>(self, data: A) -> Result<ModelKind, A::Error> {
+                let (Name(kind), variant) = data.variant::<Name>()?;
+                variant.unit_variant()?;
+                Ok(kind)
+            }
+        }
+        deserializer.deserialize_enum("ModelKind", Self::names(), Kind)
+    }
 }
 
 /// How samples are divided into train / validation / test (`data.split`).
@@ -332,14 +420,15 @@ pub struct ConfidenceConfig {
     pub calibrate: bool,
 }
 
+/// ECC, the homecare seed's network, where a config names none.
 fn default_model() -> ModelKind {
-    ModelKind::Ecc
+    ModelKind::of_family("ecc")
 }
 
 impl Default for Config {
     fn default() -> Self {
         Self {
-            model: ModelKind::Ecc,
+            model: default_model(),
             seed: 0,
             data: DataConfig::default(),
             graph: GraphConfig::default(),
@@ -784,6 +873,25 @@ mod tests {
     use crate::models::ecc::config::{Aggregation, Readout};
 
     #[test]
+    fn a_model_kind_reads_writes_and_prints_as_the_enum_it_replaced() {
+        for (name, debug) in [("ecc", "Ecc"), ("gcn-gru", "GcnGru"), ("gat", "Gat")] {
+            let c = Config::parse(&format!("model = \"{name}\"\n")).unwrap();
+            assert_eq!(c.model.name(), name);
+            assert_eq!(format!("{:?}", c.model), debug);
+            assert!(c.to_toml().starts_with(&format!("model = \"{name}\"\n")));
+            let json = serde_json::to_string(&c.model).unwrap();
+            assert_eq!(json, format!("\"{name}\""));
+            assert_eq!(serde_json::from_str::<ModelKind>(&json).unwrap(), c.model);
+        }
+        let e = Config::parse("model = \"gnn\"\n").unwrap_err();
+        assert!(
+            format!("{e:#}")
+                .contains("unknown variant `gnn`, expected one of `ecc`, `gcn-gru`, `gat`"),
+            "{e:#}"
+        );
+    }
+
+    #[test]
     fn set_overrides_are_read_as_toml_and_checked_like_the_file() {
         let sets = [
             "train.learning_rate=3e-4",
@@ -797,7 +905,7 @@ mod tests {
         assert_eq!(c.train.learning_rate, 3e-4);
         assert_eq!(c.ecc.widths, vec![32, 64]);
         assert_eq!(c.data.path, Some(PathBuf::from("datasets/x.csv")));
-        assert_eq!(c.model, ModelKind::GcnGru);
+        assert_eq!(c.model, ModelKind::named("gcn-gru").unwrap());
         assert!(c.confidence.calibrate);
         let error = |set: &str| {
             Config::default()

@@ -113,11 +113,14 @@ pub fn logit_rows(logits: burn::tensor::Tensor<2>) -> Vec<Vec<f32>> {
 /// report) reaches a model only through this trait and the [`Trained`] it
 /// loads.
 pub trait Family: Sync {
-    /// `model = "…"` in a config.
-    fn kind(&self) -> ModelKind;
-
-    /// The kind as configs and cards write it.
+    /// The kind as configs and cards write it (`model = "…"`), unique in
+    /// [`FAMILIES`].
     fn name(&self) -> &'static str;
+
+    /// `model = "…"` in a config.
+    fn kind(&self) -> ModelKind {
+        ModelKind::of_family(self.name())
+    }
 
     /// The keys of the family's config section(s), documented.
     fn config_keys(&self) -> &'static [crate::config::schema::Key];
@@ -191,7 +194,7 @@ impl Trained {
             Trained::Windows(m) => Ok(*m),
             Trained::Graphs(m) => anyhow::bail!(
                 "{command} is for gcn-gru runs; this run is an {} model (try hoi infer or hoi eval)",
-                family(m.checkpoint.card.config.model).name()
+                m.checkpoint.card.config.model.name()
             ),
         }
     }

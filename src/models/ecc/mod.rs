@@ -21,17 +21,13 @@ pub mod predict;
 use anyhow::Result;
 
 use crate::checkpoint::{Card, Checkpoint};
-use crate::config::{Backend, Config, ModelKind};
+use crate::config::{Backend, Config};
 use crate::models::{Family, Trained};
 
 /// The ECC family (`model = "ecc"`).
 pub struct Ecc;
 
 impl Family for Ecc {
-    fn kind(&self) -> ModelKind {
-        ModelKind::Ecc
-    }
-
     fn name(&self) -> &'static str {
         "ecc"
     }

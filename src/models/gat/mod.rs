@@ -18,17 +18,13 @@ pub mod predict;
 use anyhow::Result;
 
 use crate::checkpoint::{Card, Checkpoint};
-use crate::config::{Backend, Config, ModelKind};
+use crate::config::{Backend, Config};
 use crate::models::{Family, Trained};
 
 /// The GAT family (`model = "gat"`).
 pub struct Gat;
 
 impl Family for Gat {
-    fn kind(&self) -> ModelKind {
-        ModelKind::Gat
-    }
-
     fn name(&self) -> &'static str {
         "gat"
     }

@@ -10,9 +10,10 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 
-use crate::config::{Config, ModelKind};
+use crate::config::Config;
 use crate::data::{self, LabelPolicy};
 use crate::files;
+use crate::models::Family;
 use crate::report::plural;
 use crate::synth::factory::{self, FactoryOptions};
 
@@ -54,7 +55,7 @@ pub struct Cell {
 
 pub fn run(opts: &AblateOptions) -> Result<()> {
     let base = Config::load(&opts.config)?;
-    if base.model != ModelKind::GcnGru {
+    if base.model != super::GcnGru.kind() {
         bail!(
             "{}: hoi ablate compares gcn-gru settings; the config's model is {:?}",
             opts.config.display(),

@@ -26,17 +26,13 @@ pub mod predict;
 use anyhow::Result;
 
 use crate::checkpoint::{Card, Checkpoint};
-use crate::config::{Backend, Config, ModelKind};
+use crate::config::{Backend, Config};
 use crate::models::{Family, Trained};
 
 /// The GCN-GRU family (`model = "gcn-gru"`).
 pub struct GcnGru;
 
 impl Family for GcnGru {
-    fn kind(&self) -> ModelKind {
-        ModelKind::GcnGru
-    }
-
     fn name(&self) -> &'static str {
         "gcn-gru"
     }

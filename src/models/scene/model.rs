@@ -104,7 +104,7 @@ impl GraphModel {
         }
         e.context(format!(
             "this run is an {} model: it answers single scene graphs of {}; the input has frame / robot columns, as the sequence data of gcn-gru runs does",
-            crate::models::family(self.checkpoint.card.config.model).name(),
+            self.checkpoint.card.config.model.name(),
             self.checkpoint.card.objects.names().join(", ")
         ))
     }
