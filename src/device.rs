@@ -10,7 +10,19 @@ use burn::tensor::Device;
 #[cfg(feature = "wgpu")]
 use burn::tensor::{DeviceKind, Tensor};
 
-use crate::config::Backend;
+use serde::{Deserialize, Serialize};
+
+/// The compute backend (`train.device`, `--device`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// burn-flex: pure-Rust CPU backend (the default, chosen by measurement).
+    Flex,
+    /// burn-ndarray: the older CPU backend, deprecated upstream (a build with `--features ndarray`).
+    Ndarray,
+    /// burn-wgpu: GPU through Vulkan / Metal / DX12.
+    Wgpu,
+}
 
 /// The CPU threads this process computes on (`--threads`), set once.
 static THREADS: std::sync::OnceLock<usize> = std::sync::OnceLock::new();

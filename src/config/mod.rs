@@ -135,17 +135,9 @@ pub enum SplitRule {
     Time,
 }
 
-/// The compute backend (see `device.rs`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Backend {
-    /// burn-flex: pure-Rust CPU backend (the default, chosen by measurement).
-    Flex,
-    /// burn-ndarray: the older CPU backend, deprecated upstream (a build with `--features ndarray`).
-    Ndarray,
-    /// burn-wgpu: GPU through Vulkan / Metal / DX12.
-    Wgpu,
-}
+// Where configs and flags name it (`train.device`, `--device`); it lives
+// with the backend selection it chooses.
+pub use crate::device::Backend;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

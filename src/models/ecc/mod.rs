@@ -22,7 +22,7 @@ use anyhow::Result;
 
 use crate::checkpoint::{Card, Checkpoint};
 use crate::config::{Backend, Config};
-use crate::models::{Family, Trained};
+use crate::models::family::{Family, Trained};
 
 /// The ECC family (`model = "ecc"`).
 pub struct Ecc;

@@ -11,7 +11,7 @@ use super::host::{HostEcc, Workspace};
 use super::network::{EccArchitecture, EccNet};
 use crate::checkpoint::Checkpoint;
 use crate::config::Backend;
-use crate::models::EVAL_BATCH;
+use crate::models::logits::EVAL_BATCH;
 use crate::models::scene::encoding::{EncodedGraph, logits_in_batches};
 use crate::models::scene::model::{GraphModel, GraphNetwork};
 

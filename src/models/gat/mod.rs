@@ -19,7 +19,7 @@ use anyhow::Result;
 
 use crate::checkpoint::{Card, Checkpoint};
 use crate::config::{Backend, Config};
-use crate::models::{Family, Trained};
+use crate::models::family::{Family, Trained};
 
 /// The GAT family (`model = "gat"`).
 pub struct Gat;

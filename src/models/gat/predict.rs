@@ -7,7 +7,7 @@ use burn::tensor::Device;
 use super::network::GatNet;
 use crate::checkpoint::Checkpoint;
 use crate::config::Backend;
-use crate::models::EVAL_BATCH;
+use crate::models::logits::EVAL_BATCH;
 use crate::models::scene::encoding::{EncodedGraph, logits_in_batches};
 use crate::models::scene::model::{GraphModel, GraphNetwork};
 

@@ -13,7 +13,7 @@ use anyhow::{Context, Result, bail};
 use crate::config::Config;
 use crate::data::{self, LabelPolicy};
 use crate::files;
-use crate::models::Family;
+use crate::models::family::Family;
 use crate::report::plural;
 use crate::synth::factory::{self, FactoryOptions};
 

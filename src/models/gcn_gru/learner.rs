@@ -41,15 +41,15 @@ pub(crate) struct GcnGruLearner {
 
 impl GcnGruLearner {
     pub(crate) fn new(config: Config) -> Result<Self> {
-        let crate::models::TrainingData {
+        let crate::models::training_data::TrainingData {
             file: train_file,
             data,
             objects,
             labels,
-        } = crate::models::TrainingData::load(&config)?;
-        crate::models::check_labels(&labels, &train_file)?;
+        } = crate::models::training_data::TrainingData::load(&config)?;
+        crate::models::training_data::check_labels(&labels, &train_file)?;
         check_fits(&config, &data, &objects, &train_file)?;
-        crate::models::unknown_object_class(&config, &objects)?;
+        crate::models::training_data::unknown_object_class(&config, &objects)?;
         let robots = robot_vocabulary(&data.graphs, config.sequence.robots);
         let views = view_slots(&robots, &config.sequence.views)?;
         let encoder = StarEncoder::new(&config, &objects, data.feat_dim);

@@ -27,7 +27,7 @@ use anyhow::Result;
 
 use crate::checkpoint::{Card, Checkpoint};
 use crate::config::{Backend, Config};
-use crate::models::{Family, Trained};
+use crate::models::family::{Family, Trained};
 
 /// The GCN-GRU family (`model = "gcn-gru"`).
 pub struct GcnGru;

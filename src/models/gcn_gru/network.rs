@@ -366,9 +366,9 @@ impl GcnGru {
         device: &Device,
     ) -> Vec<Vec<f32>> {
         let mut out = Vec::with_capacity(windows.len());
-        for chunk in windows.chunks(crate::models::EVAL_BATCH) {
+        for chunk in windows.chunks(crate::models::logits::EVAL_BATCH) {
             let batch = WindowBatch::new(set, chunk, arch.layout(), arch.extra_inputs(), device);
-            out.extend(crate::models::logit_rows(
+            out.extend(crate::models::logits::logit_rows(
                 self.forward(&batch, arch.layout()),
             ));
         }

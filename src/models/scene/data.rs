@@ -59,12 +59,12 @@ fn warn_if_unrelated(base: &TaughtFrom, objects: &Vocabulary, labels: &Vocabular
 }
 
 fn prepare(config: Config, base: Option<&TaughtFrom>) -> Result<Prepared> {
-    let crate::models::TrainingData {
+    let crate::models::training_data::TrainingData {
         file: train_file,
         data: train,
         objects,
         labels,
-    } = crate::models::TrainingData::load(&config)?;
+    } = crate::models::training_data::TrainingData::load(&config)?;
     let test = match &config.data.test_path {
         Some(p) => Some(config.load_data(p, crate::data::LabelPolicy::Required)?),
         None => None,
@@ -77,8 +77,8 @@ fn prepare(config: Config, base: Option<&TaughtFrom>) -> Result<Prepared> {
         Some(b) => (extend(&b.objects, &objects), extend(&b.labels, &labels)),
         None => (objects, labels),
     };
-    crate::models::check_labels(&labels, &train_file)?;
-    let unknown_object = crate::models::unknown_object_class(&config, &objects)?;
+    crate::models::training_data::check_labels(&labels, &train_file)?;
+    let unknown_object = crate::models::training_data::unknown_object_class(&config, &objects)?;
     let encoder = Encoder {
         objects: &objects,
         labels: &labels,

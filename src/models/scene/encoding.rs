@@ -255,7 +255,10 @@ pub fn logits_in_batches(
     for (c, chunk) in graphs.chunks(batch_size).enumerate() {
         let refs: Vec<&EncodedGraph> = chunk.iter().collect();
         let (logits, order) = forward_by_size(&refs);
-        for (i, row) in order.into_iter().zip(crate::models::logit_rows(logits)) {
+        for (i, row) in order
+            .into_iter()
+            .zip(crate::models::logits::logit_rows(logits))
+        {
             out[c * batch_size + i] = row;
         }
     }

@@ -1,0 +1,84 @@
+//! The seam between the pipeline and the models: the [`Family`] trait each
+//! model folder implements, and the [`Trained`] model it loads. (The list of
+//! families is [`super::FAMILIES`].)
+
+use anyhow::Result;
+
+use crate::checkpoint;
+use crate::checkpoint::weights::NamedTensor;
+use crate::config::{Backend, Config, ModelKind};
+use crate::models::gcn_gru::predict::GcnGruModel;
+use crate::models::scene::model::GraphModel;
+
+/// A model family: one folder under `models/` and one line in [`super::FAMILIES`].
+/// The pipeline (training, checkpoints, export, evaluation, serving, the
+/// report) reaches a model only through this trait and the [`Trained`] it
+/// loads.
+pub trait Family: Sync {
+    /// The kind as configs and cards write it (`model = "…"`), unique in
+    /// [`super::FAMILIES`].
+    fn name(&self) -> &'static str;
+
+    /// `model = "…"` in a config.
+    fn kind(&self) -> ModelKind {
+        ModelKind::of_family(self.name())
+    }
+
+    /// The keys of the family's config section(s), documented.
+    fn config_keys(&self) -> &'static [crate::config::schema::Key];
+
+    /// Rejects values of the family's section(s) no run could use, naming
+    /// the key.
+    fn validate_config(&self, config: &Config) -> Result<()>;
+
+    /// Trains a run of this family on `config` (validated): builds the
+    /// family's [`crate::train::Learner`] and hands it to the one loop.
+    fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()>;
+
+    /// A card's architecture checked against itself, before any tensor is
+    /// trusted: its class count and vocabulary size.
+    fn check_architecture(&self, card: &checkpoint::Card) -> Result<(usize, usize)>;
+
+    /// The trained model of a loaded checkpoint, on `backend`.
+    fn load(&self, checkpoint: checkpoint::Checkpoint, backend: Backend) -> Result<Trained>;
+
+    /// The weights under PyTorch's names and shapes, and the model card's
+    /// description of the network and its input (`hoi export`).
+    fn export(
+        &self,
+        card: &checkpoint::Card,
+        tensors: &[NamedTensor],
+    ) -> Result<checkpoint::export::Export>;
+}
+
+/// A trained model, by what it answers: single scene graphs (ECC, GAT) or
+/// windows of frames from several robots (GCN-GRU).
+pub enum Trained {
+    // Boxed: each model holds a network of kilobytes; the enum stays small.
+    Graphs(Box<GraphModel>),
+    Windows(Box<GcnGruModel>),
+}
+
+impl Trained {
+    /// The model of single scene graphs, or an error saying that `command`
+    /// needs one.
+    pub fn into_graphs(self, command: &str) -> Result<GraphModel> {
+        match self {
+            Trained::Graphs(m) => Ok(*m),
+            Trained::Windows(_) => anyhow::bail!(
+                "{command} is for ecc runs; this run is a gcn-gru model (try hoi infer or hoi eval; ecc and gat runs answer single scene graphs)"
+            ),
+        }
+    }
+
+    /// The GCN-GRU model, or an error saying that `command` needs one.
+    pub fn into_windows(self, command: &str) -> Result<GcnGruModel> {
+        match self {
+            Trained::Windows(m) => Ok(*m),
+            Trained::Graphs(m) => anyhow::bail!(
+                "{command} is for gcn-gru runs; this run is an {} model (try hoi infer or hoi eval)",
+                m.checkpoint.card.config.model.name()
+            ),
+        }
+    }
+}
