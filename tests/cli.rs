@@ -1577,3 +1577,65 @@ fn synth_homecare_default_output_is_unchanged_and_skeleton_adds_a_body() {
         "{help}"
     );
 }
+
+/// Issue 32: `hoi ablate --case skeleton` trains one config on four inputs
+/// of the same generated scenes and split (objects only, + face, + skeleton,
+/// all three) and says what the body adds. On `synth homecare --skeleton`
+/// scenes the objects of each confusable pair share one layout: without the
+/// body a pair stays near chance; with it, far above. (Measured with this
+/// test's 60 scenes a scenario and 15 epochs: 47.9 % and 44.7 % on the two
+/// pairs from objects alone, 93.8 % and 100 % with the skeleton.) A
+/// sequence model's config is refused.
+#[test]
+fn ablate_skeleton_shows_what_the_body_adds() {
+    let dir = common::tempdir();
+    let out = dir.path().join("abl");
+    let o = run_ok(
+        hoi()
+            .args(["ablate", "--case", "skeleton", "--config"])
+            .arg(repo().join("configs/ecc-skeleton.toml"))
+            .args(["--per-scenario", "60", "--epochs", "15", "--quiet", "--out"])
+            .arg(&out),
+    );
+    let table = stdout(&o);
+    let csv = std::fs::read_to_string(out.join("skeleton.csv")).unwrap();
+    assert!(out.join("skeleton.md").is_file());
+    let cell = |input: &str, pair: &str| -> f64 {
+        csv.lines()
+            .find(|l| l.starts_with(&format!("{input},{pair},")))
+            .unwrap_or_else(|| panic!("no {input} / {pair} in {csv}"))
+            .split(',')
+            .nth(2)
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    for pair in ["reading / arranging_books", "eating / clearing_table"] {
+        assert!(
+            cell("objects", pair) < 0.7,
+            "{pair} from objects alone: {table}"
+        );
+        assert!(
+            cell("objects+face", pair) < 0.7,
+            "{pair} from objects + face: {table}"
+        );
+        assert!(
+            cell("objects+skeleton", pair) > 0.85,
+            "{pair} with the body: {table}"
+        );
+    }
+    assert!(cell("objects+face+skeleton", "overall") > 0.9, "{table}");
+    let err = support::run_fails(
+        hoi()
+            .args(["ablate", "--case", "skeleton", "--config"])
+            .arg(repo().join("configs/gcn_gru.toml"))
+            .arg("--out")
+            .arg(dir.path().join("no")),
+    );
+    assert!(
+        err.contains(
+            "hoi ablate --case skeleton compares inputs of a scene-graph model (ecc, gat)"
+        ),
+        "{err}"
+    );
+}

@@ -29,6 +29,11 @@ pub const SKELETON_ACTIVITIES: [&str; 5] = [
     "working",
 ];
 
+/// The pairs of [`SKELETON_ACTIVITIES`] whose objects and layout are drawn
+/// from one distribution: only the body tells them apart.
+pub const CONFUSABLE_PAIRS: [(&str, &str); 2] =
+    [("reading", "arranging_books"), ("eating", "clearing_table")];
+
 /// The books pair's objects: one list, so both activities draw the same layout.
 const BOOKS: &[(&str, Use, super::Place)] = &[
     // Held in the hands in front of the chest, for reading or to be shelved.

@@ -6,7 +6,9 @@
 //! * [`data`]: the training side: data loaded, encoded and split, batches.
 //! * [`model`]: a trained model that answers graphs, whichever network it runs.
 //! * [`explain`]: per-object effects on a prediction (`hoi explain`).
+//! * [`ablate`]: what the body adds (`hoi ablate --case skeleton`).
 
+pub mod ablate;
 pub mod data;
 pub mod encoding;
 pub mod explain;
