@@ -16,6 +16,8 @@ const LIMITS: Limits = Limits {
     max_rows: 2000,
     max_nodes: 64,
     max_position: 1000.0,
+    // A `confidence` column's low rows are dropped before their position is read.
+    min_confidence: 0.3,
 };
 
 /// `write_canonical` prints numbers to 4 decimals (what `hoi synth` writes):

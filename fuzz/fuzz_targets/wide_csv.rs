@@ -13,6 +13,7 @@ const LIMITS: Limits = Limits {
     max_rows: 2000,
     max_nodes: 64,
     max_position: 1000.0,
+    min_confidence: 0.3,
 };
 
 fuzz_target!(|input: &[u8]| {
