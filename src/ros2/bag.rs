@@ -370,7 +370,8 @@ pub fn import(opts: &ImportOptions) -> Result<Imported> {
         None => crate::config::Config::default(),
     };
     let config = full.ros2;
-    let mapping = Mapping::new(&config, &opts.classes, full.data.max_nodes)?;
+    let mapping = Mapping::new(&config, &opts.classes, full.data.max_nodes)?
+        .with_min_keypoint_confidence(full.data.min_keypoint_confidence);
     let label_topic = opts.label_topic.clone().or(config.label_topic);
     let mut out = Imported {
         group: recording_name(&opts.bag),

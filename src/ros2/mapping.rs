@@ -25,6 +25,10 @@ pub struct Mapping {
     /// Messages with more detections are skipped (`data.max_nodes`): hoi's
     /// readers would refuse the graph.
     max_nodes: usize,
+    /// A keypoint detection (its class a COCO-17 name once mapped) scoring
+    /// below this is no node (`data.min_keypoint_confidence`), as a CSV row
+    /// with that `confidence` is not; 0 keeps every one.
+    min_keypoint_confidence: f64,
 }
 
 /// Longest class id or label hoi takes from a message.
@@ -64,7 +68,15 @@ impl Mapping {
             names,
             to_world: crate::data::camera::rigid("ros2", config.translation, config.rotation)?,
             max_nodes,
+            min_keypoint_confidence: 0.0,
         })
+    }
+
+    /// Keypoints below `min` (`data.min_keypoint_confidence`) are dropped,
+    /// counted; those kept carry their score as the node's `confidence`.
+    pub fn with_min_keypoint_confidence(mut self, min: f64) -> Self {
+        self.min_keypoint_confidence = min;
+        self
     }
 
     /// The graph of one message, or `None` (counted) when no detection can
@@ -127,10 +139,27 @@ impl Mapping {
                     .or_default() += 1;
                 continue;
             }
+            let object = self.names.get(class).unwrap_or(class).clone();
+            // A pose estimator's keypoint: its score is the keypoint's
+            // confidence, and a missed one (score near 0, often at the
+            // camera's origin) is no node.
+            let confidence = if crate::data::keypoints::is_keypoint(&object) {
+                let score = top.hypothesis.score;
+                if !(score >= self.min_keypoint_confidence) {
+                    *skipped
+                        .entry("keypoints below data.min_keypoint_confidence")
+                        .or_default() += 1;
+                    continue;
+                }
+                Some(score.clamp(0.0, 1.0) as f32)
+            } else {
+                None
+            };
             nodes.push(Node {
-                object: self.names.get(class).unwrap_or(class).clone(),
+                object,
                 pos: [world.x as f32, world.y as f32, world.z as f32],
                 line: 0,
+                confidence,
                 ..Node::default()
             });
         }
@@ -197,6 +226,28 @@ mod tests {
         assert_eq!(skipped["detections without a hypothesis"], 1);
         assert_eq!(skipped["detections at a non-finite position"], 1);
         assert!(Mapping::new(&config, &["nine".into()], 64).is_err());
+        // Keypoints: a low score is no node; a kept one carries its score.
+        let kp = Mapping::new(&config, &["0=nose".into()], 64)
+            .unwrap()
+            .with_min_keypoint_confidence(0.3);
+        let keypoints = Detection3DArray {
+            detections: vec![
+                detection("0", 0.9, 1.0),
+                detection("left_wrist", 0.1, 0.0),
+                detection("47", 0.1, 2.0),
+            ],
+            ..Default::default()
+        };
+        let mut skipped = Skipped::new();
+        let g = kp.graph(&keypoints, "s".into(), None, &mut skipped).unwrap();
+        let got: Vec<(&str, Option<f32>)> = g
+            .nodes
+            .iter()
+            .map(|n| (n.object.as_str(), n.confidence))
+            .collect();
+        // A detector's object keeps any score, as before keypoints.
+        assert_eq!(got, [("nose", Some(0.9)), ("cup", None)]);
+        assert_eq!(skipped["keypoints below data.min_keypoint_confidence"], 1);
         assert!(Mapping::new(&config, &["9=".into()], 64).is_err());
         assert!(Mapping::new(&config, &["9=a\nb".into()], 64).is_err());
         let mut bad = msg.clone();

@@ -53,7 +53,8 @@ pub fn run(opts: &RecordOptions) -> Result<()> {
             .validate()
             .map_err(|e| anyhow::anyhow!("{}", super::node::as_flag(&e.to_string())))?;
     }
-    let mapping = Mapping::new(&config, &opts.classes, full.data.max_nodes)?;
+    let mapping = Mapping::new(&config, &opts.classes, full.data.max_nodes)?
+        .with_min_keypoint_confidence(full.data.min_keypoint_confidence);
     let group = opts
         .out
         .file_stem()

@@ -74,11 +74,9 @@ pub fn run(opts: &Ros2Options) -> Result<()> {
             .validate()
             .map_err(|e| anyhow::anyhow!("{}", node::as_flag(&e.to_string())))?;
     }
-    let mapping = Mapping::new(
-        &config,
-        &opts.classes,
-        model.checkpoint.card.config.data.max_nodes,
-    )?;
+    let data = &model.checkpoint.card.config.data;
+    let mapping = Mapping::new(&config, &opts.classes, data.max_nodes)?
+        .with_min_keypoint_confidence(data.min_keypoint_confidence);
     // A bad --set is said before the node starts.
     let smoothing = super::infer::smoothing(&model.checkpoint.card.config, &opts.smoothing)?;
     let stop = node::stop_flag()?;
