@@ -145,7 +145,8 @@ impl Mapping {
             // camera's origin) is no node.
             let confidence = if crate::data::keypoints::is_keypoint(&object) {
                 let score = top.hypothesis.score;
-                if !(score >= self.min_keypoint_confidence) {
+                // A NaN score is no score: dropped as well.
+                if score.is_nan() || score < self.min_keypoint_confidence {
                     *skipped
                         .entry("keypoints below data.min_keypoint_confidence")
                         .or_default() += 1;
@@ -239,7 +240,9 @@ mod tests {
             ..Default::default()
         };
         let mut skipped = Skipped::new();
-        let g = kp.graph(&keypoints, "s".into(), None, &mut skipped).unwrap();
+        let g = kp
+            .graph(&keypoints, "s".into(), None, &mut skipped)
+            .unwrap();
         let got: Vec<(&str, Option<f32>)> = g
             .nodes
             .iter()
