@@ -74,6 +74,18 @@ fn train(dir: &Path, out: &str) -> Command {
 }
 
 /// metrics.csv without the wall-time column.
+/// Waits (up to 2 minutes) until `run`'s metrics.csv holds two epochs.
+fn wait_for_two_saved_epochs(run: &Path) {
+    let started = Instant::now();
+    while std::fs::read_to_string(run.join("metrics.csv")).map_or(0, |t| t.lines().count()) < 3 {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no epoch saved"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 fn metrics(run: &Path) -> String {
     std::fs::read_to_string(run.join("metrics.csv"))
         .unwrap()
@@ -261,15 +273,8 @@ fn sigint_stops_with_a_note_and_the_run_resumes() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let started = Instant::now();
-    // Wait for two saved epochs, so the signal lands while training runs.
-    while std::fs::read_to_string(run.join("metrics.csv")).map_or(0, |t| t.lines().count()) < 3 {
-        assert!(
-            started.elapsed() < Duration::from_secs(120),
-            "no epoch saved"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    // Two saved epochs, so the signal lands while training runs.
+    wait_for_two_saved_epochs(&run);
     ok(Command::new("kill").args(["-INT", &child.id().to_string()]));
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -318,13 +323,7 @@ fn a_failed_background_write_stops_training_with_an_error() {
         .spawn()
         .unwrap();
     let started = Instant::now();
-    while std::fs::read_to_string(run.join("metrics.csv")).map_or(0, |t| t.lines().count()) < 3 {
-        assert!(
-            started.elapsed() < Duration::from_secs(120),
-            "no epoch saved"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    wait_for_two_saved_epochs(&run);
     let checkpoints = run.join("checkpoints");
     // Retried: the writer may create the folder again between the two steps.
     for n in 0.. {
