@@ -9,9 +9,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 epochs=${1:-2}
-shift || true
-sizes=("${@:-4000 40000 400000}")
-[ $# -gt 0 ] || sizes=(4000 40000 400000)
+[ $# -eq 0 ] || shift
+sizes=("$@")
+[ ${#sizes[@]} -gt 0 ] || sizes=(4000 40000 400000)
 hoi=target/release/hoi
 out=target/scale
 mkdir -p "$out"
