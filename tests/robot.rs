@@ -1267,6 +1267,22 @@ fn a_tls_fleet_answers_as_the_plaintext_fleet() {
             tls_robot(&run, &replay, &fleet, "r1", ports[1], &[ports[0]]),
             tls_robot(&run, &replay, &fleet, "r2", ports[2], &[ports[0], ports[1]]),
         ];
+        // zenoh on one thread under --tls (docs/robots.md: its TLS link is
+        // polled from two threads otherwise, eclipse-zenoh/zenoh#2557): hoi
+        // starts itself again with ZENOH_RUNTIME set, in the same process.
+        let pid = children[0].id();
+        let started = Instant::now();
+        while !std::fs::read(format!("/proc/{pid}/environ"))
+            .unwrap_or_default()
+            .split(|b| *b == 0)
+            .any(|v| v.starts_with(b"ZENOH_RUNTIME=(rx: (handover: tx)"))
+        {
+            assert!(
+                started.elapsed() < Duration::from_secs(10),
+                "--tls: hoi robot did not put zenoh on one thread"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
         let outs: Vec<Output> = children
             .into_iter()
             .map(|c| finish(c, Duration::from_secs(60)))

@@ -118,7 +118,39 @@ impl From<ViewArgs> for crate::ros2::view::ViewOptions {
     }
 }
 
+/// zenoh's runtimes as `--tls` needs them: its RX, network and acceptor
+/// tasks handed over to the TX runtime's one worker thread.
+const ONE_ZENOH_THREAD: &str = "(rx: (handover: tx), net: (handover: tx), acc: (handover: tx))";
+
+/// zenoh 1.10's TLS link polls one rustls connection from its RX and TX
+/// runtimes' threads at once (eclipse-zenoh/zenoh#2557): now and then a write
+/// fails with "handshake not complete" and the link goes silent until its
+/// lease ends, or memory is corrupted and the process aborts. On one thread
+/// the two are never polled at the same time. zenoh reads its runtimes from
+/// `ZENOH_RUNTIME` once, at start-up, and setting a variable of this process
+/// needs `unsafe` (which hoi forbids), so hoi runs itself again with it: an
+/// exec, the same process id, standard streams and signals. A
+/// `ZENOH_RUNTIME` the user set is left as it is.
+#[cfg(unix)]
+fn zenoh_on_one_thread() -> Result<()> {
+    use std::os::unix::process::CommandExt as _;
+    if std::env::var_os("ZENOH_RUNTIME").is_some() {
+        return Ok(());
+    }
+    let error = std::process::Command::new(std::env::current_exe()?)
+        .args(std::env::args_os().skip(1))
+        .env("ZENOH_RUNTIME", ONE_ZENOH_THREAD)
+        .exec();
+    Err(anyhow::anyhow!(
+        "cannot start hoi again with ZENOH_RUNTIME={ONE_ZENOH_THREAD:?} (for --tls): {error}"
+    ))
+}
+
 pub fn run(a: RobotArgs) -> Result<()> {
+    #[cfg(unix)]
+    if a.tls.is_some() {
+        zenoh_on_one_thread()?;
+    }
     let device = a.device;
     let opts = RobotOptions {
         run: a.run,
