@@ -340,6 +340,16 @@ pub fn remove_temporaries(dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The SHA-256 of `bytes` in lower-case hex: a checkpoint's card and
+/// export, a data file `hoi bench --compare` checks.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::{Digest, Sha256};
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -140,12 +140,8 @@ fn like_with_like(
 
 /// The hex SHA-256 of a file's bytes, as scripts/bench/common.py's `sha256`.
 fn file_sha256(path: &std::path::Path) -> Result<String> {
-    use sha2::Digest as _;
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    Ok(sha2::Sha256::digest(&bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect())
+    Ok(crate::files::sha256_hex(&bytes))
 }
 
 /// Sorted measurements and their quantiles.

@@ -8,7 +8,6 @@ use std::path::Path;
 
 use anyhow::Result;
 use serde_json::json;
-use sha2::{Digest, Sha256};
 
 use crate::checkpoint::weights::{self, NamedTensor};
 use crate::checkpoint::{self, Card};
@@ -56,10 +55,7 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
     } = to_pytorch(card, &ck.model)?;
     let meta = BTreeMap::from([("format".to_string(), "pt".to_string())]);
     let bytes = weights::to_safetensors(&tensors, meta)?;
-    let sha: String = Sha256::digest(&bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
+    let sha = crate::files::sha256_hex(&bytes);
     let model_card = json!({
         "format": "hoi-model-card",
         "format_version": 1,

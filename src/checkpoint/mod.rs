@@ -107,14 +107,6 @@ pub struct Card {
     pub card_sha256: Option<String>,
 }
 
-fn sha256_hex(bytes: &[u8]) -> String {
-    use sha2::{Digest, Sha256};
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
-}
-
 /// A card's JSON, signed: the text without `card_sha256`, closed by that field
 /// holding the SHA-256 of the text before it. A card edited by hand is then
 /// refused at load instead of giving wrong answers. (The digest is over the
@@ -128,7 +120,7 @@ pub fn signed_card(card: &Card) -> Result<String> {
     let body = text.strip_suffix('}').context("a card is a JSON object")?;
     Ok(format!(
         "{body},\"card_sha256\":\"{}\"}}",
-        sha256_hex(text.as_bytes())
+        crate::files::sha256_hex(text.as_bytes())
     ))
 }
 
@@ -139,7 +131,7 @@ fn check_signature(text: &str, said: &str) -> Result<(), String> {
     let Some(body) = text.strip_suffix(&tail) else {
         return Err("the card was rewritten (its checksum no longer closes it)".into());
     };
-    let expected = sha256_hex(format!("{body}}}").as_bytes());
+    let expected = crate::files::sha256_hex(format!("{body}}}").as_bytes());
     if expected != said {
         return Err(format!("the card hashes to {expected}, it says {said}"));
     }

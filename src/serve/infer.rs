@@ -149,7 +149,7 @@ fn answer_stream(
         if answered == 0 {
             writer.header(out)?;
         }
-        let p = smoother.smooth(&Smoother::track(&g.sample, &g.robot), &p[0]);
+        let p = smoother.smooth(&g.sample, &g.robot, &p[0]);
         writer.line(out, &Subject::of(&g), &p, &[], Vec::new())?;
         out.flush()?;
         answered += 1;
@@ -203,7 +203,7 @@ fn answer_file(predictor: &mut GraphModel, opts: &InferOptions, out: &mut dyn Wr
     // A file with frames is a recorded stream: smoothed in its order, as
     // the same rows on standard input would be.
     for (g, p) in dataset.graphs.iter().zip(&probs) {
-        let p = smoother.smooth(&Smoother::track(&g.sample, &g.robot), p);
+        let p = smoother.smooth(&g.sample, &g.robot, p);
         writer.line(out, &Subject::of(g), &p, &[], Vec::new())?;
     }
     out.flush()?;
@@ -329,9 +329,7 @@ impl Answers<'_> {
                 frame: p.frame,
                 robot: &p.robot,
             };
-            let probabilities = self
-                .smoother
-                .smooth(&Smoother::track(&p.sample, &p.robot), &p.probabilities);
+            let probabilities = self.smoother.smooth(&p.sample, &p.robot, &p.probabilities);
             self.writer
                 .line(out, &subject, &probabilities, &p.seen_by, Vec::new())?;
         }

@@ -188,9 +188,7 @@ impl Answerer {
         };
         // One track per camera frame: the stamp that names the graph changes
         // with every message.
-        let p = self
-            .smoother
-            .smooth(&Smoother::track(&msg.header.frame_id, ""), &p);
+        let p = self.smoother.smooth(&msg.header.frame_id, "", &p);
         let writer =
             PredictionWriter::graphs(Format::Jsonl, &self.labels, self.threshold, false, false);
         writer.line(out, &Subject::of(&graph), &p, &[], Vec::new())?;

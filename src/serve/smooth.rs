@@ -113,18 +113,21 @@ impl Smoother {
     }
 
     /// The track of a sample seen by a robot (`robot` is empty without one).
-    pub fn track(sample: &str, robot: &str) -> String {
+    fn track(sample: &str, robot: &str) -> String {
         // A unit separator cannot come from a CSV cell that splits on commas
         // only by accident; it keeps ("a", "b,c") and ("a,b", "c") apart.
         format!("{sample}\u{1f}{robot}")
     }
 
-    /// The answer to `model` (the model's probabilities) on `track`, smoothed
-    /// with what came before on the same track.
-    pub fn smooth(&mut self, track: &str, model: &[f32]) -> Vec<f32> {
+    /// The answer to `model` (the model's probabilities) on the track of
+    /// `sample` seen by `robot`, smoothed with what came before on it. The
+    /// track's key is built only when a filter runs: `none`, the default,
+    /// costs an answer nothing more.
+    pub fn smooth(&mut self, sample: &str, robot: &str, model: &[f32]) -> Vec<f32> {
         if self.config.method == Method::None {
             return model.to_vec();
         }
+        let track = &Self::track(sample, robot);
         // An answer with no usable mass (NaN, all 0) is passed on as it came
         // and leaves the track's state as it was.
         let Some(fresh) = normalised(model.iter().map(|&v| f64::from(v)).collect()) else {
@@ -244,7 +247,7 @@ mod tests {
         let mut s = Smoother::new(&config(Method::None));
         for t in 0..20 {
             let p = noisy(0, t, 4);
-            assert_eq!(s.smooth("a", &p), p.to_vec());
+            assert_eq!(s.smooth("a", "", &p), p.to_vec());
         }
         assert_eq!(s.held(), 0, "no state without smoothing");
     }
@@ -254,7 +257,7 @@ mod tests {
         for method in [Method::Hmm, Method::Ema] {
             let mut s = Smoother::new(&config(method));
             for t in 0..100 {
-                let out = s.smooth("a", &noisy(1, t, 5));
+                let out = s.smooth("a", "", &noisy(1, t, 5));
                 assert_eq!(argmax(&out), 1, "{method:?} at {t}: {out:?}");
             }
         }
@@ -266,9 +269,9 @@ mod tests {
             let mut s = Smoother::new(&config(method));
             // A long, certain activity: the bound must not grow with it.
             for _ in 0..1000 {
-                s.smooth("a", &[0.98, 0.01, 0.01]);
+                s.smooth("a", "", &[0.98, 0.01, 0.01]);
             }
-            let followed = (1..=10).find(|_| argmax(&s.smooth("a", &[0.1, 0.8, 0.1])) == 1);
+            let followed = (1..=10).find(|_| argmax(&s.smooth("a", "", &[0.1, 0.8, 0.1])) == 1);
             assert!(
                 followed.is_some(),
                 "{method:?} did not follow in 10 answers"
@@ -289,7 +292,7 @@ mod tests {
             let mut s = Smoother::new(&config(method));
             for _ in 0..50 {
                 for p in inputs {
-                    let out = s.smooth("a", p);
+                    let out = s.smooth("a", "", p);
                     // Input with no usable mass is passed on as it came.
                     if p.iter().any(|v| v.is_nan()) || p.iter().sum::<f32>() == 0.0 {
                         continue;
@@ -306,13 +309,13 @@ mod tests {
     fn tracks_are_apart_and_bounded() {
         let mut s = Smoother::new(&config(Method::Hmm));
         for _ in 0..20 {
-            s.smooth(&Smoother::track("a", "r0"), &[0.9, 0.1]);
+            s.smooth("a", "r0", &[0.9, 0.1]);
         }
         // Another track starts from its own first answer.
-        let b = s.smooth(&Smoother::track("a", "r1"), &[0.2, 0.8]);
+        let b = s.smooth("a", "r1", &[0.2, 0.8]);
         assert_eq!(argmax(&b), 1);
         for i in 0..MAX_TRACKS + 10 {
-            s.smooth(&format!("t{i}"), &[0.5, 0.5]);
+            s.smooth(&format!("t{i}"), "", &[0.5, 0.5]);
         }
         assert_eq!(s.held(), MAX_TRACKS);
     }
