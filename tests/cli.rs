@@ -6,6 +6,7 @@
 mod common;
 mod support;
 
+use hoi::models::ecc::config::EccConfig;
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -1163,8 +1164,12 @@ fn set_overrides_reach_the_run_and_config_show() {
     run_ok(&mut train(&config, &data, &run, &sets));
     let stored = hoi::config::Config::load(&run.join("config.toml")).unwrap();
     assert_eq!(stored.train.epochs, 1);
-    assert_eq!(stored.ecc.widths, vec![6, 7]);
-    assert_eq!(stored.ecc.fc, vec![12], "the file's other keys stay");
+    assert_eq!(stored.section::<EccConfig>().widths, vec![6, 7]);
+    assert_eq!(
+        stored.section::<EccConfig>().fc,
+        vec![12],
+        "the file's other keys stay"
+    );
     let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
     assert_eq!(metrics.lines().count(), 2, "one epoch: {metrics}");
     let shown = run_ok(
@@ -1174,7 +1179,10 @@ fn set_overrides_reach_the_run_and_config_show() {
             .args(sets),
     );
     let shown = hoi::config::Config::parse(&stdout(&shown)).unwrap();
-    assert_eq!((shown.ecc, shown.train), (stored.ecc, stored.train));
+    assert_eq!(
+        (shown.section::<EccConfig>(), &shown.train),
+        (stored.section::<EccConfig>(), &stored.train)
+    );
     let bad = hoi()
         .args(["train", "--config"])
         .arg(&config)

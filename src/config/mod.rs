@@ -7,6 +7,7 @@
 //! work starts, naming the key.
 
 pub mod schema;
+pub mod sections;
 
 use std::path::{Path, PathBuf};
 
@@ -139,52 +140,147 @@ pub enum SplitRule {
 // with the backend selection it chooses.
 pub use crate::device::Backend;
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// A run's whole configuration. Each model family's section(s) live in the
+/// family's folder and are reached with [`Config::section`]; the rest are
+/// the pipeline's own.
+///
+/// Written as its fields in this order, the families' sections after
+/// `[graph]` (see the `Serialize` impl below); read the same way, an
+/// unknown key an error.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Config {
     /// The network to train.
-    #[serde(default = "default_model")]
     pub model: ModelKind,
     /// Seeds the split, the initial weights, shuffling and dropout.
-    #[serde(default)]
     pub seed: u64,
-    #[serde(default)]
     pub data: DataConfig,
-    #[serde(default)]
     pub graph: GraphConfig,
-    #[serde(default)]
-    pub ecc: crate::models::ecc::config::EccConfig,
-    #[serde(default)]
-    pub sequence: crate::models::gcn_gru::config::SequenceConfig,
-    #[serde(default)]
-    pub gcn: crate::models::gcn_gru::config::GcnConfig,
-    #[serde(default)]
-    pub temporal: crate::models::gcn_gru::config::TemporalConfig,
-    #[serde(
-        default,
-        skip_serializing_if = "crate::models::gat::config::GatConfig::is_default"
-    )]
-    pub gat: crate::models::gat::config::GatConfig,
-    #[serde(default)]
+    /// `[ecc]`, `[gcn]` … : each family's, typed by the family.
+    pub(crate) sections: sections::Sections,
     pub train: TrainConfig,
-    #[serde(default)]
     pub augment: AugmentConfig,
-    #[serde(default)]
     pub confidence: ConfidenceConfig,
     /// Temporal smoothing of a stream's answers per track; left out of a
     /// run's card while it is the default, so runs without it are unchanged.
-    #[serde(
-        default,
-        skip_serializing_if = "crate::serve::smooth::SmoothingConfig::is_default"
-    )]
     pub smoothing: crate::serve::smooth::SmoothingConfig,
     /// Pinhole intrinsics (and camera-to-world transform) for rows given as
     /// `u, v, depth`.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<CameraConfig>,
     /// Topics, QoS, class names and frame of the ROS 2 commands.
-    #[serde(default)]
     pub ros2: crate::ros2::Ros2Config,
+}
+
+impl Config {
+    /// A family's section, typed: `config.section::<EccConfig>()`.
+    ///
+    /// Panics if no family lists a section of type `T` (a family reads the
+    /// sections it lists in [`crate::models::Family::sections`]).
+    pub fn section<T: 'static>(&self) -> &T {
+        self.sections.get::<T>().unwrap_or_else(|| {
+            panic!(
+                "no family lists a section of {}",
+                std::any::type_name::<T>()
+            )
+        })
+    }
+
+    /// The section, to change it.
+    pub fn section_mut<T: 'static>(&mut self) -> &mut T {
+        self.sections.get_mut::<T>().unwrap_or_else(|| {
+            panic!(
+                "no family lists a section of {}",
+                std::any::type_name::<T>()
+            )
+        })
+    }
+}
+
+impl Serialize for Config {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let mut s = serializer.serialize_struct("Config", 16)?;
+        s.serialize_field("model", &self.model)?;
+        s.serialize_field("seed", &self.seed)?;
+        s.serialize_field("data", &self.data)?;
+        s.serialize_field("graph", &self.graph)?;
+        for (name, section) in self.sections.written() {
+            s.serialize_field(name, section)?;
+        }
+        s.serialize_field("train", &self.train)?;
+        s.serialize_field("augment", &self.augment)?;
+        s.serialize_field("confidence", &self.confidence)?;
+        if self.smoothing.is_default() {
+            s.skip_field("smoothing")?;
+        } else {
+            s.serialize_field("smoothing", &self.smoothing)?;
+        }
+        match &self.camera {
+            Some(camera) => s.serialize_field("camera", camera)?,
+            None => s.skip_field("camera")?,
+        }
+        s.serialize_field("ros2", &self.ros2)?;
+        s.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for Config {
+    /// Key by key, each absent one at its default; a family's section
+    /// through the family's type ([`sections::SectionSpec`]).
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct Fields;
+        impl<'de> serde::de::Visitor<'de> for Fields {
+            type Value = Config;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a config table")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> Result<Config, A::Error> {
+                let mut c = Config::default();
+                while let Some(key) = map.next_key::<String>()? {
+                    match key.as_str() {
+                        "model" => c.model = map.next_value()?,
+                        "seed" => c.seed = map.next_value()?,
+                        "data" => c.data = map.next_value()?,
+                        "graph" => c.graph = map.next_value()?,
+                        "train" => c.train = map.next_value()?,
+                        "augment" => c.augment = map.next_value()?,
+                        "confidence" => c.confidence = map.next_value()?,
+                        "smoothing" => c.smoothing = map.next_value()?,
+                        "camera" => c.camera = map.next_value()?,
+                        "ros2" => c.ros2 = map.next_value()?,
+                        other => match sections::Sections::spec_named(other) {
+                            Some(spec) => c.sections.read(spec, &mut map)?,
+                            None => {
+                                return Err(serde::de::Error::unknown_field(other, known_keys()));
+                            }
+                        },
+                    }
+                }
+                Ok(c)
+            }
+        }
+        deserializer.deserialize_map(Fields)
+    }
+}
+
+/// The top-level keys a config may have, for serde's unknown-key error.
+fn known_keys() -> &'static [&'static str] {
+    static KEYS: std::sync::LazyLock<Vec<&'static str>> = std::sync::LazyLock::new(|| {
+        let mut keys = vec!["model", "seed", "data", "graph"];
+        keys.extend(sections::specs().map(|s| s.name));
+        keys.extend([
+            "train",
+            "augment",
+            "confidence",
+            "smoothing",
+            "camera",
+            "ros2",
+        ]);
+        keys
+    });
+    &KEYS
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -436,11 +532,7 @@ impl Default for Config {
             seed: 0,
             data: DataConfig::default(),
             graph: GraphConfig::default(),
-            ecc: Default::default(),
-            sequence: Default::default(),
-            gcn: Default::default(),
-            temporal: Default::default(),
-            gat: Default::default(),
+            sections: sections::Sections::defaults(),
             train: TrainConfig::default(),
             augment: AugmentConfig::default(),
             confidence: ConfidenceConfig::default(),
@@ -499,19 +591,14 @@ fn type_error(text: &str, e: &toml::de::Error) -> anyhow::Error {
         "data.min_nodes",
         "data.max_rows",
         "data.max_line_bytes",
-        "ecc.embedding_dim",
-        "sequence.stride",
-        "sequence.every",
-        "gcn.embedding_dim",
-        "gat.embedding_dim",
-        "gat.heads",
-        "temporal.hidden",
         "train.epochs",
         "train.batch_size",
         "train.step_epochs",
         "train.save_top_k",
     ];
-    let whole = if AT_LEAST_ONE.contains(&name.as_str()) {
+    let counts_from_one = AT_LEAST_ONE.contains(&name.as_str())
+        || sections::specs().any(|spec| spec.counts.contains(&name.as_str()));
+    let whole = if counts_from_one {
         "expected a whole number of at least 1"
     } else {
         "expected a whole number of 0 or more"
@@ -560,7 +647,14 @@ impl Config {
     fn parse_unvalidated(text: &str) -> Result<Self> {
         let value: toml::Table = toml::from_str(text).map_err(|e| anyhow::anyhow!("{e}"))?;
         check_keys(&value)?;
-        toml::from_str(text).map_err(|e| type_error(text, &e))
+        // The families' sections read first straight from the text, so that
+        // a wrong value in one is named by its key and line (read through
+        // the `dyn` seam of the whole config's reader, it would point at
+        // its table).
+        let sections = sections::Sections::from_text(text).map_err(|e| type_error(text, &e))?;
+        let mut config: Config = toml::from_str(text).map_err(|e| type_error(text, &e))?;
+        config.sections = sections;
+        Ok(config)
     }
 
     /// The config of `path` (the defaults without one) with each `--set
@@ -882,6 +976,7 @@ fn edit_distance(a: &str, b: &str) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::models::ecc::config::EccConfig;
     use crate::models::ecc::config::{Aggregation, Readout};
 
     #[test]
@@ -915,7 +1010,7 @@ mod tests {
         .map(String::from);
         let c = Config::default().with_sets(&sets).unwrap();
         assert_eq!(c.train.learning_rate, 3e-4);
-        assert_eq!(c.ecc.widths, vec![32, 64]);
+        assert_eq!(c.section::<EccConfig>().widths, vec![32, 64]);
         assert_eq!(c.data.path, Some(PathBuf::from("datasets/x.csv")));
         assert_eq!(c.model, ModelKind::named("gcn-gru").unwrap());
         assert!(c.confidence.calibrate);
@@ -988,10 +1083,10 @@ mod tests {
     #[test]
     fn defaults_are_the_seed_architecture() {
         let c = Config::parse("").unwrap();
-        assert_eq!(c.ecc.widths, vec![32, 48, 64, 128]);
-        assert_eq!(c.ecc.embedding_dim, 300);
-        assert_eq!(c.ecc.aggregation, Aggregation::Mean);
-        assert_eq!(c.ecc.readout, Readout::Max);
+        assert_eq!(c.section::<EccConfig>().widths, vec![32, 48, 64, 128]);
+        assert_eq!(c.section::<EccConfig>().embedding_dim, 300);
+        assert_eq!(c.section::<EccConfig>().aggregation, Aggregation::Mean);
+        assert_eq!(c.section::<EccConfig>().readout, Readout::Max);
     }
 
     #[test]
@@ -1030,7 +1125,7 @@ mod tests {
             seed: 7,
             ..Config::default()
         };
-        c.ecc.edge_hidden = vec![16];
+        c.section_mut::<EccConfig>().edge_hidden = vec![16];
         let back = Config::parse(&c.to_toml()).unwrap();
         assert_eq!(back, c);
     }

@@ -17,11 +17,6 @@ pub struct Key {
 /// The keys before the model sections, in the README's order.
 const BEFORE_MODELS: &[Key] = &[
     Key {
-        name: "model",
-        kind: "string",
-        doc: "the network: `ecc`, `gcn-gru` or `gat` (`[ecc]`, `[gcn]` + `[temporal]`, `[gat]`)",
-    },
-    Key {
         name: "seed",
         kind: "integer",
         doc: "split, initial weights, shuffles, dropout",
@@ -347,11 +342,45 @@ const AFTER_MODELS: &[Key] = &[
     },
 ];
 
+/// `model`: its doc names every family and its section(s), from the list
+/// of families, so that a new one is named here without an edit.
+static MODEL: std::sync::LazyLock<Key> = std::sync::LazyLock::new(|| {
+    let families: Vec<&dyn crate::models::Family> = crate::models::FAMILIES.to_vec();
+    let quoted = |f: &&dyn crate::models::Family| format!("`{}`", f.name());
+    let names = match families.split_last() {
+        Some((last, [])) => quoted(last),
+        Some((last, rest)) => format!(
+            "{} or {}",
+            rest.iter().map(quoted).collect::<Vec<_>>().join(", "),
+            quoted(last)
+        ),
+        None => String::new(),
+    };
+    let sections = families
+        .iter()
+        .map(|f| {
+            f.sections()
+                .iter()
+                .map(|s| format!("`[{}]`", s.name))
+                .collect::<Vec<_>>()
+                .join(" + ")
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    Key {
+        name: "model",
+        kind: "string",
+        // Built once a process; a `Key`'s doc is a `&'static str` like
+        // every other key's.
+        doc: Box::leak(format!("the network: {names} ({sections})").into_boxed_str()),
+    }
+});
+
 /// Every key, in the README's order: the run's, then each model family's
 /// section(s) ([`crate::models::Family::config_keys`]), then training's.
 pub fn keys() -> impl Iterator<Item = &'static Key> {
-    BEFORE_MODELS
-        .iter()
+    std::iter::once(&*MODEL)
+        .chain(BEFORE_MODELS.iter())
         .chain(
             crate::models::FAMILIES
                 .iter()

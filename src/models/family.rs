@@ -24,6 +24,11 @@ pub trait Family: Sync {
         ModelKind::of_family(self.name())
     }
 
+    /// The family's config section(s), in the order a config writes them
+    /// (`[ecc]`; `[sequence]`, `[gcn]`, `[temporal]`), each read back with
+    /// [`Config::section`].
+    fn sections(&self) -> &'static [crate::config::sections::SectionSpec];
+
     /// The keys of the family's config section(s), documented.
     fn config_keys(&self) -> &'static [crate::config::schema::Key];
 

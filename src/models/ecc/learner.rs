@@ -1,6 +1,7 @@
 //! The ECC model's side of training: the shared scene graphs
 //! ([`crate::models::scene::data`]), fixed word vectors, and the fused step.
 
+use crate::models::ecc::config::EccConfig;
 use anyhow::Result;
 use burn::tensor::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
@@ -30,13 +31,13 @@ impl EccLearner {
     pub(crate) fn new(config: Config, base: Option<&TaughtFrom>) -> Result<Self> {
         let g = SceneGraphs::new(config, base)?;
         let config = g.config();
-        let embedding_rows = match &config.ecc.word_vectors {
+        let embedding_rows = match &config.section::<EccConfig>().word_vectors {
             Some(path) => {
                 let names: Vec<&str> = g.objects().names().iter().map(String::as_str).collect();
                 Some(crate::data::wordvec::table(
                     path,
                     &names,
-                    config.ecc.embedding_dim,
+                    config.section::<EccConfig>().embedding_dim,
                 )?)
             }
             None => None,
@@ -45,7 +46,7 @@ impl EccLearner {
             vocabulary_size: g.objects().len(),
             classes: g.labels().len(),
             edge_dim: encoding::edge_dim(config.graph.edge_distance),
-            ecc: config.ecc.clone(),
+            ecc: config.section::<EccConfig>().clone(),
         };
         Ok(Self {
             architecture: Architecture::of(&arch),

@@ -21,6 +21,7 @@ pub mod predict;
 use anyhow::Result;
 
 use crate::checkpoint::{Card, Checkpoint};
+use crate::config::sections::SectionSpec;
 use crate::config::{Backend, Config};
 use crate::models::family::{Family, Trained};
 
@@ -32,12 +33,19 @@ impl Family for Ecc {
         "ecc"
     }
 
+    fn sections(&self) -> &'static [SectionSpec] {
+        const SECTIONS: &[SectionSpec] =
+            &[SectionSpec::of::<config::EccConfig>("ecc")
+                .counting_from_one(&["ecc.embedding_dim"])];
+        SECTIONS
+    }
+
     fn config_keys(&self) -> &'static [crate::config::schema::Key] {
         config::KEYS
     }
 
     fn validate_config(&self, config: &Config) -> Result<()> {
-        config.ecc.validate()
+        config.section::<config::EccConfig>().validate()
     }
 
     fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()> {

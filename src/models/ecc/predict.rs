@@ -3,6 +3,7 @@
 //! for many encoded graphs in batches, one forward pass per graph size (no
 //! padding) and at most [`EVAL_BATCH`] graphs per pass.
 
+use crate::models::ecc::config::EccConfig;
 use anyhow::Result;
 use burn::tensor::Device;
 
@@ -49,7 +50,7 @@ pub fn load(checkpoint: Checkpoint, backend: Backend) -> Result<GraphModel> {
         device,
         edge_distance: card.config.graph.edge_distance,
         max_nodes: card.config.data.max_nodes,
-        word_vectors: card.config.ecc.word_vectors.clone(),
+        word_vectors: card.config.section::<EccConfig>().word_vectors.clone(),
         host: None,
         fused: None,
     };

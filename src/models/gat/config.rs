@@ -35,11 +35,6 @@ impl Default for GatConfig {
 }
 
 impl GatConfig {
-    /// True for the defaults (a config without a `[gat]` section writes none).
-    pub fn is_default(&self) -> bool {
-        *self == Self::default()
-    }
-
     /// Rejects values no run could use, naming the key.
     pub fn validate(&self) -> Result<()> {
         if self.embedding_dim == 0 {

@@ -1,6 +1,7 @@
 //! The GAT model's side of training: the shared scene graphs
 //! ([`crate::models::scene::data`]) through burn's autodiff.
 
+use crate::models::gat::config::GatConfig;
 use anyhow::Result;
 use burn::tensor::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
@@ -28,7 +29,7 @@ impl GatLearner {
             vocabulary_size: g.objects().len(),
             classes: g.labels().len(),
             edge_dim: encoding::edge_dim(g.config().graph.edge_distance),
-            gat: g.config().gat.clone(),
+            gat: g.config().section::<GatConfig>().clone(),
         };
         Ok(Self {
             architecture: Architecture::of(&arch),

@@ -18,6 +18,7 @@ pub mod predict;
 use anyhow::Result;
 
 use crate::checkpoint::{Card, Checkpoint};
+use crate::config::sections::SectionSpec;
 use crate::config::{Backend, Config};
 use crate::models::family::{Family, Trained};
 
@@ -29,12 +30,21 @@ impl Family for Gat {
         "gat"
     }
 
+    fn sections(&self) -> &'static [SectionSpec] {
+        // Left out while at its defaults: cards written before GAT existed
+        // stay as they were.
+        const SECTIONS: &[SectionSpec] = &[SectionSpec::of::<config::GatConfig>("gat")
+            .omitted_while_default()
+            .counting_from_one(&["gat.embedding_dim", "gat.heads"])];
+        SECTIONS
+    }
+
     fn config_keys(&self) -> &'static [crate::config::schema::Key] {
         config::KEYS
     }
 
     fn validate_config(&self, config: &Config) -> Result<()> {
-        config.gat.validate()
+        config.section::<config::GatConfig>().validate()
     }
 
     fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()> {

@@ -5,6 +5,8 @@
 //! table is written as Markdown and CSV, with a check of each of Table II's
 //! trends: accuracy grows with robots and with T, and the pose helps.
 
+use crate::models::gcn_gru::config::SequenceConfig;
+use crate::models::gcn_gru::config::TemporalConfig;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -85,10 +87,10 @@ pub fn run(opts: &AblateOptions) -> Result<()> {
                 let mut c = base.clone();
                 c.data.path = Some(data_file.clone());
                 c.data.test_path = test_file.clone();
-                c.sequence.robots = robots;
-                c.sequence.history = history;
-                c.sequence.views = vec![view.clone()];
-                c.temporal.pose = pose;
+                c.section_mut::<SequenceConfig>().robots = robots;
+                c.section_mut::<SequenceConfig>().history = history;
+                c.section_mut::<SequenceConfig>().views = vec![view.clone()];
+                c.section_mut::<TemporalConfig>().pose = pose;
                 if let Some(e) = opts.epochs {
                     c.train.epochs = e;
                 }
@@ -193,9 +195,9 @@ fn train_cell(config: Config, dir: &Path) -> Result<Cell> {
         .file_name()
         .map_or(String::new(), |n| n.to_string_lossy().into_owned());
     let (robots, history, pose) = (
-        config.sequence.robots,
-        config.sequence.history,
-        config.temporal.pose,
+        config.section::<SequenceConfig>().robots,
+        config.section::<SequenceConfig>().history,
+        config.section::<TemporalConfig>().pose,
     );
     let started = Instant::now();
     crate::train::train_config(config, dir, true)

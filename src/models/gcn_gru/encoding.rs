@@ -9,6 +9,8 @@
 //! holds the frames f − T·stride, …, f − stride, f; a robot that did not see the
 //! worker in one of them is a masked slot, never an error.
 
+use crate::models::gcn_gru::config::GcnConfig;
+use crate::models::gcn_gru::config::TemporalConfig;
 use std::collections::HashMap;
 use std::path::Path;
 
@@ -96,14 +98,14 @@ impl<'a> StarEncoder<'a> {
         Self {
             objects,
             anchor: &config.data.anchor,
-            edge_weight: config.gcn.edge_weight,
-            sigma: config.gcn.sigma,
-            pose_dim: if config.temporal.pose {
-                config.temporal.pose_dim
+            edge_weight: config.section::<GcnConfig>().edge_weight,
+            sigma: config.section::<GcnConfig>().sigma,
+            pose_dim: if config.section::<TemporalConfig>().pose {
+                config.section::<TemporalConfig>().pose_dim
             } else {
                 0
             },
-            feat_dim: if config.gcn.node_features {
+            feat_dim: if config.section::<GcnConfig>().node_features {
                 feat_dim
             } else {
                 0
@@ -735,6 +737,7 @@ pub type StepViews<'a> = (Vec<Option<&'a [f32]>>, Option<&'a [f32]>);
 mod tests {
     use super::*;
     use crate::data::Node;
+    use crate::models::gcn_gru::config::TemporalConfig;
 
     fn node(object: &str, pos: [f32; 3], line: u64) -> Node {
         Node {
@@ -794,7 +797,7 @@ mod tests {
     fn config() -> Config {
         let mut c = Config::default();
         c.data.anchor = "person".into();
-        c.temporal.pose = false;
+        c.section_mut::<TemporalConfig>().pose = false;
         c
     }
 

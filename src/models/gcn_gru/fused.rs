@@ -1046,6 +1046,7 @@ mod tests {
     use crate::config::Config;
     use crate::models::fused_ops::testing::{autodiff_gradients, close, matches_autodiff};
     use crate::models::gcn_gru::config::GcnConfig;
+    use crate::models::gcn_gru::config::TemporalConfig;
     use crate::models::gcn_gru::encoding::{Sequence, WindowBatch};
     use crate::models::gcn_gru::network::{GcnGru, RobotSlots};
     use burn::tensor::{Device, Tensor, TensorData};
@@ -1066,7 +1067,7 @@ mod tests {
     }
 
     fn arch(s: &Shape) -> GcnGruArchitecture {
-        let mut temporal = Config::default().temporal;
+        let mut temporal = Config::default().section::<TemporalConfig>().clone();
         temporal.fusion = s.fusion;
         temporal.pose = s.pose_dim > 0;
         temporal.pose_dim = s.pose_dim;

@@ -1,6 +1,9 @@
 //! The GCN-GRU model's side of training: sequences split by sample, windows of
 //! T + 1 steps as examples.
 
+use crate::models::gcn_gru::config::GcnConfig;
+use crate::models::gcn_gru::config::SequenceConfig;
+use crate::models::gcn_gru::config::TemporalConfig;
 use std::collections::HashSet;
 use std::path::PathBuf;
 
@@ -50,8 +53,8 @@ impl GcnGruLearner {
         crate::models::training_data::check_labels(&labels, &train_file)?;
         check_fits(&config, &data, &objects, &train_file)?;
         crate::models::training_data::unknown_object_class(&config, &objects)?;
-        let robots = robot_vocabulary(&data.graphs, config.sequence.robots);
-        let views = view_slots(&robots, &config.sequence.views)?;
+        let robots = robot_vocabulary(&data.graphs, config.section::<SequenceConfig>().robots);
+        let views = view_slots(&robots, &config.section::<SequenceConfig>().views)?;
         let encoder = StarEncoder::new(&config, &objects, data.feat_dim);
         let opts = SetOptions {
             encoder: &encoder,
@@ -74,7 +77,7 @@ impl GcnGruLearner {
             }
             None => None,
         };
-        let q = &config.sequence;
+        let q = &config.section::<SequenceConfig>();
         let architecture = GcnGruArchitecture {
             vocabulary_size: objects.len(),
             classes: labels.len(),
@@ -83,8 +86,8 @@ impl GcnGruLearner {
             stride: q.stride,
             pose_dim: encoder.pose_dim,
             feat_dim: encoder.feat_dim,
-            gcn: config.gcn.clone(),
-            temporal: config.temporal.clone(),
+            gcn: config.section::<GcnConfig>().clone(),
+            temporal: config.section::<TemporalConfig>().clone(),
             robot_slots: RobotSlots::Fixed,
         };
         let test_fraction = if test_set.is_some() {
@@ -172,15 +175,17 @@ fn check_fits(
             config.data.anchor
         );
     }
-    if config.temporal.pose && data.pose_dim != config.temporal.pose_dim {
+    if config.section::<TemporalConfig>().pose
+        && data.pose_dim != config.section::<TemporalConfig>().pose_dim
+    {
         bail!(
             "{}:1: {} pose_* column(s), the config expects {} (temporal.pose_dim); set temporal.pose = false to train without a pose",
             file.display(),
             data.pose_dim,
-            config.temporal.pose_dim
+            config.section::<TemporalConfig>().pose_dim
         );
     }
-    if config.gcn.node_features && data.feat_dim == 0 {
+    if config.section::<GcnConfig>().node_features && data.feat_dim == 0 {
         bail!(
             "{}:1: gcn.node_features = true but the header has no feat_* columns",
             file.display()
@@ -247,9 +252,9 @@ impl Learner for GcnGruLearner {
             self.train.len(),
             self.val.len(),
             self.test.len(),
-            self.config.sequence.history,
-            self.config.sequence.stride,
-            self.config.sequence.every,
+            self.config.section::<SequenceConfig>().history,
+            self.config.section::<SequenceConfig>().stride,
+            self.config.section::<SequenceConfig>().every,
             crate::report::plural(self.arch().robots.len(), "robot"),
             self.arch().robots.join(","),
             self.labels.len(),

@@ -26,6 +26,7 @@ pub mod predict;
 use anyhow::Result;
 
 use crate::checkpoint::{Card, Checkpoint};
+use crate::config::sections::SectionSpec;
 use crate::config::{Backend, Config};
 use crate::models::family::{Family, Trained};
 
@@ -37,14 +38,25 @@ impl Family for GcnGru {
         "gcn-gru"
     }
 
+    fn sections(&self) -> &'static [SectionSpec] {
+        const SECTIONS: &[SectionSpec] = &[
+            SectionSpec::of::<config::SequenceConfig>("sequence")
+                .counting_from_one(&["sequence.stride", "sequence.every"]),
+            SectionSpec::of::<config::GcnConfig>("gcn").counting_from_one(&["gcn.embedding_dim"]),
+            SectionSpec::of::<config::TemporalConfig>("temporal")
+                .counting_from_one(&["temporal.hidden"]),
+        ];
+        SECTIONS
+    }
+
     fn config_keys(&self) -> &'static [crate::config::schema::Key] {
         config::KEYS
     }
 
     fn validate_config(&self, config: &Config) -> Result<()> {
-        config.sequence.validate()?;
-        config.gcn.validate()?;
-        config.temporal.validate()
+        config.section::<config::SequenceConfig>().validate()?;
+        config.section::<config::GcnConfig>().validate()?;
+        config.section::<config::TemporalConfig>().validate()
     }
 
     fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()> {

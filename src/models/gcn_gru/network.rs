@@ -381,12 +381,13 @@ mod tests {
     use super::*;
     use crate::config::Config;
     use crate::models::gcn_gru::config::EdgeWeight;
+    use crate::models::gcn_gru::config::TemporalConfig;
     use crate::models::gcn_gru::encoding::{Sequence, StarGraph, StepsBuilder};
     use burn::tensor::TensorData;
 
     fn arch(robots: usize, fusion: Fusion) -> GcnGruArchitecture {
         let c = Config::default();
-        let mut temporal = c.temporal.clone();
+        let mut temporal = c.section::<TemporalConfig>().clone();
         temporal.fusion = fusion;
         temporal.pose_dim = 2;
         temporal.hidden = 8;

@@ -7,6 +7,7 @@
 //! arrives, or the input ends: rows of one frame from all robots come before the
 //! next frame's (the frame order rule of `docs/data-format.md`).
 
+use crate::models::gcn_gru::config::SequenceConfig;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::Path;
 
@@ -64,7 +65,7 @@ impl GcnGruModel {
         let robots = Vocabulary::from(arch.robots.clone());
         let views = crate::models::gcn_gru::encoding::view_slots(
             &robots,
-            &checkpoint.card.config.sequence.views,
+            &checkpoint.card.config.section::<SequenceConfig>().views,
         )?;
         Ok(Self {
             checkpoint,
@@ -150,7 +151,7 @@ impl GcnGruModel {
                 robots: &self.robots,
                 labels: &card.labels,
                 labelled,
-                strict_robots: card.config.sequence.robots == 0,
+                strict_robots: card.config.section::<SequenceConfig>().robots == 0,
             },
         )?;
         Ok(set)
@@ -258,7 +259,7 @@ impl GcnGruModel {
 
     pub fn evaluate(&self, graphs: &[Graph], file: &Path) -> Result<(Vec<usize>, Vec<Vec<f32>>)> {
         let set = self.sequences(graphs, file, true)?;
-        let q = &self.checkpoint.card.config.sequence;
+        let q = &self.checkpoint.card.config.section::<SequenceConfig>();
         let windows = set.windows(q.history, q.stride, q.every, &self.views);
         let truth = windows
             .iter()
@@ -362,7 +363,16 @@ impl<'m> Tracker<'m> {
     /// the sample's previous frame when this graph starts a new one.
     pub fn push(&mut self, g: Graph, file: &Path) -> Result<Vec<Prediction>> {
         let robot = self.model.robots.get(&g.robot);
-        if robot.is_none() && self.model.checkpoint.card.config.sequence.robots == 0 {
+        if robot.is_none()
+            && self
+                .model
+                .checkpoint
+                .card
+                .config
+                .section::<SequenceConfig>()
+                .robots
+                == 0
+        {
             return Err(DataError {
                 file: file.to_path_buf(),
                 line: g.line(),
