@@ -4,6 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 
+use crate::config::Config;
+use crate::data::LabelPolicy;
 use crate::data::augment::{self, AugmentOptions};
 
 #[derive(clap::Args, Debug, Clone)]
@@ -20,9 +22,19 @@ pub struct AugmentArgs {
 }
 
 pub fn run(a: AugmentArgs) -> Result<()> {
-    augment::run(&AugmentOptions {
-        input: a.input,
-        out: a.out,
-        config: a.config,
-    })
+    let config = match &a.config {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
+    let dataset = config.load_data(&a.input, LabelPolicy::Required)?;
+    augment::run(
+        &dataset,
+        &AugmentOptions {
+            input: a.input,
+            out: a.out,
+            removal: config.removal(),
+            max_rows: config.data.max_rows,
+            defaults: a.config.is_none(),
+        },
+    )
 }

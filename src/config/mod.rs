@@ -6,14 +6,18 @@
 //! valid ones), and [`Config::validate`] rejects out-of-range values before any
 //! work starts, naming the key.
 
+pub mod ros2;
 pub mod schema;
 pub mod sections;
+pub mod smoothing;
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
+use crate::data::Limits;
+use crate::data::augment::Removal;
 use crate::data::camera::{Camera, CameraConfig};
 
 /// Which network a run trains: the name of one family of
@@ -162,12 +166,12 @@ pub struct Config {
     pub confidence: ConfidenceConfig,
     /// Temporal smoothing of a stream's answers per track; left out of a
     /// run's card while it is the default, so runs without it are unchanged.
-    pub smoothing: crate::serve::smooth::SmoothingConfig,
+    pub smoothing: smoothing::SmoothingConfig,
     /// Pinhole intrinsics (and camera-to-world transform) for rows given as
     /// `u, v, depth`.
     pub camera: Option<CameraConfig>,
     /// Topics, QoS, class names and frame of the ROS 2 commands.
-    pub ros2: crate::ros2::Ros2Config,
+    pub ros2: ros2::Ros2Config,
 }
 
 impl Config {
@@ -337,10 +341,11 @@ impl Default for DataConfig {
             test_fraction: 0.2,
             val_fraction: 0.1,
             min_nodes: 2,
-            max_nodes: 64,
-            max_position: 1000.0,
-            max_line_bytes: 1 << 20,
-            max_rows: 1_000_000,
+            // The reader's own defaults (a test holds `limits()` to them).
+            max_nodes: Limits::default().max_nodes,
+            max_position: Limits::default().max_position,
+            max_line_bytes: Limits::default().max_line_bytes,
+            max_rows: Limits::default().max_rows,
             min_keypoint_confidence: 0.3,
             unknown_object: None,
             anchor: "face".into(),
@@ -538,7 +543,7 @@ impl Default for Config {
             confidence: ConfidenceConfig::default(),
             smoothing: Default::default(),
             camera: None,
-            ros2: crate::ros2::Ros2Config::default(),
+            ros2: ros2::Ros2Config::default(),
         }
     }
 }
@@ -758,12 +763,17 @@ impl Config {
         labels: crate::data::LabelPolicy,
     ) -> Result<crate::data::Dataset> {
         let camera = self.camera()?;
-        crate::data::load(
-            path,
-            labels,
-            camera.as_ref(),
-            crate::data::Limits::of(&self.data),
-        )
+        crate::data::load(path, labels, camera.as_ref(), self.data.limits())
+    }
+
+    /// Which objects augmentation may remove (`data.anchor`,
+    /// `augment.removable`, `data.min_nodes`).
+    pub fn removal(&self) -> Removal {
+        Removal {
+            anchor: self.data.anchor.clone(),
+            removable: self.augment.removable.clone(),
+            min_nodes: self.data.min_nodes,
+        }
     }
 
     /// The camera that lifts `u, v, depth` rows, if the config has one.
@@ -799,6 +809,17 @@ impl Config {
 }
 
 impl DataConfig {
+    /// What one read may take in, as `[data]` says.
+    pub fn limits(&self) -> Limits {
+        Limits {
+            max_line_bytes: self.max_line_bytes,
+            max_rows: self.max_rows,
+            max_nodes: self.max_nodes,
+            max_position: self.max_position,
+            min_confidence: self.min_keypoint_confidence as f32,
+        }
+    }
+
     /// The `[data]` ranges and how its split settings fit together.
     fn validate(&self) -> Result<()> {
         if !(0.0..1.0).contains(&self.test_fraction) {
@@ -978,6 +999,13 @@ mod tests {
     use super::*;
     use crate::models::ecc::config::EccConfig;
     use crate::models::ecc::config::{Aggregation, Readout};
+
+    /// The reader's defaults are the config's: `[data]` names them, the
+    /// reader (which knows no config) has them too.
+    #[test]
+    fn the_default_data_section_reads_with_the_readers_default_limits() {
+        assert_eq!(DataConfig::default().limits(), Limits::default());
+    }
 
     #[test]
     fn a_model_kind_reads_writes_and_prints_as_the_enum_it_replaced() {

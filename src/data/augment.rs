@@ -6,28 +6,37 @@ use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 
-use crate::config::Config;
-use crate::data::Vocabulary;
-use crate::data::{self, Graph, LabelPolicy};
+use crate::data::{self, Dataset, Graph, Vocabulary};
 
 /// More removable objects than this in one graph is a limit error for
 /// `hoi augment` (2^n variants).
 pub const MAX_REMOVABLE: usize = 16;
 
-/// Which object classes may be removed: the configured ones, or all but the anchor.
-pub fn is_removable(config: &Config, object: &str) -> bool {
-    object != config.data.anchor
-        && (config.augment.removable.is_empty()
-            || config.augment.removable.iter().any(|r| r == object))
+/// Which objects may be removed, and how many nodes a variant keeps
+/// (a config's `removal()`: `data.anchor`, `augment.removable`,
+/// `data.min_nodes`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Removal {
+    /// Never removed: the person the graph is about.
+    pub anchor: String,
+    /// Classes that may be removed; empty = every class but the anchor.
+    pub removable: Vec<String>,
+    /// A variant keeps at least this many nodes (and 2).
+    pub min_nodes: usize,
+}
+
+impl Removal {
+    /// Whether an object of this class may be removed: a configured one, or
+    /// any but the anchor.
+    pub fn allows(&self, object: &str) -> bool {
+        object != self.anchor
+            && (self.removable.is_empty() || self.removable.iter().any(|r| r == object))
+    }
 }
 
 /// Per vocabulary index, whether that class may be removed.
-pub fn removable_classes(config: &Config, objects: &Vocabulary) -> Vec<bool> {
-    objects
-        .names()
-        .iter()
-        .map(|o| is_removable(config, o))
-        .collect()
+pub fn removable_classes(removal: &Removal, objects: &Vocabulary) -> Vec<bool> {
+    objects.names().iter().map(|o| removal.allows(o)).collect()
 }
 
 /// Rows of the variants [`combinations`] makes of a graph of `n` nodes, `k`
@@ -46,9 +55,9 @@ fn variant_rows(n: usize, k: usize, floor: usize) -> u128 {
 
 /// The graph and every variant with a subset of its removable objects removed,
 /// keeping at least `min_nodes` (and 2) nodes. The original comes first.
-pub fn combinations(g: &Graph, config: &Config) -> Result<Vec<Graph>> {
+pub fn combinations(g: &Graph, removal: &Removal) -> Result<Vec<Graph>> {
     let removable: Vec<usize> = (0..g.nodes.len())
-        .filter(|&i| is_removable(config, &g.nodes[i].object))
+        .filter(|&i| removal.allows(&g.nodes[i].object))
         .collect();
     if removable.len() > MAX_REMOVABLE {
         bail!(
@@ -58,7 +67,7 @@ pub fn combinations(g: &Graph, config: &Config) -> Result<Vec<Graph>> {
             removable.len()
         );
     }
-    let floor = config.data.min_nodes.max(2);
+    let floor = removal.min_nodes.max(2);
     let mut out = Vec::new();
     for mask in 0u32..(1 << removable.len()) {
         let removed = mask.count_ones() as usize;
@@ -87,24 +96,26 @@ pub fn combinations(g: &Graph, config: &Config) -> Result<Vec<Graph>> {
     Ok(out)
 }
 
-/// What `hoi augment` runs with: its flags as plain values (`cli/augment.rs`).
+/// What `hoi augment` runs with, as plain values (`cli/augment.rs` reads
+/// the config and the data).
 #[derive(Debug, Clone)]
 pub struct AugmentOptions {
-    /// A canonical CSV file or a seed wide-format folder.
+    /// Where the data came from (a canonical CSV file or a seed wide-format
+    /// folder), for messages.
     pub input: PathBuf,
     /// The expanded canonical CSV.
     pub out: PathBuf,
-    /// Config giving data.anchor, augment.removable and data.min_nodes.
-    pub config: Option<PathBuf>,
+    /// What may be removed.
+    pub removal: Removal,
+    /// `data.max_rows`: the augmented file must stay loadable.
+    pub max_rows: usize,
+    /// Whether the removal rules are the defaults (no `--config`): the
+    /// missing-anchor warning then says so.
+    pub defaults: bool,
 }
 
-pub fn run(opts: &AugmentOptions) -> Result<()> {
-    let config = match &opts.config {
-        Some(p) => Config::load(p)?,
-        None => Config::default(),
-    };
-    let dataset = config.load_data(&opts.input, LabelPolicy::Required)?;
-    let anchor = &config.data.anchor;
+pub fn run(dataset: &Dataset, opts: &AugmentOptions) -> Result<()> {
+    let anchor = &opts.removal.anchor;
     if !dataset
         .graphs
         .iter()
@@ -114,7 +125,7 @@ pub fn run(opts: &AugmentOptions) -> Result<()> {
         eprintln!(
             "warning: no object of {} is the anchor {anchor:?} (data.anchor{}), so the variants remove people too: pass --config with the data's anchor (for factory data, data.anchor = \"person\")",
             opts.input.display(),
-            if opts.config.is_none() {
+            if opts.defaults {
                 ", the default without --config"
             } else {
                 ""
@@ -129,23 +140,23 @@ pub fn run(opts: &AugmentOptions) -> Result<()> {
     // The file must be one `hoi train` can load: its rows are counted before
     // each graph's variants are built, so memory stays within the limit too.
     let mut rows: u128 = 0;
-    let floor = config.data.min_nodes.max(2);
+    let floor = opts.removal.min_nodes.max(2);
     for g in &dataset.graphs {
         let k = g
             .nodes
             .iter()
-            .filter(|n| is_removable(&config, &n.object))
+            .filter(|n| opts.removal.allows(&n.object))
             .count();
         rows += variant_rows(g.nodes.len(), k.min(MAX_REMOVABLE), floor);
-        if rows > config.data.max_rows as u128 {
+        if rows > opts.max_rows as u128 {
             bail!(
                 "the augmented file would hold more than {} rows (data.max_rows) by sample {:?}: hoi train could not load it; augment fewer graphs, name fewer augment.removable classes, or raise data.max_rows",
-                config.data.max_rows,
+                opts.max_rows,
                 g.sample
             );
         }
         let group = dataset.groups.of(&g.sample).to_string();
-        for v in combinations(g, &config)? {
+        for v in combinations(g, &opts.removal)? {
             groups.insert(v.sample.clone(), group.clone());
             out.push(v);
         }
@@ -170,7 +181,7 @@ mod tests {
 
     #[test]
     fn variant_rows_count_what_combinations_write() {
-        let config = Config::default();
+        let config = crate::config::Config::default().removal();
         let node = |o: &str| Node {
             object: o.into(),
             pos: [0.0; 3],
@@ -222,7 +233,7 @@ mod tests {
     fn every_combination_by_hand() {
         // face + 3 removable objects, at least 2 nodes left: remove none (1),
         // one (3) or two (3) of them; removing all three would leave the face alone.
-        let config = Config::default();
+        let config = crate::config::Config::default().removal();
         let all = combinations(&graph(&["face", "cup", "book", "salad"]), &config).unwrap();
         assert_eq!(all.len(), 7);
         assert_eq!(all[0].sample, "s");
@@ -238,8 +249,8 @@ mod tests {
         sets.dedup();
         assert_eq!(sets.len(), 7, "all different");
         // Only the configured classes are removable.
-        let mut config = Config::default();
-        config.augment.removable = vec!["cup".into()];
+        let mut config = crate::config::Config::default().removal();
+        config.removable = vec!["cup".into()];
         assert_eq!(
             combinations(&graph(&["face", "cup", "book", "salad"]), &config)
                 .unwrap()

@@ -25,21 +25,16 @@ pub struct Limits {
     pub min_confidence: f32,
 }
 
-impl Limits {
-    pub fn of(config: &crate::config::DataConfig) -> Self {
-        Self {
-            max_line_bytes: config.max_line_bytes,
-            max_rows: config.max_rows,
-            max_nodes: config.max_nodes,
-            max_position: config.max_position,
-            min_confidence: config.min_keypoint_confidence as f32,
-        }
-    }
-}
-
+/// The `[data]` defaults (a config's `data.limits()` gives its own).
 impl Default for Limits {
     fn default() -> Self {
-        Self::of(&crate::config::DataConfig::default())
+        Self {
+            max_line_bytes: 1 << 20,
+            max_rows: 1_000_000,
+            max_nodes: 64,
+            max_position: 1000.0,
+            min_confidence: 0.3,
+        }
     }
 }
 

@@ -69,7 +69,7 @@ fn stdin_reader(
 ) -> Result<(PathBuf, CanonicalReader<Box<dyn std::io::Read>>)> {
     let file = PathBuf::from("<stdin>");
     let camera = config.camera()?;
-    let limits = data::Limits::of(&config.data);
+    let limits = config.data.limits();
     let reader = CanonicalReader::new(
         stdin_input(opts.graph_timeout),
         &file,

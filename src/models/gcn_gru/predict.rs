@@ -394,7 +394,7 @@ impl<'m> Tracker<'m> {
         }
         self.frame_order.check(&g.sample, g.frame, g.line(), file)?;
         self.pushes += 1;
-        let limits = crate::data::Limits::of(&self.model.checkpoint.card.config.data);
+        let limits = self.model.checkpoint.card.config.data.limits();
         let anchor = &self.model.checkpoint.card.config.data.anchor;
         let track = self.tracks.entry(g.sample.clone()).or_default();
         track.heard = self.pushes;

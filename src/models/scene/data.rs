@@ -154,7 +154,7 @@ impl SceneGraphs {
     /// when a trained run is taught more, `--from`).
     pub(crate) fn new(config: Config, base: Option<&TaughtFrom>) -> Result<Self> {
         let p = prepare(config, base)?;
-        let removable = crate::data::augment::removable_classes(&p.config, &p.objects);
+        let removable = crate::data::augment::removable_classes(&p.config.removal(), &p.objects);
         let val = p.split.val.iter().map(|&i| p.graphs[i].clone()).collect();
         let test = if p.test_file.is_some() {
             p.test_graphs.clone()

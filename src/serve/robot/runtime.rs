@@ -990,7 +990,7 @@ fn open_input(opts: &RobotOptions, model: &GcnGruModel) -> Result<(PathBuf, Fram
         None => (PathBuf::from("<ros2>"), ros2_view(opts, model)?),
     };
     let camera = model.checkpoint.card.config.camera()?;
-    let limits = crate::data::Limits::of(&model.checkpoint.card.config.data);
+    let limits = model.checkpoint.card.config.data.limits();
     let reader =
         CanonicalReader::new(input, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
     Ok((file, reader))
@@ -1128,7 +1128,7 @@ impl<'m> Runtime<'m> {
         file: &std::path::Path,
         opts: &RobotOptions,
     ) -> Result<Vec<String>> {
-        let limits = crate::data::Limits::of(&self.model.checkpoint.card.config.data);
+        let limits = self.model.checkpoint.card.config.data.limits();
         let mut stdout = std::io::stdout().lock();
         // The tick being read: its (sample, frame) and this robot's rows of it.
         let mut tick: Option<(String, u64, Option<Graph>)> = None;
