@@ -465,7 +465,7 @@ mod tests {
                     inner.insert(key.into(), toml::Value::Integer(0));
                     let mut outer = toml::Table::new();
                     outer.insert(section.into(), toml::Value::Table(inner));
-                    assert!(super::super::check_keys(&outer).is_ok(), "{}", d.name);
+                    assert!(super::super::keys::check_keys(&outer).is_ok(), "{}", d.name);
                 }
             }
         }

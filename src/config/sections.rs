@@ -63,11 +63,15 @@ pub struct SectionSpec {
     pub counts: &'static [&'static str],
     type_id: fn() -> TypeId,
     default: fn() -> Box<dyn Section>,
-    from_text: fn(&str, &'static str) -> Result<Option<Box<dyn Section>>, toml::de::Error>,
-    from_erased: fn(
-        &mut dyn erased_serde::Deserializer<'_>,
-    ) -> Result<Box<dyn Section>, erased_serde::Error>,
+    from_text: FromText,
+    from_erased: FromErased,
 }
+
+/// Reads `[name]` of a TOML document, if it has one.
+type FromText = fn(&str, &'static str) -> Result<Option<Box<dyn Section>>, toml::de::Error>;
+/// Reads a section's value from a deserializer of any format.
+type FromErased =
+    fn(&mut dyn erased_serde::Deserializer<'_>) -> Result<Box<dyn Section>, erased_serde::Error>;
 
 impl SectionSpec {
     /// The section `[name]`, read as a `T`.
