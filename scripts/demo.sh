@@ -6,7 +6,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 command -v cargo >/dev/null || { echo "needs the Rust toolchain: https://rustup.rs"; exit 1; }
-cargo build --release --locked
+# The demo needs the CPU backend only: a build without the GPU stack, Zenoh
+# and ROS 2 is the quickest way to a first result. `cargo build --release
+# --locked` (or the tests) later builds every command, reusing most of it.
+cargo build --release --locked --no-default-features
 hoi=target/release/hoi
 $hoi synth homecare --out datasets/homecare.csv
 $hoi train --config configs/ecc.toml --out runs/ecc --force

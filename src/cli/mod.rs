@@ -7,6 +7,8 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
+#[cfg(not(all(feature = "robot", feature = "ros2")))]
+use std::ffi::OsString;
 
 use crate::device;
 
@@ -171,6 +173,35 @@ enum Command {
     Man,
     #[command(name = device::PROBE_COMMAND, hide = true)]
     ProbeWgpu,
+    /// A command this build leaves out (`hoi ros2` built without the `ros2`
+    /// feature, as `scripts/demo.sh` builds), so that it is named with the
+    /// feature it needs rather than as a typo.
+    #[cfg(not(all(feature = "robot", feature = "ros2")))]
+    #[command(external_subcommand)]
+    LeftOut(Vec<OsString>),
+}
+
+/// The refusal of a command this build leaves out, naming the feature that
+/// builds it; any other unknown name as clap words it.
+#[cfg(not(all(feature = "robot", feature = "ros2")))]
+fn left_out(args: &[OsString]) -> anyhow::Error {
+    let name = args
+        .first()
+        .map(|a| a.to_string_lossy())
+        .unwrap_or_default();
+    let feature = match &*name {
+        "robot" | "fleet" => Some("robot"),
+        "ros2" | "record" => Some("ros2"),
+        _ => None,
+    };
+    match feature {
+        Some(f) => anyhow::anyhow!(
+            "hoi {name}: this build leaves it out (built without the `{f}` feature, as scripts/demo.sh builds for a quick first result); `cargo build --release --locked` builds every command"
+        ),
+        None => anyhow::anyhow!(
+            "unrecognized subcommand '{name}'\n\nUsage: hoi [OPTIONS] <COMMAND>\n\nFor more information, try '--help'."
+        ),
+    }
 }
 
 /// Hands `--ros-args` to the command's ROS 2 node; other commands refuse them.
@@ -240,6 +271,8 @@ pub fn run(cli: Cli) -> Result<()> {
             clap_mangen::Man::new(Cli::command()).render(&mut std::io::stdout())?;
         }
         Command::ProbeWgpu => device::probe_wgpu()?,
+        #[cfg(not(all(feature = "robot", feature = "ros2")))]
+        Command::LeftOut(args) => return Err(left_out(&args)),
     }
     Ok(())
 }
