@@ -1,4 +1,6 @@
-//! Backend selection. Models never name a backend: the `Device` built here decides.
+//! Backend selection, the CPU threads and the process's peak memory (what
+//! `hoi bench` and a robot's status line report). Models never name a
+//! backend: the `Device` built here decides.
 
 #[cfg(feature = "wgpu")]
 use std::process::{Command, Stdio};
@@ -207,6 +209,14 @@ pub fn probe_wgpu() -> Result<()> {
 /// What the probe prints before the adapter's name when the kernel was right.
 #[cfg(feature = "wgpu")]
 const PROBE_OK: &str = "wgpu ok: ";
+
+/// Peak resident set size of this process (Linux `VmHWM`), in MB.
+pub fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
 
 #[cfg(all(test, feature = "wgpu"))]
 mod tests {

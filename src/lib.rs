@@ -17,7 +17,7 @@
 //! | [`ros2`] | ROS 2 with no ROS install: vision_msgs in CDR, bag import, the DDS node and the recorder (`hoi record`) |
 //! | [`synth`] | generated datasets: homecare scenes, the factory floor |
 //! | [`bench`] | speed measurements |
-//! | [`device`] | backend selection |
+//! | [`device`] | backend selection, CPU threads, the process's peak memory |
 //! | [`zenoh_config`] | the Zenoh sessions hoi opens: settings over safe defaults, a config file read key by key, the line that describes them |
 //! | [`files`] | atomic writes of hoi's own files, and the manifests that say which they are |
 #![forbid(unsafe_code)]

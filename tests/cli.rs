@@ -1029,7 +1029,11 @@ fn calibrated_confidence_answers_unknown_below_the_threshold() {
         "a temperature was fitted: {t}"
     );
     // `last` is calibrated too, so `--checkpoint last` is not silently T = 1.
-    let last = hoi::checkpoint::load(&hoi::checkpoint::path(&run, "last")).unwrap();
+    let last = hoi::checkpoint::load(
+        &hoi::checkpoint::path(&run, "last"),
+        hoi::models::check_architecture,
+    )
+    .unwrap();
     assert!(
         (last.card.temperature - 1.0).abs() > 1e-6,
         "last: {}",
@@ -1338,7 +1342,11 @@ fn the_top_k_epochs_keep_their_checkpoints() {
         .collect();
     kept.sort();
     assert_eq!(kept, want, "{metrics}");
-    let best = hoi::checkpoint::load(&hoi::checkpoint::path(&run, "best")).unwrap();
+    let best = hoi::checkpoint::load(
+        &hoi::checkpoint::path(&run, "best"),
+        hoi::models::check_architecture,
+    )
+    .unwrap();
     assert_eq!(best.card.best_epoch, Some(ranked[0].0));
     let top = run.join("checkpoints").join(&want[0]);
     run_ok(
@@ -1500,7 +1508,11 @@ fn the_fused_step_trains_as_burn_autodiff_does_over_a_run() {
                 "train.epochs=6",
             ],
         ));
-        let ck = hoi::checkpoint::load(&out.join("checkpoints/last.safetensors")).unwrap();
+        let ck = hoi::checkpoint::load(
+            &out.join("checkpoints/last.safetensors"),
+            hoi::models::check_architecture,
+        )
+        .unwrap();
         assert!(ck.card.adam_step >= 50, "{} steps", ck.card.adam_step);
         params.push(ck.model);
     }

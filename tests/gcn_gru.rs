@@ -582,7 +582,11 @@ fn the_fused_step_trains_as_burn_autodiff_does_over_a_run() {
             &out,
             &[&set[..], &["--set", "train.epochs=4"]].concat(),
         );
-        let ck = hoi::checkpoint::load(&out.join("checkpoints/last.safetensors")).unwrap();
+        let ck = hoi::checkpoint::load(
+            &out.join("checkpoints/last.safetensors"),
+            hoi::models::check_architecture,
+        )
+        .unwrap();
         steps = ck.card.adam_step;
         params.push(ck.model);
     }

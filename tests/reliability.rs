@@ -157,7 +157,8 @@ fn assert_whole(run: &Path) {
             }
             Some("svg") => assert!(text().ends_with("</svg>\n"), "{name} torn"),
             Some("safetensors") => {
-                hoi::checkpoint::load(&f).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+                hoi::checkpoint::load(&f, hoi::models::check_architecture)
+                    .unwrap_or_else(|e| panic!("{name}: {e:#}"));
             }
             _ => panic!("unexpected file {name} in the run directory"),
         }

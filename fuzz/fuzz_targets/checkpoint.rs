@@ -11,7 +11,11 @@ use hoi::config::Backend;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|bytes: &[u8]| {
-    let Ok(ck) = checkpoint::from_bytes(bytes, Path::new("fuzz.safetensors")) else {
+    let Ok(ck) = checkpoint::from_bytes(
+        bytes,
+        Path::new("fuzz.safetensors"),
+        hoi::models::check_architecture,
+    ) else {
         return;
     };
     let _ = hoi::models::family(ck.card.config.model).load(ck, Backend::Flex);

@@ -39,7 +39,7 @@ fuzz_target!(|input: &[u8]| {
     let Ok(bytes) = checkpoint::with_card(base, file, card) else {
         return;
     };
-    let Ok(ck) = checkpoint::from_bytes(&bytes, file) else {
+    let Ok(ck) = checkpoint::from_bytes(&bytes, file, hoi::models::check_architecture) else {
         return;
     };
     let Ok(trained) = hoi::models::family(ck.card.config.model).load(ck, Backend::Flex) else {

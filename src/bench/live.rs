@@ -75,7 +75,7 @@ fn live_run(dir: &Path) -> Result<PathBuf> {
     )?;
     config.data.path = Some(train);
     let run = dir.join("run");
-    crate::train::train_config(config, &run, true)?;
+    crate::train::train_config(config, &run, true, crate::models::DISPATCH)?;
     Ok(run)
 }
 

@@ -10,7 +10,7 @@
 //! passes against the references, GCN-GRU's tracker), on the learner `hoi
 //! train` builds, through the one epoch loop (`train::time_epochs`). The
 //! `robots.rs` and `live.rs` cases train through [`crate::train::train_config`],
-//! which reaches the model through the registry ([`crate::models::family`]).
+//! with the families the layer above gives it ([`crate::models::DISPATCH`]).
 //! A new model family needs no change here unless it wants a case of its own.
 
 use std::path::PathBuf;
@@ -18,6 +18,8 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 
 use crate::config::Backend;
+// Where `ecc.rs` and `gcn_gru.rs` take it from (a robot reports it too).
+pub use crate::device::peak_rss_mb;
 
 mod ecc;
 mod gcn_gru;
@@ -178,12 +180,4 @@ fn scratch_dir(case: &str) -> Result<PathBuf> {
 fn round(v: f64, digits: i32) -> f64 {
     let m = 10f64.powi(digits);
     (v * m).round() / m
-}
-
-/// Peak resident set size of this process (Linux `VmHWM`), in MB.
-pub fn peak_rss_mb() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb / 1024.0)
 }

@@ -86,7 +86,7 @@ fn fleet_run(dir: &Path, n: usize, device: Backend) -> Result<(PathBuf, PathBuf)
     config.data.path = Some(train);
     config.train.device = device;
     let run = dir.join(format!("run{n}"));
-    crate::train::train_config(config, &run, true)?;
+    crate::train::train_config(config, &run, true, crate::models::DISPATCH)?;
     Ok((run, replay))
 }
 

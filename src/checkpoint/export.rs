@@ -1,7 +1,8 @@
 //! `hoi export`: the weights under PyTorch's names and shapes in a
 //! safetensors file, and a JSON model card. Each model family gives its own
-//! mapping ([`crate::models::Family::export`]); `docs/export.md` shows how
-//! to load them. Linear weights as [out, in].
+//! mapping ([`crate::models::Family::export`], called by
+//! [`crate::models::export`]); this module writes what it gives.
+//! `docs/export.md` shows how to load them. Linear weights as [out, in].
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -9,8 +10,8 @@ use std::path::Path;
 use anyhow::Result;
 use serde_json::json;
 
+use crate::checkpoint::Card;
 use crate::checkpoint::weights::{self, NamedTensor};
-use crate::checkpoint::{self, Card};
 
 /// A model in PyTorch's terms: its tensors renamed and transposed, the
 /// model's name, its architecture and what it takes as input, as the model
@@ -20,11 +21,6 @@ pub struct Export {
     pub model: &'static str,
     pub architecture: serde_json::Value,
     pub input: serde_json::Value,
-}
-
-/// Renames and transposes checkpoint tensors into PyTorch's layout.
-pub fn to_pytorch(card: &Card, tensors: &[NamedTensor]) -> Result<Export> {
-    crate::models::family(card.config.model).export(card, tensors)
 }
 
 /// A [rows, cols] tensor as [cols, rows] under `name` (burn's Linear weight
@@ -44,15 +40,15 @@ pub fn transposed(t: &NamedTensor, name: String) -> NamedTensor {
     }
 }
 
-pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
-    let ck = checkpoint::load(&checkpoint::resolve(run, which)?)?;
-    let card = &ck.card;
+/// Writes `model.safetensors` and `model_card.json` into `out`: the family's
+/// `export` of the checkpoint whose card is `card`.
+pub fn write(card: &Card, export: Export, out: &Path) -> Result<()> {
     let Export {
         tensors,
         model,
         architecture,
         input,
-    } = to_pytorch(card, &ck.model)?;
+    } = export;
     let meta = BTreeMap::from([("format".to_string(), "pt".to_string())]);
     let bytes = weights::to_safetensors(&tensors, meta)?;
     let sha = crate::files::sha256_hex(&bytes);
@@ -83,6 +79,7 @@ pub fn run(run: &Path, which: &str, out: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::checkpoint;
     use crate::config::Config;
     use crate::data::Vocabulary;
     use crate::models::ecc::config::EccConfig;
@@ -121,7 +118,10 @@ mod tests {
             feature_bound: None,
             card_sha256: None,
         };
-        let out = to_pytorch(&card, &tensors).unwrap().tensors;
+        let out = crate::models::family(card.config.model)
+            .export(&card, &tensors)
+            .unwrap()
+            .tensors;
         let shape = |n: &str| {
             out.iter()
                 .find(|t| t.name == n)

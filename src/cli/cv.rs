@@ -59,17 +59,20 @@ fn folds(text: &str) -> Result<usize, String> {
 
 pub fn run(a: CvArgs) -> Result<()> {
     train::interrupt::install();
-    train::cv::run(&CvOptions {
-        config: a.config,
-        data: a.data,
-        folds: a.folds,
-        out: a.out,
-        epochs: a.epochs,
-        seed: a.seed,
-        split: a.split,
-        sets: a.sets,
-        force: a.force,
-        resume: a.resume,
-        quiet: a.quiet,
-    })
+    train::cv::run(
+        &CvOptions {
+            config: a.config,
+            data: a.data,
+            folds: a.folds,
+            out: a.out,
+            epochs: a.epochs,
+            seed: a.seed,
+            split: a.split,
+            sets: a.sets,
+            force: a.force,
+            resume: a.resume,
+            quiet: a.quiet,
+        },
+        crate::models::DISPATCH,
+    )
 }

@@ -4,8 +4,6 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 
-use crate::checkpoint::export;
-
 #[derive(clap::Args, Debug)]
 pub struct ExportArgs {
     #[arg(long)]
@@ -26,7 +24,7 @@ enum ExportFormat {
 
 pub fn run(args: ExportArgs) -> Result<()> {
     let ExportFormat::Safetensors = args.format;
-    export::run(&args.run, &args.checkpoint, &args.out)?;
+    crate::models::export(&args.run, &args.checkpoint, &args.out)?;
     eprintln!(
         "wrote {}/model.safetensors and model_card.json",
         args.out.display()

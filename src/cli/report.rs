@@ -19,7 +19,7 @@ pub struct ReportArgs {
 
 pub fn run(args: ReportArgs) -> Result<()> {
     let ReportArgs { run, out, device } = args;
-    let page = crate::report::html::run_page(&run, device)?;
+    let page = crate::models::report::run_page(&run, device)?;
     let out = out.unwrap_or_else(|| run.join("report.html"));
     crate::files::write_atomic(&out, page.as_bytes())?;
     eprintln!("wrote {}", out.display());

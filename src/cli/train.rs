@@ -59,20 +59,23 @@ pub struct TrainArgs {
 
 pub fn run(a: TrainArgs) -> Result<()> {
     train::interrupt::install();
-    train::run(&TrainOptions {
-        config: a.config,
-        data: a.data,
-        test_data: a.test_data,
-        out: a.out,
-        epochs: a.epochs,
-        device: a.device,
-        seed: a.seed,
-        split: a.split,
-        sets: a.sets,
-        resume: a.resume,
-        from: a.from,
-        force: a.force,
-        quiet: a.quiet,
-    })?;
+    train::run(
+        &TrainOptions {
+            config: a.config,
+            data: a.data,
+            test_data: a.test_data,
+            out: a.out,
+            epochs: a.epochs,
+            device: a.device,
+            seed: a.seed,
+            split: a.split,
+            sets: a.sets,
+            resume: a.resume,
+            from: a.from,
+            force: a.force,
+            quiet: a.quiet,
+        },
+        crate::models::DISPATCH,
+    )?;
     Ok(())
 }

@@ -8,6 +8,7 @@
 //!   and run through a GRU over time (a window of frames → a goal).
 //! * [`scene`]: what the models of single scene graphs share: encoding,
 //!   the training data split and batched, the trained model that answers.
+//! * [`report`]: the model's section of a run's page (`hoi report`).
 //!
 //! What every family shares: `family.rs` (the [`Family`] trait and the
 //! [`Trained`] model), `training_data.rs` (the training file and its
@@ -18,15 +19,19 @@
 //! side of the training loop (a [`crate::train::Learner`]), loading and
 //! prediction, and its export mapping, behind one [`Family`]. It may use
 //! [`crate::data`], [`crate::config`], [`crate::checkpoint`] and the training
-//! seam in [`crate::train`]; the pipeline reaches a model only through
-//! [`family()`] and [`Trained`].
+//! seam in [`crate::train`]. The layers below name no model: training gets
+//! the families as [`DISPATCH`], a checkpoint's loader gets
+//! [`check_architecture`], the report page gets [`report`]'s section; the
+//! layers above reach a model through [`family()`], [`load`], [`export`] and
+//! [`Trained`].
 
 use std::path::Path;
 
 use anyhow::Result;
 
 use crate::checkpoint;
-use crate::config::{Backend, ModelKind};
+use crate::config::{Backend, Config, ModelKind};
+use crate::train::{Dispatch, RunStart};
 
 pub mod ecc;
 mod family;
@@ -35,6 +40,7 @@ pub mod gat;
 pub mod gcn_gru;
 pub mod init;
 mod logits;
+pub mod report;
 pub mod scene;
 pub(crate) mod simd;
 mod training_data;
@@ -60,6 +66,34 @@ pub fn family(kind: ModelKind) -> &'static dyn Family {
 /// Loads the model in a run's `which` checkpoint (`best` or `last`), reading
 /// the checkpoint once: its card says which model it is.
 pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Trained> {
-    let ck = checkpoint::load(&checkpoint::resolve(run, which)?)?;
+    let ck = checkpoint::load(&checkpoint::resolve(run, which)?, check_architecture)?;
     family(ck.card.config.model).load(ck, backend)
+}
+
+/// The architecture of a checkpoint's card, checked by the family its
+/// `config.model` names: what [`checkpoint::load`] is given.
+pub fn check_architecture(card: &checkpoint::Card) -> Result<(usize, usize)> {
+    family(card.config.model).check_architecture(card)
+}
+
+/// Trains `config` (validated) as `run` says: the family of `config.model`
+/// builds its learner for the one loop.
+pub fn train(config: Config, run: &RunStart) -> Result<()> {
+    family(config.model).train(config, run)
+}
+
+/// The families as the pipeline below them reaches them (`hoi train`,
+/// `hoi cv`, and the commands that train many runs), so that
+/// [`crate::train`] names no model.
+pub const DISPATCH: Dispatch = Dispatch {
+    train,
+    check_architecture,
+};
+
+/// `hoi export`: the weights of a run's `which` checkpoint under PyTorch's
+/// names (the family's mapping), written with a model card into `out`.
+pub fn export(run: &Path, which: &str, out: &Path) -> Result<()> {
+    let ck = checkpoint::load(&checkpoint::resolve(run, which)?, check_architecture)?;
+    let export = family(ck.card.config.model).export(&ck.card, &ck.model)?;
+    checkpoint::export::write(&ck.card, export, out)
 }

@@ -18,7 +18,7 @@ use nalgebra::{Rotation3, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::gaussian;
+use super::homecare::gaussian;
 use crate::data::{Graph, Node};
 
 const FLOOR: (f32, f32) = (16.0, 11.0);

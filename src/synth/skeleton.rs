@@ -15,7 +15,8 @@ use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::{ASIDE, Layout, SCENARIOS, Scenario, Use, observe, place, scene_with_layout};
+use super::homecare::{Layout, observe, scene_with_layout};
+use super::scenarios::{ASIDE, SCENARIOS, Scenario, Use, place};
 use crate::data::keypoints::COCO_17;
 use crate::data::{Graph, Node};
 
@@ -35,7 +36,7 @@ pub const CONFUSABLE_PAIRS: [(&str, &str); 2] =
     [("reading", "arranging_books"), ("eating", "clearing_table")];
 
 /// The books pair's objects: one list, so both activities draw the same layout.
-const BOOKS: &[(&str, Use, super::Place)] = &[
+const BOOKS: &[(&str, Use, super::scenarios::Place)] = &[
     // Held in the hands in front of the chest, for reading or to be shelved.
     (
         "book",
@@ -52,7 +53,7 @@ const BOOKS: &[(&str, Use, super::Place)] = &[
 ];
 
 /// The meal pair's objects: the dishes on the table in front.
-const MEAL: &[(&str, Use, super::Place)] = &[
+const MEAL: &[(&str, Use, super::scenarios::Place)] = &[
     (
         "plate",
         Use::Always,
@@ -159,9 +160,9 @@ struct Pose {
 
 fn gaussian3(rng: &mut ChaCha8Rng, sigma: f32) -> Vector3<f32> {
     Vector3::new(
-        super::gaussian(rng),
-        super::gaussian(rng),
-        super::gaussian(rng),
+        super::homecare::gaussian(rng),
+        super::homecare::gaussian(rng),
+        super::homecare::gaussian(rng),
     ) * sigma
 }
 

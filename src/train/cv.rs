@@ -53,7 +53,8 @@ pub struct FoldResult {
     pub macro_f1: f64,
 }
 
-pub fn run(opts: &CvOptions) -> Result<()> {
+/// Runs `hoi cv` with the families of `models`.
+pub fn run(opts: &CvOptions, models: super::Dispatch) -> Result<()> {
     let mut config = Config::resolve(opts.config.as_deref(), &opts.sets)?;
     if let Some(e) = opts.epochs {
         config.train.epochs = e;
@@ -106,13 +107,16 @@ pub fn run(opts: &CvOptions) -> Result<()> {
                     dir.join("config.toml").display()
                 );
             }
-            super::run(&super::TrainOptions {
-                resume: Some(dir.clone()),
-                quiet: true,
-                ..Default::default()
-            })?;
+            super::run(
+                &super::TrainOptions {
+                    resume: Some(dir.clone()),
+                    quiet: true,
+                    ..Default::default()
+                },
+                models,
+            )?;
         } else {
-            super::train_config(c, &dir, true)?;
+            super::train_config(c, &dir, true, models)?;
         }
         let r = read_fold(&dir)?;
         if !opts.quiet {

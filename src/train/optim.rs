@@ -180,6 +180,17 @@ impl Adam {
     }
 }
 
+/// What a checkpoint keeps of Adam: its step count and its moments.
+impl crate::checkpoint::OptimizerState for Adam {
+    fn steps(&self) -> u64 {
+        self.step
+    }
+
+    fn tensors(&self) -> Vec<NamedTensor> {
+        self.state()
+    }
+}
+
 /// The global L2 norm of every parameter's gradient, √Σ‖g‖².
 pub fn gradient_norm<M: Module>(model: &M, grads: &Gradients) -> f64 {
     struct SquaredNorm<'a> {

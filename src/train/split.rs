@@ -792,4 +792,47 @@ mod tests {
         let e = split(&d, &config(SplitRule::Group), 0.2, 1).unwrap_err();
         assert!(e.to_string().contains("a `group` column"), "{e}");
     }
+
+    fn graphs(samples: usize, frames: u64) -> Vec<Graph> {
+        (0..samples)
+            .flat_map(|s| {
+                (0..frames).map(move |f| Graph {
+                    sample: format!("s{s}"),
+                    frame: f,
+                    robot: "0".into(),
+                    label: Some("a".into()),
+                    nodes: vec![Node {
+                        object: "face".into(),
+                        pos: [0.0; 3],
+                        line: 1,
+                        ..Node::default()
+                    }],
+                })
+            })
+            .collect()
+    }
+
+    #[test]
+    fn split_is_by_sample_seeded_and_sized() {
+        let data = crate::data::Dataset {
+            graphs: graphs(100, 3),
+            ..Default::default()
+        };
+        let gs = &data.graphs;
+        let cfg = crate::config::DataConfig::default();
+        let s = split(&data, &cfg, 0.2, 7).unwrap();
+        assert_eq!(s.test.len(), 20 * 3);
+        assert_eq!(s.val.len(), 8 * 3);
+        assert_eq!(s.train.len(), 72 * 3);
+        assert_eq!(s.rule, "sample: 100 samples at random");
+        let side = |idx: &[usize]| {
+            idx.iter()
+                .map(|&i| gs[i].sample.clone())
+                .collect::<std::collections::HashSet<_>>()
+        };
+        assert!(side(&s.train).is_disjoint(&side(&s.test)));
+        assert!(side(&s.train).is_disjoint(&side(&s.val)));
+        assert_eq!(s, split(&data, &cfg, 0.2, 7).unwrap());
+        assert_ne!(s, split(&data, &cfg, 0.2, 8).unwrap());
+    }
 }

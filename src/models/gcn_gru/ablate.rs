@@ -198,7 +198,7 @@ fn train_cell(config: Config, dir: &Path) -> Result<Cell> {
         config.temporal.pose,
     );
     let started = Instant::now();
-    crate::train::train_config(config, dir, true)
+    crate::train::train_config(config, dir, true, crate::models::DISPATCH)
         .with_context(|| format!("ablation run {name}"))?;
     let seconds = started.elapsed().as_secs_f64();
     let report: serde_json::Value = serde_json::from_slice(

@@ -111,7 +111,7 @@ pub fn run(opts: &SkeletonOptions) -> Result<()> {
         if let Some(e) = opts.epochs {
             c.train.epochs = e;
         }
-        crate::train::train_config(c, &dir, true)
+        crate::train::train_config(c, &dir, true, crate::models::DISPATCH)
             .with_context(|| format!("ablation run {input}"))?;
         let read = |name: &str| -> Result<serde_json::Value> {
             let path = dir.join(name);

@@ -1255,7 +1255,7 @@ impl<'m> Runtime<'m> {
         }
         eprintln!(
             "{}",
-            json!({"robot": self.me, "status": {"received": self.received, "dropped": self.dropped, "dropped_total": self.dropped.total(), "evicted_samples": self.evicted, "peak_rss_mb": crate::bench::peak_rss_mb().map(round1)}})
+            json!({"robot": self.me, "status": {"received": self.received, "dropped": self.dropped, "dropped_total": self.dropped.total(), "evicted_samples": self.evicted, "peak_rss_mb": crate::device::peak_rss_mb().map(round1)}})
         );
         let Runtime { session, .. } = self;
         session
