@@ -4,6 +4,7 @@
 //! See `docs/data-format.md`.
 
 use std::collections::HashMap;
+use std::hash::BuildHasher;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
@@ -11,6 +12,7 @@ use anyhow::Result;
 
 use super::camera::Camera;
 use super::error::{DataError, csv_error, err};
+use super::fasthash::{FastBuild, FastMap};
 use super::limits::{GRAPH_END, Limits, LineGuard};
 use super::{Dataset, Graph, Grouping, Node};
 
@@ -31,19 +33,40 @@ pub fn read_canonical(
     camera: Option<&Camera>,
     limits: Limits,
 ) -> Result<Dataset> {
-    let mut graphs = Vec::new();
+    let mut graphs: Vec<Graph> = Vec::new();
     let mut reader = CanonicalReader::new(input, path, labels, camera, limits)?;
     let mut rows = 0usize;
-    // Rows of one graph need not be adjacent in a file: group by key.
-    let mut index: HashMap<(String, u64, String), usize> = HashMap::new();
+    // Rows of one graph need not be adjacent in a file: group by key, (sample,
+    // frame, robot), indexed by its hash: the last graph of each hash, and for
+    // each graph the one before it of the same hash (`usize::MAX`: none), so
+    // that no key is copied. Rows mostly are adjacent, so a row of the graph
+    // before it skips the lookups: its sample's label and group were checked
+    // on that graph's rows.
+    let mut index: FastMap<u64, usize> = FastMap::default();
+    let mut next_of_hash: Vec<usize> = Vec::new();
+    let keys = FastBuild::default();
     let mut sample_labels = PerSample::new("label");
     let mut groups = PerSample::new("group");
-    while let Some(row) = reader.next_row()? {
+    let (label_column, group_column) = (reader.label_column(), reader.group_column());
+    // The graph of the row before, and that row's group.
+    let mut last: Option<usize> = None;
+    let mut last_group: Option<String> = None;
+    let mut masked = 0;
+    loop {
+        let row = match reader.parse_record()? {
+            Parsed::Row(row) => row,
+            Parsed::GraphEnd => continue,
+            Parsed::Masked => {
+                masked += 1;
+                continue;
+            }
+            Parsed::End => break,
+        };
         rows += 1;
         if rows > limits.max_rows {
             return Err(err(
                 path,
-                row.node.line,
+                row.line,
                 0,
                 format!(
                     "more than {} rows (data.max_rows): raise the limit in the config, or stream the file to `hoi infer` on stdin",
@@ -52,35 +75,45 @@ pub fn read_canonical(
             )
             .into());
         }
-        sample_labels.check(
-            &row.sample,
-            &row.label,
-            row.node.line,
-            reader.label_column(),
-            path,
-        )?;
-        if row.group.is_some() {
-            groups.check(
-                &row.sample,
-                &row.group,
-                row.node.line,
-                reader.group_column(),
-                path,
-            )?;
+        let is_graph =
+            |g: &Graph| g.frame == row.frame && g.sample == row.sample && g.robot == row.robot;
+        let same = last.filter(|&i| is_graph(&graphs[i]));
+        // The graph's label is its first row's, which is the sample's.
+        if same.is_none_or(|i| graphs[i].label.as_deref() != row.label) {
+            sample_labels.check(row.sample, row.label, row.line, label_column, path)?;
         }
-        let key = (row.sample.clone(), row.frame, row.robot.clone());
-        let slot = *index.entry(key).or_insert_with(|| {
-            graphs.push(Graph {
-                sample: row.sample.clone(),
-                frame: row.frame,
-                robot: row.robot.clone(),
-                label: row.label.clone(),
-                nodes: Vec::new(),
-            });
-            graphs.len() - 1
-        });
-        graphs[slot].nodes.push(row.node);
+        if row.group.is_some() && (same.is_none() || last_group.as_deref() != row.group) {
+            groups.check(row.sample, row.group, row.line, group_column, path)?;
+        }
+        let slot = match same {
+            Some(i) => i,
+            None => {
+                let hash = keys.hash_one((row.sample, row.frame, row.robot));
+                let mut found = index.get(&hash).copied().unwrap_or(usize::MAX);
+                while found != usize::MAX && !is_graph(&graphs[found]) {
+                    found = next_of_hash[found];
+                }
+                if found == usize::MAX {
+                    found = graphs.len();
+                    next_of_hash.push(index.insert(hash, found).unwrap_or(usize::MAX));
+                    graphs.push(Graph {
+                        sample: row.sample.to_string(),
+                        frame: row.frame,
+                        robot: row.robot.to_string(),
+                        label: row.label.map(str::to_string),
+                        nodes: Vec::new(),
+                    });
+                }
+                found
+            }
+        };
+        last = Some(slot);
+        if last_group.as_deref() != row.group {
+            last_group = row.group.map(str::to_string);
+        }
+        graphs[slot].nodes.push(row.into_node());
     }
+    reader.masked += masked;
     if graphs.is_empty() {
         return Err(err(path, 0, 0, "no data rows after the header").into());
     }
@@ -106,40 +139,41 @@ pub fn read_canonical(
 /// both lines.
 struct PerSample {
     what: &'static str,
-    first: HashMap<String, (Option<String>, u64)>,
+    first: FastMap<String, (Option<String>, u64)>,
 }
 
 impl PerSample {
     fn new(what: &'static str) -> Self {
         Self {
             what,
-            first: HashMap::new(),
+            first: FastMap::default(),
         }
     }
 
     fn check(
         &mut self,
         sample: &str,
-        value: &Option<String>,
+        value: Option<&str>,
         line: u64,
         column: usize,
         path: &Path,
     ) -> Result<(), DataError> {
         match self.first.get(sample) {
-            Some((first, first_line)) if first != value => Err(err(
+            Some((first, first_line)) if first.as_deref() != value => Err(err(
                 path,
                 line,
                 column,
                 format!(
                     "{what} {:?} of sample {sample:?} differs from {:?} on line {first_line}: all rows of a sample share one {what}",
-                    value.as_deref().unwrap_or(""),
+                    value.unwrap_or(""),
                     first.as_deref().unwrap_or(""),
                     what = self.what,
                 ),
             )),
             Some(_) => Ok(()),
             None => {
-                self.first.insert(sample.to_string(), (value.clone(), line));
+                self.first
+                    .insert(sample.to_string(), (value.map(str::to_string), line));
                 Ok(())
             }
         }
@@ -311,6 +345,54 @@ enum Record {
     /// A row below `data.min_keypoint_confidence`, dropped.
     Masked,
     End,
+}
+
+/// A record as [`CanonicalReader::parse_record`] gives it.
+enum Parsed<'a> {
+    Row(RowRef<'a>),
+    GraphEnd,
+    /// A row below `data.min_keypoint_confidence`, dropped.
+    Masked,
+    End,
+}
+
+/// A [`Row`] whose names are borrowed from the reader's record.
+struct RowRef<'a> {
+    sample: &'a str,
+    frame: u64,
+    robot: &'a str,
+    label: Option<&'a str>,
+    group: Option<&'a str>,
+    object: &'a str,
+    pos: [f32; 3],
+    line: u64,
+    pose: Vec<f32>,
+    feat: Vec<f32>,
+    confidence: Option<f32>,
+}
+
+impl RowRef<'_> {
+    fn into_row(self) -> Row {
+        Row {
+            sample: self.sample.to_string(),
+            frame: self.frame,
+            robot: self.robot.to_string(),
+            label: self.label.map(str::to_string),
+            group: self.group.map(str::to_string),
+            node: self.into_node(),
+        }
+    }
+
+    fn into_node(self) -> Node {
+        Node {
+            object: self.object.to_string(),
+            pos: self.pos,
+            line: self.line,
+            pose: self.pose,
+            feat: self.feat,
+            confidence: self.confidence,
+        }
+    }
 }
 
 /// A streaming reader of canonical rows: memory stays bounded whatever the file size.
@@ -530,13 +612,25 @@ impl<R: Read> CanonicalReader<R> {
 
     /// One record of the input: an item, a row masked for its confidence, or the end.
     fn read_item(&mut self) -> Result<Record, DataError> {
+        Ok(match self.parse_record()? {
+            Parsed::Row(r) => Record::Item(Item::Row(r.into_row())),
+            Parsed::GraphEnd => Record::Item(Item::GraphEnd),
+            Parsed::Masked => Record::Masked,
+            Parsed::End => Record::End,
+        })
+    }
+
+    /// One record of the input, its names borrowed from the reader's record
+    /// (a whole-file reader copies only what a new graph keeps). A masked
+    /// row is not counted here: the caller counts it.
+    fn parse_record(&mut self) -> Result<Parsed<'_>, DataError> {
         match self.csv.read_record(&mut self.record) {
-            Ok(false) => return Ok(Record::End),
+            Ok(false) => return Ok(Parsed::End),
             Ok(true) => {}
             Err(e) => return Err(csv_error(&self.file, e)),
         }
         if self.record.len() == 1 && &self.record[0] == GRAPH_END {
-            return Ok(Record::Item(Item::GraphEnd));
+            return Ok(Parsed::GraphEnd);
         }
         let line = self.record.position().map_or(0, |p| p.line());
         if self.record.len() != self.header_len {
@@ -556,35 +650,36 @@ impl<R: Read> CanonicalReader<R> {
         // the position, which such a row may leave empty.
         let confidence = self.confidence(line)?;
         if confidence.is_some_and(|c| c < self.limits.min_confidence) {
-            return Ok(Record::Masked);
+            return Ok(Parsed::Masked);
         }
-        let c = &self.columns;
-        let field = |i: usize| self.record.get(i).unwrap_or("");
-        let text = |i: usize, name: &str| -> Result<String, DataError> {
+        let this: &Self = self;
+        let c = &this.columns;
+        let field = |i: usize| this.record.get(i).unwrap_or("");
+        let text = |i: usize, name: &str| -> Result<&str, DataError> {
             let v = field(i);
             if v.is_empty() {
                 Err(err(
-                    &self.file,
+                    &this.file,
                     line,
                     i + 1,
                     format!("column `{name}` is empty: expected a name"),
                 ))
             } else {
-                Ok(v.to_string())
+                Ok(v)
             }
         };
         let sample = text(c.sample, "sample")?;
         let object = text(c.object, "object")?;
         let label = match c.label {
-            Some(i) if self.labels_required => Some(text(i, "label")?),
-            Some(i) if !field(i).is_empty() => Some(field(i).to_string()),
+            Some(i) if this.labels_required => Some(text(i, "label")?),
+            Some(i) if !field(i).is_empty() => Some(field(i)),
             _ => None,
         };
-        let pos = self.position(line)?;
+        let pos = this.position(line)?;
         let frame = match c.frame {
             Some(i) if !field(i).is_empty() => field(i).parse::<u64>().map_err(|_| {
                 err(
-                    &self.file,
+                    &this.file,
                     line,
                     i + 1,
                     format!(
@@ -596,31 +691,25 @@ impl<R: Read> CanonicalReader<R> {
             _ => 0,
         };
         let robot = match c.robot {
-            Some(i) if !field(i).is_empty() => field(i).to_string(),
-            _ => "0".to_string(),
+            Some(i) if !field(i).is_empty() => field(i),
+            _ => "0",
         };
-        let group = c
-            .group
-            .map(field)
-            .filter(|g| !g.is_empty())
-            .map(str::to_string);
-        let pose = self.vector(&c.pose, "pose", line)?;
-        let feat = self.vector(&c.feat, "feat", line)?;
-        Ok(Record::Item(Item::Row(Row {
+        let group = c.group.map(field).filter(|g| !g.is_empty());
+        let pose = this.vector(&c.pose, "pose", line)?;
+        let feat = this.vector(&c.feat, "feat", line)?;
+        Ok(Parsed::Row(RowRef {
             sample,
             frame,
             robot,
             label,
             group,
-            node: Node {
-                object,
-                pos,
-                line,
-                pose,
-                feat,
-                confidence,
-            },
-        })))
+            object,
+            pos,
+            line,
+            pose,
+            feat,
+            confidence,
+        }))
     }
 
     /// The row's position: `x, y, z`, or `u, v, depth` lifted by the camera.

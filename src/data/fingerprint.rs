@@ -10,15 +10,13 @@
 //! fingerprints both do, so that another dataset reusing the ids `s00000…`
 //! (as every `hoi synth` file does) is not taken for the training data.
 
-use std::collections::HashMap;
-
 use sha2::{Digest, Sha256};
 
 use super::Graph;
 
 /// Each sample's fingerprint, by sample id.
-pub fn of_samples(graphs: &[Graph]) -> HashMap<&str, u64> {
-    let mut out: HashMap<&str, u64> = HashMap::new();
+pub fn of_samples(graphs: &[Graph]) -> super::fasthash::FastMap<&str, u64> {
+    let mut out = super::fasthash::FastMap::<&str, u64>::default();
     for g in graphs {
         let h = out.entry(g.sample.as_str()).or_insert(0);
         *h = mix(*h ^ of_graph(g));

@@ -33,6 +33,7 @@ pub mod augment;
 pub mod camera;
 mod canonical;
 mod error;
+pub mod fasthash;
 pub mod fingerprint;
 mod graph;
 pub mod keypoints;

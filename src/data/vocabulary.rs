@@ -2,7 +2,7 @@
 //! sorted list of names with their indices (sorted, so that a model's outputs
 //! do not depend on the order of rows in a file).
 
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
@@ -13,7 +13,7 @@ use super::Graph;
 #[serde(from = "Vec<String>", into = "Vec<String>")]
 pub struct Vocabulary {
     names: Vec<String>,
-    index: HashMap<String, usize>,
+    index: super::fasthash::FastMap<String, usize>,
 }
 
 impl From<Vec<String>> for Vocabulary {
@@ -36,8 +36,13 @@ impl From<Vocabulary> for Vec<String> {
 impl Vocabulary {
     /// The sorted set of names, so that the order does not depend on the file's.
     pub fn from_names<'a>(names: impl IntoIterator<Item = &'a str>) -> Self {
-        let set: BTreeSet<&str> = names.into_iter().collect();
-        Self::from(set.into_iter().map(str::to_string).collect::<Vec<_>>())
+        // A hash set then a sort: a file's millions of names are a handful of
+        // distinct ones, each found at the cost of one hash, not a tree's
+        // string comparisons.
+        let set: super::fasthash::FastSet<&str> = names.into_iter().collect();
+        let mut names: Vec<&str> = set.into_iter().collect();
+        names.sort_unstable();
+        Self::from(names.into_iter().map(str::to_string).collect::<Vec<_>>())
     }
 
     /// Appends a name (inference-time classes from word vectors); returns its index.

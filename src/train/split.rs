@@ -18,7 +18,7 @@
 //! a `group` column when every label has recordings enough for a test share
 //! (`time` otherwise, when each recording is one activity), `sample` otherwise.
 
-use std::collections::{BTreeMap, HashMap, HashSet};
+use std::collections::{BTreeMap, HashMap};
 
 use anyhow::{Result, bail};
 use rand::SeedableRng;
@@ -27,6 +27,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::config::{DataConfig, SplitRule};
+use crate::data::fasthash::{FastMap, FastSet};
 use crate::data::{Dataset, Graph, Grouping};
 
 /// Graph indices per side, and the rule that put them there.
@@ -61,7 +62,7 @@ impl Split {
     /// separate test data (all of it is the test side).
     pub fn samples(&self, graphs: &[Graph], test_file: Option<&[Graph]>) -> SplitSamples {
         let names = |idx: &mut dyn Iterator<Item = &Graph>| {
-            let mut seen = HashSet::new();
+            let mut seen = FastSet::default();
             idx.filter(|g| seen.insert(g.sample.as_str()))
                 .map(|g| g.sample.clone())
                 .collect()
@@ -282,13 +283,13 @@ struct Scenes<'a> {
     /// Scene names in order of first appearance.
     order: Vec<&'a str>,
     /// Sample → index into `order`.
-    of: HashMap<&'a str, usize>,
+    of: FastMap<&'a str, usize>,
     samples: usize,
 }
 
 impl<'a> Scenes<'a> {
     fn of(graphs: &'a [Graph]) -> Self {
-        let names: HashSet<&str> = graphs.iter().map(|g| g.sample.as_str()).collect();
+        let names: FastSet<&str> = graphs.iter().map(|g| g.sample.as_str()).collect();
         let scene_of = |s: &'a str| -> &'a str {
             match s.rsplit_once('~') {
                 Some((base, mask))
@@ -302,8 +303,8 @@ impl<'a> Scenes<'a> {
             }
         };
         let mut order = Vec::new();
-        let mut index: HashMap<&str, usize> = HashMap::new();
-        let mut of = HashMap::new();
+        let mut index: FastMap<&str, usize> = FastMap::default();
+        let mut of = FastMap::default();
         for g in graphs {
             let sample = g.sample.as_str();
             if of.contains_key(sample) {
@@ -553,6 +554,7 @@ fn by_time(
 mod tests {
     use super::*;
     use crate::data::Node;
+    use std::collections::HashSet;
 
     fn graph(sample: &str, label: &str) -> Graph {
         Graph {

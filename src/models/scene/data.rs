@@ -153,13 +153,16 @@ impl SceneGraphs {
     /// Loads, encodes and splits `config`'s data (with `base`'s classes first
     /// when a trained run is taught more, `--from`).
     pub(crate) fn new(config: Config, base: Option<&TaughtFrom>) -> Result<Self> {
-        let p = prepare(config, base)?;
+        let mut p = prepare(config, base)?;
         let removable = crate::data::augment::removable_classes(&p.config, &p.objects);
-        let val = p.split.val.iter().map(|&i| p.graphs[i].clone()).collect();
+        // Moved, not copied: training reads `p.graphs` at training indices
+        // only, so the held-out graphs leave an empty graph behind.
+        let mut take = |i: usize| std::mem::take(&mut p.graphs[i]);
+        let val = p.split.val.iter().map(|&i| take(i)).collect();
         let test = if p.test_file.is_some() {
-            p.test_graphs.clone()
+            std::mem::take(&mut p.test_graphs)
         } else {
-            p.split.test.iter().map(|&i| p.graphs[i].clone()).collect()
+            p.split.test.iter().map(|&i| take(i)).collect()
         };
         Ok(Self {
             p,
@@ -200,7 +203,12 @@ impl SceneGraphs {
         let p = &self.p;
         format!(
             "hoi train: {} graphs from {} ({} train / {} val / {} test{}{}; split by {}), {} classes, {} object classes, device {:?}{how}",
-            p.graphs.len() + p.test_graphs.len(),
+            p.graphs.len()
+                + if p.test_file.is_some() {
+                    self.test.len()
+                } else {
+                    0
+                },
             p.train_file.display(),
             p.split.train.len(),
             p.split.val.len(),

@@ -16,7 +16,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::data::{DataError, Graph, Vocabulary};
 
 /// A graph with its names resolved to indices, ready to batch.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct EncodedGraph {
     pub classes: Vec<u32>,
     pub pos: Vec<[f32; 3]>,
