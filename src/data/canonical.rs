@@ -94,6 +94,14 @@ pub fn read_canonical(
                     found = next_of_hash[found];
                 }
                 if found == usize::MAX {
+                    // The newest graph, left for a new one, is most likely
+                    // complete: its spare capacity (a vector of nodes grows
+                    // to 8 for 5 nodes, 300 B to spare) goes back to the
+                    // allocator for the graphs after it. Once a graph: a
+                    // graph read again later grows as any vector does.
+                    if let Some(prev) = last.filter(|&p| p + 1 == graphs.len()) {
+                        graphs[prev].nodes.shrink_to_fit();
+                    }
                     found = graphs.len();
                     next_of_hash.push(index.insert(hash, found).unwrap_or(usize::MAX));
                     graphs.push(Graph {
