@@ -878,6 +878,34 @@ pub(super) mod tests {
         assert!(e.message.contains("line 2"), "{e}");
     }
 
+    /// Rows of the graph before skip the label and group checks they passed:
+    /// a change is still found inside a graph, in a later frame, and after
+    /// another sample's rows, naming the sample's first line.
+    #[test]
+    fn a_sample_keeps_its_label_and_group_across_graphs_and_gaps() {
+        let head = "sample,label,object,x,y,z,frame,group\n";
+        let e = error_of(&format!(
+            "{head}s,a,face,0,0,1,0,g\nt,b,face,0,0,1,0,h\ns,b,cup,0,0,1,0,g\n"
+        ));
+        assert_eq!((e.line, e.column), (4, 2));
+        assert!(e.message.contains("line 2"), "{e}");
+        let e = error_of(&format!(
+            "{head}s,a,face,0,0,1,0,g\ns,a,cup,0,0,1,1,g\ns,a,cup,0,0,1,1,k\n"
+        ));
+        assert_eq!((e.line, e.column), (4, 8));
+        assert!(
+            e.message.starts_with("group") && e.message.contains("line 2"),
+            "{e}"
+        );
+        let e = error_of(&format!(
+            "{head}s,a,face,0,0,1,0,\ns,a,cup,0,0,1,0,g\ns,a,cup,0,0,1,0,k\n"
+        ));
+        assert_eq!((e.line, e.column), (4, 8));
+        assert!(e.message.contains("line 3"), "{e}");
+        let e = error_of(&format!("{head}s,a,face,0,0,1,0,g\ns,b,cup,0,0,1,0,g\n"));
+        assert_eq!((e.line, e.column), (3, 2));
+    }
+
     #[test]
     fn pose_and_feature_vectors() {
         let d = read(
