@@ -7,7 +7,6 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-#[cfg(not(all(feature = "robot", feature = "ros2")))]
 use std::ffi::OsString;
 
 use crate::device;
@@ -182,8 +181,9 @@ enum Command {
 }
 
 /// The refusal of a command this build leaves out, naming the feature that
-/// builds it; any other unknown name as clap words it.
-#[cfg(not(all(feature = "robot", feature = "ros2")))]
+/// builds it; any other unknown name as clap words it. (Compiled in every
+/// build, so that the default build's tests hold it.)
+#[cfg_attr(all(feature = "robot", feature = "ros2"), allow(dead_code))]
 fn left_out(args: &[OsString]) -> anyhow::Error {
     let name = args
         .first()
@@ -275,4 +275,33 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::LeftOut(args) => return Err(left_out(&args)),
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    /// A build without `robot` or `ros2` (scripts/demo.sh's) names the
+    /// feature a left-out command needs; any other name stays clap's
+    /// unknown-command error.
+    #[test]
+    fn a_left_out_command_names_the_feature_that_builds_it() {
+        let said = |args: &[&str]| {
+            let args: Vec<super::OsString> = args.iter().map(Into::into).collect();
+            super::left_out(&args).to_string()
+        };
+        for (command, feature) in [
+            ("ros2", "ros2"),
+            ("record", "ros2"),
+            ("robot", "robot"),
+            ("fleet", "robot"),
+        ] {
+            let e = said(&[command, "--run", "runs/ecc"]);
+            assert!(
+                e.starts_with(&format!("hoi {command}: this build leaves it out"))
+                    && e.contains(&format!("`{feature}` feature"))
+                    && e.contains("cargo build --release --locked"),
+                "{e}"
+            );
+        }
+        assert!(said(&["robto"]).starts_with("unrecognized subcommand 'robto'"));
+    }
 }
