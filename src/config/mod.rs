@@ -398,6 +398,62 @@ mod tests {
     use crate::models::ecc::config::EccConfig;
     use crate::models::ecc::config::{Aggregation, Readout};
 
+    /// A card holds its config as JSON: every family's section comes back
+    /// as it was written, through the `dyn` seam (config/sections.rs), and
+    /// the TOML text is the same both ways.
+    #[test]
+    fn a_config_with_every_family_changed_reads_back_from_json_and_toml() {
+        let c = Config::default()
+            .with_sets(&[
+                "ecc.widths=[8, 16]".into(),
+                "gcn.embedding_dim=5".into(),
+                "sequence.history=3".into(),
+                "temporal.hidden=7".into(),
+                "gat.heads=3".into(),
+                "smoothing.method=\"ema\"".into(),
+            ])
+            .unwrap();
+        assert_eq!(c.section::<EccConfig>().widths, vec![8, 16]);
+        assert_ne!(c, Config::default());
+        let json = serde_json::to_string(&c).unwrap();
+        let back: Config = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, c);
+        assert_eq!(Config::parse(&c.to_toml()).unwrap(), c);
+        // A family's section a card does not have is at its default.
+        let mut value: serde_json::Value = serde_json::from_str(&json).unwrap();
+        value.as_object_mut().unwrap().remove("ecc");
+        let without: Config = serde_json::from_value(value).unwrap();
+        assert_eq!(*without.section::<EccConfig>(), EccConfig::default());
+        assert_eq!(without.train, c.train);
+        // An unknown top-level key is refused, naming it.
+        let e = serde_json::from_str::<Config>(r#"{"ecc2": {}}"#).unwrap_err();
+        assert!(e.to_string().contains("unknown field `ecc2`"), "{e}");
+    }
+
+    /// Section names are unique and none is a key of the pipeline's own.
+    #[test]
+    fn every_family_section_has_a_name_of_its_own() {
+        let names: Vec<&str> = sections::specs().map(|s| s.name).collect();
+        let mut unique = names.clone();
+        unique.sort();
+        unique.dedup();
+        assert_eq!(unique.len(), names.len(), "{names:?}");
+        let pipeline = [
+            "model",
+            "seed",
+            "data",
+            "graph",
+            "train",
+            "augment",
+            "confidence",
+            "smoothing",
+            "camera",
+            "ros2",
+        ];
+        assert!(names.iter().all(|n| !pipeline.contains(n)), "{names:?}");
+        assert_eq!(known_keys().len(), pipeline.len() + names.len());
+    }
+
     /// The reader's defaults are the config's: `[data]` names them, the
     /// reader (which knows no config) has them too.
     #[test]

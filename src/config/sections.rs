@@ -202,7 +202,9 @@ impl Sections {
         map: &mut A,
     ) -> Result<(), A::Error> {
         let value = map.next_value_seed(Erased(spec))?;
-        if let Some(slot) = self.0.iter_mut().find(|(s, _)| std::ptr::eq(*s, spec)) {
+        // By name: a spec is a `const`'s element, whose address Rust does
+        // not promise to be one.
+        if let Some(slot) = self.0.iter_mut().find(|(s, _)| s.name == spec.name) {
             slot.1 = value;
         }
         Ok(())
@@ -256,7 +258,7 @@ impl PartialEq for Sections {
                 .0
                 .iter()
                 .zip(&other.0)
-                .all(|((a, x), (b, y))| std::ptr::eq(*a, *b) && x.same_as(&**y))
+                .all(|((a, x), (b, y))| a.name == b.name && x.same_as(&**y))
     }
 }
 
