@@ -109,16 +109,31 @@ mod tests {
     #[test]
     fn a_silence_after_a_line_reads_as_one_empty_line() {
         let (reader, mut writer) = std::io::pipe().unwrap();
-        // Before the writer starts: on a loaded machine this thread may run
-        // again only after part of the writer's silence has passed.
+        // The second line is written only once the reader has answered the
+        // silence: a test thread the machine leaves waiting longer than the
+        // silence would otherwise find both lines queued at once and see no
+        // silence at all.
+        let (go, answered) = std::sync::mpsc::channel::<()>();
         let started = Instant::now();
         let t = std::thread::spawn(move || {
             writer.write_all(b"a,b\n").unwrap();
+            answered.recv().unwrap();
+            // Five idle periods more: still one empty line.
             std::thread::sleep(Duration::from_millis(150));
             writer.write_all(b"c,d\n").unwrap();
         });
         let mut r = IdleEnds::new(reader, Duration::from_millis(30));
         let mut out = Vec::new();
+        let mut buf = [0u8; 64];
+        while !out.ends_with(b"\n\n") {
+            let n = r.read(&mut buf).unwrap();
+            assert!(
+                n > 0,
+                "the input ended before the silence was answered: {out:?}"
+            );
+            out.extend_from_slice(&buf[..n]);
+        }
+        go.send(()).unwrap();
         r.read_to_end(&mut out).unwrap();
         t.join().unwrap();
         // One empty line in the silence (not one per 30 ms), none at the end.

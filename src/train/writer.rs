@@ -202,8 +202,10 @@ mod tests {
         let mut w = Writer::start(dir.path()).unwrap();
         w.send(vec![Op::Write(foreign, Arc::new(b"ours".to_vec()))])
             .unwrap();
+        // Up to 30 s for the writer thread to fail its first write: a
+        // machine that leaves it waiting a second must not fail the test.
         let mut failed = None;
-        for _ in 0..1000 {
+        for _ in 0..30_000 {
             if let Err(e) = w.send(Vec::new()) {
                 failed = Some(format!("{e:#}"));
                 break;
