@@ -162,20 +162,25 @@ impl<'de> Deserialize<'de> for Config {
 /// The top-level keys a config may have, for serde's unknown-key error.
 fn known_keys() -> &'static [&'static str] {
     static KEYS: std::sync::LazyLock<Vec<&'static str>> = std::sync::LazyLock::new(|| {
-        let mut keys = vec!["model", "seed", "data", "graph"];
+        let mut keys = OWN_KEYS_BEFORE_SECTIONS.to_vec();
         keys.extend(sections::specs().map(|s| s.name));
-        keys.extend([
-            "train",
-            "augment",
-            "confidence",
-            "smoothing",
-            "camera",
-            "ros2",
-        ]);
+        keys.extend(OWN_KEYS_AFTER_SECTIONS);
         keys
     });
     &KEYS
 }
+
+/// The pipeline's own top-level keys, in the order a config is written:
+/// these, the families' sections, then the rest.
+const OWN_KEYS_BEFORE_SECTIONS: [&str; 4] = ["model", "seed", "data", "graph"];
+const OWN_KEYS_AFTER_SECTIONS: [&str; 6] = [
+    "train",
+    "augment",
+    "confidence",
+    "smoothing",
+    "camera",
+    "ros2",
+];
 
 /// Training-time removal of objects, as if the camera had missed them.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -439,19 +444,18 @@ mod tests {
         unique.dedup();
         assert_eq!(unique.len(), names.len(), "{names:?}");
         let pipeline = [
-            "model",
-            "seed",
-            "data",
-            "graph",
-            "train",
-            "augment",
-            "confidence",
-            "smoothing",
-            "camera",
-            "ros2",
-        ];
+            OWN_KEYS_BEFORE_SECTIONS.as_slice(),
+            &OWN_KEYS_AFTER_SECTIONS,
+        ]
+        .concat();
         assert!(names.iter().all(|n| !pipeline.contains(n)), "{names:?}");
-        assert_eq!(known_keys().len(), pipeline.len() + names.len());
+        // Every key the writer writes is one the reader knows.
+        let written = toml::Table::try_from(Config::default()).unwrap();
+        assert!(
+            written.keys().all(|k| known_keys().contains(&k.as_str())),
+            "{:?}",
+            written.keys().collect::<Vec<_>>()
+        );
     }
 
     /// The reader's defaults are the config's: `[data]` names them, the
