@@ -1012,6 +1012,7 @@ fn teaching_a_new_activity_grows_the_head_and_keeps_the_graph_layers() {
 
 #[test]
 fn calibrated_confidence_answers_unknown_below_the_threshold() {
+    hoi::models::install();
     let dir = common::tempdir();
     let (data, _) = tiny_setup(dir.path(), 40);
     let config = dir.path().join("conf.toml");
@@ -1161,6 +1162,7 @@ fn eval_accuracy_is_high_where_the_classes_are_separable() {
 /// fails before any work, naming itself.
 #[test]
 fn set_overrides_reach_the_run_and_config_show() {
+    hoi::models::install();
     let dir = common::tempdir();
     let (data, config) = tiny_setup(dir.path(), 8);
     let run = dir.path().join("run");
@@ -1323,6 +1325,7 @@ fn early_stopping_stops_and_stays_stopped() {
 /// one evaluates like `best`.
 #[test]
 fn the_top_k_epochs_keep_their_checkpoints() {
+    hoi::models::install();
     let dir = common::tempdir();
     let (data, config) = tiny_setup(dir.path(), 10);
     let run = dir.path().join("run");
@@ -1498,6 +1501,7 @@ fn threads_change_the_time_not_the_weights() {
 /// gradient moves a parameter by up to a learning-rate step (5e-3) a step.
 #[test]
 fn the_fused_step_trains_as_burn_autodiff_does_over_a_run() {
+    hoi::models::install();
     let dir = common::tempdir();
     let (data, config) = tiny_setup(dir.path(), 40);
     let mut params = Vec::new();

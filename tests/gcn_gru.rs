@@ -520,7 +520,7 @@ fn infer_says_why_it_gives_no_answer() {
             .arg(&data),
     );
     assert!(
-        err.contains("hoi explain is for ecc runs; this run is a gcn-gru model"),
+        err.contains("hoi explain is for ecc and gat runs, which answer single scene graphs; this run is a gcn-gru model"),
         "{err}"
     );
 }
@@ -568,6 +568,7 @@ fn one_robot_and_one_sequence_read_as_english() {
 /// step, 5e-3).
 #[test]
 fn the_fused_step_trains_as_burn_autodiff_does_over_a_run() {
+    hoi::models::install();
     let dir = common::tempdir();
     let (data, config) = setup(dir.path());
     let mut params = Vec::new();

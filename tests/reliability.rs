@@ -103,6 +103,7 @@ fn metrics(run: &Path) -> String {
 
 /// Every file of a run directory is whole: it parses as what it claims to be.
 fn assert_whole(run: &Path) {
+    hoi::models::install();
     let walk = |dir: &Path| -> Vec<std::path::PathBuf> {
         let mut out = vec![];
         let mut stack = vec![dir.to_path_buf()];

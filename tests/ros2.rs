@@ -171,6 +171,7 @@ impl Drop for Running {
 
 /// A small trained ecc run and some graphs it can answer.
 fn trained(dir: &Path) -> (PathBuf, Vec<Graph>) {
+    hoi::models::install();
     let data = dir.join("homecare.csv");
     synth_homecare(&data, 30, 5);
     let run = dir.join("run");
@@ -506,6 +507,7 @@ fn a_publisher_whose_qos_cannot_match_is_named() {
 
 #[test]
 fn the_recorder_survives_a_kill_and_resumes() {
+    hoi::models::install();
     let dir = common::tempdir();
     let (_, graphs) = trained(dir.path());
     let d = domain(1).to_string();
@@ -658,6 +660,7 @@ fn fleet(dir: &Path) -> (PathBuf, PathBuf) {
 #[cfg(feature = "robot")]
 #[test]
 fn a_robot_takes_its_view_from_ros2_topics() {
+    hoi::models::install();
     let dir = common::tempdir();
     let (run, replay) = fleet(dir.path());
     // Robot r0's frames only, as a file and as the peer's frames.
@@ -1119,6 +1122,7 @@ fn an_rmw_zenoh_node_without_a_router_says_so() {
 /// with its own code, become the rows `hoi import` would write, labelled.
 #[test]
 fn the_recorder_records_an_rmw_zenoh_peer() {
+    hoi::models::install();
     let dir = common::tempdir();
     let (_, graphs) = trained(dir.path());
     let spec = dir.path().join("graphs.json");

@@ -11,6 +11,7 @@ use hoi::config::Backend;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|bytes: &[u8]| {
+    hoi::models::install();
     let Ok(ck) = checkpoint::from_bytes(
         bytes,
         Path::new("fuzz.safetensors"),

@@ -28,6 +28,7 @@ fn node(object: &str, x: f32) -> Node {
 }
 
 fuzz_target!(|input: &[u8]| {
+    hoi::models::install();
     let Some((&which, card)) = input.split_first() else {
         return;
     };

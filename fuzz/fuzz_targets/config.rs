@@ -7,6 +7,7 @@ use hoi::config::Config;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|input: &[u8]| {
+    hoi::models::install();
     let Ok(text) = std::str::from_utf8(input) else {
         return;
     };

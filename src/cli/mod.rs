@@ -58,6 +58,7 @@ impl Cli {
     /// appends it) taken off before clap reads the rest; clap's own errors
     /// and `--help` exit as clap makes them.
     pub fn from_args(args: impl IntoIterator<Item = std::ffi::OsString>) -> Result<Self> {
+        crate::models::install();
         let (args, ros_args) = crate::ros2::ros_args::split(args)?;
         let mut cli = Cli::parse_from(args);
         cli.ros_args = ros_args;
@@ -228,6 +229,7 @@ fn give_ros_args(_: &mut Command, _: crate::ros2::ros_args::RosArgs) -> Result<(
 }
 
 pub fn run(cli: Cli) -> Result<()> {
+    crate::models::install();
     let Cli {
         mut command,
         threads,

@@ -3,7 +3,7 @@
 
 use anyhow::{Result, bail};
 
-use super::{schema, sections};
+use super::schema;
 
 /// A value of the wrong type, named by its key (`train.epochs: expected a whole
 /// number, found string "two" (line 2)`), where the error points at one.
@@ -59,7 +59,7 @@ pub(super) fn type_error(text: &str, e: &toml::de::Error) -> anyhow::Error {
         "train.save_top_k",
     ];
     let counts_from_one = AT_LEAST_ONE.contains(&name.as_str())
-        || sections::specs().any(|spec| spec.counts.contains(&name.as_str()));
+        || super::families::section_specs().any(|spec| spec.counts.contains(&name.as_str()));
     let whole = if counts_from_one {
         "expected a whole number of at least 1"
     } else {

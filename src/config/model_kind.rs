@@ -1,10 +1,10 @@
-//! `model = "…"`: which family a run trains, by the name of one of
-//! [`crate::models::FAMILIES`].
+//! `model = "…"`: which family a run trains, by the name of one of the
+//! installed families ([`super::families`]).
 
 use serde::{Deserialize, Serialize};
 
-/// Which network a run trains: the name of one family of
-/// [`crate::models::FAMILIES`] (`model = "ecc"`), checked against that list
+/// Which network a run trains: the name of one installed family
+/// (`model = "ecc"`), checked against their list
 /// when a config or a card is read, so that a new family needs no variant
 /// here. It reads, writes and prints as the enum it replaced did (serde's
 /// unit variants, `Debug` as `GcnGru`), so configs, cards and messages are
@@ -15,9 +15,9 @@ pub struct ModelKind(&'static str);
 impl ModelKind {
     /// The kind of the family that calls itself `name`, if there is one.
     pub fn named(name: &str) -> Option<Self> {
-        crate::models::FAMILIES
+        super::families::installed()
             .iter()
-            .map(|f| f.name())
+            .map(|f| f.name)
             .find(|n| *n == name)
             .map(ModelKind)
     }
@@ -27,16 +27,25 @@ impl ModelKind {
         ModelKind(name)
     }
 
+    /// What the pipeline knows of the family, without loading it.
+    pub fn info(self) -> &'static super::FamilyInfo {
+        super::families::named(self.0).expect("a model kind names an installed family")
+    }
+
     /// As configs and cards write it: `ecc`, `gcn-gru`, …
     pub fn name(self) -> &'static str {
         self.0
     }
 
-    /// Every family's name, in the order of [`crate::models::FAMILIES`]:
+    /// Every family's name, in the order of the installed list:
     /// serde's list of variants, which its error names.
     fn names() -> &'static [&'static str] {
-        static NAMES: std::sync::LazyLock<Vec<&'static str>> =
-            std::sync::LazyLock::new(|| crate::models::FAMILIES.iter().map(|f| f.name()).collect());
+        static NAMES: std::sync::LazyLock<Vec<&'static str>> = std::sync::LazyLock::new(|| {
+            super::families::installed()
+                .iter()
+                .map(|f| f.name)
+                .collect()
+        });
         &NAMES
     }
 }
@@ -104,7 +113,9 @@ impl<'de> Deserialize<'de> for ModelKind {
     }
 }
 
-/// ECC, the homecare seed's network, where a config names none.
+/// The first family of the list (ECC, the homecare seed's network), where
+/// a config names none.
 pub(super) fn default_model() -> ModelKind {
-    ModelKind::of_family("ecc")
+    let first = super::families::installed().first();
+    ModelKind(first.expect("at least one family is installed").name)
 }

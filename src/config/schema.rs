@@ -345,8 +345,8 @@ const AFTER_MODELS: &[Key] = &[
 /// `model`: its doc names every family and its section(s), from the list
 /// of families, so that a new one is named here without an edit.
 static MODEL: std::sync::LazyLock<Key> = std::sync::LazyLock::new(|| {
-    let families: Vec<&dyn crate::models::Family> = crate::models::FAMILIES.to_vec();
-    let quoted = |f: &&dyn crate::models::Family| format!("`{}`", f.name());
+    let families = super::families::installed();
+    let quoted = |f: &&super::FamilyInfo| format!("`{}`", f.name);
     let names = match families.split_last() {
         Some((last, [])) => quoted(last),
         Some((last, rest)) => format!(
@@ -359,7 +359,7 @@ static MODEL: std::sync::LazyLock<Key> = std::sync::LazyLock::new(|| {
     let sections = families
         .iter()
         .map(|f| {
-            f.sections()
+            f.sections
                 .iter()
                 .map(|s| format!("`[{}]`", s.name))
                 .collect::<Vec<_>>()
@@ -377,14 +377,14 @@ static MODEL: std::sync::LazyLock<Key> = std::sync::LazyLock::new(|| {
 });
 
 /// Every key, in the README's order: the run's, then each model family's
-/// section(s) ([`crate::models::Family::config_keys`]), then training's.
+/// section(s) ([`super::FamilyInfo::keys`]), then training's.
 pub fn keys() -> impl Iterator<Item = &'static Key> {
     std::iter::once(&*MODEL)
         .chain(BEFORE_MODELS.iter())
         .chain(
-            crate::models::FAMILIES
+            super::families::installed()
                 .iter()
-                .flat_map(|f| f.config_keys().iter()),
+                .flat_map(|f| f.keys.iter()),
         )
         .chain(AFTER_MODELS.iter())
 }

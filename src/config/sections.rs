@@ -1,7 +1,7 @@
 //! The model families' sections of a config (`[ecc]`, `[sequence]` +
 //! `[gcn]` + `[temporal]`, `[gat]`), held without this module naming any
 //! model: each family lists its sections as [`SectionSpec`]s
-//! ([`crate::models::Family::sections`]), and reads its own back, typed,
+//! ([`super::FamilyInfo::sections`]), and reads its own back, typed,
 //! with [`super::Config::section`].
 //!
 //! Why type-erased and not one field per model: a new model then adds its
@@ -163,26 +163,24 @@ impl<'de, T: Deserialize<'de>> Visitor<'de> for Pick<T> {
     }
 }
 
-/// Every family's sections, in the order of [`crate::models::FAMILIES`]
-/// and of each family's list: the order a config is written in.
-pub(super) fn specs() -> impl Iterator<Item = &'static SectionSpec> {
-    crate::models::FAMILIES.iter().flat_map(|f| f.sections())
-}
-
-/// The sections of one config, one value per spec of [`specs`].
+/// The sections of one config, one value per installed family's spec.
 pub(crate) struct Sections(Vec<(&'static SectionSpec, Box<dyn Section>)>);
 
 impl Sections {
     /// Every section at its defaults.
     pub(super) fn defaults() -> Self {
-        Self(specs().map(|s| (s, (s.default)())).collect())
+        Self(
+            super::families::section_specs()
+                .map(|s| (s, (s.default)()))
+                .collect(),
+        )
     }
 
     /// The sections of a TOML document, each at its defaults where the
     /// document leaves it out. An error has the span of the value at fault.
     pub(super) fn from_text(text: &str) -> Result<Self, toml::de::Error> {
         let mut sections = Vec::new();
-        for spec in specs() {
+        for spec in super::families::section_specs() {
             let value = (spec.from_text)(text, spec.name)?.unwrap_or_else(|| (spec.default)());
             sections.push((spec, value));
         }
@@ -191,7 +189,7 @@ impl Sections {
 
     /// The spec of the section named `name`, if a family has one.
     pub(super) fn spec_named(name: &str) -> Option<&'static SectionSpec> {
-        specs().find(|s| s.name == name)
+        super::families::section_specs().find(|s| s.name == name)
     }
 
     /// Reads the section of `spec` from a deserializer (a card's value),

@@ -6,7 +6,8 @@ use anyhow::Result;
 
 use crate::checkpoint;
 use crate::checkpoint::weights::NamedTensor;
-use crate::config::{Backend, Config, ModelKind};
+use crate::config::families::{Answers, names_where};
+use crate::config::{Backend, Config, FamilyInfo, ModelKind};
 use crate::models::gcn_gru::predict::GcnGruModel;
 use crate::models::scene::model::GraphModel;
 
@@ -15,26 +16,20 @@ use crate::models::scene::model::GraphModel;
 /// report) reaches a model only through this trait and the [`Trained`] it
 /// loads.
 pub trait Family: Sync {
-    /// The kind as configs and cards write it (`model = "…"`), unique in
-    /// [`super::FAMILIES`].
-    fn name(&self) -> &'static str;
+    /// What a config knows of the family: its name (`model = "…"`, unique
+    /// in [`super::FAMILIES`]), its sections with their keys, and their
+    /// validation. Kept in the family's `config.rs`.
+    fn config(&self) -> &'static FamilyInfo;
+
+    /// The kind as configs and cards write it: `ecc`, `gcn-gru`, …
+    fn name(&self) -> &'static str {
+        self.config().name
+    }
 
     /// `model = "…"` in a config.
     fn kind(&self) -> ModelKind {
         ModelKind::of_family(self.name())
     }
-
-    /// The family's config section(s), in the order a config writes them
-    /// (`[ecc]`; `[sequence]`, `[gcn]`, `[temporal]`), each read back with
-    /// [`Config::section`].
-    fn sections(&self) -> &'static [crate::config::sections::SectionSpec];
-
-    /// The keys of the family's config section(s), documented.
-    fn config_keys(&self) -> &'static [crate::config::schema::Key];
-
-    /// Rejects values of the family's section(s) no run could use, naming
-    /// the key.
-    fn validate_config(&self, config: &Config) -> Result<()>;
 
     /// Trains a run of this family on `config` (validated): builds the
     /// family's [`crate::train::Learner`] and hands it to the one loop.
@@ -56,8 +51,8 @@ pub trait Family: Sync {
     ) -> Result<checkpoint::export::Export>;
 }
 
-/// A trained model, by what it answers: single scene graphs (ECC, GAT) or
-/// windows of frames from several robots (GCN-GRU).
+/// A trained model, by what it answers ([`Answers`]): single scene graphs
+/// (ECC, GAT) or windows of frames from several robots (GCN-GRU).
 pub enum Trained {
     // Boxed: each model holds a network of kilobytes; the enum stays small.
     Graphs(Box<GraphModel>),
@@ -70,8 +65,10 @@ impl Trained {
     pub fn into_graphs(self, command: &str) -> Result<GraphModel> {
         match self {
             Trained::Graphs(m) => Ok(*m),
-            Trained::Windows(_) => anyhow::bail!(
-                "{command} is for ecc runs; this run is a gcn-gru model (try hoi infer or hoi eval; ecc and gat runs answer single scene graphs)"
+            Trained::Windows(m) => anyhow::bail!(
+                "{command} is for {} runs, which answer single scene graphs; this run is a {} model (try hoi infer or hoi eval)",
+                names_where(|f| f.answers == Answers::Graphs),
+                m.checkpoint.card.config.model.name()
             ),
         }
     }
@@ -81,7 +78,8 @@ impl Trained {
         match self {
             Trained::Windows(m) => Ok(*m),
             Trained::Graphs(m) => anyhow::bail!(
-                "{command} is for gcn-gru runs; this run is an {} model (try hoi infer or hoi eval)",
+                "{command} is for {} runs; this run is an {} model (try hoi infer or hoi eval)",
+                names_where(|f| f.answers == Answers::Windows),
                 m.checkpoint.card.config.model.name()
             ),
         }

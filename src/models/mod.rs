@@ -55,6 +55,14 @@ pub use logits::{EVAL_BATCH, logit_rows};
 /// a line here.
 pub static FAMILIES: &[&dyn Family] = &[&ecc::Ecc, &gcn_gru::GcnGru, &gat::Gat];
 
+/// Tells the config layer which families exist, so that configs and cards
+/// read their sections (see [`crate::config::families`]). `main` calls it
+/// first; so must any other program that reads a config. Calling it again
+/// does nothing.
+pub fn install() {
+    crate::config::families::install(FAMILIES.iter().map(|f| f.config()));
+}
+
 /// The family of a config's `model`.
 pub fn family(kind: ModelKind) -> &'static dyn Family {
     *FAMILIES

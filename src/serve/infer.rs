@@ -13,6 +13,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use crate::config::Backend;
+use crate::config::families::{self, names_where};
 use crate::data::live::IdleEnds;
 use crate::data::{self, CanonicalReader, GraphStream, LabelPolicy, UnseenObjects, note_unseen};
 use crate::models::gcn_gru::predict::{GcnGruModel, Prediction, Tracker};
@@ -306,10 +307,12 @@ fn track_file(
 /// windows of frames, not single graphs).
 fn no_windows(model: &GcnGruModel, file: &std::path::Path) -> String {
     format!(
-        "{}: 0 answers: this run is a gcn-gru model, which answers a robot's view once its sequence has {} frames {} apart; no sequence here is that long (single-frame data is for ecc runs)",
+        "{}: 0 answers: this run is a {} model, which answers a robot's view once its sequence has {} frames {} apart; no sequence here is that long (single-frame data is for {} runs)",
         file.display(),
+        model.checkpoint.card.config.model.name(),
         model.arch.steps,
-        model.arch.stride
+        model.arch.stride,
+        names_where(|f| f.answers == families::Answers::Graphs)
     )
 }
 

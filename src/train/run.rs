@@ -142,7 +142,8 @@ impl RunStart {
     pub fn refuse_taught_from(&self, kind: &str) -> Result<()> {
         if self.taught_from.is_some() {
             bail!(
-                "--from (teaching a trained run more classes) is for ecc and gat models; train a {kind} model afresh on the new data"
+                "--from (teaching a trained run more classes) is for {} models; train a {kind} model afresh on the new data",
+                crate::config::families::names_where(|f| f.grows)
             );
         }
         Ok(())

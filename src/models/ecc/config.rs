@@ -5,6 +5,10 @@ use std::path::PathBuf;
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 
+use crate::config::families::Answers;
+use crate::config::sections::SectionSpec;
+use crate::config::{Config, FamilyInfo};
+
 /// How a node combines its neighbours' messages.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -90,6 +94,21 @@ impl EccConfig {
 }
 
 /// The section's keys for `hoi config schema` and the README's reference.
+/// What a config knows of the family: its name, its section(s) and their
+/// keys ([`KEYS`]), and their validation.
+pub const FAMILY: FamilyInfo = FamilyInfo {
+    name: "ecc",
+    sections: &[SectionSpec::of::<EccConfig>("ecc").counting_from_one(&["ecc.embedding_dim"])],
+    keys: KEYS,
+    validate,
+    answers: Answers::Graphs,
+    grows: true,
+};
+
+fn validate(config: &Config) -> Result<()> {
+    config.section::<EccConfig>().validate()
+}
+
 pub const KEYS: &[crate::config::schema::Key] = &[
     crate::config::schema::Key {
         name: "ecc.embedding_dim",

@@ -21,31 +21,15 @@ pub mod predict;
 use anyhow::Result;
 
 use crate::checkpoint::{Card, Checkpoint};
-use crate::config::sections::SectionSpec;
-use crate::config::{Backend, Config};
+use crate::config::{Backend, Config, FamilyInfo};
 use crate::models::family::{Family, Trained};
 
 /// The ECC family (`model = "ecc"`).
 pub struct Ecc;
 
 impl Family for Ecc {
-    fn name(&self) -> &'static str {
-        "ecc"
-    }
-
-    fn sections(&self) -> &'static [SectionSpec] {
-        const SECTIONS: &[SectionSpec] =
-            &[SectionSpec::of::<config::EccConfig>("ecc")
-                .counting_from_one(&["ecc.embedding_dim"])];
-        SECTIONS
-    }
-
-    fn config_keys(&self) -> &'static [crate::config::schema::Key] {
-        config::KEYS
-    }
-
-    fn validate_config(&self, config: &Config) -> Result<()> {
-        config.section::<config::EccConfig>().validate()
+    fn config(&self) -> &'static FamilyInfo {
+        &config::FAMILY
     }
 
     fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()> {

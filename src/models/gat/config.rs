@@ -3,6 +3,10 @@
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 
+use crate::config::families::Answers;
+use crate::config::sections::SectionSpec;
+use crate::config::{Config, FamilyInfo};
+
 /// The GATv2 network (`model = "gat"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -69,6 +73,25 @@ impl GatConfig {
 }
 
 /// The section's keys for `hoi config schema` and the README's reference.
+/// What a config knows of the family: its name, its section(s) and their
+/// keys ([`KEYS`]), and their validation.
+pub const FAMILY: FamilyInfo = FamilyInfo {
+    name: "gat",
+    sections: &[SectionSpec::of::<GatConfig>("gat")
+        // Left out while at its defaults: cards written before GAT existed
+        // stay as they were.
+        .omitted_while_default()
+        .counting_from_one(&["gat.embedding_dim", "gat.heads"])],
+    keys: KEYS,
+    validate,
+    answers: Answers::Graphs,
+    grows: true,
+};
+
+fn validate(config: &Config) -> Result<()> {
+    config.section::<GatConfig>().validate()
+}
+
 pub const KEYS: &[crate::config::schema::Key] = &[
     crate::config::schema::Key {
         name: "gat.embedding_dim",

@@ -18,33 +18,15 @@ pub mod predict;
 use anyhow::Result;
 
 use crate::checkpoint::{Card, Checkpoint};
-use crate::config::sections::SectionSpec;
-use crate::config::{Backend, Config};
+use crate::config::{Backend, Config, FamilyInfo};
 use crate::models::family::{Family, Trained};
 
 /// The GAT family (`model = "gat"`).
 pub struct Gat;
 
 impl Family for Gat {
-    fn name(&self) -> &'static str {
-        "gat"
-    }
-
-    fn sections(&self) -> &'static [SectionSpec] {
-        // Left out while at its defaults: cards written before GAT existed
-        // stay as they were.
-        const SECTIONS: &[SectionSpec] = &[SectionSpec::of::<config::GatConfig>("gat")
-            .omitted_while_default()
-            .counting_from_one(&["gat.embedding_dim", "gat.heads"])];
-        SECTIONS
-    }
-
-    fn config_keys(&self) -> &'static [crate::config::schema::Key] {
-        config::KEYS
-    }
-
-    fn validate_config(&self, config: &Config) -> Result<()> {
-        config.section::<config::GatConfig>().validate()
+    fn config(&self) -> &'static FamilyInfo {
+        &config::FAMILY
     }
 
     fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()> {

@@ -5,6 +5,10 @@
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 
+use crate::config::families::Answers;
+use crate::config::sections::SectionSpec;
+use crate::config::{Config, FamilyInfo};
+
 /// How a star graph's edge weight follows from the centre–object distance d.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -191,6 +195,28 @@ impl TemporalConfig {
 }
 
 /// The section's keys for `hoi config schema` and the README's reference.
+/// What a config knows of the family: its name, its section(s) and their
+/// keys ([`KEYS`]), and their validation.
+pub const FAMILY: FamilyInfo = FamilyInfo {
+    name: "gcn-gru",
+    sections: &[
+        SectionSpec::of::<SequenceConfig>("sequence")
+            .counting_from_one(&["sequence.stride", "sequence.every"]),
+        SectionSpec::of::<GcnConfig>("gcn").counting_from_one(&["gcn.embedding_dim"]),
+        SectionSpec::of::<TemporalConfig>("temporal").counting_from_one(&["temporal.hidden"]),
+    ],
+    keys: KEYS,
+    validate,
+    answers: Answers::Windows,
+    grows: false,
+};
+
+fn validate(config: &Config) -> Result<()> {
+    config.section::<SequenceConfig>().validate()?;
+    config.section::<GcnConfig>().validate()?;
+    config.section::<TemporalConfig>().validate()
+}
+
 pub const KEYS: &[crate::config::schema::Key] = &[
     crate::config::schema::Key {
         name: "sequence.history",

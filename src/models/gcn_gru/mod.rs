@@ -26,41 +26,19 @@ pub mod predict;
 use anyhow::Result;
 
 use crate::checkpoint::{Card, Checkpoint};
-use crate::config::sections::SectionSpec;
-use crate::config::{Backend, Config};
+use crate::config::{Backend, Config, FamilyInfo};
 use crate::models::family::{Family, Trained};
 
 /// The GCN-GRU family (`model = "gcn-gru"`).
 pub struct GcnGru;
 
 impl Family for GcnGru {
-    fn name(&self) -> &'static str {
-        "gcn-gru"
-    }
-
-    fn sections(&self) -> &'static [SectionSpec] {
-        const SECTIONS: &[SectionSpec] = &[
-            SectionSpec::of::<config::SequenceConfig>("sequence")
-                .counting_from_one(&["sequence.stride", "sequence.every"]),
-            SectionSpec::of::<config::GcnConfig>("gcn").counting_from_one(&["gcn.embedding_dim"]),
-            SectionSpec::of::<config::TemporalConfig>("temporal")
-                .counting_from_one(&["temporal.hidden"]),
-        ];
-        SECTIONS
-    }
-
-    fn config_keys(&self) -> &'static [crate::config::schema::Key] {
-        config::KEYS
-    }
-
-    fn validate_config(&self, config: &Config) -> Result<()> {
-        config.section::<config::SequenceConfig>().validate()?;
-        config.section::<config::GcnConfig>().validate()?;
-        config.section::<config::TemporalConfig>().validate()
+    fn config(&self) -> &'static FamilyInfo {
+        &config::FAMILY
     }
 
     fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()> {
-        run.refuse_taught_from("gcn-gru")?;
+        run.refuse_taught_from(self.name())?;
         crate::train::start(&learner::GcnGruLearner::new(config)?, run)
     }
 

@@ -15,6 +15,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 
 use crate::config::Config;
+use crate::config::families::{Answers, names_where};
 use crate::data::{self, Graph, LabelPolicy, keypoints};
 use crate::files;
 use crate::report::plural;
@@ -56,11 +57,11 @@ pub struct Row {
 
 pub fn run(opts: &SkeletonOptions) -> Result<()> {
     let base = Config::load(&opts.config)?;
-    use crate::models::family::Family as _;
-    if base.model == crate::models::gcn_gru::GcnGru.kind() {
+    if base.model.info().answers != Answers::Graphs {
         bail!(
-            "{}: hoi ablate --case skeleton compares inputs of a scene-graph model (ecc, gat); the config's model is {:?}",
+            "{}: hoi ablate --case skeleton compares inputs of a scene-graph model ({}); the config's model is {:?}",
             opts.config.display(),
+            names_where(|f| f.answers == Answers::Graphs).replace(" and ", ", "),
             base.model
         );
     }
