@@ -18,6 +18,8 @@ use hoi::serve::robot::wire::{self, Body, Message, WIRE_VERSION};
 use zenoh::Wait;
 
 fn main() -> ExitCode {
+    // It reads the robot run's checkpoint, whose card holds a config.
+    hoi::models::install();
     match inject(&InjectOptions::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
