@@ -13,7 +13,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::{Result, anyhow};
 use clap::Parser;
 use hoi::config::Backend;
-use hoi::models::gcn_gru::predict::GcnGruModel;
+use hoi::models::windows::WindowModel;
 use hoi::serve::robot::wire::{self, Body, Message, WIRE_VERSION};
 use zenoh::Wait;
 
@@ -133,7 +133,7 @@ fn inject(opts: &InjectOptions) -> Result<()> {
     if let Some(of) = &opts.echo_views_of {
         injector.echo_views(
             &opts.scene,
-            &model,
+            &*model,
             of,
             Duration::from_millis(opts.echo_for_ms),
         )?;
@@ -193,7 +193,7 @@ impl Injector {
     fn echo_views(
         &self,
         scene: &str,
-        model: &GcnGruModel,
+        model: &dyn WindowModel,
         of: &str,
         length: Duration,
     ) -> Result<()> {

@@ -112,21 +112,21 @@ fn evaluate_quietly(
 ) -> Result<(Report, crate::data::Dataset)> {
     match models::load(run, which, device)? {
         Trained::Windows(model) => {
-            let config = &model.checkpoint.card.config;
+            let config = &model.checkpoint().card.config;
             let dataset = config.load_data(data, LabelPolicy::Required)?;
             model.check_input(dataset.has_frame, data)?;
             let (truth, probs) = model.evaluate(&dataset.graphs, data)?;
             note_unseen(
                 &dataset.graphs,
-                &model.checkpoint.card.objects,
+                &model.checkpoint().card.objects,
                 config.data.unknown_object.as_deref(),
             );
             if truth.is_empty() {
                 bail!(
                     "{}: no evaluation windows: the sequences are shorter than the model's {} steps of {} frames",
                     data.display(),
-                    model.arch.steps,
-                    model.arch.stride
+                    model.window().steps,
+                    model.window().stride
                 );
             }
             let report = Report::from_probabilities(

@@ -35,6 +35,7 @@ mod canonical;
 mod error;
 pub mod fasthash;
 pub mod fingerprint;
+mod frame_order;
 mod graph;
 pub mod keypoints;
 mod limits;
@@ -48,6 +49,7 @@ mod write;
 
 pub use canonical::{CanonicalReader, Item, LabelPolicy, Row, read_canonical};
 pub use error::DataError;
+pub use frame_order::FrameOrder;
 pub use graph::{Dataset, Graph, Grouping, Node};
 pub use limits::Limits;
 pub use stream::{GraphStream, room_for_a_node};

@@ -8,8 +8,8 @@ use crate::checkpoint;
 use crate::checkpoint::weights::NamedTensor;
 use crate::config::families::{Answers, names_where};
 use crate::config::{Backend, Config, FamilyInfo, ModelKind};
-use crate::models::gcn_gru::predict::GcnGruModel;
 use crate::models::scene::model::GraphModel;
+use crate::models::windows::WindowModel;
 
 /// A model family: one folder under `models/` and one line in [`super::FAMILIES`].
 /// The pipeline (training, checkpoints, export, evaluation, serving, the
@@ -56,7 +56,7 @@ pub trait Family: Sync {
 pub enum Trained {
     // Boxed: each model holds a network of kilobytes; the enum stays small.
     Graphs(Box<GraphModel>),
-    Windows(Box<GcnGruModel>),
+    Windows(Box<dyn WindowModel>),
 }
 
 impl Trained {
@@ -68,15 +68,16 @@ impl Trained {
             Trained::Windows(m) => anyhow::bail!(
                 "{command} is for {} runs, which answer single scene graphs; this run is a {} model (try hoi infer or hoi eval)",
                 names_where(|f| f.answers == Answers::Graphs),
-                m.checkpoint.card.config.model.name()
+                m.checkpoint().card.config.model.name()
             ),
         }
     }
 
-    /// The GCN-GRU model, or an error saying that `command` needs one.
-    pub fn into_windows(self, command: &str) -> Result<GcnGruModel> {
+    /// The model of windows of frames, or an error saying that `command`
+    /// needs one.
+    pub fn into_windows(self, command: &str) -> Result<Box<dyn WindowModel>> {
         match self {
-            Trained::Windows(m) => Ok(*m),
+            Trained::Windows(m) => Ok(m),
             Trained::Graphs(m) => anyhow::bail!(
                 "{command} is for {} runs; this run is an {} model (try hoi infer or hoi eval)",
                 names_where(|f| f.answers == Answers::Windows),

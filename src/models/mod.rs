@@ -44,6 +44,7 @@ pub mod report;
 pub mod scene;
 pub(crate) mod simd;
 mod training_data;
+pub mod windows;
 
 // The pipeline names these through `models::`; the model folders name the
 // file that holds them (`models::family::Family`), so that no folder's

@@ -63,7 +63,7 @@ fn model_section(run: &Path, config: &Config, backend: Backend) -> Result<Option
     }
     Ok(Some(match models::load(run, "best", backend)? {
         Trained::Graphs(mut model) => explained_section(&mut model, graphs, path)?,
-        Trained::Windows(model) => by_robot_section(&model, graphs, path)?,
+        Trained::Windows(model) => by_robot_section(&*model, graphs, path)?,
     }))
 }
 
@@ -115,7 +115,7 @@ fn explained_section(
 /// Accuracy of every frame `hoi infer` answers on the test sequences, by
 /// robot and by seconds since the sequence started.
 fn by_robot_section(
-    model: &crate::models::gcn_gru::predict::GcnGruModel,
+    model: &dyn crate::models::windows::WindowModel,
     graphs: Vec<crate::data::Graph>,
     path: &Path,
 ) -> Result<Section> {
@@ -133,7 +133,7 @@ fn by_robot_section(
         m.entry(g.sample.clone()).or_insert(g.frame);
         m
     });
-    let mut tracker = crate::models::gcn_gru::predict::Tracker::new(model);
+    let mut tracker = model.tracker();
     let mut predictions = Vec::new();
     for g in graphs {
         predictions.extend(tracker.push(g, path)?);

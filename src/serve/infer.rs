@@ -16,8 +16,8 @@ use crate::config::Backend;
 use crate::config::families::{self, names_where};
 use crate::data::live::IdleEnds;
 use crate::data::{self, CanonicalReader, GraphStream, LabelPolicy, UnseenObjects, note_unseen};
-use crate::models::gcn_gru::predict::{GcnGruModel, Prediction, Tracker};
 use crate::models::scene::model::GraphModel;
+use crate::models::windows::{Prediction, WindowModel, WindowTracker};
 use crate::models::{self, Trained};
 
 pub use super::output::Format;
@@ -84,7 +84,7 @@ fn stdin_reader(
 pub fn run(opts: &InferOptions, backend: Backend, out: &mut dyn Write) -> Result<()> {
     match models::load(&opts.run, &opts.checkpoint, backend)? {
         Trained::Graphs(model) => run_graphs(*model, opts, out),
-        Trained::Windows(model) => run_sequences(&model, opts, out),
+        Trained::Windows(model) => run_sequences(&*model, opts, out),
     }
 }
 
@@ -211,33 +211,33 @@ fn answer_file(predictor: &mut GraphModel, opts: &InferOptions, out: &mut dyn Wr
     Ok(())
 }
 
-/// `hoi infer` with a GCN-GRU model: frames in, one line per robot view and
+/// `hoi infer` with a model of windows (GCN-GRU): frames in, one line per robot view and
 /// frame out, from a file or as rows arrive on standard input.
-fn run_sequences(model: &GcnGruModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
-    let card = &model.checkpoint.card;
+fn run_sequences(model: &dyn WindowModel, opts: &InferOptions, out: &mut dyn Write) -> Result<()> {
+    let card = &model.checkpoint().card;
     let labels: Vec<String> = card.labels.names().to_vec();
     let writer = PredictionWriter::views(opts.format, &labels, card.config.confidence.threshold);
-    let mut tracker = Tracker::new(model);
+    let mut tracker = model.tracker();
     let mut answers = Answers {
         writer: &writer,
         smoother: Smoother::new(&smoothing(&card.config, &opts.smoothing)?),
     };
     if opts.input.as_os_str() == "-" {
-        track_stream(model, &mut tracker, &mut answers, opts, out)
+        track_stream(model, &mut *tracker, &mut answers, opts, out)
     } else {
-        track_file(model, &mut tracker, &mut answers, opts, out)
+        track_file(model, &mut *tracker, &mut answers, opts, out)
     }
 }
 
 /// Frames from standard input; each view answered once its window is full.
 fn track_stream(
-    model: &GcnGruModel,
-    tracker: &mut Tracker<'_>,
+    model: &dyn WindowModel,
+    tracker: &mut dyn WindowTracker,
     answers: &mut Answers<'_>,
     opts: &InferOptions,
     out: &mut dyn Write,
 ) -> Result<()> {
-    let card = &model.checkpoint.card;
+    let card = &model.checkpoint().card;
     let (file, reader) = stdin_reader(&card.config, opts)?;
     model.check_input(reader.has_frame(), &file)?;
     answers.writer.header(out)?;
@@ -277,13 +277,13 @@ fn track_stream(
 /// written, so that a file that gives no answer is an error, not a bare
 /// header.
 fn track_file(
-    model: &GcnGruModel,
-    tracker: &mut Tracker<'_>,
+    model: &dyn WindowModel,
+    tracker: &mut dyn WindowTracker,
     answers: &mut Answers<'_>,
     opts: &InferOptions,
     out: &mut dyn Write,
 ) -> Result<()> {
-    let card = &model.checkpoint.card;
+    let card = &model.checkpoint().card;
     let dataset = card.config.load_data(&opts.input, LabelPolicy::Optional)?;
     model.check_input(dataset.has_frame, &opts.input)?;
     note_unseen(
@@ -303,15 +303,15 @@ fn track_file(
     answers.emit(out, predictions)
 }
 
-/// Why a file or stream gave no answer at all (a GCN-GRU model answers
+/// Why a file or stream gave no answer at all (a model of windows answers
 /// windows of frames, not single graphs).
-fn no_windows(model: &GcnGruModel, file: &std::path::Path) -> String {
+fn no_windows(model: &dyn WindowModel, file: &std::path::Path) -> String {
     format!(
         "{}: 0 answers: this run is a {} model, which answers a robot's view once its sequence has {} frames {} apart; no sequence here is that long (single-frame data is for {} runs)",
         file.display(),
-        model.checkpoint.card.config.model.name(),
-        model.arch.steps,
-        model.arch.stride,
+        model.checkpoint().card.config.model.name(),
+        model.window().steps,
+        model.window().stride,
         names_where(|f| f.answers == families::Answers::Graphs)
     )
 }

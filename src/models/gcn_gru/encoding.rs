@@ -18,8 +18,9 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use crate::config::Config;
 use crate::data::Vocabulary;
-use crate::data::{DataError, Graph};
+use crate::data::{DataError, FrameOrder, Graph};
 use crate::models::gcn_gru::config::EdgeWeight;
+pub use crate::models::windows::StepViews;
 
 /// One robot's view of one frame, encoded: the centre is node 0.
 #[derive(Debug, Clone, PartialEq)]
@@ -352,46 +353,6 @@ pub fn view_slots(robots: &Vocabulary, views: &[String]) -> anyhow::Result<Vec<u
             })
         })
         .collect()
-}
-
-/// The rule that a sample's frames never go back, checked as rows or graphs
-/// arrive (file order), by every reader that needs it: sequences, the tracker,
-/// the robot runtime.
-#[derive(Debug, Default)]
-pub struct FrameOrder {
-    /// Per sample: the latest frame and the line it started on.
-    latest: HashMap<String, (u64, u64)>,
-}
-
-impl FrameOrder {
-    /// Forgets a sample (evicted by a bounded tracker).
-    pub fn forget(&mut self, sample: &str) {
-        self.latest.remove(sample);
-    }
-
-    pub fn check(
-        &mut self,
-        sample: &str,
-        frame: u64,
-        line: u64,
-        file: &Path,
-    ) -> Result<(), DataError> {
-        match self.latest.get(sample) {
-            Some(&(latest, first_line)) if frame < latest => Err(DataError {
-                file: file.to_path_buf(),
-                line,
-                column: 0,
-                message: format!(
-                    "frame {frame} of sample {sample:?} comes after frame {latest} (line {first_line}): the frames of a sequence must not go backwards"
-                ),
-            }),
-            Some(&(latest, _)) if frame == latest => Ok(()),
-            _ => {
-                self.latest.insert(sample.to_string(), (frame, line));
-                Ok(())
-            }
-        }
-    }
 }
 
 /// Checks that no sample's frame index goes backwards in file order (graphs come
@@ -728,10 +689,6 @@ impl WindowBatch {
         }
     }
 }
-
-/// One step of a window as a robot holds it: each robot's shared embedding, in
-/// robot order (`None` = did not see the worker), and the own pose.
-pub type StepViews<'a> = (Vec<Option<&'a [f32]>>, Option<&'a [f32]>);
 
 #[cfg(test)]
 mod tests {

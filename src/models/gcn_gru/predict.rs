@@ -14,19 +14,19 @@ use std::path::Path;
 use anyhow::Result;
 use burn::tensor::{Device, Tensor, TensorData};
 
-pub use super::encoding::StepViews;
 use crate::checkpoint::weights;
 use crate::checkpoint::{self, Checkpoint};
 use crate::config::Backend;
 use crate::data::Vocabulary;
-use crate::data::{DataError, Graph};
+use crate::data::{DataError, FrameOrder, Graph};
 use crate::models::fused_ops;
 use crate::models::gcn_gru::encoding::{
-    FrameOrder, Sequence, SequenceSet, SetOptions, StarBatch, StarEncoder, StarGraph, StepsBuilder,
-    Window,
+    Sequence, SequenceSet, SetOptions, StarBatch, StarEncoder, StarGraph, StepsBuilder, Window,
 };
 use crate::models::gcn_gru::fused::{self, FusedGcnGru};
 use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture};
+pub use crate::models::windows::{Prediction, StepViews};
+use crate::models::windows::{View, WindowModel, WindowShape, WindowTracker};
 
 /// A trained GCN-GRU model ready to answer.
 pub struct GcnGruModel {
@@ -42,17 +42,6 @@ pub struct GcnGruModel {
     robots: Vocabulary,
     /// The robot slots the model answers for (`sequence.views`).
     views: Vec<usize>,
-}
-
-/// One answer: the goal probabilities at `frame` from robot `robot`'s view.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Prediction {
-    pub sample: String,
-    pub frame: u64,
-    pub robot: String,
-    pub probabilities: Vec<f32>,
-    /// The robots whose view of this frame took part.
-    pub seen_by: Vec<String>,
 }
 
 impl GcnGruModel {
@@ -122,10 +111,6 @@ impl GcnGruModel {
             robots,
             views,
         })
-    }
-
-    pub fn labels(&self) -> &Vocabulary {
-        &self.checkpoint.card.labels
     }
 
     fn encoder(&self) -> StarEncoder<'_> {
@@ -213,16 +198,6 @@ impl GcnGruModel {
         let logits = self.net.temporal(embeddings, &steps, self.arch.layout());
         let logits = logits.into_data().try_to_vec::<f32>().expect("f32 logits");
         crate::report::softmax(&logits, self.checkpoint.card.temperature)
-    }
-
-    /// A short id of the weights: robots drop messages from another model.
-    pub fn id(&self) -> String {
-        self.checkpoint
-            .card
-            .tensors_sha256
-            .chars()
-            .take(16)
-            .collect()
     }
 
     /// Width of a shared embedding.
@@ -562,4 +537,68 @@ fn window_ending(
     seq.tick(frame, robots);
     set.sequences.push(seq);
     set
+}
+
+/// The seam's view of the model (`models/windows.rs`): what `hoi infer`,
+/// `hoi eval`, `hoi report` and `hoi robot` ask of it.
+impl WindowModel for GcnGruModel {
+    fn checkpoint(&self) -> &Checkpoint {
+        &self.checkpoint
+    }
+
+    fn robots(&self) -> &Vocabulary {
+        GcnGruModel::robots(self)
+    }
+
+    fn views(&self) -> &[usize] {
+        GcnGruModel::views(self)
+    }
+
+    fn window(&self) -> WindowShape {
+        WindowShape {
+            steps: self.arch.steps,
+            stride: self.arch.stride,
+        }
+    }
+
+    fn input_widths(&self) -> (usize, usize) {
+        (self.arch.pose_dim, self.arch.feat_dim)
+    }
+
+    fn embedding_width(&self) -> usize {
+        GcnGruModel::embedding_width(self)
+    }
+
+    fn check_input(&self, has_frame: bool, file: &Path) -> Result<()> {
+        GcnGruModel::check_input(self, has_frame, file)
+    }
+
+    fn evaluate(&self, graphs: &[Graph], file: &Path) -> Result<(Vec<usize>, Vec<Vec<f32>>)> {
+        GcnGruModel::evaluate(self, graphs, file)
+    }
+
+    fn tracker(&self) -> Box<dyn WindowTracker + '_> {
+        Box::new(Tracker::new(self))
+    }
+
+    fn view(&self, g: &Graph, file: &Path) -> Result<Option<View>> {
+        Ok(self.star(g, file)?.map(|star| View {
+            embedding: self.embed(&star),
+            pose: star.pose,
+        }))
+    }
+
+    fn predict_views(&self, own: usize, steps: &[StepViews<'_>]) -> Vec<f32> {
+        self.predict_embeddings(own, steps)
+    }
+}
+
+impl WindowTracker for Tracker<'_> {
+    fn push(&mut self, g: Graph, file: &Path) -> Result<Vec<Prediction>> {
+        Tracker::push(self, g, file)
+    }
+
+    fn finish(&mut self, file: &Path) -> Result<Vec<Prediction>> {
+        Tracker::finish(self, file)
+    }
 }

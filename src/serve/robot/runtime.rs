@@ -14,7 +14,7 @@ use super::consensus;
 use super::wire::{self, Body, Dropped, Expect, Message, WIRE_VERSION};
 use crate::config::Backend;
 use crate::data::{CanonicalReader, Graph, LabelPolicy};
-use crate::models::gcn_gru::predict::GcnGruModel;
+use crate::models::windows::WindowModel;
 use crate::serve::output::{Format, PredictionWriter, Subject};
 
 /// What `hoi robot` runs with: its flags as plain values (`cli/robot.rs`
@@ -91,13 +91,13 @@ impl Mode {
 /// match to be read. Public for the fleet's test support (the injector of
 /// `examples/robot_inject.rs` reads the fleet as a robot does).
 #[doc(hidden)]
-pub fn expect<'a>(model_id: &'a str, model: &'a GcnGruModel) -> Expect<'a> {
+pub fn expect<'a>(model_id: &'a str, model: &'a dyn WindowModel) -> Expect<'a> {
     Expect {
         model: model_id,
-        robots: &model.arch.robots,
+        robots: model.robots().names(),
         embedding: model.embedding_width(),
         classes: model.labels().len(),
-        max_feature: model.checkpoint.card.feature_bound.map(|b| b as f32),
+        max_feature: model.checkpoint().card.feature_bound.map(|b| b as f32),
     }
 }
 
@@ -198,7 +198,7 @@ impl Track {
 }
 
 struct Runtime<'m> {
-    model: &'m GcnGruModel,
+    model: &'m dyn WindowModel,
     /// `--answer-topic`: the consensus answers as a ROS 2 topic.
     #[cfg(all(feature = "ros2", feature = "robot"))]
     answer_topic: Option<crate::ros2::view::ConsensusTopic>,
@@ -460,7 +460,7 @@ impl<'m> Runtime<'m> {
 
     /// How far ahead of this robot's clock a peer's frames are kept.
     fn frames_ahead(&self) -> u64 {
-        let span = (self.model.arch.steps as u64 - 1) * self.model.arch.stride;
+        let span = self.model.window().span();
         self.max_lag.saturating_mul(4).saturating_add(span).max(64)
     }
 
@@ -493,8 +493,8 @@ impl<'m> Runtime<'m> {
 
     fn others(&self) -> Vec<String> {
         self.model
-            .arch
-            .robots
+            .robots()
+            .names()
             .iter()
             .filter(|r| **r != self.me)
             .cloned()
@@ -628,7 +628,7 @@ impl<'m> Runtime<'m> {
         let (mixed, robots_in) = consensus::consensus(&heard);
         // The run's `confidence.threshold`, as `hoi infer` applies it, and
         // infer's columns, then the consensus.
-        let threshold = self.model.checkpoint.card.config.confidence.threshold;
+        let threshold = self.model.checkpoint().card.config.confidence.threshold;
         let writer = PredictionWriter::views(Format::Jsonl, self.model.labels().names(), threshold);
         let mut consensus = writer.answer_object(&mixed);
         consensus["robots"] = robots_in.into();
@@ -673,11 +673,14 @@ impl<'m> Runtime<'m> {
         own: Option<&Graph>,
         file: &std::path::Path,
     ) -> Result<()> {
-        let star = match own {
-            Some(g) => self.model.star(g, file)?,
+        let view = match own {
+            Some(g) => self.model.view(g, file)?,
             None => None,
         };
-        let embedding = star.as_ref().map(|s| self.model.embed(s));
+        let (embedding, pose) = match view {
+            Some(v) => (Some(v.embedding), v.pose),
+            None => (None, None),
+        };
         let robots = self.model.robots().len();
         let ahead = self.frames_ahead();
         let track = self.tracks.entry(sample.to_string()).or_default();
@@ -712,7 +715,7 @@ impl<'m> Runtime<'m> {
             .views
             .entry(frame)
             .or_insert_with(|| vec![None; robots])[self.slot] = embedding.clone();
-        if let Some(p) = star.as_ref().and_then(|s| s.pose.clone()) {
+        if let Some(p) = pose {
             track.poses.insert(frame, p);
         }
         // Without rows of the sample yet, or not answering for its view,
@@ -733,8 +736,8 @@ impl<'m> Runtime<'m> {
     /// who saw the worker; `None` where `hoi infer` gives no answer either.
     /// Forgets the frames no later window can reach.
     fn predict(&mut self, sample: &str, frame: u64) -> Option<(Vec<f32>, Vec<String>)> {
-        let (steps, stride) = (self.model.arch.steps as u64, self.model.arch.stride);
-        let span = (steps - 1) * stride;
+        let window = self.model.window();
+        let (steps, stride, span) = (window.steps as u64, window.stride, window.span());
         let robots = self.model.robots().len();
         let track = self.tracks.get_mut(sample).expect("tracked");
         let keep = frame.saturating_sub(span);
@@ -765,10 +768,7 @@ impl<'m> Runtime<'m> {
             let pose = f.and_then(|f| track.poses.get(&f)).map(Vec::as_slice);
             step_views.push((slots, pose));
         }
-        Some((
-            self.model.predict_embeddings(self.slot, &step_views),
-            seen_by,
-        ))
+        Some((self.model.predict_views(self.slot, &step_views), seen_by))
     }
 }
 
@@ -958,9 +958,9 @@ pub fn run(opts: &RobotOptions, backend: Backend) -> Result<()> {
         );
     }
     crate::zenoh_config::log_from_env();
-    let mut rt = Runtime::connect(&model, slot, opts)?;
+    let mut rt = Runtime::connect(&*model, slot, opts)?;
     rt.wait_for_fleet(Duration::from_millis(opts.startup_ms))?;
-    let (file, reader) = open_input(opts, &model)?;
+    let (file, reader) = open_input(opts, &*model)?;
     let samples = rt.replay(reader, &file, opts)?;
     rt.close(&samples)
 }
@@ -970,7 +970,7 @@ type Frames = CanonicalReader<Box<dyn std::io::Read>>;
 
 /// The frames to replay: a file, standard input (with end marks), or ROS 2
 /// topics.
-fn open_input(opts: &RobotOptions, model: &GcnGruModel) -> Result<(PathBuf, Frames)> {
+fn open_input(opts: &RobotOptions, model: &dyn WindowModel) -> Result<(PathBuf, Frames)> {
     let (file, input) = match &opts.input {
         Some(path) if path.as_os_str() == "-" => {
             let stdin: Box<dyn std::io::Read> = match opts.graph_timeout_ms {
@@ -989,8 +989,8 @@ fn open_input(opts: &RobotOptions, model: &GcnGruModel) -> Result<(PathBuf, Fram
         }
         None => (PathBuf::from("<ros2>"), ros2_view(opts, model)?),
     };
-    let camera = model.checkpoint.card.config.camera()?;
-    let limits = model.checkpoint.card.config.data.limits();
+    let camera = model.checkpoint().card.config.camera()?;
+    let limits = model.checkpoint().card.config.data.limits();
     let reader =
         CanonicalReader::new(input, &file, LabelPolicy::Optional, camera.as_ref(), limits)?;
     Ok((file, reader))
@@ -998,23 +998,23 @@ fn open_input(opts: &RobotOptions, model: &GcnGruModel) -> Result<(PathBuf, Fram
 
 /// This robot's view from ROS 2 topics.
 #[cfg(feature = "ros2")]
-fn ros2_view(opts: &RobotOptions, model: &GcnGruModel) -> Result<Box<dyn std::io::Read>> {
+fn ros2_view(opts: &RobotOptions, model: &dyn WindowModel) -> Result<Box<dyn std::io::Read>> {
     if opts.fps > 0.0 || opts.graph_timeout_ms.is_some() {
         bail!(
             "--fps and --graph-timeout-ms pace a replay; with --ros2 frames come as they are published and each message is a whole frame"
         );
     }
-    if model.arch.feat_dim > 0 {
+    let (pose_dim, feat_dim) = model.input_widths();
+    if feat_dim > 0 {
         bail!(
-            "this run's nodes carry {} feature values (feat_*), which a Detection3DArray does not: --ros2 needs a run trained without node features",
-            model.arch.feat_dim
+            "this run's nodes carry {feat_dim} feature values (feat_*), which a Detection3DArray does not: --ros2 needs a run trained without node features"
         );
     }
-    let card = &model.checkpoint.card;
+    let card = &model.checkpoint().card;
     let view = crate::ros2::view::Model {
         robot: &opts.robot,
         anchor: &card.config.data.anchor,
-        pose_dim: model.arch.pose_dim,
+        pose_dim,
         max_nodes: card.config.data.max_nodes,
         config: &card.config.ros2,
     };
@@ -1023,13 +1023,13 @@ fn ros2_view(opts: &RobotOptions, model: &GcnGruModel) -> Result<Box<dyn std::io
 }
 
 #[cfg(not(feature = "ros2"))]
-fn ros2_view(_: &RobotOptions, _: &GcnGruModel) -> Result<Box<dyn std::io::Read>> {
+fn ros2_view(_: &RobotOptions, _: &dyn WindowModel) -> Result<Box<dyn std::io::Read>> {
     bail!("--input is required (this build has no ROS 2 input: the `ros2` feature)")
 }
 
 impl<'m> Runtime<'m> {
     /// Joins the scene's zenoh session as robot `slot` of `model`.
-    fn connect(model: &'m GcnGruModel, slot: usize, opts: &RobotOptions) -> Result<Self> {
+    fn connect(model: &'m dyn WindowModel, slot: usize, opts: &RobotOptions) -> Result<Self> {
         let config = zenoh_config(opts, model.robots().names())?;
         eprintln!(
             "hoi robot {}: {}",
@@ -1039,7 +1039,7 @@ impl<'m> Runtime<'m> {
         let session = zenoh::open(config)
             .wait()
             .map_err(|e| anyhow!("cannot open a zenoh session: {e}"))?;
-        let inbox = std::sync::Arc::new(super::inbox::Inbox::new(&model.arch.robots));
+        let inbox = std::sync::Arc::new(super::inbox::Inbox::new(model.robots().names()));
         let sink = inbox.clone();
         let subscriber = session
             .declare_subscriber(format!("hoi/{}/**", opts.scene))
@@ -1055,7 +1055,7 @@ impl<'m> Runtime<'m> {
             #[cfg(all(feature = "ros2", feature = "robot"))]
             answer_topic: crate::ros2::view::ConsensusTopic::start(
                 &opts.ros2,
-                &model.checkpoint.card.config.ros2,
+                &model.checkpoint().card.config.ros2,
             )?,
             model_id: model.id(),
             model,
@@ -1128,12 +1128,12 @@ impl<'m> Runtime<'m> {
         file: &std::path::Path,
         opts: &RobotOptions,
     ) -> Result<Vec<String>> {
-        let limits = self.model.checkpoint.card.config.data.limits();
+        let limits = self.model.checkpoint().card.config.data.limits();
         let mut stdout = std::io::stdout().lock();
         // The tick being read: its (sample, frame) and this robot's rows of it.
         let mut tick: Option<(String, u64, Option<Graph>)> = None;
         let mut samples: Vec<String> = Vec::new();
-        let mut frame_order = crate::models::gcn_gru::encoding::FrameOrder::default();
+        let mut frame_order = crate::data::FrameOrder::default();
         let pace = (opts.fps > 0.0).then(|| Duration::from_secs_f64(1.0 / opts.fps));
         let mut next_frame_at = Instant::now();
         // The frame an end mark closed: its rows may not come back.

@@ -15,7 +15,7 @@ pub const MAX_PAYLOAD: usize = 64 * 1024;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Message {
     pub version: u16,
-    /// The sender's model id (`GcnGruModel::id`): robots only fuse what the
+    /// The sender's model id (`WindowModel::id`): robots only fuse what the
     /// same weights computed.
     pub model: String,
     pub robot: String,
