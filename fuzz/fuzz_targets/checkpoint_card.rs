@@ -11,7 +11,6 @@ use hoi::checkpoint;
 use hoi::config::Backend;
 use hoi::data::{Graph, Node};
 use hoi::models::Trained;
-use hoi::models::gcn_gru::predict::Tracker;
 use libfuzzer_sys::fuzz_target;
 
 const ECC: &[u8] = include_bytes!("../seeds/checkpoint/ecc.safetensors");
@@ -66,12 +65,12 @@ fuzz_target!(|input: &[u8]| {
         let p = model.predict(std::slice::from_ref(&encoded));
         assert_eq!(p[0].len(), model.checkpoint.card.labels.len());
     } else if let Trained::Windows(model) = trained {
-        let card = &model.checkpoint.card;
+        let card = &model.checkpoint().card;
         let anchor = card.config.data.anchor.clone();
         let object = card.objects.names().first().cloned().unwrap_or_default();
         let robots: Vec<String> = model.robots().names().to_vec();
         let labels = card.labels.len();
-        let mut tracker = Tracker::new(&model);
+        let mut tracker = model.tracker();
         for frame in 0..12u64 {
             for r in &robots {
                 let g = Graph {

@@ -25,6 +25,11 @@ pub struct Checkpoint {
 }
 
 /// Reads and verifies a checkpoint: format, version and checksum.
+///
+/// # Panics
+///
+/// If the model families were not installed (`hoi::models::install`):
+/// the card holds a config.
 pub fn load(file: &Path, check: CheckArchitecture) -> Result<Checkpoint> {
     let bytes = std::fs::read(file)
         .with_context(|| format!("cannot read checkpoint {}", file.display()))?;

@@ -54,15 +54,19 @@ static INSTALLED: OnceLock<Vec<&'static FamilyInfo>> = OnceLock::new();
 
 /// Makes `families` the ones every config of this process is read with.
 /// The first call decides; later ones change nothing, so that every entry
-/// point may call it.
-pub fn install(families: impl IntoIterator<Item = &'static FamilyInfo>) {
+/// point may call it. Programs call `hoi::models::install`, which gives
+/// the one list there is.
+pub(crate) fn install(families: impl IntoIterator<Item = &'static FamilyInfo>) {
     INSTALLED.get_or_init(|| families.into_iter().collect());
 }
 
 /// The installed families, in the order of their list.
 ///
 /// Panics when none were installed: the program reads a config before it
-/// said which models exist (its `main` calls `hoi::models::install`).
+/// said which models exist (its `main` calls `hoi::models::install`). The
+/// lists built from it once a process (the top-level keys, the `model`
+/// key's values and doc) then stay unbuilt: a later use panics again, as
+/// a poisoned lock.
 pub(crate) fn installed() -> &'static [&'static FamilyInfo] {
     #[cfg(test)]
     library_families::install();
@@ -73,17 +77,36 @@ pub(crate) fn installed() -> &'static [&'static FamilyInfo] {
 }
 
 /// The names of the families that `keep`, in the order of their list,
-/// joined for a message: `ecc`, `ecc and gat`, `ecc, gat and x`.
-pub fn names_where(keep: impl Fn(&FamilyInfo) -> bool) -> String {
-    let names: Vec<&str> = installed()
-        .iter()
-        .filter(|f| keep(f))
-        .map(|f| f.name)
-        .collect();
-    match names.split_last() {
-        Some((last, [])) => last.to_string(),
-        Some((last, rest)) => format!("{} and {last}", rest.join(", ")),
-        None => String::new(),
+/// for a message: `ecc`, `ecc and gat` (its `Display`), or joined
+/// otherwise ([`Names::joined`]).
+pub fn names_where(keep: impl Fn(&FamilyInfo) -> bool) -> Names {
+    Names(
+        installed()
+            .iter()
+            .filter(|f| keep(f))
+            .map(|f| f.name)
+            .collect(),
+    )
+}
+
+/// Some families' names, as [`names_where`] picks them.
+pub struct Names(Vec<&'static str>);
+
+impl Names {
+    /// `ecc, gat`.
+    pub fn joined(&self, separator: &str) -> String {
+        self.0.join(separator)
+    }
+}
+
+impl std::fmt::Display for Names {
+    /// `ecc`, `ecc and gat`, `ecc, gat and x`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0.split_last() {
+            Some((last, [])) => f.write_str(last),
+            Some((last, rest)) => write!(f, "{} and {last}", rest.join(", ")),
+            None => Ok(()),
+        }
     }
 }
 

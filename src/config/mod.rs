@@ -42,7 +42,7 @@ pub use crate::device::Backend;
 /// the pipeline's own.
 ///
 /// Written as its fields in this order, the families' sections after
-/// `[graph]` (see the `Serialize` impl below); read the same way, an
+/// `[graph]` (`fields.rs`); read the same way, an
 /// unknown key an error.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Config {
@@ -135,6 +135,11 @@ impl Default for Config {
 impl Config {
     /// Reads and validates a config file. Relative data paths are resolved against
     /// the current directory, as a user typing them would expect.
+    ///
+    /// # Panics
+    ///
+    /// If the model families were not installed (`hoi::models::install`),
+    /// as every reader of a config and `Config::default` do.
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read config {}", path.display()))?;

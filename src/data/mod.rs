@@ -10,6 +10,7 @@
 //! | `graph.rs` | [`Node`], [`Graph`], [`Dataset`] and its [`Grouping`] |
 //! | `canonical.rs` | the canonical CSV: [`CanonicalReader`], [`read_canonical`], [`LabelPolicy`] |
 //! | `stream.rs` | graphs as soon as they are complete: [`GraphStream`] |
+//! | `frame_order.rs` | [`FrameOrder`]: a sample's frames never go back |
 //! | `wide.rs` | the seed's wide folder: [`load_wide_folder`], [`read_wide`], [`SEED_ID_MAP`] |
 //! | `write.rs` | graphs as canonical CSV: [`write_canonical`] |
 //! | `error.rs` | [`DataError`]: a message at a line and column of a file |

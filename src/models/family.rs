@@ -19,11 +19,11 @@ pub trait Family: Sync {
     /// What a config knows of the family: its name (`model = "…"`, unique
     /// in [`super::FAMILIES`]), its sections with their keys, and their
     /// validation. Kept in the family's `config.rs`.
-    fn config(&self) -> &'static FamilyInfo;
+    fn info(&self) -> &'static FamilyInfo;
 
     /// The kind as configs and cards write it: `ecc`, `gcn-gru`, …
     fn name(&self) -> &'static str {
-        self.config().name
+        self.info().name
     }
 
     /// `model = "…"` in a config.
@@ -32,7 +32,9 @@ pub trait Family: Sync {
     }
 
     /// Trains a run of this family on `config` (validated): builds the
-    /// family's [`crate::train::Learner`] and hands it to the one loop.
+    /// family's [`crate::train::Learner`] and hands it to the one loop. A
+    /// run taught more classes (`--from`) reaches only a family that
+    /// [`FamilyInfo::grows`].
     fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()>;
 
     /// A card's architecture checked against itself, before any tensor is
@@ -79,9 +81,9 @@ impl Trained {
         match self {
             Trained::Windows(m) => Ok(m),
             Trained::Graphs(m) => anyhow::bail!(
-                "{command} is for {} runs; this run is an {} model (try hoi infer or hoi eval)",
+                "{command} is for {} runs; this run is {} model (try hoi infer or hoi eval)",
                 names_where(|f| f.answers == Answers::Windows),
-                m.checkpoint.card.config.model.name()
+                crate::report::with_article(m.checkpoint.card.config.model.name())
             ),
         }
     }

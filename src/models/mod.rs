@@ -11,7 +11,8 @@
 //! * [`report`]: the model's section of a run's page (`hoi report`).
 //!
 //! What every family shares: `family.rs` (the [`Family`] trait and the
-//! [`Trained`] model), `training_data.rs` (the training file and its
+//! [`Trained`] model), [`windows`] (what a trained model of windows of
+//! frames answers: [`windows::WindowModel`]), `training_data.rs` (the training file and its
 //! vocabularies), `logits.rs` ([`logit_rows`], [`EVAL_BATCH`]), and the CPU
 //! kernels (`fused_ops.rs`, `simd.rs`, [`init`]).
 //!
@@ -23,7 +24,8 @@
 //! the families as [`DISPATCH`], a checkpoint's loader gets
 //! [`check_architecture`], the report page gets [`report`]'s section; the
 //! layers above reach a model through [`family()`], [`load`], [`export`] and
-//! [`Trained`].
+//! [`Trained`]. The config layer is given each family's
+//! [`crate::config::FamilyInfo`] by [`install`].
 
 use std::path::Path;
 
@@ -53,15 +55,18 @@ pub use family::{Family, Trained};
 pub use logits::{EVAL_BATCH, logit_rows};
 
 /// Every model family hoi trains: adding a model is adding its folder and
-/// a line here.
+/// a line here. The order is the one configs and cards write the families'
+/// sections in and messages name them in; the first is the `model` of a
+/// config that names none.
 pub static FAMILIES: &[&dyn Family] = &[&ecc::Ecc, &gcn_gru::GcnGru, &gat::Gat];
 
 /// Tells the config layer which families exist, so that configs and cards
-/// read their sections (see [`crate::config::families`]). `main` calls it
-/// first; so must any other program that reads a config. Calling it again
-/// does nothing.
+/// read their sections (see [`crate::config::families`]). `hoi`'s entry
+/// point calls it first, and so must any other program before it reads a
+/// config or a checkpoint ([`load`], [`export`] and [`train`] call it
+/// themselves). Calling it again does nothing.
 pub fn install() {
-    crate::config::families::install(FAMILIES.iter().map(|f| f.config()));
+    crate::config::families::install(FAMILIES.iter().map(|f| f.info()));
 }
 
 /// The family of a config's `model`.
@@ -75,6 +80,7 @@ pub fn family(kind: ModelKind) -> &'static dyn Family {
 /// Loads the model in a run's `which` checkpoint (`best` or `last`), reading
 /// the checkpoint once: its card says which model it is.
 pub fn load(run: &Path, which: &str, backend: Backend) -> Result<Trained> {
+    install();
     let ck = checkpoint::load(&checkpoint::resolve(run, which)?, check_architecture)?;
     family(ck.card.config.model).load(ck, backend)
 }
@@ -88,6 +94,10 @@ pub fn check_architecture(card: &checkpoint::Card) -> Result<(usize, usize)> {
 /// Trains `config` (validated) as `run` says: the family of `config.model`
 /// builds its learner for the one loop.
 pub fn train(config: Config, run: &RunStart) -> Result<()> {
+    install();
+    if !config.model.info().grows {
+        run.refuse_taught_from(config.model.name())?;
+    }
     family(config.model).train(config, run)
 }
 
@@ -102,6 +112,7 @@ pub const DISPATCH: Dispatch = Dispatch {
 /// `hoi export`: the weights of a run's `which` checkpoint under PyTorch's
 /// names (the family's mapping), written with a model card into `out`.
 pub fn export(run: &Path, which: &str, out: &Path) -> Result<()> {
+    install();
     let ck = checkpoint::load(&checkpoint::resolve(run, which)?, check_architecture)?;
     let export = family(ck.card.config.model).export(&ck.card, &ck.model)?;
     checkpoint::export::write(&ck.card, export, out)

@@ -22,6 +22,7 @@ pub trait WindowModel: Send + Sync {
     /// vocabularies and the calibration.
     fn checkpoint(&self) -> &Checkpoint;
 
+    /// The classes it answers, in the order of its probabilities.
     fn labels(&self) -> &Vocabulary {
         &self.checkpoint().card.labels
     }
@@ -75,7 +76,9 @@ pub trait WindowModel: Send + Sync {
 /// A window's length: `steps` frames, `stride` frames apart.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct WindowShape {
+    /// Frames a window holds (T + 1: the frame answered and T before it).
     pub steps: usize,
+    /// Frames between two steps.
     pub stride: u64,
 }
 
@@ -109,6 +112,7 @@ pub trait WindowTracker {
 }
 
 /// One robot's answer for one frame.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Prediction {
     pub sample: String,
     pub frame: u64,

@@ -19,7 +19,6 @@ pub use calibration::{
     softmax,
 };
 
-/// The index of the largest probability (the first, on a tie).
 /// `1 robot`, `3 robots`: counts in messages read as English.
 pub fn plural(n: usize, noun: &str) -> String {
     if n == 1 {
@@ -27,6 +26,12 @@ pub fn plural(n: usize, noun: &str) -> String {
     } else {
         format!("{n} {noun}s")
     }
+}
+
+/// `an ecc`, `a gat`: a word with its article, for messages.
+pub fn with_article(word: &str) -> String {
+    let vowel = word.starts_with(['a', 'e', 'i', 'o', 'u']);
+    format!("{} {word}", if vowel { "an" } else { "a" })
 }
 
 /// The class answered for probabilities `p`: the top one, or `None` (the
@@ -43,6 +48,7 @@ pub fn answer<'a>(labels: &'a [String], p: &[f32], threshold: f64) -> &'a str {
     answered(p, threshold).map_or("unknown", |best| &labels[best])
 }
 
+/// The index of the largest probability (the first, on a tie).
 pub fn argmax(p: &[f32]) -> usize {
     p.iter()
         .enumerate()

@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use crate::config::Backend;
-use crate::config::families::{self, names_where};
+use crate::config::families::{Answers, names_where};
 use crate::data::live::IdleEnds;
 use crate::data::{self, CanonicalReader, GraphStream, LabelPolicy, UnseenObjects, note_unseen};
 use crate::models::scene::model::GraphModel;
@@ -218,7 +218,7 @@ fn run_sequences(model: &dyn WindowModel, opts: &InferOptions, out: &mut dyn Wri
     let labels: Vec<String> = card.labels.names().to_vec();
     let writer = PredictionWriter::views(opts.format, &labels, card.config.confidence.threshold);
     let mut tracker = model.tracker();
-    let mut answers = Answers {
+    let mut answers = ViewAnswers {
         writer: &writer,
         smoother: Smoother::new(&smoothing(&card.config, &opts.smoothing)?),
     };
@@ -233,7 +233,7 @@ fn run_sequences(model: &dyn WindowModel, opts: &InferOptions, out: &mut dyn Wri
 fn track_stream(
     model: &dyn WindowModel,
     tracker: &mut dyn WindowTracker,
-    answers: &mut Answers<'_>,
+    answers: &mut ViewAnswers<'_>,
     opts: &InferOptions,
     out: &mut dyn Write,
 ) -> Result<()> {
@@ -279,7 +279,7 @@ fn track_stream(
 fn track_file(
     model: &dyn WindowModel,
     tracker: &mut dyn WindowTracker,
-    answers: &mut Answers<'_>,
+    answers: &mut ViewAnswers<'_>,
     opts: &InferOptions,
     out: &mut dyn Write,
 ) -> Result<()> {
@@ -312,18 +312,18 @@ fn no_windows(model: &dyn WindowModel, file: &std::path::Path) -> String {
         model.checkpoint().card.config.model.name(),
         model.window().steps,
         model.window().stride,
-        names_where(|f| f.answers == families::Answers::Graphs)
+        names_where(|f| f.answers == Answers::Graphs)
     )
 }
 
-/// A GCN-GRU run's answers: each robot's view smoothed on its own track and
+/// A windows model's answers: each robot's view smoothed on its own track and
 /// written.
-struct Answers<'w> {
+struct ViewAnswers<'w> {
     writer: &'w PredictionWriter<'w>,
     smoother: Smoother,
 }
 
-impl Answers<'_> {
+impl ViewAnswers<'_> {
     /// One line per prediction, flushed.
     fn emit(&mut self, out: &mut dyn Write, predictions: Vec<Prediction>) -> Result<()> {
         for p in predictions {

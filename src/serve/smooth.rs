@@ -32,8 +32,8 @@
 use std::collections::HashMap;
 
 /// Tracks followed at once: a stream that names more forgets the one heard
-/// least recently (as GCN-GRU's tracker forgets samples beyond as many), so
-/// memory stays bounded.
+/// least recently (as a windows model's tracker forgets the samples it
+/// heard least recently), so memory stays bounded.
 pub const MAX_TRACKS: usize = 4096;
 
 pub use crate::config::smoothing::{Method, SmoothingConfig};

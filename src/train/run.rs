@@ -138,7 +138,8 @@ pub struct TaughtFrom {
 }
 
 impl RunStart {
-    /// The error of a family that cannot grow a trained run (`kind`).
+    /// The error of a family that cannot grow a trained run (`kind`;
+    /// [`crate::config::FamilyInfo::grows`]).
     pub fn refuse_taught_from(&self, kind: &str) -> Result<()> {
         if self.taught_from.is_some() {
             bail!(

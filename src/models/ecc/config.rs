@@ -93,9 +93,9 @@ impl EccConfig {
     }
 }
 
-/// The section's keys for `hoi config schema` and the README's reference.
-/// What a config knows of the family: its name, its section(s) and their
-/// keys ([`KEYS`]), and their validation.
+/// What the pipeline knows of the family without loading it: its name,
+/// its section(s) and their keys ([`KEYS`]), their validation, what its
+/// models answer and whether a trained run can learn more classes.
 pub const FAMILY: FamilyInfo = FamilyInfo {
     name: "ecc",
     sections: &[SectionSpec::of::<EccConfig>("ecc").counting_from_one(&["ecc.embedding_dim"])],
@@ -109,6 +109,7 @@ fn validate(config: &Config) -> Result<()> {
     config.section::<EccConfig>().validate()
 }
 
+/// The section's keys for `hoi config schema` and the README's reference.
 pub const KEYS: &[crate::config::schema::Key] = &[
     crate::config::schema::Key {
         name: "ecc.embedding_dim",

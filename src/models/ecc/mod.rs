@@ -28,7 +28,7 @@ use crate::models::family::{Family, Trained};
 pub struct Ecc;
 
 impl Family for Ecc {
-    fn config(&self) -> &'static FamilyInfo {
+    fn info(&self) -> &'static FamilyInfo {
         &config::FAMILY
     }
 

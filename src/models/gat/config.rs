@@ -72,9 +72,9 @@ impl GatConfig {
     }
 }
 
-/// The section's keys for `hoi config schema` and the README's reference.
-/// What a config knows of the family: its name, its section(s) and their
-/// keys ([`KEYS`]), and their validation.
+/// What the pipeline knows of the family without loading it: its name,
+/// its section(s) and their keys ([`KEYS`]), their validation, what its
+/// models answer and whether a trained run can learn more classes.
 pub const FAMILY: FamilyInfo = FamilyInfo {
     name: "gat",
     sections: &[SectionSpec::of::<GatConfig>("gat")
@@ -92,6 +92,7 @@ fn validate(config: &Config) -> Result<()> {
     config.section::<GatConfig>().validate()
 }
 
+/// The section's keys for `hoi config schema` and the README's reference.
 pub const KEYS: &[crate::config::schema::Key] = &[
     crate::config::schema::Key {
         name: "gat.embedding_dim",

@@ -25,7 +25,7 @@ use crate::models::family::{Family, Trained};
 pub struct Gat;
 
 impl Family for Gat {
-    fn config(&self) -> &'static FamilyInfo {
+    fn info(&self) -> &'static FamilyInfo {
         &config::FAMILY
     }
 

@@ -194,9 +194,9 @@ impl TemporalConfig {
     }
 }
 
-/// The section's keys for `hoi config schema` and the README's reference.
-/// What a config knows of the family: its name, its section(s) and their
-/// keys ([`KEYS`]), and their validation.
+/// What the pipeline knows of the family without loading it: its name,
+/// its section(s) and their keys ([`KEYS`]), their validation, what its
+/// models answer and whether a trained run can learn more classes.
 pub const FAMILY: FamilyInfo = FamilyInfo {
     name: "gcn-gru",
     sections: &[
@@ -217,6 +217,7 @@ fn validate(config: &Config) -> Result<()> {
     config.section::<TemporalConfig>().validate()
 }
 
+/// The section's keys for `hoi config schema` and the README's reference.
 pub const KEYS: &[crate::config::schema::Key] = &[
     crate::config::schema::Key {
         name: "sequence.history",

@@ -20,7 +20,6 @@ use crate::config::Config;
 use crate::data::Vocabulary;
 use crate::data::{DataError, FrameOrder, Graph};
 use crate::models::gcn_gru::config::EdgeWeight;
-pub use crate::models::windows::StepViews;
 
 /// One robot's view of one frame, encoded: the centre is node 0.
 #[derive(Debug, Clone, PartialEq)]
@@ -557,7 +556,7 @@ pub struct Steps {
 
 /// Fills [`Steps`] window by window: one way to lay out the step input, for
 /// training batches ([`WindowBatch`]) and for a robot fusing the embeddings
-/// it received (`GcnGruModel::predict_embeddings`).
+/// it received (`WindowModel::predict_views`).
 pub struct StepsBuilder {
     layout: StepLayout,
     windows: usize,

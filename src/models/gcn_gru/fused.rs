@@ -54,8 +54,9 @@ use crate::models::fused_ops::{
     head_forward, load_head, mm, on_threads, relu_back, rows, rows_mut,
 };
 use crate::models::gcn_gru::config::{Fusion, GcnReadout};
-use crate::models::gcn_gru::encoding::{SequenceSet, StarGraph, StepViews, Window};
+use crate::models::gcn_gru::encoding::{SequenceSet, StarGraph, Window};
 use crate::models::gcn_gru::network::GcnGruArchitecture;
+use crate::models::windows::StepViews;
 
 /// Windows per chunk: each chunk's step products have 32 rows and its input
 /// transforms 4 × 32 (T = 3), enough for the GEMM kernel's speed, and a batch
@@ -422,7 +423,7 @@ impl FusedGcnGru {
     }
 
     /// Class logits of one window seen from robot slot `own`, from the
-    /// embeddings a robot holds (`encoding::StepViews`, oldest step first).
+    /// embeddings a robot holds (`models::windows::StepViews`, oldest step first).
     pub fn logits_of_views(&self, own: usize, steps: &[StepViews<'_>]) -> Vec<f32> {
         assert_eq!(steps.len(), self.steps, "one entry per step");
         let view = |_, step: usize, robot: usize| {

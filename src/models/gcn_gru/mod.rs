@@ -33,12 +33,11 @@ use crate::models::family::{Family, Trained};
 pub struct GcnGru;
 
 impl Family for GcnGru {
-    fn config(&self) -> &'static FamilyInfo {
+    fn info(&self) -> &'static FamilyInfo {
         &config::FAMILY
     }
 
     fn train(&self, config: Config, run: &crate::train::RunStart) -> Result<()> {
-        run.refuse_taught_from(self.name())?;
         crate::train::start(&learner::GcnGruLearner::new(config)?, run)
     }
 

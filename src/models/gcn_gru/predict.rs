@@ -17,6 +17,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use crate::checkpoint::weights;
 use crate::checkpoint::{self, Checkpoint};
 use crate::config::Backend;
+use crate::config::families::{Answers, names_where};
 use crate::data::Vocabulary;
 use crate::data::{DataError, FrameOrder, Graph};
 use crate::models::fused_ops;
@@ -25,8 +26,9 @@ use crate::models::gcn_gru::encoding::{
 };
 use crate::models::gcn_gru::fused::{self, FusedGcnGru};
 use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture};
-pub use crate::models::windows::{Prediction, StepViews};
-use crate::models::windows::{View, WindowModel, WindowShape, WindowTracker};
+use crate::models::windows::{
+    Prediction, StepViews, View, WindowModel, WindowShape, WindowTracker,
+};
 
 /// A trained GCN-GRU model ready to answer.
 pub struct GcnGruModel {
@@ -113,14 +115,22 @@ impl GcnGruModel {
         })
     }
 
+    /// The GCN embedding of one robot's view (what a robot shares).
+    fn embed(&self, star: &StarGraph) -> Vec<f32> {
+        if let Some(f) = &self.fused {
+            return f.embed(star);
+        }
+        let batch = StarBatch::new(&[star], self.arch.extra_inputs(), &self.device);
+        self.net
+            .embed(&batch)
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32 embeddings")
+    }
+
     fn encoder(&self) -> StarEncoder<'_> {
         let card = &self.checkpoint.card;
         StarEncoder::new(&card.config, &card.objects, self.arch.feat_dim)
-    }
-
-    /// The robot slots of the model (sorted ids).
-    pub fn robots(&self) -> &Vocabulary {
-        &self.robots
     }
 
     /// Builds sequences from `graphs`; robots the model does not know are an
@@ -149,98 +159,6 @@ impl GcnGruModel {
             _ => self.net.logits_of(&self.arch, set, windows, &self.device),
         };
         self.checkpoint.card.probabilities(&logits)
-    }
-
-    /// The GCN embedding of one robot's view (what a robot shares).
-    pub fn embed(&self, star: &StarGraph) -> Vec<f32> {
-        if let Some(f) = &self.fused {
-            return f.embed(star);
-        }
-        let batch = StarBatch::new(&[star], self.arch.extra_inputs(), &self.device);
-        self.net
-            .embed(&batch)
-            .into_data()
-            .try_to_vec::<f32>()
-            .expect("f32 embeddings")
-    }
-
-    /// Probabilities from embeddings, seen from robot slot `own`: for each of
-    /// the window's steps (oldest first), each robot's embedding in robot
-    /// order (`None` = did not see the worker) and the own pose.
-    pub fn predict_embeddings(&self, own: usize, steps: &[StepViews<'_>]) -> Vec<f32> {
-        assert_eq!(steps.len(), self.arch.steps, "one entry per step");
-        if let Some(f) = &self.fused {
-            let logits = f.logits_of_views(own, steps);
-            return crate::report::softmax(&logits, self.checkpoint.card.temperature);
-        }
-        let e = self.embedding_width();
-        let mut table: Vec<f32> = Vec::new();
-        let mut builder = StepsBuilder::new(self.arch.layout(), 1);
-        builder.own(0, own);
-        for (step, (views, own_pose)) in steps.iter().enumerate() {
-            for (robot, view) in views.iter().enumerate() {
-                if let Some(v) = view {
-                    builder.view(0, step, robot, own, table.len() / e);
-                    table.extend_from_slice(v);
-                }
-            }
-            if let Some(q) = own_pose {
-                builder.pose(0, step, q);
-            }
-        }
-        let rows = table.len() / e;
-        if rows == 0 {
-            table = vec![0f32; e];
-        }
-        let d = &self.device;
-        let steps = builder.build(rows, d);
-        let embeddings = Tensor::from_data(TensorData::new(table, [rows.max(1), e]), d);
-        let logits = self.net.temporal(embeddings, &steps, self.arch.layout());
-        let logits = logits.into_data().try_to_vec::<f32>().expect("f32 logits");
-        crate::report::softmax(&logits, self.checkpoint.card.temperature)
-    }
-
-    /// Width of a shared embedding.
-    pub fn embedding_width(&self) -> usize {
-        *self.arch.gcn.widths.last().expect("a GCN layer")
-    }
-
-    /// The star graph of one robot's rows of a frame (`None`: no worker in it).
-    pub fn star(&self, g: &Graph, file: &Path) -> Result<Option<StarGraph>> {
-        Ok(self.encoder().encode(g, file, false)?)
-    }
-
-    /// The robot slots the model answers for.
-    pub fn views(&self) -> &[usize] {
-        &self.views
-    }
-
-    /// The evaluation windows of labelled sequences (`sequence.every` apart, as
-    /// in training), their labels and predicted probabilities.
-    /// Refuses input without a `frame` column before any work: each of its
-    /// samples is one scene graph, the input of an ecc run, and a window
-    /// needs frames (without the check the first error would be about robot
-    /// "0", which says nothing of the mix-up).
-    pub fn check_input(&self, has_frame: bool, file: &Path) -> Result<()> {
-        if has_frame {
-            return Ok(());
-        }
-        anyhow::bail!(
-            "{}: this run is a gcn-gru model: it answers robots' views of a sequence of frames (rows with frame and robot columns, robots {}); the input has no frame column, as the single scene graphs of ecc runs do",
-            file.display(),
-            self.robots.names().join(", ")
-        )
-    }
-
-    pub fn evaluate(&self, graphs: &[Graph], file: &Path) -> Result<(Vec<usize>, Vec<Vec<f32>>)> {
-        let set = self.sequences(graphs, file, true)?;
-        let q = &self.checkpoint.card.config.section::<SequenceConfig>();
-        let windows = set.windows(q.history, q.stride, q.every, &self.views);
-        let truth = windows
-            .iter()
-            .map(|w| set.sequences[w.sequence].label.expect("labelled"))
-            .collect();
-        Ok((truth, self.predict(&set, &windows)))
     }
 }
 
@@ -467,7 +385,7 @@ impl<'m> Tracker<'m> {
         }
         let first = *track.first.get_or_insert(frame);
         track.history.insert(frame, views);
-        let span = (model.arch.steps as u64 - 1) * model.arch.stride;
+        let span = model.window().span();
         // Keep what a later window can still reach.
         let keep_from = frame.saturating_sub(span);
         track.history = track.history.split_off(&keep_from);
@@ -547,11 +465,11 @@ impl WindowModel for GcnGruModel {
     }
 
     fn robots(&self) -> &Vocabulary {
-        GcnGruModel::robots(self)
+        &self.robots
     }
 
     fn views(&self) -> &[usize] {
-        GcnGruModel::views(self)
+        &self.views
     }
 
     fn window(&self) -> WindowShape {
@@ -566,30 +484,85 @@ impl WindowModel for GcnGruModel {
     }
 
     fn embedding_width(&self) -> usize {
-        GcnGruModel::embedding_width(self)
+        *self.arch.gcn.widths.last().expect("a GCN layer")
     }
 
+    /// Input without a `frame` column is refused before any work: each of
+    /// its samples is one scene graph, the input of a scene-graph run, and
+    /// a window needs frames (without the check the first error would be
+    /// about robot "0", which says nothing of the mix-up).
     fn check_input(&self, has_frame: bool, file: &Path) -> Result<()> {
-        GcnGruModel::check_input(self, has_frame, file)
+        if has_frame {
+            return Ok(());
+        }
+        anyhow::bail!(
+            "{}: this run is a gcn-gru model: it answers robots' views of a sequence of frames (rows with frame and robot columns, robots {}); the input has no frame column, as the single scene graphs of {} runs do",
+            file.display(),
+            self.robots.names().join(", "),
+            names_where(|f| f.answers == Answers::Graphs)
+        )
     }
 
+    /// The evaluation windows are `sequence.every` apart, as in training.
     fn evaluate(&self, graphs: &[Graph], file: &Path) -> Result<(Vec<usize>, Vec<Vec<f32>>)> {
-        GcnGruModel::evaluate(self, graphs, file)
+        let set = self.sequences(graphs, file, true)?;
+        let q = &self.checkpoint.card.config.section::<SequenceConfig>();
+        let windows = set.windows(q.history, q.stride, q.every, &self.views);
+        let truth = windows
+            .iter()
+            .map(|w| set.sequences[w.sequence].label.expect("labelled"))
+            .collect();
+        Ok((truth, self.predict(&set, &windows)))
     }
 
     fn tracker(&self) -> Box<dyn WindowTracker + '_> {
         Box::new(Tracker::new(self))
     }
 
+    /// The star graph of the robot's rows (`None`: no worker in them), and
+    /// its GCN embedding.
     fn view(&self, g: &Graph, file: &Path) -> Result<Option<View>> {
-        Ok(self.star(g, file)?.map(|star| View {
-            embedding: self.embed(&star),
+        let Some(star) = self.encoder().encode(g, file, false)? else {
+            return Ok(None);
+        };
+        let embedding = self.embed(&star);
+        Ok(Some(View {
+            embedding,
             pose: star.pose,
         }))
     }
 
     fn predict_views(&self, own: usize, steps: &[StepViews<'_>]) -> Vec<f32> {
-        self.predict_embeddings(own, steps)
+        assert_eq!(steps.len(), self.arch.steps, "one entry per step");
+        if let Some(f) = &self.fused {
+            let logits = f.logits_of_views(own, steps);
+            return crate::report::softmax(&logits, self.checkpoint.card.temperature);
+        }
+        let e = self.embedding_width();
+        let mut table: Vec<f32> = Vec::new();
+        let mut builder = StepsBuilder::new(self.arch.layout(), 1);
+        builder.own(0, own);
+        for (step, (views, own_pose)) in steps.iter().enumerate() {
+            for (robot, view) in views.iter().enumerate() {
+                if let Some(v) = view {
+                    builder.view(0, step, robot, own, table.len() / e);
+                    table.extend_from_slice(v);
+                }
+            }
+            if let Some(q) = own_pose {
+                builder.pose(0, step, q);
+            }
+        }
+        let rows = table.len() / e;
+        if rows == 0 {
+            table = vec![0f32; e];
+        }
+        let d = &self.device;
+        let steps = builder.build(rows, d);
+        let embeddings = Tensor::from_data(TensorData::new(table, [rows.max(1), e]), d);
+        let logits = self.net.temporal(embeddings, &steps, self.arch.layout());
+        let logits = logits.into_data().try_to_vec::<f32>().expect("f32 logits");
+        crate::report::softmax(&logits, self.checkpoint.card.temperature)
     }
 }
 

@@ -61,7 +61,7 @@ pub fn run(opts: &SkeletonOptions) -> Result<()> {
         bail!(
             "{}: hoi ablate --case skeleton compares inputs of a scene-graph model ({}); the config's model is {:?}",
             opts.config.display(),
-            names_where(|f| f.answers == Answers::Graphs).replace(" and ", ", "),
+            names_where(|f| f.answers == Answers::Graphs).joined(", "),
             base.model
         );
     }

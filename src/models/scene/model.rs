@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 
 use super::encoding::{EncodedGraph, Encoder};
 use crate::checkpoint::Checkpoint;
+use crate::config::families::{Answers, names_where};
 use crate::data::Graph;
 
 /// A network that answers encoded scene graphs: what a model family of
@@ -103,9 +104,10 @@ impl GraphModel {
             return e;
         }
         e.context(format!(
-            "this run is an {} model: it answers single scene graphs of {}; the input has frame / robot columns, as the sequence data of gcn-gru runs does",
-            self.checkpoint.card.config.model.name(),
-            self.checkpoint.card.objects.names().join(", ")
+            "this run is {} model: it answers single scene graphs of {}; the input has frame / robot columns, as the sequence data of {} runs does",
+            crate::report::with_article(self.checkpoint.card.config.model.name()),
+            self.checkpoint.card.objects.names().join(", "),
+            names_where(|f| f.answers == Answers::Windows)
         ))
     }
 

@@ -21,7 +21,7 @@ use crate::serve::output::{Format, PredictionWriter, Subject};
 /// holds them, their defaults and checks).
 #[derive(Debug, Clone)]
 pub struct RobotOptions {
-    /// The trained gcn-gru run.
+    /// The trained run (a model of windows: GCN-GRU).
     pub run: PathBuf,
     /// This robot's id (a robot of the model, e.g. r0).
     pub robot: String,
