@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use serde_json::json;
 
-use super::{Quantiles, round, scratch_dir};
 use crate::data;
+use crate::train::bench::{Quantiles, round, scratch_dir};
 
 /// `--case live`: a small ECC run answering a stream written at a steady
 /// rate, one process per (way of ending a graph, rate). The latency of a

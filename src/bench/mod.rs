@@ -5,68 +5,23 @@
 //! reference's JSON line) it also prints the ratios, which travel between
 //! machines better than the absolute numbers.
 //!
-//! One file per case. The model cases (`ecc.rs`, `gcn_gru.rs`) name their
-//! model: each times that model's own paths (ECC's tensor, host and fused
-//! passes against the references, GCN-GRU's tracker), on the learner `hoi
-//! train` builds, through the one epoch loop (`train::time_epochs`). The
-//! `robots.rs` and `live.rs` cases train through [`crate::train::train_config`],
-//! with the families the layer above gives it ([`crate::models::DISPATCH`]).
-//! A new model family needs no change here unless it wants a case of its own.
-
-use std::path::PathBuf;
+//! A model family's case lives in its folder (`models/ecc/bench.rs`,
+//! `models/gcn_gru/bench.rs`; [`crate::models::Family::bench`]): each times
+//! that model's own paths (ECC's tensor, host and fused passes against the
+//! references, GCN-GRU's tracker), on the learner `hoi train` builds,
+//! through the one epoch loop. `--case` takes a family's name. The fleet's
+//! and the live stream's cases are here (`robots.rs`, `live.rs`): they
+//! train through [`crate::train::train_config`] with the families the layer
+//! above gives it ([`crate::models::DISPATCH`]). So this module names no
+//! model, and a new family's case is one method of its own.
 
 use anyhow::{Context, Result, bail};
 
-use crate::config::Backend;
-// Where `ecc.rs` and `gcn_gru.rs` take it from (a robot reports it too).
-pub use crate::device::peak_rss_mb;
+use crate::train::bench::file_sha256;
+pub use crate::train::bench::{BenchOptions, FleetMode};
 
-mod ecc;
-mod gcn_gru;
 mod live;
 mod robots;
-
-/// What `hoi bench` is asked for (its flags, in `cli/bench.rs`); every
-/// count is at least 1.
-#[derive(Debug, Clone)]
-pub struct BenchOptions {
-    /// Canonical CSV to measure on [default: `synth homecare`, seed 0].
-    pub data: Option<PathBuf>,
-    /// Training graphs (the rest are the test / inference set).
-    pub train: usize,
-    pub epochs: usize,
-    pub batch: usize,
-    /// Single-graph inference calls to time.
-    pub calls: usize,
-    pub device: Backend,
-    /// JSON lines of PyTorch references, to print hoi's ratios to.
-    pub compare: Vec<PathBuf>,
-    pub case: BenchCase,
-    /// Sequences to generate for the gcn-gru case.
-    pub sequences: usize,
-    /// Fleet sizes of the robots case (2 to 32 each).
-    pub fleet: Vec<usize>,
-    pub fleet_mode: FleetMode,
-}
-
-/// How the robots case's fleet connects (`--fleet-mode`'s help says how;
-/// its values carry no doc comment, which clap would add to the help).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum FleetMode {
-    Peer,
-    Router,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum BenchCase {
-    Ecc,
-    GcnGru,
-    /// 2-5 `hoi robot` processes on loopback: publish-to-consensus latency.
-    Robots,
-    /// `hoi infer --input -` through a real pipe: last byte of a graph in →
-    /// its answer out, for each way a graph can end, at 2, 10 and 30 graphs/s.
-    Live,
-}
 
 /// The JSON line a PyTorch reference printed (`--compare`), read before any
 /// measuring so that a wrong path fails at once.
@@ -88,12 +43,29 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
         .iter()
         .map(|p| read_reference(p).and_then(|r| like_with_like(p, &r, opts).map(|()| r)))
         .collect::<Result<Vec<_>>>()?;
-    match opts.case {
-        BenchCase::GcnGru => gcn_gru::run(opts),
-        BenchCase::Robots => robots::run(opts),
-        BenchCase::Live => live::run(),
-        BenchCase::Ecc => ecc::run(opts, &references),
+    match opts.case.as_str() {
+        "robots" => robots::run(opts),
+        "live" => live::run(),
+        name => match crate::models::FAMILIES
+            .iter()
+            .find(|f| f.name() == name)
+            .and_then(|f| f.bench())
+        {
+            Some(case) => case(opts, &references),
+            None => bail!("--case {name}: expected one of {}", cases().join(", ")),
+        },
     }
+}
+
+/// Every case `--case` takes: each family's that has one, in the order
+/// of their list, then the fleet's and the live stream's.
+pub fn cases() -> Vec<&'static str> {
+    crate::models::FAMILIES
+        .iter()
+        .filter(|f| f.bench().is_some())
+        .map(|f| f.name())
+        .chain(["robots", "live"])
+        .collect()
 }
 
 /// Refuses a reference measured on another thread count, batch, split or
@@ -138,46 +110,4 @@ fn like_with_like(
         );
     }
     Ok(())
-}
-
-/// The hex SHA-256 of a file's bytes, as scripts/bench/common.py's `sha256`.
-fn file_sha256(path: &std::path::Path) -> Result<String> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    Ok(crate::files::sha256_hex(&bytes))
-}
-
-/// Sorted measurements and their quantiles.
-struct Quantiles(Vec<f64>);
-
-impl Quantiles {
-    fn new(mut values: Vec<f64>) -> Self {
-        values.sort_by(f64::total_cmp);
-        Self(values)
-    }
-
-    /// The `q` quantile (nearest rank), NaN when nothing was measured.
-    fn at(&self, q: f64) -> f64 {
-        let i = ((self.0.len().max(1) as f64 - 1.0) * q).round() as usize;
-        self.0.get(i).copied().unwrap_or(f64::NAN)
-    }
-}
-
-/// A new folder of this benchmark's own under the temp dir (`create_dir`
-/// fails on one that exists), so removing it at the end removes only what
-/// the benchmark wrote.
-fn scratch_dir(case: &str) -> Result<PathBuf> {
-    let dir = std::env::temp_dir().join(format!(
-        "hoi-bench-{case}-{}-{}",
-        std::process::id(),
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos())
-    ));
-    std::fs::create_dir(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    Ok(dir)
-}
-
-fn round(v: f64, digits: i32) -> f64 {
-    let m = 10f64.powi(digits);
-    (v * m).round() / m
 }

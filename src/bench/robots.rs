@@ -7,9 +7,10 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use serde_json::json;
 
-use super::{BenchOptions, FleetMode, Quantiles, round, scratch_dir};
+use super::{BenchOptions, FleetMode};
 use crate::config::Backend;
 use crate::data;
+use crate::train::bench::{Quantiles, round, scratch_dir};
 
 /// For 2..=5 robots: a small model trained on generated data, then one
 /// `hoi robot` process per robot replaying 2 sequences on loopback at 30 fps;

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use super::flags::at_least_one;
-use crate::bench::{self, BenchCase, BenchOptions, FleetMode};
+use crate::bench::{self, BenchOptions, FleetMode};
 use crate::config::Backend;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -29,10 +29,13 @@ pub struct BenchArgs {
     /// `scripts/bench/torch_ecc.py`), to print hoi's ratios to it; once per reference.
     #[arg(long)]
     compare: Vec<PathBuf>,
-    /// `ecc` (the homecare seed's model) or `gcn-gru` (the industrial seed's, on
-    /// `synth factory` data with 5 robots unless --data is given).
-    #[arg(long, value_enum, default_value = "ecc")]
-    case: BenchCase,
+    /// `ecc` (the homecare seed's model), `gcn-gru` (the industrial seed's, on
+    /// `synth factory` data with 5 robots unless --data is given), `robots`
+    /// (2-5 `hoi robot` processes on loopback: publish-to-consensus latency) or
+    /// `live` (`hoi infer --input -` through a pipe: a graph's last byte in to
+    /// its answer out).
+    #[arg(long, default_value = "ecc", value_parser = clap::builder::PossibleValuesParser::new(bench::cases()))]
+    case: String,
     /// Sequences to generate for the gcn-gru case.
     #[arg(long, default_value_t = 200, value_parser = at_least_one)]
     sequences: usize,

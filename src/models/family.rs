@@ -44,6 +44,11 @@ pub trait Family: Sync {
     /// The trained model of a loaded checkpoint, on `backend`.
     fn load(&self, checkpoint: checkpoint::Checkpoint, backend: Backend) -> Result<Trained>;
 
+    /// Its `hoi bench --case NAME` (`models/*/bench.rs`), if it has one.
+    fn bench(&self) -> Option<crate::train::bench::BenchCase> {
+        None
+    }
+
     /// The weights under PyTorch's names and shapes, and the model card's
     /// description of the network and its input (`hoi export`).
     fn export(

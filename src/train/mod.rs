@@ -19,7 +19,9 @@
 //! | `final_report.rs` | calibration and the test report after the last epoch |
 //! | `loss.rs` | targets, (weighted) cross-entropy, [`loss_and_accuracy`] |
 //! | [`split`], [`controls`], [`optim`], [`cv`], [`interrupt`] | splits, schedules and stopping, Adam, `hoi cv`, Ctrl-C |
+//! | [`bench`] | `hoi bench`'s seam: what a family's case is asked for, and its measuring tools |
 
+pub mod bench;
 pub mod controls;
 pub mod cv;
 mod final_report;

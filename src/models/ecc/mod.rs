@@ -9,7 +9,9 @@
 //! * [`predict`]: the trained network that answers graphs, and logits for many.
 //! * [`learner`]: this model's side of the training loop.
 //! * [`export`]: the weights under PyTorch Geometric's names (`hoi export`).
+//! * `bench.rs`: `hoi bench --case ecc`, beside the PyTorch references.
 
+mod bench;
 pub mod config;
 pub mod export;
 pub mod fused;
@@ -54,5 +56,9 @@ impl Family for Ecc {
         tensors: &[crate::checkpoint::weights::NamedTensor],
     ) -> Result<crate::checkpoint::export::Export> {
         export::export(card, tensors)
+    }
+
+    fn bench(&self) -> Option<crate::train::bench::BenchCase> {
+        Some(bench::run)
     }
 }

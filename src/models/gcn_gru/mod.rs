@@ -12,9 +12,11 @@
 //!   streams that answers as windows complete.
 //! * [`learner`]: this model's side of the training loop.
 //! * [`export`]: the weights under PyTorch's names (`hoi export`).
+//! * `bench.rs`: `hoi bench --case gcn-gru`.
 //! * [`ablate`]: Table II of the seed (robots × history × pose).
 
 pub mod ablate;
+mod bench;
 pub mod config;
 pub mod encoding;
 pub mod export;
@@ -57,5 +59,9 @@ impl Family for GcnGru {
         tensors: &[crate::checkpoint::weights::NamedTensor],
     ) -> Result<crate::checkpoint::export::Export> {
         export::export(card, tensors)
+    }
+
+    fn bench(&self) -> Option<crate::train::bench::BenchCase> {
+        Some(bench::run)
     }
 }

@@ -9,19 +9,21 @@ use anyhow::Result;
 use burn::module::Module;
 use serde_json::json;
 
-use super::{BenchOptions, Quantiles, peak_rss_mb, round, scratch_dir};
 use crate::config::Config;
 use crate::data::{self, LabelPolicy};
 use crate::device;
-use crate::models::Family;
-use crate::models::gcn_gru::GcnGru;
+use crate::device::peak_rss_mb;
+use crate::config::ModelKind;
+use crate::models::gcn_gru::config::FAMILY;
 use crate::models::gcn_gru::learner::GcnGruLearner;
 use crate::train::Learner;
+use crate::train::bench::{BenchOptions, Quantiles, round, scratch_dir};
 
 /// The industrial seed's GCN-GRU (configs/gcn_gru.toml's architecture): training
 /// windows per second, and the time to answer a frame from every robot's view as
-/// `hoi infer` does on a stream.
-pub(super) fn run(opts: &BenchOptions) -> Result<()> {
+/// `hoi infer` does on a stream. (No PyTorch reference prints ratios to
+/// this line: `scripts/bench-gcn-gru.sh` sets them side by side.)
+pub(super) fn run(opts: &BenchOptions, _references: &[serde_json::Value]) -> Result<()> {
     use crate::synth::factory::{self, FactoryOptions};
 
     let graphs = match &opts.data {
@@ -38,7 +40,7 @@ pub(super) fn run(opts: &BenchOptions) -> Result<()> {
     // Every window trains, through a file and `hoi train`'s own learner and
     // epoch loop (no copy of either here).
     let mut config = Config {
-        model: GcnGru.kind(),
+        model: ModelKind::of_family(FAMILY.name),
         ..Config::default()
     };
     config.data.anchor = factory::PERSON.into();

@@ -10,12 +10,13 @@ use anyhow::{Context, Result};
 use burn::module::Module;
 use serde_json::json;
 
-use super::{BenchOptions, Quantiles, peak_rss_mb, round, scratch_dir};
 use crate::config::Config;
 use crate::data::{self, LabelPolicy};
+use crate::device::peak_rss_mb;
 use crate::models::ecc::learner::EccLearner;
 use crate::models::ecc::predict;
 use crate::report;
+use crate::train::bench::{BenchOptions, Quantiles, round, scratch_dir};
 use crate::train::{Learner, Part};
 use crate::{device, synth};
 
@@ -48,7 +49,7 @@ pub(super) fn run(opts: &BenchOptions, references: &[serde_json::Value]) -> Resu
         "impl": "hoi",
         "device": format!("{:?}", opts.device).to_lowercase(),
         "case": "ecc-seed",
-        "data_sha256": opts.data.as_deref().map(super::file_sha256).transpose()?,
+        "data_sha256": opts.data.as_deref().map(crate::train::bench::file_sha256).transpose()?,
         "threads": crate::device::threads(),
         "train_graphs": learner.train_len(),
         "test_graphs": test.len(),
