@@ -33,7 +33,79 @@ pub fn read_canonical(
     camera: Option<&Camera>,
     limits: Limits,
 ) -> Result<Dataset> {
-    let mut graphs: Vec<Graph> = Vec::new();
+    let (graphs, rest) = gather(input, path, labels, camera, limits, Vec::<Graph>::new())?;
+    Ok(Dataset { graphs, ..rest })
+}
+
+/// Where [`gather`] keeps the graphs it reads: a `Vec<Graph>` for a
+/// [`Dataset`], a [`Packed`](super::Packed) set for training.
+pub(super) trait Gathered {
+    fn count(&self) -> usize;
+    /// Whether graph `i` is the graph of (`sample`, `frame`, `robot`).
+    fn is(&self, i: usize, sample: &str, frame: u64, robot: &str) -> bool;
+    fn sample(&self, i: usize) -> &str;
+    fn label(&self, i: usize) -> Option<&str>;
+    /// The line of graph `i`'s first row.
+    fn line(&self, i: usize) -> u64;
+    /// A new graph, without nodes, of `row`'s sample, frame, robot and label.
+    fn start(&mut self, row: &RowRef<'_>);
+    /// `row` as the next node of graph `i`.
+    fn push(&mut self, i: usize, row: RowRef<'_>);
+    /// Graph `i` is most likely complete: its spare capacity can go back.
+    fn shrink(&mut self, i: usize);
+}
+
+impl Gathered for Vec<Graph> {
+    fn count(&self) -> usize {
+        self.len()
+    }
+
+    fn is(&self, i: usize, sample: &str, frame: u64, robot: &str) -> bool {
+        let g = &self[i];
+        g.frame == frame && g.sample == sample && g.robot == robot
+    }
+
+    fn sample(&self, i: usize) -> &str {
+        &self[i].sample
+    }
+
+    fn label(&self, i: usize) -> Option<&str> {
+        self[i].label.as_deref()
+    }
+
+    fn line(&self, i: usize) -> u64 {
+        self[i].line()
+    }
+
+    fn start(&mut self, row: &RowRef<'_>) {
+        self.push(Graph {
+            sample: row.sample.to_string(),
+            frame: row.frame,
+            robot: row.robot.to_string(),
+            label: row.label.map(str::to_string),
+            nodes: Vec::new(),
+        });
+    }
+
+    fn push(&mut self, i: usize, row: RowRef<'_>) {
+        self[i].nodes.push(row.into_node());
+    }
+
+    fn shrink(&mut self, i: usize) {
+        self[i].nodes.shrink_to_fit();
+    }
+}
+
+/// Reads a whole canonical CSV into `graphs`; returns them and the dataset's
+/// other fields (its `graphs` left empty).
+pub(super) fn gather<G: Gathered>(
+    input: impl Read,
+    path: &Path,
+    labels: LabelPolicy,
+    camera: Option<&Camera>,
+    limits: Limits,
+    mut graphs: G,
+) -> Result<(G, Dataset)> {
     let mut reader = CanonicalReader::new(input, path, labels, camera, limits)?;
     let mut rows = 0usize;
     // Rows of one graph need not be adjacent in a file: group by key, (sample,
@@ -45,7 +117,8 @@ pub fn read_canonical(
     let mut index: FastMap<u64, usize> = FastMap::default();
     let mut next_of_hash: Vec<usize> = Vec::new();
     let keys = FastBuild::default();
-    let mut sample_labels = PerSample::new("label");
+    // A sample's label is its first graph's, found the same way.
+    let mut samples = FirstGraphs::default();
     let mut groups = PerSample::new("group");
     let (label_column, group_column) = (reader.label_column(), reader.group_column());
     // The graph of the row before, and that row's group.
@@ -75,12 +148,26 @@ pub fn read_canonical(
             )
             .into());
         }
-        let is_graph =
-            |g: &Graph| g.frame == row.frame && g.sample == row.sample && g.robot == row.robot;
-        let same = last.filter(|&i| is_graph(&graphs[i]));
+        let same = last.filter(|&i| graphs.is(i, row.sample, row.frame, row.robot));
+        // The sample's hash where this row is its first: its graph is new.
+        let mut new_sample = None;
         // The graph's label is its first row's, which is the sample's.
-        if same.is_none_or(|i| graphs[i].label.as_deref() != row.label) {
-            sample_labels.check(row.sample, row.label, row.line, label_column, path)?;
+        if same.is_none_or(|i| graphs.label(i) != row.label) {
+            let hash = keys.hash_one(row.sample);
+            match samples.find(hash, row.sample, &graphs) {
+                Some(first) if graphs.label(first) != row.label => {
+                    return Err(differs(
+                        ("label", label_column),
+                        row.sample,
+                        (row.label, row.line),
+                        (graphs.label(first), graphs.line(first)),
+                        path,
+                    )
+                    .into());
+                }
+                Some(_) => {}
+                None => new_sample = Some(hash),
+            }
         }
         if row.group.is_some() && (same.is_none() || last_group.as_deref() != row.group) {
             groups.check(row.sample, row.group, row.line, group_column, path)?;
@@ -90,7 +177,7 @@ pub fn read_canonical(
             None => {
                 let hash = keys.hash_one((row.sample, row.frame, row.robot));
                 let mut found = index.get(&hash).copied().unwrap_or(usize::MAX);
-                while found != usize::MAX && !is_graph(&graphs[found]) {
+                while found != usize::MAX && !graphs.is(found, row.sample, row.frame, row.robot) {
                     found = next_of_hash[found];
                 }
                 if found == usize::MAX {
@@ -99,18 +186,15 @@ pub fn read_canonical(
                     // to 8 for 5 nodes, 300 B to spare) goes back to the
                     // allocator for the graphs after it. Once a graph: a
                     // graph read again later grows as any vector does.
-                    if let Some(prev) = last.filter(|&p| p + 1 == graphs.len()) {
-                        graphs[prev].nodes.shrink_to_fit();
+                    if let Some(prev) = last.filter(|&p| p + 1 == graphs.count()) {
+                        graphs.shrink(prev);
                     }
-                    found = graphs.len();
+                    found = graphs.count();
                     next_of_hash.push(index.insert(hash, found).unwrap_or(usize::MAX));
-                    graphs.push(Graph {
-                        sample: row.sample.to_string(),
-                        frame: row.frame,
-                        robot: row.robot.to_string(),
-                        label: row.label.map(str::to_string),
-                        nodes: Vec::new(),
-                    });
+                    if let Some(hash) = new_sample {
+                        samples.add(hash, found);
+                    }
+                    graphs.start(&row);
                 }
                 found
             }
@@ -119,19 +203,20 @@ pub fn read_canonical(
         if last_group.as_deref() != row.group {
             last_group = row.group.map(str::to_string);
         }
-        graphs[slot].nodes.push(row.into_node());
+        graphs.push(slot, row);
     }
     reader.masked += masked;
-    if graphs.is_empty() {
+    if graphs.count() == 0 {
         return Err(err(path, 0, 0, "no data rows after the header").into());
     }
     let groups = if reader.has_group() {
-        Grouping::Column(groups.every_sample(&sample_labels, path, reader.group_column())?)
+        let every = samples.first.iter().map(|&g| graphs.sample(g));
+        Grouping::Column(groups.every_sample(every, path, reader.group_column())?)
     } else {
         Grouping::None
     };
-    Ok(Dataset {
-        graphs,
+    let rest = Dataset {
+        graphs: Vec::new(),
         skipped_rows: 0,
         masked_rows: reader.masked_rows(),
         has_frame: reader.has_frame(),
@@ -139,12 +224,69 @@ pub fn read_canonical(
         pose_dim: reader.pose_dim(),
         feat_dim: reader.feat_dim(),
         groups,
-    })
+    };
+    Ok((graphs, rest))
 }
 
-/// A value every row of a sample shares (its label, its group): the first
-/// row's value and line are kept, and a row that differs is an error naming
-/// both lines.
+/// The samples read so far, each by its first graph (whose label and first
+/// line are the sample's first row's), found by the sample's hash through a
+/// chain of the samples that share it: no sample's name is copied.
+#[derive(Default)]
+struct FirstGraphs {
+    /// The last sample of each hash (an index into `first`).
+    by_hash: FastMap<u64, usize>,
+    /// Each sample's first graph, in order of first appearance.
+    first: Vec<usize>,
+    /// For each sample, the one before it of the same hash (`usize::MAX`: none).
+    next_of_hash: Vec<usize>,
+}
+
+impl FirstGraphs {
+    /// The first graph of `sample` (whose hash is `hash`), if it was read.
+    fn find(&self, hash: u64, sample: &str, graphs: &impl Gathered) -> Option<usize> {
+        let mut s = self.by_hash.get(&hash).copied().unwrap_or(usize::MAX);
+        while s != usize::MAX {
+            if graphs.sample(self.first[s]) == sample {
+                return Some(self.first[s]);
+            }
+            s = self.next_of_hash[s];
+        }
+        None
+    }
+
+    /// Graph `graph` as the first of a new sample of hash `hash`.
+    fn add(&mut self, hash: u64, graph: usize) {
+        let s = self.first.len();
+        self.first.push(graph);
+        self.next_of_hash
+            .push(self.by_hash.insert(hash, s).unwrap_or(usize::MAX));
+    }
+}
+
+/// The error of a row whose `what` (in `column`) is not its sample's: the
+/// row's value and line, then the sample's first.
+fn differs(
+    (what, column): (&str, usize),
+    sample: &str,
+    (value, line): (Option<&str>, u64),
+    (first, first_line): (Option<&str>, u64),
+    path: &Path,
+) -> DataError {
+    err(
+        path,
+        line,
+        column,
+        format!(
+            "{what} {:?} of sample {sample:?} differs from {:?} on line {first_line}: all rows of a sample share one {what}",
+            value.unwrap_or(""),
+            first.unwrap_or(""),
+        ),
+    )
+}
+
+/// A value every row of a sample shares where it gives one (its group): the
+/// first such row's value and line are kept, and a row that differs is an
+/// error naming both lines.
 struct PerSample {
     what: &'static str,
     first: FastMap<String, (Option<String>, u64)>,
@@ -167,16 +309,12 @@ impl PerSample {
         path: &Path,
     ) -> Result<(), DataError> {
         match self.first.get(sample) {
-            Some((first, first_line)) if first.as_deref() != value => Err(err(
+            Some((first, first_line)) if first.as_deref() != value => Err(differs(
+                (self.what, column),
+                sample,
+                (value, line),
+                (first.as_deref(), *first_line),
                 path,
-                line,
-                column,
-                format!(
-                    "{what} {:?} of sample {sample:?} differs from {:?} on line {first_line}: all rows of a sample share one {what}",
-                    value.unwrap_or(""),
-                    first.as_deref().unwrap_or(""),
-                    what = self.what,
-                ),
             )),
             Some(_) => Ok(()),
             None => {
@@ -186,18 +324,17 @@ impl PerSample {
             }
         }
     }
-}
 
-impl PerSample {
-    /// The group of every sample `all` has seen: a sample whose every row
-    /// left the group empty is an error.
-    fn every_sample(
+    /// The group of every sample of `all` (the file's, in order of first
+    /// appearance): a sample whose every row left the group empty is an
+    /// error, the first such named.
+    fn every_sample<'a>(
         self,
-        all: &PerSample,
+        mut all: impl Iterator<Item = &'a str>,
         path: &Path,
         column: usize,
     ) -> Result<HashMap<String, String>, DataError> {
-        if let Some(missing) = all.first.keys().find(|s| !self.first.contains_key(*s)) {
+        if let Some(missing) = all.find(|s| !self.first.contains_key(*s)) {
             return Err(err(
                 path,
                 0,
@@ -365,18 +502,18 @@ enum Parsed<'a> {
 }
 
 /// A [`Row`] whose names are borrowed from the reader's record.
-struct RowRef<'a> {
-    sample: &'a str,
-    frame: u64,
-    robot: &'a str,
-    label: Option<&'a str>,
-    group: Option<&'a str>,
-    object: &'a str,
-    pos: [f32; 3],
-    line: u64,
-    pose: Vec<f32>,
-    feat: Vec<f32>,
-    confidence: Option<f32>,
+pub(super) struct RowRef<'a> {
+    pub(super) sample: &'a str,
+    pub(super) frame: u64,
+    pub(super) robot: &'a str,
+    pub(super) label: Option<&'a str>,
+    pub(super) group: Option<&'a str>,
+    pub(super) object: &'a str,
+    pub(super) pos: [f32; 3],
+    pub(super) line: u64,
+    pub(super) pose: Vec<f32>,
+    pub(super) feat: Vec<f32>,
+    pub(super) confidence: Option<f32>,
 }
 
 impl RowRef<'_> {

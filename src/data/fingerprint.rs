@@ -16,10 +16,18 @@ use super::Graph;
 
 /// Each sample's fingerprint, by sample id.
 pub fn of_samples(graphs: &[Graph]) -> super::fasthash::FastMap<&str, u64> {
+    by_sample(graphs.iter().map(|g| (g.sample.as_str(), of_graph(g))))
+}
+
+/// Each sample's fingerprint from its graphs' ([`of_graph`]), given in
+/// order as (sample, fingerprint of the graph).
+pub fn by_sample<'a>(
+    graphs: impl Iterator<Item = (&'a str, u64)>,
+) -> super::fasthash::FastMap<&'a str, u64> {
     let mut out = super::fasthash::FastMap::<&str, u64>::default();
-    for g in graphs {
-        let h = out.entry(g.sample.as_str()).or_insert(0);
-        *h = mix(*h ^ of_graph(g));
+    for (sample, graph) in graphs {
+        let h = out.entry(sample).or_insert(0);
+        *h = mix(*h ^ graph);
     }
     out
 }
@@ -29,7 +37,8 @@ pub fn hex(h: u64) -> String {
     format!("{h:016x}")
 }
 
-fn of_graph(g: &Graph) -> u64 {
+/// One graph's part of its sample's fingerprint.
+pub fn of_graph(g: &Graph) -> u64 {
     let mut d = Sha256::new();
     let text = |d: &mut Sha256, s: &str| {
         d.update((s.len() as u64).to_le_bytes());

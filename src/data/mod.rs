@@ -11,6 +11,7 @@
 //! | `canonical.rs` | the canonical CSV: [`CanonicalReader`], [`read_canonical`], [`LabelPolicy`] |
 //! | `stream.rs` | graphs as soon as they are complete: [`GraphStream`] |
 //! | `wide.rs` | the seed's wide folder: [`load_wide_folder`], [`read_wide`], [`SEED_ID_MAP`] |
+//! | `packed.rs` | a training set held compactly: [`Packed`], [`load_packed`] |
 //! | `write.rs` | graphs as canonical CSV: [`write_canonical`] |
 //! | `error.rs` | [`DataError`]: a message at a line and column of a file |
 //! | `limits.rs` | [`Limits`] on one read, and the line guard under each CSV parser |
@@ -39,6 +40,7 @@ mod graph;
 pub mod keypoints;
 mod limits;
 pub mod live;
+mod packed;
 pub mod room;
 mod stream;
 mod vocabulary;
@@ -50,6 +52,7 @@ pub use canonical::{CanonicalReader, Item, LabelPolicy, Row, read_canonical};
 pub use error::DataError;
 pub use graph::{Dataset, Graph, Grouping, Node};
 pub use limits::Limits;
+pub use packed::Packed;
 pub use stream::{GraphStream, room_for_a_node};
 pub use vocabulary::{UNKNOWN_OBJECT_HINT, UnseenObjects, Vocabulary, note_unseen, unknown_object};
 pub use wide::{SEED_ID_MAP, WideFile, load_wide_folder, read_wide, source_of};
@@ -73,5 +76,24 @@ pub fn load(
     for g in &data.graphs {
         room::check(g, limits.max_position, path)?;
     }
+    Ok(data)
+}
+
+/// As [`load`], into a [`Packed`] set: how training reads its millions of
+/// graphs in a third of a [`Dataset`]'s memory.
+pub fn load_packed(
+    path: &Path,
+    labels: LabelPolicy,
+    camera: Option<&Camera>,
+    limits: Limits,
+) -> Result<Packed> {
+    let data = if path.is_dir() {
+        Packed::from(load_wide_folder(path, limits)?)
+    } else {
+        let file =
+            std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
+        Packed::read(file, path, labels, camera, limits)?
+    };
+    data.check_room(limits.max_position, path)?;
     Ok(data)
 }

@@ -7,19 +7,27 @@ use anyhow::Result;
 
 /// What both learners read first: the training file (`data.path`), loaded
 /// with the run's camera and limits, and its object and label vocabularies
-/// (the sorted names of the training data only).
-pub(crate) struct TrainingData {
+/// (the sorted names of the training data only). The data is a
+/// [`Dataset`](crate::data::Dataset), or [`Packed`](crate::data::Packed)
+/// for the scene models ([`TrainingData::load_packed`]).
+pub(crate) struct TrainingData<D = crate::data::Dataset> {
     pub file: std::path::PathBuf,
-    pub data: crate::data::Dataset,
+    pub data: D,
     pub objects: crate::data::Vocabulary,
     pub labels: crate::data::Vocabulary,
 }
 
+/// The training file `config` names.
+fn training_file(config: &crate::config::Config) -> Result<std::path::PathBuf> {
+    match config.data.path.clone() {
+        Some(file) => Ok(file),
+        None => anyhow::bail!("no training data: pass --data PATH or set data.path in the config"),
+    }
+}
+
 impl TrainingData {
     pub(crate) fn load(config: &crate::config::Config) -> Result<Self> {
-        let Some(file) = config.data.path.clone() else {
-            anyhow::bail!("no training data: pass --data PATH or set data.path in the config");
-        };
+        let file = training_file(config)?;
         let data = config.load_data(&file, crate::data::LabelPolicy::Required)?;
         let objects = crate::data::Vocabulary::from_names(
             data.graphs
@@ -34,6 +42,26 @@ impl TrainingData {
             data,
             objects,
             labels,
+        })
+    }
+}
+
+impl TrainingData<crate::data::Packed> {
+    /// As [`TrainingData::load`], the graphs packed: the scene models'
+    /// millions of graphs, each unpacked once to be encoded.
+    pub(crate) fn load_packed(config: &crate::config::Config) -> Result<Self> {
+        let file = training_file(config)?;
+        let data = crate::data::load_packed(
+            &file,
+            crate::data::LabelPolicy::Required,
+            config.camera()?.as_ref(),
+            config.data.limits(),
+        )?;
+        Ok(Self {
+            objects: crate::data::Vocabulary::from_names(data.objects()),
+            labels: crate::data::Vocabulary::from_names(data.labels()),
+            file,
+            data,
         })
     }
 }

@@ -57,24 +57,56 @@ pub struct SplitSamples {
     pub seen: BTreeMap<String, String>,
 }
 
+/// What a split reads of a graph: its sample and its label.
+#[derive(Debug, Clone, Copy)]
+pub struct Member<'a> {
+    pub sample: &'a str,
+    pub label: Option<&'a str>,
+}
+
+impl<'a> Member<'a> {
+    pub fn of(g: &'a Graph) -> Self {
+        Self {
+            sample: &g.sample,
+            label: g.label.as_deref(),
+        }
+    }
+}
+
+fn members(graphs: &[Graph]) -> Vec<Member<'_>> {
+    graphs.iter().map(Member::of).collect()
+}
+
 impl Split {
     /// The names of the samples on each side; `test_file`, when given, is the
     /// separate test data (all of it is the test side).
     pub fn samples(&self, graphs: &[Graph], test_file: Option<&[Graph]>) -> SplitSamples {
-        let names = |idx: &mut dyn Iterator<Item = &Graph>| {
+        let fingerprints = crate::data::fingerprint::of_samples(graphs);
+        let test_file = test_file.map(members);
+        self.samples_of(&members(graphs), &fingerprints, test_file.as_deref())
+    }
+
+    /// As [`Split::samples`], of the graphs' members, each sample's
+    /// fingerprint given.
+    pub fn samples_of(
+        &self,
+        graphs: &[Member],
+        fingerprints: &FastMap<&str, u64>,
+        test_file: Option<&[Member]>,
+    ) -> SplitSamples {
+        let names = |idx: &mut dyn Iterator<Item = &Member>| {
             let mut seen = FastSet::default();
-            idx.filter(|g| seen.insert(g.sample.as_str()))
-                .map(|g| g.sample.clone())
+            idx.filter(|g| seen.insert(g.sample))
+                .map(|g| g.sample.to_string())
                 .collect()
         };
         let of = |idx: &[usize]| names(&mut idx.iter().map(|&i| &graphs[i]));
-        let fingerprints = crate::data::fingerprint::of_samples(graphs);
         let seen = self
             .train
             .iter()
             .chain(&self.val)
             .map(|&i| {
-                let s = graphs[i].sample.as_str();
+                let s = graphs[i].sample;
                 (
                     s.to_string(),
                     crate::data::fingerprint::hex(fingerprints[s]),
@@ -98,11 +130,29 @@ impl Split {
 /// The split of `data` that `cfg.split` asks for; `test_fraction` is 0 when a
 /// separate test file is given. Deterministic for a seed.
 pub fn split(data: &Dataset, cfg: &DataConfig, test_fraction: f64, seed: u64) -> Result<Split> {
-    let scenes = Scenes::of(&data.graphs);
+    split_of(
+        &members(&data.graphs),
+        &data.groups,
+        cfg,
+        test_fraction,
+        seed,
+    )
+}
+
+/// As [`split`], of the graphs' members and the data's recordings.
+pub fn split_of(
+    graphs: &[Member],
+    groups: &Grouping,
+    cfg: &DataConfig,
+    test_fraction: f64,
+    seed: u64,
+) -> Result<Split> {
+    let data = Members { graphs, groups };
+    let scenes = Scenes::of(graphs);
     let fractions = (test_fraction, cfg.val_fraction);
-    let rule = choose_rule(data, cfg, &scenes, fractions);
+    let rule = choose_rule(&data, cfg, &scenes, fractions);
     let folds = Folds::of(cfg);
-    let (side, rule_text, units) = sides(rule, data, cfg, &scenes, fractions, seed)?;
+    let (side, rule_text, units) = sides(rule, &data, cfg, &scenes, fractions, seed)?;
     let rule_text = match folds {
         Some(f) => {
             // Every fold must test something: more folds than units would
@@ -139,8 +189,8 @@ pub fn split(data: &Dataset, cfg: &DataConfig, test_fraction: f64, seed: u64) ->
         left_out: vec![],
         rule: rule_text,
     };
-    for (i, g) in data.graphs.iter().enumerate() {
-        match side[scenes.of[g.sample.as_str()]] {
+    for (i, g) in graphs.iter().enumerate() {
+        match side[scenes.of[g.sample]] {
             Side::Test => split.test.push(i),
             Side::Val => split.val.push(i),
             Side::Train => split.train.push(i),
@@ -150,10 +200,16 @@ pub fn split(data: &Dataset, cfg: &DataConfig, test_fraction: f64, seed: u64) ->
     Ok(split)
 }
 
+/// The data a split reads: each graph's member, and the recordings.
+struct Members<'a> {
+    graphs: &'a [Member<'a>],
+    groups: &'a Grouping,
+}
+
 /// The rule `data.split` names, with `auto` made concrete by the data's
 /// recordings; warns when a split by sample would scatter recordings.
 fn choose_rule(
-    data: &Dataset,
+    data: &Members,
     cfg: &DataConfig,
     scenes: &Scenes,
     fractions: (f64, f64),
@@ -165,7 +221,7 @@ fn choose_rule(
         None => fractions,
     };
     let rule = match cfg.split {
-        SplitRule::Auto => match &data.groups {
+        SplitRule::Auto => match data.groups {
             Grouping::PatternFiles => SplitRule::Time,
             Grouping::Column(_) if groups_allow_strata(data, scenes, strata) => SplitRule::Group,
             Grouping::Column(_) => SplitRule::Time,
@@ -173,7 +229,7 @@ fn choose_rule(
         },
         rule => rule,
     };
-    if rule == SplitRule::Sample && data.groups != Grouping::None {
+    if rule == SplitRule::Sample && *data.groups != Grouping::None {
         eprintln!(
             "warning: data.split = \"sample\" on data with recordings ({}): neighbouring frames of one recording land on both sides, \
              so the test accuracy measures memory of near copies and overstates accuracy on a new recording; \
@@ -198,7 +254,7 @@ struct Units {
 /// note, and the units it deals out.
 fn sides(
     rule: SplitRule,
-    data: &Dataset,
+    data: &Members,
     cfg: &DataConfig,
     scenes: &Scenes,
     fractions: (f64, f64),
@@ -215,7 +271,7 @@ fn sides(
             },
         ),
         SplitRule::Group => {
-            if data.groups == Grouping::None {
+            if *data.groups == Grouping::None {
                 bail!(
                     "data.split = \"group\" needs recordings: a `group` column in the CSV (or a wide folder, one recording per pattern file)"
                 );
@@ -288,8 +344,8 @@ struct Scenes<'a> {
 }
 
 impl<'a> Scenes<'a> {
-    fn of(graphs: &'a [Graph]) -> Self {
-        let names: FastSet<&str> = graphs.iter().map(|g| g.sample.as_str()).collect();
+    fn of(graphs: &[Member<'a>]) -> Self {
+        let names: FastSet<&str> = graphs.iter().map(|g| g.sample).collect();
         let scene_of = |s: &'a str| -> &'a str {
             match s.rsplit_once('~') {
                 Some((base, mask))
@@ -306,7 +362,7 @@ impl<'a> Scenes<'a> {
         let mut index: FastMap<&str, usize> = FastMap::default();
         let mut of = FastMap::default();
         for g in graphs {
-            let sample = g.sample.as_str();
+            let sample = g.sample;
             if of.contains_key(sample) {
                 continue;
             }
@@ -444,22 +500,22 @@ fn by_scene(order: &[&str], fractions: (f64, f64), folds: Option<Folds>, seed: u
 /// Each scene's recording and label (of its first graph), and the recordings
 /// in order of first appearance.
 fn recordings<'a>(
-    data: &'a Dataset,
+    data: &Members<'a>,
     scenes: &Scenes<'a>,
 ) -> (Vec<usize>, Vec<&'a str>, Vec<Option<&'a str>>) {
     let mut group_of_scene = vec![usize::MAX; scenes.order.len()];
     let mut label_of_group: Vec<Option<&str>> = Vec::new();
     let mut names: Vec<&str> = Vec::new();
     let mut index: HashMap<&str, usize> = HashMap::new();
-    for g in &data.graphs {
-        let scene = scenes.of[g.sample.as_str()];
+    for g in data.graphs {
+        let scene = scenes.of[g.sample];
         if group_of_scene[scene] != usize::MAX {
             continue;
         }
         let name = data.groups.of(scenes.order[scene]);
         let k = *index.entry(name).or_insert_with(|| {
             names.push(name);
-            label_of_group.push(g.label.as_deref());
+            label_of_group.push(g.label);
             names.len() - 1
         });
         group_of_scene[scene] = k;
@@ -469,7 +525,7 @@ fn recordings<'a>(
 
 /// Whether a stratified group split gives every label a test share (or, with
 /// a test file, a validation share).
-fn groups_allow_strata(data: &Dataset, scenes: &Scenes, (tf, vf): (f64, f64)) -> bool {
+fn groups_allow_strata(data: &Members, scenes: &Scenes, (tf, vf): (f64, f64)) -> bool {
     let (_, _, labels) = recordings(data, scenes);
     let mut per_label: BTreeMap<Option<&str>, usize> = BTreeMap::new();
     for l in labels {
@@ -486,7 +542,7 @@ fn groups_allow_strata(data: &Dataset, scenes: &Scenes, (tf, vf): (f64, f64)) ->
 /// label's recordings shuffled by one seeded stream). Returns the sides and
 /// the number of recordings.
 fn by_group(
-    data: &Dataset,
+    data: &Members,
     scenes: &Scenes,
     fractions: (f64, f64),
     folds: Option<Folds>,
@@ -515,7 +571,7 @@ fn by_group(
 /// validation, then test, the first `gap` scenes after each border left out. Returns
 /// the sides, the number of recordings and the scenes of the longest.
 fn by_time(
-    data: &Dataset,
+    data: &Members,
     scenes: &Scenes,
     fractions: (f64, f64),
     folds: Option<Folds>,

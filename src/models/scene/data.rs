@@ -13,7 +13,7 @@ use super::encoding::{EncodedGraph, Encoder};
 use crate::config::Config;
 use crate::data::Dataset;
 use crate::data::Vocabulary;
-use crate::train::split::split;
+use crate::train::split::{Member, split_of};
 use crate::train::{Part, Split, SplitSamples, TaughtFrom};
 
 /// Everything loaded and checked before a run directory is touched.
@@ -63,10 +63,10 @@ fn warn_if_unrelated(base: &TaughtFrom, objects: &Vocabulary, labels: &Vocabular
 fn prepare(config: Config, base: Option<&TaughtFrom>) -> Result<Prepared> {
     let crate::models::training_data::TrainingData {
         file: train_file,
-        data: train,
+        data: mut train,
         objects,
         labels,
-    } = crate::models::training_data::TrainingData::load(&config)?;
+    } = crate::models::training_data::TrainingData::load_packed(&config)?;
     let test = match &config.data.test_path {
         Some(p) => Some(config.load_data(p, crate::data::LabelPolicy::Required)?),
         None => None,
@@ -95,13 +95,33 @@ fn prepare(config: Config, base: Option<&TaughtFrom>) -> Result<Prepared> {
             .map(|g| encoder.encode(g, file).map_err(Into::into))
             .collect()
     };
-    let graphs = encode_all(&train, &train_file)?;
+    // One graph unpacked at a time, encoded and fingerprinted, its nodes
+    // then dropped: the training file is never held twice.
+    let mut graphs = Vec::with_capacity(train.len());
+    let mut fingerprints = Vec::with_capacity(train.len());
+    for i in 0..train.len() {
+        let g = train.take_graph(i);
+        graphs.push(encoder.encode(&g, &train_file)?);
+        fingerprints.push(crate::data::fingerprint::of_graph(&g));
+    }
+    let members: Vec<Member> = (0..train.len())
+        .map(|i| Member {
+            sample: train.sample(i),
+            label: train.label(i),
+        })
+        .collect();
     let test_fraction = if test.is_some() {
         0.0
     } else {
         config.data.test_fraction
     };
-    let split = split(&train, &config.data, test_fraction, config.seed)?;
+    let split = split_of(
+        &members,
+        &train.rest.groups,
+        &config.data,
+        test_fraction,
+        config.seed,
+    )?;
     let test_graphs = match &test {
         Some(t) => {
             let file = config.data.test_path.clone().expect("test path set");
@@ -117,7 +137,12 @@ fn prepare(config: Config, base: Option<&TaughtFrom>) -> Result<Prepared> {
     if split.train.is_empty() {
         bail!("the split leaves no training graphs: lower data.test_fraction or data.val_fraction");
     }
-    let samples = split.samples(&train.graphs, test.as_ref().map(|t| t.graphs.as_slice()));
+    let fingerprints =
+        crate::data::fingerprint::by_sample(members.iter().map(|m| m.sample).zip(fingerprints));
+    let test_members: Option<Vec<Member>> = test
+        .as_ref()
+        .map(|t| t.graphs.iter().map(Member::of).collect());
+    let samples = split.samples_of(&members, &fingerprints, test_members.as_deref());
     Ok(Prepared {
         test_file: config.data.test_path.clone(),
         config,
@@ -128,8 +153,8 @@ fn prepare(config: Config, base: Option<&TaughtFrom>) -> Result<Prepared> {
         test_graphs,
         split,
         samples,
-        skipped_rows: train.skipped_rows + test.as_ref().map_or(0, |t| t.skipped_rows),
-        masked_rows: train.masked_rows + test.map_or(0, |t| t.masked_rows),
+        skipped_rows: train.rest.skipped_rows + test.as_ref().map_or(0, |t| t.skipped_rows),
+        masked_rows: train.rest.masked_rows + test.as_ref().map_or(0, |t| t.masked_rows),
     })
 }
 
