@@ -47,8 +47,9 @@ pub(super) trait Gathered {
     fn label(&self, i: usize) -> Option<&str>;
     /// The line of graph `i`'s first row.
     fn line(&self, i: usize) -> u64;
-    /// A new graph, without nodes, of `row`'s sample, frame, robot and label.
-    fn start(&mut self, row: &RowRef<'_>);
+    /// A new graph, without nodes, of `row`'s sample, frame, robot and label;
+    /// `sample` is the sample's number, in order of first appearance.
+    fn start(&mut self, row: &RowRef<'_>, sample: usize);
     /// `row` as the next node of graph `i`.
     fn push(&mut self, i: usize, row: RowRef<'_>);
     /// Graph `i` is most likely complete: its spare capacity can go back.
@@ -77,7 +78,7 @@ impl Gathered for Vec<Graph> {
         self[i].line()
     }
 
-    fn start(&mut self, row: &RowRef<'_>) {
+    fn start(&mut self, row: &RowRef<'_>, _: usize) {
         self.push(Graph {
             sample: row.sample.to_string(),
             frame: row.frame,
@@ -149,13 +150,14 @@ pub(super) fn gather<G: Gathered>(
             .into());
         }
         let same = last.filter(|&i| graphs.is(i, row.sample, row.frame, row.robot));
-        // The sample's hash where this row is its first: its graph is new.
-        let mut new_sample = None;
+        // The row's sample's number, found where its graph may be new.
+        let mut sample = None;
         // The graph's label is its first row's, which is the sample's.
         if same.is_none_or(|i| graphs.label(i) != row.label) {
             let hash = keys.hash_one(row.sample);
-            match samples.find(hash, row.sample, &graphs) {
-                Some(first) if graphs.label(first) != row.label => {
+            sample = Some(match samples.find(hash, row.sample, &graphs) {
+                Some(s) if graphs.label(samples.first[s]) != row.label => {
+                    let first = samples.first[s];
                     return Err(differs(
                         ("label", label_column),
                         row.sample,
@@ -165,9 +167,10 @@ pub(super) fn gather<G: Gathered>(
                     )
                     .into());
                 }
-                Some(_) => {}
-                None => new_sample = Some(hash),
-            }
+                Some(s) => s,
+                // A new sample: its first graph is the one this row starts.
+                None => samples.add(hash, graphs.count()),
+            });
         }
         if row.group.is_some() && (same.is_none() || last_group.as_deref() != row.group) {
             groups.check(row.sample, row.group, row.line, group_column, path)?;
@@ -191,10 +194,8 @@ pub(super) fn gather<G: Gathered>(
                     }
                     found = graphs.count();
                     next_of_hash.push(index.insert(hash, found).unwrap_or(usize::MAX));
-                    if let Some(hash) = new_sample {
-                        samples.add(hash, found);
-                    }
-                    graphs.start(&row);
+                    // A row that is not its graph's before it had its sample found.
+                    graphs.start(&row, sample.expect("the sample of a new graph's row"));
                 }
                 found
             }
@@ -228,9 +229,10 @@ pub(super) fn gather<G: Gathered>(
     Ok((graphs, rest))
 }
 
-/// The samples read so far, each by its first graph (whose label and first
-/// line are the sample's first row's), found by the sample's hash through a
-/// chain of the samples that share it: no sample's name is copied.
+/// The samples read so far, numbered in order of first appearance, each by
+/// its first graph (whose label and first line are the sample's first
+/// row's), found by the sample's hash through a chain of the samples that
+/// share it: no sample's name is copied.
 #[derive(Default)]
 struct FirstGraphs {
     /// The last sample of each hash (an index into `first`).
@@ -242,24 +244,25 @@ struct FirstGraphs {
 }
 
 impl FirstGraphs {
-    /// The first graph of `sample` (whose hash is `hash`), if it was read.
+    /// The number of `sample` (whose hash is `hash`), if it was read.
     fn find(&self, hash: u64, sample: &str, graphs: &impl Gathered) -> Option<usize> {
         let mut s = self.by_hash.get(&hash).copied().unwrap_or(usize::MAX);
         while s != usize::MAX {
             if graphs.sample(self.first[s]) == sample {
-                return Some(self.first[s]);
+                return Some(s);
             }
             s = self.next_of_hash[s];
         }
         None
     }
 
-    /// Graph `graph` as the first of a new sample of hash `hash`.
-    fn add(&mut self, hash: u64, graph: usize) {
+    /// A new sample of hash `hash` whose first graph is `graph`: its number.
+    fn add(&mut self, hash: u64, graph: usize) -> usize {
         let s = self.first.len();
         self.first.push(graph);
         self.next_of_hash
             .push(self.by_hash.insert(hash, s).unwrap_or(usize::MAX));
+        s
     }
 }
 

@@ -16,20 +16,18 @@ use super::Graph;
 
 /// Each sample's fingerprint, by sample id.
 pub fn of_samples(graphs: &[Graph]) -> super::fasthash::FastMap<&str, u64> {
-    by_sample(graphs.iter().map(|g| (g.sample.as_str(), of_graph(g))))
-}
-
-/// Each sample's fingerprint from its graphs' ([`of_graph`]), given in
-/// order as (sample, fingerprint of the graph).
-pub fn by_sample<'a>(
-    graphs: impl Iterator<Item = (&'a str, u64)>,
-) -> super::fasthash::FastMap<&'a str, u64> {
     let mut out = super::fasthash::FastMap::<&str, u64>::default();
-    for (sample, graph) in graphs {
-        let h = out.entry(sample).or_insert(0);
-        *h = mix(*h ^ graph);
+    for g in graphs {
+        let h = out.entry(g.sample.as_str()).or_insert(0);
+        *h = chain(*h, of_graph(g));
     }
     out
+}
+
+/// A sample's fingerprint so far (0 before its first graph) with its next
+/// graph's ([`of_graph`]).
+pub fn chain(sample: u64, graph: u64) -> u64 {
+    mix(sample ^ graph)
 }
 
 /// A fingerprint as the run stores it (`split.json`): 16 hex digits.

@@ -39,11 +39,11 @@ struct Vectors {
     feat: Vec<f32>,
 }
 
-/// A [`Graph`] whose robot, label and nodes' objects are indices into
-/// [`Packed`]'s names.
+/// A [`Graph`] whose sample, robot, label and nodes' objects are indices
+/// into [`Packed`]'s names.
 #[derive(Debug)]
 struct PackedGraph {
-    sample: Box<str>,
+    sample: u32,
     frame: u64,
     robot: u32,
     label: Option<u32>,
@@ -77,6 +77,8 @@ impl Names {
 #[derive(Debug, Default)]
 pub struct Packed {
     graphs: Vec<PackedGraph>,
+    /// The samples' names, in order of first appearance.
+    samples: Vec<Box<str>>,
     objects: Names,
     robots: Names,
     labels: Names,
@@ -117,7 +119,17 @@ impl Packed {
     }
 
     pub fn sample(&self, i: usize) -> &str {
-        &self.graphs[i].sample
+        &self.samples[self.graphs[i].sample as usize]
+    }
+
+    /// The number of graph `i`'s sample, in order of first appearance.
+    pub fn sample_number(&self, i: usize) -> usize {
+        self.graphs[i].sample as usize
+    }
+
+    /// How many samples the graphs have.
+    pub fn samples(&self) -> usize {
+        self.samples.len()
     }
 
     pub fn label(&self, i: usize) -> Option<&str> {
@@ -133,7 +145,7 @@ impl Packed {
     fn unpack(&self, i: usize, nodes: Vec<PackedNode>) -> Graph {
         let g = &self.graphs[i];
         Graph {
-            sample: g.sample.to_string(),
+            sample: self.sample(i).to_string(),
             frame: g.frame,
             robot: self.robots.name(g.robot).to_string(),
             label: self.label(i).map(str::to_string),
@@ -192,6 +204,7 @@ impl From<Dataset> for Packed {
     /// A dataset read another way (a wide folder), packed.
     fn from(mut data: Dataset) -> Self {
         let mut packed = Self::default();
+        let mut samples = Names::default();
         for g in std::mem::take(&mut data.graphs) {
             let nodes = (g.nodes.into_iter())
                 .map(|n| PackedNode {
@@ -203,13 +216,14 @@ impl From<Dataset> for Packed {
                 })
                 .collect();
             packed.graphs.push(PackedGraph {
-                sample: g.sample.into(),
+                sample: samples.id(&g.sample),
                 frame: g.frame,
                 robot: packed.robots.id(&g.robot),
                 label: g.label.map(|l| packed.labels.id(&l)),
                 nodes,
             });
         }
+        packed.samples = samples.names;
         packed.rest = data;
         packed
     }
@@ -222,7 +236,9 @@ impl Gathered for Packed {
 
     fn is(&self, i: usize, sample: &str, frame: u64, robot: &str) -> bool {
         let g = &self.graphs[i];
-        g.frame == frame && &*g.sample == sample && self.robots.name(g.robot) == robot
+        g.frame == frame
+            && &*self.samples[g.sample as usize] == sample
+            && self.robots.name(g.robot) == robot
     }
 
     fn sample(&self, i: usize) -> &str {
@@ -237,9 +253,12 @@ impl Gathered for Packed {
         self.graphs[i].nodes.first().map_or(0, |n| n.line)
     }
 
-    fn start(&mut self, row: &RowRef<'_>) {
+    fn start(&mut self, row: &RowRef<'_>, sample: usize) {
+        if sample == self.samples.len() {
+            self.samples.push(row.sample.into());
+        }
         let g = PackedGraph {
-            sample: row.sample.into(),
+            sample: u32::try_from(sample).expect("fewer than 2^32 samples"),
             frame: row.frame,
             robot: self.robots.id(row.robot),
             label: row.label.map(|l| self.labels.id(l)),
@@ -306,10 +325,15 @@ mod tests {
                     (&*g.sample, g.label.as_deref())
                 );
             }
+            let numbers = |p: &Packed| (0..p.len()).map(|i| p.sample_number(i)).collect::<Vec<_>>();
+            assert_eq!((numbers(&packed), packed.samples()), (vec![0, 1, 0], 2));
             assert_eq!(packed.rest.pose_dim, 2);
             assert!(packed.rest.has_robot);
-            let wide = Packed::from(dataset.clone());
-            assert_eq!(wide.len(), dataset.graphs.len());
+            let mut wide = Packed::from(dataset.clone());
+            assert_eq!((numbers(&wide), wide.samples()), (vec![0, 1, 0], 2));
+            for (i, g) in dataset.graphs.iter().enumerate() {
+                assert_eq!(&wide.take_graph(i), g);
+            }
         };
         read(LabelPolicy::Required);
         read(LabelPolicy::Optional);

@@ -27,7 +27,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::config::{DataConfig, SplitRule};
-use crate::data::fasthash::{FastMap, FastSet};
+use crate::data::fasthash::FastMap;
 use crate::data::{Dataset, Graph, Grouping};
 
 /// Graph indices per side, and the rule that put them there.
@@ -57,59 +57,81 @@ pub struct SplitSamples {
     pub seen: BTreeMap<String, String>,
 }
 
-/// What a split reads of a graph: its sample and its label.
+/// What a split reads of a graph: its sample (the name, and its number in
+/// order of first appearance, which indexes the split's tables where a map
+/// of millions of names would) and its label.
 #[derive(Debug, Clone, Copy)]
 pub struct Member<'a> {
     pub sample: &'a str,
+    pub number: usize,
     pub label: Option<&'a str>,
 }
 
-impl<'a> Member<'a> {
-    pub fn of(g: &'a Graph) -> Self {
-        Self {
-            sample: &g.sample,
-            label: g.label.as_deref(),
-        }
-    }
+/// The members of `graphs`, their samples numbered.
+pub fn members(graphs: &[Graph]) -> Vec<Member<'_>> {
+    let mut numbers: FastMap<&str, usize> = FastMap::default();
+    graphs
+        .iter()
+        .map(|g| {
+            let next = numbers.len();
+            Member {
+                sample: &g.sample,
+                number: *numbers.entry(&g.sample).or_insert(next),
+                label: g.label.as_deref(),
+            }
+        })
+        .collect()
 }
 
-fn members(graphs: &[Graph]) -> Vec<Member<'_>> {
-    graphs.iter().map(Member::of).collect()
+/// The samples of `members` in order of first appearance, each once.
+fn names(members: &mut dyn Iterator<Item = &Member>) -> Vec<String> {
+    let mut seen: Vec<bool> = Vec::new();
+    members
+        .filter(|g| {
+            if seen.len() <= g.number {
+                seen.resize(g.number + 1, false);
+            }
+            !std::mem::replace(&mut seen[g.number], true)
+        })
+        .map(|g| g.sample.to_string())
+        .collect()
 }
 
 impl Split {
     /// The names of the samples on each side; `test_file`, when given, is the
     /// separate test data (all of it is the test side).
     pub fn samples(&self, graphs: &[Graph], test_file: Option<&[Graph]>) -> SplitSamples {
-        let fingerprints = crate::data::fingerprint::of_samples(graphs);
+        use crate::data::fingerprint::{chain, of_graph};
+        let of_graphs = members(graphs);
+        let mut fingerprints = Vec::new();
+        for (m, g) in of_graphs.iter().zip(graphs) {
+            if fingerprints.len() <= m.number {
+                fingerprints.resize(m.number + 1, 0);
+            }
+            fingerprints[m.number] = chain(fingerprints[m.number], of_graph(g));
+        }
         let test_file = test_file.map(members);
-        self.samples_of(&members(graphs), &fingerprints, test_file.as_deref())
+        self.samples_of(&of_graphs, &fingerprints, test_file.as_deref())
     }
 
     /// As [`Split::samples`], of the graphs' members, each sample's
-    /// fingerprint given.
+    /// fingerprint given by its number.
     pub fn samples_of(
         &self,
         graphs: &[Member],
-        fingerprints: &FastMap<&str, u64>,
+        fingerprints: &[u64],
         test_file: Option<&[Member]>,
     ) -> SplitSamples {
-        let names = |idx: &mut dyn Iterator<Item = &Member>| {
-            let mut seen = FastSet::default();
-            idx.filter(|g| seen.insert(g.sample))
-                .map(|g| g.sample.to_string())
-                .collect()
-        };
         let of = |idx: &[usize]| names(&mut idx.iter().map(|&i| &graphs[i]));
         let seen = self
             .train
             .iter()
             .chain(&self.val)
             .map(|&i| {
-                let s = graphs[i].sample;
+                let g = &graphs[i];
                 (
-                    s.to_string(),
-                    crate::data::fingerprint::hex(fingerprints[s]),
+                    g.sample.to_string(),
+                    crate::data::fingerprint::hex(fingerprints[g.number]),
                 )
             })
             .collect();
@@ -190,7 +212,7 @@ pub fn split_of(
         rule: rule_text,
     };
     for (i, g) in graphs.iter().enumerate() {
-        match side[scenes.of[g.sample]] {
+        match side[scenes.of[g.number]] {
             Side::Test => split.test.push(i),
             Side::Val => split.val.push(i),
             Side::Train => split.train.push(i),
@@ -338,42 +360,43 @@ enum Side {
 struct Scenes<'a> {
     /// Scene names in order of first appearance.
     order: Vec<&'a str>,
-    /// Sample → index into `order`.
-    of: FastMap<&'a str, usize>,
+    /// Sample (by number) → index into `order`.
+    of: Vec<usize>,
     samples: usize,
 }
 
 impl<'a> Scenes<'a> {
     fn of(graphs: &[Member<'a>]) -> Self {
-        let names: FastSet<&str> = graphs.iter().map(|g| g.sample).collect();
-        let scene_of = |s: &'a str| -> &'a str {
-            match s.rsplit_once('~') {
-                Some((base, mask))
-                    if !mask.is_empty()
-                        && mask.bytes().all(|b| b.is_ascii_digit())
-                        && names.contains(base) =>
-                {
-                    base
-                }
-                _ => s,
-            }
+        let variant_of = |s: &'a str| -> Option<&'a str> {
+            s.rsplit_once('~')
+                .filter(|(_, mask)| !mask.is_empty() && mask.bytes().all(|b| b.is_ascii_digit()))
+                .map(|(base, _)| base)
         };
+        // Names by number, only where some sample may be a variant.
+        let numbers: FastMap<&str, usize> = if graphs.iter().any(|g| variant_of(g.sample).is_some())
+        {
+            graphs.iter().map(|g| (g.sample, g.number)).collect()
+        } else {
+            FastMap::default()
+        };
+        let samples = graphs.iter().map(|g| g.number + 1).max().unwrap_or(0);
         let mut order = Vec::new();
-        let mut index: FastMap<&str, usize> = FastMap::default();
-        let mut of = FastMap::default();
+        let mut of = vec![usize::MAX; samples];
+        // By the number of the sample that names it: a scene's index into `order`.
+        let mut index = vec![usize::MAX; samples];
         for g in graphs {
-            let sample = g.sample;
-            if of.contains_key(sample) {
+            if of[g.number] != usize::MAX {
                 continue;
             }
-            let scene = scene_of(sample);
-            let i = *index.entry(scene).or_insert_with(|| {
-                order.push(scene);
-                order.len() - 1
-            });
-            of.insert(sample, i);
+            let (scene, name) = variant_of(g.sample)
+                .and_then(|base| numbers.get(base).map(|&n| (n, base)))
+                .unwrap_or((g.number, g.sample));
+            if index[scene] == usize::MAX {
+                order.push(name);
+                index[scene] = order.len() - 1;
+            }
+            of[g.number] = index[scene];
         }
-        let samples = of.len();
         Self { order, of, samples }
     }
 }
@@ -508,7 +531,7 @@ fn recordings<'a>(
     let mut names: Vec<&str> = Vec::new();
     let mut index: HashMap<&str, usize> = HashMap::new();
     for g in data.graphs {
-        let scene = scenes.of[g.sample];
+        let scene = scenes.of[g.number];
         if group_of_scene[scene] != usize::MAX {
             continue;
         }

@@ -13,7 +13,7 @@ use super::encoding::{EncodedGraph, Encoder};
 use crate::config::Config;
 use crate::data::Dataset;
 use crate::data::Vocabulary;
-use crate::train::split::{Member, split_of};
+use crate::train::split::{Member, members as members_of, split_of};
 use crate::train::{Part, Split, SplitSamples, TaughtFrom};
 
 /// Everything loaded and checked before a run directory is touched.
@@ -107,6 +107,7 @@ fn prepare(config: Config, base: Option<&TaughtFrom>) -> Result<Prepared> {
     let members: Vec<Member> = (0..train.len())
         .map(|i| Member {
             sample: train.sample(i),
+            number: train.sample_number(i),
             label: train.label(i),
         })
         .collect();
@@ -137,12 +138,13 @@ fn prepare(config: Config, base: Option<&TaughtFrom>) -> Result<Prepared> {
     if split.train.is_empty() {
         bail!("the split leaves no training graphs: lower data.test_fraction or data.val_fraction");
     }
-    let fingerprints =
-        crate::data::fingerprint::by_sample(members.iter().map(|m| m.sample).zip(fingerprints));
-    let test_members: Option<Vec<Member>> = test
-        .as_ref()
-        .map(|t| t.graphs.iter().map(Member::of).collect());
-    let samples = split.samples_of(&members, &fingerprints, test_members.as_deref());
+    // Each sample's fingerprint, its graphs' chained in order.
+    let mut of_sample = vec![0; train.samples()];
+    for (m, graph) in members.iter().zip(fingerprints) {
+        of_sample[m.number] = crate::data::fingerprint::chain(of_sample[m.number], graph);
+    }
+    let test_members = test.as_ref().map(|t| members_of(&t.graphs));
+    let samples = split.samples_of(&members, &of_sample, test_members.as_deref());
     Ok(Prepared {
         test_file: config.data.test_path.clone(),
         config,
