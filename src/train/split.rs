@@ -47,14 +47,103 @@ pub struct Split {
 #[derive(Debug, Clone, Serialize)]
 pub struct SplitSamples {
     pub rule: String,
-    pub train: Vec<String>,
-    pub val: Vec<String>,
-    pub test: Vec<String>,
-    pub left_out: Vec<String>,
+    pub train: Names,
+    pub val: Names,
+    pub test: Names,
+    pub left_out: Names,
     /// The content fingerprint of every training and validation sample
     /// ([`crate::data::fingerprint`]), so that `hoi eval` recognises them in
     /// any file.
-    pub seen: BTreeMap<String, String>,
+    pub seen: Seen,
+}
+
+/// A list of names in one buffer: a run holds its millions of sample names
+/// at a few bytes each, not a `String` each (`split.json` writes them as a
+/// list of strings all the same).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Names {
+    text: String,
+    /// Where each name ends in `text`.
+    ends: Vec<usize>,
+}
+
+impl Names {
+    pub fn len(&self) -> usize {
+        self.ends.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.ends.is_empty()
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = &str> {
+        let starts = std::iter::once(0).chain(self.ends.iter().copied());
+        starts.zip(&self.ends).map(|(a, &b)| &self.text[a..b])
+    }
+
+    fn push(&mut self, name: &str) {
+        self.text.push_str(name);
+        self.ends.push(self.text.len());
+    }
+}
+
+impl<'a> FromIterator<&'a str> for Names {
+    fn from_iter<I: IntoIterator<Item = &'a str>>(names: I) -> Self {
+        let mut out = Self::default();
+        for name in names {
+            out.push(name);
+        }
+        out.text.shrink_to_fit();
+        out.ends.shrink_to_fit();
+        out
+    }
+}
+
+impl Serialize for Names {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(self.iter())
+    }
+}
+
+/// Samples' fingerprints by name, in name order (`split.json` writes them
+/// as a map from name to 16 hex digits).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Seen {
+    names: Names,
+    fingerprints: Vec<u64>,
+}
+
+impl Seen {
+    /// `samples` (name, fingerprint), each name once.
+    fn of(mut samples: Vec<(&str, u64)>) -> Self {
+        samples.sort_unstable_by(|a, b| a.0.cmp(b.0));
+        Self {
+            names: samples.iter().map(|s| s.0).collect(),
+            fingerprints: samples.iter().map(|s| s.1).collect(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.fingerprints.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.fingerprints.is_empty()
+    }
+
+    /// Each name and its fingerprint, in name order.
+    pub fn iter(&self) -> impl Iterator<Item = (&str, u64)> {
+        self.names.iter().zip(self.fingerprints.iter().copied())
+    }
+}
+
+impl Serialize for Seen {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_map(
+            self.iter()
+                .map(|(name, f)| (name, crate::data::fingerprint::hex(f))),
+        )
+    }
 }
 
 /// What a split reads of a graph: its sample (the name, and its number in
@@ -83,18 +172,25 @@ pub fn members(graphs: &[Graph]) -> Vec<Member<'_>> {
         .collect()
 }
 
-/// The samples of `members` in order of first appearance, each once.
-fn names(members: &mut dyn Iterator<Item = &Member>) -> Vec<String> {
+/// The members of the samples of `members` that come first, in order.
+fn firsts<'m, 'a>(
+    members: impl Iterator<Item = &'m Member<'a>>,
+) -> impl Iterator<Item = &'m Member<'a>>
+where
+    'a: 'm,
+{
     let mut seen: Vec<bool> = Vec::new();
-    members
-        .filter(|g| {
-            if seen.len() <= g.number {
-                seen.resize(g.number + 1, false);
-            }
-            !std::mem::replace(&mut seen[g.number], true)
-        })
-        .map(|g| g.sample.to_string())
-        .collect()
+    members.filter(move |g| {
+        if seen.len() <= g.number {
+            seen.resize(g.number + 1, false);
+        }
+        !std::mem::replace(&mut seen[g.number], true)
+    })
+}
+
+/// The samples of `members` in order of first appearance, each once.
+fn names<'m, 'a: 'm>(members: impl Iterator<Item = &'m Member<'a>>) -> Names {
+    firsts(members).map(|g| g.sample).collect()
 }
 
 impl Split {
@@ -122,26 +218,20 @@ impl Split {
         fingerprints: &[u64],
         test_file: Option<&[Member]>,
     ) -> SplitSamples {
-        let of = |idx: &[usize]| names(&mut idx.iter().map(|&i| &graphs[i]));
-        let seen = self
-            .train
-            .iter()
-            .chain(&self.val)
-            .map(|&i| {
-                let g = &graphs[i];
-                (
-                    g.sample.to_string(),
-                    crate::data::fingerprint::hex(fingerprints[g.number]),
-                )
-            })
-            .collect();
+        let of = |idx: &[usize]| names(idx.iter().map(|&i| &graphs[i]));
+        let trained = self.train.iter().chain(&self.val).map(|&i| &graphs[i]);
+        let seen = Seen::of(
+            firsts(trained)
+                .map(|g| (g.sample, fingerprints[g.number]))
+                .collect(),
+        );
         SplitSamples {
             seen,
             rule: self.rule.clone(),
             train: of(&self.train),
             val: of(&self.val),
             test: match test_file {
-                Some(t) => names(&mut t.iter()),
+                Some(t) => names(t.iter()),
                 None => of(&self.test),
             },
             left_out: of(&self.left_out),

@@ -22,6 +22,7 @@ use crate::models::gcn_gru::encoding::{
 };
 use crate::models::gcn_gru::fused::{self, FusedGcnGru};
 use crate::models::gcn_gru::network::{GcnGru, GcnGruArchitecture, RobotSlots};
+use crate::train::split::Names;
 use crate::train::split::split;
 use crate::train::{FusedStep, Learner, Part, SplitSamples};
 
@@ -204,12 +205,12 @@ fn split_windows(
     set: &SequenceSet,
     test_set: Option<&SequenceSet>,
     windows_of: &dyn Fn(&SequenceSet) -> Vec<Window>,
-) -> (Vec<Window>, Vec<Window>, Vec<Window>, Vec<String>) {
+) -> (Vec<Window>, Vec<Window>, Vec<Window>, Names) {
     let all = windows_of(set);
-    let side = |names: &[String]| {
-        let names: HashSet<&String> = names.iter().collect();
+    let side = |names: &Names| {
+        let names: HashSet<&str> = names.iter().collect();
         all.iter()
-            .filter(|w| names.contains(&set.sequences[w.sequence].sample))
+            .filter(|w| names.contains(set.sequences[w.sequence].sample.as_str()))
             .cloned()
             .collect::<Vec<Window>>()
     };
@@ -219,7 +220,7 @@ fn split_windows(
             train,
             val,
             windows_of(t),
-            t.sequences.iter().map(|s| s.sample.clone()).collect(),
+            t.sequences.iter().map(|s| s.sample.as_str()).collect(),
         ),
         None => (train, val, side(&samples.test), samples.test.clone()),
     }
