@@ -11,6 +11,7 @@
 //! | `canonical.rs` | the canonical CSV: [`CanonicalReader`], [`read_canonical`], [`LabelPolicy`] |
 //! | `stream.rs` | graphs as soon as they are complete: [`GraphStream`] |
 //! | `wide.rs` | the seed's wide folder: [`load_wide_folder`], [`read_wide`], [`SEED_ID_MAP`] |
+//! | `names.rs` | [`Names`]: a list of names in one buffer |
 //! | `packed.rs` | a training set held compactly: [`Packed`], [`load_packed`] |
 //! | `write.rs` | graphs as canonical CSV: [`write_canonical`] |
 //! | `error.rs` | [`DataError`]: a message at a line and column of a file |
@@ -40,6 +41,7 @@ mod graph;
 pub mod keypoints;
 mod limits;
 pub mod live;
+mod names;
 mod packed;
 pub mod room;
 mod stream;
@@ -52,6 +54,7 @@ pub use canonical::{CanonicalReader, Item, LabelPolicy, Row, read_canonical};
 pub use error::DataError;
 pub use graph::{Dataset, Graph, Grouping, Node};
 pub use limits::Limits;
+pub use names::Names;
 pub use packed::Packed;
 pub use stream::{GraphStream, room_for_a_node};
 pub use vocabulary::{UNKNOWN_OBJECT_HINT, UnseenObjects, Vocabulary, note_unseen, unknown_object};

@@ -4,9 +4,10 @@
 //! A [`Node`] is 104 B and its object name another allocation (32 B); 20
 //! million of them (4 million `synth homecare` graphs) are 2.8 GB before a
 //! graph is encoded, and each [`Graph`] adds three strings. A
-//! [`PackedNode`] is 40 B: its object is an index into the set's table of
+//! [`PackedNode`] is 32 B: its object is an index into the set's table of
 //! names, its pose and feature vectors sit behind one pointer where the row
-//! has them; a graph's robot and label are indices too. Each graph becomes a
+//! has them; a graph's robot and label are indices too, and its sample an
+//! index into one buffer of the samples' names. Each graph becomes a
 //! [`Graph`] again once, when it is encoded ([`Packed::take_graph`]), so that
 //! encoding, fingerprints and error messages read what they read of a
 //! [`Dataset`]; what is left of it (its sample and label) is what a split
@@ -20,7 +21,7 @@ use anyhow::Result;
 use super::camera::Camera;
 use super::canonical::{Gathered, RowRef, gather};
 use super::fasthash::FastMap;
-use super::{DataError, Dataset, Graph, LabelPolicy, Limits, Node};
+use super::{DataError, Dataset, Graph, LabelPolicy, Limits, Names, Node};
 
 /// A [`Node`] whose object is an index into [`Packed`]'s names.
 #[derive(Debug)]
@@ -28,7 +29,9 @@ struct PackedNode {
     pos: [f32; 3],
     object: u32,
     line: u64,
-    confidence: Option<f32>,
+    /// The `confidence` column, NaN where the row gives none (a confidence
+    /// is a number in [0, 1]): 4 B where an `Option` takes 8.
+    confidence: f32,
     /// The `pose_*` and `feat_*` vectors, where the row has either.
     vectors: Option<Box<Vectors>>,
 }
@@ -52,12 +55,12 @@ struct PackedGraph {
 
 /// Names, each held once and known by its index.
 #[derive(Debug, Default)]
-struct Names {
+struct Interned {
     names: Vec<Box<str>>,
     ids: FastMap<Box<str>, u32>,
 }
 
-impl Names {
+impl Interned {
     fn id(&mut self, name: &str) -> u32 {
         if let Some(&id) = self.ids.get(name) {
             return id;
@@ -78,10 +81,10 @@ impl Names {
 pub struct Packed {
     graphs: Vec<PackedGraph>,
     /// The samples' names, in order of first appearance.
-    samples: Vec<Box<str>>,
-    objects: Names,
-    robots: Names,
-    labels: Names,
+    samples: Names,
+    objects: Interned,
+    robots: Interned,
+    labels: Interned,
     /// What the input said besides its graphs: a [`Dataset`] without graphs.
     pub rest: Dataset,
 }
@@ -119,7 +122,7 @@ impl Packed {
     }
 
     pub fn sample(&self, i: usize) -> &str {
-        &self.samples[self.graphs[i].sample as usize]
+        self.samples.get(self.graphs[i].sample as usize)
     }
 
     /// The number of graph `i`'s sample, in order of first appearance.
@@ -161,7 +164,7 @@ impl Packed {
                         line: n.line,
                         pose,
                         feat,
-                        confidence: n.confidence,
+                        confidence: (!n.confidence.is_nan()).then_some(n.confidence),
                     }
                 })
                 .collect(),
@@ -204,14 +207,14 @@ impl From<Dataset> for Packed {
     /// A dataset read another way (a wide folder), packed.
     fn from(mut data: Dataset) -> Self {
         let mut packed = Self::default();
-        let mut samples = Names::default();
+        let mut samples = Interned::default();
         for g in std::mem::take(&mut data.graphs) {
             let nodes = (g.nodes.into_iter())
                 .map(|n| PackedNode {
                     pos: n.pos,
                     object: packed.objects.id(&n.object),
                     line: n.line,
-                    confidence: n.confidence,
+                    confidence: n.confidence.unwrap_or(f32::NAN),
                     vectors: vectors(n.pose, n.feat),
                 })
                 .collect();
@@ -223,7 +226,7 @@ impl From<Dataset> for Packed {
                 nodes,
             });
         }
-        packed.samples = samples.names;
+        packed.samples = samples.names.iter().map(|n| &**n).collect();
         packed.rest = data;
         packed
     }
@@ -237,7 +240,7 @@ impl Gathered for Packed {
     fn is(&self, i: usize, sample: &str, frame: u64, robot: &str) -> bool {
         let g = &self.graphs[i];
         g.frame == frame
-            && &*self.samples[g.sample as usize] == sample
+            && self.samples.get(g.sample as usize) == sample
             && self.robots.name(g.robot) == robot
     }
 
@@ -255,7 +258,7 @@ impl Gathered for Packed {
 
     fn start(&mut self, row: &RowRef<'_>, sample: usize) {
         if sample == self.samples.len() {
-            self.samples.push(row.sample.into());
+            self.samples.push(row.sample);
         }
         let g = PackedGraph {
             sample: u32::try_from(sample).expect("fewer than 2^32 samples"),
@@ -272,7 +275,7 @@ impl Gathered for Packed {
             pos: row.pos,
             object: self.objects.id(row.object),
             line: row.line,
-            confidence: row.confidence,
+            confidence: row.confidence.unwrap_or(f32::NAN),
             vectors: vectors(row.pose, row.feat),
         };
         self.graphs[i].nodes.push(node);
@@ -337,6 +340,12 @@ mod tests {
         };
         read(LabelPolicy::Required);
         read(LabelPolicy::Optional);
+    }
+
+    #[test]
+    fn a_packed_node_is_a_third_of_a_node() {
+        assert_eq!(std::mem::size_of::<PackedNode>(), 32);
+        assert_eq!(std::mem::size_of::<PackedGraph>(), 48);
     }
 
     #[test]

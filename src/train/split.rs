@@ -27,6 +27,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::config::{DataConfig, SplitRule};
+pub use crate::data::Names;
 use crate::data::fasthash::FastMap;
 use crate::data::{Dataset, Graph, Grouping};
 
@@ -55,54 +56,6 @@ pub struct SplitSamples {
     /// ([`crate::data::fingerprint`]), so that `hoi eval` recognises them in
     /// any file.
     pub seen: Seen,
-}
-
-/// A list of names in one buffer: a run holds its millions of sample names
-/// at a few bytes each, not a `String` each (`split.json` writes them as a
-/// list of strings all the same).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Names {
-    text: String,
-    /// Where each name ends in `text`.
-    ends: Vec<usize>,
-}
-
-impl Names {
-    pub fn len(&self) -> usize {
-        self.ends.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.ends.is_empty()
-    }
-
-    pub fn iter(&self) -> impl Iterator<Item = &str> {
-        let starts = std::iter::once(0).chain(self.ends.iter().copied());
-        starts.zip(&self.ends).map(|(a, &b)| &self.text[a..b])
-    }
-
-    fn push(&mut self, name: &str) {
-        self.text.push_str(name);
-        self.ends.push(self.text.len());
-    }
-}
-
-impl<'a> FromIterator<&'a str> for Names {
-    fn from_iter<I: IntoIterator<Item = &'a str>>(names: I) -> Self {
-        let mut out = Self::default();
-        for name in names {
-            out.push(name);
-        }
-        out.text.shrink_to_fit();
-        out.ends.shrink_to_fit();
-        out
-    }
-}
-
-impl Serialize for Names {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        s.collect_seq(self.iter())
-    }
 }
 
 /// Samples' fingerprints by name, in name order (`split.json` writes them
