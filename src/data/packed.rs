@@ -4,14 +4,16 @@
 //! A [`Node`] is 104 B and its object name another allocation (32 B); 20
 //! million of them (4 million `synth homecare` graphs) are 2.8 GB before a
 //! graph is encoded, and each [`Graph`] adds three strings. A
-//! [`PackedNode`] is 32 B: its object is an index into the set's table of
+//! [`PackedNode`] is 40 B: its object is an index into the set's table of
 //! names, its pose and feature vectors sit behind one pointer where the row
 //! has them; a graph's robot and label are indices too, and its sample an
-//! index into one buffer of the samples' names. Each graph becomes a
-//! [`Graph`] again once, when it is encoded ([`Packed::take_graph`]), so that
-//! encoding, fingerprints and error messages read what they read of a
-//! [`Dataset`]; what is left of it (its sample and label) is what a split
-//! needs.
+//! index into one buffer of the samples' names. Nodes are kept in the order
+//! read, in chunks that go back to the system whole once every node in them
+//! is unpacked ([`Nodes`]), each graph's nodes chained through them. Each
+//! graph becomes a [`Graph`] again once, when it is encoded
+//! ([`Packed::take_graph`]), so that encoding, fingerprints and error
+//! messages read what they read of a [`Dataset`]; what is left of it (its
+//! sample and label) is what a split needs.
 
 use std::io::Read;
 use std::path::Path;
@@ -23,7 +25,8 @@ use super::canonical::{Gathered, RowRef, gather};
 use super::fasthash::FastMap;
 use super::{DataError, Dataset, Graph, LabelPolicy, Limits, Names, Node};
 
-/// A [`Node`] whose object is an index into [`Packed`]'s names.
+/// A [`Node`] whose object is an index into [`Packed`]'s names, and the
+/// link to the next node of its graph.
 #[derive(Debug)]
 struct PackedNode {
     pos: [f32; 3],
@@ -32,25 +35,107 @@ struct PackedNode {
     /// The `confidence` column, NaN where the row gives none (a confidence
     /// is a number in [0, 1]): 4 B where an `Option` takes 8.
     confidence: f32,
+    /// The graph's next node ([`NONE`]: the last).
+    next: u32,
     /// The `pose_*` and `feat_*` vectors, where the row has either.
     vectors: Option<Box<Vectors>>,
 }
 
-#[derive(Debug)]
+/// No node: the end of a graph's chain.
+const NONE: u32 = u32::MAX;
+
+#[derive(Debug, Clone)]
 struct Vectors {
     pose: Vec<f32>,
     feat: Vec<f32>,
 }
 
+/// A graph's pose and feature vectors, boxed where it has either.
+fn vectors(pose: Vec<f32>, feat: Vec<f32>) -> Option<Box<Vectors>> {
+    (!pose.is_empty() || !feat.is_empty()).then(|| Box::new(Vectors { pose, feat }))
+}
+
+/// Nodes in the order read, in chunks of [`CHUNK`]. A chunk (40 MB) is
+/// above the size from which glibc's allocator maps an allocation on its own
+/// (32 MB at most), so a chunk whose nodes are all unpacked goes back to the
+/// system whole: the encoded graphs that grow meanwhile do not settle among
+/// millions of freed small blocks (graphs of their own vectors left 600 MB
+/// of such holes resident at 4 million graphs).
+#[derive(Debug, Default)]
+struct Nodes {
+    chunks: Vec<Vec<PackedNode>>,
+    /// How many nodes of each chunk are not unpacked yet.
+    left: Vec<usize>,
+    len: usize,
+}
+
+const CHUNK: usize = 1 << 20;
+
+impl Nodes {
+    /// Appends `node`; returns its index.
+    fn push(&mut self, node: PackedNode) -> u32 {
+        if self.len % CHUNK == 0 {
+            self.chunks.push(Vec::with_capacity(CHUNK));
+            self.left.push(0);
+        }
+        let id = u32::try_from(self.len).expect("fewer than 2^32 nodes (160 GB of them)");
+        self.chunks.last_mut().expect("a chunk").push(node);
+        *self.left.last_mut().expect("a chunk") += 1;
+        self.len += 1;
+        id
+    }
+
+    fn get(&self, id: u32) -> &PackedNode {
+        let id = id as usize;
+        &self.chunks[id / CHUNK][id % CHUNK]
+    }
+
+    fn get_mut(&mut self, id: u32) -> &mut PackedNode {
+        let id = id as usize;
+        &mut self.chunks[id / CHUNK][id % CHUNK]
+    }
+
+    /// Node `id` unpacked (its vectors moved out): its chunk goes once it
+    /// was the chunk's last.
+    fn take(&mut self, id: u32, objects: &Interned) -> (Node, u32) {
+        let n = self.get_mut(id);
+        let next = n.next;
+        let vectors = n.vectors.take().map(|v| *v);
+        let node = n.unpack(vectors, objects);
+        let chunk = id as usize / CHUNK;
+        self.left[chunk] -= 1;
+        if self.left[chunk] == 0 {
+            self.chunks[chunk] = Vec::new();
+        }
+        (node, next)
+    }
+}
+
+impl PackedNode {
+    fn unpack(&self, vectors: Option<Vectors>, objects: &Interned) -> Node {
+        let (pose, feat) = vectors.map_or_else(Default::default, |v| (v.pose, v.feat));
+        Node {
+            object: objects.name(self.object).to_string(),
+            pos: self.pos,
+            line: self.line,
+            pose,
+            feat,
+            confidence: (!self.confidence.is_nan()).then_some(self.confidence),
+        }
+    }
+}
+
 /// A [`Graph`] whose sample, robot, label and nodes' objects are indices
-/// into [`Packed`]'s names.
+/// into [`Packed`]'s names, and whose nodes are a chain in [`Nodes`].
 #[derive(Debug)]
 struct PackedGraph {
-    sample: u32,
     frame: u64,
+    sample: u32,
     robot: u32,
     label: Option<u32>,
-    nodes: Vec<PackedNode>,
+    /// The first and last node ([`NONE`]: none yet, or all unpacked).
+    first: u32,
+    last: u32,
 }
 
 /// Names, each held once and known by its index.
@@ -80,6 +165,7 @@ impl Interned {
 #[derive(Debug, Default)]
 pub struct Packed {
     graphs: Vec<PackedGraph>,
+    nodes: Nodes,
     /// The samples' names, in order of first appearance.
     samples: Names,
     objects: Interned,
@@ -141,66 +227,63 @@ impl Packed {
 
     /// Graph `i`, its nodes moved out of the set: its sample and label stay.
     pub fn take_graph(&mut self, i: usize) -> Graph {
-        let nodes = std::mem::take(&mut self.graphs[i].nodes);
-        self.unpack(i, nodes)
+        let mut nodes = Vec::new();
+        let g = &mut self.graphs[i];
+        g.last = NONE;
+        let mut id = std::mem::replace(&mut g.first, NONE);
+        while id != NONE {
+            let (node, next) = self.nodes.take(id, &self.objects);
+            nodes.push(node);
+            id = next;
+        }
+        self.graph(i, nodes)
     }
 
-    fn unpack(&self, i: usize, nodes: Vec<PackedNode>) -> Graph {
+    /// Graph `i` with `nodes`.
+    fn graph(&self, i: usize, nodes: Vec<Node>) -> Graph {
         let g = &self.graphs[i];
         Graph {
             sample: self.sample(i).to_string(),
             frame: g.frame,
             robot: self.robots.name(g.robot).to_string(),
             label: self.label(i).map(str::to_string),
-            nodes: nodes
-                .into_iter()
-                .map(|n| {
-                    let (pose, feat) = n
-                        .vectors
-                        .map_or_else(Default::default, |v| (v.pose, v.feat));
-                    Node {
-                        object: self.objects.name(n.object).to_string(),
-                        pos: n.pos,
-                        line: n.line,
-                        pose,
-                        feat,
-                        confidence: (!n.confidence.is_nan()).then_some(n.confidence),
-                    }
-                })
-                .collect(),
+            nodes,
         }
+    }
+
+    /// The nodes of graph `i`, in order.
+    fn nodes_of(&self, i: usize) -> impl Iterator<Item = &PackedNode> {
+        let first = self.graphs[i].first;
+        std::iter::successors((first != NONE).then(|| self.nodes.get(first)), |n| {
+            (n.next != NONE).then(|| self.nodes.get(n.next))
+        })
     }
 
     /// [`super::room::check`] of every graph: the first node beyond `max`.
     pub fn check_room(&self, max: f32, file: &Path) -> Result<(), DataError> {
         let beyond = |n: &PackedNode| n.pos.iter().any(|v| v.abs() > max);
-        match self.graphs.iter().position(|g| g.nodes.iter().any(beyond)) {
+        match (0..self.len()).find(|&i| self.nodes_of(i).any(beyond)) {
             Some(i) => {
-                let nodes = self.graphs[i].nodes.iter().map(PackedNode::copy).collect();
-                super::room::check(&self.unpack(i, nodes), max, file)
+                let nodes = (self.nodes_of(i))
+                    .map(|n| n.unpack(n.vectors.as_deref().cloned(), &self.objects))
+                    .collect();
+                super::room::check(&self.graph(i, nodes), max, file)
             }
             None => Ok(()),
         }
     }
-}
 
-impl PackedNode {
-    fn copy(&self) -> Self {
-        Self {
-            vectors: self.vectors.as_ref().map(|v| {
-                Box::new(Vectors {
-                    pose: v.pose.clone(),
-                    feat: v.feat.clone(),
-                })
-            }),
-            ..*self
+    /// `node` as the last of graph `i`.
+    fn add_node(&mut self, i: usize, node: PackedNode) {
+        let id = self.nodes.push(node);
+        let g = &mut self.graphs[i];
+        let last = std::mem::replace(&mut g.last, id);
+        if g.first == NONE {
+            g.first = id;
+        } else {
+            self.nodes.get_mut(last).next = id;
         }
     }
-}
-
-/// A graph's pose and feature vectors, boxed where it has either.
-fn vectors(pose: Vec<f32>, feat: Vec<f32>) -> Option<Box<Vectors>> {
-    (!pose.is_empty() || !feat.is_empty()).then(|| Box::new(Vectors { pose, feat }))
 }
 
 impl From<Dataset> for Packed {
@@ -209,22 +292,26 @@ impl From<Dataset> for Packed {
         let mut packed = Self::default();
         let mut samples = Interned::default();
         for g in std::mem::take(&mut data.graphs) {
-            let nodes = (g.nodes.into_iter())
-                .map(|n| PackedNode {
+            let i = packed.graphs.len();
+            packed.graphs.push(PackedGraph {
+                frame: g.frame,
+                sample: samples.id(&g.sample),
+                robot: packed.robots.id(&g.robot),
+                label: g.label.map(|l| packed.labels.id(&l)),
+                first: NONE,
+                last: NONE,
+            });
+            for n in g.nodes {
+                let node = PackedNode {
                     pos: n.pos,
                     object: packed.objects.id(&n.object),
                     line: n.line,
                     confidence: n.confidence.unwrap_or(f32::NAN),
+                    next: NONE,
                     vectors: vectors(n.pose, n.feat),
-                })
-                .collect();
-            packed.graphs.push(PackedGraph {
-                sample: samples.id(&g.sample),
-                frame: g.frame,
-                robot: packed.robots.id(&g.robot),
-                label: g.label.map(|l| packed.labels.id(&l)),
-                nodes,
-            });
+                };
+                packed.add_node(i, node);
+            }
         }
         packed.samples = samples.names.iter().map(|n| &**n).collect();
         packed.rest = data;
@@ -253,7 +340,7 @@ impl Gathered for Packed {
     }
 
     fn line(&self, i: usize) -> u64 {
-        self.graphs[i].nodes.first().map_or(0, |n| n.line)
+        self.nodes_of(i).next().map_or(0, |n| n.line)
     }
 
     fn start(&mut self, row: &RowRef<'_>, sample: usize) {
@@ -261,11 +348,12 @@ impl Gathered for Packed {
             self.samples.push(row.sample);
         }
         let g = PackedGraph {
-            sample: u32::try_from(sample).expect("fewer than 2^32 samples"),
             frame: row.frame,
+            sample: u32::try_from(sample).expect("fewer than 2^32 samples"),
             robot: self.robots.id(row.robot),
             label: row.label.map(|l| self.labels.id(l)),
-            nodes: Vec::new(),
+            first: NONE,
+            last: NONE,
         };
         self.graphs.push(g);
     }
@@ -276,14 +364,14 @@ impl Gathered for Packed {
             object: self.objects.id(row.object),
             line: row.line,
             confidence: row.confidence.unwrap_or(f32::NAN),
+            next: NONE,
             vectors: vectors(row.pose, row.feat),
         };
-        self.graphs[i].nodes.push(node);
+        self.add_node(i, node);
     }
 
-    fn shrink(&mut self, i: usize) {
-        self.graphs[i].nodes.shrink_to_fit();
-    }
+    /// Nothing to give back: nodes sit in shared chunks.
+    fn shrink(&mut self, _: usize) {}
 }
 
 #[cfg(test)]
@@ -344,8 +432,8 @@ mod tests {
 
     #[test]
     fn a_packed_node_is_a_third_of_a_node() {
-        assert_eq!(std::mem::size_of::<PackedNode>(), 32);
-        assert_eq!(std::mem::size_of::<PackedGraph>(), 48);
+        assert_eq!(std::mem::size_of::<PackedNode>(), 40);
+        assert_eq!(std::mem::size_of::<PackedGraph>(), 32);
     }
 
     #[test]
