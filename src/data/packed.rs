@@ -74,7 +74,7 @@ const CHUNK: usize = 1 << 20;
 impl Nodes {
     /// Appends `node`; returns its index.
     fn push(&mut self, node: PackedNode) -> u32 {
-        if self.len % CHUNK == 0 {
+        if self.len.is_multiple_of(CHUNK) {
             self.chunks.push(Vec::with_capacity(CHUNK));
             self.left.push(0);
         }
