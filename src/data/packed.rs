@@ -59,8 +59,8 @@ fn vectors(pose: Vec<f32>, feat: Vec<f32>) -> Option<Box<Vectors>> {
 /// above the size from which glibc's allocator maps an allocation on its own
 /// (32 MB at most), so a chunk whose nodes are all unpacked goes back to the
 /// system whole: the encoded graphs that grow meanwhile do not settle among
-/// millions of freed small blocks (graphs of their own vectors left 600 MB
-/// of such holes resident at 4 million graphs).
+/// millions of freed small blocks (a vector of nodes a graph left 600 MB of
+/// such holes resident at 4 million graphs).
 #[derive(Debug, Default)]
 struct Nodes {
     chunks: Vec<Vec<PackedNode>>,
@@ -428,6 +428,33 @@ mod tests {
         };
         read(LabelPolicy::Required);
         read(LabelPolicy::Optional);
+    }
+
+    /// A chunk goes back as soon as its last node is unpacked, whatever the
+    /// order; the others stay.
+    #[test]
+    fn a_chunk_goes_once_its_nodes_are_unpacked() {
+        let mut nodes = Nodes::default();
+        let mut objects = Interned::default();
+        let object = objects.id("cup");
+        for line in 0..CHUNK as u64 + 1 {
+            nodes.push(PackedNode {
+                pos: [0.0; 3],
+                object,
+                line,
+                confidence: f32::NAN,
+                next: NONE,
+                vectors: None,
+            });
+        }
+        assert_eq!(nodes.chunks.len(), 2);
+        for id in (0..CHUNK as u32).rev() {
+            assert_eq!(nodes.chunks[0].capacity(), CHUNK);
+            let (node, _) = nodes.take(id, &objects);
+            assert_eq!((node.line, node.confidence), (u64::from(id), None));
+        }
+        assert_eq!(nodes.chunks[0].capacity(), 0);
+        assert_eq!(nodes.get(CHUNK as u32).line, CHUNK as u64);
     }
 
     #[test]
