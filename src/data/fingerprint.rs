@@ -19,9 +19,15 @@ pub fn of_samples(graphs: &[Graph]) -> super::fasthash::FastMap<&str, u64> {
     let mut out = super::fasthash::FastMap::<&str, u64>::default();
     for g in graphs {
         let h = out.entry(g.sample.as_str()).or_insert(0);
-        *h = mix(*h ^ of_graph(g));
+        *h = chain(*h, of_graph(g));
     }
     out
+}
+
+/// A sample's fingerprint so far (0 before its first graph) with its next
+/// graph's ([`of_graph`]).
+pub fn chain(sample: u64, graph: u64) -> u64 {
+    mix(sample ^ graph)
 }
 
 /// A fingerprint as the run stores it (`split.json`): 16 hex digits.
@@ -29,7 +35,8 @@ pub fn hex(h: u64) -> String {
     format!("{h:016x}")
 }
 
-fn of_graph(g: &Graph) -> u64 {
+/// One graph's part of its sample's fingerprint.
+pub fn of_graph(g: &Graph) -> u64 {
     let mut d = Sha256::new();
     let text = |d: &mut Sha256, s: &str| {
         d.update((s.len() as u64).to_le_bytes());

@@ -27,7 +27,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::config::{DataConfig, SplitRule};
-use crate::data::fasthash::{FastMap, FastSet};
+pub use crate::data::Names;
+use crate::data::fasthash::FastMap;
 use crate::data::{Dataset, Graph, Grouping};
 
 /// Graph indices per side, and the rule that put them there.
@@ -47,47 +48,143 @@ pub struct Split {
 #[derive(Debug, Clone, Serialize)]
 pub struct SplitSamples {
     pub rule: String,
-    pub train: Vec<String>,
-    pub val: Vec<String>,
-    pub test: Vec<String>,
-    pub left_out: Vec<String>,
+    pub train: Names,
+    pub val: Names,
+    pub test: Names,
+    pub left_out: Names,
     /// The content fingerprint of every training and validation sample
     /// ([`crate::data::fingerprint`]), so that `hoi eval` recognises them in
     /// any file.
-    pub seen: BTreeMap<String, String>,
+    pub seen: Seen,
+}
+
+/// Samples' fingerprints by name, in name order (`split.json` writes them
+/// as a map from name to 16 hex digits).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Seen {
+    names: Names,
+    fingerprints: Vec<u64>,
+}
+
+impl Seen {
+    /// `samples` (name, fingerprint), each name once.
+    fn of(mut samples: Vec<(&str, u64)>) -> Self {
+        samples.sort_unstable_by(|a, b| a.0.cmp(b.0));
+        Self {
+            names: samples.iter().map(|s| s.0).collect(),
+            fingerprints: samples.iter().map(|s| s.1).collect(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.fingerprints.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.fingerprints.is_empty()
+    }
+
+    /// Each name and its fingerprint, in name order.
+    pub fn iter(&self) -> impl Iterator<Item = (&str, u64)> {
+        self.names.iter().zip(self.fingerprints.iter().copied())
+    }
+}
+
+impl Serialize for Seen {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_map(
+            self.iter()
+                .map(|(name, f)| (name, crate::data::fingerprint::hex(f))),
+        )
+    }
+}
+
+/// What a split reads of a graph: its sample (the name, and its number in
+/// order of first appearance, which indexes the split's tables where a map
+/// of millions of names would) and its label.
+#[derive(Debug, Clone, Copy)]
+pub struct Member<'a> {
+    pub sample: &'a str,
+    pub number: usize,
+    pub label: Option<&'a str>,
+}
+
+/// The members of `graphs`, their samples numbered.
+pub fn members(graphs: &[Graph]) -> Vec<Member<'_>> {
+    let mut numbers: FastMap<&str, usize> = FastMap::default();
+    graphs
+        .iter()
+        .map(|g| {
+            let next = numbers.len();
+            Member {
+                sample: &g.sample,
+                number: *numbers.entry(&g.sample).or_insert(next),
+                label: g.label.as_deref(),
+            }
+        })
+        .collect()
+}
+
+/// The members of the samples of `members` that come first, in order.
+fn firsts<'m, 'a>(
+    members: impl Iterator<Item = &'m Member<'a>>,
+) -> impl Iterator<Item = &'m Member<'a>>
+where
+    'a: 'm,
+{
+    let mut seen: Vec<bool> = Vec::new();
+    members.filter(move |g| {
+        if seen.len() <= g.number {
+            seen.resize(g.number + 1, false);
+        }
+        !std::mem::replace(&mut seen[g.number], true)
+    })
+}
+
+/// The samples of `members` in order of first appearance, each once.
+fn names<'m, 'a: 'm>(members: impl Iterator<Item = &'m Member<'a>>) -> Names {
+    firsts(members).map(|g| g.sample).collect()
 }
 
 impl Split {
     /// The names of the samples on each side; `test_file`, when given, is the
     /// separate test data (all of it is the test side).
     pub fn samples(&self, graphs: &[Graph], test_file: Option<&[Graph]>) -> SplitSamples {
-        let names = |idx: &mut dyn Iterator<Item = &Graph>| {
-            let mut seen = FastSet::default();
-            idx.filter(|g| seen.insert(g.sample.as_str()))
-                .map(|g| g.sample.clone())
-                .collect()
-        };
-        let of = |idx: &[usize]| names(&mut idx.iter().map(|&i| &graphs[i]));
-        let fingerprints = crate::data::fingerprint::of_samples(graphs);
-        let seen = self
-            .train
-            .iter()
-            .chain(&self.val)
-            .map(|&i| {
-                let s = graphs[i].sample.as_str();
-                (
-                    s.to_string(),
-                    crate::data::fingerprint::hex(fingerprints[s]),
-                )
-            })
-            .collect();
+        use crate::data::fingerprint::{chain, of_graph};
+        let of_graphs = members(graphs);
+        let mut fingerprints = Vec::new();
+        for (m, g) in of_graphs.iter().zip(graphs) {
+            if fingerprints.len() <= m.number {
+                fingerprints.resize(m.number + 1, 0);
+            }
+            fingerprints[m.number] = chain(fingerprints[m.number], of_graph(g));
+        }
+        let test_file = test_file.map(members);
+        self.samples_of(&of_graphs, &fingerprints, test_file.as_deref())
+    }
+
+    /// As [`Split::samples`], of the graphs' members, each sample's
+    /// fingerprint given by its number.
+    pub fn samples_of(
+        &self,
+        graphs: &[Member],
+        fingerprints: &[u64],
+        test_file: Option<&[Member]>,
+    ) -> SplitSamples {
+        let of = |idx: &[usize]| names(idx.iter().map(|&i| &graphs[i]));
+        let trained = self.train.iter().chain(&self.val).map(|&i| &graphs[i]);
+        let seen = Seen::of(
+            firsts(trained)
+                .map(|g| (g.sample, fingerprints[g.number]))
+                .collect(),
+        );
         SplitSamples {
             seen,
             rule: self.rule.clone(),
             train: of(&self.train),
             val: of(&self.val),
             test: match test_file {
-                Some(t) => names(&mut t.iter()),
+                Some(t) => names(t.iter()),
                 None => of(&self.test),
             },
             left_out: of(&self.left_out),
@@ -98,11 +195,29 @@ impl Split {
 /// The split of `data` that `cfg.split` asks for; `test_fraction` is 0 when a
 /// separate test file is given. Deterministic for a seed.
 pub fn split(data: &Dataset, cfg: &DataConfig, test_fraction: f64, seed: u64) -> Result<Split> {
-    let scenes = Scenes::of(&data.graphs);
+    split_of(
+        &members(&data.graphs),
+        &data.groups,
+        cfg,
+        test_fraction,
+        seed,
+    )
+}
+
+/// As [`split`], of the graphs' members and the data's recordings.
+pub fn split_of(
+    graphs: &[Member],
+    groups: &Grouping,
+    cfg: &DataConfig,
+    test_fraction: f64,
+    seed: u64,
+) -> Result<Split> {
+    let data = Members { graphs, groups };
+    let scenes = Scenes::of(graphs);
     let fractions = (test_fraction, cfg.val_fraction);
-    let rule = choose_rule(data, cfg, &scenes, fractions);
+    let rule = choose_rule(&data, cfg, &scenes, fractions);
     let folds = Folds::of(cfg);
-    let (side, rule_text, units) = sides(rule, data, cfg, &scenes, fractions, seed)?;
+    let (side, rule_text, units) = sides(rule, &data, cfg, &scenes, fractions, seed)?;
     let rule_text = match folds {
         Some(f) => {
             // Every fold must test something: more folds than units would
@@ -139,8 +254,8 @@ pub fn split(data: &Dataset, cfg: &DataConfig, test_fraction: f64, seed: u64) ->
         left_out: vec![],
         rule: rule_text,
     };
-    for (i, g) in data.graphs.iter().enumerate() {
-        match side[scenes.of[g.sample.as_str()]] {
+    for (i, g) in graphs.iter().enumerate() {
+        match side[scenes.of[g.number]] {
             Side::Test => split.test.push(i),
             Side::Val => split.val.push(i),
             Side::Train => split.train.push(i),
@@ -150,10 +265,16 @@ pub fn split(data: &Dataset, cfg: &DataConfig, test_fraction: f64, seed: u64) ->
     Ok(split)
 }
 
+/// The data a split reads: each graph's member, and the recordings.
+struct Members<'a> {
+    graphs: &'a [Member<'a>],
+    groups: &'a Grouping,
+}
+
 /// The rule `data.split` names, with `auto` made concrete by the data's
 /// recordings; warns when a split by sample would scatter recordings.
 fn choose_rule(
-    data: &Dataset,
+    data: &Members,
     cfg: &DataConfig,
     scenes: &Scenes,
     fractions: (f64, f64),
@@ -165,7 +286,7 @@ fn choose_rule(
         None => fractions,
     };
     let rule = match cfg.split {
-        SplitRule::Auto => match &data.groups {
+        SplitRule::Auto => match data.groups {
             Grouping::PatternFiles => SplitRule::Time,
             Grouping::Column(_) if groups_allow_strata(data, scenes, strata) => SplitRule::Group,
             Grouping::Column(_) => SplitRule::Time,
@@ -173,7 +294,7 @@ fn choose_rule(
         },
         rule => rule,
     };
-    if rule == SplitRule::Sample && data.groups != Grouping::None {
+    if rule == SplitRule::Sample && *data.groups != Grouping::None {
         eprintln!(
             "warning: data.split = \"sample\" on data with recordings ({}): neighbouring frames of one recording land on both sides, \
              so the test accuracy measures memory of near copies and overstates accuracy on a new recording; \
@@ -198,7 +319,7 @@ struct Units {
 /// note, and the units it deals out.
 fn sides(
     rule: SplitRule,
-    data: &Dataset,
+    data: &Members,
     cfg: &DataConfig,
     scenes: &Scenes,
     fractions: (f64, f64),
@@ -215,7 +336,7 @@ fn sides(
             },
         ),
         SplitRule::Group => {
-            if data.groups == Grouping::None {
+            if *data.groups == Grouping::None {
                 bail!(
                     "data.split = \"group\" needs recordings: a `group` column in the CSV (or a wide folder, one recording per pattern file)"
                 );
@@ -282,42 +403,43 @@ enum Side {
 struct Scenes<'a> {
     /// Scene names in order of first appearance.
     order: Vec<&'a str>,
-    /// Sample → index into `order`.
-    of: FastMap<&'a str, usize>,
+    /// Sample (by number) → index into `order`.
+    of: Vec<usize>,
     samples: usize,
 }
 
 impl<'a> Scenes<'a> {
-    fn of(graphs: &'a [Graph]) -> Self {
-        let names: FastSet<&str> = graphs.iter().map(|g| g.sample.as_str()).collect();
-        let scene_of = |s: &'a str| -> &'a str {
-            match s.rsplit_once('~') {
-                Some((base, mask))
-                    if !mask.is_empty()
-                        && mask.bytes().all(|b| b.is_ascii_digit())
-                        && names.contains(base) =>
-                {
-                    base
-                }
-                _ => s,
-            }
+    fn of(graphs: &[Member<'a>]) -> Self {
+        let variant_of = |s: &'a str| -> Option<&'a str> {
+            s.rsplit_once('~')
+                .filter(|(_, mask)| !mask.is_empty() && mask.bytes().all(|b| b.is_ascii_digit()))
+                .map(|(base, _)| base)
         };
+        // Names by number, only where some sample may be a variant.
+        let numbers: FastMap<&str, usize> = if graphs.iter().any(|g| variant_of(g.sample).is_some())
+        {
+            graphs.iter().map(|g| (g.sample, g.number)).collect()
+        } else {
+            FastMap::default()
+        };
+        let samples = graphs.iter().map(|g| g.number + 1).max().unwrap_or(0);
         let mut order = Vec::new();
-        let mut index: FastMap<&str, usize> = FastMap::default();
-        let mut of = FastMap::default();
+        let mut of = vec![usize::MAX; samples];
+        // By the number of the sample that names it: a scene's index into `order`.
+        let mut index = vec![usize::MAX; samples];
         for g in graphs {
-            let sample = g.sample.as_str();
-            if of.contains_key(sample) {
+            if of[g.number] != usize::MAX {
                 continue;
             }
-            let scene = scene_of(sample);
-            let i = *index.entry(scene).or_insert_with(|| {
-                order.push(scene);
-                order.len() - 1
-            });
-            of.insert(sample, i);
+            let (scene, name) = variant_of(g.sample)
+                .and_then(|base| numbers.get(base).map(|&n| (n, base)))
+                .unwrap_or((g.number, g.sample));
+            if index[scene] == usize::MAX {
+                order.push(name);
+                index[scene] = order.len() - 1;
+            }
+            of[g.number] = index[scene];
         }
-        let samples = of.len();
         Self { order, of, samples }
     }
 }
@@ -444,22 +566,22 @@ fn by_scene(order: &[&str], fractions: (f64, f64), folds: Option<Folds>, seed: u
 /// Each scene's recording and label (of its first graph), and the recordings
 /// in order of first appearance.
 fn recordings<'a>(
-    data: &'a Dataset,
+    data: &Members<'a>,
     scenes: &Scenes<'a>,
 ) -> (Vec<usize>, Vec<&'a str>, Vec<Option<&'a str>>) {
     let mut group_of_scene = vec![usize::MAX; scenes.order.len()];
     let mut label_of_group: Vec<Option<&str>> = Vec::new();
     let mut names: Vec<&str> = Vec::new();
     let mut index: HashMap<&str, usize> = HashMap::new();
-    for g in &data.graphs {
-        let scene = scenes.of[g.sample.as_str()];
+    for g in data.graphs {
+        let scene = scenes.of[g.number];
         if group_of_scene[scene] != usize::MAX {
             continue;
         }
         let name = data.groups.of(scenes.order[scene]);
         let k = *index.entry(name).or_insert_with(|| {
             names.push(name);
-            label_of_group.push(g.label.as_deref());
+            label_of_group.push(g.label);
             names.len() - 1
         });
         group_of_scene[scene] = k;
@@ -469,7 +591,7 @@ fn recordings<'a>(
 
 /// Whether a stratified group split gives every label a test share (or, with
 /// a test file, a validation share).
-fn groups_allow_strata(data: &Dataset, scenes: &Scenes, (tf, vf): (f64, f64)) -> bool {
+fn groups_allow_strata(data: &Members, scenes: &Scenes, (tf, vf): (f64, f64)) -> bool {
     let (_, _, labels) = recordings(data, scenes);
     let mut per_label: BTreeMap<Option<&str>, usize> = BTreeMap::new();
     for l in labels {
@@ -486,7 +608,7 @@ fn groups_allow_strata(data: &Dataset, scenes: &Scenes, (tf, vf): (f64, f64)) ->
 /// label's recordings shuffled by one seeded stream). Returns the sides and
 /// the number of recordings.
 fn by_group(
-    data: &Dataset,
+    data: &Members,
     scenes: &Scenes,
     fractions: (f64, f64),
     folds: Option<Folds>,
@@ -515,7 +637,7 @@ fn by_group(
 /// validation, then test, the first `gap` scenes after each border left out. Returns
 /// the sides, the number of recordings and the scenes of the longest.
 fn by_time(
-    data: &Dataset,
+    data: &Members,
     scenes: &Scenes,
     fractions: (f64, f64),
     folds: Option<Folds>,
