@@ -10,10 +10,10 @@ use burn::module::Module;
 use serde_json::json;
 
 use crate::config::Config;
+use crate::config::ModelKind;
 use crate::data::{self, LabelPolicy};
 use crate::device;
 use crate::device::peak_rss_mb;
-use crate::config::ModelKind;
 use crate::models::gcn_gru::config::FAMILY;
 use crate::models::gcn_gru::learner::GcnGruLearner;
 use crate::train::Learner;
