@@ -131,12 +131,35 @@ impl Running {
                 let left = end.saturating_duration_since(Instant::now());
                 self.lines.recv_timeout(left).unwrap_or_else(|_| {
                     panic!(
-                        "{i} of {n} lines by the deadline; stderr: {}",
-                        self.stderr()
+                        "{i} of {n} lines by the deadline; stderr, after SIGTERM (its closing counts say what it took and skipped): {}",
+                        self.stderr_after_sigterm()
                     )
                 })
             })
             .collect()
+    }
+
+    /// Stderr once a SIGTERM had up to 5 s to take effect (for a failure's
+    /// message: the node's closing lines count what it received and skipped).
+    fn stderr_after_sigterm(&self) -> String {
+        let pid = self.child.id().to_string();
+        let _ = Command::new("kill").args(["-TERM", &pid]).status();
+        let end = Instant::now() + Duration::from_secs(5);
+        // Exited and not yet reaped: a zombie.
+        let exited = || {
+            std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(true, |s| {
+                s.rsplit(')')
+                    .next()
+                    .unwrap_or("")
+                    .trim_start()
+                    .starts_with('Z')
+            })
+        };
+        while Instant::now() < end && !exited() {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        std::thread::sleep(Duration::from_millis(200));
+        self.stderr()
     }
 
     /// SIGTERM, then the exit status and stderr.

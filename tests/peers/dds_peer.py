@@ -16,7 +16,8 @@ line {"sec", "nanosec", "results": [[class_id, score], ...]}, and exits 0
 once every graph not marked "skip" was answered (or --expect N answers
 came), 1 at the deadline.
 --reliability best-effort publishes with ROS 2's sensor-data QoS, --period S
-sleeps S between graphs, --settle S waits S after matching before the first.
+sleeps S between graphs, --settle S waits S after matching before the first
+(by default SETTLE where answers are expected, else none).
 --malformed K first sends K messages of the same type name whose detections
 count promises a million detections that are not there; --burst N sends N
 copies of the first graph as fast as the writer takes them before the rest.
@@ -223,6 +224,26 @@ def acked(writer):
     return False
 
 
+# How long hoi's answer writer is given to match a reader this peer made
+# (discovery on loopback takes milliseconds; under load, more).
+SETTLE = 2.0
+
+# How long a writer stays after its last message was acknowledged, as
+# `ros2 topic pub --once` keeps its node alive a moment (--keep-alive). A
+# reliable RustDDS 0.15.1 reader (hoi's, with --reliability reliable) hides
+# for good a sample it acknowledged but had not yet handed over when the
+# writer leaves: removing the writer drops its "received reliably before"
+# marker, and a writer without one reads as having delivered nothing
+# (TopicCache::forget_reliable_writer and reliable_before). Measured beside
+# two busy cores: 4 labels in 60 lost when the peer left at once, 0 in 40
+# when it stayed 1.5 s.
+LINGER = 1.5
+
+
+def linger():
+    time.sleep(LINGER)
+
+
 def wait_matched(entities, deadline):
     while time.monotonic() < deadline:
         if all(count() > 0 for count in entities):
@@ -248,8 +269,13 @@ def publish(args):
         return 1
     # The writer has matched hoi's reader; hoi's reader may not have matched
     # the writer yet, and a best-effort reader drops what a writer it does
-    # not know sends.
-    time.sleep(args.settle)
+    # not know sends. Likewise the reader has matched hoi's answer writer,
+    # but the two sides of a match discover each other apart: until hoi's
+    # writer has matched this reader, an answer it writes (volatile) goes to
+    # nobody: without this wait one graph went unanswered in 1 run of
+    # tests/ros2.rs in 25 on a quiet machine and 1 in 11 beside two busy
+    # cores; with it, none in 20 quiet runs and 10 busy ones.
+    time.sleep(args.settle if args.settle is not None else 0.0 if args.expect == 0 else SETTLE)
     if args.malformed:
         lying = DataWriter(dp, Topic(dp, dds(args.topic), Lying), qos=qos(args.depth))
         if not wait_matched([lambda: len(lying.get_matched_subscriptions())], deadline):
@@ -285,8 +311,11 @@ def publish(args):
             print(json.dumps({"sec": a.header.stamp.sec, "nanosec": a.header.stamp.nanosec, "results": results}), flush=True)
         time.sleep(0.01)
     if not done():
-        print(f"peer: {len(want - seen)} graphs unanswered by the deadline", file=sys.stderr)
+        missing = ", ".join(f"{sec}.{nanosec:09}" for sec, nanosec in sorted(want - seen))
+        print(f"peer: {len(want - seen)} graphs unanswered by the deadline ({missing}; {got} answers came)", file=sys.stderr)
         return 1
+    if args.expect == 0:
+        linger()  # no answer says the graphs were handed over
     return 0
 
 
@@ -298,8 +327,10 @@ def labels(args):
         print("peer: no reader matched the label topic", file=sys.stderr)
         return 1
     writer.write(String(args.text))
-    # Stay until the reader acknowledged it (reliable), then leave.
-    return 0 if acked(writer) else 1
+    # Stay until the reader acknowledged it (reliable), and a moment more.
+    ok = acked(writer)
+    linger()
+    return 0 if ok else 1
 
 
 def frames(args):
@@ -326,6 +357,7 @@ def frames(args):
         if not acked(writer):
             return 1
         time.sleep(args.period)
+    linger()
     return 0
 
 
@@ -365,7 +397,7 @@ def main():
     pub.add_argument("--burst", type=int, default=0)
     pub.add_argument("--reliability", choices=["reliable", "best-effort"], default="reliable")
     pub.add_argument("--period", type=float, default=0.0)
-    pub.add_argument("--settle", type=float, default=0.0)
+    pub.add_argument("--settle", type=float)
     fr = sub.add_parser("frames")
     fr.add_argument("--frames", required=True)
     fr.add_argument("--topic", default="/detections")
