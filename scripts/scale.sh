@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
 # Issue 33 item 5: how hoi train's cost grows with the training set. For each
 # size (graphs of `hoi synth homecare`, 2/3 train), one `hoi train` of
-# configs/ecc.toml for EPOCHS epochs (default 2): seconds per epoch (the last
-# epoch's `seconds` in metrics.csv), µs per training graph, the time line's
-# loading seconds, the whole command's wall time and its peak RSS
-# (/usr/bin/time's %M). Writes target/scale/results.jsonl and prints a table.
+# configs/ecc.toml for at least EPOCHS epochs (default 2), and for as many as
+# make 500 000 training graphs where the set is smaller: an epoch of 2 667
+# graphs takes 45 ms, which one scheduler hiccup moves by a quarter. It
+# reports seconds per epoch (the median of metrics.csv's `seconds` after the
+# first epoch, whose allocations are the process's first), µs per training
+# graph, the time line's loading seconds, the whole command's wall time and
+# its peak RSS (/usr/bin/time's %M). Writes target/scale/results.jsonl.
 # usage: scripts/scale.sh [EPOCHS] [SIZES...]   (default sizes: 4000 40000 400000)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -24,8 +27,11 @@ for n in "${sizes[@]}"; do
   rows=$(( $(wc -l <"$data") - 1 ))
   run="$out/run-$n"
   rm -rf "$run"
+  train_graphs=$(( n * 2 / 3 ))
+  n_epochs=$(( (500000 + train_graphs - 1) / train_graphs ))
+  [ "$n_epochs" -ge "$epochs" ] || n_epochs=$epochs
   /usr/bin/time -f "%e %M" -o "$out/time-$n" "$hoi" train --config configs/ecc.toml --data "$data" \
-    --out "$run" --epochs "$epochs" --set "data.max_rows=$(( rows + 1 ))" 2>"$out/train-$n.log" >/dev/null
+    --out "$run" --epochs "$n_epochs" --set "data.max_rows=$(( rows + 1 ))" 2>"$out/train-$n.log" >/dev/null
   read -r wall rss_kib <"$out/time-$n"
   python3 - "$n" "$rows" "$run" "$wall" "$rss_kib" "$out/train-$n.log" >>"$out/results.jsonl" <<'PY'
 import csv, json, re, sys
@@ -33,9 +39,11 @@ n, rows, run, wall, rss, log = sys.argv[1:]
 m = list(csv.DictReader(open(f"{run}/metrics.csv")))
 split = json.load(open(f"{run}/split.json"))
 train = len(split["train"])
-epoch_s = float(m[-1]["seconds"])
+seconds = sorted(float(r["seconds"]) for r in m[1:]) or [float(m[-1]["seconds"])]
+epoch_s = seconds[len(seconds) // 2]
 load = re.search(r"loading ([0-9.]+) s", open(log).read())
-print(json.dumps({"graphs": int(n), "rows": int(rows), "train_graphs": train, "epoch_s": round(epoch_s, 3),
+print(json.dumps({"graphs": int(n), "rows": int(rows), "train_graphs": train, "epochs": len(m),
+                  "epoch_s": round(epoch_s, 4),
                   "us_per_train_graph": round(1e6 * epoch_s / train, 2),
                   "loading_s": float(load.group(1)) if load else None,
                   "wall_s": float(wall), "peak_rss_mb": round(int(rss) / 1024, 1)}))
