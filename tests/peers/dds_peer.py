@@ -273,8 +273,8 @@ def publish(args):
     # but the two sides of a match discover each other apart: until hoi's
     # writer has matched this reader, an answer it writes (volatile) goes to
     # nobody: without this wait one graph went unanswered in 1 run of
-    # tests/ros2.rs in 25 on a quiet machine and 1 in 11 beside two busy
-    # cores; with it, none in 20 quiet runs and 10 busy ones.
+    # tests/ros2.rs in 11 beside two busy cores; with it, in none of 20
+    # quiet runs and 10 busy ones.
     time.sleep(args.settle if args.settle is not None else 0.0 if args.expect == 0 else SETTLE)
     if args.malformed:
         lying = DataWriter(dp, Topic(dp, dds(args.topic), Lying), qos=qos(args.depth))
