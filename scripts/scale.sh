@@ -27,7 +27,7 @@ for n in "${sizes[@]}"; do
   rows=$(( $(wc -l <"$data") - 1 ))
   run="$out/run-$n"
   rm -rf "$run"
-  train_graphs=$(( n * 2 / 3 ))
+  train_graphs=$(( n * 2 / 3 ))    # about split.json's count, which comes after the run
   n_epochs=$(( (500000 + train_graphs - 1) / train_graphs ))
   [ "$n_epochs" -ge "$epochs" ] || n_epochs=$epochs
   /usr/bin/time -f "%e %M" -o "$out/time-$n" "$hoi" train --config configs/ecc.toml --data "$data" \

@@ -123,56 +123,51 @@ impl Running {
         }
     }
 
-    /// The next `n` stdout lines, within `within`.
-    fn lines(&self, n: usize, within: Duration) -> Vec<String> {
+    /// The next `n` stdout lines, within `within`. Short of them, the
+    /// process is stopped first, so that the failure shows its closing
+    /// counts (what it received and skipped).
+    fn lines(&mut self, n: usize, within: Duration) -> Vec<String> {
         let end = Instant::now() + within;
-        (0..n)
-            .map(|i| {
-                let left = end.saturating_duration_since(Instant::now());
-                self.lines.recv_timeout(left).unwrap_or_else(|_| {
+        let mut got = Vec::with_capacity(n);
+        while got.len() < n {
+            let left = end.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) => got.push(line),
+                Err(_) => {
+                    self.terminate(Duration::from_secs(5));
                     panic!(
-                        "{i} of {n} lines by the deadline; stderr, after SIGTERM (its closing counts say what it took and skipped): {}",
-                        self.stderr_after_sigterm()
+                        "{} of {n} lines by the deadline; stderr, after SIGTERM: {}",
+                        got.len(),
+                        self.stderr()
                     )
-                })
-            })
-            .collect()
+                }
+            }
+        }
+        got
     }
 
-    /// Stderr once a SIGTERM had up to 5 s to take effect (for a failure's
-    /// message: the node's closing lines count what it received and skipped).
-    fn stderr_after_sigterm(&self) -> String {
+    /// SIGTERM, then its exit status once it exited, if within `within`.
+    fn terminate(&mut self, within: Duration) -> Option<std::process::ExitStatus> {
         let pid = self.child.id().to_string();
-        let _ = Command::new("kill").args(["-TERM", &pid]).status();
-        let end = Instant::now() + Duration::from_secs(5);
-        // Exited and not yet reaped: a zombie.
-        let exited = || match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-            Ok(stat) => stat
-                .rsplit(')')
-                .next()
-                .is_some_and(|s| s.trim_start().starts_with('Z')),
-            Err(_) => true,
-        };
-        while Instant::now() < end && !exited() {
+        Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+        let end = Instant::now() + within;
+        while Instant::now() < end {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                // The reader threads take the last of its output.
+                std::thread::sleep(Duration::from_millis(100));
+                return Some(status);
+            }
             std::thread::sleep(Duration::from_millis(50));
         }
-        std::thread::sleep(Duration::from_millis(200));
-        self.stderr()
+        None
     }
 
     /// SIGTERM, then the exit status and stderr.
     fn stop(mut self) -> (std::process::ExitStatus, String) {
-        let pid = self.child.id().to_string();
-        Command::new("kill").args(["-TERM", &pid]).status().unwrap();
-        let end = Instant::now() + Duration::from_secs(20);
-        loop {
-            if let Some(status) = self.child.try_wait().unwrap() {
-                std::thread::sleep(Duration::from_millis(100));
-                return (status, self.stderr());
-            }
-            assert!(Instant::now() < end, "no exit after SIGTERM");
-            std::thread::sleep(Duration::from_millis(50));
-        }
+        let status = self
+            .terminate(Duration::from_secs(20))
+            .expect("no exit after SIGTERM");
+        (status, self.stderr())
     }
 
     /// Peak resident memory, from /proc.
@@ -299,7 +294,7 @@ fn the_node_answers_an_independent_dds_peer_as_infer_does() {
     let d = domain(0).to_string();
     // A reliable reader: the burst below is retransmitted where a datagram
     // is lost, so the graphs after it all arrive.
-    let node = Running::start(
+    let mut node = Running::start(
         hoi()
             .args(["ros2", "--domain-id", &d, "--depth", "64"])
             .args(["--reliability", "reliable", "--run"])
@@ -545,7 +540,7 @@ fn the_recorder_survives_a_kill_and_resumes() {
     };
     let spec = dir.path().join("first.json");
     std::fs::write(&spec, graphs_json(&graphs[..6], None).to_string()).unwrap();
-    let recorder = record();
+    let mut recorder = record();
     recorder.wait_for_stderr("recording to", Duration::from_secs(20));
     send_label(&d, "eating");
     let spec = spec.to_str().unwrap();
@@ -602,7 +597,7 @@ fn the_recorder_survives_a_kill_and_resumes() {
     let again = graphs_json(&graphs[..1], None)[0].clone();
     json.as_array_mut().unwrap().push(again);
     std::fs::write(&spec, json.to_string()).unwrap();
-    let recorder = record();
+    let mut recorder = record();
     recorder.wait_for_stderr("resuming", Duration::from_secs(20));
     assert!(
         recorder.stderr().contains("cut off a torn last row"),
@@ -749,7 +744,7 @@ fn a_robot_takes_its_view_from_ros2_topics() {
     );
     assert!(e.contains("--sample is a flag of --ros2"), "{e}");
     let d = domain(2).to_string();
-    let robot = Running::start(
+    let mut robot = Running::start(
         hoi()
             .args(["robot", "--robot", "r0", "--startup-ms", "100", "--run"])
             .arg(&run)

@@ -275,7 +275,9 @@ def publish(args):
     # nobody: without this wait one graph went unanswered in 1 run of
     # tests/ros2.rs in 11 beside two busy cores; with it, in none of 20
     # quiet runs and 10 busy ones.
-    time.sleep(args.settle if args.settle is not None else 0.0 if args.expect == 0 else SETTLE)
+    if args.settle is None:
+        args.settle = 0.0 if args.expect == 0 else SETTLE
+    time.sleep(args.settle)
     if args.malformed:
         lying = DataWriter(dp, Topic(dp, dds(args.topic), Lying), qos=qos(args.depth))
         if not wait_matched([lambda: len(lying.get_matched_subscriptions())], deadline):
