@@ -7,12 +7,21 @@
 # and file, checks that both references compute hoi's network (probabilities
 # against `hoi infer` on an export, 1e-5), times whole training commands, runs
 # the GCN-GRU comparison (scripts/bench-gcn-gru.sh), the fleet and the live
-# pipe, and prints the tables as markdown (also in OUT/tables.md; every JSON
-# line beside it).
+# pipe, the training set from 4 000 to 4 M graphs (scripts/scale.sh) and CSV
+# parsing beside pandas and polars, and prints the tables as markdown (also
+# in OUT/tables.md; every JSON line beside it). On a fresh clone (no
+# target/release/hoi) it first times README's first command, scripts/demo.sh
+# (its CPU-only build included), then the default build with --timings.
 #
 # usage: bash scripts/benchmarks.sh [--no-build] [--quick] [--threads N] [--epochs E] [--pyg-epochs E]
+#                                   [--demo | --no-demo] [--no-scale] [--scale-rounds R]
 #   --no-build      measure the binary as it is (HOI=path implies it)
-#   --quick         a smoke run: 5 epochs, 1 PyG epoch, no autodiff run, no fleet
+#   --quick         a smoke run: 5 epochs, 1 PyG epoch, no autodiff run, no fleet,
+#                   the scale sweep at 4 000 and 40 000 graphs in one round
+#   --demo          time scripts/demo.sh first even if target/ holds a build
+#                   (default: only on a fresh clone); --no-demo never
+#   --no-scale      leave out scripts/scale.sh (3 rounds up to 4 M graphs: 10-15 minutes)
+#   --scale-rounds R  its rounds (default 3)
 #   --threads N     every program computes on N threads (default 2)
 #   --epochs E      hoi and torch_ecc.py epochs, timed and whole-command (default 100)
 #   --pyg-epochs E  PyG epochs (default 3: one takes 15-100 s on 2 cores)
@@ -24,10 +33,13 @@
 #                     target/torch/bin/pip install torch==2.15.0 --index-url https://download.pytorch.org/whl/cpu
 #                     target/torch/bin/pip install torch_geometric==2.8.1 numpy
 #                   (torch 2.16 removed torch.jit.script, which torch_geometric 2.8.1 imports)
+#   CSV_PYTHON=path a python with pandas and polars for the CSV comparison (default
+#                   target/csvpeers/bin/python; without one that step is left out). To make one:
+#                     python3 -m venv target/csvpeers && target/csvpeers/bin/pip install pandas polars
 #   OUT=dir         where everything goes (default target/benchmarks; emptied first)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-threads=2 epochs=100 pyg_epochs=3 build=1 quick=0
+threads=2 epochs=100 pyg_epochs=3 build=1 quick=0 demo=auto scale=1 scale_rounds=3
 while [ $# -gt 0 ]; do
   case "$1" in
     --no-build) build=0 ;;
@@ -35,6 +47,10 @@ while [ $# -gt 0 ]; do
     --threads) threads=$2; shift ;;
     --epochs) epochs=$2; shift ;;
     --pyg-epochs) pyg_epochs=$2; shift ;;
+    --demo) demo=1 ;;
+    --no-demo) demo=0 ;;
+    --no-scale) scale=0 ;;
+    --scale-rounds) scale_rounds=$2; shift ;;
     *) echo "benchmarks.sh: unknown argument $1 (see the usage at the top of the script)" >&2; exit 2 ;;
   esac
   shift
@@ -66,12 +82,28 @@ timed() {
   echo "benchmarks.sh: $name $(tail -1 "$out/wall.txt" | cut -d' ' -f2-) (s, load)" >&2
 }
 
+# README's first command, as a newcomer runs it on a fresh clone: its own
+# CPU-only build, data, training, evaluation. Before the default build, which
+# then reuses what the demo's build compiled with unchanged features.
+if [ "$demo" = auto ]; then
+  if [ "$build" = 1 ] && [ ! -e target/release/hoi ]; then demo=1; else demo=0; fi
+fi
+if [ "$demo" = 1 ]; then
+  if [ -e target/release/hoi ]; then echo "a clone whose target/ held a build" >"$out/demo.kind"
+  else echo "a fresh clone (no target/)" >"$out/demo.kind"; fi
+  timed demo bash scripts/demo.sh
+fi
+
 build_s=None build_kind=None
 if [ "$build" = 1 ]; then
-  if [ -x target/release/hoi ]; then build_kind='"incremental: target/ held a build"'; else build_kind='"clean"'; fi
+  if [ "$demo" = 1 ]; then build_kind='"after the demo: its CPU-only build reused where features match"'
+  elif [ -x target/release/hoi ]; then build_kind='"incremental: target/ held a build"'
+  else build_kind='"clean"'; fi
   t0=$(now)
-  cargo build --release --locked
+  rm -rf target/cargo-timings
+  cargo build --release --locked --timings
   build_s=$(awk -v a="$t0" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }')
+  cp target/cargo-timings/cargo-timing.html "$out/cargo-timing.html"
 fi
 
 # The machine, once at the start (and the load average again at the end).
@@ -175,6 +207,26 @@ if [ "$quick" = 0 ]; then
   timed robots "$hoi" --threads "$threads" bench --case robots
 fi
 timed live "$hoi" --threads "$threads" bench --case live
+
+# How cost grows with the training set, and CSV parsing beside pandas and polars.
+if [ "$scale" = 1 ]; then
+  scale_args=(--rounds "$scale_rounds")
+  if [ "$quick" = 1 ]; then scale_args=(--rounds 1 4000 40000); fi
+  timed scale env OUT="$out/scale" HOI="$hoi" bash scripts/scale.sh --threads "$threads" "${scale_args[@]}"
+fi
+# The sweep's two largest files (a quick sweep has neither).
+csv_python=${CSV_PYTHON:-target/csvpeers/bin/python}
+csv_sizes="400000 4000000"; if [ "$quick" = 1 ]; then csv_sizes=""; fi
+if [ "$scale" = 1 ] && [ -n "$csv_sizes" ] && "$csv_python" -c "import pandas, polars" 2>/dev/null; then
+  for n in $csv_sizes; do
+    f=target/scale/data/homecare-$n.csv
+    if [ -s "$f" ]; then
+      timed "csv-$n" env POLARS_MAX_THREADS="$threads" "$csv_python" scripts/bench/csv_load.py "$f"
+    fi
+  done
+else
+  echo "benchmarks.sh: no CSV comparison (no scale sweep, or $csv_python lacks pandas / polars)" >&2
+fi
 
 python3 - "$out/machine.json" <<'PY'
 import json, os, sys

@@ -260,6 +260,84 @@ if lv:
               f"{d['answer_latency_ms_p99']} |")
     print()
 
+# --- the first result and the build --------------------------------------------------------
+def text(*names):
+    return "\n".join(open(path(n)).read() for n in names if os.path.exists(path(n)))
+
+
+def mins(seconds):
+    m, sec = divmod(round(seconds), 60)
+    return f"{m} min {sec} s"
+
+
+if wall("demo") is not None:
+    t = text("demo.err", "demo.json")
+    fin = re.search(r"Finished `release` profile .* in (.*)$", t, re.M)
+    accs = re.findall(r"^accuracy ([0-9.]+) % on ([0-9]+) graphs", t, re.M)
+    work = re.search(r"^time: (.*)$", t, re.M)
+    print("### README's first command (`bash scripts/demo.sh`)")
+    print()
+    kind = text("demo.kind").strip() or "a clone"
+    print(f"From {kind} to the confusion matrix: **{mins(wall('demo'))}** in all (`date` around it), of which cargo's CPU-only build "
+          f"(`--no-default-features`, crates already downloaded) said {fin.group(1) if fin else '?'}; "
+          f"`hoi train`'s time line: {work.group(1) if work else '?'}. "
+          + ("Accuracy " + " and ".join(f"{a} % on {n} graphs" for a, n in accs)
+             + " (the test split, then the freshly generated set)." if accs else ""))
+    print()
+
+if os.path.exists(path("cargo-timing.html")):
+    t = open(path("cargo-timing.html")).read()
+    m = re.search(r"const UNIT_DATA = (\[.*?\]);", t, re.S)
+    units = json.loads(m.group(1)) if m else []
+    cpu = sum(u.get("duration", 0) for u in units)
+
+    def unit_name(u):
+        target = u.get("target", "").strip()
+        return u["name"] + (" (build script)" if "build-script" in target or "build script" in target else "")
+    top = sorted(units, key=lambda u: -u.get("duration", 0))[:10]
+    print("### The default build (`cargo build --release --locked --timings`)")
+    print()
+    print(f"{mins(machine['build_s'])} wall-clock ({machine['build_kind']}); "
+          f"{len(units)} units, {num(cpu)} s of compilation summed over units. The largest: "
+          + ", ".join(f"{unit_name(u)} {u['duration']:.1f} s" for u in top) + ".")
+    print()
+
+sc = path("scale/scale.md")
+if os.path.exists(sc):
+    print("### The training set from 4 000 to 4 million graphs (`scripts/scale.sh`)")
+    print()
+    print("`configs/ecc.toml` on `synth homecare` files of each size (2/3 train), for at least 2 epochs and "
+          "enough to train 500 000 graphs after the first; the epoch is the median after the first, "
+          "loading everything `hoi train` does before its first epoch, the whole command from start to "
+          "exit, peak RSS the maximum resident set (`/usr/bin/time`).")
+    print()
+    print(open(sc).read().strip())
+    print()
+
+csvs = [first(k + ".json") for k in walls if k.startswith("csv-")]
+csvs = [c for c in csvs if c]
+if csvs:
+    scale_rows = {}
+    if os.path.exists(path("scale/summary.json")):
+        scale_rows = {r["graphs"]: r for r in json.load(open(path("scale/summary.json")))["sizes"]}
+    print("### CSV parsing beside pandas and polars (`scripts/bench/csv_load.py`)")
+    print()
+    print(f"Best of {csvs[0]['repeats']}, file in the page cache; pandas {csvs[0]['pandas']} (its C parser: one "
+          f"thread), polars {csvs[0]['polars']} on {csvs[0]['polars_threads']} threads: parsing into typed "
+          "columns only. hoi's figure is `hoi train`'s loading in the sweep above (median), which also checks "
+          "every row, groups rows into graphs, encodes, fingerprints every sample and splits.")
+    print()
+    print("| file | rows | MB | pandas, s | polars, s | hoi loading, s | hoi / pandas | hoi / polars |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for c in csvs:
+        g = int(re.search(r"homecare-([0-9]+)\.csv", c["file"]).group(1))
+        h = scale_rows.get(g, {}).get("loading_s")
+        over_pandas = f"{h / c['pandas_s']:.1f}×" if h else "–"
+        over_polars = f"{h / c['polars_s']:.1f}×" if h else "–"
+        print(f"| {os.path.basename(c['file'])} | {num(c['rows'])} | {c['bytes'] / 1e6:.0f} | {c['pandas_s']} | "
+              f"{c['polars_s']} | {num(h, 1) if h is not None else '–'} | {over_pandas} | {over_polars} |")
+    print()
+
 print("Every step of this sitting, its wall-clock and the 1-minute load average as it ended (its own "
       "threads count in it: a quiet machine reads about the thread count): " +
       ", ".join(f"{k} {v:.1f} s ({loads[k]})" for k, v in walls.items()) + ".")
