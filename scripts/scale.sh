@@ -51,10 +51,8 @@ load_start=$(cut -d' ' -f1-3 /proc/loadavg)
 for n in "${sizes[@]}"; do
   file="$data_dir/homecare-$n.csv"
   per=$(( (n + 5) / 6 ))          # 6 scenarios: a per-scenario count
-  if [ ! -s "$file" ]; then
-    "$hoi" synth homecare --per-scenario "$per" --seed 0 --out "$file.part" >/dev/null
-    mv "$file.part" "$file"
-  fi
+  # hoi writes it through a temporary file and a rename: a killed run leaves no half file.
+  [ -s "$file" ] || "$hoi" synth homecare --per-scenario "$per" --seed 0 --out "$file" >/dev/null
 done
 
 count=${#sizes[@]}

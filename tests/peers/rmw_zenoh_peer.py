@@ -201,9 +201,23 @@ def publish(args):
         att = z_serialize((Int64(seq), Int64(time.time_ns()), gid))
         pub.put(payload, attachment=att)
 
-    time.sleep(0.3)
+    # A put before the session knows of hoi's subscriber goes nowhere: wait
+    # for zenoh to match each publisher with it (the token above is the
+    # router's news; this is the publisher's own), not a fixed time.
+    def matched(publisher, what):
+        while time.monotonic() < deadline:
+            if publisher.matching_status.matching:
+                return True
+            time.sleep(0.02)
+        print(f"peer: the {what} publisher never matched hoi's subscriber", file=sys.stderr)
+        return False
+
+    if not matched(pub, "detections"):
+        return 1
     if args.label is not None:
         label_pub = s.declare_publisher(f"{d}/{label_topic}/{dds(STRING)}/{ts.hash_rihs01(STRING)}")
+        if not matched(label_pub, "label"):
+            return 1
         text = ts.types[STRING](data=args.label)
         label_pub.put(bytes(ts.serialize_cdr(text, STRING)),
                       attachment=z_serialize((Int64(1), Int64(time.time_ns()), os.urandom(16))))
