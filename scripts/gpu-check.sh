@@ -10,9 +10,12 @@
 #   EPOCHS=5 bash scripts/gpu-check.sh
 #   HOI=target/release/hoi bash scripts/gpu-check.sh --no-build
 #
-# Each row: seconds per training epoch (the median of the timed epochs, a
-# checkpoint-free loop of `hoi train`'s learner), graphs per second through
-# one batched forward pass of the test graphs, and one graph a call (p50).
+# Each row: the training path `hoi train` takes on that device (flex: the
+# fused CPU step; wgpu: burn's autodiff on the GPU), seconds per training
+# epoch (the median of the timed epochs, a checkpoint-free loop of `hoi
+# train`'s learner), graphs per second through one batched forward pass of
+# the test graphs on the device, and one graph a call (p50). On llvmpipe a
+# wgpu epoch of 12 000 graphs takes many minutes: EPOCHS=1 there.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ "${1:-}" = "--no-build" ] || cargo build --release --locked
@@ -34,11 +37,11 @@ done
 python3 - "$dir/bench.jsonl" <<'PY'
 import json, sys
 rows = [json.loads(l) for l in open(sys.argv[1]) if l.startswith("{")]
-print("| device | batch | train s / epoch | batched graphs / s | one graph p50 (µs) |")
-print("|---|---:|---:|---:|---:|")
+print("| device | batch | training path | train s / epoch | batched graphs / s | one graph p50 (µs) |")
+print("|---|---:|---|---:|---:|---:|")
 for r in rows:
     if "error" in r:
-        print(f"| {r['device']} | {r['batch']} | {r['error']} | | |")
+        print(f"| {r['device']} | {r['batch']} | {r['error']} | | | |")
         continue
-    print(f"| {r['device']} | {r['batch']} | {r['train_epoch_s']:.4f} | {r['batched_graphs_per_s']:.0f} | {r['infer_us_p50']:.1f} |")
+    print(f"| {r['device']} | {r['batch']} | {r.get('training', '?')} | {r['train_epoch_s']:.4f} | {r['batched_graphs_per_s']:.0f} | {r['infer_us_p50']:.1f} |")
 PY

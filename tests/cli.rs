@@ -635,6 +635,52 @@ fn wgpu_is_selectable_and_fails_clearly_without_an_adapter() {
     assert!(cfg!(feature = "wgpu") || !out.status.success());
 }
 
+/// `hoi bench` times the training path `hoi train` takes on the device it
+/// names, and says which: the fused CPU step on flex, burn's autodiff on
+/// wgpu (it once kept its config's default device, so `--device wgpu`
+/// timed the CPU's fused step under the GPU's name).
+#[test]
+fn bench_times_the_training_path_of_its_device_and_names_it() {
+    let dir = common::tempdir();
+    let (data, _) = tiny_setup(dir.path(), 6);
+    let bench = |device: &str| {
+        hoi()
+            .args(["bench", "--threads", "2", "--train", "18", "--epochs", "1"])
+            .args(["--calls", "2", "--batch", "6", "--device", device, "--data"])
+            .arg(&data)
+            .output()
+            .unwrap()
+    };
+    let line = |out: &std::process::Output| -> serde_json::Value {
+        serde_json::from_str(stdout(out).lines().next().unwrap()).unwrap()
+    };
+    let cpu = bench("flex");
+    assert!(
+        cpu.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cpu.stderr)
+    );
+    let cpu = line(&cpu);
+    assert_eq!(cpu["device"], "flex", "{cpu}");
+    assert_eq!(cpu["training"], "fused step", "{cpu}");
+    assert_eq!(cpu["train_graphs"], 18, "{cpu}");
+    let gpu = bench("wgpu");
+    let stderr = String::from_utf8_lossy(&gpu.stderr);
+    if gpu.status.success() {
+        let gpu = line(&gpu);
+        assert_eq!(gpu["device"], "wgpu", "{gpu}");
+        assert_eq!(gpu["training"], "burn autodiff", "{gpu}");
+    } else {
+        // No adapter (or a build without wgpu): a clean error, not a panic.
+        assert_eq!(gpu.status.code(), Some(1), "{stderr}");
+        assert!(
+            stderr.contains("no usable GPU adapter")
+                || stderr.contains("built without the `wgpu` feature"),
+            "{stderr}"
+        );
+    }
+}
+
 #[test]
 fn word_vectors_give_unseen_classes_a_vector() {
     let dir = common::tempdir();

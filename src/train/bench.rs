@@ -48,6 +48,11 @@ pub enum FleetMode {
     Router,
 }
 
+/// What a case's `training` field says it timed.
+pub fn training_path(fused: bool) -> &'static str {
+    if fused { "fused step" } else { "burn autodiff" }
+}
+
 /// The hex SHA-256 of a file's bytes, as scripts/bench/common.py's `sha256`.
 pub fn file_sha256(path: &std::path::Path) -> Result<String> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;

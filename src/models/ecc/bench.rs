@@ -16,7 +16,7 @@ use crate::device::peak_rss_mb;
 use crate::models::ecc::learner::EccLearner;
 use crate::models::ecc::predict;
 use crate::report;
-use crate::train::bench::{BenchOptions, Quantiles, round, scratch_dir};
+use crate::train::bench::{BenchOptions, Quantiles, round, scratch_dir, training_path};
 use crate::train::{Learner, Part};
 use crate::{device, synth};
 
@@ -54,6 +54,7 @@ pub(super) fn run(opts: &BenchOptions, references: &[serde_json::Value]) -> Resu
         "train_graphs": learner.train_len(),
         "test_graphs": test.len(),
         "epochs_timed": opts.epochs,
+        "training": training_path(learner.trains_fused()),
         "batch": opts.batch,
         "train_epoch_s": round(train_epoch_s, 4),
         "train_100_epochs_s_est": round(train_epoch_s * 100.0, 1),
@@ -130,6 +131,9 @@ fn ecc_learner(opts: &BenchOptions) -> Result<EccLearner> {
     (config.data.min_nodes, config.data.max_nodes) = (1, 1024);
     config.train.batch_size = opts.batch;
     config.train.learning_rate = 1e-3;
+    // The learner picks its training path by the config's device: on
+    // `--device wgpu` burn's autodiff on the GPU, not the CPU's fused step.
+    config.train.device = opts.device;
     let learner = (|| {
         data::write_canonical(File::create(dir.join("train.csv"))?, &graphs[..n_train])?;
         data::write_canonical(File::create(dir.join("test.csv"))?, &graphs[n_train..])?;

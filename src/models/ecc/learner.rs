@@ -76,6 +76,12 @@ impl EccLearner {
         fused::unsupported(&self.arch, cfg.graph.edge_distance, training)
     }
 
+    /// Whether training takes the fused step (else burn's autodiff), as
+    /// [`Learner::summary`] says: what `hoi bench` timed.
+    pub(crate) fn trains_fused(&self) -> bool {
+        self.g.config().train.fused && self.not_fused(true).is_none()
+    }
+
     /// `net`'s weights laid out for the fused pass, where `train.fused` asks
     /// for it and it covers the network.
     fn fused(&self, net: &EccNet, training: bool) -> Option<FusedEcc> {

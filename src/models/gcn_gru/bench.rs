@@ -47,6 +47,9 @@ pub(super) fn run(opts: &BenchOptions, _references: &[serde_json::Value]) -> Res
     (config.data.val_fraction, config.data.test_fraction) = (0.0, 0.0);
     config.train.batch_size = 64;
     config.train.learning_rate = 1e-3;
+    // The learner picks its training path by the config's device: on
+    // `--device wgpu` burn's autodiff on the GPU, not the CPU's fused step.
+    config.train.device = opts.device;
     let dir = scratch_dir("gcn-gru")?;
     config.data.path = Some(dir.join("sequences.csv"));
     let learner = (|| {
@@ -97,6 +100,7 @@ pub(super) fn run(opts: &BenchOptions, _references: &[serde_json::Value]) -> Res
         "train_windows": learner.train_len(),
         "batch": learner.config().train.batch_size,
         "epochs_timed": opts.epochs,
+        "training": crate::train::bench::training_path(learner.trains_fused()),
         "train_epoch_s": round(epoch, 3),
         "train_windows_per_s": (learner.train_len() as f64 / epoch).round(),
         "frames_answered": frames,

@@ -142,6 +142,12 @@ impl GcnGruLearner {
         fused::unsupported(self.arch(), training)
     }
 
+    /// Whether training takes the fused step (else burn's autodiff), as
+    /// [`Learner::summary`] says: what `hoi bench` timed.
+    pub(crate) fn trains_fused(&self) -> bool {
+        self.config.train.fused && self.not_fused(true).is_none()
+    }
+
     /// `net`'s weights laid out for the fused pass, where `train.fused` asks
     /// for it and it covers the network.
     fn fused(&self, net: &GcnGru, training: bool) -> Option<FusedGcnGru> {
