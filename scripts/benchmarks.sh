@@ -100,7 +100,6 @@ if [ "$build" = 1 ]; then
   elif [ -x target/release/hoi ]; then build_kind='"incremental: target/ held a build"'
   else build_kind='"clean"'; fi
   t0=$(now)
-  rm -rf target/cargo-timings
   cargo build --release --locked --timings
   build_s=$(awk -v a="$t0" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }')
   cp target/cargo-timings/cargo-timing.html "$out/cargo-timing.html"
