@@ -195,6 +195,16 @@ fi
 
 # GCN-GRU against its PyTorch version.
 timed gcn-gru env OUT="$out/gcn-gru" HOI="$hoi" PYTHON="$PYTHON" bash scripts/bench-gcn-gru.sh --no-build 3 100 "$threads"
+# What torch_gcn_gru.py's defaults (torch.nn.GRU, Adam fused=True, eager) were chosen by.
+gcn_variants="nn:foreach:eager per-slot:fused:eager"
+if [ "$quick" = 0 ]; then gcn_variants="$gcn_variants nn:fused:compile"; fi
+g="$out/gcn-gru"
+for v in $gcn_variants; do
+  IFS=: read -r gru adam mode <<<"$v"
+  flag=(); if [ "$mode" = compile ]; then flag=(--compile); fi
+  timed "gcn-variant-$gru-$adam-$mode" "$PYTHON" -W ignore scripts/bench/torch_gcn_gru.py "$g/export" "$g/f.csv" \
+    "$g/windows.jsonl" --epochs 3 --threads "$threads" --gru "$gru" --adam "$adam" "${flag[@]}"
+done
 python3 - "$out/machine.json" <<'PY'
 import json, sys
 m = json.load(open(sys.argv[1])); m["gcn_sequences"] = 100

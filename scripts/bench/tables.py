@@ -228,6 +228,24 @@ if gh or gt:
         print(f"| probabilities against `hoi infer`, max abs diff | {gt['parity_max_abs_diff']:.1e} | | |")
     print()
 
+# --- torch_gcn_gru.py's alternatives -----------------------------------------------------
+gv = [first(k + ".json") for k in walls if k.startswith("gcn-variant-")]
+gv = [d for d in gv if d]
+if gv and gt:
+    print("### What `torch_gcn_gru.py` tried (3 epochs of training each)")
+    print()
+    print("| GRU input | Adam | mode | first epoch, s | median of later epochs, s | windows / s | one frame p50 µs |")
+    print("|---|---|---|---|---|---|---|")
+    for d in [gt] + gv:
+        gru = "`torch.nn.GRU`, concatenated input" if d.get("gru", "nn") == "nn" else "projected per view slot"
+        adam = "`fused=True`" if d.get("adam") == "fused" else "foreach (the default)"
+        mode = "`torch.compile` (dynamic shapes)" if d.get("compile") else "eager"
+        kept = " (kept)" if d is gt else ""
+        print(f"| {gru}{kept} | {adam} | {mode} | {num(d.get('first_epoch_s'))} | "
+              f"{num(d.get('later_epochs_median_s'))} | {num(d.get('train_windows_per_s'))} | "
+              f"{num(d.get('frame_us_p50'))} |")
+    print()
+
 # --- robots ------------------------------------------------------------------------------
 rb = lines("robots.json")
 if rb:

@@ -13,6 +13,20 @@ ends f ≥ first + (steps − 1)·stride with (f − first − (steps − 1)·st
 seconds per epoch. Concat fusion with fixed robot slots, `distance` edge weights, centre
 readout and node positions (configs/gcn_gru.toml) only.
 
+What was tried, and kept where faster (3 epochs of the 8535 windows of `scripts/bench-gcn-gru.sh`,
+2 threads, 2026-12-24 13:50-14:00 UTC on the 2-core AVX2 machine, one run each; `bash
+scripts/benchmarks.sh` measures every alternative again in its sitting):
+  - Adam: `fused=True` 2.16 s an epoch against the default foreach 2.53 s: fused kept (--adam).
+  - the GRU's input projection per view slot (each slot's block of W_ih meets the views once,
+    a step's input gates the sum of the rows its slots pick; a hand-written recurrence):
+    3.04-3.27 s an epoch, frame 1 620 µs against 1 004: `torch.nn.GRU` on the concatenated
+    input kept (--gru). A shuffled batch of 64 windows shares few views (windows of one frame
+    and robot set rarely meet), so there is little to project once, and nn.GRU's recurrence
+    is one C++ call.
+  - `torch.compile` (dynamic shapes): first epoch 22.6 s, later ones 5.47 s: eager kept.
+  - padding: every view is padded to the largest view of the file; a shuffled batch of 64
+    windows embeds some 1 300 views, which reach that size anyway.
+
 usage: torch_gcn_gru.py EXPORT_DIR DATA.csv WINDOWS.jsonl [--epochs 3] [--batch 64] [--threads 2]
 """
 import argparse
@@ -48,6 +62,7 @@ class DenseGcnGru(nn.Module):
         self.fc = nn.Linear(*t["fc1.weight"].shape[::-1])
         self.fc.weight.data, self.fc.bias.data = t["fc1.weight"].clone(), t["fc1.bias"].clone()
         self.robots, self.pose_dim, self.classes = len(a["robots"]), a["pose_dim"], classes
+        self.per_slot = False
 
     def embed(self, ids, pos, w, mask):
         """Views [V, M+1] (centre first; mask marks real nodes), edge weights w [V, M] → [V, E]."""
@@ -84,8 +99,45 @@ class DenseGcnGru(nn.Module):
             for r in range(self.robots):
                 parts += [g[:, :, 1 + r], seen[:, :, 1 + r]]
             parts.append(onehot[:, None].expand(-1, slot.shape[1], -1))
-        out, _ = self.gru(torch.cat(parts, 2))
-        return self.fc(out[:, -1])
+        if not self.per_slot:
+            out, _ = self.gru(torch.cat(parts, 2))
+            return self.fc(out[:, -1])
+        return self.fc(self.gru_per_slot(table, slot, parts))
+
+    def gru_per_slot(self, table, slot, parts):
+        """--gru per-slot: the GRU's input projection W_ih·x split by the
+        blocks of x. Each view slot's block meets the view table once
+        (table @ W_slot, row 0 the "no view" zero), and a step's input gates
+        are the rows its slots pick, summed, plus the pose and one-hot
+        blocks; then the recurrence, PyTorch's gate order (r, z, n)."""
+        w_ih, w_hh = self.gru.weight_ih_l0, self.gru.weight_hh_l0
+        b_ih, b_hh = self.gru.bias_ih_l0, self.gru.bias_hh_l0
+        # Only the rows the slots pick (a frame's answers use a few of a
+        # whole recording's cached views); `none` marks the "no view" row.
+        used, slot = torch.unique(slot, return_inverse=True)
+        table, none = table[used], (used == 0)[:, None]
+        e = table.shape[1]
+        gi = b_ih
+        col = 0
+        slots = [0] + ([1 + r for r in range(self.robots)] if self.robots > 1 else [])
+        for k, s in enumerate(slots):
+            w = w_ih[:, col : col + e + 1]                        # the view's E columns, then its seen flag
+            proj = (table @ w[:, :e].T + w[:, e]).masked_fill(none, 0.0)  # no view: seen 0 too
+            gi = gi + proj[slot[:, :, s]]
+            col += e + 1
+            if k == 0 and self.pose_dim > 0:                       # the pose block follows the own view
+                pose, flag = parts[2], parts[3]
+                gi = gi + F.linear(torch.cat([pose, flag], 2), w_ih[:, col : col + self.pose_dim + 1])
+                col += self.pose_dim + 1
+        if self.robots > 1:
+            gi = gi + F.linear(parts[-1], w_ih[:, col:])
+        h = torch.zeros(slot.shape[0], w_hh.shape[1])
+        for t in range(slot.shape[1]):
+            ir, iz, i_n = gi[:, t].chunk(3, 1)
+            hr, hz, h_n = F.linear(h, w_hh, b_hh).chunk(3, 1)
+            r, z = torch.sigmoid(ir + hr), torch.sigmoid(iz + hz)
+            h = (1 - z) * torch.tanh(i_n + r * h_n) + z * h
+        return h
 
 
 def load_views(data, card, a):
@@ -151,6 +203,10 @@ def main():
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--every", type=int, default=10, help="sequence.every of the run")
+    ap.add_argument("--gru", choices=["nn", "per-slot"], default="nn",
+                    help="torch.nn.GRU on the concatenated step input, or the input projection per view slot")
+    ap.add_argument("--adam", choices=["foreach", "fused"], default="fused")
+    ap.add_argument("--compile", action="store_true", help="train through torch.compile (dynamic shapes)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -160,6 +216,7 @@ def main():
     assert a["fusion"] == "concat" and a["robot_slots"] == "fixed", "concat fusion with fixed robot slots only"
     t = {k: torch.tensor(v[1]).reshape(v[0]) for k, v in read_safetensors(os.path.join(args.export, "model.safetensors")).items()}
     net = DenseGcnGru(t, a, card["labels"])
+    net.per_slot = args.gru == "per-slot"
     views, rows, poses, labels = load_views(args.data, card, a)
     lines = [json.loads(l) for l in open(args.windows)]
     idx, pose, flag, onehot = windows(lines, a, rows, poses)
@@ -181,19 +238,26 @@ def main():
              for rb in a["robots"]]
     idx, pose, flag, onehot = windows(train, a, rows, poses)
     y = torch.tensor([card["labels"].index(labels[p["sample"]]) for p in train])
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3, fused=args.adam == "fused")
+    step = torch.compile(net, dynamic=True) if args.compile else net
     order = list(range(len(train)))
+    epoch_s = []
     t0 = time.perf_counter()
     for _ in range(args.epochs):
+        te = time.perf_counter()
         random.shuffle(order)
         for i in range(0, len(order), args.batch):
             b = torch.tensor(order[i : i + args.batch])
             opt.zero_grad()
-            loss = F.cross_entropy(net(views, idx[b], pose[b], flag[b], onehot[b]), y[b])
+            loss = F.cross_entropy(step(views, idx[b], pose[b], flag[b], onehot[b]), y[b])
             loss.backward()
             opt.step()
+        epoch_s.append(time.perf_counter() - te)
     train_s = time.perf_counter() - t0
     print(json.dumps({"impl": "torch-dense-gcn-gru", "torch": torch.__version__, "windows": len(train),
+                      "gru": args.gru, "adam": args.adam, "compile": args.compile,
+                      "first_epoch_s": round(epoch_s[0], 3),
+                      "later_epochs_median_s": round(statistics.median(epoch_s[1:]), 3) if len(epoch_s) > 1 else None,
                       "epochs": args.epochs, "batch": args.batch, "threads": args.threads,
                       "parity_max_abs_diff": worst, "train_s": round(train_s, 3),
                       "train_epoch_s": round(train_s / args.epochs, 3),
