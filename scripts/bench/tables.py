@@ -227,6 +227,17 @@ if gh or gt:
     if isinstance(gt.get("parity_max_abs_diff"), float):
         print(f"| probabilities against `hoi infer`, max abs diff | {gt['parity_max_abs_diff']:.1e} | | |")
     print()
+    # The alternatives below ran in this sitting too: the ratio to the fastest
+    # of them is the one to quote (one run each; their order can swap
+    # between sittings on a shared machine).
+    alts = [gt] + [first(k + ".json") for k in walls if k.startswith("gcn-variant-")]
+    best = max((d for d in alts if d.get("train_windows_per_s")), key=lambda d: d["train_windows_per_s"])
+    if best is not gt and gh.get("train_windows_per_s"):
+        print(f"Against the fastest PyTorch variant of this sitting (Adam {best.get('adam')}, "
+              f"{'compiled' if best.get('compile') else 'eager'}, GRU input {best.get('gru')}: "
+              f"{num(best['train_windows_per_s'])} windows / s): "
+              f"{ratio(gh['train_windows_per_s'], best['train_windows_per_s'])} in training.")
+        print()
 
 # --- torch_gcn_gru.py's alternatives -----------------------------------------------------
 gv = [first(k + ".json") for k in walls if k.startswith("gcn-variant-")]

@@ -17,6 +17,9 @@ What was tried, and kept where faster (3 epochs of the 8535 windows of `scripts/
 2 threads, 2026-12-24 13:50-14:00 UTC on the 2-core AVX2 machine, one run each; `bash
 scripts/benchmarks.sh` measures every alternative again in its sitting):
   - Adam: `fused=True` 2.16 s an epoch against the default foreach 2.53 s: fused kept (--adam).
+    In the benchmarks.sh sitting of 14:04 the order swapped (foreach 2.98 s, fused 3.35 s): the
+    two are within this shared machine's drift, which is why that script measures both and
+    BENCHMARKS.md quotes the ratio to the faster.
   - the GRU's input projection per view slot (each slot's block of W_ih meets the views once,
     a step's input gates the sum of the rows its slots pick; a hand-written recurrence):
     3.04-3.27 s an epoch, frame 1 620 µs against 1 004: `torch.nn.GRU` on the concatenated
