@@ -207,6 +207,8 @@ if tt or runs:
 
 # --- GCN-GRU ---------------------------------------------------------------------------
 gh, gt = first("gcn-gru/hoi.json"), first("gcn-gru/torch.json")
+# torch_gcn_gru.py's alternatives, run in this sitting beside its defaults (gt).
+gv = [d for d in (first(k + ".json") for k in walls if k.startswith("gcn-variant-")) if d]
 if gh or gt:
     print(f"### GCN-GRU, the industrial seed's network ({gh.get('train_windows', gt.get('windows', '?'))} windows of "
           f"{machine.get('gcn_sequences', '?')} `synth factory` sequences, {gh.get('robots', '?')} robots, "
@@ -230,8 +232,7 @@ if gh or gt:
     # The alternatives below ran in this sitting too: the ratio to the fastest
     # of them is the one to quote (one run each; their order can swap
     # between sittings on a shared machine).
-    alts = [gt] + [first(k + ".json") for k in walls if k.startswith("gcn-variant-")]
-    best = max((d for d in alts if d.get("train_windows_per_s")), key=lambda d: d["train_windows_per_s"])
+    best = max((d for d in [gt] + gv if d.get("train_windows_per_s")), key=lambda d: d["train_windows_per_s"])
     if best is not gt and gh.get("train_windows_per_s"):
         print(f"Against the fastest PyTorch variant of this sitting (Adam {best.get('adam')}, "
               f"{'compiled' if best.get('compile') else 'eager'}, GRU input {best.get('gru')}: "
@@ -240,8 +241,6 @@ if gh or gt:
         print()
 
 # --- torch_gcn_gru.py's alternatives -----------------------------------------------------
-gv = [first(k + ".json") for k in walls if k.startswith("gcn-variant-")]
-gv = [d for d in gv if d]
 if gv and gt:
     print("### What `torch_gcn_gru.py` tried (3 epochs of training each)")
     print()
